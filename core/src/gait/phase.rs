@@ -1,0 +1,293 @@
+//! Gait phase φ = mod(φ1′ + ψ, 2π), aligned to 0 at each step start.
+//! Paper Eqs. (6)-(8).
+//!
+//! # Step-start detection
+//!
+//! The step starts at maximum hip extension, the lowest point of the hip
+//! angle. Detectors on minima of the raw or estimated angle fire late or twice
+//! on real gait: valleys are flat or doubled, heel strike adds bumps, and the
+//! sampling jitters. Instead, the step starts when the oscillator's phase φ1
+//! crosses the phase at which its *learned waveform* is lowest
+//! ([`AdaptiveOscillator::waveform_minimum_phase`]). The learned waveform
+//! averages many cycles, so its minimum moves slowly and smoothly; a crossing
+//! is found by following `φ1 − p_min` forward (a backward crossing is never an
+//! event). A refractory period of [`PhaseConfig::refractory_fraction`] of the
+//! current period 2π/ω suppresses a second event when the minimum jumps
+//! between the two dips of a doubled valley. No step is detected while the
+//! oscillator is not walking (learned amplitude below its threshold) or across
+//! a sampling gap.
+//!
+//! # The correction ψ (Eqs. 6-7)
+//!
+//! Eq. (6) is integrated as the pair `r' = −ω r`, `ψ' = ω r` with `r(t_s) =
+//! E_ψ`, which is exactly `ψ(t) = ψ(t_s) + E_ψ (1 − e^{−ω (t − t_s)})` for
+//! constant ω and stays exact tick by tick for a varying one.
+//!
+//! **Deviation from the paper:** Eq. (7) branches on φ1′(t_s) alone, so when
+//! φ1′(t_s) dithers around π the target of ψ jumps by 2π and φ sweeps an extra
+//! cycle. Here `E_ψ` is wrapped into `(−π, π]` (the same target modulo 2π, the
+//! short way round), and ψ itself is wrapped into `(−π, π]` at each step start
+//! (it only enters φ modulo 2π).
+//!
+//! Two variants, [`PsiMode`]:
+//! * `Paper`: Eqs. (6)-(7) as above, each step start applying the whole
+//!   correction `E_ψ`.
+//! * `Smoothed` (default): a low-pass on the correction. ψ follows the
+//!   alignment target `−p_min` (so that φ reads 0 where φ1 reaches the learned
+//!   waveform's minimum, which is where a step start is detected and where
+//!   Eq. 7 would put it) continuously, through a first-order filter whose time
+//!   constant grows with the walking time (a quarter of it) up to
+//!   [`PhaseConfig::psi_time_constant_s`]: nearly a running mean while the
+//!   oscillator locks, a slow low-pass after. The learned waveform's minimum scatters with
+//!   every cycle's shape; the paper's ψ passes that scatter, sampled once per
+//!   step, straight into φ.
+//!
+//! On the synthetic gait of `core/tests/phase_tracking.rs` (irregular 100 Hz
+//! sampling with dropouts, doubled valleys, heel-strike bumps, 4-7 % cycle
+//! scatter, stops and starts) the smoothed ψ tracks the event-based phase
+//! better than the paper's in every scenario; that test prints the table.
+
+use crate::angle::{wrap_pi, wrap_two_pi};
+use crate::config::{ConfigError, check_range};
+use crate::gait::oscillator::{AdaptiveOscillator, OscillatorUpdate};
+use crate::types::{NS_PER_S, TimeNs};
+use serde::{Deserialize, Serialize};
+use std::f64::consts::{PI, TAU};
+use std::fmt;
+use std::str::FromStr;
+
+/// While the smoothed ψ warms up, its time constant is this fraction of the
+/// time walked so far: a mean over the latest three quarters of the walk,
+/// which forgets the first second of locking quickly.
+const PSI_WARMUP_FRACTION: f64 = 0.25;
+
+/// How ψ follows the step-start error, see the module doc.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum PsiMode {
+    /// The paper's Eqs. (6)-(7), with `E_ψ` wrapped into `(−π, π]`.
+    Paper,
+    /// A low-pass on the correction, see the module doc.
+    Smoothed,
+}
+
+impl FromStr for PsiMode {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "paper" => Ok(PsiMode::Paper),
+            "smoothed" => Ok(PsiMode::Smoothed),
+            other => Err(format!(
+                "unknown psi variant {other:?}, expected paper or smoothed"
+            )),
+        }
+    }
+}
+
+impl fmt::Display for PsiMode {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            PsiMode::Paper => "paper",
+            PsiMode::Smoothed => "smoothed",
+        })
+    }
+}
+
+/// Settings of step detection and of ψ.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PhaseConfig {
+    /// Which ψ.
+    pub psi: PsiMode,
+    /// Longest time constant of the smoothed ψ, s.
+    pub psi_time_constant_s: f64,
+    /// Shortest time between two step starts, as a fraction of 2π/ω.
+    pub refractory_fraction: f64,
+}
+
+impl Default for PhaseConfig {
+    fn default() -> Self {
+        Self {
+            psi: PsiMode::Smoothed,
+            psi_time_constant_s: 10.0,
+            refractory_fraction: 0.6,
+        }
+    }
+}
+
+impl PhaseConfig {
+    /// Checks every field; keys are reported under `prefix` (e.g. `phase`).
+    pub fn validate(&self, prefix: &str) -> Result<(), ConfigError> {
+        check_range(
+            &format!("{prefix}.psi_time_constant_s"),
+            self.psi_time_constant_s,
+            0.01,
+            600.0,
+        )?;
+        check_range(
+            &format!("{prefix}.refractory_fraction"),
+            self.refractory_fraction,
+            0.0,
+            0.95,
+        )?;
+        Ok(())
+    }
+}
+
+/// The phase after one oscillator update.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PhaseUpdate {
+    /// φ1′ = mod(φ1, 2π), rad.
+    pub phase1: f64,
+    /// ψ, rad.
+    pub psi: f64,
+    /// φ = mod(φ1′ + ψ, 2π), Eq. (8), rad.
+    pub phase: f64,
+    /// Whether a step started at this sample.
+    pub step_start: bool,
+    /// The phase of φ1 at which the learned waveform is lowest, rad.
+    pub waveform_minimum: f64,
+}
+
+/// Step detection and the correction ψ of one leg.
+#[derive(Clone, Debug)]
+pub struct PhaseEstimator {
+    config: PhaseConfig,
+    /// φ1 − p_min, followed forward, in `[0, 2π)`; `None` before the first update.
+    since_minimum: Option<f64>,
+    waveform_minimum: f64,
+    last_step_ns: Option<TimeNs>,
+    psi: f64,
+    psi_remaining: f64,
+    phase: f64,
+    phase1: f64,
+    steps: u64,
+    /// Time spent walking, s (the running mean's window of the smoothed ψ).
+    walking_s: f64,
+}
+
+impl PhaseEstimator {
+    /// A fresh estimator; `config` is validated.
+    pub fn new(config: PhaseConfig) -> Result<Self, ConfigError> {
+        config.validate("phase")?;
+        Ok(Self::fresh(config))
+    }
+
+    fn fresh(config: PhaseConfig) -> Self {
+        Self {
+            config,
+            since_minimum: None,
+            waveform_minimum: 0.0,
+            last_step_ns: None,
+            psi: 0.0,
+            psi_remaining: 0.0,
+            phase: 0.0,
+            phase1: 0.0,
+            steps: 0,
+            walking_s: 0.0,
+        }
+    }
+
+    /// Forgets the alignment; the next update starts afresh.
+    pub fn reset(&mut self) {
+        *self = Self::fresh(self.config);
+    }
+
+    /// The latest φ, rad.
+    pub fn phase(&self) -> f64 {
+        self.phase
+    }
+
+    /// The latest ψ, rad.
+    pub fn psi(&self) -> f64 {
+        self.psi
+    }
+
+    /// Step starts detected so far.
+    pub fn steps(&self) -> u64 {
+        self.steps
+    }
+
+    /// Time of the latest step start.
+    pub fn last_step_ns(&self) -> Option<TimeNs> {
+        self.last_step_ns
+    }
+
+    /// Advances the phase after `oscillator` took the sample at `t_ns`, whose
+    /// result was `update`.
+    pub fn update(
+        &mut self,
+        t_ns: TimeNs,
+        update: &OscillatorUpdate,
+        oscillator: &AdaptiveOscillator,
+    ) -> PhaseUpdate {
+        let p_min = oscillator.waveform_minimum_phase();
+        let phase1 = update.phase1;
+
+        let walking = !update.gap && oscillator.is_walking();
+        match self.config.psi {
+            PsiMode::Paper => {
+                // Eq. (6): ψ' = ω r, r' = −ω r over this interval.
+                let decay = (-update.omega * update.dt_s).exp();
+                self.psi += self.psi_remaining * (1.0 - decay);
+                self.psi_remaining *= decay;
+            }
+            PsiMode::Smoothed if self.since_minimum.is_none() => self.psi = wrap_pi(-p_min),
+            PsiMode::Smoothed if walking => {
+                self.walking_s += update.dt_s;
+                let tau = (PSI_WARMUP_FRACTION * self.walking_s)
+                    .clamp(update.dt_s, self.config.psi_time_constant_s);
+                let weight = 1.0 - (-update.dt_s / tau).exp();
+                self.psi = wrap_pi(self.psi + weight * wrap_pi(-p_min - self.psi));
+            }
+            PsiMode::Smoothed => {}
+        }
+
+        let mut crossed = false;
+        let since = match self.since_minimum {
+            None => wrap_two_pi(phase1 - p_min),
+            Some(previous) => {
+                let moved =
+                    previous + update.phase1_advance - wrap_pi(p_min - self.waveform_minimum);
+                crossed = moved >= TAU;
+                wrap_two_pi(moved)
+            }
+        };
+        self.since_minimum = Some(since);
+        self.waveform_minimum = p_min;
+
+        let refractory_ns = self.config.refractory_fraction * TAU / update.omega * NS_PER_S;
+        let rested = self
+            .last_step_ns
+            .is_none_or(|t| (t_ns.saturating_sub(t) as f64) >= refractory_ns);
+        let step_start = crossed && rested && walking;
+        if step_start {
+            self.steps += 1;
+            self.last_step_ns = Some(t_ns);
+            if self.config.psi == PsiMode::Paper {
+                self.psi = wrap_pi(self.psi);
+                // Eq. (7), wrapped into (−π, π] (see the module doc).
+                let error = if phase1 < PI {
+                    -phase1 - self.psi
+                } else {
+                    TAU - phase1 - self.psi
+                };
+                self.psi_remaining = wrap_pi(error);
+            }
+        }
+
+        // Eq. (8).
+        self.phase1 = phase1;
+        self.phase = wrap_two_pi(phase1 + self.psi);
+        if !self.phase.is_finite() {
+            self.phase = 0.0;
+        }
+        PhaseUpdate {
+            phase1,
+            psi: self.psi,
+            phase: self.phase,
+            step_start,
+            waveform_minimum: p_min,
+        }
+    }
+}

@@ -1,0 +1,337 @@
+//! The values that flow between devices, the controller and the recorder.
+//!
+//! They are plain data: `Copy` where they are small, `#[repr(u8)]` enums and
+//! `u64` nanosecond timestamps, so that a later C ABI can carry them as they
+//! are.
+
+use serde::{Deserialize, Serialize};
+use std::fmt;
+use std::str::FromStr;
+
+/// Monotonic time in nanoseconds. Every sample carries the time it was
+/// acquired; the origin is the runner's (the start of the run, or the OS's
+/// monotonic clock), never the wall clock.
+pub type TimeNs = u64;
+
+/// Nanoseconds in one second.
+pub const NS_PER_S: f64 = 1e9;
+
+/// Converts a nanosecond duration to seconds.
+#[inline]
+pub fn ns_to_s(ns: u64) -> f64 {
+    ns as f64 / NS_PER_S
+}
+
+/// The terrain classes of the paper: Incline Stairs, Level Ground, Decline
+/// Stairs. The discriminant is the class index used by vote sums and
+/// probability vectors.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[repr(u8)]
+pub enum Terrain {
+    /// Incline stairs (IS): walking up a flight.
+    #[serde(rename = "IS")]
+    InclineStairs = 0,
+    /// Level ground (LG).
+    #[serde(rename = "LG")]
+    LevelGround = 1,
+    /// Decline stairs (DS): walking down a flight.
+    #[serde(rename = "DS")]
+    DeclineStairs = 2,
+}
+
+impl Terrain {
+    /// Number of classes.
+    pub const COUNT: usize = 3;
+    /// All classes in index order.
+    pub const ALL: [Terrain; 3] = [
+        Terrain::InclineStairs,
+        Terrain::LevelGround,
+        Terrain::DeclineStairs,
+    ];
+
+    /// The class index, `0..COUNT`.
+    #[inline]
+    pub fn index(self) -> usize {
+        self as usize
+    }
+
+    /// The class with index `i`, if any.
+    pub fn from_index(i: usize) -> Option<Terrain> {
+        Self::ALL.get(i).copied()
+    }
+
+    /// The paper's abbreviation: "IS", "LG" or "DS".
+    pub fn abbreviation(self) -> &'static str {
+        match self {
+            Terrain::InclineStairs => "IS",
+            Terrain::LevelGround => "LG",
+            Terrain::DeclineStairs => "DS",
+        }
+    }
+}
+
+impl fmt::Display for Terrain {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.abbreviation())
+    }
+}
+
+impl FromStr for Terrain {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "IS" => Ok(Terrain::InclineStairs),
+            "LG" => Ok(Terrain::LevelGround),
+            "DS" => Ok(Terrain::DeclineStairs),
+            other => Err(format!("unknown terrain {other:?}, expected IS, LG or DS")),
+        }
+    }
+}
+
+/// A leg of the wearer. The discriminant indexes per-leg arrays.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+#[repr(u8)]
+pub enum Leg {
+    /// The left leg.
+    Left = 0,
+    /// The right leg.
+    Right = 1,
+}
+
+impl Leg {
+    /// Both legs in index order.
+    pub const BOTH: [Leg; 2] = [Leg::Left, Leg::Right];
+
+    /// The leg index, 0 or 1.
+    #[inline]
+    pub fn index(self) -> usize {
+        self as usize
+    }
+
+    /// "left" or "right".
+    pub fn name(self) -> &'static str {
+        match self {
+            Leg::Left => "left",
+            Leg::Right => "right",
+        }
+    }
+}
+
+impl fmt::Display for Leg {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// The three conditions of the paper's protocol.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+#[repr(u8)]
+pub enum Mode {
+    /// Exo Off: the motors are released; estimation still runs.
+    ExoOff = 0,
+    /// Vision Off: every class gets the level-ground gain `M_LG`.
+    VisionOff = 1,
+    /// Vision On: the ranked vote picks `M_IS`, `M_LG` or `M_DS` each step.
+    #[default]
+    VisionOn = 2,
+}
+
+impl Mode {
+    /// "exo-off", "vision-off" or "vision-on".
+    pub fn name(self) -> &'static str {
+        match self {
+            Mode::ExoOff => "exo-off",
+            Mode::VisionOff => "vision-off",
+            Mode::VisionOn => "vision-on",
+        }
+    }
+}
+
+impl fmt::Display for Mode {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl FromStr for Mode {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "exo-off" => Ok(Mode::ExoOff),
+            "vision-off" => Ok(Mode::VisionOff),
+            "vision-on" => Ok(Mode::VisionOn),
+            other => Err(format!(
+                "unknown mode {other:?}, expected exo-off, vision-off or vision-on"
+            )),
+        }
+    }
+}
+
+/// One classifier output: the top class, its confidence and the whole
+/// probability vector (index order of [`Terrain::ALL`]).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Classification {
+    /// Acquisition time of the classified frame, not the time the answer came.
+    pub t_ns: TimeNs,
+    /// The predicted class.
+    pub terrain: Terrain,
+    /// Confidence of the predicted class, in `[0, 1]`.
+    pub confidence: f32,
+    /// Softmax probabilities per class, in [`Terrain::ALL`] order.
+    pub probabilities: [f32; Terrain::COUNT],
+}
+
+/// BNO055-style calibration status: each field 0 (uncalibrated) to 3 (fully
+/// calibrated). Sources without calibration report 3 everywhere.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct CalibrationStatus {
+    /// Fusion system calibration, 0-3.
+    pub system: u8,
+    /// Gyroscope calibration, 0-3.
+    pub gyro: u8,
+    /// Accelerometer calibration, 0-3.
+    pub accel: u8,
+    /// Magnetometer calibration, 0-3.
+    pub mag: u8,
+}
+
+impl CalibrationStatus {
+    /// Every sensor fully calibrated.
+    pub const FULL: CalibrationStatus = CalibrationStatus {
+        system: 3,
+        gyro: 3,
+        accel: 3,
+        mag: 3,
+    };
+}
+
+/// One thigh IMU reading, already turned into the sagittal hip angle.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ImuSample {
+    /// Acquisition time.
+    pub t_ns: TimeNs,
+    /// Hip flexion angle θ in rad, flexion positive, 0 standing upright.
+    pub hip_flexion_rad: f64,
+    /// Hip flexion angular velocity in rad/s.
+    pub hip_velocity_rad_s: f64,
+    /// Calibration status of the sensor.
+    pub calibration: CalibrationStatus,
+}
+
+/// What the controller asks of one motor.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+#[repr(C, u8)]
+pub enum MotorCommand {
+    /// Zero assistance: a released motor (zero current in servo mode, zero
+    /// torque and zero gains in MIT mode).
+    Release,
+    /// Track an output-shaft velocity, rad/s.
+    Velocity {
+        /// Output-shaft velocity, rad/s.
+        velocity_rad_s: f64,
+    },
+}
+
+impl MotorCommand {
+    /// Whether this command gives no assistance.
+    pub fn is_release(&self) -> bool {
+        matches!(self, MotorCommand::Release)
+    }
+}
+
+/// Fault reported by a motor's own drive, as the AK-series error byte lists
+/// them (CubeMars driver manual, servo feedback byte 7).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+#[repr(u8)]
+pub enum MotorFault {
+    /// The drive reports no fault.
+    #[default]
+    NoFault = 0,
+    /// Motor over-temperature.
+    OverTemperature = 1,
+    /// Over-current.
+    OverCurrent = 2,
+    /// Over-voltage.
+    OverVoltage = 3,
+    /// Under-voltage.
+    UnderVoltage = 4,
+    /// Encoder fault.
+    Encoder = 5,
+    /// Drive MOSFET over-temperature.
+    MosfetOverTemperature = 6,
+    /// Motor stall (locked rotor).
+    Stall = 7,
+    /// A code this version does not know.
+    Unknown = 255,
+}
+
+impl MotorFault {
+    /// Maps the drive's error byte to a fault.
+    pub fn from_code(code: u8) -> MotorFault {
+        match code {
+            0 => MotorFault::NoFault,
+            1 => MotorFault::OverTemperature,
+            2 => MotorFault::OverCurrent,
+            3 => MotorFault::OverVoltage,
+            4 => MotorFault::UnderVoltage,
+            5 => MotorFault::Encoder,
+            6 => MotorFault::MosfetOverTemperature,
+            7 => MotorFault::Stall,
+            _ => MotorFault::Unknown,
+        }
+    }
+
+    /// Whether the drive reports any fault.
+    pub fn is_fault(self) -> bool {
+        self != MotorFault::NoFault
+    }
+}
+
+/// One motor feedback, in output-shaft SI units.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct MotorState {
+    /// Time the feedback was received.
+    pub t_ns: TimeNs,
+    /// Output-shaft position, rad.
+    pub position_rad: f64,
+    /// Output-shaft velocity, rad/s.
+    pub velocity_rad_s: f64,
+    /// Phase current, A.
+    pub current_a: f64,
+    /// Drive temperature, degrees Celsius.
+    pub temperature_c: f64,
+    /// The drive's own fault report.
+    pub fault: MotorFault,
+}
+
+/// Pixel layout of a [`Frame`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[repr(u8)]
+pub enum PixelFormat {
+    /// Packed 8-bit RGB, row-major, `width * height * 3` bytes.
+    Rgb8,
+    /// A JPEG (or MJPEG) bitstream of any length.
+    Jpeg,
+}
+
+/// One camera frame.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Frame {
+    /// Acquisition time.
+    pub t_ns: TimeNs,
+    /// Width in pixels.
+    pub width: u32,
+    /// Height in pixels.
+    pub height: u32,
+    /// Layout of `data`.
+    pub format: PixelFormat,
+    /// The pixels.
+    pub data: Vec<u8>,
+    /// The true terrain ahead, when the source knows it (simulation, labelled
+    /// image folders, recordings with ground truth).
+    pub truth: Option<Terrain>,
+}

@@ -1,0 +1,1 @@
+//! exohal: the command-line tool's library half.
