@@ -49,9 +49,11 @@
 //! * **Start-up.** Locking from a poor initial ω is slow, and an empty model
 //!   (all αn zero) drags ω far off in its first transient. So ω holds still
 //!   for [`OscillatorConfig::frequency_hold_s`] after walking starts, and for
-//!   the first cycles the period between upward crossings of `θ − θ̄` (with
-//!   hysteresis) is measured and ω set to it when more than 15 % off; Eqs.
-//!   (4)-(5) then only refine. A non-finite angle, or a sample not later than the previous one, is
+//!   the first three cycles of the first walk the period between upward
+//!   crossings of `θ − θ̄` (with hysteresis) is measured and, when ω is more
+//!   than 5 % off, ω is set to it and φ1 to 0 (an upward crossing of the mean
+//!   is where the fundamental's phase is 0), the harmonics rotated with it; Eqs. (4)-(5) then only refine. (After a stop, ω comes
+//!   back from the history instead.) A non-finite angle, or a sample not later than the previous one, is
 //!   rejected and leaves the state untouched.
 
 use crate::angle::wrap_two_pi;
@@ -70,6 +72,10 @@ const WAVEFORM_GRID: usize = 64;
 /// Cycles after walking starts during which ω is checked against the
 /// measured period.
 const STARTUP_PERIODS: u32 = 3;
+
+/// A dip of the learned waveform must be lower than the followed one by this
+/// fraction of the waveform's range before the minimum moves to it.
+const DIP_HYSTERESIS: f64 = 0.1;
 
 /// Interval between two entries of the ω history, ns.
 const OMEGA_HISTORY_INTERVAL_NS: u64 = 250_000_000;
@@ -424,28 +430,59 @@ impl AdaptiveOscillator {
     /// function of where φ1 is in its cycle. Searched on a 64-point grid with
     /// rotating phasors (no trigonometry inside the loop), refined by a
     /// parabola through the lowest point and its neighbours.
-    pub fn waveform_minimum_phase(&self) -> f64 {
+    ///
+    /// With `previous`, the last answer, the search has hysteresis: it follows
+    /// the dip that `previous` lies in, and moves to another only when that one
+    /// is lower by more than a tenth of the waveform's range. A doubled valley
+    /// has two dips of nearly equal depth; without hysteresis the answer flips
+    /// between them from cycle to cycle.
+    pub fn waveform_minimum_phase(&self, previous: Option<f64>) -> f64 {
         let harmonics = self.config.harmonics;
         let s = &self.state;
         let mut phasor = [(0.0, 0.0); MAX_HARMONICS];
         for (n, z) in phasor.iter_mut().enumerate().take(harmonics) {
             let delta = s.phi[n] - (n + 1) as f64 * s.phi[0];
-            *z = (delta.cos(), delta.sin());
+            let (sin, cos) = delta.sin_cos();
+            *z = (s.alpha[n] * cos, s.alpha[n] * sin);
         }
         let mut values = [0.0; WAVEFORM_GRID];
         for value in values.iter_mut() {
             let mut w = 0.0;
-            let rotations = phasor.iter_mut().zip(&s.alpha).zip(&self.grid_rotation);
-            for ((z, alpha), (cr, sr)) in rotations.take(harmonics) {
+            for (z, (cr, sr)) in phasor.iter_mut().zip(&self.grid_rotation).take(harmonics) {
                 let (re, im) = *z;
-                w += alpha * im;
+                w += im;
                 *z = (re * cr - im * sr, re * sr + im * cr);
             }
             *value = w;
         }
-        let mut k_min = 0;
+        let (mut k_min, mut k_max) = (0, 0);
         for k in 1..WAVEFORM_GRID {
             if values[k] < values[k_min] {
+                k_min = k;
+            }
+            if values[k] > values[k_max] {
+                k_max = k;
+            }
+        }
+        if let Some(previous) = previous.filter(|p| p.is_finite()) {
+            // Walk downhill from the previous answer to the bottom of its dip.
+            let mut k = (wrap_two_pi(previous) * WAVEFORM_GRID as f64 / TAU).round() as usize
+                % WAVEFORM_GRID;
+            for _ in 0..WAVEFORM_GRID {
+                let left = (k + WAVEFORM_GRID - 1) % WAVEFORM_GRID;
+                let right = (k + 1) % WAVEFORM_GRID;
+                let lower = if values[left] < values[right] {
+                    left
+                } else {
+                    right
+                };
+                if values[lower] >= values[k] {
+                    break;
+                }
+                k = lower;
+            }
+            let margin = DIP_HYSTERESIS * (values[k_max] - values[k_min]);
+            if values[k] <= values[k_min] + margin {
                 k_min = k;
             }
         }
@@ -464,12 +501,12 @@ impl AdaptiveOscillator {
     /// [`STARTUP_PERIODS`] cycles after walking starts, the period between two
     /// upward crossings of `θ − θ̄` (with a hysteresis of 30 % of the motion
     /// amplitude, so heel-strike bumps and doubled valleys do not count) is
-    /// measured, and ω is set to it if it is more than 15 % off.
+    /// measured; if ω is more than 5 % off, ω is set to it and φ1 to 0. Only
+    /// the first walk is measured; after a stop ω comes back from the history.
     fn measure_startup_period(&mut self, t_ns: TimeNs, deviation: f64) {
         if !self.is_walking() {
             self.crossing_armed = false;
             self.last_upcrossing_ns = None;
-            self.startup_periods = 0;
             return;
         }
         let hysteresis = 0.3 * self.motion_amplitude();
@@ -483,8 +520,16 @@ impl AdaptiveOscillator {
                     let period_s = t_ns.saturating_sub(previous) as f64 / NS_PER_S;
                     let measured = (TAU / period_s)
                         .clamp(self.config.omega_min_rad_s, self.config.omega_max_rad_s);
-                    if (self.state.omega - measured).abs() > 0.15 * measured {
+                    if (self.state.omega - measured).abs() > 0.05 * measured {
                         self.state.omega = measured;
+                        // An upward crossing of the mean is where the
+                        // fundamental's phase is 0: start the new lock there,
+                        // keeping the learned shape (φn − n·φ1).
+                        let shift = -self.state.phi[0];
+                        for n in 0..self.config.harmonics {
+                            self.state.phi[n] =
+                                wrap_two_pi(self.state.phi[n] + (n + 1) as f64 * shift);
+                        }
                     }
                 }
             }
@@ -685,7 +730,7 @@ mod tests {
         let mut osc = AdaptiveOscillator::new(OscillatorConfig::default()).unwrap();
         osc.state.alpha[0] = 0.5;
         osc.state.phi = [0.3, 0.6, 0.9, 0.0, 0.0, 0.0, 0.0, 0.0];
-        let p = osc.waveform_minimum_phase();
+        let p = osc.waveform_minimum_phase(None);
         assert!((p - 1.5 * std::f64::consts::PI).abs() < 1e-3, "{p}");
     }
 

@@ -6,16 +6,25 @@
 //! The step starts at maximum hip extension, the lowest point of the hip
 //! angle. Detectors on minima of the raw or estimated angle fire late or twice
 //! on real gait: valleys are flat or doubled, heel strike adds bumps, and the
-//! sampling jitters. Instead, the step starts when the oscillator's phase φ1
-//! crosses the phase at which its *learned waveform* is lowest
-//! ([`AdaptiveOscillator::waveform_minimum_phase`]). The learned waveform
-//! averages many cycles, so its minimum moves slowly and smoothly; a crossing
-//! is found by following `φ1 − p_min` forward (a backward crossing is never an
-//! event). A refractory period of [`PhaseConfig::refractory_fraction`] of the
-//! current period 2π/ω suppresses a second event when the minimum jumps
-//! between the two dips of a doubled valley. No step is detected while the
-//! oscillator is not walking (learned amplitude below its threshold) or across
-//! a sampling gap.
+//! sampling jitters. Here nothing looks at the raw angle's minima:
+//!
+//! * The alignment target is the phase `p_min` of φ1 at which the
+//!   oscillator's *learned waveform* is lowest
+//!   ([`AdaptiveOscillator::waveform_minimum_phase`], which follows one dip
+//!   with hysteresis when the valley is doubled). The learned waveform
+//!   averages the last cycles, so `p_min` moves slowly.
+//! * With the paper's ψ the step starts when φ1 crosses `p_min`, found by
+//!   following `φ1 − p_min` forward (a backward crossing is never an event);
+//!   Eq. (7) then aligns φ to it.
+//! * With the smoothed ψ (default) the step starts when φ itself passes 0.
+//!   φ never runs backwards, so it passes 0 exactly once per cycle, and φ
+//!   reads 0 at every detected step start by construction; ψ carries the
+//!   alignment to `p_min`, averaged over many steps.
+//!
+//! Either way, a refractory period of [`PhaseConfig::refractory_fraction`] of
+//! the current period 2π/ω suppresses a second event, and no step is detected
+//! while the oscillator is not walking (motion amplitude below its threshold)
+//! or across a sampling gap.
 //!
 //! # The correction ψ (Eqs. 6-7)
 //!
@@ -41,6 +50,13 @@
 //!   oscillator locks, a slow low-pass after. The learned waveform's minimum scatters with
 //!   every cycle's shape; the paper's ψ passes that scatter, sampled once per
 //!   step, straight into φ.
+//!
+//! **φ never runs backwards.** Noise on a small, slow hip swing can push the
+//! coupling of Eq. (4) past ω for a sample, and a negative ψ correction can
+//! outrun φ1; either would turn the motor reference around mid-swing. So when
+//! `mod(φ1′ + ψ, 2π)` falls behind the previous φ (by less than π), φ holds
+//! until it catches up. In steady gait this never binds; it only removes
+//! backward flicker.
 //!
 //! On the synthetic gait of `core/tests/phase_tracking.rs` (irregular 100 Hz
 //! sampling with dropouts, doubled valleys, heel-strike bumps, 4-7 % cycle
@@ -155,6 +171,8 @@ pub struct PhaseEstimator {
     config: PhaseConfig,
     /// φ1 − p_min, followed forward, in `[0, 2π)`; `None` before the first update.
     since_minimum: Option<f64>,
+    /// Whether no update has happened yet.
+    first_update: bool,
     waveform_minimum: f64,
     last_step_ns: Option<TimeNs>,
     psi: f64,
@@ -177,6 +195,7 @@ impl PhaseEstimator {
         Self {
             config,
             since_minimum: None,
+            first_update: true,
             waveform_minimum: 0.0,
             last_step_ns: None,
             psi: 0.0,
@@ -221,7 +240,8 @@ impl PhaseEstimator {
         update: &OscillatorUpdate,
         oscillator: &AdaptiveOscillator,
     ) -> PhaseUpdate {
-        let p_min = oscillator.waveform_minimum_phase();
+        let p_min =
+            oscillator.waveform_minimum_phase(self.since_minimum.map(|_| self.waveform_minimum));
         let phase1 = update.phase1;
 
         let walking = !update.gap && oscillator.is_walking();
@@ -256,11 +276,26 @@ impl PhaseEstimator {
         self.since_minimum = Some(since);
         self.waveform_minimum = p_min;
 
+        // Eq. (8), then held rather than moved backwards (see the module doc).
+        self.phase1 = phase1;
+        let previous_phase = self.phase;
+        let raw = wrap_two_pi(phase1 + self.psi);
+        let first = self.first_update;
+        self.first_update = false;
+        if raw.is_finite() && (first || wrap_pi(raw - self.phase) > 0.0) {
+            self.phase = raw;
+        }
+        let phase_wrapped = !first && self.phase < previous_phase;
+
         let refractory_ns = self.config.refractory_fraction * TAU / update.omega * NS_PER_S;
         let rested = self
             .last_step_ns
             .is_none_or(|t| (t_ns.saturating_sub(t) as f64) >= refractory_ns);
-        let step_start = crossed && rested && walking;
+        let event = match self.config.psi {
+            PsiMode::Paper => crossed,
+            PsiMode::Smoothed => phase_wrapped,
+        };
+        let step_start = event && rested && walking;
         if step_start {
             self.steps += 1;
             self.last_step_ns = Some(t_ns);
@@ -276,12 +311,6 @@ impl PhaseEstimator {
             }
         }
 
-        // Eq. (8).
-        self.phase1 = phase1;
-        self.phase = wrap_two_pi(phase1 + self.psi);
-        if !self.phase.is_finite() {
-            self.phase = 0.0;
-        }
         PhaseUpdate {
             phase1,
             psi: self.psi,
