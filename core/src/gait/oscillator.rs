@@ -52,9 +52,11 @@
 //!   the first three cycles of the first walk the period between upward
 //!   crossings of `θ − θ̄` (with hysteresis) is measured and, when ω is more
 //!   than 5 % off, ω is set to it and φ1 to 0 (an upward crossing of the mean
-//!   is where the fundamental's phase is 0), the harmonics rotated with it; Eqs. (4)-(5) then only refine. (After a stop, ω comes
-//!   back from the history instead.) A non-finite angle, or a sample not later than the previous one, is
-//!   rejected and leaves the state untouched.
+//!   is where the fundamental's phase is 0), the harmonics rotated with it;
+//!   Eqs. (4)-(5) then only refine. After a stop, ω comes back from the
+//!   history instead.
+//! * **Rejection.** A non-finite angle, or a sample not later than the
+//!   previous one, is rejected and leaves the state untouched.
 
 use crate::angle::wrap_two_pi;
 use crate::config::{ConfigError, check, check_positive, check_range};
