@@ -187,30 +187,38 @@ impl Pid {
             Some((t_prev, _)) if t_ns > t_prev => (t_ns - t_prev) as f64 / NS_PER_S,
             _ => 0.0,
         };
+        let mut rate = self.rate;
         if let Some((_, y_prev)) = self.previous {
             if dt > 0.0 {
                 let raw = (position - y_prev) / dt;
                 let alpha = dt / (c.derivative_filter_s + dt);
-                self.rate += alpha * (raw - self.rate);
+                rate += alpha * (raw - rate);
             }
         }
-        if self.previous.is_none_or(|(t_prev, _)| t_ns > t_prev) {
-            self.previous = Some((t_ns, position));
-        }
-
         let error = reference - position;
         let p = c.kp * error;
-        let d = -c.kd * self.rate;
+        let d = -c.kd * rate;
         let ff = c.kff * reference_rate;
         let unclamped = p + self.integral + d + ff;
         let limit = c.output_limit_rad_s;
         let pushing_out =
             (unclamped >= limit && error > 0.0) || (unclamped <= -limit && error < 0.0);
+        let mut integral = self.integral;
         if dt > 0.0 && !pushing_out {
             let il = c.integral_limit_rad_s;
-            self.integral = (self.integral + c.ki * error * dt).clamp(-il, il);
+            integral = (integral + c.ki * error * dt).clamp(-il, il);
         }
-        let total = p + self.integral + d + ff;
+        let total = p + integral + d + ff;
+        if !(total.is_finite() && rate.is_finite()) {
+            // Absurd inputs (a position of 1e308 rad) overflow the terms: keep
+            // the state as it was and command nothing.
+            return PidTerms::default();
+        }
+        self.rate = rate;
+        self.integral = integral;
+        if self.previous.is_none_or(|(t_prev, _)| t_ns > t_prev) {
+            self.previous = Some((t_ns, position));
+        }
         let output = total.clamp(-limit, limit);
         PidTerms {
             error_rad: error,

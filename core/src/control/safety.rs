@@ -40,6 +40,8 @@ pub struct SafetyConfig {
     pub max_hip_jump_rad: f64,
     /// Largest measured motor speed magnitude, rad/s at the output.
     pub max_motor_velocity_rad_s: f64,
+    /// Largest plausible motor position magnitude, rad at the output.
+    pub max_motor_position_rad: f64,
     /// Highest motor temperature, °C.
     pub max_temperature_c: f64,
     /// Re-arm automatically after the faults stayed clear this long, ms; 0
@@ -57,6 +59,7 @@ impl Default for SafetyConfig {
             max_hip_angle_rad: 150f64.to_radians(),
             max_hip_jump_rad: 30f64.to_radians(),
             max_motor_velocity_rad_s: 25.0,
+            max_motor_position_rad: 100.0,
             max_temperature_c: 80.0,
             auto_rearm_ms: 0.0,
         }
@@ -112,7 +115,8 @@ pub enum FaultKind {
     ImuJump = 2,
     /// No motor feedback within `motor_timeout_ms`.
     MotorTimeout = 3,
-    /// Non-finite motor feedback.
+    /// Non-finite or implausible (position beyond `max_motor_position_rad`)
+    /// motor feedback.
     MotorInvalid = 4,
     /// The drive reports a fault code.
     MotorDrive = 5,
@@ -365,7 +369,8 @@ impl SafetySupervisor {
         let finite = state.position_rad.is_finite()
             && state.velocity_rad_s.is_finite()
             && state.current_a.is_finite()
-            && state.temperature_c.is_finite();
+            && state.temperature_c.is_finite()
+            && state.position_rad.abs() <= self.config.max_motor_position_rad;
         if !finite {
             self.pending.insert(Fault {
                 kind: FaultKind::MotorInvalid,
@@ -409,11 +414,27 @@ impl SafetySupervisor {
         });
     }
 
-    /// Arms the supervisor if no fault was present at the latest evaluation;
-    /// otherwise returns those faults.
+    /// Arms the supervisor if no fault was present at the latest evaluation
+    /// and every IMU and motor has reported at least once; otherwise returns
+    /// the faults (a device never heard from counts as timed out).
     pub fn arm(&mut self) -> Result<(), FaultSet> {
-        if !self.active.is_empty() {
-            return Err(self.active);
+        let mut refused = self.active;
+        for leg in Leg::BOTH {
+            if self.imu_last_ns[leg.index()].is_none() {
+                refused.insert(Fault {
+                    kind: FaultKind::ImuTimeout,
+                    leg: Some(leg),
+                });
+            }
+            if self.motor_last_ns[leg.index()].is_none() {
+                refused.insert(Fault {
+                    kind: FaultKind::MotorTimeout,
+                    leg: Some(leg),
+                });
+            }
+        }
+        if !refused.is_empty() {
+            return Err(refused);
         }
         self.state = SafetyState::Active;
         self.scale = 1.0;

@@ -217,3 +217,73 @@ impl PlainOscillator {
         self.phi[0].rem_euclid(TAU)
     }
 }
+
+/// A closed loop for controller tests: two legs walking a clean periodic
+/// gait in anti-phase, motors that follow their velocity command through a
+/// first-order lag, and a classification stream.
+pub mod rig {
+    use exohal_core::{CalibrationStatus, ImuSample, MotorCommand, MotorFault, MotorState};
+    use std::f64::consts::{PI, TAU};
+
+    pub struct Rig {
+        pub t_ns: u64,
+        pub period_ns: u64,
+        pub gait_hz: f64,
+        pub motor_position: [f64; 2],
+        pub motor_velocity: [f64; 2],
+    }
+
+    impl Rig {
+        pub fn new(rate_hz: f64, gait_hz: f64) -> Self {
+            Self {
+                t_ns: 0,
+                period_ns: (1e9 / rate_hz) as u64,
+                gait_hz,
+                motor_position: [0.0; 2],
+                motor_velocity: [0.0; 2],
+            }
+        }
+
+        /// Hip angle of `leg` at the current time, rad.
+        pub fn hip(&self, leg: usize) -> f64 {
+            let x = TAU * self.gait_hz * self.t_ns as f64 * 1e-9 + leg as f64 * PI;
+            0.15 + 0.35 * x.sin() + 0.06 * (2.0 * x + 0.7).sin()
+        }
+
+        pub fn imu(&self, leg: usize) -> ImuSample {
+            ImuSample {
+                t_ns: self.t_ns,
+                hip_flexion_rad: self.hip(leg),
+                hip_velocity_rad_s: 0.0,
+                calibration: CalibrationStatus::FULL,
+            }
+        }
+
+        pub fn motor(&self, leg: usize) -> MotorState {
+            MotorState {
+                t_ns: self.t_ns,
+                position_rad: self.motor_position[leg],
+                velocity_rad_s: self.motor_velocity[leg],
+                current_a: 0.0,
+                temperature_c: 35.0,
+                fault: MotorFault::NoFault,
+            }
+        }
+
+        /// Applies `commands` for one period and advances time.
+        pub fn step(&mut self, commands: &[MotorCommand; 2]) {
+            let dt = self.period_ns as f64 * 1e-9;
+            for leg in 0..2 {
+                let target = match commands[leg] {
+                    MotorCommand::Release => 0.0,
+                    MotorCommand::Velocity { velocity_rad_s } => velocity_rad_s,
+                };
+                // First-order velocity loop, 20 ms.
+                self.motor_velocity[leg] +=
+                    (target - self.motor_velocity[leg]) * (dt / 0.02).min(1.0);
+                self.motor_position[leg] += self.motor_velocity[leg] * dt;
+            }
+            self.t_ns += self.period_ns;
+        }
+    }
+}
