@@ -1,1 +1,6 @@
-//! exohal: the command-line tool's library half.
+//! exohal: the command-line tool's library half. The binary in `main.rs` is
+//! a thin clap front over these modules, so tests and fuzz targets call the
+//! same code the CLI runs.
+
+pub mod fuzz_harness;
+pub mod phase_csv;

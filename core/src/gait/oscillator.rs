@@ -260,18 +260,23 @@ pub struct AdaptiveOscillator {
     startup_periods: u32,
     /// Time walked since the latest start, s.
     walking_s: f64,
-    /// `exp(i·2πn/WAVEFORM_GRID)` per harmonic, for the waveform search.
-    grid_rotation: [(f64, f64); MAX_HARMONICS],
+    /// `sin(n·p_k)` and `cos(n·p_k)` on the search grid `p_k = 2πk/64`, per
+    /// harmonic `n` (index `n − 1`).
+    grid_sin: [[f64; WAVEFORM_GRID]; MAX_HARMONICS],
+    grid_cos: [[f64; WAVEFORM_GRID]; MAX_HARMONICS],
 }
 
 impl AdaptiveOscillator {
     /// A fresh oscillator; `config` is validated.
     pub fn new(config: OscillatorConfig) -> Result<Self, ConfigError> {
         config.validate("oscillator")?;
-        let mut grid_rotation = [(1.0, 0.0); MAX_HARMONICS];
-        for (i, r) in grid_rotation.iter_mut().enumerate() {
-            let angle = TAU * (i + 1) as f64 / WAVEFORM_GRID as f64;
-            *r = (angle.cos(), angle.sin());
+        let mut grid_sin = [[0.0; WAVEFORM_GRID]; MAX_HARMONICS];
+        let mut grid_cos = [[0.0; WAVEFORM_GRID]; MAX_HARMONICS];
+        for n in 0..MAX_HARMONICS {
+            for k in 0..WAVEFORM_GRID {
+                let angle = TAU * ((n + 1) * k) as f64 / WAVEFORM_GRID as f64;
+                (grid_sin[n][k], grid_cos[n][k]) = angle.sin_cos();
+            }
         }
         Ok(Self {
             config,
@@ -286,7 +291,8 @@ impl AdaptiveOscillator {
             last_upcrossing_ns: None,
             startup_periods: 0,
             walking_s: 0.0,
-            grid_rotation,
+            grid_sin,
+            grid_cos,
         })
     }
 
@@ -429,9 +435,9 @@ impl AdaptiveOscillator {
 
     /// Phase of the fundamental, `p ∈ [0, 2π)`, at which the learned waveform
     /// is lowest: the waveform `α0 + Σ αn sin(n·p + φn − n·φ1)` is θ̂ as a
-    /// function of where φ1 is in its cycle. Searched on a 64-point grid with
-    /// rotating phasors (no trigonometry inside the loop), refined by a
-    /// parabola through the lowest point and its neighbours.
+    /// function of where φ1 is in its cycle. Searched on a 64-point grid
+    /// (tabulated `sin(n·p)`, `cos(n·p)`: no trigonometry inside the loop),
+    /// refined by a parabola through the lowest point and its neighbours.
     ///
     /// With `previous`, the last answer, the search has hysteresis: it follows
     /// the dip that `previous` lies in, and moves to another only when that one
@@ -441,21 +447,16 @@ impl AdaptiveOscillator {
     pub fn waveform_minimum_phase(&self, previous: Option<f64>) -> f64 {
         let harmonics = self.config.harmonics;
         let s = &self.state;
-        let mut phasor = [(0.0, 0.0); MAX_HARMONICS];
-        for (n, z) in phasor.iter_mut().enumerate().take(harmonics) {
+        // αn·sin(δn + n·p) = αn·cos δn · sin(n·p) + αn·sin δn · cos(n·p).
+        let mut values = [0.0; WAVEFORM_GRID];
+        for n in 0..harmonics {
             let delta = s.phi[n] - (n + 1) as f64 * s.phi[0];
             let (sin, cos) = delta.sin_cos();
-            *z = (s.alpha[n] * cos, s.alpha[n] * sin);
-        }
-        let mut values = [0.0; WAVEFORM_GRID];
-        for value in values.iter_mut() {
-            let mut w = 0.0;
-            for (z, (cr, sr)) in phasor.iter_mut().zip(&self.grid_rotation).take(harmonics) {
-                let (re, im) = *z;
-                w += im;
-                *z = (re * cr - im * sr, re * sr + im * cr);
+            let (b, a) = (s.alpha[n] * cos, s.alpha[n] * sin);
+            let (grid_sin, grid_cos) = (&self.grid_sin[n], &self.grid_cos[n]);
+            for k in 0..WAVEFORM_GRID {
+                values[k] += b * grid_sin[k] + a * grid_cos[k];
             }
-            *value = w;
         }
         let (mut k_min, mut k_max) = (0, 0);
         for k in 1..WAVEFORM_GRID {
