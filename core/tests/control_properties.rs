@@ -189,9 +189,11 @@ proptest! {
         ramp_ms in 0.0..500.0f64,
         limit in 1.0..20.0f64,
     ) {
-        let mut config = ControllerConfig::default();
-        config.safety = SafetyConfig { ramp_time_ms: ramp_ms, ..Default::default() };
-        config.pid.output_limit_rad_s = limit;
+        let config = ControllerConfig {
+            safety: SafetyConfig { ramp_time_ms: ramp_ms, ..Default::default() },
+            pid: PidConfig { output_limit_rad_s: limit, ..Default::default() },
+            ..Default::default()
+        };
         let mut controller = Controller::new(config).unwrap();
         let mut rig = Rig::new(100.0, 1.0);
         // Faults appear in the inputs from the first tick at or after this time.
