@@ -61,7 +61,18 @@
 //! On the synthetic gait of `core/tests/phase_tracking.rs` (irregular 100 Hz
 //! sampling with dropouts, doubled valleys, heel-strike bumps, 4-7 % cycle
 //! scatter, stops and starts) the smoothed ψ tracks the event-based phase
-//! better than the paper's in every scenario; that test prints the table.
+//! better than the paper's in every scenario, so it is the default. RMS error
+//! of φ over the whole file after removing one constant offset, rad (3 % of
+//! the cycle is 0.188 rad; "plain AO" is a published-style oscillator's φ1,
+//! forward Euler, no guards):
+//!
+//! | scenario          | plain AO | paper ψ | smoothed ψ | smoothed, after 10 s |
+//! |-------------------|---------:|--------:|-----------:|---------------------:|
+//! | treadmill 0.95 Hz |    0.247 |   0.215 |      0.150 |                0.089 |
+//! | slow 0.6 Hz       |    0.238 |   0.296 |      0.209 |                0.119 |
+//! | fast 1.3 Hz       |    0.598 |   0.257 |      0.218 |                0.082 |
+//! | stop-go           |    1.010 |   0.306 |      0.210 |                0.188 |
+//! | rough             |    0.420 |   0.276 |      0.198 |                0.162 |
 
 use crate::angle::{wrap_pi, wrap_two_pi};
 use crate::config::{ConfigError, check_range};
