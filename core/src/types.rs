@@ -16,12 +16,6 @@ pub type TimeNs = u64;
 /// Nanoseconds in one second.
 pub const NS_PER_S: f64 = 1e9;
 
-/// Converts a nanosecond duration to seconds.
-#[inline]
-pub fn ns_to_s(ns: u64) -> f64 {
-    ns as f64 / NS_PER_S
-}
-
 /// The terrain classes of the paper: Incline Stairs, Level Ground, Decline
 /// Stairs. The discriminant is the class index used by vote sums and
 /// probability vectors.
