@@ -55,6 +55,12 @@
 //!   is where the fundamental's phase is 0), the harmonics rotated with it;
 //!   Eqs. (4)-(5) then only refine. After a stop, ω comes back from the
 //!   history instead.
+//! * **Lost lock.** An abrupt change of gait (a stair flight ends: offset,
+//!   range and cadence change within a stride) can drag ω far off, even onto
+//!   a subharmonic, faster than Eqs. (4)-(5) bring it back. The same period
+//!   measurement keeps watching: when two consecutive periods agree within
+//!   15 % and ω is more than 25 % off their mean, ω and φ1 are reset as at
+//!   start-up (`watch_period`).
 //! * **Rejection.** A non-finite angle, or a sample not later than the
 //!   previous one, is rejected and leaves the state untouched.
 
@@ -258,6 +264,8 @@ pub struct AdaptiveOscillator {
     last_upcrossing_ns: Option<TimeNs>,
     /// Periods measured since walking started.
     startup_periods: u32,
+    /// The latest measured period, s.
+    last_period_s: Option<f64>,
     /// Time walked since the latest start, s.
     walking_s: f64,
     /// `sin(n·p_k)` and `cos(n·p_k)` on the search grid `p_k = 2πk/64`, per
@@ -290,6 +298,7 @@ impl AdaptiveOscillator {
             crossing_armed: false,
             last_upcrossing_ns: None,
             startup_periods: 0,
+            last_period_s: None,
             walking_s: 0.0,
             grid_sin,
             grid_cos,
@@ -327,6 +336,7 @@ impl AdaptiveOscillator {
         self.crossing_armed = false;
         self.last_upcrossing_ns = None;
         self.startup_periods = 0;
+        self.last_period_s = None;
         self.walking_s = 0.0;
     }
 
@@ -410,7 +420,7 @@ impl AdaptiveOscillator {
             self.state.omega = self.omega_before_stop();
         }
         if !gap {
-            self.measure_startup_period(t_ns, deviation);
+            self.watch_period(t_ns, deviation);
         }
         self.walking_s = if self.is_walking() {
             self.walking_s + dt
@@ -500,43 +510,61 @@ impl AdaptiveOscillator {
         wrap_two_pi((k_min as f64 + offset) * TAU / WAVEFORM_GRID as f64)
     }
 
-    /// The start-up guard against slow locking: for the first
-    /// [`STARTUP_PERIODS`] cycles after walking starts, the period between two
-    /// upward crossings of `θ − θ̄` (with a hysteresis of 30 % of the motion
-    /// amplitude, so heel-strike bumps and doubled valleys do not count) is
-    /// measured; if ω is more than 5 % off, ω is set to it and φ1 to 0. Only
-    /// the first walk is measured; after a stop ω comes back from the history.
-    fn measure_startup_period(&mut self, t_ns: TimeNs, deviation: f64) {
+    /// The period watchdog: the period between two upward crossings of
+    /// `θ − θ̄` (with a hysteresis of 30 % of the motion amplitude, so
+    /// heel-strike bumps and doubled valleys do not count) is measured all
+    /// along the walk.
+    ///
+    /// * Start-up, the first [`STARTUP_PERIODS`] periods of the first walk:
+    ///   if ω is more than 5 % off the measured period, ω is set to it.
+    /// * After that, a lost lock: if two consecutive periods agree within
+    ///   15 % and ω is more than 25 % off their mean, ω is set to it. An
+    ///   abrupt change of gait (a stair flight ending: offset, range and
+    ///   cadence change within a stride) can drag ω far off faster than
+    ///   Eqs. (4)-(5) bring it back.
+    ///
+    /// When ω is set, φ1 is set to 0 (an upward crossing of the mean is where
+    /// the fundamental's phase is 0) with the harmonics rotated along, so the
+    /// new lock starts aligned. After a stop, ω comes back from the history
+    /// instead, and the next walk is not a start-up.
+    fn watch_period(&mut self, t_ns: TimeNs, deviation: f64) {
         if !self.is_walking() {
             self.crossing_armed = false;
             self.last_upcrossing_ns = None;
+            self.last_period_s = None;
             return;
         }
         let hysteresis = 0.3 * self.motion_amplitude();
         if deviation < -hysteresis {
             self.crossing_armed = true;
-        } else if self.crossing_armed && deviation > hysteresis {
-            self.crossing_armed = false;
-            if let Some(previous) = self.last_upcrossing_ns {
-                if self.startup_periods < STARTUP_PERIODS {
-                    self.startup_periods += 1;
-                    let period_s = t_ns.saturating_sub(previous) as f64 / NS_PER_S;
-                    let measured = (TAU / period_s)
-                        .clamp(self.config.omega_min_rad_s, self.config.omega_max_rad_s);
-                    if (self.state.omega - measured).abs() > 0.05 * measured {
-                        self.state.omega = measured;
-                        // An upward crossing of the mean is where the
-                        // fundamental's phase is 0: start the new lock there,
-                        // keeping the learned shape (φn − n·φ1).
-                        let shift = -self.state.phi[0];
-                        for n in 0..self.config.harmonics {
-                            self.state.phi[n] =
-                                wrap_two_pi(self.state.phi[n] + (n + 1) as f64 * shift);
-                        }
-                    }
-                }
+            return;
+        }
+        if !(self.crossing_armed && deviation > hysteresis) {
+            return;
+        }
+        self.crossing_armed = false;
+        let previous = self.last_upcrossing_ns.replace(t_ns);
+        let Some(previous) = previous else { return };
+        let period_s = t_ns.saturating_sub(previous) as f64 / NS_PER_S;
+        let last_period_s = self.last_period_s.replace(period_s);
+        let measured = if self.startup_periods < STARTUP_PERIODS {
+            self.startup_periods += 1;
+            Some((TAU / period_s, 0.05))
+        } else {
+            last_period_s
+                .filter(|last| (period_s - last).abs() < 0.15 * last)
+                .map(|last| (2.0 * TAU / (period_s + last), 0.25))
+        };
+        let Some((omega, tolerance)) = measured else {
+            return;
+        };
+        let omega = omega.clamp(self.config.omega_min_rad_s, self.config.omega_max_rad_s);
+        if (self.state.omega - omega).abs() > tolerance * omega {
+            self.state.omega = omega;
+            let shift = -self.state.phi[0];
+            for n in 0..self.config.harmonics {
+                self.state.phi[n] = wrap_two_pi(self.state.phi[n] + (n + 1) as f64 * shift);
             }
-            self.last_upcrossing_ns = Some(t_ns);
         }
     }
 
@@ -746,6 +774,52 @@ mod tests {
         assert!(u.gap);
         assert_eq!(osc.state().alpha, before.alpha);
         assert!((u.phase1_advance - before.omega * 2.01).abs() < 1e-9);
+    }
+
+    #[test]
+    fn a_subharmonic_lock_is_recovered() {
+        let mut osc = AdaptiveOscillator::new(OscillatorConfig::default()).unwrap();
+        run_sine(&mut osc, 1.0, 20.0, 100.0);
+        // Force the state a lost lock can leave: ω at a third of the gait
+        // frequency, the gait carried by the third harmonic. The period
+        // watchdog brings it back.
+        let phi1 = osc.state.phi[0];
+        osc.state.omega = TAU / 3.0;
+        osc.state.alpha = [0.05, 0.0, 0.4, 0.0, 0.0, 0.0, 0.0, 0.0];
+        osc.state.phi[2] = phi1;
+        osc.state.phi[0] = phi1 / 3.0;
+        let mut t = 20.0;
+        while t < 30.0 {
+            let theta = 0.2 + 0.4 * (TAU * t).sin();
+            osc.update((t * NS_PER_S) as u64, theta).unwrap();
+            t += 0.01;
+        }
+        assert!(
+            (osc.state().omega - TAU).abs() < 0.03 * TAU,
+            "omega {}",
+            osc.state().omega
+        );
+        assert!(osc.state().alpha[0].abs() > osc.state().alpha[2].abs());
+    }
+
+    #[test]
+    fn the_period_watchdog_recovers_an_abrupt_gait_change() {
+        let mut osc = AdaptiveOscillator::new(OscillatorConfig::default()).unwrap();
+        run_sine(&mut osc, 0.65, 30.0, 100.0);
+        // A flight of stairs ends: the cadence jumps from 0.65 to 0.9 Hz and
+        // the mean hip angle drops by 25 degrees within a stride.
+        let mut t = 30.0;
+        let mut late = Vec::new();
+        while t < 45.0 {
+            let theta = 0.2 - 0.44 + 0.33 * (TAU * 0.9 * (t - 30.0)).sin();
+            let u = osc.update((t * NS_PER_S) as u64, theta).unwrap();
+            if t > 40.0 {
+                late.push(u.omega);
+            }
+            t += 0.01;
+        }
+        let mean = late.iter().sum::<f64>() / late.len() as f64;
+        assert!((mean - TAU * 0.9).abs() < 0.03 * TAU * 0.9, "omega {mean}");
     }
 
     #[test]
