@@ -83,9 +83,30 @@ fn scenarios() -> Vec<(&'static str, GaitSpec)> {
                 ..Default::default()
             },
         ),
-        ("stand then walk", GaitSpec { seed: 6, stops: vec![(0.0, 8.0)], ..Default::default() }),
-        ("50 Hz sampling", GaitSpec { seed: 7, rate_hz: 50.0, ..Default::default() }),
-        ("200 Hz sampling", GaitSpec { seed: 8, rate_hz: 200.0, ..Default::default() }),
+        (
+            "stand then walk",
+            GaitSpec {
+                seed: 6,
+                stops: vec![(0.0, 8.0)],
+                ..Default::default()
+            },
+        ),
+        (
+            "50 Hz sampling",
+            GaitSpec {
+                seed: 7,
+                rate_hz: 50.0,
+                ..Default::default()
+            },
+        ),
+        (
+            "200 Hz sampling",
+            GaitSpec {
+                seed: 8,
+                rate_hz: 200.0,
+                ..Default::default()
+            },
+        ),
         (
             "rough",
             GaitSpec {

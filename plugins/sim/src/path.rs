@@ -1,0 +1,249 @@
+//! The walking path as a list of segments, by default the paper's protocol:
+//! level ground, eight flights of stairs up (88 steps of 18 cm rise and 26 cm
+//! tread), 150 m of level ground at the top, then the stairs back down.
+//!
+//! Distances are measured along the walking direction (the stairs' tread
+//! depth, not their slope).
+
+use exohal_core::Terrain;
+use serde::{Deserialize, Serialize};
+
+/// One stretch of the path.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum Segment {
+    /// Level ground of `length_m` metres.
+    Level {
+        /// Length, m.
+        length_m: f64,
+    },
+    /// A flight of `steps` stairs going up.
+    StairsUp {
+        /// Number of stairs.
+        steps: u32,
+        /// Rise of one stair, m.
+        rise_m: f64,
+        /// Tread depth of one stair, m.
+        tread_m: f64,
+    },
+    /// A flight of `steps` stairs going down.
+    StairsDown {
+        /// Number of stairs.
+        steps: u32,
+        /// Rise of one stair, m.
+        rise_m: f64,
+        /// Tread depth of one stair, m.
+        tread_m: f64,
+    },
+}
+
+impl Segment {
+    /// The terrain class of the segment.
+    pub fn terrain(&self) -> Terrain {
+        match self {
+            Segment::Level { .. } => Terrain::LevelGround,
+            Segment::StairsUp { .. } => Terrain::InclineStairs,
+            Segment::StairsDown { .. } => Terrain::DeclineStairs,
+        }
+    }
+
+    /// Length along the walking direction, m.
+    pub fn length_m(&self) -> f64 {
+        match *self {
+            Segment::Level { length_m } => length_m,
+            Segment::StairsUp { steps, tread_m, .. }
+            | Segment::StairsDown { steps, tread_m, .. } => f64::from(steps) * tread_m,
+        }
+    }
+
+    /// Number of stairs (0 on level ground).
+    pub fn stairs(&self) -> u32 {
+        match *self {
+            Segment::Level { .. } => 0,
+            Segment::StairsUp { steps, .. } | Segment::StairsDown { steps, .. } => steps,
+        }
+    }
+}
+
+/// A path: segments walked in order.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Path {
+    segments: Vec<Segment>,
+    /// Distance at which each segment starts, m.
+    starts_m: Vec<f64>,
+}
+
+/// Where on the path a distance falls.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Position {
+    /// Index of the segment.
+    pub segment: usize,
+    /// The segment's terrain.
+    pub terrain: Terrain,
+    /// Distance into the segment, m.
+    pub into_m: f64,
+}
+
+/// Why a path was refused.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[error("path segment {index}: {message}")]
+pub struct PathError {
+    /// Index of the offending segment.
+    pub index: usize,
+    /// What was wrong.
+    pub message: String,
+}
+
+impl Path {
+    /// A path of `segments`; each must have a positive, finite length.
+    pub fn new(segments: Vec<Segment>) -> Result<Self, PathError> {
+        if segments.is_empty() {
+            return Err(PathError {
+                index: 0,
+                message: "a path needs at least one segment".into(),
+            });
+        }
+        let mut starts_m = Vec::with_capacity(segments.len());
+        let mut at = 0.0;
+        for (index, s) in segments.iter().enumerate() {
+            let ok = match *s {
+                Segment::Level { length_m } => length_m.is_finite() && length_m > 0.0,
+                Segment::StairsUp {
+                    steps,
+                    rise_m,
+                    tread_m,
+                }
+                | Segment::StairsDown {
+                    steps,
+                    rise_m,
+                    tread_m,
+                } => {
+                    steps > 0 && (0.05..=0.30).contains(&rise_m) && (0.15..=0.50).contains(&tread_m)
+                }
+            };
+            if !ok {
+                return Err(PathError {
+                    index,
+                    message: format!(
+                        "{s:?}: expected a positive length, or stairs with 1+ steps, a rise of 0.05-0.30 m and a tread of 0.15-0.50 m"
+                    ),
+                });
+            }
+            starts_m.push(at);
+            at += s.length_m();
+        }
+        Ok(Self { segments, starts_m })
+    }
+
+    /// The paper's protocol: 16 m of level ground, eight flights of 11 stairs
+    /// (18 cm rise, 26 cm tread) with 1.5 m landings, 150 m of level ground,
+    /// the same stairs down, and 16 m of level ground back to the start:
+    /// about 250 m and 88 stairs each way.
+    pub fn paper_protocol() -> Self {
+        let (rise_m, tread_m) = (0.18, 0.26);
+        let mut segments = vec![Segment::Level { length_m: 16.0 }];
+        for flight in 0..8 {
+            if flight > 0 {
+                segments.push(Segment::Level { length_m: 1.5 });
+            }
+            segments.push(Segment::StairsUp {
+                steps: 11,
+                rise_m,
+                tread_m,
+            });
+        }
+        segments.push(Segment::Level { length_m: 150.0 });
+        for flight in 0..8 {
+            if flight > 0 {
+                segments.push(Segment::Level { length_m: 1.5 });
+            }
+            segments.push(Segment::StairsDown {
+                steps: 11,
+                rise_m,
+                tread_m,
+            });
+        }
+        segments.push(Segment::Level { length_m: 16.0 });
+        Self::new(segments).unwrap_or_else(|e| unreachable!("the protocol path is valid: {e}"))
+    }
+
+    /// The segments.
+    pub fn segments(&self) -> &[Segment] {
+        &self.segments
+    }
+
+    /// Total length, m.
+    pub fn length_m(&self) -> f64 {
+        self.starts_m.last().copied().unwrap_or(0.0)
+            + self.segments.last().map_or(0.0, Segment::length_m)
+    }
+
+    /// Where `distance_m` falls; past the end it is the end of the last
+    /// segment, before the start the start.
+    pub fn position(&self, distance_m: f64) -> Position {
+        let d = distance_m.clamp(0.0, self.length_m());
+        let segment = self.starts_m.partition_point(|&s| s <= d).saturating_sub(1);
+        Position {
+            segment,
+            terrain: self.segments[segment].terrain(),
+            into_m: d - self.starts_m[segment],
+        }
+    }
+
+    /// The terrain at `distance_m`.
+    pub fn terrain_at(&self, distance_m: f64) -> Terrain {
+        self.position(distance_m).terrain
+    }
+
+    /// Distance at which segment `index` starts, m.
+    pub fn segment_start_m(&self, index: usize) -> f64 {
+        self.starts_m
+            .get(index)
+            .copied()
+            .unwrap_or_else(|| self.length_m())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_protocol_has_88_stairs_each_way_and_about_250_m() {
+        let p = Path::paper_protocol();
+        let up: u32 = p
+            .segments()
+            .iter()
+            .filter(|s| s.terrain() == Terrain::InclineStairs)
+            .map(Segment::stairs)
+            .sum();
+        let down: u32 = p
+            .segments()
+            .iter()
+            .filter(|s| s.terrain() == Terrain::DeclineStairs)
+            .map(Segment::stairs)
+            .sum();
+        assert_eq!((up, down), (88, 88));
+        assert!((p.length_m() - 250.0).abs() < 10.0, "{}", p.length_m());
+        assert_eq!(p.terrain_at(0.0), Terrain::LevelGround);
+        assert_eq!(p.terrain_at(16.1), Terrain::InclineStairs);
+        assert_eq!(p.terrain_at(p.length_m() - 1.0), Terrain::LevelGround);
+        assert_eq!(p.terrain_at(p.length_m() - 17.0), Terrain::DeclineStairs);
+    }
+
+    #[test]
+    fn bad_segments_are_named() {
+        let e = Path::new(vec![
+            Segment::Level { length_m: 3.0 },
+            Segment::StairsUp {
+                steps: 4,
+                rise_m: 0.5,
+                tread_m: 0.26,
+            },
+        ])
+        .unwrap_err();
+        assert_eq!(e.index, 1);
+        assert!(Path::new(vec![]).is_err());
+        assert!(Path::new(vec![Segment::Level { length_m: f64::NAN }]).is_err());
+    }
+}
