@@ -114,6 +114,8 @@ pub struct Walker {
     /// Hip angles when the last stop began, and when the stride resumed.
     frozen_deg: [f64; 2],
     resumed_at_s: Option<f64>,
+    /// Mean of each terrain's template, degrees (indexed by terrain).
+    template_means: [f64; 3],
 }
 
 /// Seconds over which the hips settle into standing and back.
@@ -143,6 +145,7 @@ impl Walker {
             standing: None,
             frozen_deg: [0.0; 2],
             resumed_at_s: None,
+            template_means: Terrain::ALL.map(|t| template(t).mean()),
         };
         for leg in Leg::BOTH {
             walker.begin_stride(leg, 0);
@@ -223,9 +226,8 @@ impl Walker {
         // smoothstep from the previous stride's shape into the current one.
         let w = p * p * (3.0 - 2.0 * p);
         let shaped = |s: Stride| {
-            let tpl = template(s.terrain);
-            let mean = tpl.mean();
-            mean + s.amplitude * (tpl.at(p) - mean)
+            let mean = self.template_means[s.terrain.index()];
+            mean + s.amplitude * (template(s.terrain).at(p) - mean)
         };
         (1.0 - w) * shaped(previous) + w * shaped(current)
     }
