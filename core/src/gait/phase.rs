@@ -11,8 +11,8 @@
 //! * The alignment target is the phase `p_min` of φ1 at which the
 //!   oscillator's *learned waveform* is lowest
 //!   ([`AdaptiveOscillator::waveform_minimum_phase`], which follows one dip
-//!   with hysteresis when the valley is doubled). The learned waveform
-//!   averages the last cycles, so `p_min` moves slowly.
+//!   with hysteresis when the valley is doubled). The learned waveform is a
+//!   fit over about the last cycle, so `p_min` moves smoothly.
 //! * With the paper's ψ the step starts when φ1 crosses `p_min`, found by
 //!   following `φ1 − p_min` forward (a backward crossing is never an event);
 //!   Eq. (7) then aligns φ to it.
@@ -47,16 +47,16 @@
 //!   Eq. 7 would put it) continuously, through a first-order filter whose time
 //!   constant grows with the walking time (a quarter of it) up to
 //!   [`PhaseConfig::psi_time_constant_s`]: nearly a running mean while the
-//!   oscillator locks, a slow low-pass after. The learned waveform's minimum scatters with
-//!   every cycle's shape; the paper's ψ passes that scatter, sampled once per
-//!   step, straight into φ.
+//!   oscillator locks, a slow low-pass after. The learned waveform's minimum
+//!   scatters with every cycle's shape; the paper's ψ passes that scatter,
+//!   sampled once per step, straight into φ.
 //!
 //! **φ never runs backwards.** Noise on a small, slow hip swing can push the
 //! coupling of Eq. (4) past ω for a sample, and a negative ψ correction can
 //! outrun φ1; either would turn the motor reference around mid-swing. So when
 //! `mod(φ1′ + ψ, 2π)` falls behind the previous φ (by less than π), φ holds
-//! until it catches up. In steady gait this never binds; it only removes
-//! backward flicker.
+//! until it catches up. On clean steady gait it does not bind; on noisy gait
+//! it removes backward flicker of a sample or two.
 //!
 //! On the synthetic gait of `core/tests/phase_tracking.rs` (irregular 100 Hz
 //! sampling with dropouts, doubled valleys, heel-strike bumps, 4-7 % cycle
