@@ -1,0 +1,17 @@
+//! # exohal-hal
+//!
+//! The runtime between the pure control law (`exohal-core`) and the devices:
+//! the runners that drive a [`Controller`](exohal_core::Controller) with a
+//! set of [`Devices`], and the scoring of a run as the paper scores it
+//! ([`score`]).
+//!
+//! Today: the virtual-time runner ([`virtual_time`]). The real-time runner,
+//! the plugin registry and the profiles come next.
+
+pub mod devices;
+pub mod score;
+pub mod virtual_time;
+
+pub use devices::Devices;
+pub use score::{RunScore, StepScorer};
+pub use virtual_time::{VirtualConfig, VirtualRun, World, run_virtual};

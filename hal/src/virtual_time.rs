@@ -1,0 +1,186 @@
+//! The virtual-time runner (DESIGN §2): a deterministic discrete-event loop
+//! for simulated and replayed devices, as fast as the CPU allows.
+//!
+//! Each control period it moves the world to the tick time, takes a camera
+//! frame if one is due, hands the newest waiting frame to the classifier
+//! when the classifier is free (a frame that waits while it is busy is
+//! replaced by the next one and counted as dropped: newest frame wins, as in
+//! the real-time runner's vision thread), delivers every classification
+//! whose modelled latency has passed, reads the IMUs and motors, ticks the
+//! controller and writes the commands. The classifier's
+//! latency is a fixed figure from the configuration, never a time measured
+//! during the run, so the same inputs and settings give the same outputs,
+//! bit for bit.
+
+use crate::devices::Devices;
+use exohal_core::{Classification, Controller, DeviceError, Leg, Terrain, TickInput, TickOutput};
+use std::collections::VecDeque;
+
+/// What the runner needs of the world besides the devices: to move it in
+/// time, to know when it is over, and the truth for scoring.
+pub trait World {
+    /// Moves the world to `t_ns`.
+    fn advance_to(&mut self, t_ns: u64);
+    /// Whether the world has nothing more to give (the walk is over, the
+    /// recording ended).
+    fn finished(&self) -> bool;
+    /// The true terrain under `leg` now, if the world knows it.
+    fn truth(&self, leg: Leg) -> Option<Terrain>;
+}
+
+/// Settings of a virtual-time run.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct VirtualConfig {
+    /// Control rate, Hz.
+    pub rate_hz: f64,
+    /// Modelled classifier latency, ms: a result is delivered this long
+    /// after its frame, and the classifier takes no new frame meanwhile.
+    pub classifier_latency_ms: f64,
+    /// Stop after this much run time, s (None: when the world is finished).
+    pub duration_s: Option<f64>,
+    /// Longest run time when the world never finishes, s.
+    pub max_duration_s: f64,
+}
+
+impl Default for VirtualConfig {
+    fn default() -> Self {
+        Self {
+            rate_hz: 100.0,
+            classifier_latency_ms: 30.0,
+            duration_s: None,
+            max_duration_s: 3600.0,
+        }
+    }
+}
+
+/// Counts of a virtual-time run.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct VirtualRun {
+    /// Control ticks run.
+    pub ticks: u64,
+    /// Run time, ns.
+    pub duration_ns: u64,
+    /// Frames the camera delivered.
+    pub frames: u64,
+    /// Frames classified.
+    pub classified: u64,
+    /// Frames replaced by a newer one while the classifier was busy.
+    pub frames_dropped: u64,
+    /// Classifier calls that failed.
+    pub classifier_errors: u64,
+}
+
+/// Why a run stopped early.
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    /// A device failed in a way no retry can help; the motors were stopped.
+    #[error("{device}: {error}")]
+    Device {
+        /// Which device (`imu.left`, `motor.right`, `camera`, ...).
+        device: &'static str,
+        /// What it said.
+        error: DeviceError,
+    },
+}
+
+const IMU_NAMES: [&str; 2] = ["imu.left", "imu.right"];
+const MOTOR_NAMES: [&str; 2] = ["motor.left", "motor.right"];
+
+/// Runs `controller` with `devices` in `world` until the world is finished
+/// or the duration is reached, arming it after the first tick. `on_tick`
+/// sees every tick's output with the truth under each leg.
+pub fn run_virtual(
+    controller: &mut Controller,
+    devices: &mut Devices,
+    world: &mut dyn World,
+    config: &VirtualConfig,
+    on_tick: &mut dyn FnMut(&TickOutput, [Option<Terrain>; 2]),
+) -> Result<VirtualRun, RunError> {
+    let period_ns = (1e9 / config.rate_hz).round().max(1.0) as u64;
+    let latency_ns = (config.classifier_latency_ms * 1e6).round().max(0.0) as u64;
+    let limit_ns = (config
+        .duration_s
+        .unwrap_or(config.max_duration_s)
+        .min(config.max_duration_s)
+        * 1e9) as u64;
+    let device =
+        |device: &'static str| move |error: DeviceError| RunError::Device { device, error };
+
+    devices.camera.start().map_err(device("camera"))?;
+    devices.classifier.start().map_err(device("classifier"))?;
+    for i in 0..2 {
+        devices.imu[i].start().map_err(device(IMU_NAMES[i]))?;
+        devices.motor[i].start().map_err(device(MOTOR_NAMES[i]))?;
+    }
+
+    let mut run = VirtualRun::default();
+    let mut in_flight: VecDeque<(u64, Classification)> = VecDeque::new();
+    let mut delivered: Vec<Classification> = Vec::new();
+    let mut classifier_free_ns = 0u64;
+    let mut waiting = None;
+    let mut armed = false;
+    let result = (|| {
+        loop {
+            let t_ns = run.ticks * period_ns;
+            if t_ns > limit_ns || (config.duration_s.is_none() && world.finished()) {
+                break;
+            }
+            world.advance_to(t_ns);
+
+            if let Some(frame) = devices.camera.read().map_err(device("camera"))? {
+                run.frames += 1;
+                if waiting.replace(frame).is_some() {
+                    run.frames_dropped += 1;
+                }
+            }
+            if t_ns >= classifier_free_ns {
+                if let Some(frame) = waiting.take() {
+                    match devices.classifier.classify(&frame) {
+                        Ok(c) => {
+                            run.classified += 1;
+                            in_flight.push_back((t_ns + latency_ns, c));
+                        }
+                        Err(_) => run.classifier_errors += 1,
+                    }
+                    classifier_free_ns = t_ns + latency_ns;
+                }
+            }
+            delivered.clear();
+            while in_flight.front().is_some_and(|(at, _)| *at <= t_ns) {
+                if let Some((_, c)) = in_flight.pop_front() {
+                    delivered.push(c);
+                }
+            }
+
+            let mut imu = [None; 2];
+            let mut motor = [None; 2];
+            for i in 0..2 {
+                imu[i] = devices.imu[i].read().map_err(device(IMU_NAMES[i]))?;
+                motor[i] = devices.motor[i].read().map_err(device(MOTOR_NAMES[i]))?;
+            }
+            let out = controller.tick(&TickInput {
+                t_ns,
+                imu,
+                motor,
+                classifications: &delivered,
+            });
+            for i in 0..2 {
+                devices.motor[i]
+                    .write(out.commands[i])
+                    .map_err(device(MOTOR_NAMES[i]))?;
+            }
+            if !armed {
+                armed = controller.arm().is_ok();
+            }
+            on_tick(&out, [world.truth(Leg::Left), world.truth(Leg::Right)]);
+            run.ticks += 1;
+            run.duration_ns = t_ns;
+        }
+        Ok(())
+    })();
+    // Whatever happened, leave the motors released.
+    for m in devices.motor.iter_mut() {
+        let _ = m.stop();
+    }
+    result.map(|()| run)
+}

@@ -1,0 +1,316 @@
+//! The simulated exosuit's devices, all reading one shared [`SimWorld`]:
+//! two thigh IMUs, a camera that looks ahead along the path, and two motors
+//! pulling a tendon.
+//!
+//! The world's time is set by the runner ([`SimWorld::advance_to`]); the
+//! devices report what exists at that time, as real devices report the
+//! newest sample. In virtual time that makes a run deterministic.
+
+use crate::path::Path;
+use crate::walker::{Walker, WalkerConfig, WalkerSample};
+use exohal_core::{
+    CalibrationStatus, Camera, DeviceError, ErrorKind, Frame, Imu, ImuSample, Leg, Motor,
+    MotorCommand, MotorFault, MotorState, PixelFormat, Terrain,
+};
+use rand::SeedableRng;
+use rand::rngs::StdRng;
+use rand_distr::{Distribution, Normal};
+use std::sync::{Arc, Mutex, MutexGuard};
+
+/// The walker and the time, shared by every simulated device.
+#[derive(Debug)]
+pub struct SimWorld {
+    walker: Walker,
+    sample: WalkerSample,
+    t_ns: u64,
+}
+
+/// A handle on the shared world.
+pub type SharedWorld = Arc<Mutex<SimWorld>>;
+
+impl SimWorld {
+    /// A world where a walker with `config` walks `path` from `seed`.
+    pub fn new(path: Path, config: WalkerConfig, seed: u64) -> SharedWorld {
+        let mut walker = Walker::new(path, config, seed);
+        let sample = walker.advance_to(0.0);
+        Arc::new(Mutex::new(Self {
+            walker,
+            sample,
+            t_ns: 0,
+        }))
+    }
+
+    /// Moves the world to `t_ns` (never backwards).
+    pub fn advance_to(&mut self, t_ns: u64) {
+        if t_ns > self.t_ns {
+            self.t_ns = t_ns;
+            self.sample = self.walker.advance_to(t_ns as f64 * 1e-9);
+        }
+    }
+
+    /// The world's time.
+    pub fn t_ns(&self) -> u64 {
+        self.t_ns
+    }
+
+    /// The walker's state now.
+    pub fn sample(&self) -> &WalkerSample {
+        &self.sample
+    }
+
+    /// The path.
+    pub fn path(&self) -> &Path {
+        self.walker.path()
+    }
+
+    /// Whether the walker reached the end of the path.
+    pub fn finished(&self) -> bool {
+        self.sample.finished
+    }
+}
+
+fn lock(world: &SharedWorld) -> Result<MutexGuard<'_, SimWorld>, DeviceError> {
+    world.lock().map_err(|_| {
+        DeviceError::new(
+            ErrorKind::Other,
+            "sim world: a device panicked while holding it",
+        )
+    })
+}
+
+/// A thigh IMU: the walker's hip angle and velocity plus Gaussian noise.
+#[derive(Debug)]
+pub struct SimImu {
+    world: SharedWorld,
+    leg: Leg,
+    noise: Normal<f64>,
+    rng: StdRng,
+    last_ns: Option<u64>,
+}
+
+impl SimImu {
+    /// The IMU on `leg`, with `noise_deg` of angle noise (standard deviation).
+    pub fn new(
+        world: SharedWorld,
+        leg: Leg,
+        noise_deg: f64,
+        seed: u64,
+    ) -> Result<Self, DeviceError> {
+        let noise = Normal::new(0.0, noise_deg.to_radians()).map_err(|_| {
+            DeviceError::new(
+                ErrorKind::Config,
+                format!("sim imu.{leg}: noise_deg must be finite and >= 0, got {noise_deg}"),
+            )
+        })?;
+        Ok(Self {
+            world,
+            leg,
+            noise,
+            rng: StdRng::seed_from_u64(seed ^ (leg as u64 + 1)),
+            last_ns: None,
+        })
+    }
+}
+
+impl Imu for SimImu {
+    fn start(&mut self) -> Result<(), DeviceError> {
+        Ok(())
+    }
+
+    fn read(&mut self) -> Result<Option<ImuSample>, DeviceError> {
+        let (t_ns, hip, velocity) = {
+            let w = lock(&self.world)?;
+            let s = w.sample();
+            (
+                w.t_ns(),
+                s.hip_deg[self.leg.index()],
+                s.hip_velocity_deg_s[self.leg.index()],
+            )
+        };
+        if self.last_ns.is_some_and(|last| t_ns <= last) {
+            return Ok(None);
+        }
+        self.last_ns = Some(t_ns);
+        Ok(Some(ImuSample {
+            t_ns,
+            hip_flexion_rad: hip.to_radians() + self.noise.sample(&mut self.rng),
+            hip_velocity_rad_s: velocity.to_radians(),
+            calibration: CalibrationStatus::FULL,
+        }))
+    }
+
+    fn stop(&mut self) -> Result<(), DeviceError> {
+        Ok(())
+    }
+}
+
+/// The belt camera: a frame every `1/fps` seconds, tagged with the true
+/// terrain `lookahead_m` ahead of the walker. It renders no pixels yet: a
+/// frame is 0 × 0, for classifiers that read only the truth.
+#[derive(Debug)]
+pub struct SimCamera {
+    world: SharedWorld,
+    period_ns: u64,
+    lookahead_m: f64,
+    next_ns: u64,
+}
+
+impl SimCamera {
+    /// A camera at `fps` frames per second looking `lookahead_m` ahead.
+    pub fn new(world: SharedWorld, fps: f64, lookahead_m: f64) -> Result<Self, DeviceError> {
+        if !(1.0..=240.0).contains(&fps) || !(0.0..=10.0).contains(&lookahead_m) {
+            return Err(DeviceError::new(
+                ErrorKind::Config,
+                format!(
+                    "sim camera: expected fps in 1-240 and lookahead_m in 0-10, got {fps} and {lookahead_m}"
+                ),
+            ));
+        }
+        Ok(Self {
+            world,
+            period_ns: (1e9 / fps).round() as u64,
+            lookahead_m,
+            next_ns: 0,
+        })
+    }
+
+    /// The true terrain the camera sees now.
+    pub fn terrain_ahead(world: &SimWorld, lookahead_m: f64) -> Terrain {
+        world
+            .path()
+            .terrain_at(world.sample().distance_m + lookahead_m)
+    }
+}
+
+impl Camera for SimCamera {
+    fn start(&mut self) -> Result<(), DeviceError> {
+        Ok(())
+    }
+
+    fn read(&mut self) -> Result<Option<Frame>, DeviceError> {
+        let w = lock(&self.world)?;
+        let t_ns = w.t_ns();
+        if t_ns < self.next_ns {
+            return Ok(None);
+        }
+        // Frames are due on a fixed grid; a late read gets the newest one.
+        self.next_ns = (t_ns / self.period_ns + 1) * self.period_ns;
+        Ok(Some(Frame {
+            t_ns,
+            width: 0,
+            height: 0,
+            format: PixelFormat::Rgb8,
+            data: Vec::new(),
+            truth: Some(Self::terrain_ahead(&w, self.lookahead_m)),
+        }))
+    }
+
+    fn stop(&mut self) -> Result<(), DeviceError> {
+        Ok(())
+    }
+}
+
+/// Limits and dynamics of a simulated AK60-6 pulling a tendon.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SimMotorConfig {
+    /// Time constant of the drive's velocity loop, s.
+    pub velocity_time_constant_s: f64,
+    /// Largest output speed, rad/s (the AK60-6 reaches about 20 at 14.8 V).
+    pub max_velocity_rad_s: f64,
+    /// Largest output acceleration the torque allows, rad/s².
+    pub max_acceleration_rad_s2: f64,
+}
+
+impl Default for SimMotorConfig {
+    fn default() -> Self {
+        Self {
+            velocity_time_constant_s: 0.02,
+            max_velocity_rad_s: 20.0,
+            max_acceleration_rad_s2: 400.0,
+        }
+    }
+}
+
+/// A motor: first-order velocity loop with speed and acceleration limits; a
+/// release lets it coast to rest.
+#[derive(Debug)]
+pub struct SimMotor {
+    world: SharedWorld,
+    config: SimMotorConfig,
+    command: MotorCommand,
+    position_rad: f64,
+    velocity_rad_s: f64,
+    t_ns: u64,
+    last_read_ns: Option<u64>,
+}
+
+impl SimMotor {
+    /// A motor at rest at position 0.
+    pub fn new(world: SharedWorld, config: SimMotorConfig) -> Self {
+        Self {
+            world,
+            config,
+            command: MotorCommand::Release,
+            position_rad: 0.0,
+            velocity_rad_s: 0.0,
+            t_ns: 0,
+            last_read_ns: None,
+        }
+    }
+
+    fn advance(&mut self, t_ns: u64) {
+        let c = self.config;
+        while self.t_ns < t_ns {
+            let step_ns = (t_ns - self.t_ns).min(1_000_000);
+            let dt = step_ns as f64 * 1e-9;
+            let target = match self.command {
+                MotorCommand::Release => 0.0,
+                MotorCommand::Velocity { velocity_rad_s } => {
+                    velocity_rad_s.clamp(-c.max_velocity_rad_s, c.max_velocity_rad_s)
+                }
+            };
+            let acceleration = ((target - self.velocity_rad_s) / c.velocity_time_constant_s)
+                .clamp(-c.max_acceleration_rad_s2, c.max_acceleration_rad_s2);
+            self.velocity_rad_s += acceleration * dt;
+            self.position_rad += self.velocity_rad_s * dt;
+            self.t_ns += step_ns;
+        }
+    }
+}
+
+impl Motor for SimMotor {
+    fn start(&mut self) -> Result<(), DeviceError> {
+        self.command = MotorCommand::Release;
+        Ok(())
+    }
+
+    fn write(&mut self, command: MotorCommand) -> Result<(), DeviceError> {
+        let t_ns = lock(&self.world)?.t_ns();
+        self.advance(t_ns);
+        self.command = command;
+        Ok(())
+    }
+
+    fn read(&mut self) -> Result<Option<MotorState>, DeviceError> {
+        let t_ns = lock(&self.world)?.t_ns();
+        if self.last_read_ns.is_some_and(|last| t_ns <= last) {
+            return Ok(None);
+        }
+        self.advance(t_ns);
+        self.last_read_ns = Some(t_ns);
+        Ok(Some(MotorState {
+            t_ns,
+            position_rad: self.position_rad,
+            velocity_rad_s: self.velocity_rad_s,
+            current_a: 0.0,
+            temperature_c: 30.0,
+            fault: MotorFault::NoFault,
+        }))
+    }
+
+    fn stop(&mut self) -> Result<(), DeviceError> {
+        self.command = MotorCommand::Release;
+        Ok(())
+    }
+}
