@@ -14,8 +14,21 @@ pub fn phase_csv(data: &[u8]) {
     let _ = run_phase(data, sink(), sink(), &PhaseOptions::default());
 }
 
+/// Target `profile`: the profile loader, TOML plus `--set` overrides. The
+/// input is the profile text, then optionally a line `---` and one override
+/// (`key=value`) per line.
+pub fn profile(data: &[u8]) {
+    let Ok(text) = std::str::from_utf8(data) else {
+        return;
+    };
+    let (toml, overrides) = text.split_once("\n---\n").unwrap_or((text, ""));
+    let overrides: Vec<String> = overrides.lines().map(str::to_string).collect();
+    let registry = crate::run::registry();
+    let _ = exohal_hal::Profile::parse("fuzz.toml", toml, &overrides, &registry);
+}
+
 /// The body of one fuzz target.
 pub type Target = fn(&[u8]);
 
 /// Every target, by name, for the corpus replay.
-pub const TARGETS: &[(&str, Target)] = &[("phase_csv", phase_csv)];
+pub const TARGETS: &[(&str, Target)] = &[("phase_csv", phase_csv), ("profile", profile)];

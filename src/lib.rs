@@ -4,3 +4,4 @@
 
 pub mod fuzz_harness;
 pub mod phase_csv;
+pub mod run;

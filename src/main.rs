@@ -29,6 +29,148 @@ enum Command {
     /// Rows with a NaN angle, or a time not after the previous row, are
     /// reported on stderr and skipped.
     Phase(PhaseArgs),
+    /// Runs the controller on a hardware profile and prints a summary.
+    ///
+    /// Simulated profiles run in virtual time, as fast as the CPU allows;
+    /// the same seed gives the same run, bit for bit.
+    Run(RunArgs),
+    /// Lists the profiles, or shows one resolved.
+    #[command(subcommand)]
+    Profiles(ProfilesCommand),
+    /// Lists the plugins.
+    #[command(subcommand)]
+    Plugins(PluginsCommand),
+}
+
+#[derive(Args)]
+struct RunArgs {
+    /// Profile name (shipped, or in ./profiles) or path to a .toml file.
+    #[arg(long, default_value = "sim")]
+    profile: String,
+    /// Overrides a profile key, e.g. --set run.mode=vision-off (repeatable).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    set: Vec<String>,
+    /// Stops after this many seconds of run time.
+    #[arg(long)]
+    duration: Option<f64>,
+    /// Paces the run in real time (the real-time runner).
+    #[arg(long)]
+    realtime: bool,
+    /// Also writes the summary as JSON to this file.
+    #[arg(long)]
+    json: Option<PathBuf>,
+}
+
+#[derive(Subcommand)]
+enum ProfilesCommand {
+    /// The shipped profiles and those in ./profiles.
+    List,
+    /// A profile as it resolves, after overrides, with every default.
+    Show {
+        /// Profile name or path.
+        name: String,
+        /// Overrides a key (repeatable).
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        set: Vec<String>,
+    },
+}
+
+#[derive(Subcommand)]
+enum PluginsCommand {
+    /// Every plugin: name, device kinds, version and parameters.
+    List,
+}
+
+fn profiles_dir() -> Option<PathBuf> {
+    let dir = PathBuf::from("profiles");
+    dir.is_dir().then_some(dir)
+}
+
+fn run(args: &RunArgs) -> Result<()> {
+    if args.realtime {
+        anyhow::bail!(
+            "--realtime: the real-time runner is not available yet; simulated profiles run in virtual time"
+        );
+    }
+    let registry = exohal::run::registry();
+    let mut set = args.set.clone();
+    if let Some(d) = args.duration {
+        set.push(format!("run.duration_s={d}"));
+    }
+    let profile =
+        exohal_hal::Profile::load(&args.profile, &set, &registry, profiles_dir().as_deref())?;
+    let summary = exohal::run::run_profile(&profile, &registry)?;
+    print!("{}", summary.render());
+    if let Some(path) = &args.json {
+        let json = serde_json::to_string_pretty(&summary)?;
+        std::fs::write(path, json + "\n")
+            .with_context(|| format!("cannot write {}", path.display()))?;
+    }
+    Ok(())
+}
+
+fn profiles(command: &ProfilesCommand) -> Result<()> {
+    let registry = exohal::run::registry();
+    let dir = profiles_dir();
+    match command {
+        ProfilesCommand::List => {
+            for (name, origin) in exohal_hal::profile::available(dir.as_deref()) {
+                let description = exohal_hal::Profile::load(
+                    &origin_spec(&name, &origin),
+                    &[],
+                    &registry,
+                    dir.as_deref(),
+                )
+                .map(|p| p.description.unwrap_or_default())
+                .unwrap_or_else(|e| format!("invalid: {e}"));
+                println!("{name:<16} {origin:<28} {description}");
+            }
+        }
+        ProfilesCommand::Show { name, set } => {
+            let profile = exohal_hal::Profile::load(name, set, &registry, dir.as_deref())?;
+            println!("# {}", profile.origin);
+            print!("{}", toml::to_string_pretty(&profile.resolved)?);
+        }
+    }
+    Ok(())
+}
+
+fn origin_spec(name: &str, origin: &str) -> String {
+    if origin.starts_with("builtin:") {
+        name.to_string()
+    } else {
+        origin.to_string()
+    }
+}
+
+fn plugins(command: &PluginsCommand) -> Result<()> {
+    let PluginsCommand::List = command;
+    let registry = exohal::run::registry();
+    for p in registry.plugins() {
+        let info = p.info();
+        let kinds: Vec<&str> = info.kinds.iter().map(|k| k.name()).collect();
+        println!(
+            "{} {} [{}]: {}",
+            info.name,
+            info.version,
+            kinds.join(", "),
+            info.summary
+        );
+        for kind in info.kinds {
+            let params = p.parameters(*kind);
+            let text = toml::to_string(&params).unwrap_or_default();
+            let flat: Vec<&str> = text.lines().filter(|l| !l.trim().is_empty()).collect();
+            println!(
+                "  {kind}: {}",
+                if flat.is_empty() {
+                    "(no parameters)".to_string()
+                } else {
+                    flat.join("; ")
+                }
+            );
+        }
+    }
+    Ok(())
 }
 
 #[derive(Args)]
@@ -128,6 +270,9 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match &cli.command {
         Command::Phase(args) => phase(args),
+        Command::Run(args) => run(args),
+        Command::Profiles(c) => profiles(c),
+        Command::Plugins(c) => plugins(c),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -136,6 +136,8 @@ pub struct LegTelemetry {
     pub decided: Terrain,
     /// The gain in force, rad.
     pub gain_rad: f64,
+    /// The class whose gain is in force (level ground in Vision Off).
+    pub gain_class: Terrain,
     /// θr, Eq. (9), rad.
     pub theta_r_rad: f64,
     /// θref after the spline, rad.
@@ -171,6 +173,7 @@ struct LegController {
     spline: CausalSpline,
     pid: Pid,
     gain: f64,
+    gain_class: Terrain,
     last_sample: Option<ImuSample>,
     theta_hat: f64,
     omega: f64,
@@ -199,6 +202,7 @@ impl Controller {
             spline: CausalSpline::new(1.0 / config.reference_rate_hz),
             pid: Pid::new(config.pid)?,
             gain: config.gains.for_mode(config.mode, config.vote.initial),
+            gain_class: gain_class(config.mode, config.vote.initial),
             last_sample: None,
             theta_hat: 0.0,
             omega: config.oscillator.omega_init_rad_s,
@@ -324,6 +328,7 @@ impl Controller {
                 vote_sums: leg.vote.sums(),
                 decided: leg.vote.decided(),
                 gain_rad: leg.gain,
+                gain_class: leg.gain_class,
                 theta_r_rad: theta_r,
                 theta_ref_rad: theta_ref,
                 theta_ref_rate_rad_s: theta_ref_rate,
@@ -363,6 +368,7 @@ impl LegController {
                 mode => mode,
             };
             self.gain = config.gains.for_mode(mode, decision.terrain);
+            self.gain_class = gain_class(mode, decision.terrain);
         }
         phase.step_start
     }
@@ -383,6 +389,14 @@ impl LegController {
     }
 }
 
+/// The class whose gain `mode` applies when the vote decided `terrain`.
+fn gain_class(mode: Mode, terrain: Terrain) -> Terrain {
+    match mode {
+        Mode::VisionOn => terrain,
+        Mode::VisionOff | Mode::ExoOff => Terrain::LevelGround,
+    }
+}
+
 impl Default for LegTelemetry {
     fn default() -> Self {
         Self {
@@ -397,6 +411,7 @@ impl Default for LegTelemetry {
             vote_sums: [0.0; Terrain::COUNT],
             decided: Terrain::LevelGround,
             gain_rad: 0.0,
+            gain_class: Terrain::LevelGround,
             theta_r_rad: 0.0,
             theta_ref_rad: 0.0,
             theta_ref_rate_rad_s: 0.0,

@@ -9,9 +9,13 @@
 //! the plugin registry and the profiles come next.
 
 pub mod devices;
+pub mod profile;
+pub mod registry;
 pub mod score;
 pub mod virtual_time;
 
 pub use devices::Devices;
+pub use profile::{DeviceSection, Profile, ProfileError};
+pub use registry::{BuildContext, DeviceKind, Plugin, PluginInfo, Registry};
 pub use score::{RunScore, StepScorer};
 pub use virtual_time::{VirtualConfig, VirtualRun, World, run_virtual};

@@ -51,7 +51,7 @@ pub struct RunScore {
     pub precision: [Option<f64>; 3],
     /// The four changes of the paper (LG→IS, IS→LG, LG→DS, DS→LG), where seen.
     pub transitions: Vec<TransitionScore>,
-    /// Seconds each leg spent under each decided class while assisted.
+    /// Seconds each leg spent under each class's gain while assisted.
     pub assisted_s: [[f64; 3]; 2],
     /// Seconds each leg's motor was released.
     pub released_s: [f64; 2],
@@ -92,7 +92,7 @@ impl StepScorer {
             if out.commands[i].is_release() {
                 self.released_ns[i] += dt;
             } else {
-                self.assisted_ns[i][telemetry.decided.index()] += dt;
+                self.assisted_ns[i][telemetry.gain_class.index()] += dt;
             }
             if telemetry.step_start {
                 if let Some(step) = self.open[i].take() {

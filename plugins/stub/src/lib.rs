@@ -300,3 +300,86 @@ mod tests {
         );
     }
 }
+
+/// The `stub` plugin (the confusion-matrix classifier) and the `constant`
+/// plugin, for profiles.
+pub mod plugin {
+    use super::{ConfusionClassifier, ConfusionConfig, ConstantClassifier};
+    use exohal_core::{Classifier, DeviceError, ErrorKind, Terrain};
+    use exohal_hal::registry::{
+        BuildContext, DeviceKind, Plugin, PluginInfo, default_params, parse_params,
+    };
+
+    /// `plugin = "stub"`: [`ConfusionClassifier`]. Its `seed` defaults to the
+    /// run's seed.
+    pub struct StubPlugin;
+
+    impl Plugin for StubPlugin {
+        fn info(&self) -> PluginInfo {
+            PluginInfo {
+                name: "stub",
+                version: env!("CARGO_PKG_VERSION"),
+                summary: "classifier that answers a frame's true terrain through a per-frame confusion matrix",
+                kinds: &[DeviceKind::Classifier],
+            }
+        }
+
+        fn parameters(&self, _kind: DeviceKind) -> toml::Table {
+            default_params(&ConfusionConfig::default())
+        }
+
+        fn validate(&self, _kind: DeviceKind, params: &toml::Table) -> Result<(), String> {
+            let config: ConfusionConfig = parse_params(params)?;
+            config.validate("classifier").map_err(|e| e.message)
+        }
+
+        fn classifier(
+            &self,
+            params: &toml::Table,
+            ctx: &BuildContext,
+        ) -> Result<Box<dyn Classifier + Send>, DeviceError> {
+            let mut config: ConfusionConfig =
+                parse_params(params).map_err(|m| DeviceError::new(ErrorKind::Config, m))?;
+            if !params.contains_key("seed") {
+                config.seed = ctx.seed;
+            }
+            Ok(Box::new(ConfusionClassifier::new(config)?))
+        }
+    }
+
+    /// `plugin = "constant"`: [`ConstantClassifier`].
+    pub struct ConstantPlugin;
+
+    impl Plugin for ConstantPlugin {
+        fn info(&self) -> PluginInfo {
+            PluginInfo {
+                name: "constant",
+                version: env!("CARGO_PKG_VERSION"),
+                summary: "classifier that always answers the same class",
+                kinds: &[DeviceKind::Classifier],
+            }
+        }
+
+        fn parameters(&self, _kind: DeviceKind) -> toml::Table {
+            default_params(&ConstantClassifier {
+                terrain: Terrain::LevelGround,
+                confidence: 0.9,
+            })
+        }
+
+        fn validate(&self, _kind: DeviceKind, params: &toml::Table) -> Result<(), String> {
+            let mut c: ConstantClassifier = parse_params(params)?;
+            c.start().map_err(|e| e.message)
+        }
+
+        fn classifier(
+            &self,
+            params: &toml::Table,
+            _ctx: &BuildContext,
+        ) -> Result<Box<dyn Classifier + Send>, DeviceError> {
+            let c: ConstantClassifier =
+                parse_params(params).map_err(|m| DeviceError::new(ErrorKind::Config, m))?;
+            Ok(Box::new(c))
+        }
+    }
+}

@@ -1,0 +1,635 @@
+//! Hardware profiles: TOML files that say which plugin drives each device,
+//! with its parameters, and how the controller is set.
+//!
+//! A profile is found by path, by name in a `profiles/` folder, or by name
+//! among the shipped profiles embedded in the binary, so `exohal run
+//! --profile sim` works from any directory. `--set key=value` overrides any
+//! key (the value is TOML, or else a string). Everything is validated before
+//! any device opens, and an error names the file, the line, the key and what
+//! was expected; unknown keys are errors.
+//!
+//! ```toml
+//! [run]
+//! mode = "vision-on"          # exo-off | vision-off | vision-on
+//! rate_hz = 100
+//!
+//! [camera]
+//! plugin = "sim"
+//! fps = 30
+//!
+//! [imu.left]
+//! plugin = "sim"
+//! ```
+
+use crate::registry::{DeviceKind, Registry};
+use exohal_core::assist::{AssistGains, VoteConfig};
+use exohal_core::config::ConfigError;
+use exohal_core::control::{PidConfig, SafetyConfig};
+use exohal_core::gait::{OscillatorConfig, PhaseConfig};
+use exohal_core::{ControllerConfig, Leg, Mode};
+use serde::{Deserialize, Serialize};
+use std::fmt;
+use std::path::Path;
+
+/// The profiles that ship with exohal, embedded: (name, TOML text).
+pub const SHIPPED: &[(&str, &str)] = &[
+    ("sim", include_str!("../../profiles/sim.toml")),
+    (
+        "sim-vision-off",
+        include_str!("../../profiles/sim-vision-off.toml"),
+    ),
+    (
+        "sim-exo-off",
+        include_str!("../../profiles/sim-exo-off.toml"),
+    ),
+];
+
+/// How a run is paced and seeded.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RunSection {
+    /// Exo Off, Vision Off or Vision On.
+    pub mode: Mode,
+    /// Control rate, Hz.
+    pub rate_hz: f64,
+    /// Seed of every simulated device.
+    pub seed: u64,
+    /// Stop after this long, s; absent: when the world is finished.
+    pub duration_s: Option<f64>,
+    /// The classifier's latency as virtual time models it, ms (measure the
+    /// classifier once with its benchmark and write the figure here).
+    pub classifier_latency_ms: f64,
+}
+
+impl Default for RunSection {
+    fn default() -> Self {
+        Self {
+            mode: Mode::VisionOn,
+            rate_hz: 100.0,
+            seed: 1,
+            duration_s: None,
+            classifier_latency_ms: 30.0,
+        }
+    }
+}
+
+/// The mid-level controller's settings.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct AssistSection {
+    /// `M_IS`, `M_LG`, `M_DS`, rad.
+    pub gains: AssistGains,
+    /// Rate θr is sampled into the spline at, Hz.
+    pub reference_rate_hz: f64,
+}
+
+impl Default for AssistSection {
+    fn default() -> Self {
+        Self {
+            gains: AssistGains::default(),
+            reference_rate_hz: 100.0,
+        }
+    }
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Legs<T> {
+    left: T,
+    right: T,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Document {
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    description: Option<String>,
+    #[serde(default)]
+    run: RunSection,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    world: Option<toml::Table>,
+    camera: toml::Table,
+    classifier: toml::Table,
+    imu: Legs<toml::Table>,
+    motor: Legs<toml::Table>,
+    #[serde(default)]
+    assist: AssistSection,
+    #[serde(default)]
+    oscillator: OscillatorConfig,
+    #[serde(default)]
+    phase: PhaseConfig,
+    #[serde(default)]
+    vote: VoteConfig,
+    #[serde(default)]
+    pid: PidConfig,
+    #[serde(default)]
+    safety: SafetyConfig,
+}
+
+/// One device: the plugin that drives it and its parameters (every key of
+/// the section but `plugin`).
+#[derive(Clone, Debug, PartialEq)]
+pub struct DeviceSection {
+    /// The profile path of the section (`imu.left`).
+    pub section: String,
+    /// The device kind.
+    pub kind: DeviceKind,
+    /// The plugin's name.
+    pub plugin: String,
+    /// Its parameters.
+    pub params: toml::Table,
+}
+
+/// A loaded, validated profile.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Profile {
+    /// Where it came from (a path, or `builtin:NAME`).
+    pub origin: String,
+    /// What the profile is for.
+    pub description: Option<String>,
+    /// Pacing and seed.
+    pub run: RunSection,
+    /// The simulated world, for profiles that have one.
+    pub world: Option<toml::Table>,
+    /// The camera.
+    pub camera: DeviceSection,
+    /// The classifier.
+    pub classifier: DeviceSection,
+    /// IMUs, left then right.
+    pub imu: [DeviceSection; 2],
+    /// Motors, left then right.
+    pub motor: [DeviceSection; 2],
+    /// The controller.
+    pub controller: ControllerConfig,
+    /// The whole profile after overrides, with every default filled in.
+    pub resolved: toml::Table,
+}
+
+/// What was wrong with a profile, and where.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct ProfileError {
+    /// The file (or `builtin:NAME`).
+    pub origin: String,
+    /// 1-based line, when known.
+    pub line: Option<usize>,
+    /// The key (`imu.left.noise_deg`), when known.
+    pub key: Option<String>,
+    /// What was wrong and what was expected.
+    pub message: String,
+}
+
+impl fmt::Display for ProfileError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}", self.origin)?;
+        if let Some(line) = self.line {
+            write!(f, ":{line}")?;
+        }
+        if let Some(key) = &self.key {
+            write!(f, " {key}")?;
+        }
+        write!(f, ": {}", self.message)
+    }
+}
+
+impl std::error::Error for ProfileError {}
+
+/// The names of the shipped profiles and of the `*.toml` files in `dir`.
+pub fn available(dir: Option<&Path>) -> Vec<(String, String)> {
+    let mut out: Vec<(String, String)> = SHIPPED
+        .iter()
+        .map(|(n, _)| (n.to_string(), format!("builtin:{n}")))
+        .collect();
+    if let Some(entries) = dir.and_then(|d| std::fs::read_dir(d).ok()) {
+        let mut files: Vec<_> = entries
+            .flatten()
+            .map(|e| e.path())
+            .filter(|p| p.extension().is_some_and(|e| e == "toml"))
+            .collect();
+        files.sort();
+        for path in files {
+            if let Some(name) = path.file_stem().and_then(|s| s.to_str()) {
+                let origin = path.display().to_string();
+                match out.iter_mut().find(|(n, _)| n == name) {
+                    Some(entry) => entry.1 = origin,
+                    None => out.push((name.to_string(), origin)),
+                }
+            }
+        }
+    }
+    out
+}
+
+/// Finds the text of profile `spec`: a path to a file, a name in `dir`, or a
+/// shipped name. Returns (origin, text).
+pub fn find(spec: &str, dir: Option<&Path>) -> Result<(String, String), ProfileError> {
+    let err = |message: String| ProfileError {
+        origin: spec.to_string(),
+        line: None,
+        key: None,
+        message,
+    };
+    let as_path = Path::new(spec);
+    if spec.ends_with(".toml") || spec.contains('/') {
+        let text = std::fs::read_to_string(as_path)
+            .map_err(|e| err(format!("cannot read the profile: {e}")))?;
+        return Ok((spec.to_string(), text));
+    }
+    if let Some(path) = dir
+        .map(|d| d.join(format!("{spec}.toml")))
+        .filter(|p| p.is_file())
+    {
+        let text = std::fs::read_to_string(&path)
+            .map_err(|e| err(format!("cannot read {}: {e}", path.display())))?;
+        return Ok((path.display().to_string(), text));
+    }
+    match SHIPPED.iter().find(|(n, _)| *n == spec) {
+        Some((name, text)) => Ok((format!("builtin:{name}"), text.to_string())),
+        None => {
+            let names: Vec<String> = available(dir).into_iter().map(|(n, _)| n).collect();
+            Err(err(format!(
+                "no such profile; known profiles: {}",
+                names.join(", ")
+            )))
+        }
+    }
+}
+
+/// The 1-based line of byte offset `at` in `text`.
+fn line_at(text: &str, at: usize) -> usize {
+    text[..at.min(text.len())]
+        .bytes()
+        .filter(|&b| b == b'\n')
+        .count()
+        + 1
+}
+
+/// The line that sets `key` (dotted: `imu.left.noise_deg`), looked up the way
+/// people write profiles: under its `[section]` header, or as a dotted key.
+fn line_of_key(text: &str, key: &str) -> Option<usize> {
+    let parts: Vec<&str> = key.split('.').collect();
+    let mut section: Vec<String> = Vec::new();
+    for (i, raw) in text.lines().enumerate() {
+        let line = raw.trim();
+        if let Some(header) = line.strip_prefix('[').and_then(|l| l.split(']').next()) {
+            section = header
+                .trim_matches(|c| c == '[' || c == ' ')
+                .split('.')
+                .map(|s| s.trim().to_string())
+                .collect();
+            if section.iter().map(String::as_str).eq(parts.iter().copied()) {
+                return Some(i + 1);
+            }
+            continue;
+        }
+        let Some((lhs, _)) = line.split_once('=') else {
+            continue;
+        };
+        let mut full: Vec<String> = section.clone();
+        full.extend(
+            lhs.trim()
+                .split('.')
+                .map(|s| s.trim().trim_matches('"').to_string()),
+        );
+        if full.iter().map(String::as_str).eq(parts.iter().copied()) {
+            return Some(i + 1);
+        }
+        // A key inside an inline table on this line (`gains = { IS = 1.4 }`).
+        if parts.len() > full.len()
+            && full
+                .iter()
+                .map(String::as_str)
+                .eq(parts[..full.len()].iter().copied())
+        {
+            let rest = parts[full.len()..].join(".");
+            if line.contains(&format!("{rest} =")) || line.contains(&format!("{rest}=")) {
+                return Some(i + 1);
+            }
+        }
+    }
+    None
+}
+
+/// The dotted key that line `line` (1-based) sets, if it sets one.
+fn key_at_line(text: &str, line: usize) -> Option<String> {
+    let mut section = String::new();
+    for (i, raw) in text.lines().enumerate() {
+        let l = raw.trim();
+        if let Some(header) = l.strip_prefix('[').and_then(|h| h.split(']').next()) {
+            section = header.trim_matches(|c| c == '[' || c == ' ').to_string();
+        } else if i + 1 == line {
+            let (lhs, _) = l.split_once('=')?;
+            let key = lhs.trim().trim_matches('"');
+            return Some(if section.is_empty() {
+                key.to_string()
+            } else {
+                format!("{section}.{key}")
+            });
+        }
+        if i + 1 == line {
+            return Some(section);
+        }
+    }
+    None
+}
+
+/// Splits `key=value` and parses the value as TOML (a bare word is a string).
+fn parse_override(spec: &str) -> Result<(Vec<String>, toml::Value), String> {
+    let (key, value) = spec
+        .split_once('=')
+        .ok_or_else(|| format!("--set {spec:?}: expected key=value"))?;
+    let key = key.trim();
+    let path: Vec<String> = key.split('.').map(|s| s.trim().to_string()).collect();
+    if key.is_empty() || path.iter().any(|p| p.is_empty()) {
+        return Err(format!(
+            "--set {spec:?}: expected a dotted key such as run.mode"
+        ));
+    }
+    let value = value.trim();
+    let parsed = format!("v = {value}")
+        .parse::<toml::Table>()
+        .ok()
+        .and_then(|mut t| t.remove("v"))
+        .unwrap_or_else(|| toml::Value::String(value.to_string()));
+    Ok((path, parsed))
+}
+
+fn set_path(table: &mut toml::Table, path: &[String], value: toml::Value) -> Result<(), String> {
+    let (last, parents) = path.split_last().ok_or("empty key")?;
+    let mut at = table;
+    for (i, part) in parents.iter().enumerate() {
+        let entry = at
+            .entry(part.clone())
+            .or_insert_with(|| toml::Value::Table(toml::Table::new()));
+        at = entry
+            .as_table_mut()
+            .ok_or_else(|| format!("{} is a value, not a table", path[..=i].join(".")))?;
+    }
+    at.insert(last.clone(), value);
+    Ok(())
+}
+
+impl Profile {
+    /// Loads and validates profile `spec` (see [`find`]) with `overrides`
+    /// (`key=value`) against the plugins of `registry`.
+    pub fn load(
+        spec: &str,
+        overrides: &[String],
+        registry: &Registry,
+        dir: Option<&Path>,
+    ) -> Result<Profile, ProfileError> {
+        let (origin, text) = find(spec, dir)?;
+        Self::parse(&origin, &text, overrides, registry)
+    }
+
+    /// Parses and validates profile `text` from `origin` (see [`Profile::load`]).
+    pub fn parse(
+        origin: &str,
+        text: &str,
+        overrides: &[String],
+        registry: &Registry,
+    ) -> Result<Profile, ProfileError> {
+        let error = |line: Option<usize>, key: Option<String>, message: String| ProfileError {
+            origin: origin.to_string(),
+            line,
+            key,
+            message,
+        };
+        // The file on its own, so every error in it gets its line and key.
+        let located = |e: toml::de::Error| {
+            let line = e.span().map(|s| line_at(text, s.start));
+            let key = line
+                .and_then(|l| key_at_line(text, l))
+                .filter(|k| !k.is_empty());
+            error(line, key, e.message().trim().to_string())
+        };
+        let mut table: toml::Table = text.parse().map_err(located)?;
+        toml::from_str::<Document>(text).map_err(located)?;
+        let mut overridden: Vec<(String, String)> = Vec::new();
+        for spec in overrides {
+            let (path, value) = parse_override(spec).map_err(|m| error(None, None, m))?;
+            set_path(&mut table, &path, value)
+                .map_err(|m| error(None, Some(path.join(".")), format!("--set {spec}: {m}")))?;
+            overridden.push((path.join("."), spec.clone()));
+        }
+        let doc: Document = table.clone().try_into().map_err(|e: toml::de::Error| {
+            let sets: Vec<&str> = overridden.iter().map(|(_, s)| s.as_str()).collect();
+            error(
+                None,
+                None,
+                format!(
+                    "{} (after --set {})",
+                    e.message().trim(),
+                    sets.join(" --set ")
+                ),
+            )
+        })?;
+        // Where a key's error points: the --set that gave it, else its line.
+        let locate = |key: &str| -> (Option<usize>, String) {
+            match overridden.iter().rev().find(|(k, _)| {
+                k == key || key.starts_with(&format!("{k}.")) || k.starts_with(&format!("{key}."))
+            }) {
+                Some((_, spec)) => (None, format!(" (set by --set {spec})")),
+                None => (line_of_key(text, key), String::new()),
+            }
+        };
+
+        let mut controller = ControllerConfig {
+            mode: doc.run.mode,
+            oscillator: doc.oscillator,
+            phase: doc.phase,
+            vote: doc.vote,
+            gains: doc.assist.gains,
+            reference_rate_hz: doc.assist.reference_rate_hz,
+            pid: doc.pid,
+            safety: doc.safety,
+        };
+        controller
+            .validate()
+            .map_err(|ConfigError { key, expected, got }| {
+                let (line, note) = locate(&key);
+                error(
+                    line,
+                    Some(key),
+                    format!("expected {expected}, got {got}{note}"),
+                )
+            })?;
+        controller.mode = doc.run.mode;
+        for (key, value, lo, hi) in [
+            ("run.rate_hz", doc.run.rate_hz, 1.0, 10_000.0),
+            (
+                "run.classifier_latency_ms",
+                doc.run.classifier_latency_ms,
+                0.0,
+                10_000.0,
+            ),
+            (
+                "run.duration_s",
+                doc.run.duration_s.unwrap_or(1.0),
+                0.001,
+                86_400.0,
+            ),
+        ] {
+            if !(value.is_finite() && (lo..=hi).contains(&value)) {
+                let (line, note) = locate(key);
+                return Err(error(
+                    line,
+                    Some(key.into()),
+                    format!("expected a number in [{lo}, {hi}], got {value}{note}"),
+                ));
+            }
+        }
+
+        let section = |name: &str,
+                       kind: DeviceKind,
+                       raw: &toml::Table|
+         -> Result<DeviceSection, ProfileError> {
+            let key = format!("{name}.plugin");
+            let (line, note) = locate(&key);
+            let plugin = match raw.get("plugin") {
+                Some(toml::Value::String(p)) => p.clone(),
+                Some(other) => {
+                    return Err(error(
+                        line,
+                        Some(key),
+                        format!("expected a plugin name (a string), got {other}{note}"),
+                    ));
+                }
+                None => {
+                    let (line, _) = locate(name);
+                    return Err(error(
+                        line,
+                        Some(key),
+                        format!(
+                            "missing; expected one of {}",
+                            registry.names_for(kind).join(", ")
+                        ),
+                    ));
+                }
+            };
+            let Some(p) = registry
+                .get(&plugin)
+                .filter(|p| p.info().kinds.contains(&kind))
+            else {
+                return Err(error(
+                    line,
+                    Some(key),
+                    format!(
+                        "no {kind} plugin {plugin:?}; expected one of {}{note}",
+                        registry.names_for(kind).join(", ")
+                    ),
+                ));
+            };
+            let mut params = raw.clone();
+            params.remove("plugin");
+            p.validate(kind, &params).map_err(|message| {
+                // serde names the field in backticks: point at it.
+                let field = message
+                    .split('`')
+                    .nth(1)
+                    .filter(|f| params.contains_key(*f))
+                    .map(|f| format!("{name}.{f}"));
+                let (line, note) = locate(field.as_deref().unwrap_or(name));
+                error(
+                    line,
+                    Some(field.unwrap_or_else(|| name.to_string())),
+                    format!("{message}{note}"),
+                )
+            })?;
+            Ok(DeviceSection {
+                section: name.to_string(),
+                kind,
+                plugin,
+                params,
+            })
+        };
+        let camera = section("camera", DeviceKind::Camera, &doc.camera)?;
+        let classifier = section("classifier", DeviceKind::Classifier, &doc.classifier)?;
+        let imu = [
+            section("imu.left", DeviceKind::Imu, &doc.imu.left)?,
+            section("imu.right", DeviceKind::Imu, &doc.imu.right)?,
+        ];
+        let motor = [
+            section("motor.left", DeviceKind::Motor, &doc.motor.left)?,
+            section("motor.right", DeviceKind::Motor, &doc.motor.right)?,
+        ];
+
+        // The resolved profile: every default filled in, plugin defaults too.
+        let mut resolved_doc = doc.clone();
+        let fill = |s: &DeviceSection| {
+            let mut t = registry
+                .get(&s.plugin)
+                .map(|p| p.parameters(s.kind))
+                .unwrap_or_default();
+            for (k, v) in &s.params {
+                t.insert(k.clone(), v.clone());
+            }
+            t.insert("plugin".into(), toml::Value::String(s.plugin.clone()));
+            t
+        };
+        resolved_doc.camera = fill(&camera);
+        resolved_doc.classifier = fill(&classifier);
+        resolved_doc.imu = Legs {
+            left: fill(&imu[0]),
+            right: fill(&imu[1]),
+        };
+        resolved_doc.motor = Legs {
+            left: fill(&motor[0]),
+            right: fill(&motor[1]),
+        };
+        let resolved = toml::Table::try_from(&resolved_doc).unwrap_or_default();
+
+        Ok(Profile {
+            origin: origin.to_string(),
+            description: doc.description,
+            run: doc.run,
+            world: doc.world,
+            camera,
+            classifier,
+            imu,
+            motor,
+            controller,
+            resolved,
+        })
+    }
+
+    /// The section of `leg`'s IMU or motor.
+    pub fn leg_section(&self, kind: DeviceKind, leg: Leg) -> &DeviceSection {
+        match kind {
+            DeviceKind::Motor => &self.motor[leg.index()],
+            _ => &self.imu[leg.index()],
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn keys_are_found_under_headers_dotted_and_inline() {
+        let text = "[run]\nmode = \"x\"\n\n[imu.left]\nplugin = \"sim\"\nnoise_deg = 1\n[assist]\ngains = { IS = 1.4, LG = 1 }\nsafety.ramp_time_ms = 3\n";
+        assert_eq!(line_of_key(text, "run.mode"), Some(2));
+        assert_eq!(line_of_key(text, "imu.left.noise_deg"), Some(6));
+        assert_eq!(line_of_key(text, "imu.left"), Some(4));
+        assert_eq!(line_of_key(text, "assist.gains.LG"), Some(8));
+        assert_eq!(line_of_key(text, "assist.safety.ramp_time_ms"), Some(9));
+        assert_eq!(line_of_key(text, "run.rate_hz"), None);
+    }
+
+    #[test]
+    fn overrides_parse_as_toml_or_string() {
+        assert_eq!(
+            parse_override("run.rate_hz=1000").unwrap(),
+            (
+                vec!["run".into(), "rate_hz".into()],
+                toml::Value::Integer(1000)
+            )
+        );
+        assert_eq!(
+            parse_override("run.mode = vision-off").unwrap().1,
+            toml::Value::String("vision-off".into())
+        );
+        assert!(parse_override("no-equals").is_err());
+        assert!(parse_override("a..b=1").is_err());
+    }
+}

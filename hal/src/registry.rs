@@ -1,0 +1,188 @@
+//! The plugin registry: named factories per device kind.
+//!
+//! A plugin is a value implementing [`Plugin`]; the binary registers the
+//! built-in ones at start-up ([`Registry::register`]). A profile's device
+//! section names a plugin (`plugin = "sim"`) and carries its parameters,
+//! which the plugin deserializes into its own typed configuration: unknown
+//! keys and wrong types are errors, before any device opens
+//! ([`Plugin::validate`]).
+
+use exohal_core::{Camera, Classifier, DeviceError, ErrorKind, Imu, Leg, Motor};
+use std::any::Any;
+use std::fmt;
+use std::sync::Arc;
+
+/// The kinds of device a plugin can provide.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum DeviceKind {
+    /// A camera.
+    Camera,
+    /// A terrain classifier.
+    Classifier,
+    /// A thigh IMU.
+    Imu,
+    /// An actuator.
+    Motor,
+}
+
+impl DeviceKind {
+    /// Every kind.
+    pub const ALL: [DeviceKind; 4] = [
+        DeviceKind::Camera,
+        DeviceKind::Classifier,
+        DeviceKind::Imu,
+        DeviceKind::Motor,
+    ];
+
+    /// Lowercase name, as in profiles.
+    pub fn name(self) -> &'static str {
+        match self {
+            DeviceKind::Camera => "camera",
+            DeviceKind::Classifier => "classifier",
+            DeviceKind::Imu => "imu",
+            DeviceKind::Motor => "motor",
+        }
+    }
+}
+
+impl fmt::Display for DeviceKind {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// What a plugin says about itself.
+#[derive(Clone, Debug)]
+pub struct PluginInfo {
+    /// The name profiles use.
+    pub name: &'static str,
+    /// Its version.
+    pub version: &'static str,
+    /// One line on what it is.
+    pub summary: &'static str,
+    /// The kinds it provides.
+    pub kinds: &'static [DeviceKind],
+}
+
+/// Everything a factory gets besides its parameters.
+#[derive(Clone)]
+pub struct BuildContext {
+    /// The profile section being built (`imu.left`), for messages.
+    pub section: String,
+    /// The leg, for IMUs and motors.
+    pub leg: Option<Leg>,
+    /// The run's seed.
+    pub seed: u64,
+    /// The simulated world of the run, if the profile has one; plugins that
+    /// need it downcast it to their own type.
+    pub world: Option<Arc<dyn Any + Send + Sync>>,
+}
+
+/// A backend: factories for the device kinds it provides. Each factory
+/// receives the section's parameters without the `plugin` key.
+pub trait Plugin: Send + Sync {
+    /// Name, version, kinds.
+    fn info(&self) -> PluginInfo;
+
+    /// The parameters of `kind` with their defaults, as a TOML table (what
+    /// `exohal plugins list` shows).
+    fn parameters(&self, kind: DeviceKind) -> toml::Table;
+
+    /// Checks `params` for `kind` without opening anything.
+    fn validate(&self, kind: DeviceKind, params: &toml::Table) -> Result<(), String>;
+
+    /// A camera.
+    fn camera(
+        &self,
+        _params: &toml::Table,
+        ctx: &BuildContext,
+    ) -> Result<Box<dyn Camera + Send>, DeviceError> {
+        Err(unsupported(self.info().name, DeviceKind::Camera, ctx))
+    }
+    /// A classifier.
+    fn classifier(
+        &self,
+        _params: &toml::Table,
+        ctx: &BuildContext,
+    ) -> Result<Box<dyn Classifier + Send>, DeviceError> {
+        Err(unsupported(self.info().name, DeviceKind::Classifier, ctx))
+    }
+    /// An IMU.
+    fn imu(
+        &self,
+        _params: &toml::Table,
+        ctx: &BuildContext,
+    ) -> Result<Box<dyn Imu + Send>, DeviceError> {
+        Err(unsupported(self.info().name, DeviceKind::Imu, ctx))
+    }
+    /// A motor.
+    fn motor(
+        &self,
+        _params: &toml::Table,
+        ctx: &BuildContext,
+    ) -> Result<Box<dyn Motor + Send>, DeviceError> {
+        Err(unsupported(self.info().name, DeviceKind::Motor, ctx))
+    }
+}
+
+fn unsupported(name: &str, kind: DeviceKind, ctx: &BuildContext) -> DeviceError {
+    DeviceError::new(
+        ErrorKind::Unsupported,
+        format!("[{}]: plugin {name:?} provides no {kind}", ctx.section),
+    )
+}
+
+/// Deserializes a plugin's parameters into its typed configuration; the
+/// error names the offending key as serde reports it.
+pub fn parse_params<T: serde::de::DeserializeOwned>(params: &toml::Table) -> Result<T, String> {
+    params
+        .clone()
+        .try_into::<T>()
+        .map_err(|e| e.message().trim().to_string())
+}
+
+/// Serializes a default configuration into the parameter table.
+pub fn default_params<T: serde::Serialize>(value: &T) -> toml::Table {
+    toml::Table::try_from(value).unwrap_or_default()
+}
+
+/// The plugins known to this process.
+#[derive(Default)]
+pub struct Registry {
+    plugins: Vec<Box<dyn Plugin>>,
+}
+
+impl Registry {
+    /// An empty registry.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Adds `plugin`; a later plugin with the same name replaces the earlier.
+    pub fn register(&mut self, plugin: Box<dyn Plugin>) {
+        let name = plugin.info().name;
+        self.plugins.retain(|p| p.info().name != name);
+        self.plugins.push(plugin);
+    }
+
+    /// The plugin called `name`.
+    pub fn get(&self, name: &str) -> Option<&dyn Plugin> {
+        self.plugins
+            .iter()
+            .find(|p| p.info().name == name)
+            .map(|p| p.as_ref())
+    }
+
+    /// Every plugin, in registration order.
+    pub fn plugins(&self) -> impl Iterator<Item = &dyn Plugin> {
+        self.plugins.iter().map(|p| p.as_ref())
+    }
+
+    /// The names of the plugins that provide `kind`.
+    pub fn names_for(&self, kind: DeviceKind) -> Vec<&'static str> {
+        self.plugins()
+            .filter(|p| p.info().kinds.contains(&kind))
+            .map(|p| p.info().name)
+            .collect()
+    }
+}

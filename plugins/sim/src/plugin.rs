@@ -1,0 +1,205 @@
+//! The `sim` plugin: camera, IMUs and motors of the simulated exosuit, all
+//! reading the world that the profile's `[world]` section describes.
+
+use crate::devices::{SharedWorld, SimCamera, SimImu, SimMotor, SimMotorConfig, SimWorld};
+use crate::path::{Path, Segment};
+use crate::walker::{Stop, WalkerConfig};
+use exohal_core::{Camera, DeviceError, ErrorKind, Imu, Leg, Motor, Terrain};
+use exohal_hal::registry::{
+    BuildContext, DeviceKind, Plugin, PluginInfo, default_params, parse_params,
+};
+use serde::{Deserialize, Serialize};
+use std::sync::{Arc, Mutex};
+
+/// The `[world]` section: the path and how the walker walks it.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct WorldConfig {
+    /// `"paper"` for the paper's protocol; absent when `segments` is given.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub path: Option<String>,
+    /// The path as a list of segments.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub segments: Option<Vec<Segment>>,
+    /// Pauses along the way.
+    #[serde(default)]
+    pub stops: Vec<Stop>,
+    /// How the walker walks (speeds, cadences, scatter).
+    #[serde(default)]
+    pub walker: WalkerConfig,
+}
+
+impl WorldConfig {
+    /// Parses a `[world]` table and builds its path.
+    pub fn parse(table: &toml::Table) -> Result<(WorldConfig, Path), String> {
+        let config: WorldConfig = parse_params(table)?;
+        let path = match (&config.path, &config.segments) {
+            (Some(p), None) if p == "paper" => Path::paper_protocol(),
+            (Some(p), None) => {
+                return Err(format!(
+                    "path: unknown path {p:?}, expected \"paper\" or a segments list"
+                ));
+            }
+            (None, Some(segments)) => {
+                Path::new(segments.clone()).map_err(|e| format!("segments: {e}"))?
+            }
+            (None, None) => Path::paper_protocol(),
+            (Some(_), Some(_)) => return Err("give either path or segments, not both".into()),
+        };
+        Ok((config, path))
+    }
+
+    /// The shared world this section describes, walked from `seed`.
+    pub fn build(table: &toml::Table, seed: u64) -> Result<SharedWorld, String> {
+        let (config, path) = Self::parse(table)?;
+        let walker = WalkerConfig {
+            stops: config.stops.clone(),
+            ..config.walker
+        };
+        Ok(SimWorld::new(path, walker, seed))
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+struct CameraParams {
+    /// Frames per second.
+    fps: f64,
+    /// How far ahead of the walker the camera looks, m.
+    lookahead_m: f64,
+}
+
+impl Default for CameraParams {
+    fn default() -> Self {
+        Self {
+            fps: 30.0,
+            lookahead_m: 0.4,
+        }
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+struct ImuParams {
+    /// Standard deviation of the hip-angle noise, degrees.
+    noise_deg: f64,
+}
+
+impl Default for ImuParams {
+    fn default() -> Self {
+        Self { noise_deg: 0.5 }
+    }
+}
+
+/// The `sim` plugin.
+pub struct SimPlugin;
+
+fn world(ctx: &BuildContext) -> Result<SharedWorld, DeviceError> {
+    ctx.world
+        .clone()
+        .and_then(|w| w.downcast::<Mutex<SimWorld>>().ok())
+        .ok_or_else(|| {
+            DeviceError::new(
+                ErrorKind::Config,
+                format!(
+                    "[{}]: the sim plugin needs a [world] section in the profile",
+                    ctx.section
+                ),
+            )
+        })
+}
+
+fn config_error(ctx: &BuildContext, message: String) -> DeviceError {
+    DeviceError::new(ErrorKind::Config, format!("[{}]: {message}", ctx.section))
+}
+
+impl Plugin for SimPlugin {
+    fn info(&self) -> PluginInfo {
+        PluginInfo {
+            name: "sim",
+            version: env!("CARGO_PKG_VERSION"),
+            summary: "simulated walker's thigh IMUs, a camera looking ahead along the path, motors pulling a tendon",
+            kinds: &[DeviceKind::Camera, DeviceKind::Imu, DeviceKind::Motor],
+        }
+    }
+
+    fn parameters(&self, kind: DeviceKind) -> toml::Table {
+        match kind {
+            DeviceKind::Camera => default_params(&CameraParams::default()),
+            DeviceKind::Imu => default_params(&ImuParams::default()),
+            DeviceKind::Motor => default_params(&SimMotorConfig::default()),
+            DeviceKind::Classifier => toml::Table::new(),
+        }
+    }
+
+    fn validate(&self, kind: DeviceKind, params: &toml::Table) -> Result<(), String> {
+        match kind {
+            DeviceKind::Camera => parse_params::<CameraParams>(params).map(drop),
+            DeviceKind::Imu => parse_params::<ImuParams>(params).map(drop),
+            DeviceKind::Motor => parse_params::<SimMotorConfig>(params).map(drop),
+            DeviceKind::Classifier => Err("the sim plugin provides no classifier".into()),
+        }
+    }
+
+    fn camera(
+        &self,
+        params: &toml::Table,
+        ctx: &BuildContext,
+    ) -> Result<Box<dyn Camera + Send>, DeviceError> {
+        let p: CameraParams = parse_params(params).map_err(|m| config_error(ctx, m))?;
+        Ok(Box::new(SimCamera::new(world(ctx)?, p.fps, p.lookahead_m)?))
+    }
+
+    fn imu(
+        &self,
+        params: &toml::Table,
+        ctx: &BuildContext,
+    ) -> Result<Box<dyn Imu + Send>, DeviceError> {
+        let p: ImuParams = parse_params(params).map_err(|m| config_error(ctx, m))?;
+        let leg = ctx.leg.unwrap_or(Leg::Left);
+        Ok(Box::new(SimImu::new(
+            world(ctx)?,
+            leg,
+            p.noise_deg,
+            ctx.seed,
+        )?))
+    }
+
+    fn motor(
+        &self,
+        params: &toml::Table,
+        ctx: &BuildContext,
+    ) -> Result<Box<dyn Motor + Send>, DeviceError> {
+        let p: SimMotorConfig = parse_params(params).map_err(|m| config_error(ctx, m))?;
+        Ok(Box::new(SimMotor::new(world(ctx)?, p)))
+    }
+}
+
+/// The world as the virtual-time runner drives it.
+pub struct SimRunWorld(pub SharedWorld);
+
+impl SimRunWorld {
+    /// The handle plugins downcast from [`BuildContext::world`].
+    pub fn handle(&self) -> Arc<dyn std::any::Any + Send + Sync> {
+        self.0.clone()
+    }
+}
+
+impl exohal_hal::World for SimRunWorld {
+    fn advance_to(&mut self, t_ns: u64) {
+        if let Ok(mut w) = self.0.lock() {
+            w.advance_to(t_ns);
+        }
+    }
+
+    fn finished(&self) -> bool {
+        self.0.lock().map_or(true, |w| w.finished())
+    }
+
+    fn truth(&self, leg: Leg) -> Option<Terrain> {
+        self.0
+            .lock()
+            .ok()
+            .map(|w| w.sample().stride_terrain[leg.index()])
+    }
+}

@@ -1,0 +1,246 @@
+//! `exohal run`, `exohal profiles` and `exohal plugins` as users run them.
+
+use std::path::PathBuf;
+use std::process::{Command, Output};
+
+fn exohal(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_exohal"))
+        .args(args)
+        .output()
+        .expect("run exohal")
+}
+
+fn temp(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("exohal-cli-run-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir.join(name)
+}
+
+fn run_json(args: &[&str], name: &str) -> serde_json::Value {
+    let path = temp(name);
+    let mut all = vec!["run"];
+    all.extend_from_slice(args);
+    all.extend_from_slice(&["--json", path.to_str().unwrap()]);
+    let out = exohal(&all);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap()
+}
+
+#[test]
+fn the_sim_profile_walks_the_protocol_and_reports_the_papers_figures() {
+    let out = exohal(&["run", "--profile", "sim"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8(out.stdout).unwrap();
+    assert!(text.contains("per-step precision: IS "), "{text}");
+    let json = run_json(&["--profile", "sim"], "sim.json");
+    for class in ["IS", "LG", "DS"] {
+        let p = json["step_precision"][class].as_f64().unwrap();
+        assert!(p > 0.6 && p <= 1.0, "{class}: {p}");
+    }
+    for kind in ["LG->IS", "IS->LG", "LG->DS", "DS->LG"] {
+        assert!(
+            json["transition_accuracy"][kind]["count"].as_u64().unwrap() > 0,
+            "{kind}"
+        );
+    }
+    let steps = json["steps"]["left"].as_u64().unwrap();
+    assert!((240..300).contains(&steps), "{steps} steps on the protocol");
+    assert!(json["duration_s"].as_f64().unwrap() > 300.0);
+    assert!(json["wall"]["speed_vs_real_time"].as_f64().unwrap() > 1.0);
+    let gain = &json["time_in_gain_s"]["left"];
+    assert!(
+        gain["IS"].as_f64().unwrap() > 20.0 && gain["DS"].as_f64().unwrap() > 20.0,
+        "{gain}"
+    );
+}
+
+#[test]
+fn the_same_seed_gives_identical_json_outside_wall() {
+    let strip = |mut v: serde_json::Value| {
+        v.as_object_mut().unwrap().remove("wall");
+        v
+    };
+    let a = strip(run_json(
+        &["--profile", "sim", "--duration", "60"],
+        "a.json",
+    ));
+    let b = strip(run_json(
+        &["--profile", "sim", "--duration", "60"],
+        "b.json",
+    ));
+    let c = strip(run_json(
+        &[
+            "--profile",
+            "sim",
+            "--duration",
+            "60",
+            "--set",
+            "run.seed=2",
+        ],
+        "c.json",
+    ));
+    assert_eq!(a, b);
+    assert_ne!(a, c);
+    assert!((a["duration_s"].as_f64().unwrap() - 60.0).abs() < 0.02);
+}
+
+#[test]
+fn vision_off_and_exo_off_behave_as_specified() {
+    let off = run_json(
+        &["--profile", "sim-vision-off", "--duration", "120"],
+        "voff.json",
+    );
+    for leg in ["left", "right"] {
+        let g = &off["time_in_gain_s"][leg];
+        assert_eq!(g["IS"].as_f64().unwrap(), 0.0);
+        assert_eq!(g["DS"].as_f64().unwrap(), 0.0);
+        assert!(g["LG"].as_f64().unwrap() > 100.0);
+    }
+    let exo = run_json(
+        &["--profile", "sim-exo-off", "--duration", "120"],
+        "exo.json",
+    );
+    for leg in ["left", "right"] {
+        let g = &exo["time_in_gain_s"][leg];
+        assert!(g["released"].as_f64().unwrap() > 119.0, "{g}");
+        assert_eq!(g["LG"].as_f64().unwrap(), 0.0);
+    }
+}
+
+fn failing(args: &[&str]) -> String {
+    let out = exohal(args);
+    assert!(!out.status.success(), "expected a failure: {args:?}");
+    String::from_utf8(out.stderr).unwrap()
+}
+
+#[test]
+fn bad_profiles_name_the_file_the_line_and_the_key() {
+    let sim =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/profiles/sim.toml")).unwrap();
+    let write = |name: &str, text: &str| {
+        let p = temp(name);
+        std::fs::write(&p, text).unwrap();
+        p.display().to_string()
+    };
+
+    let unknown = write(
+        "unknown.toml",
+        &sim.replace(
+            "noise_deg = 0.5\n\n[imu.right]",
+            "noise_deg = 0.5\nnoise_dgr = 1\n\n[imu.right]",
+        ),
+    );
+    let err = failing(&["run", "--profile", &unknown]);
+    let line = sim
+        .lines()
+        .position(|l| l.starts_with("[imu.right]"))
+        .unwrap();
+    assert!(
+        err.contains(&format!("{unknown}:{line} imu.left.noise_dgr")),
+        "{err}"
+    );
+    assert!(err.contains("unknown field `noise_dgr`"), "{err}");
+
+    let typed = write(
+        "typed.toml",
+        &sim.replace("rate_hz = 100", "rate_hz = \"fast\""),
+    );
+    let err = failing(&["run", "--profile", &typed]);
+    assert!(
+        err.contains(&format!("{typed}:")) && err.contains("rate_hz"),
+        "{err}"
+    );
+
+    let plugin = write(
+        "plugin.toml",
+        &sim.replace("plugin = \"stub\"", "plugin = \"resnet\""),
+    );
+    let err = failing(&["run", "--profile", &plugin]);
+    assert!(
+        err.contains(
+            "classifier.plugin: no classifier plugin \"resnet\"; expected one of stub, constant"
+        ),
+        "{err}"
+    );
+
+    let range = write(
+        "range.toml",
+        &format!("{sim}\n[oscillator]\nharmonics = 0\n"),
+    );
+    let err = failing(&["run", "--profile", &range]);
+    let line = sim.lines().count() + 3;
+    assert!(
+        err.contains(&format!(
+            "{range}:{line} oscillator.harmonics: expected an integer in 1..=8, got 0"
+        )),
+        "{err}"
+    );
+
+    let err = failing(&["run", "--profile", "sim", "--set", "phase.psi=sideways"]);
+    assert!(
+        err.contains("phase.psi=sideways") && err.contains("sideways"),
+        "{err}"
+    );
+    let err = failing(&["run", "--profile", "sim", "--set", "pid.kp=-1"]);
+    assert!(
+        err.contains("pid.kp: expected a number in [0, 10000], got -1 (set by --set pid.kp=-1)"),
+        "{err}"
+    );
+    let err = failing(&["run", "--profile", "nonesuch"]);
+    assert!(
+        err.contains("no such profile; known profiles: sim, sim-vision-off, sim-exo-off"),
+        "{err}"
+    );
+}
+
+#[test]
+fn profiles_and_plugins_are_listed_and_shown() {
+    let out = exohal(&["profiles", "list"]);
+    let text = String::from_utf8(out.stdout).unwrap();
+    for name in ["sim ", "sim-vision-off", "sim-exo-off"] {
+        assert!(text.contains(name), "{text}");
+    }
+    let out = exohal(&["profiles", "show", "sim", "--set", "run.rate_hz=1000"]);
+    assert!(out.status.success());
+    let shown: toml::Table = String::from_utf8(out.stdout).unwrap().parse().unwrap();
+    assert_eq!(
+        shown["run"]["rate_hz"]
+            .as_float()
+            .or(shown["run"]["rate_hz"].as_integer().map(|i| i as f64)),
+        Some(1000.0)
+    );
+    assert_eq!(
+        shown["oscillator"]["eta"].as_float(),
+        Some(5.0),
+        "defaults are filled in"
+    );
+    assert_eq!(shown["imu"]["left"]["noise_deg"].as_float(), Some(0.5));
+    let out = exohal(&["plugins", "list"]);
+    let text = String::from_utf8(out.stdout).unwrap();
+    assert!(
+        text.contains("sim ") && text.contains("[camera, imu, motor]"),
+        "{text}"
+    );
+    assert!(
+        text.contains("stub ") && text.contains("constant "),
+        "{text}"
+    );
+    assert!(text.contains("noise_deg = 0.5"), "{text}");
+}
+
+#[test]
+fn the_real_time_runner_is_refused_plainly_until_it_exists() {
+    let err = failing(&["run", "--profile", "sim", "--realtime"]);
+    assert!(
+        err.contains("real-time runner is not available yet"),
+        "{err}"
+    );
+}
