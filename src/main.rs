@@ -5,10 +5,13 @@ use anyhow::{Context, Result};
 use clap::{Args, Parser, Subcommand};
 use exohal::phase_csv::{PhaseOptions, run_phase};
 use exohal_core::gait::{OscillatorConfig, PhaseConfig, PsiMode};
+use indicatif::{ProgressBar, ProgressStyle};
 use std::fs::File;
 use std::io::{self, BufReader, BufWriter, Write};
 use std::path::PathBuf;
 use std::process::ExitCode;
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
 
 /// exohal: the controller of a vision-assisted hip exosuit.
 #[derive(Parser)]
@@ -99,12 +102,33 @@ fn run(args: &RunArgs) -> Result<()> {
     }
     let profile =
         exohal_hal::Profile::load(&args.profile, &set, &registry, profiles_dir().as_deref())?;
-    let summary = exohal::run::run_profile(&profile, &registry)?;
+    // Ctrl-C and SIGTERM end the run cleanly: the runner ramps the motors to
+    // zero and releases them, and the summary is still written.
+    let stop = Arc::new(AtomicBool::new(false));
+    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(signal, stop.clone())
+            .context("cannot install the signal handler")?;
+    }
+    let bar = ProgressBar::new(1000);
+    bar.set_style(
+        ProgressStyle::with_template("{spinner} [{bar:40}] {percent:>3}% {msg}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar())
+            .progress_chars("=> "),
+    );
+    bar.set_message(profile.origin.clone());
+    let summary = exohal::run::run_profile(&profile, &registry, &stop, &mut |done| {
+        bar.set_position((done * 1000.0) as u64)
+    });
+    bar.finish_and_clear();
+    let summary = summary?;
     print!("{}", summary.render());
     if let Some(path) = &args.json {
         let json = serde_json::to_string_pretty(&summary)?;
         std::fs::write(path, json + "\n")
             .with_context(|| format!("cannot write {}", path.display()))?;
+    }
+    if summary.interrupted {
+        anyhow::bail!("interrupted: motors ramped to zero and released, summary written");
     }
     Ok(())
 }

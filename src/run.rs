@@ -10,6 +10,7 @@ use exohal_sim::{SimPlugin, SimRunWorld, WorldConfig};
 use exohal_stub::plugin::{ConstantPlugin, StubPlugin};
 use serde::Serialize;
 use std::collections::BTreeMap;
+use std::sync::atomic::AtomicBool;
 use std::time::{Instant, SystemTime, UNIX_EPOCH};
 
 /// The built-in plugins.
@@ -95,6 +96,8 @@ pub struct Summary {
     pub mode: String,
     /// The run's seed.
     pub seed: u64,
+    /// Whether Ctrl-C or SIGTERM ended the run early.
+    pub interrupted: bool,
     /// Run time, s.
     pub duration_s: f64,
     /// Scored steps per leg.
@@ -116,8 +119,15 @@ pub struct Summary {
     pub wall: Wall,
 }
 
-/// Builds the profile's devices and runs it in virtual time.
-pub fn run_profile(profile: &Profile, registry: &Registry) -> Result<Summary, RunFailure> {
+/// Builds the profile's devices and runs it in virtual time. `stop` ends the
+/// run early (motors ramped to zero first); `progress` is told the share of
+/// the run done, now and then.
+pub fn run_profile(
+    profile: &Profile,
+    registry: &Registry,
+    stop: &AtomicBool,
+    progress: &mut dyn FnMut(f64),
+) -> Result<Summary, RunFailure> {
     let setup = |message: String| RunFailure::Setup {
         origin: profile.origin.clone(),
         message,
@@ -127,7 +137,8 @@ pub fn run_profile(profile: &Profile, registry: &Registry) -> Result<Summary, Ru
     })?;
     let world = WorldConfig::build(world_table, profile.run.seed)
         .map_err(|m| setup(format!("[world] {m}")))?;
-    let mut sim = SimRunWorld(world);
+    let mut sim = SimRunWorld(world.clone());
+    let length_m = world.lock().map_or(1.0, |w| w.path().length_m());
     let ctx = |section: &str, leg: Option<Leg>| BuildContext {
         section: section.to_string(),
         leg,
@@ -190,13 +201,24 @@ pub fn run_profile(profile: &Profile, registry: &Registry) -> Result<Summary, Ru
     let mut rejected = 0u64;
     let started = SystemTime::now();
     let clock = Instant::now();
+    let duration_ns = profile.run.duration_s.map(|d| d * 1e9);
     let run = run_virtual(
         &mut controller,
         &mut devices,
         &mut sim,
         &config,
+        stop,
         &mut |out, truth| {
             scorer.observe(out, truth);
+            if out.t_ns % 1_000_000_000 < 10_000_000 {
+                let done = match duration_ns {
+                    Some(d) => out.t_ns as f64 / d,
+                    None => world
+                        .lock()
+                        .map_or(0.0, |w| w.sample().distance_m / length_m),
+                };
+                progress(done.clamp(0.0, 1.0));
+            }
             rejected += u64::from(out.rejected_classifications);
             if !out.safety.new.is_empty() {
                 events.push(SafetyEventSummary {
@@ -235,6 +257,7 @@ fn summarise(
         profile: profile.origin.clone(),
         mode: profile.run.mode.to_string(),
         seed: profile.run.seed,
+        interrupted: run.interrupted,
         duration_s,
         steps: BTreeMap::from([("left", score.steps[0]), ("right", score.steps[1])]),
         step_precision: names

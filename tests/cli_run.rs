@@ -244,3 +244,51 @@ fn the_real_time_runner_is_refused_plainly_until_it_exists() {
         "{err}"
     );
 }
+
+#[test]
+fn sigterm_ramps_to_zero_writes_the_summary_and_exits_non_zero() {
+    let sim =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/profiles/sim.toml")).unwrap();
+    // A walk long enough to still be running when the signal comes.
+    let long = sim.replace(
+        "path = \"paper\"",
+        "segments = [{ kind = \"level\", length_m = 400000.0 }]",
+    );
+    let profile = temp("long.toml");
+    std::fs::write(&profile, long).unwrap();
+    let json = temp("term.json");
+    let child = Command::new(env!("CARGO_BIN_EXE_exohal"))
+        .args([
+            "run",
+            "--profile",
+            profile.to_str().unwrap(),
+            "--json",
+            json.to_str().unwrap(),
+        ])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(std::time::Duration::from_millis(700));
+    let status = Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let out = child.wait_with_output().unwrap();
+    assert!(!out.status.success(), "an interrupted run exits non-zero");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("interrupted: motors ramped to zero and released"),
+        "{stderr}"
+    );
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(summary["interrupted"], true);
+    let events = summary["safety_events"].as_array().unwrap();
+    assert!(
+        events.iter().any(|e| e["faults"] == "external"),
+        "{events:?}"
+    );
+    assert!(summary["duration_s"].as_f64().unwrap() < 399_000.0);
+}

@@ -56,11 +56,13 @@ fn protocol(mode: Mode, seed: u64) -> Outcome {
     let mut hasher = DefaultHasher::new();
     let mut ticks = Vec::new();
     let mut sim = Sim(world.clone());
+    let stop = std::sync::atomic::AtomicBool::new(false);
     run_virtual(
         &mut controller,
         &mut devices,
         &mut sim,
         &VirtualConfig::default(),
+        &stop,
         &mut |out, truth| {
             scorer.observe(out, truth);
             format!("{out:?}").hash(&mut hasher);

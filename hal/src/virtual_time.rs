@@ -15,6 +15,7 @@
 use crate::devices::Devices;
 use exohal_core::{Classification, Controller, DeviceError, Leg, Terrain, TickInput, TickOutput};
 use std::collections::VecDeque;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 /// What the runner needs of the world besides the devices: to move it in
 /// time, to know when it is over, and the truth for scoring.
@@ -64,6 +65,8 @@ pub struct VirtualRun {
     pub frames: u64,
     /// Frames classified.
     pub classified: u64,
+    /// Whether the run was stopped from outside (a signal) before its end.
+    pub interrupted: bool,
     /// Frames replaced by a newer one while the classifier was busy.
     pub frames_dropped: u64,
     /// Classifier calls that failed.
@@ -89,11 +92,17 @@ const MOTOR_NAMES: [&str; 2] = ["motor.left", "motor.right"];
 /// Runs `controller` with `devices` in `world` until the world is finished
 /// or the duration is reached, arming it after the first tick. `on_tick`
 /// sees every tick's output with the truth under each leg.
+///
+/// When `stop` turns true (Ctrl-C, SIGTERM), the runner reports an external
+/// fault to the controller, keeps ticking until the supervisor has ramped
+/// the assistance to zero and released the motors, then stops them and
+/// returns with [`VirtualRun::interrupted`] set.
 pub fn run_virtual(
     controller: &mut Controller,
     devices: &mut Devices,
     world: &mut dyn World,
     config: &VirtualConfig,
+    stop: &AtomicBool,
     on_tick: &mut dyn FnMut(&TickOutput, [Option<Terrain>; 2]),
 ) -> Result<VirtualRun, RunError> {
     let period_ns = (1e9 / config.rate_hz).round().max(1.0) as u64;
@@ -124,6 +133,10 @@ pub fn run_virtual(
             let t_ns = run.ticks * period_ns;
             if t_ns > limit_ns || (config.duration_s.is_none() && world.finished()) {
                 break;
+            }
+            if stop.load(Ordering::Relaxed) && !run.interrupted {
+                run.interrupted = true;
+                controller.report_external_fault();
             }
             world.advance_to(t_ns);
 
@@ -175,6 +188,9 @@ pub fn run_virtual(
             on_tick(&out, [world.truth(Leg::Left), world.truth(Leg::Right)]);
             run.ticks += 1;
             run.duration_ns = t_ns;
+            if run.interrupted && out.commands.iter().all(|c| c.is_release()) {
+                break;
+            }
         }
         Ok(())
     })();
