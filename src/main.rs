@@ -56,7 +56,8 @@ struct RunArgs {
     /// Stops after this many seconds of run time.
     #[arg(long)]
     duration: Option<f64>,
-    /// Paces the run in real time (the real-time runner).
+    /// Paces the run in real time (the real-time runner: absolute deadlines,
+    /// a vision thread, jitter statistics).
     #[arg(long)]
     realtime: bool,
     /// Also writes the summary as JSON to this file.
@@ -90,11 +91,6 @@ fn profiles_dir() -> Option<PathBuf> {
 }
 
 fn run(args: &RunArgs) -> Result<()> {
-    if args.realtime {
-        anyhow::bail!(
-            "--realtime: the real-time runner is not available yet; simulated profiles run in virtual time"
-        );
-    }
     let registry = exohal::run::registry();
     let mut set = args.set.clone();
     if let Some(d) = args.duration {
@@ -116,7 +112,20 @@ fn run(args: &RunArgs) -> Result<()> {
             .progress_chars("=> "),
     );
     bar.set_message(profile.origin.clone());
-    let summary = exohal::run::run_profile(&profile, &registry, &stop, &mut |done| {
+    let pacing = if args.realtime {
+        let r = &profile.run;
+        exohal::run::Pacing::RealTime(exohal_hal::RealTimeConfig {
+            rate_hz: r.rate_hz,
+            duration_s: r.duration_s,
+            spin_us: r.spin_us,
+            fifo_priority: (r.fifo_priority > 0).then_some(r.fifo_priority),
+            lock_memory: r.lock_memory,
+            cpu: r.cpu,
+        })
+    } else {
+        exohal::run::Pacing::Virtual
+    };
+    let summary = exohal::run::run_profile(&profile, &registry, pacing, &stop, &mut |done| {
         bar.set_position((done * 1000.0) as u64)
     });
     bar.finish_and_clear();

@@ -3,8 +3,8 @@
 
 use exohal_core::{Controller, Leg, Terrain};
 use exohal_hal::{
-    BuildContext, DeviceKind, Devices, Profile, Registry, RunScore, StepScorer, VirtualConfig,
-    run_virtual,
+    BuildContext, DeviceKind, Devices, Profile, RealTimeConfig, RealTimeRun, Registry, RunScore,
+    StepScorer, VirtualConfig, run_real_time, run_virtual,
 };
 use exohal_sim::{SimPlugin, SimRunWorld, WorldConfig};
 use exohal_stub::plugin::{ConstantPlugin, StubPlugin};
@@ -83,8 +83,38 @@ pub struct Wall {
     pub started_at_unix_s: f64,
     /// Wall time of the run, s.
     pub wall_time_s: f64,
+    /// CPU time of the process during the run, s.
+    pub cpu_time_s: f64,
     /// Run time over wall time.
     pub speed_vs_real_time: f64,
+    /// Real-time runs: median lateness of a tick's wake-up, µs.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub jitter_p50_us: Option<f64>,
+    /// Real-time runs: 99th percentile lateness, µs.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub jitter_p99_us: Option<f64>,
+    /// Real-time runs: largest lateness, µs.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub jitter_max_us: Option<f64>,
+    /// Real-time runs: ticks whose work ended after the next deadline.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub deadline_misses: Option<u64>,
+    /// Real-time runs: what the OS granted or refused.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub privileges: Vec<String>,
+}
+
+fn cpu_time_s() -> f64 {
+    // /proc/self/stat fields 14 and 15: user and system time in clock ticks.
+    let ticks_per_s = 100.0;
+    std::fs::read_to_string("/proc/self/stat")
+        .ok()
+        .and_then(|s| {
+            let after = s.rsplit_once(')')?.1;
+            let f: Vec<&str> = after.split_whitespace().collect();
+            Some((f.get(11)?.parse::<f64>().ok()? + f.get(12)?.parse::<f64>().ok()?) / ticks_per_s)
+        })
+        .unwrap_or(0.0)
 }
 
 /// The summary of a run, as printed and as `--json` writes it.
@@ -119,12 +149,22 @@ pub struct Summary {
     pub wall: Wall,
 }
 
-/// Builds the profile's devices and runs it in virtual time. `stop` ends the
-/// run early (motors ramped to zero first); `progress` is told the share of
-/// the run done, now and then.
+/// How to pace a run.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Pacing {
+    /// Virtual time, as fast as the CPU allows.
+    Virtual,
+    /// The real-time runner.
+    RealTime(RealTimeConfig),
+}
+
+/// Builds the profile's devices and runs them. `stop` ends the run early
+/// (motors ramped to zero first); `progress` is told the share of the run
+/// done, now and then.
 pub fn run_profile(
     profile: &Profile,
     registry: &Registry,
+    pacing: Pacing,
     stop: &AtomicBool,
     progress: &mut dyn FnMut(f64),
 ) -> Result<Summary, RunFailure> {
@@ -133,7 +173,7 @@ pub fn run_profile(
         message,
     };
     let world_table = profile.world.as_ref().ok_or_else(|| {
-        setup("this profile has no [world]: it drives real hardware, which needs the real-time runner (not available yet)".into())
+        setup("this profile has no [world]; profiles for real hardware need their drivers, which are not available yet".into())
     })?;
     let world = WorldConfig::build(world_table, profile.run.seed)
         .map_err(|m| setup(format!("[world] {m}")))?;
@@ -190,66 +230,124 @@ pub fn run_profile(
         ],
     };
     let mut controller = Controller::new(profile.controller).map_err(|e| setup(e.to_string()))?;
-    let config = VirtualConfig {
-        rate_hz: profile.run.rate_hz,
-        classifier_latency_ms: profile.run.classifier_latency_ms,
-        duration_s: profile.run.duration_s,
-        ..Default::default()
-    };
     let mut scorer = StepScorer::new();
     let mut events = Vec::new();
     let mut rejected = 0u64;
     let started = SystemTime::now();
     let clock = Instant::now();
+    let cpu_before = cpu_time_s();
     let duration_ns = profile.run.duration_s.map(|d| d * 1e9);
-    let run = run_virtual(
-        &mut controller,
-        &mut devices,
-        &mut sim,
-        &config,
-        stop,
-        &mut |out, truth| {
-            scorer.observe(out, truth);
-            if out.t_ns % 1_000_000_000 < 10_000_000 {
-                let done = match duration_ns {
-                    Some(d) => out.t_ns as f64 / d,
-                    None => world
-                        .lock()
-                        .map_or(0.0, |w| w.sample().distance_m / length_m),
-                };
-                progress(done.clamp(0.0, 1.0));
-            }
-            rejected += u64::from(out.rejected_classifications);
-            if !out.safety.new.is_empty() {
-                events.push(SafetyEventSummary {
-                    t_s: out.t_ns as f64 * 1e-9,
-                    faults: out.safety.new.to_string(),
-                    state: format!("{:?}", out.safety.state).to_lowercase(),
-                });
-            }
-        },
-    )?;
+    let mut on_tick = |out: &exohal_core::TickOutput, truth: [Option<Terrain>; 2]| {
+        scorer.observe(out, truth);
+        if out.t_ns % 1_000_000_000 < 10_000_000 {
+            let done = match duration_ns {
+                Some(d) => out.t_ns as f64 / d,
+                None => world
+                    .lock()
+                    .map_or(0.0, |w| w.sample().distance_m / length_m),
+            };
+            progress(done.clamp(0.0, 1.0));
+        }
+        rejected += u64::from(out.rejected_classifications);
+        if !out.safety.new.is_empty() {
+            events.push(SafetyEventSummary {
+                t_s: out.t_ns as f64 * 1e-9,
+                faults: out.safety.new.to_string(),
+                state: format!("{:?}", out.safety.state).to_lowercase(),
+            });
+        }
+    };
+    let (counts, realtime) = match pacing {
+        Pacing::Virtual => {
+            let config = VirtualConfig {
+                rate_hz: profile.run.rate_hz,
+                classifier_latency_ms: profile.run.classifier_latency_ms,
+                duration_s: profile.run.duration_s,
+                ..Default::default()
+            };
+            let run = run_virtual(
+                &mut controller,
+                &mut devices,
+                &mut sim,
+                &config,
+                stop,
+                &mut on_tick,
+            )?;
+            let counts = RunCounts {
+                ticks: run.ticks,
+                duration_ns: run.duration_ns,
+                frames: run.frames,
+                classified: run.classified,
+                frames_dropped: run.frames_dropped,
+                classifier_errors: run.classifier_errors,
+                interrupted: run.interrupted,
+            };
+            (counts, None)
+        }
+        Pacing::RealTime(rt) => {
+            let config = RealTimeConfig {
+                rate_hz: profile.run.rate_hz,
+                duration_s: profile.run.duration_s,
+                ..rt
+            };
+            let run = run_real_time(
+                &mut controller,
+                devices,
+                Some(&mut sim),
+                &config,
+                stop,
+                &mut on_tick,
+            )?;
+            let counts = RunCounts {
+                ticks: run.ticks,
+                duration_ns: run.duration_ns,
+                frames: run.classified,
+                classified: run.classified,
+                frames_dropped: run.classifications_dropped,
+                classifier_errors: 0,
+                interrupted: run.interrupted,
+            };
+            (counts, Some(run))
+        }
+    };
     let wall_time_s = clock.elapsed().as_secs_f64();
+    let cpu_s = cpu_time_s() - cpu_before;
     let score = scorer.score();
     Ok(summarise(
         profile,
         &score,
-        &run,
+        &counts,
+        realtime.as_ref(),
         rejected,
         events,
         started,
         wall_time_s,
+        cpu_s,
     ))
 }
 
+/// The counts both runners report.
+struct RunCounts {
+    ticks: u64,
+    duration_ns: u64,
+    frames: u64,
+    classified: u64,
+    frames_dropped: u64,
+    classifier_errors: u64,
+    interrupted: bool,
+}
+
+#[allow(clippy::too_many_arguments)]
 fn summarise(
     profile: &Profile,
     score: &RunScore,
-    run: &exohal_hal::VirtualRun,
+    run: &RunCounts,
+    realtime: Option<&RealTimeRun>,
     rejected: u64,
     safety_events: Vec<SafetyEventSummary>,
     started: SystemTime,
     wall_time_s: f64,
+    cpu_time_s: f64,
 ) -> Summary {
     let names = Terrain::ALL.map(|t| t.abbreviation());
     let duration_s = run.duration_ns as f64 * 1e-9;
@@ -309,11 +407,17 @@ fn summarise(
                 .duration_since(UNIX_EPOCH)
                 .map_or(0.0, |d| d.as_secs_f64()),
             wall_time_s,
+            cpu_time_s,
             speed_vs_real_time: if wall_time_s > 0.0 {
                 duration_s / wall_time_s
             } else {
                 f64::INFINITY
             },
+            jitter_p50_us: realtime.map(|r| r.jitter_p50_us),
+            jitter_p99_us: realtime.map(|r| r.jitter_p99_us),
+            jitter_max_us: realtime.map(|r| r.jitter_max_us),
+            deadline_misses: realtime.map(|r| r.deadline_misses),
+            privileges: realtime.map(|r| r.privileges.clone()).unwrap_or_default(),
         },
     }
 }
@@ -377,11 +481,34 @@ impl Summary {
         for e in &self.safety_events {
             let _ = writeln!(s, "  {:>8.2} s  {}  -> {}", e.t_s, e.faults, e.state);
         }
-        let _ = writeln!(
-            s,
-            "virtual time: {:.1} s of run in {:.2} s of wall time ({:.0}x real time)",
-            self.duration_s, self.wall.wall_time_s, self.wall.speed_vs_real_time
-        );
+        match (
+            self.wall.jitter_p50_us,
+            self.wall.jitter_p99_us,
+            self.wall.jitter_max_us,
+        ) {
+            (Some(p50), Some(p99), Some(max)) => {
+                let _ = writeln!(
+                    s,
+                    "real time: {:.1} s; tick jitter p50 {p50:.0} us, p99 {p99:.0} us, max {max:.0} us; deadline misses {}; CPU {:.2} s",
+                    self.duration_s,
+                    self.wall.deadline_misses.unwrap_or(0),
+                    self.wall.cpu_time_s
+                );
+                for p in &self.wall.privileges {
+                    let _ = writeln!(s, "  {p}");
+                }
+            }
+            _ => {
+                let _ = writeln!(
+                    s,
+                    "virtual time: {:.1} s of run in {:.2} s of wall time ({:.0}x real time), CPU {:.2} s",
+                    self.duration_s,
+                    self.wall.wall_time_s,
+                    self.wall.speed_vs_real_time,
+                    self.wall.cpu_time_s
+                );
+            }
+        }
         s
     }
 }

@@ -237,15 +237,6 @@ fn profiles_and_plugins_are_listed_and_shown() {
 }
 
 #[test]
-fn the_real_time_runner_is_refused_plainly_until_it_exists() {
-    let err = failing(&["run", "--profile", "sim", "--realtime"]);
-    assert!(
-        err.contains("real-time runner is not available yet"),
-        "{err}"
-    );
-}
-
-#[test]
 fn sigterm_ramps_to_zero_writes_the_summary_and_exits_non_zero() {
     let sim =
         std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/profiles/sim.toml")).unwrap();
@@ -291,4 +282,47 @@ fn sigterm_ramps_to_zero_writes_the_summary_and_exits_non_zero() {
         "{events:?}"
     );
     assert!(summary["duration_s"].as_f64().unwrap() < 399_000.0);
+}
+
+#[test]
+fn a_real_time_run_reports_its_loop_statistics() {
+    for rate in [100u64, 1000] {
+        let json = run_json(
+            &[
+                "--profile",
+                "sim",
+                "--realtime",
+                "--duration",
+                "2",
+                "--set",
+                &format!("run.rate_hz={rate}"),
+            ],
+            &format!("rt{rate}.json"),
+        );
+        let wall = &json["wall"];
+        for key in ["jitter_p50_us", "jitter_p99_us", "jitter_max_us"] {
+            let v = wall[key]
+                .as_f64()
+                .unwrap_or_else(|| panic!("{key} missing: {wall}"));
+            assert!((0.0..2e6).contains(&v), "{key} = {v}");
+        }
+        assert!(wall["jitter_p50_us"].as_f64() <= wall["jitter_p99_us"].as_f64());
+        assert!(wall["deadline_misses"].as_u64().is_some());
+        assert!(
+            !wall["privileges"].as_array().unwrap().is_empty(),
+            "the outcome of SCHED_FIFO and mlockall is reported"
+        );
+        let ticks = json["counts"]["ticks"].as_u64().unwrap();
+        assert!(
+            ticks.abs_diff(2 * rate + 1) <= 1,
+            "{ticks} ticks at {rate} Hz for 2 s"
+        );
+        // Wall time follows run time in real time.
+        let speed = wall["speed_vs_real_time"].as_f64().unwrap();
+        assert!((0.9..1.1).contains(&speed), "speed {speed}");
+        assert!(
+            json["counts"]["classified"].as_u64().unwrap() > 40,
+            "the vision thread classified frames"
+        );
+    }
 }

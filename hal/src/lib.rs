@@ -10,12 +10,14 @@
 
 pub mod devices;
 pub mod profile;
+pub mod real_time;
 pub mod registry;
 pub mod score;
 pub mod virtual_time;
 
 pub use devices::Devices;
 pub use profile::{DeviceSection, Profile, ProfileError};
+pub use real_time::{RealTimeConfig, RealTimeRun, run_real_time};
 pub use registry::{BuildContext, DeviceKind, Plugin, PluginInfo, Registry};
 pub use score::{RunScore, StepScorer};
 pub use virtual_time::{VirtualConfig, VirtualRun, World, run_virtual};

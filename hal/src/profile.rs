@@ -59,6 +59,17 @@ pub struct RunSection {
     /// The classifier's latency as virtual time models it, ms (measure the
     /// classifier once with its benchmark and write the figure here).
     pub classifier_latency_ms: f64,
+    /// Real time: sleep until this long before each deadline, then spin, µs
+    /// (0: sleep only).
+    pub spin_us: u64,
+    /// Real time: SCHED_FIFO priority of the control thread, 1-99 (0: do
+    /// not ask for it).
+    pub fifo_priority: i32,
+    /// Real time: lock memory against page faults.
+    pub lock_memory: bool,
+    /// Real time: pin the control thread to this CPU.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub cpu: Option<usize>,
 }
 
 impl Default for RunSection {
@@ -69,6 +80,10 @@ impl Default for RunSection {
             seed: 1,
             duration_s: None,
             classifier_latency_ms: 30.0,
+            spin_us: 0,
+            fifo_priority: 80,
+            lock_memory: true,
+            cpu: None,
         }
     }
 }
@@ -467,6 +482,13 @@ impl Profile {
                 doc.run.duration_s.unwrap_or(1.0),
                 0.001,
                 86_400.0,
+            ),
+            ("run.spin_us", doc.run.spin_us as f64, 0.0, 100_000.0),
+            (
+                "run.fifo_priority",
+                f64::from(doc.run.fifo_priority),
+                0.0,
+                99.0,
             ),
         ] {
             if !(value.is_finite() && (lo..=hi).contains(&value)) {

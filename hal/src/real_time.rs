@@ -1,0 +1,339 @@
+//! The real-time runner (DESIGN §2): the control loop paced by absolute
+//! deadlines on the monotonic clock, a vision thread beside it, and the
+//! statistics a user compares with `cyclictest` on their own machine.
+//!
+//! * **Pacing.** Each tick sleeps with `clock_nanosleep(CLOCK_MONOTONIC,
+//!   TIMER_ABSTIME)` until its absolute deadline (`start + k·period`), so
+//!   lateness never accumulates. Optionally it sleeps until `spin_us` before
+//!   the deadline and spins the rest: a lower p99 at the cost of a core.
+//! * **Jitter** is how late each tick woke against its deadline; a
+//!   *deadline miss* is a tick whose work ended after the next deadline.
+//! * **Vision** runs on its own thread: it reads the newest frame, classifies
+//!   it, and hands the result over a bounded channel that the control loop
+//!   drains without blocking; a full channel drops the result and counts it.
+//!   Frames that arrive while the classifier works are replaced by newer
+//!   ones (newest frame wins). Vision never back-pressures control.
+//! * **Time.** Tick times are nanoseconds since the run started (the first
+//!   deadline is 0), the same origin the virtual-time runner uses; simulated
+//!   devices stamp their samples on it. Drivers of real devices stamp theirs
+//!   with `CLOCK_MONOTONIC` and will need the run's start from the runner
+//!   (no real driver exists yet).
+//! * **Privileges.** SCHED_FIFO for the control thread, `mlockall` and CPU
+//!   pinning are tried, and the outcome of each is reported in plain words
+//!   when the OS refuses.
+
+use crate::devices::Devices;
+use crate::virtual_time::{RunError, World};
+use exohal_core::{Classification, Controller, DeviceError, Leg, Terrain, TickInput, TickOutput};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::mpsc::{TrySendError, sync_channel};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+/// Settings of a real-time run.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RealTimeConfig {
+    /// Control rate, Hz.
+    pub rate_hz: f64,
+    /// Stop after this long, s (None: when the world is finished).
+    pub duration_s: Option<f64>,
+    /// Sleep until this long before each deadline, then spin, µs (0: sleep).
+    pub spin_us: u64,
+    /// SCHED_FIFO priority of the control thread (1-99), None to not ask.
+    pub fifo_priority: Option<i32>,
+    /// Lock memory (`mlockall`) against page faults.
+    pub lock_memory: bool,
+    /// Pin the control thread to this CPU.
+    pub cpu: Option<usize>,
+}
+
+impl Default for RealTimeConfig {
+    fn default() -> Self {
+        Self {
+            rate_hz: 100.0,
+            duration_s: None,
+            spin_us: 0,
+            fifo_priority: Some(80),
+            lock_memory: true,
+            cpu: None,
+        }
+    }
+}
+
+/// What a real-time run measured.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct RealTimeRun {
+    /// Control ticks run.
+    pub ticks: u64,
+    /// Run time, ns.
+    pub duration_ns: u64,
+    /// Median wake-up lateness, µs.
+    pub jitter_p50_us: f64,
+    /// 99th percentile wake-up lateness, µs.
+    pub jitter_p99_us: f64,
+    /// Largest wake-up lateness, µs.
+    pub jitter_max_us: f64,
+    /// Ticks whose work ended after the next deadline.
+    pub deadline_misses: u64,
+    /// Frames classified by the vision thread.
+    pub classified: u64,
+    /// Classifications dropped because the control loop had not taken the
+    /// previous ones.
+    pub classifications_dropped: u64,
+    /// Whether Ctrl-C or SIGTERM ended the run.
+    pub interrupted: bool,
+    /// What the OS granted or refused (SCHED_FIFO, mlockall, affinity).
+    pub privileges: Vec<String>,
+}
+
+fn now_ns() -> u64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: `ts` is a valid, writable timespec.
+    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
+fn sleep_until_ns(deadline_ns: u64) {
+    let ts = libc::timespec {
+        tv_sec: (deadline_ns / 1_000_000_000) as libc::time_t,
+        tv_nsec: (deadline_ns % 1_000_000_000) as libc::c_long,
+    };
+    // SAFETY: `ts` is a valid timespec; a null remainder is allowed with
+    // TIMER_ABSTIME. EINTR just wakes early, and the caller checks the time.
+    unsafe {
+        libc::clock_nanosleep(
+            libc::CLOCK_MONOTONIC,
+            libc::TIMER_ABSTIME,
+            &ts,
+            std::ptr::null_mut(),
+        )
+    };
+}
+
+fn os_error() -> String {
+    std::io::Error::last_os_error().to_string()
+}
+
+/// Asks for the real-time privileges `config` wants, describing each outcome.
+fn request_privileges(config: &RealTimeConfig) -> Vec<String> {
+    let mut notes = Vec::new();
+    if let Some(priority) = config.fifo_priority {
+        let param = libc::sched_param {
+            sched_priority: priority,
+        };
+        // SAFETY: `param` is a valid sched_param; pid 0 is this thread.
+        let r = unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) };
+        notes.push(if r == 0 {
+            format!("SCHED_FIFO priority {priority}: granted")
+        } else {
+            format!("SCHED_FIFO priority {priority}: refused by the OS ({}); running with the normal scheduler", os_error())
+        });
+    }
+    if config.lock_memory {
+        // SAFETY: plain system call without pointers.
+        let r = unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) };
+        notes.push(if r == 0 {
+            "mlockall: granted".into()
+        } else {
+            format!("mlockall: refused by the OS ({})", os_error())
+        });
+    }
+    if let Some(cpu) = config.cpu {
+        // SAFETY: the set is zeroed and then filled with CPU_SET before use.
+        let r = unsafe {
+            let mut set: libc::cpu_set_t = std::mem::zeroed();
+            libc::CPU_SET(cpu, &mut set);
+            libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set)
+        };
+        notes.push(if r == 0 {
+            format!("pinned to CPU {cpu}")
+        } else {
+            format!("pinning to CPU {cpu}: refused by the OS ({})", os_error())
+        });
+    }
+    notes
+}
+
+fn percentile(sorted: &[u64], p: f64) -> f64 {
+    if sorted.is_empty() {
+        return 0.0;
+    }
+    let i = ((sorted.len() - 1) as f64 * p).round() as usize;
+    sorted[i.min(sorted.len() - 1)] as f64 / 1e3
+}
+
+/// Runs `controller` with `devices` in real time. `world`, when the devices
+/// are simulated, is moved to the run time at every tick. See the module doc
+/// for the threads; `stop` behaves as in the virtual-time runner.
+pub fn run_real_time(
+    controller: &mut Controller,
+    devices: Devices,
+    mut world: Option<&mut dyn World>,
+    config: &RealTimeConfig,
+    stop: &AtomicBool,
+    on_tick: &mut dyn FnMut(&TickOutput, [Option<Terrain>; 2]),
+) -> Result<RealTimeRun, RunError> {
+    let Devices {
+        mut camera,
+        mut classifier,
+        mut imu,
+        mut motor,
+    } = devices;
+    let device =
+        |device: &'static str| move |error: DeviceError| RunError::Device { device, error };
+    const IMU: [&str; 2] = ["imu.left", "imu.right"];
+    const MOTOR: [&str; 2] = ["motor.left", "motor.right"];
+    for i in 0..2 {
+        imu[i].start().map_err(device(IMU[i]))?;
+        motor[i].start().map_err(device(MOTOR[i]))?;
+    }
+    camera.start().map_err(device("camera"))?;
+    classifier.start().map_err(device("classifier"))?;
+
+    let period_ns = (1e9 / config.rate_hz).round().max(1.0) as u64;
+    let start_ns = now_ns();
+    let vision_stop = Arc::new(AtomicBool::new(false));
+    let (sender, receiver) = sync_channel::<Classification>(32);
+    let vision_error: Arc<Mutex<Option<RunError>>> = Arc::new(Mutex::new(None));
+    let dropped = Arc::new(AtomicU64::new(0));
+    let classified = Arc::new(AtomicU64::new(0));
+    let vision = {
+        let (vision_stop, vision_error, dropped, classified) = (
+            vision_stop.clone(),
+            vision_error.clone(),
+            dropped.clone(),
+            classified.clone(),
+        );
+        std::thread::Builder::new()
+            .name("exohal-vision".into())
+            .spawn(move || {
+                while !vision_stop.load(Ordering::Relaxed) {
+                    match camera.read() {
+                        Ok(Some(frame)) => match classifier.classify(&frame) {
+                            Ok(c) => {
+                                classified.fetch_add(1, Ordering::Relaxed);
+                                if let Err(TrySendError::Full(_)) = sender.try_send(c) {
+                                    dropped.fetch_add(1, Ordering::Relaxed);
+                                }
+                            }
+                            Err(e) if e.retryable() => {}
+                            Err(_) => {} // the supervisor's classifier timeout degrades to Vision Off
+                        },
+                        Ok(None) => std::thread::sleep(Duration::from_millis(1)),
+                        Err(e) if e.retryable() => std::thread::sleep(Duration::from_millis(1)),
+                        Err(e) => {
+                            if let Ok(mut slot) = vision_error.lock() {
+                                *slot = Some(RunError::Device {
+                                    device: "camera",
+                                    error: e,
+                                });
+                            }
+                            return;
+                        }
+                    }
+                }
+                let _ = camera.stop();
+                let _ = classifier.stop();
+            })
+            .map_err(|e| RunError::Device {
+                device: "vision thread",
+                error: DeviceError::new(exohal_core::ErrorKind::Other, e.to_string()),
+            })?
+    };
+
+    let privileges = request_privileges(config);
+    let limit_ns = config.duration_s.map(|d| (d * 1e9) as u64);
+    let mut lateness =
+        Vec::with_capacity(limit_ns.map_or(1 << 16, |l| (l / period_ns) as usize + 16));
+    let mut run = RealTimeRun {
+        privileges,
+        ..Default::default()
+    };
+    let mut delivered: Vec<Classification> = Vec::with_capacity(32);
+    let mut armed = false;
+    let result = (|| {
+        loop {
+            let deadline = start_ns + run.ticks * period_ns;
+            let t_ns = deadline - start_ns;
+            if limit_ns.is_some_and(|l| t_ns > l)
+                || (limit_ns.is_none() && world.as_ref().is_some_and(|w| w.finished()))
+            {
+                break;
+            }
+            if config.spin_us > 0 {
+                sleep_until_ns(deadline.saturating_sub(config.spin_us * 1000));
+                while now_ns() < deadline {
+                    std::hint::spin_loop();
+                }
+            } else {
+                while now_ns() < deadline {
+                    sleep_until_ns(deadline);
+                }
+            }
+            lateness.push(now_ns().saturating_sub(deadline));
+            if stop.load(Ordering::Relaxed) && !run.interrupted {
+                run.interrupted = true;
+                controller.report_external_fault();
+            }
+            if let Some(w) = world.as_mut() {
+                w.advance_to(t_ns);
+            }
+            delivered.clear();
+            while let Ok(c) = receiver.try_recv() {
+                delivered.push(c);
+            }
+            let mut imu_samples = [None; 2];
+            let mut motor_states = [None; 2];
+            for i in 0..2 {
+                imu_samples[i] = imu[i].read().map_err(device(IMU[i]))?;
+                motor_states[i] = motor[i].read().map_err(device(MOTOR[i]))?;
+            }
+            let out = controller.tick(&TickInput {
+                t_ns,
+                imu: imu_samples,
+                motor: motor_states,
+                classifications: &delivered,
+            });
+            for i in 0..2 {
+                motor[i].write(out.commands[i]).map_err(device(MOTOR[i]))?;
+            }
+            if !armed {
+                armed = controller.arm().is_ok();
+            }
+            let truth = world
+                .as_ref()
+                .map_or([None, None], |w| [w.truth(Leg::Left), w.truth(Leg::Right)]);
+            on_tick(&out, truth);
+            run.ticks += 1;
+            run.duration_ns = t_ns;
+            if now_ns() > deadline + period_ns {
+                run.deadline_misses += 1;
+            }
+            if let Some(e) = vision_error.lock().ok().and_then(|mut slot| slot.take()) {
+                return Err(e);
+            }
+            if run.interrupted && out.commands.iter().all(|c| c.is_release()) {
+                break;
+            }
+        }
+        Ok(())
+    })();
+    for m in motor.iter_mut() {
+        let _ = m.stop();
+    }
+    for i in imu.iter_mut() {
+        let _ = i.stop();
+    }
+    vision_stop.store(true, Ordering::Relaxed);
+    let _ = vision.join();
+    lateness.sort_unstable();
+    run.jitter_p50_us = percentile(&lateness, 0.5);
+    run.jitter_p99_us = percentile(&lateness, 0.99);
+    run.jitter_max_us = lateness.last().map_or(0.0, |&l| l as f64 / 1e3);
+    run.classified = classified.load(Ordering::Relaxed);
+    run.classifications_dropped = dropped.load(Ordering::Relaxed);
+    result.map(|()| run)
+}
