@@ -326,3 +326,54 @@ fn a_real_time_run_reports_its_loop_statistics() {
         );
     }
 }
+
+#[test]
+fn step_precision_is_consistent_with_the_stubs_matrix() {
+    // Camera at the feet: the frame truth is the terrain underfoot, so step
+    // errors come from the matrix (and the vote's one-step lag) alone.
+    let precision = |matrix: &str, name: &str| {
+        let json = run_json(
+            &[
+                "--profile",
+                "sim",
+                "--set",
+                "camera.view_near_m=0.0",
+                "--set",
+                "camera.view_far_m=0.0",
+                "--set",
+                &format!("classifier.matrix={matrix}"),
+            ],
+            name,
+        );
+        ["IS", "LG", "DS"].map(|c| json["step_precision"][c].as_f64().unwrap())
+    };
+    let perfect = precision(
+        "[[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]",
+        "m1.json",
+    );
+    let default = precision(
+        "[[0.80, 0.17, 0.03], [0.06, 0.90, 0.04], [0.03, 0.12, 0.85]]",
+        "m2.json",
+    );
+    let poor = precision(
+        "[[0.45, 0.35, 0.20], [0.25, 0.50, 0.25], [0.20, 0.35, 0.45]]",
+        "m3.json",
+    );
+    for k in 0..3 {
+        assert!(
+            perfect[k] >= default[k] - 0.02 && default[k] > poor[k],
+            "class {k}: {perfect:?} {default:?} {poor:?}"
+        );
+        // Voting ~30 frames a step beats any single frame.
+        let per_frame_diagonal = [0.45, 0.50, 0.45][k];
+        assert!(
+            poor[k] > per_frame_diagonal,
+            "class {k}: step precision {} not above the per-frame {per_frame_diagonal}",
+            poor[k]
+        );
+    }
+    // Even a perfect classifier misses the first step of each flight: the
+    // vote decides it from the frames of the step before (the one-step lag
+    // of the paper's procedure), and the flights are 11 stairs long.
+    assert!(perfect.iter().all(|&p| p > 0.75), "{perfect:?}");
+}

@@ -34,7 +34,7 @@ struct Outcome {
 fn protocol(mode: Mode, seed: u64) -> Outcome {
     let world = SimWorld::new(Path::paper_protocol(), WalkerConfig::default(), seed);
     let mut devices = Devices {
-        camera: Box::new(SimCamera::new(world.clone(), 30.0, 0.4).unwrap()),
+        camera: Box::new(SimCamera::new(world.clone(), 30.0, 0.3, 1.4).unwrap()),
         classifier: Box::new(
             ConfusionClassifier::new(ConfusionConfig {
                 seed,

@@ -145,40 +145,50 @@ impl Imu for SimImu {
 }
 
 /// The belt camera: a frame every `1/fps` seconds, tagged with the true
-/// terrain `lookahead_m` ahead of the walker. It renders no pixels yet: a
-/// frame is 0 × 0, for classifiers that read only the truth.
+/// terrain in view, the stretch from `view_near_m` to `view_far_m` ahead of
+/// the walker ([`Path::salient_terrain`]: stairs win when any are in view).
+/// It renders no pixels yet: a frame is 0 × 0, for classifiers that read
+/// only the truth.
 #[derive(Debug)]
 pub struct SimCamera {
     world: SharedWorld,
     period_ns: u64,
-    lookahead_m: f64,
+    view_m: (f64, f64),
     next_ns: u64,
 }
 
 impl SimCamera {
-    /// A camera at `fps` frames per second looking `lookahead_m` ahead.
-    pub fn new(world: SharedWorld, fps: f64, lookahead_m: f64) -> Result<Self, DeviceError> {
-        if !(1.0..=240.0).contains(&fps) || !(0.0..=10.0).contains(&lookahead_m) {
+    /// A camera at `fps` frames per second that sees from `view_near_m` to
+    /// `view_far_m` ahead.
+    pub fn new(
+        world: SharedWorld,
+        fps: f64,
+        view_near_m: f64,
+        view_far_m: f64,
+    ) -> Result<Self, DeviceError> {
+        if !(1.0..=240.0).contains(&fps)
+            || !(0.0..=10.0).contains(&view_near_m)
+            || !(view_near_m..=20.0).contains(&view_far_m)
+        {
             return Err(DeviceError::new(
                 ErrorKind::Config,
                 format!(
-                    "sim camera: expected fps in 1-240 and lookahead_m in 0-10, got {fps} and {lookahead_m}"
+                    "sim camera: expected fps in 1-240 and 0 <= view_near_m <= view_far_m <= 20, got {fps}, {view_near_m} and {view_far_m}"
                 ),
             ));
         }
         Ok(Self {
             world,
             period_ns: (1e9 / fps).round() as u64,
-            lookahead_m,
+            view_m: (view_near_m, view_far_m),
             next_ns: 0,
         })
     }
 
     /// The true terrain the camera sees now.
-    pub fn terrain_ahead(world: &SimWorld, lookahead_m: f64) -> Terrain {
-        world
-            .path()
-            .terrain_at(world.sample().distance_m + lookahead_m)
+    pub fn terrain_in_view(world: &SimWorld, view_m: (f64, f64)) -> Terrain {
+        let d = world.sample().distance_m;
+        world.path().salient_terrain(d + view_m.0, d + view_m.1)
     }
 }
 
@@ -201,7 +211,7 @@ impl Camera for SimCamera {
             height: 0,
             format: PixelFormat::Rgb8,
             data: Vec::new(),
-            truth: Some(Self::terrain_ahead(&w, self.lookahead_m)),
+            truth: Some(Self::terrain_in_view(&w, self.view_m)),
         }))
     }
 

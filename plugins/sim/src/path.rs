@@ -195,6 +195,23 @@ impl Path {
         self.position(distance_m).terrain
     }
 
+    /// The terrain a camera viewing the stretch from `from_m` to `to_m`
+    /// reports: stairs win when any are in view (they dominate the picture),
+    /// the nearest flight first; level ground otherwise.
+    pub fn salient_terrain(&self, from_m: f64, to_m: f64) -> Terrain {
+        let (from_m, to_m) = (from_m.max(0.0), to_m.min(self.length_m()));
+        let first = self.position(from_m).segment;
+        for (i, segment) in self.segments.iter().enumerate().skip(first) {
+            if self.starts_m[i] > to_m {
+                break;
+            }
+            if segment.terrain() != Terrain::LevelGround {
+                return segment.terrain();
+            }
+        }
+        Terrain::LevelGround
+    }
+
     /// Distance at which segment `index` starts, m.
     pub fn segment_start_m(&self, index: usize) -> f64 {
         self.starts_m
@@ -229,6 +246,20 @@ mod tests {
         assert_eq!(p.terrain_at(16.1), Terrain::InclineStairs);
         assert_eq!(p.terrain_at(p.length_m() - 1.0), Terrain::LevelGround);
         assert_eq!(p.terrain_at(p.length_m() - 17.0), Terrain::DeclineStairs);
+    }
+
+    #[test]
+    fn stairs_in_view_win() {
+        let p = Path::paper_protocol();
+        assert_eq!(p.salient_terrain(14.0, 15.5), Terrain::LevelGround);
+        assert_eq!(p.salient_terrain(15.0, 16.5), Terrain::InclineStairs);
+        // On a landing, the next flight is in view.
+        let landing = p.segment_start_m(2);
+        assert_eq!(p.terrain_at(landing + 0.2), Terrain::LevelGround);
+        assert_eq!(
+            p.salient_terrain(landing + 0.2, landing + 1.5),
+            Terrain::InclineStairs
+        );
     }
 
     #[test]

@@ -65,15 +65,18 @@ impl WorldConfig {
 struct CameraParams {
     /// Frames per second.
     fps: f64,
-    /// How far ahead of the walker the camera looks, m.
-    lookahead_m: f64,
+    /// Nearest ground in view, m ahead of the walker.
+    view_near_m: f64,
+    /// Farthest ground in view, m ahead of the walker.
+    view_far_m: f64,
 }
 
 impl Default for CameraParams {
     fn default() -> Self {
         Self {
             fps: 30.0,
-            lookahead_m: 0.4,
+            view_near_m: 0.3,
+            view_far_m: 1.4,
         }
     }
 }
@@ -147,7 +150,12 @@ impl Plugin for SimPlugin {
         ctx: &BuildContext,
     ) -> Result<Box<dyn Camera + Send>, DeviceError> {
         let p: CameraParams = parse_params(params).map_err(|m| config_error(ctx, m))?;
-        Ok(Box::new(SimCamera::new(world(ctx)?, p.fps, p.lookahead_m)?))
+        Ok(Box::new(SimCamera::new(
+            world(ctx)?,
+            p.fps,
+            p.view_near_m,
+            p.view_far_m,
+        )?))
     }
 
     fn imu(
