@@ -3,16 +3,20 @@
 # virtual time with the stub classifier: `exohal run --profile sim`, release
 # build, median of N runs. Target: under 5 s.
 #
-#   bench/protocol.sh [RUNS=5]
+#   bench/protocol.sh [RUNS=5] [--render]   (--render: every frame rendered
+#                                            at 400x400, as a pixel-reading
+#                                            classifier would need)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 runs=${1:-5}
+extra=()
+[ "${2:-}" = "--render" ] && extra=(--set camera.render=true)
 cargo build --release --quiet
 json=$(mktemp)
 times=()
 for i in $(seq "$runs"); do
   rm -f "$json"
-  target/release/exohal run --profile sim --json "$json" >/dev/null
+  target/release/exohal run --profile sim "${extra[@]}" --json "$json" >/dev/null
   times+=("$(python3 -c "import json,sys; w=json.load(open(sys.argv[1])); print(w['wall']['wall_time_s'], w['duration_s'], w['wall']['cpu_time_s'])" "$json")")
 done
 printf '%s\n' "${times[@]}" | python3 -c "

@@ -178,12 +178,16 @@ pub fn run_profile(
     let world = WorldConfig::build(world_table, profile.run.seed)
         .map_err(|m| setup(format!("[world] {m}")))?;
     let mut sim = SimRunWorld(world.clone());
+    let pixels_needed = registry
+        .get(&profile.classifier.plugin)
+        .is_none_or(|p| p.reads_pixels());
     let length_m = world.lock().map_or(1.0, |w| w.path().length_m());
     let ctx = |section: &str, leg: Option<Leg>| BuildContext {
         section: section.to_string(),
         leg,
         seed: profile.run.seed,
         world: Some(sim.handle()),
+        pixels_needed,
     };
     let plugin = |name: &str| {
         registry

@@ -76,6 +76,9 @@ pub struct BuildContext {
     /// The simulated world of the run, if the profile has one; plugins that
     /// need it downcast it to their own type.
     pub world: Option<Arc<dyn Any + Send + Sync>>,
+    /// Whether anything downstream reads a frame's pixels (a camera may skip
+    /// producing them when not).
+    pub pixels_needed: bool,
 }
 
 /// A backend: factories for the device kinds it provides. Each factory
@@ -90,6 +93,12 @@ pub trait Plugin: Send + Sync {
 
     /// Checks `params` for `kind` without opening anything.
     fn validate(&self, kind: DeviceKind, params: &toml::Table) -> Result<(), String>;
+
+    /// For a classifier: whether it reads a frame's pixels (a stub that reads
+    /// only the truth does not, and the camera may then skip rendering).
+    fn reads_pixels(&self) -> bool {
+        true
+    }
 
     /// A camera.
     fn camera(

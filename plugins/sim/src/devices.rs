@@ -7,6 +7,7 @@
 //! newest sample. In virtual time that makes a run deterministic.
 
 use crate::path::Path;
+use crate::render::{CameraGeometry, Scene};
 use crate::walker::{Walker, WalkerConfig, WalkerSample};
 use exohal_core::{
     CalibrationStatus, Camera, DeviceError, ErrorKind, Frame, Imu, ImuSample, Leg, Motor,
@@ -147,14 +148,29 @@ impl Imu for SimImu {
 /// The belt camera: a frame every `1/fps` seconds, tagged with the true
 /// terrain in view, the stretch from `view_near_m` to `view_far_m` ahead of
 /// the walker ([`Path::salient_terrain`]: stairs win when any are in view).
-/// It renders no pixels yet: a frame is 0 × 0, for classifiers that read
-/// only the truth.
+/// With a [`Renderer`] it renders the view as RGB; without one a frame is
+/// 0 × 0 and carries only the truth (for classifiers that read nothing else).
 #[derive(Debug)]
 pub struct SimCamera {
     world: SharedWorld,
     period_ns: u64,
     view_m: (f64, f64),
     next_ns: u64,
+    renderer: Option<Renderer>,
+    frames: u64,
+}
+
+/// What the camera renders with: the scene, the lens and the frame size.
+#[derive(Clone, Debug)]
+pub struct Renderer {
+    /// The path's surfaces.
+    pub scene: Scene,
+    /// Where the camera sits and how it sees.
+    pub geometry: CameraGeometry,
+    /// Frame width, pixels.
+    pub width: u32,
+    /// Frame height, pixels.
+    pub height: u32,
 }
 
 impl SimCamera {
@@ -182,7 +198,15 @@ impl SimCamera {
             period_ns: (1e9 / fps).round() as u64,
             view_m: (view_near_m, view_far_m),
             next_ns: 0,
+            renderer: None,
+            frames: 0,
         })
+    }
+
+    /// Renders every frame with `renderer` from now on.
+    pub fn with_renderer(mut self, renderer: Renderer) -> Self {
+        self.renderer = Some(renderer);
+        self
     }
 
     /// The true terrain the camera sees now.
@@ -205,13 +229,32 @@ impl Camera for SimCamera {
         }
         // Frames are due on a fixed grid; a late read gets the newest one.
         self.next_ns = (t_ns / self.period_ns + 1) * self.period_ns;
+        let truth = Some(Self::terrain_in_view(&w, self.view_m));
+        let at_m = w.sample().distance_m;
+        drop(w);
+        self.frames += 1;
+        let (width, height, data) = match &self.renderer {
+            Some(r) => {
+                let mut rgb = Vec::new();
+                r.scene.render(
+                    at_m,
+                    &r.geometry,
+                    r.width as usize,
+                    r.height as usize,
+                    self.frames,
+                    &mut rgb,
+                );
+                (r.width, r.height, rgb)
+            }
+            None => (0, 0, Vec::new()),
+        };
         Ok(Some(Frame {
             t_ns,
-            width: 0,
-            height: 0,
+            width,
+            height,
             format: PixelFormat::Rgb8,
-            data: Vec::new(),
-            truth: Some(Self::terrain_in_view(&w, self.view_m)),
+            data,
+            truth,
         }))
     }
 

@@ -10,9 +10,10 @@ pub mod devices;
 pub mod kinematics;
 pub mod path;
 pub mod plugin;
+pub mod render;
 pub mod walker;
 
-pub use devices::{SharedWorld, SimCamera, SimImu, SimMotor, SimMotorConfig, SimWorld};
+pub use devices::{Renderer, SharedWorld, SimCamera, SimImu, SimMotor, SimMotorConfig, SimWorld};
 pub use path::{Path, Segment};
 pub use plugin::{SimPlugin, SimRunWorld, WorldConfig};
 pub use walker::{Stop, Walker, WalkerConfig, WalkerSample};

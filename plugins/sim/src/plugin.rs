@@ -1,8 +1,11 @@
 //! The `sim` plugin: camera, IMUs and motors of the simulated exosuit, all
 //! reading the world that the profile's `[world]` section describes.
 
-use crate::devices::{SharedWorld, SimCamera, SimImu, SimMotor, SimMotorConfig, SimWorld};
+use crate::devices::{
+    Renderer, SharedWorld, SimCamera, SimImu, SimMotor, SimMotorConfig, SimWorld,
+};
 use crate::path::{Path, Segment};
+use crate::render::{CameraGeometry, Scene};
 use crate::walker::{Stop, WalkerConfig};
 use exohal_core::{Camera, DeviceError, ErrorKind, Imu, Leg, Motor, Terrain};
 use exohal_hal::registry::{
@@ -69,6 +72,16 @@ struct CameraParams {
     view_near_m: f64,
     /// Farthest ground in view, m ahead of the walker.
     view_far_m: f64,
+    /// Frame width, pixels.
+    width: u32,
+    /// Frame height, pixels.
+    height: u32,
+    /// Render pixels: `true`, `false`, or absent for "when the classifier
+    /// reads pixels".
+    #[serde(skip_serializing_if = "Option::is_none")]
+    render: Option<bool>,
+    /// Where the camera sits on the belt and how it sees.
+    mount: CameraGeometry,
 }
 
 impl Default for CameraParams {
@@ -77,6 +90,10 @@ impl Default for CameraParams {
             fps: 30.0,
             view_near_m: 0.3,
             view_far_m: 1.4,
+            width: 400,
+            height: 400,
+            render: None,
+            mount: CameraGeometry::default(),
         }
     }
 }
@@ -110,6 +127,12 @@ fn world(ctx: &BuildContext) -> Result<SharedWorld, DeviceError> {
                 ),
             )
         })
+}
+
+fn lock_path(world: &SharedWorld) -> Result<std::sync::MutexGuard<'_, SimWorld>, DeviceError> {
+    world
+        .lock()
+        .map_err(|_| DeviceError::new(ErrorKind::Other, "sim world: poisoned"))
 }
 
 fn config_error(ctx: &BuildContext, message: String) -> DeviceError {
@@ -150,12 +173,28 @@ impl Plugin for SimPlugin {
         ctx: &BuildContext,
     ) -> Result<Box<dyn Camera + Send>, DeviceError> {
         let p: CameraParams = parse_params(params).map_err(|m| config_error(ctx, m))?;
-        Ok(Box::new(SimCamera::new(
-            world(ctx)?,
-            p.fps,
-            p.view_near_m,
-            p.view_far_m,
-        )?))
+        if !(1..=4096).contains(&p.width) || !(1..=4096).contains(&p.height) {
+            return Err(config_error(
+                ctx,
+                format!(
+                    "width and height: expected 1-4096 pixels, got {} x {}",
+                    p.width, p.height
+                ),
+            ));
+        }
+        let world = world(ctx)?;
+        let camera = SimCamera::new(world.clone(), p.fps, p.view_near_m, p.view_far_m)?;
+        if !p.render.unwrap_or(ctx.pixels_needed) {
+            return Ok(Box::new(camera));
+        }
+        let scene = Scene::new(lock_path(&world)?.path(), ctx.seed);
+        let renderer = Renderer {
+            scene,
+            geometry: p.mount,
+            width: p.width,
+            height: p.height,
+        };
+        Ok(Box::new(camera.with_renderer(renderer)))
     }
 
     fn imu(

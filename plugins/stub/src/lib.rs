@@ -330,6 +330,10 @@ pub mod plugin {
             default_params(&ConfusionConfig::default())
         }
 
+        fn reads_pixels(&self) -> bool {
+            false
+        }
+
         fn validate(&self, _kind: DeviceKind, params: &toml::Table) -> Result<(), String> {
             let config: ConfusionConfig = parse_params(params)?;
             config.validate("classifier").map_err(|e| e.message)
@@ -367,6 +371,10 @@ pub mod plugin {
                 terrain: Terrain::LevelGround,
                 confidence: 0.9,
             })
+        }
+
+        fn reads_pixels(&self) -> bool {
+            false
         }
 
         fn validate(&self, _kind: DeviceKind, params: &toml::Table) -> Result<(), String> {
