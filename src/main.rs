@@ -57,7 +57,8 @@ struct RunArgs {
     #[arg(long)]
     duration: Option<f64>,
     /// Paces the run in real time (the real-time runner: absolute deadlines,
-    /// a vision thread, jitter statistics).
+    /// a vision thread, jitter statistics). After a safety fault, type `arm`
+    /// and Enter to re-arm once the fault has cleared.
     #[arg(long)]
     realtime: bool,
     /// Also writes the summary as JSON to this file.
@@ -125,9 +126,22 @@ fn run(args: &RunArgs) -> Result<()> {
     } else {
         exohal::run::Pacing::Virtual
     };
-    let summary = exohal::run::run_profile(&profile, &registry, pacing, &stop, &mut |done| {
-        bar.set_position((done * 1000.0) as u64)
-    });
+    // The operator re-arms after a fault by typing `arm` (DESIGN §6).
+    let rearm = Arc::new(AtomicBool::new(false));
+    if args.realtime {
+        let rearm = rearm.clone();
+        std::thread::spawn(move || {
+            for line in io::stdin().lines().map_while(Result::ok) {
+                if line.trim() == "arm" {
+                    rearm.store(true, std::sync::atomic::Ordering::Relaxed);
+                }
+            }
+        });
+    }
+    let summary =
+        exohal::run::run_profile(&profile, &registry, pacing, &stop, &rearm, &mut |done| {
+            bar.set_position((done * 1000.0) as u64)
+        });
     bar.finish_and_clear();
     let summary = summary?;
     print!("{}", summary.render());

@@ -166,6 +166,7 @@ pub fn run_profile(
     registry: &Registry,
     pacing: Pacing,
     stop: &AtomicBool,
+    rearm: &AtomicBool,
     progress: &mut dyn FnMut(f64),
 ) -> Result<Summary, RunFailure> {
     let setup = |message: String| RunFailure::Setup {
@@ -241,6 +242,7 @@ pub fn run_profile(
     let clock = Instant::now();
     let cpu_before = cpu_time_s();
     let duration_ns = profile.run.duration_s.map(|d| d * 1e9);
+    let mut previous_state = None;
     let mut on_tick = |out: &exohal_core::TickOutput, truth: [Option<Terrain>; 2]| {
         scorer.observe(out, truth);
         if out.t_ns % 1_000_000_000 < 10_000_000 {
@@ -253,6 +255,16 @@ pub fn run_profile(
             progress(done.clamp(0.0, 1.0));
         }
         rejected += u64::from(out.rejected_classifications);
+        if previous_state == Some(exohal_core::control::SafetyState::Released)
+            && out.safety.state == exohal_core::control::SafetyState::Active
+        {
+            events.push(SafetyEventSummary {
+                t_s: out.t_ns as f64 * 1e-9,
+                faults: "re-armed".into(),
+                state: "active".into(),
+            });
+        }
+        previous_state = Some(out.safety.state);
         if !out.safety.new.is_empty() {
             events.push(SafetyEventSummary {
                 t_s: out.t_ns as f64 * 1e-9,
@@ -300,6 +312,7 @@ pub fn run_profile(
                 Some(&mut sim),
                 &config,
                 stop,
+                rearm,
                 &mut on_tick,
             )?;
             let counts = RunCounts {

@@ -377,3 +377,52 @@ fn step_precision_is_consistent_with_the_stubs_matrix() {
     // of the paper's procedure), and the flights are 11 stairs long.
     assert!(perfect.iter().all(|&p| p > 0.75), "{perfect:?}");
 }
+
+#[test]
+fn after_a_fault_assistance_stays_off_until_the_operator_re_arms() {
+    use std::io::Write;
+    // A speed limit the motors exceed as soon as they assist: a fault.
+    let json = temp("rearm.json");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_exohal"))
+        .args([
+            "run",
+            "--profile",
+            "sim",
+            "--realtime",
+            "--duration",
+            "4",
+            "--set",
+            "safety.max_motor_velocity_rad_s=0.5",
+        ])
+        .args(["--json", json.to_str().unwrap()])
+        .stdin(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(std::time::Duration::from_millis(2500));
+    child.stdin.as_mut().unwrap().write_all(b"arm\n").unwrap();
+    let out = child.wait_with_output().unwrap();
+    assert!(out.status.success());
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let events: Vec<(f64, String)> = summary["safety_events"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|e| {
+            (
+                e["t_s"].as_f64().unwrap(),
+                e["faults"].as_str().unwrap().to_string(),
+            )
+        })
+        .collect();
+    let first_fault = events
+        .iter()
+        .find(|(_, f)| f.contains("motor-overspeed"))
+        .expect("an overspeed fault");
+    let rearmed = events
+        .iter()
+        .find(|(_, f)| f == "re-armed")
+        .expect("re-armed on request");
+    assert!(first_fault.0 < 2.0 && rearmed.0 > 2.0, "{events:?}");
+}

@@ -167,13 +167,17 @@ fn percentile(sorted: &[u64], p: f64) -> f64 {
 
 /// Runs `controller` with `devices` in real time. `world`, when the devices
 /// are simulated, is moved to the run time at every tick. See the module doc
-/// for the threads; `stop` behaves as in the virtual-time runner.
+/// for the threads; `stop` behaves as in the virtual-time runner. `rearm` is
+/// the operator's request to re-arm after a fault (DESIGN §6): the runner
+/// takes it at the next tick, and the supervisor refuses while a fault is
+/// still present.
 pub fn run_real_time(
     controller: &mut Controller,
     devices: Devices,
     mut world: Option<&mut dyn World>,
     config: &RealTimeConfig,
     stop: &AtomicBool,
+    rearm: &AtomicBool,
     on_tick: &mut dyn FnMut(&TickOutput, [Option<Terrain>; 2]),
 ) -> Result<RealTimeRun, RunError> {
     let Devices {
@@ -302,6 +306,9 @@ pub fn run_real_time(
             }
             if !armed {
                 armed = controller.arm().is_ok();
+            }
+            if rearm.swap(false, Ordering::Relaxed) && !run.interrupted {
+                let _ = controller.arm();
             }
             let truth = world
                 .as_ref()
