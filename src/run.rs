@@ -140,6 +140,8 @@ pub struct Summary {
     pub transition_accuracy: BTreeMap<String, Transition>,
     /// Time spent under each gain, per leg.
     pub time_in_gain_s: BTreeMap<&'static str, GainTime>,
+    /// RMS of θref − motor position while assisted, per leg, rad.
+    pub tracking_rms_rad: BTreeMap<&'static str, f64>,
     /// Counts of the run.
     pub counts: BTreeMap<&'static str, u64>,
     /// Safety events, in order.
@@ -243,6 +245,7 @@ pub fn run_profile(
     let cpu_before = cpu_time_s();
     let duration_ns = profile.run.duration_s.map(|d| d * 1e9);
     let mut previous_state = None;
+    let mut tracking = [(0.0f64, 0u64); 2];
     let mut on_tick = |out: &exohal_core::TickOutput, truth: [Option<Terrain>; 2]| {
         scorer.observe(out, truth);
         if out.t_ns % 1_000_000_000 < 10_000_000 {
@@ -255,6 +258,13 @@ pub fn run_profile(
             progress(done.clamp(0.0, 1.0));
         }
         rejected += u64::from(out.rejected_classifications);
+        for (i, leg) in out.legs.iter().enumerate() {
+            if !out.commands[i].is_release() {
+                let e = leg.theta_ref_rad - leg.motor_position_rad;
+                tracking[i].0 += e * e;
+                tracking[i].1 += 1;
+            }
+        }
         if previous_state == Some(exohal_core::control::SafetyState::Released)
             && out.safety.state == exohal_core::control::SafetyState::Active
         {
@@ -330,12 +340,14 @@ pub fn run_profile(
     let wall_time_s = clock.elapsed().as_secs_f64();
     let cpu_s = cpu_time_s() - cpu_before;
     let score = scorer.score();
+    let tracking_rms = tracking.map(|(sum, n)| if n > 0 { (sum / n as f64).sqrt() } else { 0.0 });
     Ok(summarise(
         profile,
         &score,
         &counts,
         realtime.as_ref(),
         rejected,
+        tracking_rms,
         events,
         started,
         wall_time_s,
@@ -361,6 +373,7 @@ fn summarise(
     run: &RunCounts,
     realtime: Option<&RealTimeRun>,
     rejected: u64,
+    tracking_rms: [f64; 2],
     safety_events: Vec<SafetyEventSummary>,
     started: SystemTime,
     wall_time_s: f64,
@@ -410,6 +423,7 @@ fn summarise(
                 )
             })
             .collect(),
+        tracking_rms_rad: BTreeMap::from([("left", tracking_rms[0]), ("right", tracking_rms[1])]),
         counts: BTreeMap::from([
             ("ticks", run.ticks),
             ("frames", run.frames),
@@ -484,6 +498,11 @@ impl Summary {
                 g.incline_stairs, g.level_ground, g.decline_stairs, g.released
             );
         }
+        let _ = writeln!(
+            s,
+            "motor tracking (RMS of theta_ref - position while assisted): left {:.3} rad, right {:.3} rad",
+            self.tracking_rms_rad["left"], self.tracking_rms_rad["right"]
+        );
         let c = &self.counts;
         let _ = writeln!(
             s,

@@ -47,8 +47,16 @@ fn protocol(mode: Mode, seed: u64) -> Outcome {
             Box::new(SimImu::new(world.clone(), Leg::Right, 0.5, seed).unwrap()),
         ],
         motor: [
-            Box::new(SimMotor::new(world.clone(), SimMotorConfig::default())),
-            Box::new(SimMotor::new(world.clone(), SimMotorConfig::default())),
+            Box::new(SimMotor::new(
+                world.clone(),
+                Leg::Left,
+                SimMotorConfig::default(),
+            )),
+            Box::new(SimMotor::new(
+                world.clone(),
+                Leg::Right,
+                SimMotorConfig::default(),
+            )),
         ],
     };
     let mut controller = Controller::new(ControllerConfig::with_mode(mode)).unwrap();

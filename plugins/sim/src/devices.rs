@@ -271,8 +271,24 @@ pub struct SimMotorConfig {
     pub velocity_time_constant_s: f64,
     /// Largest output speed, rad/s (the AK60-6 reaches about 20 at 14.8 V).
     pub max_velocity_rad_s: f64,
-    /// Largest output acceleration the torque allows, rad/s².
-    pub max_acceleration_rad_s2: f64,
+    /// Peak output torque, N·m (AK60-6: 9).
+    pub max_torque_nm: f64,
+    /// Output torque per ampere, N·m/A (AK60-6: about 9 N·m at 11.2 A).
+    pub torque_constant_nm_a: f64,
+    /// Inertia seen at the output shaft, kg·m² (rotor through the 6:1 gear,
+    /// and the pulley).
+    pub inertia_kg_m2: f64,
+    /// Viscous friction at the output, N·m per rad/s.
+    pub friction_nm_s: f64,
+    /// Radius of the pulley winding the tendon, m (the paper's is 35 mm across).
+    pub pulley_radius_m: f64,
+    /// Stiffness of the tendon and harness, N/m.
+    pub tendon_stiffness_n_m: f64,
+    /// Tendon slack at motor position 0 and a hip at 0, m.
+    pub tendon_slack_m: f64,
+    /// How much tendon a hip flexion of 1 rad frees, m (the thigh anchor
+    /// moves toward the belt).
+    pub tendon_hip_lever_m: f64,
 }
 
 impl Default for SimMotorConfig {
@@ -280,55 +296,87 @@ impl Default for SimMotorConfig {
         Self {
             velocity_time_constant_s: 0.02,
             max_velocity_rad_s: 20.0,
-            max_acceleration_rad_s2: 400.0,
+            max_torque_nm: 9.0,
+            torque_constant_nm_a: 0.8,
+            inertia_kg_m2: 0.002,
+            friction_nm_s: 0.01,
+            pulley_radius_m: 0.0175,
+            tendon_stiffness_n_m: 4000.0,
+            tendon_slack_m: 0.01,
+            tendon_hip_lever_m: 0.08,
         }
     }
 }
 
-/// A motor: first-order velocity loop with speed and acceleration limits; a
-/// release lets it coast to rest.
+/// A motor: the drive's velocity loop (first order) within the torque and
+/// speed limits, pulling a tendon whose tension loads it; a release leaves
+/// it free, and the tendon unwinds it until slack.
 #[derive(Debug)]
 pub struct SimMotor {
     world: SharedWorld,
+    leg: Leg,
     config: SimMotorConfig,
     command: MotorCommand,
     position_rad: f64,
     velocity_rad_s: f64,
+    torque_nm: f64,
     t_ns: u64,
     last_read_ns: Option<u64>,
 }
 
 impl SimMotor {
-    /// A motor at rest at position 0.
-    pub fn new(world: SharedWorld, config: SimMotorConfig) -> Self {
+    /// The motor of `leg`, at rest at position 0.
+    pub fn new(world: SharedWorld, leg: Leg, config: SimMotorConfig) -> Self {
         Self {
             world,
+            leg,
             config,
             command: MotorCommand::Release,
             position_rad: 0.0,
             velocity_rad_s: 0.0,
+            torque_nm: 0.0,
             t_ns: 0,
             last_read_ns: None,
         }
     }
 
-    fn advance(&mut self, t_ns: u64) {
+    /// Tendon tension for the current position and `hip_rad`, N.
+    fn tension_n(&self, hip_rad: f64) -> f64 {
+        let c = &self.config;
+        let stretch = c.pulley_radius_m * self.position_rad - c.tendon_slack_m
+            + c.tendon_hip_lever_m * (-hip_rad);
+        c.tendon_stiffness_n_m * stretch.max(0.0)
+    }
+
+    fn advance(&mut self, t_ns: u64, hip_rad: f64) {
         let c = self.config;
         while self.t_ns < t_ns {
             let step_ns = (t_ns - self.t_ns).min(1_000_000);
             let dt = step_ns as f64 * 1e-9;
-            let target = match self.command {
+            let load = self.tension_n(hip_rad) * c.pulley_radius_m;
+            let drive = match self.command {
                 MotorCommand::Release => 0.0,
                 MotorCommand::Velocity { velocity_rad_s } => {
-                    velocity_rad_s.clamp(-c.max_velocity_rad_s, c.max_velocity_rad_s)
+                    let target = velocity_rad_s.clamp(-c.max_velocity_rad_s, c.max_velocity_rad_s);
+                    let wanted = c.inertia_kg_m2 * (target - self.velocity_rad_s)
+                        / c.velocity_time_constant_s;
+                    (wanted + load + c.friction_nm_s * self.velocity_rad_s)
+                        .clamp(-c.max_torque_nm, c.max_torque_nm)
                 }
             };
-            let acceleration = ((target - self.velocity_rad_s) / c.velocity_time_constant_s)
-                .clamp(-c.max_acceleration_rad_s2, c.max_acceleration_rad_s2);
-            self.velocity_rad_s += acceleration * dt;
+            let acceleration =
+                (drive - load - c.friction_nm_s * self.velocity_rad_s) / c.inertia_kg_m2;
+            self.velocity_rad_s = (self.velocity_rad_s + acceleration * dt)
+                .clamp(-c.max_velocity_rad_s, c.max_velocity_rad_s);
             self.position_rad += self.velocity_rad_s * dt;
+            self.torque_nm = drive;
             self.t_ns += step_ns;
         }
+    }
+
+    fn hip_rad(&self) -> Result<(u64, f64), DeviceError> {
+        let w = lock(&self.world)?;
+        Ok((w.t_ns(), w.sample().hip_deg[self.leg.index()].to_radians()))
     }
 }
 
@@ -339,24 +387,24 @@ impl Motor for SimMotor {
     }
 
     fn write(&mut self, command: MotorCommand) -> Result<(), DeviceError> {
-        let t_ns = lock(&self.world)?.t_ns();
-        self.advance(t_ns);
+        let (t_ns, hip) = self.hip_rad()?;
+        self.advance(t_ns, hip);
         self.command = command;
         Ok(())
     }
 
     fn read(&mut self) -> Result<Option<MotorState>, DeviceError> {
-        let t_ns = lock(&self.world)?.t_ns();
+        let (t_ns, hip) = self.hip_rad()?;
         if self.last_read_ns.is_some_and(|last| t_ns <= last) {
             return Ok(None);
         }
-        self.advance(t_ns);
+        self.advance(t_ns, hip);
         self.last_read_ns = Some(t_ns);
         Ok(Some(MotorState {
             t_ns,
             position_rad: self.position_rad,
             velocity_rad_s: self.velocity_rad_s,
-            current_a: 0.0,
+            current_a: self.torque_nm / self.config.torque_constant_nm_a,
             temperature_c: 30.0,
             fault: MotorFault::NoFault,
         }))

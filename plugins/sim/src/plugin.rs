@@ -218,7 +218,11 @@ impl Plugin for SimPlugin {
         ctx: &BuildContext,
     ) -> Result<Box<dyn Motor + Send>, DeviceError> {
         let p: SimMotorConfig = parse_params(params).map_err(|m| config_error(ctx, m))?;
-        Ok(Box::new(SimMotor::new(world(ctx)?, p)))
+        Ok(Box::new(SimMotor::new(
+            world(ctx)?,
+            ctx.leg.unwrap_or(Leg::Left),
+            p,
+        )))
     }
 }
 

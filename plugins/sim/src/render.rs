@@ -161,24 +161,34 @@ impl Scene {
             .partition_point(|t| t.x0 <= at_m + 12.0)
             .min(self.treads.len());
         let half = geometry.walkway_m / 2.0;
-        for row in 0..height {
-            for col in 0..width {
-                // Camera frame: x forward, y left, z up; pitched down.
-                let u = (col as f64 + 0.5 - width as f64 / 2.0) / focal;
-                let v = (row as f64 + 0.5 - height as f64 / 2.0) / focal;
-                let (dx, dy, dz) = (cp - v * sp, -u, -sp - v * cp);
-                let color = self.trace(at_m, eye_z, (dx, dy, dz), first, last, half, frame);
-                let i = (row * width + col) * 3;
-                for c in 0..3 {
-                    let shade = if c == 2 {
-                        light * (0.9 + 0.1 * sun)
-                    } else {
-                        light * (1.0 - 0.05 * sun)
-                    };
-                    rgb[i + c] = (color[c] * shade * 255.0).clamp(0.0, 255.0) as u8;
+        let shade = [
+            light * (1.0 - 0.05 * sun),
+            light * (1.0 - 0.05 * sun),
+            light * (0.9 + 0.1 * sun),
+        ];
+        let render_rows = |rows: std::ops::Range<usize>, out: &mut [u8]| {
+            for (k, row) in rows.enumerate() {
+                for col in 0..width {
+                    // Camera frame: x forward, y left, z up; pitched down.
+                    let u = (col as f64 + 0.5 - width as f64 / 2.0) / focal;
+                    let v = (row as f64 + 0.5 - height as f64 / 2.0) / focal;
+                    let (dx, dy, dz) = (cp - v * sp, -u, -sp - v * cp);
+                    let color = self.trace(at_m, eye_z, (dx, dy, dz), first, last, half, frame);
+                    let i = (k * width + col) * 3;
+                    for c in 0..3 {
+                        out[i + c] = (color[c] * shade[c] * 255.0).clamp(0.0, 255.0) as u8;
+                    }
                 }
             }
-        }
+        };
+        // Two halves on two threads: every pixel depends on its ray alone,
+        // so the picture is the same however it is split.
+        let split = height / 2;
+        let (top, bottom) = rgb.split_at_mut(split * width * 3);
+        std::thread::scope(|scope| {
+            scope.spawn(|| render_rows(0..split, top));
+            render_rows(split..height, bottom);
+        });
     }
 
     #[allow(clippy::too_many_arguments)]
