@@ -11,7 +11,7 @@ use std::io::{self, BufReader, BufWriter, Write};
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::sync::Arc;
-use std::sync::atomic::AtomicBool;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 
 /// exohal: the controller of a vision-assisted hip exosuit.
 #[derive(Parser)]
@@ -98,7 +98,7 @@ fn run(args: &RunArgs) -> Result<()> {
         set.push(format!("run.duration_s={d}"));
     }
     let profile =
-        exohal_hal::Profile::load(&args.profile, &set, &registry, profiles_dir().as_deref())?;
+        exohal::run::load_profile(&args.profile, &set, &registry, profiles_dir().as_deref())?;
     // Ctrl-C and SIGTERM end the run cleanly: the runner ramps the motors to
     // zero and releases them, and the summary is still written.
     let stop = Arc::new(AtomicBool::new(false));
@@ -106,13 +106,6 @@ fn run(args: &RunArgs) -> Result<()> {
         signal_hook::flag::register(signal, stop.clone())
             .context("cannot install the signal handler")?;
     }
-    let bar = ProgressBar::new(1000);
-    bar.set_style(
-        ProgressStyle::with_template("{spinner} [{bar:40}] {percent:>3}% {msg}")
-            .unwrap_or_else(|_| ProgressStyle::default_bar())
-            .progress_chars("=> "),
-    );
-    bar.set_message(profile.origin.clone());
     let pacing = if args.realtime {
         let r = &profile.run;
         exohal::run::Pacing::RealTime(exohal_hal::RealTimeConfig {
@@ -133,15 +126,37 @@ fn run(args: &RunArgs) -> Result<()> {
         std::thread::spawn(move || {
             for line in io::stdin().lines().map_while(Result::ok) {
                 if line.trim() == "arm" {
-                    rearm.store(true, std::sync::atomic::Ordering::Relaxed);
+                    rearm.store(true, Ordering::Relaxed);
                 }
             }
         });
     }
+    // The control loop only stores its progress; a thread of its own draws
+    // the bar, so terminal output never runs inside a tick.
+    let bar = ProgressBar::new(1000);
+    bar.set_style(
+        ProgressStyle::with_template("{spinner} [{bar:40}] {percent:>3}% {msg}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar())
+            .progress_chars("=> "),
+    );
+    bar.set_message(profile.origin.clone());
+    let done = Arc::new(AtomicU64::new(0));
+    let drawing = Arc::new(AtomicBool::new(true));
+    let drawer = {
+        let (bar, done, drawing) = (bar.clone(), done.clone(), drawing.clone());
+        std::thread::spawn(move || {
+            while drawing.load(Ordering::Relaxed) {
+                bar.set_position(done.load(Ordering::Relaxed));
+                std::thread::sleep(std::time::Duration::from_millis(100));
+            }
+        })
+    };
     let summary =
-        exohal::run::run_profile(&profile, &registry, pacing, &stop, &rearm, &mut |done| {
-            bar.set_position((done * 1000.0) as u64)
+        exohal::run::run_profile(&profile, &registry, pacing, &stop, &rearm, &mut |share| {
+            done.store((share * 1000.0) as u64, Ordering::Relaxed)
         });
+    drawing.store(false, Ordering::Relaxed);
+    let _ = drawer.join();
     bar.finish_and_clear();
     let summary = summary?;
     print!("{}", summary.render());
@@ -162,7 +177,7 @@ fn profiles(command: &ProfilesCommand) -> Result<()> {
     match command {
         ProfilesCommand::List => {
             for (name, origin) in exohal_hal::profile::available(dir.as_deref()) {
-                let description = exohal_hal::Profile::load(
+                let description = exohal::run::load_profile(
                     &origin_spec(&name, &origin),
                     &[],
                     &registry,
@@ -174,7 +189,7 @@ fn profiles(command: &ProfilesCommand) -> Result<()> {
             }
         }
         ProfilesCommand::Show { name, set } => {
-            let profile = exohal_hal::Profile::load(name, set, &registry, dir.as_deref())?;
+            let profile = exohal::run::load_profile(name, set, &registry, dir.as_deref())?;
             println!("# {}", profile.origin);
             print!("{}", toml::to_string_pretty(&profile.resolved)?);
         }

@@ -13,6 +13,26 @@ use std::collections::BTreeMap;
 use std::sync::atomic::AtomicBool;
 use std::time::{Instant, SystemTime, UNIX_EPOCH};
 
+/// Loads profile `spec` with `overrides` and checks everything in it,
+/// `[world]` included, before anything opens.
+pub fn load_profile(
+    spec: &str,
+    overrides: &[String],
+    registry: &Registry,
+    dir: Option<&std::path::Path>,
+) -> Result<Profile, exohal_hal::ProfileError> {
+    let profile = Profile::load(spec, overrides, registry, dir)?;
+    if let Some(world) = &profile.world {
+        WorldConfig::parse(world).map_err(|message| exohal_hal::ProfileError {
+            origin: profile.origin.clone(),
+            line: None,
+            key: Some("world".into()),
+            message,
+        })?;
+    }
+    Ok(profile)
+}
+
 /// The built-in plugins.
 pub fn registry() -> Registry {
     let mut r = Registry::new();

@@ -157,12 +157,47 @@ fn request_privileges(config: &RealTimeConfig) -> Vec<String> {
     notes
 }
 
-fn percentile(sorted: &[u64], p: f64) -> f64 {
-    if sorted.is_empty() {
-        return 0.0;
+/// Wake-up lateness in 1 µs bins up to 100 ms (later ones land in the last
+/// bin; the maximum is kept exactly).
+struct LatenessHistogram {
+    bins: Vec<u64>,
+    count: u64,
+    max_ns: u64,
+}
+
+impl LatenessHistogram {
+    const BINS: usize = 100_000;
+
+    fn new() -> Self {
+        Self {
+            bins: vec![0; Self::BINS],
+            count: 0,
+            max_ns: 0,
+        }
     }
-    let i = ((sorted.len() - 1) as f64 * p).round() as usize;
-    sorted[i.min(sorted.len() - 1)] as f64 / 1e3
+
+    fn record(&mut self, late_ns: u64) {
+        let bin = ((late_ns / 1000) as usize).min(Self::BINS - 1);
+        self.bins[bin] += 1;
+        self.count += 1;
+        self.max_ns = self.max_ns.max(late_ns);
+    }
+
+    /// The `p` quantile, µs (the upper edge of its bin).
+    fn percentile_us(&self, p: f64) -> f64 {
+        if self.count == 0 {
+            return 0.0;
+        }
+        let rank = ((self.count as f64 * p).ceil() as u64).max(1);
+        let mut seen = 0;
+        for (i, n) in self.bins.iter().enumerate() {
+            seen += n;
+            if seen >= rank {
+                return (i + 1) as f64;
+            }
+        }
+        self.max_ns as f64 / 1e3
+    }
 }
 
 /// Runs `controller` with `devices` in real time. `world`, when the devices
@@ -250,8 +285,9 @@ pub fn run_real_time(
 
     let privileges = request_privileges(config);
     let limit_ns = config.duration_s.map(|d| (d * 1e9) as u64);
-    let mut lateness =
-        Vec::with_capacity(limit_ns.map_or(1 << 16, |l| (l / period_ns) as usize + 16));
+    // A histogram of 1 µs bins up to 100 ms, filled in place: the loop never
+    // allocates.
+    let mut lateness = LatenessHistogram::new();
     let mut run = RealTimeRun {
         privileges,
         ..Default::default()
@@ -277,7 +313,7 @@ pub fn run_real_time(
                     sleep_until_ns(deadline);
                 }
             }
-            lateness.push(now_ns().saturating_sub(deadline));
+            lateness.record(now_ns().saturating_sub(deadline));
             if stop.load(Ordering::Relaxed) && !run.interrupted {
                 run.interrupted = true;
                 controller.report_external_fault();
@@ -336,11 +372,33 @@ pub fn run_real_time(
     }
     vision_stop.store(true, Ordering::Relaxed);
     let _ = vision.join();
-    lateness.sort_unstable();
-    run.jitter_p50_us = percentile(&lateness, 0.5);
-    run.jitter_p99_us = percentile(&lateness, 0.99);
-    run.jitter_max_us = lateness.last().map_or(0.0, |&l| l as f64 / 1e3);
+    run.jitter_p50_us = lateness.percentile_us(0.5);
+    run.jitter_p99_us = lateness.percentile_us(0.99);
+    run.jitter_max_us = lateness.max_ns as f64 / 1e3;
     run.classified = classified.load(Ordering::Relaxed);
     run.classifications_dropped = dropped.load(Ordering::Relaxed);
     result.map(|()| run)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn histogram_percentiles_are_the_upper_edges_of_their_bins() {
+        let mut h = LatenessHistogram::new();
+        for us in 1..=100u64 {
+            h.record(us * 1000 - 500);
+        }
+        assert_eq!(h.percentile_us(0.5), 50.0);
+        assert_eq!(h.percentile_us(0.99), 99.0);
+        h.record(250_000_000);
+        assert_eq!(h.max_ns, 250_000_000);
+        assert_eq!(
+            h.percentile_us(1.0),
+            100_000.0,
+            "beyond the range lands in the last bin"
+        );
+        assert_eq!(LatenessHistogram::new().percentile_us(0.5), 0.0);
+    }
 }

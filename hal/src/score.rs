@@ -77,9 +77,13 @@ pub struct StepScorer {
 }
 
 impl StepScorer {
-    /// An empty scorer.
+    /// An empty scorer, with room for an hour of steps so that scoring does
+    /// not allocate inside a run's loop.
     pub fn new() -> Self {
-        Self::default()
+        Self {
+            steps: Vec::with_capacity(8192),
+            ..Self::default()
+        }
     }
 
     /// Takes one tick's output and the truth under each leg then.
