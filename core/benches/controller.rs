@@ -104,6 +104,29 @@ fn benches(crit: &mut Criterion) {
         },
     );
 
+    // The same measurement on a tick without a step start, to show what the
+    // per-iteration clone of the state costs the batched measurement above.
+    let (mut c, t) = walked();
+    let mut t = t;
+    let (plain, t_plain) = loop {
+        let snapshot = c.clone();
+        let out = c.tick(&input(t, &cl));
+        if out.legs.iter().all(|l| !l.step_start) {
+            break (snapshot, t);
+        }
+        t += PERIOD_NS;
+    };
+    crit.bench_function(
+        "controller tick, two legs, no step start (same batched method)",
+        |b| {
+            b.iter_batched_ref(
+                || plain.clone(),
+                |c| black_box(c.tick(black_box(&input(t_plain, &cl)))),
+                BatchSize::SmallInput,
+            )
+        },
+    );
+
     let mut osc = AdaptiveOscillator::new(OscillatorConfig::default()).unwrap();
     let mut t = 0;
     for _ in 0..2000 {

@@ -69,6 +69,7 @@ use crate::config::{ConfigError, check, check_positive, check_range};
 use crate::types::{NS_PER_S, TimeNs};
 use serde::{Deserialize, Serialize};
 use std::f64::consts::TAU;
+use std::sync::OnceLock;
 
 /// Largest number of harmonics an oscillator can carry (state is inline, so
 /// updating never allocates).
@@ -268,24 +269,41 @@ pub struct AdaptiveOscillator {
     last_period_s: Option<f64>,
     /// Time walked since the latest start, s.
     walking_s: f64,
-    /// `sin(n·p_k)` and `cos(n·p_k)` on the search grid `p_k = 2πk/64`, per
-    /// harmonic `n` (index `n − 1`).
-    grid_sin: [[f64; WAVEFORM_GRID]; MAX_HARMONICS],
-    grid_cos: [[f64; WAVEFORM_GRID]; MAX_HARMONICS],
+    /// The search grid's tables (shared, immutable).
+    grid: &'static WaveformGrid,
+}
+
+/// `sin(n·p_k)` and `cos(n·p_k)` on the search grid `p_k = 2πk/64`, per
+/// harmonic `n` (index `n − 1`).
+#[derive(Debug)]
+struct WaveformGrid {
+    sin: [[f64; WAVEFORM_GRID]; MAX_HARMONICS],
+    cos: [[f64; WAVEFORM_GRID]; MAX_HARMONICS],
+}
+
+/// The grid tables, computed once per process (the first oscillator built
+/// computes them; reading them later is one atomic load).
+fn waveform_grid() -> &'static WaveformGrid {
+    static GRID: OnceLock<WaveformGrid> = OnceLock::new();
+    GRID.get_or_init(|| {
+        let mut grid = WaveformGrid {
+            sin: [[0.0; WAVEFORM_GRID]; MAX_HARMONICS],
+            cos: [[0.0; WAVEFORM_GRID]; MAX_HARMONICS],
+        };
+        for n in 0..MAX_HARMONICS {
+            for k in 0..WAVEFORM_GRID {
+                let angle = TAU * ((n + 1) * k) as f64 / WAVEFORM_GRID as f64;
+                (grid.sin[n][k], grid.cos[n][k]) = angle.sin_cos();
+            }
+        }
+        grid
+    })
 }
 
 impl AdaptiveOscillator {
     /// A fresh oscillator; `config` is validated.
     pub fn new(config: OscillatorConfig) -> Result<Self, ConfigError> {
         config.validate("oscillator")?;
-        let mut grid_sin = [[0.0; WAVEFORM_GRID]; MAX_HARMONICS];
-        let mut grid_cos = [[0.0; WAVEFORM_GRID]; MAX_HARMONICS];
-        for n in 0..MAX_HARMONICS {
-            for k in 0..WAVEFORM_GRID {
-                let angle = TAU * ((n + 1) * k) as f64 / WAVEFORM_GRID as f64;
-                (grid_sin[n][k], grid_cos[n][k]) = angle.sin_cos();
-            }
-        }
         Ok(Self {
             config,
             state: Self::initial_state(&config, 0.0),
@@ -300,8 +318,7 @@ impl AdaptiveOscillator {
             startup_periods: 0,
             last_period_s: None,
             walking_s: 0.0,
-            grid_sin,
-            grid_cos,
+            grid: waveform_grid(),
         })
     }
 
@@ -463,7 +480,7 @@ impl AdaptiveOscillator {
             let delta = s.phi[n] - (n + 1) as f64 * s.phi[0];
             let (sin, cos) = delta.sin_cos();
             let (b, a) = (s.alpha[n] * cos, s.alpha[n] * sin);
-            let (grid_sin, grid_cos) = (&self.grid_sin[n], &self.grid_cos[n]);
+            let (grid_sin, grid_cos) = (&self.grid.sin[n], &self.grid.cos[n]);
             for k in 0..WAVEFORM_GRID {
                 values[k] += b * grid_sin[k] + a * grid_cos[k];
             }
