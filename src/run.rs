@@ -3,8 +3,8 @@
 
 use exohal_core::{Controller, Leg, Terrain};
 use exohal_hal::{
-    BuildContext, DeviceKind, Devices, Profile, RealTimeConfig, RealTimeRun, Registry, RunScore,
-    StepScorer, VirtualConfig, run_real_time, run_virtual,
+    BuildContext, Devices, Profile, RealTimeConfig, RealTimeRun, Registry, RunScore, StepScorer,
+    VirtualConfig, run_real_time, run_virtual,
 };
 use exohal_sim::{SimPlugin, SimRunWorld, WorldConfig};
 use exohal_stub::plugin::{ConstantPlugin, StubPlugin};
@@ -218,8 +218,19 @@ pub fn run_profile(
             .ok_or_else(|| setup(format!("no plugin {name:?}")))
     };
     let e = |e: exohal_core::DeviceError| setup(e.to_string());
-    let c = &profile.camera;
-    let k = &profile.classifier;
+    let (c, k) = (&profile.camera, &profile.classifier);
+    let imu = |leg: Leg| {
+        let s = &profile.imu[leg.index()];
+        plugin(&s.plugin)?
+            .imu(&s.params, &ctx(&s.section, Some(leg)))
+            .map_err(e)
+    };
+    let motor = |leg: Leg| {
+        let s = &profile.motor[leg.index()];
+        plugin(&s.plugin)?
+            .motor(&s.params, &ctx(&s.section, Some(leg)))
+            .map_err(e)
+    };
     let mut devices = Devices {
         camera: plugin(&c.plugin)?
             .camera(&c.params, &ctx(&c.section, None))
@@ -227,34 +238,8 @@ pub fn run_profile(
         classifier: plugin(&k.plugin)?
             .classifier(&k.params, &ctx(&k.section, None))
             .map_err(e)?,
-        imu: [
-            {
-                let s = profile.leg_section(DeviceKind::Imu, Leg::Left);
-                plugin(&s.plugin)?
-                    .imu(&s.params, &ctx(&s.section, Some(Leg::Left)))
-                    .map_err(e)?
-            },
-            {
-                let s = profile.leg_section(DeviceKind::Imu, Leg::Right);
-                plugin(&s.plugin)?
-                    .imu(&s.params, &ctx(&s.section, Some(Leg::Right)))
-                    .map_err(e)?
-            },
-        ],
-        motor: [
-            {
-                let s = profile.leg_section(DeviceKind::Motor, Leg::Left);
-                plugin(&s.plugin)?
-                    .motor(&s.params, &ctx(&s.section, Some(Leg::Left)))
-                    .map_err(e)?
-            },
-            {
-                let s = profile.leg_section(DeviceKind::Motor, Leg::Right);
-                plugin(&s.plugin)?
-                    .motor(&s.params, &ctx(&s.section, Some(Leg::Right)))
-                    .map_err(e)?
-            },
-        ],
+        imu: [imu(Leg::Left)?, imu(Leg::Right)?],
+        motor: [motor(Leg::Left)?, motor(Leg::Right)?],
     };
     let mut controller = Controller::new(profile.controller).map_err(|e| setup(e.to_string()))?;
     let mut scorer = StepScorer::new();

@@ -26,7 +26,7 @@ use exohal_core::assist::{AssistGains, VoteConfig};
 use exohal_core::config::ConfigError;
 use exohal_core::control::{PidConfig, SafetyConfig};
 use exohal_core::gait::{OscillatorConfig, PhaseConfig};
-use exohal_core::{ControllerConfig, Leg, Mode};
+use exohal_core::{ControllerConfig, Mode};
 use serde::{Deserialize, Serialize};
 use std::fmt;
 use std::path::Path;
@@ -612,14 +612,6 @@ impl Profile {
             controller,
             resolved,
         })
-    }
-
-    /// The section of `leg`'s IMU or motor.
-    pub fn leg_section(&self, kind: DeviceKind, leg: Leg) -> &DeviceSection {
-        match kind {
-            DeviceKind::Motor => &self.motor[leg.index()],
-            _ => &self.imu[leg.index()],
-        }
     }
 }
 
