@@ -16,4 +16,4 @@ pub mod walker;
 pub use devices::{Renderer, SharedWorld, SimCamera, SimImu, SimMotor, SimMotorConfig, SimWorld};
 pub use path::{Path, Segment};
 pub use plugin::{SimPlugin, SimRunWorld, WorldConfig};
-pub use walker::{Stop, Walker, WalkerConfig, WalkerSample};
+pub use walker::{PaceChange, Stop, Walker, WalkerConfig, WalkerSample};

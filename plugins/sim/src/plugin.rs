@@ -6,7 +6,7 @@ use crate::devices::{
 };
 use crate::path::{Path, Segment};
 use crate::render::{CameraGeometry, Scene};
-use crate::walker::{Stop, WalkerConfig};
+use crate::walker::{PaceChange, Stop, WalkerConfig};
 use exohal_core::{Camera, DeviceError, ErrorKind, Imu, Leg, Motor, Terrain};
 use exohal_hal::registry::{
     BuildContext, DeviceKind, Plugin, PluginInfo, default_params, parse_params,
@@ -27,6 +27,9 @@ pub struct WorldConfig {
     /// Pauses along the way.
     #[serde(default)]
     pub stops: Vec<Stop>,
+    /// Changes of pace along the way.
+    #[serde(default)]
+    pub pace_changes: Vec<PaceChange>,
     /// How the walker walks (speeds, cadences, scatter).
     #[serde(default)]
     pub walker: WalkerConfig,
@@ -55,10 +58,12 @@ impl WorldConfig {
     /// The shared world this section describes, walked from `seed`.
     pub fn build(table: &toml::Table, seed: u64) -> Result<SharedWorld, String> {
         let (config, path) = Self::parse(table)?;
-        let walker = WalkerConfig {
-            stops: config.stops.clone(),
-            ..config.walker
-        };
+        // Stops and pace changes may be given at [world] or [world.walker].
+        let mut walker = config.walker.clone();
+        walker.stops.extend(config.stops.iter().copied());
+        walker
+            .pace_changes
+            .extend(config.pace_changes.iter().copied());
         Ok(SimWorld::new(path, walker, seed))
     }
 }

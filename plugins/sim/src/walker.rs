@@ -47,6 +47,19 @@ pub struct WalkerConfig {
     pub standing_deg: f64,
     /// Pauses along the way.
     pub stops: Vec<Stop>,
+    /// Changes of pace: from each `at_m` on, cadence (and level walking
+    /// speed) is the default times `factor`.
+    pub pace_changes: Vec<PaceChange>,
+}
+
+/// A change of pace along the walk.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PaceChange {
+    /// Distance along the path where the new pace starts, m.
+    pub at_m: f64,
+    /// Cadence relative to the configured one (1 = as configured).
+    pub factor: f64,
 }
 
 impl Default for WalkerConfig {
@@ -60,6 +73,7 @@ impl Default for WalkerConfig {
             amplitude_scatter: 0.04,
             standing_deg: 4.0,
             stops: Vec::new(),
+            pace_changes: Vec::new(),
         }
     }
 }
@@ -185,12 +199,23 @@ impl Walker {
         }
     }
 
+    /// The pace factor in force at the walker's distance.
+    fn pace(&self) -> f64 {
+        self.config
+            .pace_changes
+            .iter()
+            .filter(|c| c.at_m <= self.distance_m)
+            .max_by(|a, b| a.at_m.total_cmp(&b.at_m))
+            .map_or(1.0, |c| c.factor.clamp(0.3, 3.0))
+    }
+
     fn stride_hz(&self, terrain: Terrain) -> f64 {
-        match terrain {
+        let base = match terrain {
             Terrain::LevelGround => self.config.level_stride_hz,
             Terrain::InclineStairs => self.config.ascent_stride_hz,
             Terrain::DeclineStairs => self.config.descent_stride_hz,
-        }
+        };
+        base * self.pace()
     }
 
     fn begin_stride(&mut self, leg: Leg, index: i64) {

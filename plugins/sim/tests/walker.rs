@@ -141,3 +141,39 @@ fn the_phase_estimator_finds_one_step_start_per_stride() {
         "{detected} step starts for {strides} strides"
     );
 }
+
+#[test]
+fn a_pace_change_changes_the_cadence_from_where_it_starts() {
+    use exohal_sim::PaceChange;
+    let config = WalkerConfig {
+        pace_changes: vec![PaceChange {
+            at_m: 170.0,
+            factor: 1.3,
+        }],
+        ..Default::default()
+    };
+    let samples = walk(config, 5, 100.0);
+    // Stride starts of the left leg on the long level stretch at the top
+    // (about 60-210 m), before and after the change.
+    let starts: Vec<(f64, f64)> = samples
+        .windows(2)
+        .filter(|p| {
+            p[1].stride_index[0] != p[0].stride_index[0]
+                && p[1].stride_terrain[0] == Terrain::LevelGround
+        })
+        .map(|p| (p[1].t_s, p[1].distance_m))
+        .collect();
+    let rate = |lo: f64, hi: f64| {
+        let s: Vec<f64> = starts
+            .iter()
+            .filter(|(_, d)| *d > lo && *d < hi)
+            .map(|(t, _)| *t)
+            .collect();
+        (s.len() - 1) as f64 / (s.last().unwrap() - s[0])
+    };
+    let (before, after) = (rate(80.0, 160.0), rate(175.0, 200.0));
+    assert!(
+        (after / before - 1.3).abs() < 0.08,
+        "stride rate {before:.3} Hz then {after:.3} Hz"
+    );
+}
