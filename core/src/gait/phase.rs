@@ -83,6 +83,10 @@ use std::f64::consts::{PI, TAU};
 use std::fmt;
 use std::str::FromStr;
 
+/// Interval between two searches of the learned waveform's minimum with
+/// the smoothed ψ, ns.
+const WAVEFORM_SEARCH_INTERVAL_NS: u64 = 40_000_000;
+
 /// While the smoothed ψ warms up, its time constant is this fraction of the
 /// time walked so far: a mean over the latest three quarters of the walk,
 /// which forgets the first second of locking quickly.
@@ -182,6 +186,8 @@ pub struct PhaseEstimator {
     config: PhaseConfig,
     /// φ1 − p_min, followed forward, in `[0, 2π)`; `None` before the first update.
     since_minimum: Option<f64>,
+    /// When the learned waveform's minimum is searched again (smoothed ψ).
+    waveform_due_ns: Option<TimeNs>,
     /// Whether no update has happened yet.
     first_update: bool,
     waveform_minimum: f64,
@@ -207,6 +213,7 @@ impl PhaseEstimator {
             config,
             since_minimum: None,
             first_update: true,
+            waveform_due_ns: None,
             waveform_minimum: 0.0,
             last_step_ns: None,
             psi: 0.0,
@@ -251,8 +258,18 @@ impl PhaseEstimator {
         update: &OscillatorUpdate,
         oscillator: &AdaptiveOscillator,
     ) -> PhaseUpdate {
-        let p_min =
-            oscillator.waveform_minimum_phase(self.since_minimum.map(|_| self.waveform_minimum));
+        // The smoothed ψ filters p_min over seconds, so a fresh p_min every
+        // 40 ms is plenty; the paper's detection follows φ1 − p_min sample by
+        // sample.
+        let due = self.config.psi == PsiMode::Paper
+            || self.since_minimum.is_none()
+            || self.waveform_due_ns.is_none_or(|due| t_ns >= due);
+        let p_min = if due {
+            self.waveform_due_ns = Some(t_ns.saturating_add(WAVEFORM_SEARCH_INTERVAL_NS));
+            oscillator.waveform_minimum_phase(self.since_minimum.map(|_| self.waveform_minimum))
+        } else {
+            self.waveform_minimum
+        };
         let phase1 = update.phase1;
 
         let walking = !update.gap && oscillator.is_walking();
