@@ -357,13 +357,6 @@ impl AdaptiveOscillator {
         self.walking_s = 0.0;
     }
 
-    /// The learned amplitude `Σ|αn|` over the harmonics, rad.
-    pub fn learned_amplitude(&self) -> f64 {
-        self.state.alpha[..self.config.harmonics]
-            .iter()
-            .map(|a| a.abs())
-            .sum()
-    }
 
     /// Amplitude of the hip motion, `√2·RMS(θ − θ̄)` over the motion window, rad.
     pub fn motion_amplitude(&self) -> f64 {
