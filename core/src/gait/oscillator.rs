@@ -357,7 +357,6 @@ impl AdaptiveOscillator {
         self.walking_s = 0.0;
     }
 
-
     /// Amplitude of the hip motion, `√2·RMS(θ − θ̄)` over the motion window, rad.
     pub fn motion_amplitude(&self) -> f64 {
         (2.0 * self.motion_mean_square).sqrt()
