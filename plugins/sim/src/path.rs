@@ -141,28 +141,25 @@ impl Path {
     /// about 250 m and 88 stairs each way.
     pub fn paper_protocol() -> Self {
         let (rise_m, tread_m) = (0.18, 0.26);
+        // Eight flights of 11 stairs with 1.5 m landings between them.
+        let flights = |stairs: Segment| {
+            (0..8).flat_map(move |flight| {
+                let landing = (flight > 0).then_some(Segment::Level { length_m: 1.5 });
+                landing.into_iter().chain(std::iter::once(stairs))
+            })
+        };
         let mut segments = vec![Segment::Level { length_m: 16.0 }];
-        for flight in 0..8 {
-            if flight > 0 {
-                segments.push(Segment::Level { length_m: 1.5 });
-            }
-            segments.push(Segment::StairsUp {
-                steps: 11,
-                rise_m,
-                tread_m,
-            });
-        }
+        segments.extend(flights(Segment::StairsUp {
+            steps: 11,
+            rise_m,
+            tread_m,
+        }));
         segments.push(Segment::Level { length_m: 150.0 });
-        for flight in 0..8 {
-            if flight > 0 {
-                segments.push(Segment::Level { length_m: 1.5 });
-            }
-            segments.push(Segment::StairsDown {
-                steps: 11,
-                rise_m,
-                tread_m,
-            });
-        }
+        segments.extend(flights(Segment::StairsDown {
+            steps: 11,
+            rise_m,
+            tread_m,
+        }));
         segments.push(Segment::Level { length_m: 16.0 });
         Self::new(segments).unwrap_or_else(|e| unreachable!("the protocol path is valid: {e}"))
     }
