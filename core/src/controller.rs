@@ -128,6 +128,9 @@ pub struct LegTelemetry {
     pub phase_rad: f64,
     /// Whether a step started at this tick.
     pub step_start: bool,
+    /// Whether that step start came from the maximum-extension fallback
+    /// rather than from φ ([`crate::gait::PhaseUpdate::fallback_step`]).
+    pub fallback_step: bool,
     /// Step starts so far.
     pub steps: u64,
     /// Running vote sums of the current step, in [`Terrain::ALL`] order.
@@ -255,7 +258,7 @@ impl Controller {
             }
         }
 
-        let mut step_start = [false; 2];
+        let mut step_start = [(false, false); 2];
         for leg in Leg::BOTH {
             let i = leg.index();
             if let Some(sample) = input.imu[i] {
@@ -323,7 +326,8 @@ impl Controller {
                 phase1_rad: leg.phase1(),
                 psi_rad: leg.phase.psi(),
                 phase_rad: phase,
-                step_start: step_start[i],
+                step_start: step_start[i].0,
+                fallback_step: step_start[i].1,
                 steps: leg.phase.steps(),
                 vote_sums: leg.vote.sums(),
                 decided: leg.vote.decided(),
@@ -347,15 +351,16 @@ impl Controller {
 }
 
 impl LegController {
-    /// Feeds one checked sample; returns whether a step started.
+    /// Feeds one checked sample; returns whether a step started, and
+    /// whether it came from the extension fallback.
     fn take_sample(
         &mut self,
         sample: &ImuSample,
         config: &ControllerConfig,
         vision_ok: bool,
-    ) -> bool {
+    ) -> (bool, bool) {
         let Ok(update) = self.oscillator.update(sample.t_ns, sample.hip_flexion_rad) else {
-            return false;
+            return (false, false);
         };
         let phase = self.phase.update(sample.t_ns, &update, &self.oscillator);
         self.last_sample = Some(*sample);
@@ -370,7 +375,7 @@ impl LegController {
             self.gain = config.gains.for_mode(mode, decision.terrain);
             self.gain_class = gain_class(mode, decision.terrain);
         }
-        phase.step_start
+        (phase.step_start, phase.fallback_step)
     }
 
     fn phase1(&self) -> f64 {
@@ -407,6 +412,7 @@ impl Default for LegTelemetry {
             psi_rad: 0.0,
             phase_rad: 0.0,
             step_start: false,
+            fallback_step: false,
             steps: 0,
             vote_sums: [0.0; Terrain::COUNT],
             decided: Terrain::LevelGround,

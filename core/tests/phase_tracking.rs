@@ -14,7 +14,7 @@ mod support;
 use exohal_core::gait::{
     AdaptiveOscillator, OscillatorConfig, PhaseConfig, PhaseEstimator, PsiMode,
 };
-use std::f64::consts::TAU;
+use std::f64::consts::{PI, TAU};
 use support::{GaitSpec, PlainOscillator, generate, rms_after_offset};
 
 struct Score {
@@ -24,6 +24,13 @@ struct Score {
     phase_locked: f64,
     /// The plain published-style AO's φ1, whole file.
     plain: f64,
+    /// Gait cycles of the reference (mid-swing to mid-swing) after the first
+    /// 5 s, walked without a stop, that held other than exactly one step start.
+    cycles_without_one_step: Vec<(f64, u32)>,
+    /// Such cycles in all.
+    cycles: usize,
+    /// Step starts that came from the extension fallback.
+    fallback_steps: u32,
 }
 
 fn score(spec: &GaitSpec, psi: PsiMode) -> Score {
@@ -35,11 +42,38 @@ fn score(spec: &GaitSpec, psi: PsiMode) -> Score {
     .unwrap();
     let mut peer = PlainOscillator::new();
     let (mut ours, mut ours_locked, mut plain) = (Vec::new(), Vec::new(), Vec::new());
+    // The reference cycle being walked: (start time, whole so far, steps).
+    let mut cycle: Option<(f64, bool, u32)> = None;
+    let (mut cycles_without_one_step, mut cycles, mut fallback_steps) = (Vec::new(), 0, 0);
+    let mut previous_reference = None;
     for s in generate(spec) {
         let t_ns = (s.t_s * 1e9) as u64;
         let u = osc.update(t_ns, s.theta_rad).unwrap();
         let p = phase.update(t_ns, &u, &osc);
         let peer_phase = peer.update(s.t_s, s.theta_rad);
+        fallback_steps += u32::from(p.fallback_step);
+        // Cycles counted from mid-swing to mid-swing (reference phase π),
+        // each with a step start, at maximum extension, in its middle.
+        let mid_swing = matches!(
+            (previous_reference, s.reference_phase),
+            (Some(a), Some(b)) if a < PI && b >= PI
+        );
+        if mid_swing {
+            if let Some((start, true, steps)) = cycle {
+                if start > 5.0 {
+                    cycles += 1;
+                    if steps != 1 {
+                        cycles_without_one_step.push((start, steps));
+                    }
+                }
+            }
+            cycle = Some((s.t_s, true, 0));
+        }
+        if let Some(c) = cycle.as_mut() {
+            c.1 &= s.reference_phase.is_some();
+            c.2 += u32::from(p.step_start);
+        }
+        previous_reference = s.reference_phase;
         if let Some(r) = s.reference_phase {
             ours.push((p.phase, r));
             plain.push((peer_phase, r));
@@ -52,6 +86,9 @@ fn score(spec: &GaitSpec, psi: PsiMode) -> Score {
         phase: rms_after_offset(&ours),
         phase_locked: rms_after_offset(&ours_locked),
         plain: rms_after_offset(&plain),
+        cycles_without_one_step,
+        cycles,
+        fallback_steps,
     }
 }
 
@@ -158,6 +195,22 @@ fn phase_tracks_the_event_based_reference() {
             "{name}: {:.4}",
             smoothed.phase_locked
         );
+        // Every gait cycle walked gets exactly one step start, so one vote.
+        for (psi, score) in [("paper", &paper), ("smoothed", &smoothed)] {
+            println!(
+                "{:<18} {psi:>8} ψ: {} cycles, {} without exactly one step start, {} fallback steps",
+                "",
+                score.cycles,
+                score.cycles_without_one_step.len(),
+                score.fallback_steps
+            );
+            assert!(score.cycles > 20, "{name}: {} cycles", score.cycles);
+            assert!(
+                score.cycles_without_one_step.is_empty(),
+                "{name}, {psi} ψ: cycles (start s, step starts) {:?}",
+                score.cycles_without_one_step
+            );
+        }
     }
 }
 

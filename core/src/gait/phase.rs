@@ -17,14 +17,34 @@
 //!   following `φ1 − p_min` forward (a backward crossing is never an event);
 //!   Eq. (7) then aligns φ to it.
 //! * With the smoothed ψ (default) the step starts when φ itself passes 0.
-//!   φ never runs backwards, so it passes 0 exactly once per cycle, and φ
-//!   reads 0 at every detected step start by construction; ψ carries the
+//!   φ never runs backwards, so it passes 0 at most once per cycle, and φ
+//!   reads 0 at every step start it detects by construction; ψ carries the
 //!   alignment to `p_min`, averaged over many steps.
 //!
 //! Either way, a refractory period of [`PhaseConfig::refractory_fraction`] of
 //! the current period 2π/ω suppresses a second event, and no step is detected
 //! while the oscillator is not walking (motion amplitude below its threshold)
 //! or across a sampling gap.
+//!
+//! # The extension fallback: every cycle gets a step start
+//!
+//! The vote decides once per step start, so a missed step start leaves a
+//! stride without a decision. φ can miss one where the gait changes abruptly:
+//! at the first stair of a flight, offset, range, shape and cadence of the
+//! hip motion change within a stride, Eqs. (4)-(5) drag ω far down (to the
+//! clamp, on the simulated protocol) and φ does not come round for one or
+//! two strides. So an independent witness,
+//! [`ExtensionDetector`](super::ExtensionDetector), finds each maximum hip
+//! extension on the angle itself (a peak-valley tracker with hysteresis; no
+//! running mean, which lags exactly there), and confirms it once the angle
+//! has risen clear of it, about a quarter cycle later. Its confirmations cut
+//! the walk into cycles. A cycle that ends without a step start gets one at
+//! its end: [`PhaseUpdate::fallback_step`]. On steady gait φ passes its step
+//! start near the minimum, before the confirmation, so the fallback never
+//! fires (none on the scenarios below but one on "fast"; about 20 per leg on
+//! the paper's protocol, all at stair entries). A fallback step start is late
+//! and carries no information about φ1, so it does not align ψ, and φ need
+//! not read 0 there.
 //!
 //! # The correction ψ (Eqs. 6-7)
 //!
@@ -79,6 +99,7 @@
 
 use crate::angle::{wrap_pi, wrap_two_pi};
 use crate::config::{ConfigError, check_range};
+use crate::gait::extension::ExtensionDetector;
 use crate::gait::oscillator::{AdaptiveOscillator, OscillatorUpdate};
 use crate::types::{NS_PER_S, TimeNs};
 use serde::{Deserialize, Serialize};
@@ -179,6 +200,9 @@ pub struct PhaseUpdate {
     pub phase: f64,
     /// Whether a step started at this sample.
     pub step_start: bool,
+    /// Whether that step start came from the extension fallback (a hip
+    /// cycle in which φ never passed its step start), not from φ.
+    pub fallback_step: bool,
     /// The phase of φ1 at which the learned waveform is lowest, rad.
     pub waveform_minimum: f64,
 }
@@ -202,6 +226,12 @@ pub struct PhaseEstimator {
     steps: u64,
     /// Time spent walking, s (the running mean's window of the smoothed ψ).
     walking_s: f64,
+    /// The independent witness of maximum hip extension.
+    extension: ExtensionDetector,
+    /// Whether a confirmed maximum extension opened the current cycle.
+    cycle_open: bool,
+    /// Whether a step started since that confirmation.
+    stepped_in_cycle: bool,
 }
 
 impl PhaseEstimator {
@@ -225,6 +255,9 @@ impl PhaseEstimator {
             phase1: 0.0,
             steps: 0,
             walking_s: 0.0,
+            extension: ExtensionDetector::new(),
+            cycle_open: false,
+            stepped_in_cycle: false,
         }
     }
 
@@ -326,11 +359,36 @@ impl PhaseEstimator {
             PsiMode::Paper => crossed,
             PsiMode::Smoothed => phase_wrapped,
         };
-        let step_start = event && rested && walking;
+        let mut step_start = event && rested && walking;
+        // The fallback: a cycle of the hip angle (one confirmed maximum
+        // extension to the next) in which φ never passed its step start.
+        let extension = if walking {
+            self.extension.update(
+                t_ns,
+                update.theta_hat + update.error,
+                update.motion_amplitude,
+            )
+        } else {
+            self.extension.reset();
+            self.cycle_open = false;
+            None
+        };
+        let mut fallback = false;
+        if extension.is_some() {
+            fallback = !step_start && self.cycle_open && !self.stepped_in_cycle;
+            step_start |= fallback;
+            self.cycle_open = true;
+            self.stepped_in_cycle = false;
+        } else if step_start {
+            self.stepped_in_cycle = true;
+        }
         if step_start {
             self.steps += 1;
             self.last_step_ns = Some(t_ns);
-            if self.config.psi == PsiMode::Paper {
+            // A fallback step start is late (the minimum is confirmed a
+            // quarter cycle after it) and says nothing about φ1 there, so it
+            // does not align ψ.
+            if self.config.psi == PsiMode::Paper && !fallback {
                 self.psi = wrap_pi(self.psi);
                 // Eq. (7), wrapped into (−π, π] (see the module doc).
                 let error = if phase1 < PI {
@@ -347,6 +405,7 @@ impl PhaseEstimator {
             psi: self.psi,
             phase: self.phase,
             step_start,
+            fallback_step: fallback,
             waveform_minimum: p_min,
         }
     }
