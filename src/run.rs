@@ -436,6 +436,7 @@ fn summarise(
             ("frames_dropped", run.frames_dropped),
             ("classifier_errors", run.classifier_errors),
             ("rejected_classifications", rejected),
+            ("fallback_steps", score.fallback_steps.iter().sum::<u64>()),
         ]),
         safety_events,
         wall: Wall {
@@ -471,8 +472,8 @@ impl Summary {
         );
         let _ = writeln!(
             s,
-            "steps: left {}, right {}",
-            self.steps["left"], self.steps["right"]
+            "steps: left {}, right {} ({} from the maximum-extension fallback)",
+            self.steps["left"], self.steps["right"], self.counts["fallback_steps"]
         );
         let _ = writeln!(
             s,

@@ -29,6 +29,8 @@ struct Outcome {
     hash: u64,
     ticks: Vec<TickOutput>,
     strides: [i64; 2],
+    /// Per leg, the walker's strides (index, step starts in it), in order.
+    stride_steps: [Vec<(i64, u32)>; 2],
 }
 
 fn protocol(mode: Mode, seed: u64) -> Outcome {
@@ -63,6 +65,7 @@ fn protocol(mode: Mode, seed: u64) -> Outcome {
     let mut scorer = StepScorer::new();
     let mut hasher = DefaultHasher::new();
     let mut ticks = Vec::new();
+    let mut stride_steps: [Vec<(i64, u32)>; 2] = [Vec::new(), Vec::new()];
     let mut sim = Sim(world.clone());
     let stop = std::sync::atomic::AtomicBool::new(false);
     run_virtual(
@@ -73,6 +76,18 @@ fn protocol(mode: Mode, seed: u64) -> Outcome {
         &stop,
         &mut |out, truth| {
             scorer.observe(out, truth);
+            let stride = world.lock().unwrap().sample().stride_index;
+            for leg in 0..2 {
+                let strides = &mut stride_steps[leg];
+                if strides
+                    .last()
+                    .is_none_or(|&(index, _)| index != stride[leg])
+                {
+                    strides.push((stride[leg], 0));
+                }
+                let last = strides.last_mut().unwrap();
+                last.1 += u32::from(out.legs[leg].step_start);
+            }
             format!("{out:?}").hash(&mut hasher);
             ticks.push(*out);
         },
@@ -84,6 +99,7 @@ fn protocol(mode: Mode, seed: u64) -> Outcome {
         hash: hasher.finish(),
         ticks,
         strides,
+        stride_steps,
     }
 }
 
@@ -103,14 +119,24 @@ fn vision_on_spends_the_stairs_in_the_stair_gains() {
             t.from, t.to, t.count, t.before, t.after
         );
     }
-    // Nearly every stride got a step start, and so a decision.
+    // Every stride got exactly one step start, and so one decision. Not
+    // counted: the first, which begins at t = 0 in full swing before the
+    // oscillator can have seen any walking, and the last, which the walker
+    // begins and never finishes at the end of the path.
+    let fallback: Vec<usize> = (0..2)
+        .map(|leg| o.ticks.iter().filter(|t| t.legs[leg].fallback_step).count())
+        .collect();
+    println!("fallback step starts per leg {fallback:?}");
     for leg in 0..2 {
-        let ratio = s.steps[leg] as f64 / o.strides[leg] as f64;
+        let strides = &o.stride_steps[leg];
+        assert!(strides.len() > 250, "leg {leg}: {} strides", strides.len());
+        let wrong: Vec<_> = strides[1..strides.len() - 1]
+            .iter()
+            .filter(|&&(_, steps)| steps != 1)
+            .collect();
         assert!(
-            ratio > 0.85 && ratio < 1.05,
-            "leg {leg}: {} steps for {} strides",
-            s.steps[leg],
-            o.strides[leg]
+            wrong.is_empty(),
+            "leg {leg}: strides (index, step starts) without exactly one: {wrong:?}"
         );
     }
     // Stair steps are spent mostly in the stair gains.

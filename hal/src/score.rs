@@ -45,6 +45,9 @@ pub struct TransitionScore {
 pub struct RunScore {
     /// Scored steps per leg.
     pub steps: [u64; 2],
+    /// Step starts per leg that came from the maximum-extension fallback
+    /// (a hip cycle in which φ never passed its step start).
+    pub fallback_steps: [u64; 2],
     /// `confusion[truth][decided]` over every scored step of both legs.
     pub confusion: [[u64; 3]; 3],
     /// Per-class precision of the decisions, None for a class never decided.
@@ -73,6 +76,7 @@ pub struct StepScorer {
     steps: Vec<ScoredStep>,
     assisted_ns: [[u64; 3]; 2],
     released_ns: [u64; 2],
+    fallback_steps: [u64; 2],
     last_ns: Option<u64>,
 }
 
@@ -99,6 +103,7 @@ impl StepScorer {
                 self.assisted_ns[i][telemetry.gain_class.index()] += dt;
             }
             if telemetry.step_start {
+                self.fallback_steps[i] += u64::from(telemetry.fallback_step);
                 if let Some(step) = self.open[i].take() {
                     self.close(leg, step);
                 }
@@ -167,6 +172,7 @@ impl StepScorer {
         let seconds = |ns: u64| ns as f64 * 1e-9;
         RunScore {
             steps,
+            fallback_steps: self.fallback_steps,
             confusion,
             precision,
             transitions,
