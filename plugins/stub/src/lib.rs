@@ -44,10 +44,12 @@ impl Default for ConfusionConfig {
     ///
     /// How it was chosen: voted over the steps of the `sim` profile (the
     /// paper's path, a camera that sees 0.3-1.4 m ahead, where stairs in view
-    /// win), it gives per-step precisions of IS 91.5/90.7/92.9 %, LG
-    /// 97.0/97.2/97.0 % and DS 91.4/88.0/88.4 % for seeds 1, 2 and 3, near
+    /// win), it gives per-step precisions of IS 92.5/91.5/94.6 %, LG
+    /// 98.1/98.9/98.3 % and DS 91.4/88.0/88.4 % for seeds 1, 2 and 3, near
     /// the paper's 85.6, 97.6 and 91.1 %. The step errors that remain are at
-    /// the transitions, as in the paper; the per-frame errors are outvoted.
+    /// the transitions, as in the paper; the per-frame errors are outvoted
+    /// (these errors are independent frame to frame; a network's are not,
+    /// which is why IS lands above the paper's figure).
     fn default() -> Self {
         Self {
             matrix: [[0.80, 0.17, 0.03], [0.06, 0.90, 0.04], [0.03, 0.12, 0.85]],
