@@ -4,4 +4,5 @@
 
 pub mod fuzz_harness;
 pub mod phase_csv;
+pub mod replay;
 pub mod run;

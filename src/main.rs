@@ -37,6 +37,13 @@ enum Command {
     /// Simulated profiles run in virtual time, as fast as the CPU allows;
     /// the same seed gives the same run, bit for bit.
     Run(RunArgs),
+    /// Re-runs a recording (`exohal run --record`).
+    ///
+    /// `--check` re-runs the controller on the recorded IMU samples, motor
+    /// feedback and classifications and confirms that every recorded
+    /// decision and command is reproduced bit for bit, or reports the first
+    /// divergence (time, channel, field, both values) and exits non-zero.
+    Replay(ReplayArgs),
     /// Lists the profiles, or shows one resolved.
     #[command(subcommand)]
     Profiles(ProfilesCommand),
@@ -64,6 +71,19 @@ struct RunArgs {
     /// Also writes the summary as JSON to this file.
     #[arg(long)]
     json: Option<PathBuf>,
+    /// Records the run to this MCAP file (same as --set run.record=PATH); an
+    /// existing file is never overwritten.
+    #[arg(long, value_name = "PATH")]
+    record: Option<PathBuf>,
+}
+
+#[derive(Args)]
+struct ReplayArgs {
+    /// The MCAP recording.
+    file: PathBuf,
+    /// Confirms that the controller reproduces the recording bit for bit.
+    #[arg(long)]
+    check: bool,
 }
 
 #[derive(Subcommand)]
@@ -96,6 +116,13 @@ fn run(args: &RunArgs) -> Result<()> {
     let mut set = args.set.clone();
     if let Some(d) = args.duration {
         set.push(format!("run.duration_s={d}"));
+    }
+    if let Some(path) = &args.record {
+        let path = path
+            .to_str()
+            .context("the --record path is not valid UTF-8")?;
+        // A TOML string, so that any path survives the override parser.
+        set.push(format!("run.record={}", toml::Value::String(path.into())));
     }
     let profile =
         exohal::run::load_profile(&args.profile, &set, &registry, profiles_dir().as_deref())?;
@@ -328,11 +355,38 @@ fn phase(args: &PhaseArgs) -> Result<()> {
     Ok(())
 }
 
+fn replay(args: &ReplayArgs) -> Result<()> {
+    if !args.check {
+        anyhow::bail!("say what to do with {}: --check", args.file.display());
+    }
+    let registry = exohal::run::registry();
+    let report = exohal::replay::check(&args.file, &registry)?;
+    if let Some(why) = &report.truncated {
+        eprintln!(
+            "exohal: {}: the file ends early ({why}); checked what it holds",
+            args.file.display()
+        );
+    }
+    match &report.divergence {
+        None => {
+            println!(
+                "{}: reproduced bit for bit: {} ticks, {} recorded outputs compared",
+                args.file.display(),
+                report.ticks,
+                report.compared
+            );
+            Ok(())
+        }
+        Some(d) => anyhow::bail!("{}: {d}", args.file.display()),
+    }
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match &cli.command {
         Command::Phase(args) => phase(args),
         Command::Run(args) => run(args),
+        Command::Replay(args) => replay(args),
         Command::Profiles(c) => profiles(c),
         Command::Plugins(c) => plugins(c),
     };

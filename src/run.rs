@@ -2,9 +2,10 @@
 //! runner, scored, and summarised.
 
 use exohal_core::{Controller, Leg, Terrain};
+use exohal_hal::record::LogLevel;
 use exohal_hal::{
-    BuildContext, Devices, Profile, RealTimeConfig, RealTimeRun, Registry, RunScore, StepScorer,
-    VirtualConfig, run_real_time, run_virtual,
+    BuildContext, Devices, Profile, RealTimeConfig, RealTimeRun, RecordMode, RecordStats, Recorder,
+    Registry, RunScore, StepScorer, TickView, VirtualConfig, run_real_time, run_virtual,
 };
 use exohal_sim::{SimPlugin, SimRunWorld, WorldConfig};
 use exohal_stub::plugin::{ConstantPlugin, StubPlugin};
@@ -122,6 +123,29 @@ pub struct Wall {
     /// Real-time runs: what the OS granted or refused.
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub privileges: Vec<String>,
+    /// Recorded runs: time the recorder thread spent JPEG-encoding frames, s.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub recorder_jpeg_s: Option<f64>,
+    /// Recorded runs: time the recorder thread spent serialising and
+    /// writing everything else, s.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub recorder_write_s: Option<f64>,
+}
+
+/// What a recorded run wrote.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct RecordingSummary {
+    /// The MCAP file.
+    pub path: String,
+    /// Messages written, all channels.
+    pub messages: u64,
+    /// Camera frames written.
+    pub frames: u64,
+    /// Messages dropped because the queue was full (real time only; virtual
+    /// time waits for the recorder instead).
+    pub dropped: u64,
+    /// File size, bytes.
+    pub bytes: u64,
 }
 
 fn cpu_time_s() -> f64 {
@@ -166,6 +190,9 @@ pub struct Summary {
     pub counts: BTreeMap<&'static str, u64>,
     /// Safety events, in order.
     pub safety_events: Vec<SafetyEventSummary>,
+    /// The recording, when the run was recorded.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub recording: Option<RecordingSummary>,
     /// Figures that depend on the wall clock (everything else is
     /// reproducible from the seed).
     pub wall: Wall,
@@ -201,9 +228,20 @@ pub fn run_profile(
     let world = WorldConfig::build(world_table, profile.run.seed)
         .map_err(|m| setup(format!("[world] {m}")))?;
     let mut sim = SimRunWorld(world.clone());
-    let pixels_needed = registry
-        .get(&profile.classifier.plugin)
-        .is_none_or(|p| p.reads_pixels());
+    // The recording opens first: an existing file stops the run before any
+    // device opens.
+    let recorder = match &profile.run.record {
+        Some(path) => {
+            Some(open_recording(profile, path, &pacing).map_err(|e| setup(e.to_string()))?)
+        }
+        None => None,
+    };
+    let sink = recorder.as_ref().map(Recorder::sink);
+    // While recording, every frame is rendered so that it can be recorded.
+    let pixels_needed = recorder.is_some()
+        || registry
+            .get(&profile.classifier.plugin)
+            .is_none_or(|p| p.reads_pixels());
     let length_m = world.lock().map_or(1.0, |w| w.path().length_m());
     let ctx = |section: &str, leg: Option<Leg>| BuildContext {
         section: section.to_string(),
@@ -251,7 +289,22 @@ pub fn run_profile(
     let duration_ns = profile.run.duration_s.map(|d| d * 1e9);
     let mut previous_state = None;
     let mut tracking = [(0.0f64, 0u64); 2];
-    let mut on_tick = |out: &exohal_core::TickOutput, truth: [Option<Terrain>; 2]| {
+    let mut last_tick_ns = 0u64;
+    if let Some(sink) = &sink {
+        sink.log(
+            0,
+            LogLevel::Info,
+            format!(
+                "run started: {} ({}), seed {}",
+                profile.origin, profile.run.mode, profile.run.seed
+            ),
+        );
+    }
+    let mut on_tick = |view: &TickView<'_>| {
+        let (out, truth) = (view.output, view.truth);
+        if let Some(sink) = &sink {
+            sink.tick(view);
+        }
         scorer.observe(out, truth);
         if out.t_ns % 1_000_000_000 < 10_000_000 {
             let done = match duration_ns {
@@ -281,14 +334,23 @@ pub fn run_profile(
         }
         previous_state = Some(out.safety.state);
         if !out.safety.new.is_empty() {
-            events.push(SafetyEventSummary {
+            let event = SafetyEventSummary {
                 t_s: out.t_ns as f64 * 1e-9,
                 faults: out.safety.new.to_string(),
                 state: format!("{:?}", out.safety.state).to_lowercase(),
-            });
+            };
+            if let Some(sink) = &sink {
+                sink.log(
+                    out.t_ns,
+                    LogLevel::Warning,
+                    format!("safety: {} ({})", event.faults, event.state),
+                );
+            }
+            events.push(event);
         }
+        last_tick_ns = out.t_ns;
     };
-    let (counts, realtime) = match pacing {
+    let result = match pacing {
         Pacing::Virtual => {
             let config = VirtualConfig {
                 rate_hz: profile.run.rate_hz,
@@ -302,18 +364,21 @@ pub fn run_profile(
                 &mut sim,
                 &config,
                 stop,
+                sink.as_ref(),
                 &mut on_tick,
-            )?;
-            let counts = RunCounts {
-                ticks: run.ticks,
-                duration_ns: run.duration_ns,
-                frames: run.frames,
-                classified: run.classified,
-                frames_dropped: run.frames_dropped,
-                classifier_errors: run.classifier_errors,
-                interrupted: run.interrupted,
-            };
-            (counts, None)
+            );
+            run.map(|run| {
+                let counts = RunCounts {
+                    ticks: run.ticks,
+                    duration_ns: run.duration_ns,
+                    frames: run.frames,
+                    classified: run.classified,
+                    frames_dropped: run.frames_dropped,
+                    classifier_errors: run.classifier_errors,
+                    interrupted: run.interrupted,
+                };
+                (counts, None)
+            })
         }
         Pacing::RealTime(rt) => {
             let config = RealTimeConfig {
@@ -328,20 +393,49 @@ pub fn run_profile(
                 &config,
                 stop,
                 rearm,
+                sink.clone(),
                 &mut on_tick,
-            )?;
-            let counts = RunCounts {
-                ticks: run.ticks,
-                duration_ns: run.duration_ns,
-                frames: run.classified,
-                classified: run.classified,
-                frames_dropped: run.classifications_dropped,
-                classifier_errors: 0,
-                interrupted: run.interrupted,
-            };
-            (counts, Some(run))
+            );
+            run.map(|run| {
+                let counts = RunCounts {
+                    ticks: run.ticks,
+                    duration_ns: run.duration_ns,
+                    frames: run.classified,
+                    classified: run.classified,
+                    frames_dropped: run.classifications_dropped,
+                    classifier_errors: 0,
+                    interrupted: run.interrupted,
+                };
+                (counts, Some(run))
+            })
         }
     };
+    // Whatever happened, the recording is closed properly.
+    let recording = match recorder {
+        Some(recorder) => {
+            if let Some(sink) = &sink {
+                let message = match &result {
+                    Ok((c, _)) if c.interrupted => {
+                        "run interrupted; motors ramped to zero and released".to_string()
+                    }
+                    Ok(_) => "run ended".to_string(),
+                    Err(e) => format!("run failed: {e}"),
+                };
+                let level = if result.is_ok() {
+                    LogLevel::Info
+                } else {
+                    LogLevel::Error
+                };
+                sink.log(last_tick_ns, level, message);
+            }
+            drop(sink);
+            let path = recorder.path().display().to_string();
+            let stats = recorder.finish().map_err(|e| setup(e.to_string()))?;
+            Some((path, stats))
+        }
+        None => None,
+    };
+    let (counts, realtime) = result?;
     let wall_time_s = clock.elapsed().as_secs_f64();
     let cpu_s = cpu_time_s() - cpu_before;
     let score = scorer.score();
@@ -354,10 +448,42 @@ pub fn run_profile(
         rejected,
         tracking_rms,
         events,
+        recording.as_ref(),
         started,
         wall_time_s,
         cpu_s,
     ))
+}
+
+/// Creates the run's recording (refusing an existing file) with the
+/// resolved profile as metadata.
+fn open_recording(
+    profile: &Profile,
+    path: &std::path::Path,
+    pacing: &Pacing,
+) -> Result<Recorder, exohal_hal::record::RecordError> {
+    let metadata = BTreeMap::from([
+        (
+            "toml".to_string(),
+            toml::to_string(&profile.resolved).unwrap_or_default(),
+        ),
+        ("origin".to_string(), profile.origin.clone()),
+        (
+            "exohal_version".to_string(),
+            env!("CARGO_PKG_VERSION").to_string(),
+        ),
+    ]);
+    let mode = match pacing {
+        Pacing::Virtual => RecordMode::BackPressure,
+        Pacing::RealTime(_) => RecordMode::DropWhenFull,
+    };
+    // About 4 s of ticks at 100 Hz, or 1 s of frames and ticks at 1 kHz.
+    Recorder::create(
+        path,
+        mode,
+        512,
+        &[(exohal_hal::record::PROFILE_METADATA, metadata)],
+    )
 }
 
 /// The counts both runners report.
@@ -380,6 +506,7 @@ fn summarise(
     rejected: u64,
     tracking_rms: [f64; 2],
     safety_events: Vec<SafetyEventSummary>,
+    recording: Option<&(String, RecordStats)>,
     started: SystemTime,
     wall_time_s: f64,
     cpu_time_s: f64,
@@ -439,6 +566,13 @@ fn summarise(
             ("fallback_steps", score.fallback_steps.iter().sum::<u64>()),
         ]),
         safety_events,
+        recording: recording.map(|(path, stats)| RecordingSummary {
+            path: path.clone(),
+            messages: stats.messages,
+            frames: stats.frames,
+            dropped: stats.dropped,
+            bytes: stats.bytes,
+        }),
         wall: Wall {
             started_at_unix_s: started
                 .duration_since(UNIX_EPOCH)
@@ -455,6 +589,8 @@ fn summarise(
             jitter_max_us: realtime.map(|r| r.jitter_max_us),
             deadline_misses: realtime.map(|r| r.deadline_misses),
             privileges: realtime.map(|r| r.privileges.clone()).unwrap_or_default(),
+            recorder_jpeg_s: recording.map(|(_, s)| s.jpeg_encode_s),
+            recorder_write_s: recording.map(|(_, s)| s.write_s),
         },
     }
 }
@@ -522,6 +658,17 @@ impl Summary {
         let _ = writeln!(s, "safety events: {}", self.safety_events.len());
         for e in &self.safety_events {
             let _ = writeln!(s, "  {:>8.2} s  {}  -> {}", e.t_s, e.faults, e.state);
+        }
+        if let Some(r) = &self.recording {
+            let _ = writeln!(
+                s,
+                "recorded to {}: {} messages, {} frames, {} dropped, {:.1} MB",
+                r.path,
+                r.messages,
+                r.frames,
+                r.dropped,
+                r.bytes as f64 / 1e6
+            );
         }
         match (
             self.wall.jitter_p50_us,

@@ -74,7 +74,9 @@ fn protocol(mode: Mode, seed: u64) -> Outcome {
         &mut sim,
         &VirtualConfig::default(),
         &stop,
-        &mut |out, truth| {
+        None,
+        &mut |view| {
+            let (out, truth) = (view.output, view.truth);
             scorer.observe(out, truth);
             let stride = world.lock().unwrap().sample().stride_index;
             for leg in 0..2 {

@@ -112,7 +112,7 @@ pub struct TickInput<'a> {
 }
 
 /// The telemetry of one leg after a tick.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct LegTelemetry {
     /// Hip angle θ of the latest accepted sample, rad.
     pub theta_rad: f64,

@@ -31,7 +31,7 @@ pub mod device;
 pub mod gait;
 pub mod types;
 
-pub use controller::{Controller, ControllerConfig, TickInput, TickOutput};
+pub use controller::{Controller, ControllerConfig, LegTelemetry, TickInput, TickOutput};
 pub use device::{Camera, Classifier, DeviceError, ErrorKind, Imu, Motor};
 pub use types::{
     CalibrationStatus, Classification, Frame, ImuSample, Leg, Mode, MotorCommand, MotorFault,

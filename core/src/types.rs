@@ -19,7 +19,19 @@ pub const NS_PER_S: f64 = 1e9;
 /// The terrain classes of the paper: Incline Stairs, Level Ground, Decline
 /// Stairs. The discriminant is the class index used by vote sums and
 /// probability vectors.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[derive(
+    Clone,
+    Copy,
+    Debug,
+    PartialEq,
+    Eq,
+    Hash,
+    PartialOrd,
+    Ord,
+    Serialize,
+    Deserialize,
+    schemars::JsonSchema,
+)]
 #[repr(u8)]
 pub enum Terrain {
     /// Incline stairs (IS): walking up a flight.
@@ -165,7 +177,7 @@ impl FromStr for Mode {
 
 /// One classifier output: the top class, its confidence and the whole
 /// probability vector (index order of [`Terrain::ALL`]).
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct Classification {
     /// Acquisition time of the classified frame, not the time the answer came.
     pub t_ns: TimeNs,
@@ -179,7 +191,9 @@ pub struct Classification {
 
 /// BNO055-style calibration status: each field 0 (uncalibrated) to 3 (fully
 /// calibrated). Sources without calibration report 3 everywhere.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(
+    Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema,
+)]
 pub struct CalibrationStatus {
     /// Fusion system calibration, 0-3.
     pub system: u8,
@@ -202,7 +216,7 @@ impl CalibrationStatus {
 }
 
 /// One thigh IMU reading, already turned into the sagittal hip angle.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct ImuSample {
     /// Acquisition time.
     pub t_ns: TimeNs,
@@ -215,7 +229,7 @@ pub struct ImuSample {
 }
 
 /// What the controller asks of one motor.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(tag = "kind", rename_all = "snake_case")]
 #[repr(C, u8)]
 pub enum MotorCommand {
@@ -238,7 +252,9 @@ impl MotorCommand {
 
 /// Fault reported by a motor's own drive, as the AK-series error byte lists
 /// them (CubeMars driver manual, servo feedback byte 7).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
+#[derive(
+    Clone, Copy, Debug, PartialEq, Eq, Hash, Default, Serialize, Deserialize, schemars::JsonSchema,
+)]
 #[serde(rename_all = "snake_case")]
 #[repr(u8)]
 pub enum MotorFault {
@@ -286,7 +302,7 @@ impl MotorFault {
 }
 
 /// One motor feedback, in output-shaft SI units.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct MotorState {
     /// Time the feedback was received.
     pub t_ns: TimeNs,

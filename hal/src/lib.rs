@@ -3,14 +3,15 @@
 //! The runtime between the pure control law (`exohal-core`) and the devices:
 //! the runners that drive a [`Controller`](exohal_core::Controller) with a
 //! set of [`Devices`], and the scoring of a run as the paper scores it
-//! ([`score`]).
-//!
-//! Today: the virtual-time runner ([`virtual_time`]). The real-time runner,
-//! the plugin registry and the profiles come next.
+//! ([`score`]): the plugin registry ([`registry`]), the profiles
+//! ([`profile`]), the virtual-time and real-time runners ([`virtual_time`],
+//! [`real_time`]) and the MCAP recorder ([`record`]).
 
 pub mod devices;
 pub mod profile;
 pub mod real_time;
+pub mod record;
+pub mod recording;
 pub mod registry;
 pub mod score;
 pub mod virtual_time;
@@ -18,6 +19,7 @@ pub mod virtual_time;
 pub use devices::Devices;
 pub use profile::{DeviceSection, Profile, ProfileError};
 pub use real_time::{RealTimeConfig, RealTimeRun, run_real_time};
+pub use record::{RecordMode, RecordSink, RecordStats, Recorder, TickEvents, TickView};
 pub use registry::{BuildContext, DeviceKind, Plugin, PluginInfo, Registry};
 pub use score::{RunScore, StepScorer};
 pub use virtual_time::{VirtualConfig, VirtualRun, World, run_virtual};

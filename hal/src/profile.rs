@@ -45,7 +45,7 @@ pub const SHIPPED: &[(&str, &str)] = &[
 ];
 
 /// How a run is paced and seeded.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct RunSection {
     /// Exo Off, Vision Off or Vision On.
@@ -70,6 +70,10 @@ pub struct RunSection {
     /// Real time: pin the control thread to this CPU.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub cpu: Option<usize>,
+    /// Record the run to this MCAP file (relative paths from the working
+    /// directory); it must not exist. Absent: no recording.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub record: Option<std::path::PathBuf>,
 }
 
 impl Default for RunSection {
@@ -84,6 +88,7 @@ impl Default for RunSection {
             fifo_priority: 80,
             lock_memory: true,
             cpu: None,
+            record: None,
         }
     }
 }

@@ -23,8 +23,9 @@
 //!   when the OS refuses.
 
 use crate::devices::Devices;
+use crate::record::{RecordSink, TickEvents, TickView};
 use crate::virtual_time::{RunError, World};
-use exohal_core::{Classification, Controller, DeviceError, Leg, Terrain, TickInput, TickOutput};
+use exohal_core::{Classification, Controller, DeviceError, Leg, TickInput};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc::{TrySendError, sync_channel};
 use std::sync::{Arc, Mutex};
@@ -206,6 +207,9 @@ impl LatenessHistogram {
 /// the operator's request to re-arm after a fault (DESIGN §6): the runner
 /// takes it at the next tick, and the supervisor refuses while a fault is
 /// still present.
+// Every argument is a distinct input of the run; a struct would only move
+// the list elsewhere.
+#[allow(clippy::too_many_arguments)]
 pub fn run_real_time(
     controller: &mut Controller,
     devices: Devices,
@@ -213,7 +217,8 @@ pub fn run_real_time(
     config: &RealTimeConfig,
     stop: &AtomicBool,
     rearm: &AtomicBool,
-    on_tick: &mut dyn FnMut(&TickOutput, [Option<Terrain>; 2]),
+    frames: Option<RecordSink>,
+    on_tick: &mut dyn FnMut(&TickView<'_>),
 ) -> Result<RealTimeRun, RunError> {
     let Devices {
         mut camera,
@@ -250,7 +255,11 @@ pub fn run_real_time(
             .name("exohal-vision".into())
             .spawn(move || {
                 while !vision_stop.load(Ordering::Relaxed) {
-                    match camera.read() {
+                    let read = camera.read();
+                    if let (Ok(Some(frame)), Some(sink)) = (&read, &frames) {
+                        sink.frame(frame);
+                    }
+                    match read {
                         Ok(Some(frame)) => match classifier.classify(&frame) {
                             Ok(c) => {
                                 classified.fetch_add(1, Ordering::Relaxed);
@@ -314,9 +323,11 @@ pub fn run_real_time(
                 }
             }
             lateness.record(now_ns().saturating_sub(deadline));
+            let mut events = TickEvents::default();
             if stop.load(Ordering::Relaxed) && !run.interrupted {
                 run.interrupted = true;
                 controller.report_external_fault();
+                events.external_fault = true;
             }
             if let Some(w) = world.as_mut() {
                 w.advance_to(t_ns);
@@ -331,25 +342,32 @@ pub fn run_real_time(
                 imu_samples[i] = imu[i].read().map_err(device(IMU[i]))?;
                 motor_states[i] = motor[i].read().map_err(device(MOTOR[i]))?;
             }
-            let out = controller.tick(&TickInput {
+            let input = TickInput {
                 t_ns,
                 imu: imu_samples,
                 motor: motor_states,
                 classifications: &delivered,
-            });
+            };
+            let out = controller.tick(&input);
             for i in 0..2 {
                 motor[i].write(out.commands[i]).map_err(device(MOTOR[i]))?;
             }
             if !armed {
                 armed = controller.arm().is_ok();
-            }
-            if rearm.swap(false, Ordering::Relaxed) && !run.interrupted {
+                events.arm = true;
+            } else if rearm.swap(false, Ordering::Relaxed) && !run.interrupted {
                 let _ = controller.arm();
+                events.arm = true;
             }
             let truth = world
                 .as_ref()
                 .map_or([None, None], |w| [w.truth(Leg::Left), w.truth(Leg::Right)]);
-            on_tick(&out, truth);
+            on_tick(&TickView {
+                input: &input,
+                output: &out,
+                truth,
+                events,
+            });
             run.ticks += 1;
             run.duration_ns = t_ns;
             if now_ns() > deadline + period_ns {

@@ -13,7 +13,8 @@
 //! bit for bit.
 
 use crate::devices::Devices;
-use exohal_core::{Classification, Controller, DeviceError, Leg, Terrain, TickInput, TickOutput};
+use crate::record::{RecordSink, TickEvents, TickView};
+use exohal_core::{Classification, Controller, DeviceError, Leg, Terrain, TickInput};
 use std::collections::VecDeque;
 use std::sync::atomic::{AtomicBool, Ordering};
 
@@ -91,7 +92,8 @@ const MOTOR_NAMES: [&str; 2] = ["motor.left", "motor.right"];
 
 /// Runs `controller` with `devices` in `world` until the world is finished
 /// or the duration is reached, arming it after the first tick. `on_tick`
-/// sees every tick's output with the truth under each leg.
+/// sees every tick (input, output, the truth under each leg, what the runner
+/// told the controller); `frames`, when recording, gets every camera frame.
 ///
 /// When `stop` turns true (Ctrl-C, SIGTERM), the runner reports an external
 /// fault to the controller, keeps ticking until the supervisor has ramped
@@ -103,7 +105,8 @@ pub fn run_virtual(
     world: &mut dyn World,
     config: &VirtualConfig,
     stop: &AtomicBool,
-    on_tick: &mut dyn FnMut(&TickOutput, [Option<Terrain>; 2]),
+    frames: Option<&RecordSink>,
+    on_tick: &mut dyn FnMut(&TickView<'_>),
 ) -> Result<VirtualRun, RunError> {
     let period_ns = (1e9 / config.rate_hz).round().max(1.0) as u64;
     let latency_ns = (config.classifier_latency_ms * 1e6).round().max(0.0) as u64;
@@ -134,14 +137,19 @@ pub fn run_virtual(
             if t_ns > limit_ns || (config.duration_s.is_none() && world.finished()) {
                 break;
             }
+            let mut events = TickEvents::default();
             if stop.load(Ordering::Relaxed) && !run.interrupted {
                 run.interrupted = true;
                 controller.report_external_fault();
+                events.external_fault = true;
             }
             world.advance_to(t_ns);
 
             if let Some(frame) = devices.camera.read().map_err(device("camera"))? {
                 run.frames += 1;
+                if let Some(sink) = frames {
+                    sink.frame(&frame);
+                }
                 if waiting.replace(frame).is_some() {
                     run.frames_dropped += 1;
                 }
@@ -171,12 +179,13 @@ pub fn run_virtual(
                 imu[i] = devices.imu[i].read().map_err(device(IMU_NAMES[i]))?;
                 motor[i] = devices.motor[i].read().map_err(device(MOTOR_NAMES[i]))?;
             }
-            let out = controller.tick(&TickInput {
+            let input = TickInput {
                 t_ns,
                 imu,
                 motor,
                 classifications: &delivered,
-            });
+            };
+            let out = controller.tick(&input);
             for i in 0..2 {
                 devices.motor[i]
                     .write(out.commands[i])
@@ -184,8 +193,14 @@ pub fn run_virtual(
             }
             if !armed {
                 armed = controller.arm().is_ok();
+                events.arm = true;
             }
-            on_tick(&out, [world.truth(Leg::Left), world.truth(Leg::Right)]);
+            on_tick(&TickView {
+                input: &input,
+                output: &out,
+                truth: [world.truth(Leg::Left), world.truth(Leg::Right)],
+                events,
+            });
             run.ticks += 1;
             run.duration_ns = t_ns;
             if run.interrupted && out.commands.iter().all(|c| c.is_release()) {

@@ -86,7 +86,7 @@ impl PidConfig {
 }
 
 /// The terms of one PID update, for telemetry.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct PidTerms {
     /// Position error `r − y`, rad.
     pub error_rad: f64,

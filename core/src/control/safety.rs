@@ -175,7 +175,9 @@ impl fmt::Display for Fault {
 }
 
 /// A set of faults, as bits (no allocation).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[derive(
+    Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize, schemars::JsonSchema,
+)]
 pub struct FaultSet(pub u32);
 
 const EXTERNAL_BIT: u32 = 16;
@@ -251,7 +253,7 @@ impl fmt::Display for FaultSet {
 }
 
 /// The supervisor's state.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "kebab-case")]
 #[repr(u8)]
 pub enum SafetyState {
@@ -266,7 +268,7 @@ pub enum SafetyState {
 }
 
 /// What the supervisor decided this tick.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct SafetyTelemetry {
     /// The state after this tick.
     pub state: SafetyState,

@@ -1,0 +1,703 @@
+//! The run recorder (DESIGN §5): one MCAP file per run, written by its own
+//! thread from a bounded queue, in zstd-compressed chunks.
+//!
+//! # Channels
+//!
+//! Every message is JSON (`message_encoding = "json"`) under a JSON Schema
+//! (`jsonschema`): Foxglove opens them all, Python's `mcap` reads them with
+//! the standard library's `json`, and the floats survive bit for bit (the
+//! shortest representation that parses back to the same `f64`), which the
+//! deterministic re-run (`exohal replay --check`) relies on.
+//!
+//! | topic | schema | one message per |
+//! |---|---|---|
+//! | `/camera` | `foxglove.CompressedImage` (JPEG) | camera frame |
+//! | `/camera/truth` | `exohal.FrameTruth` | camera frame, when the source knows the terrain ahead |
+//! | `/classification` | `exohal.Classification` | classification delivered to the controller |
+//! | `/imu/left`, `/imu/right` | `exohal.ImuSample` | IMU sample fed to the controller |
+//! | `/motor/left/state`, `/motor/right/state` | `exohal.MotorState` | motor feedback fed to the controller |
+//! | `/tick` | `exohal.Tick` | control tick: safety decision, operator events, truth under each leg |
+//! | `/controller/left`, `/controller/right` | `exohal.LegTelemetry` | control tick: every stage of that leg |
+//! | `/motor/left/command`, `/motor/right/command` | `exohal.MotorCommand` | control tick |
+//! | `/log` | `foxglove.Log` | log line (run start and end, every warning) |
+//!
+//! Log time is the control tick at which a message entered or left the
+//! controller (for a frame, its acquisition time); publish time is when the
+//! data was acquired. Within one tick the inputs come first, then `/tick`,
+//! then the outputs. The resolved profile is the metadata record
+//! `exohal.profile` (`toml`, `origin`, `exohal_version`).
+//!
+//! # Losing nothing, and saying so
+//!
+//! The queue is bounded. In virtual time the sender blocks when it is full
+//! ([`RecordMode::BackPressure`]): the run slows down to the recorder and
+//! nothing is dropped. In real time the control loop never waits
+//! ([`RecordMode::DropWhenFull`]): a message that does not fit is dropped and
+//! counted ([`RecordStats::dropped`]), and the summary reports the count.
+//!
+//! # Surviving a kill
+//!
+//! Chunks are built in memory and written whole (the writer does not seek
+//! back into a chunk it is streaming), straight to the file with no user-space
+//! buffer in between, and a chunk is closed at least every
+//! [`FLUSH_INTERVAL_NS`] of log time. A run killed with SIGKILL leaves a file
+//! whose complete chunks a streaming reader reads; it loses at most the last
+//! second. An existing file is never overwritten: [`Recorder::create`] fails
+//! and names it.
+
+use base64::Engine;
+use exohal_core::control::SafetyTelemetry;
+use exohal_core::{
+    Classification, Frame, ImuSample, LegTelemetry, MotorCommand, MotorState, PixelFormat, Terrain,
+    TickInput, TickOutput,
+};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::fs::{File, OpenOptions};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::mpsc::{Receiver, SyncSender, TrySendError, sync_channel};
+use std::thread::JoinHandle;
+use std::time::Instant;
+
+/// Topic names, see the module doc.
+pub mod topic {
+    /// Camera frames, `foxglove.CompressedImage`.
+    pub const CAMERA: &str = "/camera";
+    /// The true terrain ahead of each frame.
+    pub const CAMERA_TRUTH: &str = "/camera/truth";
+    /// Classifications delivered to the controller.
+    pub const CLASSIFICATION: &str = "/classification";
+    /// IMU samples fed to the controller, per leg.
+    pub const IMU: [&str; 2] = ["/imu/left", "/imu/right"];
+    /// Motor feedback fed to the controller, per leg.
+    pub const MOTOR_STATE: [&str; 2] = ["/motor/left/state", "/motor/right/state"];
+    /// The per-tick backbone.
+    pub const TICK: &str = "/tick";
+    /// Controller telemetry, per leg.
+    pub const CONTROLLER: [&str; 2] = ["/controller/left", "/controller/right"];
+    /// Motor commands, per leg.
+    pub const MOTOR_COMMAND: [&str; 2] = ["/motor/left/command", "/motor/right/command"];
+    /// Log lines, `foxglove.Log`.
+    pub const LOG: &str = "/log";
+}
+
+/// Name of the metadata record that holds the resolved profile.
+pub const PROFILE_METADATA: &str = "exohal.profile";
+
+/// A chunk is closed at least this often (log time), so that a killed run
+/// loses at most this much.
+pub const FLUSH_INTERVAL_NS: u64 = 1_000_000_000;
+
+/// Most classifications one tick carries into the recording; more are
+/// counted as dropped (the vote accepts far fewer per tick in practice).
+pub const MAX_CLASSIFICATIONS_PER_TICK: usize = 8;
+
+/// JPEG quality of frames the recorder encodes itself (raw RGB sources).
+pub const JPEG_QUALITY: u8 = 85;
+
+/// What the runner told the controller around one tick, so that a re-run
+/// can tell it the same.
+#[derive(
+    Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema,
+)]
+pub struct TickEvents {
+    /// An external fault (Ctrl-C, SIGTERM) was reported before the tick.
+    pub external_fault: bool,
+    /// `Controller::arm` was called after the tick (until the first arming
+    /// succeeds, and at each operator re-arm).
+    pub arm: bool,
+}
+
+/// One control tick as a runner sees it.
+#[derive(Clone, Copy, Debug)]
+pub struct TickView<'a> {
+    /// What the controller was given.
+    pub input: &'a TickInput<'a>,
+    /// What it answered.
+    pub output: &'a TickOutput,
+    /// The true terrain under each leg, when the world knows it.
+    pub truth: [Option<Terrain>; 2],
+    /// What the runner told the controller besides the input.
+    pub events: TickEvents,
+}
+
+/// `/tick`: the per-tick backbone.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
+pub struct TickMessage {
+    /// Tick time, ns.
+    pub t_ns: u64,
+    /// What the runner told the controller besides the input.
+    pub events: TickEvents,
+    /// The true terrain under the left and the right leg, when known.
+    pub truth: [Option<Terrain>; 2],
+    /// The safety supervisor's decision.
+    pub safety: SafetyTelemetry,
+    /// Classifications the vote rejected this tick.
+    pub rejected_classifications: u32,
+}
+
+/// `/controller/left|right`.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
+pub struct LegMessage {
+    /// Tick time, ns.
+    pub t_ns: u64,
+    /// Every stage of the leg's controller.
+    pub telemetry: LegTelemetry,
+}
+
+/// `/motor/left|right/command`.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
+pub struct CommandMessage {
+    /// Tick time, ns.
+    pub t_ns: u64,
+    /// The command written to the motor.
+    pub command: MotorCommand,
+}
+
+/// `/camera/truth`.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
+pub struct FrameTruth {
+    /// Acquisition time of the frame, ns.
+    pub t_ns: u64,
+    /// The true terrain ahead.
+    pub terrain: Terrain,
+}
+
+/// Severity of a log line, as `foxglove.Log` numbers it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
+pub enum LogLevel {
+    /// 1.
+    Debug = 1,
+    /// 2.
+    Info = 2,
+    /// 3.
+    Warning = 3,
+    /// 4.
+    Error = 4,
+}
+
+/// How the queue behaves when it is full.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum RecordMode {
+    /// The sender waits (virtual time: nothing is ever dropped).
+    BackPressure,
+    /// The message is dropped and counted (real time: the loop never waits).
+    DropWhenFull,
+}
+
+/// Why recording failed.
+#[derive(Debug, thiserror::Error)]
+pub enum RecordError {
+    /// The file exists; recordings are never overwritten.
+    #[error("{0}: the file exists; a recording is never overwritten, choose another path")]
+    Exists(PathBuf),
+    /// The file could not be created or written.
+    #[error("{path}: {source}")]
+    Io {
+        /// The recording.
+        path: PathBuf,
+        /// What the OS said.
+        source: std::io::Error,
+    },
+    /// The MCAP writer failed.
+    #[error("{path}: writing MCAP: {message}")]
+    Mcap {
+        /// The recording.
+        path: PathBuf,
+        /// What the writer said.
+        message: String,
+    },
+}
+
+/// What a finished recording holds.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct RecordStats {
+    /// Messages written, all channels.
+    pub messages: u64,
+    /// Camera frames written.
+    pub frames: u64,
+    /// Messages dropped because the queue was full (real time only).
+    pub dropped: u64,
+    /// File size, bytes.
+    pub bytes: u64,
+    /// Time the recorder thread spent JPEG-encoding raw frames, s.
+    pub jpeg_encode_s: f64,
+    /// Time the recorder thread spent serialising and writing, s (JPEG
+    /// encoding excluded).
+    pub write_s: f64,
+}
+
+/// One tick's worth of messages, fixed size so that queueing it never
+/// allocates.
+#[derive(Clone, Copy, Debug)]
+struct TickEntry {
+    imu: [Option<ImuSample>; 2],
+    motor: [Option<MotorState>; 2],
+    classifications: [Option<Classification>; MAX_CLASSIFICATIONS_PER_TICK],
+    message: TickMessage,
+    legs: [LegTelemetry; 2],
+    commands: [MotorCommand; 2],
+}
+
+// A tick is queued by value: boxing it would allocate in the control loop.
+#[allow(clippy::large_enum_variant)]
+enum Entry {
+    Frame(Frame),
+    Tick(TickEntry),
+    Log {
+        t_ns: u64,
+        level: LogLevel,
+        message: String,
+    },
+}
+
+/// The sending side of a recording: cheap to clone, one per thread that
+/// records (the control loop, the vision thread).
+#[derive(Clone)]
+pub struct RecordSink {
+    sender: SyncSender<Entry>,
+    mode: RecordMode,
+    dropped: Arc<AtomicU64>,
+}
+
+impl RecordSink {
+    fn send(&self, entry: Entry) {
+        let sent = match self.mode {
+            RecordMode::BackPressure => self.sender.send(entry).is_ok(),
+            RecordMode::DropWhenFull => match self.sender.try_send(entry) {
+                Ok(()) => true,
+                Err(TrySendError::Full(_)) | Err(TrySendError::Disconnected(_)) => false,
+            },
+        };
+        if !sent {
+            self.dropped.fetch_add(1, Ordering::Relaxed);
+        }
+    }
+
+    /// Records a camera frame (its pixels are copied; the recorder thread
+    /// JPEG-encodes raw ones).
+    pub fn frame(&self, frame: &Frame) {
+        self.send(Entry::Frame(frame.clone()));
+    }
+
+    /// Records one control tick: inputs, events, outputs. Never allocates.
+    pub fn tick(&self, view: &TickView<'_>) {
+        let mut classifications = [None; MAX_CLASSIFICATIONS_PER_TICK];
+        for (slot, c) in classifications
+            .iter_mut()
+            .zip(view.input.classifications.iter())
+        {
+            *slot = Some(*c);
+        }
+        let overflow = view
+            .input
+            .classifications
+            .len()
+            .saturating_sub(MAX_CLASSIFICATIONS_PER_TICK);
+        if overflow > 0 {
+            self.dropped.fetch_add(overflow as u64, Ordering::Relaxed);
+        }
+        let out = view.output;
+        self.send(Entry::Tick(TickEntry {
+            imu: view.input.imu,
+            motor: view.input.motor,
+            classifications,
+            message: TickMessage {
+                t_ns: out.t_ns,
+                events: view.events,
+                truth: view.truth,
+                safety: out.safety,
+                rejected_classifications: out.rejected_classifications,
+            },
+            legs: out.legs,
+            commands: out.commands,
+        }));
+    }
+
+    /// Records a log line.
+    pub fn log(&self, t_ns: u64, level: LogLevel, message: impl Into<String>) {
+        self.send(Entry::Log {
+            t_ns,
+            level,
+            message: message.into(),
+        });
+    }
+
+    /// Messages dropped so far.
+    pub fn dropped(&self) -> u64 {
+        self.dropped.load(Ordering::Relaxed)
+    }
+}
+
+/// A recording in progress: the writer thread and the first sink.
+pub struct Recorder {
+    sink: RecordSink,
+    thread: JoinHandle<Result<RecordStats, RecordError>>,
+    path: PathBuf,
+}
+
+impl Recorder {
+    /// Creates `path` (never overwriting it), writes the header, the
+    /// channels and the metadata `profile` (name, then key-value pairs), and
+    /// starts the writer thread with a queue of `queue_len` entries.
+    pub fn create(
+        path: &Path,
+        mode: RecordMode,
+        queue_len: usize,
+        metadata: &[(&str, BTreeMap<String, String>)],
+    ) -> Result<Self, RecordError> {
+        let io = |source| RecordError::Io {
+            path: path.to_path_buf(),
+            source,
+        };
+        let file = OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .open(path)
+            .map_err(|e| match e.kind() {
+                std::io::ErrorKind::AlreadyExists => RecordError::Exists(path.to_path_buf()),
+                _ => io(e),
+            })?;
+        let mut writer = ChannelWriter::new(file, path)?;
+        for (name, entries) in metadata {
+            writer.metadata(name, entries)?;
+        }
+        let (sender, receiver) = sync_channel(queue_len.max(1));
+        let dropped = Arc::new(AtomicU64::new(0));
+        let thread = std::thread::Builder::new()
+            .name("exohal-recorder".into())
+            .spawn(move || writer.run(receiver))
+            .map_err(io)?;
+        Ok(Self {
+            sink: RecordSink {
+                sender,
+                mode,
+                dropped,
+            },
+            thread,
+            path: path.to_path_buf(),
+        })
+    }
+
+    /// A sink that feeds this recording.
+    pub fn sink(&self) -> RecordSink {
+        self.sink.clone()
+    }
+
+    /// The recording's path.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Closes the queue (every other sink must have been dropped, or the
+    /// thread waits for them), writes what is left and the summary section.
+    pub fn finish(self) -> Result<RecordStats, RecordError> {
+        let dropped = self.sink.dropped.clone();
+        drop(self.sink);
+        let mut stats = match self.thread.join() {
+            Ok(result) => result?,
+            Err(_) => {
+                return Err(RecordError::Mcap {
+                    path: self.path,
+                    message: "the recorder thread panicked".into(),
+                });
+            }
+        };
+        stats.dropped = dropped.load(Ordering::Relaxed);
+        Ok(stats)
+    }
+}
+
+/// Channel ids of the recording.
+struct Channels {
+    camera: u16,
+    camera_truth: u16,
+    classification: u16,
+    imu: [u16; 2],
+    motor_state: [u16; 2],
+    tick: u16,
+    controller: [u16; 2],
+    motor_command: [u16; 2],
+    log: u16,
+}
+
+/// The writer thread's state.
+struct ChannelWriter {
+    mcap: mcap::Writer<File>,
+    path: PathBuf,
+    channels: Channels,
+    sequence: BTreeMap<u16, u32>,
+    last_flush_ns: u64,
+    stats: RecordStats,
+    jpeg: Vec<u8>,
+    json: Vec<u8>,
+}
+
+fn schema_json<T: schemars::JsonSchema>() -> Vec<u8> {
+    serde_json::to_vec(&schemars::schema_for!(T)).unwrap_or_default()
+}
+
+/// `foxglove.CompressedImage`, as Foxglove defines it.
+const COMPRESSED_IMAGE_SCHEMA: &str = r#"{"title":"foxglove.CompressedImage","description":"A compressed image","type":"object","properties":{"timestamp":{"type":"object","title":"time","properties":{"sec":{"type":"integer","minimum":0},"nsec":{"type":"integer","minimum":0,"maximum":999999999}},"description":"Timestamp of image"},"frame_id":{"type":"string","description":"Frame of reference for the image. The origin of the frame is the optical center of the camera. +x points to the right in the image, +y points down, and +z points into the plane of the image."},"data":{"type":"string","contentEncoding":"base64","description":"Compressed image data"},"format":{"type":"string","description":"Image format"}}}"#;
+
+/// `foxglove.Log`, as Foxglove defines it.
+const LOG_SCHEMA: &str = r#"{"title":"foxglove.Log","description":"A log message","type":"object","properties":{"timestamp":{"type":"object","title":"time","properties":{"sec":{"type":"integer","minimum":0},"nsec":{"type":"integer","minimum":0,"maximum":999999999}},"description":"Timestamp of log message"},"level":{"title":"foxglove.LogLevel","description":"Log level","oneOf":[{"title":"UNKNOWN","const":0},{"title":"DEBUG","const":1},{"title":"INFO","const":2},{"title":"WARNING","const":3},{"title":"ERROR","const":4},{"title":"FATAL","const":5}]},"message":{"type":"string","description":"Log message"},"name":{"type":"string","description":"Process or node name"},"file":{"type":"string","description":"Filename"},"line":{"type":"integer","minimum":0,"description":"Line number in the file"}}}"#;
+
+fn foxglove_time(t_ns: u64) -> serde_json::Value {
+    serde_json::json!({ "sec": t_ns / 1_000_000_000, "nsec": t_ns % 1_000_000_000 })
+}
+
+impl ChannelWriter {
+    fn new(file: File, path: &Path) -> Result<Self, RecordError> {
+        let mcap_error = |e: mcap::McapError| RecordError::Mcap {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        };
+        let mut mcap = mcap::WriteOptions::new()
+            .compression(Some(mcap::Compression::Zstd))
+            .compression_threads(0)
+            .profile("exohal")
+            .library(concat!("exohal ", env!("CARGO_PKG_VERSION")))
+            .disable_seeking(true)
+            .create(file)
+            .map_err(mcap_error)?;
+        let mut schema = |name: &str, data: &[u8]| mcap.add_schema(name, "jsonschema", data);
+        let camera_schema = schema(
+            "foxglove.CompressedImage",
+            COMPRESSED_IMAGE_SCHEMA.as_bytes(),
+        )
+        .map_err(mcap_error)?;
+        let log_schema = schema("foxglove.Log", LOG_SCHEMA.as_bytes()).map_err(mcap_error)?;
+        let truth_schema =
+            schema("exohal.FrameTruth", &schema_json::<FrameTruth>()).map_err(mcap_error)?;
+        let classification_schema =
+            schema("exohal.Classification", &schema_json::<Classification>())
+                .map_err(mcap_error)?;
+        let imu_schema =
+            schema("exohal.ImuSample", &schema_json::<ImuSample>()).map_err(mcap_error)?;
+        let motor_state_schema =
+            schema("exohal.MotorState", &schema_json::<MotorState>()).map_err(mcap_error)?;
+        let tick_schema =
+            schema("exohal.Tick", &schema_json::<TickMessage>()).map_err(mcap_error)?;
+        let leg_schema =
+            schema("exohal.LegTelemetry", &schema_json::<LegMessage>()).map_err(mcap_error)?;
+        let command_schema =
+            schema("exohal.MotorCommand", &schema_json::<CommandMessage>()).map_err(mcap_error)?;
+        let none = BTreeMap::new();
+        let mut channel = |schema: u16, topic: &str| mcap.add_channel(schema, topic, "json", &none);
+        let pair = |channel: &mut dyn FnMut(u16, &str) -> mcap::McapResult<u16>,
+                    schema: u16,
+                    topics: [&str; 2]| {
+            Ok::<_, mcap::McapError>([channel(schema, topics[0])?, channel(schema, topics[1])?])
+        };
+        let channels = Channels {
+            camera: channel(camera_schema, topic::CAMERA).map_err(mcap_error)?,
+            camera_truth: channel(truth_schema, topic::CAMERA_TRUTH).map_err(mcap_error)?,
+            classification: channel(classification_schema, topic::CLASSIFICATION)
+                .map_err(mcap_error)?,
+            imu: pair(&mut channel, imu_schema, topic::IMU).map_err(mcap_error)?,
+            motor_state: pair(&mut channel, motor_state_schema, topic::MOTOR_STATE)
+                .map_err(mcap_error)?,
+            tick: channel(tick_schema, topic::TICK).map_err(mcap_error)?,
+            controller: pair(&mut channel, leg_schema, topic::CONTROLLER).map_err(mcap_error)?,
+            motor_command: pair(&mut channel, command_schema, topic::MOTOR_COMMAND)
+                .map_err(mcap_error)?,
+            log: channel(log_schema, topic::LOG).map_err(mcap_error)?,
+        };
+        Ok(Self {
+            mcap,
+            path: path.to_path_buf(),
+            channels,
+            sequence: BTreeMap::new(),
+            last_flush_ns: 0,
+            stats: RecordStats::default(),
+            jpeg: Vec::new(),
+            json: Vec::new(),
+        })
+    }
+
+    fn mcap_error(&self, e: impl std::fmt::Display) -> RecordError {
+        RecordError::Mcap {
+            path: self.path.clone(),
+            message: e.to_string(),
+        }
+    }
+
+    fn metadata(
+        &mut self,
+        name: &str,
+        entries: &BTreeMap<String, String>,
+    ) -> Result<(), RecordError> {
+        self.mcap
+            .write_metadata(&mcap::records::Metadata {
+                name: name.to_string(),
+                metadata: entries.clone(),
+            })
+            .map_err(|e| self.mcap_error(e))
+    }
+
+    /// Writes `self.json` on `channel`.
+    fn write(&mut self, channel: u16, log_time: u64, publish_time: u64) -> Result<(), RecordError> {
+        let sequence = self.sequence.entry(channel).or_insert(0);
+        *sequence = sequence.wrapping_add(1);
+        let header = mcap::records::MessageHeader {
+            channel_id: channel,
+            sequence: *sequence,
+            log_time,
+            publish_time,
+        };
+        self.mcap
+            .write_to_known_channel(&header, &self.json)
+            .map_err(|e| RecordError::Mcap {
+                path: self.path.clone(),
+                message: e.to_string(),
+            })?;
+        self.stats.messages += 1;
+        Ok(())
+    }
+
+    fn write_value<T: Serialize>(
+        &mut self,
+        channel: u16,
+        log_time: u64,
+        publish_time: u64,
+        value: &T,
+    ) -> Result<(), RecordError> {
+        self.json.clear();
+        serde_json::to_writer(&mut self.json, value).map_err(|e| self.mcap_error(e))?;
+        self.write(channel, log_time, publish_time)
+    }
+
+    fn run(mut self, receiver: Receiver<Entry>) -> Result<RecordStats, RecordError> {
+        let mut result = Ok(());
+        for entry in receiver.iter() {
+            if let Err(e) = self.entry(entry) {
+                // Keep draining so that senders never block on a dead
+                // recorder; report the first failure at the end.
+                if result.is_ok() {
+                    result = Err(e);
+                }
+            }
+        }
+        let finished = self.mcap.finish().map_err(|e| self.mcap_error(e));
+        result?;
+        finished?;
+        self.stats.bytes = std::fs::metadata(&self.path).map_or(0, |m| m.len());
+        Ok(self.stats)
+    }
+
+    fn entry(&mut self, entry: Entry) -> Result<(), RecordError> {
+        let started = Instant::now();
+        let mut encode_s = 0.0;
+        let log_time = match entry {
+            Entry::Frame(frame) => {
+                let t = frame.t_ns;
+                encode_s = self.frame(&frame)?;
+                t
+            }
+            Entry::Tick(tick) => {
+                self.tick(&tick)?;
+                tick.message.t_ns
+            }
+            Entry::Log {
+                t_ns,
+                level,
+                message,
+            } => {
+                let value = serde_json::json!({
+                    "timestamp": foxglove_time(t_ns),
+                    "level": level as u8,
+                    "message": message,
+                    "name": "exohal",
+                    "file": "",
+                    "line": 0,
+                });
+                self.write_value(self.channels.log, t_ns, t_ns, &value)?;
+                t_ns
+            }
+        };
+        if log_time >= self.last_flush_ns.saturating_add(FLUSH_INTERVAL_NS) {
+            self.last_flush_ns = log_time;
+            self.mcap.flush().map_err(|e| self.mcap_error(e))?;
+        }
+        self.stats.jpeg_encode_s += encode_s;
+        self.stats.write_s += started.elapsed().as_secs_f64() - encode_s;
+        Ok(())
+    }
+
+    /// Writes one frame, JPEG-encoding raw pixels; returns the encoding time, s.
+    fn frame(&mut self, frame: &Frame) -> Result<f64, RecordError> {
+        let mut encode_s = 0.0;
+        let jpeg: &[u8] = match frame.format {
+            PixelFormat::Jpeg => &frame.data,
+            PixelFormat::Rgb8 => {
+                let started = Instant::now();
+                self.jpeg.clear();
+                let (Ok(w), Ok(h)) = (u16::try_from(frame.width), u16::try_from(frame.height))
+                else {
+                    return Err(self.mcap_error(format!(
+                        "frame at {} ns is {}x{}, too large for JPEG",
+                        frame.t_ns, frame.width, frame.height
+                    )));
+                };
+                jpeg_encoder::Encoder::new(&mut self.jpeg, JPEG_QUALITY)
+                    .encode(&frame.data, w, h, jpeg_encoder::ColorType::Rgb)
+                    .map_err(|e| {
+                        self.mcap_error(format!(
+                            "JPEG-encoding the frame at {} ns: {e}",
+                            frame.t_ns
+                        ))
+                    })?;
+                encode_s = started.elapsed().as_secs_f64();
+                &self.jpeg
+            }
+        };
+        let value = serde_json::json!({
+            "timestamp": foxglove_time(frame.t_ns),
+            "frame_id": "camera",
+            "data": base64::engine::general_purpose::STANDARD.encode(jpeg),
+            "format": "jpeg",
+        });
+        self.write_value(self.channels.camera, frame.t_ns, frame.t_ns, &value)?;
+        self.stats.frames += 1;
+        if let Some(terrain) = frame.truth {
+            let truth = FrameTruth {
+                t_ns: frame.t_ns,
+                terrain,
+            };
+            self.write_value(self.channels.camera_truth, frame.t_ns, frame.t_ns, &truth)?;
+        }
+        Ok(encode_s)
+    }
+
+    fn tick(&mut self, tick: &TickEntry) -> Result<(), RecordError> {
+        let t = tick.message.t_ns;
+        for leg in 0..2 {
+            if let Some(sample) = tick.imu[leg] {
+                self.write_value(self.channels.imu[leg], t, sample.t_ns, &sample)?;
+            }
+            if let Some(state) = tick.motor[leg] {
+                self.write_value(self.channels.motor_state[leg], t, state.t_ns, &state)?;
+            }
+        }
+        for c in tick.classifications.iter().flatten() {
+            self.write_value(self.channels.classification, t, c.t_ns, c)?;
+        }
+        self.write_value(self.channels.tick, t, t, &tick.message)?;
+        for leg in 0..2 {
+            let telemetry = LegMessage {
+                t_ns: t,
+                telemetry: tick.legs[leg],
+            };
+            self.write_value(self.channels.controller[leg], t, t, &telemetry)?;
+            let command = CommandMessage {
+                t_ns: t,
+                command: tick.commands[leg],
+            };
+            self.write_value(self.channels.motor_command[leg], t, t, &command)?;
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,220 @@
+//! Reading a recording back: the messages of [`crate::record`] in the order
+//! they were written, typed by topic.
+//!
+//! The reader streams the data section record by record, so a file whose
+//! writer was killed (no summary, maybe half a chunk at the end) reads up to
+//! its last complete chunk; what follows is reported as
+//! [`Recording::truncated`], never a panic. Bytes that are not MCAP, a
+//! message that does not parse as its topic's type, or a topic this version
+//! does not know are errors naming the file, the topic and the log time.
+
+use crate::record::{CommandMessage, FrameTruth, LegMessage, PROFILE_METADATA, TickMessage, topic};
+use exohal_core::{Classification, ImuSample, MotorState};
+use std::collections::BTreeMap;
+use std::path::Path;
+
+/// One recorded message, decoded.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Recorded {
+    /// `/camera`: a JPEG frame.
+    Frame {
+        /// Acquisition time, ns.
+        t_ns: u64,
+        /// The JPEG bitstream.
+        jpeg: Vec<u8>,
+    },
+    /// `/camera/truth`.
+    FrameTruth(FrameTruth),
+    /// `/classification`, delivered at `log_ns`.
+    Classification(Classification),
+    /// `/imu/left|right`.
+    Imu(usize, ImuSample),
+    /// `/motor/left|right/state`.
+    MotorState(usize, MotorState),
+    /// `/tick`.
+    Tick(TickMessage),
+    /// `/controller/left|right`.
+    Leg(usize, LegMessage),
+    /// `/motor/left|right/command`.
+    Command(usize, CommandMessage),
+    /// `/log`: level and text.
+    Log(u8, String),
+}
+
+/// A recorded message with its header.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Message {
+    /// The topic.
+    pub topic: String,
+    /// Log time, ns (the tick at which it entered or left the controller).
+    pub log_ns: u64,
+    /// The raw JSON, for exact comparisons.
+    pub json: Vec<u8>,
+    /// The decoded message.
+    pub recorded: Recorded,
+}
+
+/// A whole recording, read.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Recording {
+    /// Messages in file order.
+    pub messages: Vec<Message>,
+    /// Metadata records by name.
+    pub metadata: BTreeMap<String, BTreeMap<String, String>>,
+    /// Why reading stopped before the end of the file, if it did (a killed
+    /// writer, a damaged file): everything before it was read.
+    pub truncated: Option<String>,
+}
+
+/// Why a recording cannot be read.
+#[derive(Debug, thiserror::Error)]
+pub enum ReadError {
+    /// The file cannot be read.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: String,
+        /// What the OS said.
+        source: std::io::Error,
+    },
+    /// Not an MCAP file, or a message that does not decode.
+    #[error("{path}: {message}")]
+    Format {
+        /// The file.
+        path: String,
+        /// What is wrong, and where.
+        message: String,
+    },
+}
+
+impl Recording {
+    /// Reads the file at `path`.
+    pub fn read(path: &Path) -> Result<Self, ReadError> {
+        let bytes = std::fs::read(path).map_err(|source| ReadError::Io {
+            path: path.display().to_string(),
+            source,
+        })?;
+        Self::parse(&bytes).map_err(|message| ReadError::Format {
+            path: path.display().to_string(),
+            message,
+        })
+    }
+
+    /// Parses a recording held in memory.
+    pub fn parse(bytes: &[u8]) -> Result<Self, String> {
+        if !bytes.starts_with(mcap::MAGIC) {
+            return Err("not an MCAP file (no MCAP magic at the start)".into());
+        }
+        let mut recording = Recording::default();
+        // Metadata records sit outside the chunks.
+        let reader = mcap::read::LinearReader::new(bytes).map_err(|e| e.to_string())?;
+        for record in reader {
+            match record {
+                Ok(mcap::records::Record::Metadata(m)) => {
+                    recording.metadata.insert(m.name, m.metadata);
+                }
+                Ok(_) => {}
+                Err(_) => break, // reported by the message stream below
+            }
+        }
+        let stream = mcap::MessageStream::new(bytes).map_err(|e| e.to_string())?;
+        for message in stream {
+            let message = match message {
+                Ok(m) => m,
+                Err(e) => {
+                    recording.truncated = Some(format!(
+                        "reading stopped after {} messages: {e}",
+                        recording.messages.len()
+                    ));
+                    break;
+                }
+            };
+            let topic = message.channel.topic.clone();
+            let log_ns = message.log_time;
+            let data: &[u8] = &message.data;
+            let recorded = decode(&topic, data)
+                .map_err(|e| format!("{topic} message at log time {log_ns} ns: {e}"))?;
+            recording.messages.push(Message {
+                topic,
+                log_ns,
+                json: data.to_vec(),
+                recorded,
+            });
+        }
+        Ok(recording)
+    }
+
+    /// The resolved profile the run was recorded with (TOML), if recorded.
+    pub fn profile_toml(&self) -> Option<&str> {
+        self.metadata
+            .get(PROFILE_METADATA)
+            .and_then(|m| m.get("toml"))
+            .map(String::as_str)
+    }
+}
+
+fn leg_of(topics: [&str; 2], topic: &str) -> Option<usize> {
+    topics.iter().position(|t| *t == topic)
+}
+
+fn decode(topic_name: &str, data: &[u8]) -> Result<Recorded, String> {
+    fn json<T: serde::de::DeserializeOwned>(data: &[u8]) -> Result<T, String> {
+        serde_json::from_slice(data).map_err(|e| e.to_string())
+    }
+    if let Some(leg) = leg_of(topic::IMU, topic_name) {
+        return Ok(Recorded::Imu(leg, json(data)?));
+    }
+    if let Some(leg) = leg_of(topic::MOTOR_STATE, topic_name) {
+        return Ok(Recorded::MotorState(leg, json(data)?));
+    }
+    if let Some(leg) = leg_of(topic::CONTROLLER, topic_name) {
+        return Ok(Recorded::Leg(leg, json(data)?));
+    }
+    if let Some(leg) = leg_of(topic::MOTOR_COMMAND, topic_name) {
+        return Ok(Recorded::Command(leg, json(data)?));
+    }
+    match topic_name {
+        topic::TICK => Ok(Recorded::Tick(json(data)?)),
+        topic::CLASSIFICATION => Ok(Recorded::Classification(json(data)?)),
+        topic::CAMERA_TRUTH => Ok(Recorded::FrameTruth(json(data)?)),
+        topic::CAMERA => {
+            #[derive(serde::Deserialize)]
+            struct Time {
+                sec: u64,
+                nsec: u64,
+            }
+            #[derive(serde::Deserialize)]
+            struct Image {
+                timestamp: Time,
+                data: String,
+                format: String,
+            }
+            let image: Image = json(data)?;
+            if image.format != "jpeg" {
+                return Err(format!("format {:?}, expected \"jpeg\"", image.format));
+            }
+            use base64::Engine;
+            let jpeg = base64::engine::general_purpose::STANDARD
+                .decode(image.data.as_bytes())
+                .map_err(|e| format!("data: {e}"))?;
+            Ok(Recorded::Frame {
+                t_ns: image
+                    .timestamp
+                    .sec
+                    .saturating_mul(1_000_000_000)
+                    .saturating_add(image.timestamp.nsec),
+                jpeg,
+            })
+        }
+        topic::LOG => {
+            #[derive(serde::Deserialize)]
+            struct Log {
+                level: u8,
+                message: String,
+            }
+            let log: Log = json(data)?;
+            Ok(Recorded::Log(log.level, log.message))
+        }
+        other => Err(format!("unknown topic {other:?}")),
+    }
+}

@@ -1,0 +1,272 @@
+//! `exohal replay FILE --check`: the deterministic re-run.
+//!
+//! The controller is rebuilt from the profile recorded in the file and fed,
+//! tick by tick, exactly what it was fed during the run (the recorded IMU
+//! samples, motor feedback and classifications, the external fault and the
+//! arming the runner reported). Every recorded output (`/tick`,
+//! `/controller/*`, `/motor/*/command`) is compared with the re-run's, field
+//! by field, floats bit for bit. The first difference is reported with its
+//! time, channel, field and both values.
+
+use exohal_core::{Classification, Controller, ImuSample, MotorState, TickInput, TickOutput};
+use exohal_hal::record::{CommandMessage, LegMessage, TickMessage};
+use exohal_hal::recording::{Recorded, Recording};
+use exohal_hal::{Profile, Registry};
+use serde::Serialize;
+use serde_json::Value;
+use std::fmt;
+use std::path::Path;
+
+/// The first place a re-run differs from its recording.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Divergence {
+    /// Log time of the message, ns.
+    pub t_ns: u64,
+    /// The channel.
+    pub topic: String,
+    /// The field, as a dotted path inside the message.
+    pub field: String,
+    /// The recorded value, as JSON.
+    pub recorded: String,
+    /// The re-run's value, as JSON.
+    pub rerun: String,
+}
+
+impl fmt::Display for Divergence {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(
+            f,
+            "first divergence at t = {:.3} s ({} ns), channel {}, field {}: recorded {}, re-run {}",
+            self.t_ns as f64 * 1e-9,
+            self.t_ns,
+            self.topic,
+            self.field,
+            self.recorded,
+            self.rerun
+        )
+    }
+}
+
+/// What the check found.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CheckReport {
+    /// Ticks re-run.
+    pub ticks: u64,
+    /// Output messages compared.
+    pub compared: u64,
+    /// The first difference, if any.
+    pub divergence: Option<Divergence>,
+    /// Why the file ended early, if it did.
+    pub truncated: Option<String>,
+}
+
+/// Why a check could not run at all.
+#[derive(Debug, thiserror::Error)]
+pub enum CheckError {
+    /// The file cannot be read.
+    #[error(transparent)]
+    Read(#[from] exohal_hal::recording::ReadError),
+    /// The recording cannot be re-run.
+    #[error("{path}: {message}")]
+    Recording {
+        /// The file.
+        path: String,
+        /// What is missing or wrong.
+        message: String,
+    },
+}
+
+/// Re-runs the controller on the recording at `path`.
+pub fn check(path: &Path, registry: &Registry) -> Result<CheckReport, CheckError> {
+    let recording = Recording::read(path)?;
+    check_recording(&recording, &path.display().to_string(), registry)
+}
+
+/// [`check`] on a recording already read; `origin` names it in errors.
+pub fn check_recording(
+    recording: &Recording,
+    origin: &str,
+    registry: &Registry,
+) -> Result<CheckReport, CheckError> {
+    let problem = |message: String| CheckError::Recording {
+        path: origin.to_string(),
+        message,
+    };
+    let toml = recording
+        .profile_toml()
+        .ok_or_else(|| problem("no exohal.profile metadata: not recorded by exohal run".into()))?;
+    let profile = Profile::parse(&format!("{origin} (recorded profile)"), toml, &[], registry)
+        .map_err(|e| problem(e.to_string()))?;
+    let mut controller = Controller::new(profile.controller).map_err(|e| problem(e.to_string()))?;
+
+    let mut imu: [Option<ImuSample>; 2] = [None; 2];
+    let mut motor: [Option<MotorState>; 2] = [None; 2];
+    let mut classifications: Vec<Classification> = Vec::new();
+    let mut output: Option<TickOutput> = None;
+    let mut report = CheckReport {
+        ticks: 0,
+        compared: 0,
+        divergence: None,
+        truncated: recording.truncated.clone(),
+    };
+    for message in &recording.messages {
+        let rerun: Option<Value> = match &message.recorded {
+            Recorded::Imu(leg, sample) => {
+                imu[*leg] = Some(*sample);
+                None
+            }
+            Recorded::MotorState(leg, state) => {
+                motor[*leg] = Some(*state);
+                None
+            }
+            Recorded::Classification(c) => {
+                classifications.push(*c);
+                None
+            }
+            Recorded::Tick(tick) => {
+                if tick.events.external_fault {
+                    controller.report_external_fault();
+                }
+                let out = controller.tick(&TickInput {
+                    t_ns: tick.t_ns,
+                    imu,
+                    motor,
+                    classifications: &classifications,
+                });
+                if tick.events.arm {
+                    let _ = controller.arm();
+                }
+                imu = [None; 2];
+                motor = [None; 2];
+                classifications.clear();
+                report.ticks += 1;
+                output = Some(out);
+                Some(to_value(&TickMessage {
+                    t_ns: out.t_ns,
+                    events: tick.events,
+                    truth: tick.truth,
+                    safety: out.safety,
+                    rejected_classifications: out.rejected_classifications,
+                }))
+            }
+            Recorded::Leg(leg, _) => output.map(|out| {
+                to_value(&LegMessage {
+                    t_ns: out.t_ns,
+                    telemetry: out.legs[*leg],
+                })
+            }),
+            Recorded::Command(leg, _) => output.map(|out| {
+                to_value(&CommandMessage {
+                    t_ns: out.t_ns,
+                    command: out.commands[*leg],
+                })
+            }),
+            _ => None,
+        };
+        let Some(rerun) = rerun else { continue };
+        let recorded: Value = serde_json::from_slice(&message.json)
+            .map_err(|e| problem(format!("{} at {} ns: {e}", message.topic, message.log_ns)))?;
+        report.compared += 1;
+        if let Some((field, a, b)) = first_difference(&recorded, &rerun, String::new()) {
+            report.divergence = Some(Divergence {
+                t_ns: message.log_ns,
+                topic: message.topic.clone(),
+                field,
+                recorded: a,
+                rerun: b,
+            });
+            break;
+        }
+    }
+    if report.ticks == 0 && report.divergence.is_none() {
+        return Err(problem("no /tick messages: nothing to re-run".into()));
+    }
+    Ok(report)
+}
+
+fn to_value<T: Serialize>(value: &T) -> Value {
+    serde_json::to_value(value).unwrap_or(Value::Null)
+}
+
+/// The first field where `a` and `b` differ, floats compared bit for bit:
+/// (dotted path, a, b).
+fn first_difference(a: &Value, b: &Value, path: String) -> Option<(String, String, String)> {
+    let here = |p: &str| {
+        if p.is_empty() {
+            "(whole message)".to_string()
+        } else {
+            p.to_string()
+        }
+    };
+    match (a, b) {
+        (Value::Object(x), Value::Object(y)) => {
+            for (key, va) in x {
+                let sub = if path.is_empty() {
+                    key.clone()
+                } else {
+                    format!("{path}.{key}")
+                };
+                match y.get(key) {
+                    Some(vb) => {
+                        if let Some(d) = first_difference(va, vb, sub) {
+                            return Some(d);
+                        }
+                    }
+                    None => return Some((sub, va.to_string(), "(absent)".into())),
+                }
+            }
+            y.keys().find(|k| !x.contains_key(*k)).map(|k| {
+                let sub = if path.is_empty() {
+                    k.clone()
+                } else {
+                    format!("{path}.{k}")
+                };
+                (sub, "(absent)".into(), y[k].to_string())
+            })
+        }
+        (Value::Array(x), Value::Array(y)) => {
+            if x.len() != y.len() {
+                return Some((here(&path), a.to_string(), b.to_string()));
+            }
+            x.iter()
+                .zip(y)
+                .enumerate()
+                .find_map(|(i, (va, vb))| first_difference(va, vb, format!("{path}[{i}]")))
+        }
+        (Value::Number(x), Value::Number(y)) => {
+            let same = match (x.as_u64(), y.as_u64(), x.as_i64(), y.as_i64()) {
+                (Some(p), Some(q), _, _) => p == q,
+                (_, _, Some(p), Some(q)) => p == q,
+                _ => match (x.as_f64(), y.as_f64()) {
+                    (Some(p), Some(q)) => p.to_bits() == q.to_bits(),
+                    _ => false,
+                },
+            };
+            (!same).then(|| (here(&path), a.to_string(), b.to_string()))
+        }
+        _ => (a != b).then(|| (here(&path), a.to_string(), b.to_string())),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use serde_json::json;
+
+    #[test]
+    fn differences_are_found_to_the_field_and_bit() {
+        let a = json!({"t_ns": 1, "telemetry": {"gain": 0.1, "v": [1.0, 2.0]}});
+        assert_eq!(first_difference(&a, &a.clone(), String::new()), None);
+        let b = json!({"t_ns": 1, "telemetry": {"gain": 0.1, "v": [1.0, 2.000000000000001]}});
+        let (field, x, y) = first_difference(&a, &b, String::new()).unwrap();
+        assert_eq!(field, "telemetry.v[1]");
+        assert_eq!((x.as_str(), y.as_str()), ("2.0", "2.000000000000001"));
+        let c = json!({"t_ns": 1, "telemetry": {"gain": -0.0, "v": [1.0, 2.0]}});
+        let d = json!({"t_ns": 1, "telemetry": {"gain": 0.0, "v": [1.0, 2.0]}});
+        assert_eq!(
+            first_difference(&c, &d, String::new()).map(|d| d.0),
+            Some("telemetry.gain".into()),
+            "-0.0 and 0.0 differ in their bits"
+        );
+    }
+}

@@ -1,0 +1,414 @@
+//! Recording runs to MCAP and reading them back: the round trip, the
+//! refusal to overwrite, a SIGKILLed recorder, the deterministic re-run, and
+//! Python's `mcap` reader on our files.
+
+use exohal_hal::recording::{Recorded, Recording};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::time::{Duration, Instant};
+
+fn exohal(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_exohal"))
+        .args(args)
+        .output()
+        .expect("run exohal")
+}
+
+fn temp(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("exohal-record-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join(name);
+    let _ = std::fs::remove_file(&path);
+    path
+}
+
+/// Records `seconds` of the sim profile to a fresh file and returns it with
+/// the run's JSON summary.
+fn record(name: &str, seconds: &str, extra: &[&str]) -> (PathBuf, serde_json::Value) {
+    let path = temp(name);
+    let json = temp(&format!("{name}.json"));
+    let mut args = vec![
+        "run",
+        "--profile",
+        "sim",
+        "--duration",
+        seconds,
+        "--record",
+        path.to_str().unwrap(),
+        "--json",
+        json.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    let out = exohal(&args);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let summary = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    (path, summary)
+}
+
+fn count(recording: &Recording, topic: &str) -> u64 {
+    recording
+        .messages
+        .iter()
+        .filter(|m| m.topic == topic)
+        .count() as u64
+}
+
+#[test]
+fn a_recorded_run_reads_back_with_every_tick_frame_and_log_line() {
+    let (path, summary) = record("round-trip.mcap", "4", &[]);
+    let recording = Recording::read(&path).unwrap();
+    assert_eq!(recording.truncated, None);
+    let ticks = summary["counts"]["ticks"].as_u64().unwrap();
+    let frames = summary["counts"]["frames"].as_u64().unwrap();
+    assert_eq!(ticks, 401);
+    assert!(frames >= 120, "{frames} frames in 4 s at 30 Hz");
+    for topic in [
+        "/tick",
+        "/controller/left",
+        "/controller/right",
+        "/motor/left/command",
+        "/motor/right/command",
+        "/imu/left",
+        "/imu/right",
+        "/motor/left/state",
+        "/motor/right/state",
+    ] {
+        assert_eq!(count(&recording, topic), ticks, "{topic}");
+    }
+    assert_eq!(count(&recording, "/camera"), frames);
+    assert_eq!(count(&recording, "/camera/truth"), frames);
+    // Every classification delivered to the controller; one still in
+    // flight (its modelled latency not yet over) when the run ends is not.
+    let classified = summary["counts"]["classified"].as_u64().unwrap();
+    let delivered = count(&recording, "/classification");
+    assert!(
+        delivered <= classified && delivered + 1 >= classified,
+        "{delivered} delivered of {classified}"
+    );
+    assert_eq!(summary["recording"]["dropped"], 0);
+    assert_eq!(
+        summary["recording"]["messages"].as_u64().unwrap(),
+        recording.messages.len() as u64
+    );
+    // Frames are JPEG, of the profile's size.
+    let Some(Recorded::Frame { jpeg, .. }) = recording
+        .messages
+        .iter()
+        .find(|m| m.topic == "/camera")
+        .map(|m| &m.recorded)
+    else {
+        panic!("no frame")
+    };
+    assert_eq!(&jpeg[..3], &[0xff, 0xd8, 0xff], "a JPEG starts with SOI");
+    // Start and end are logged.
+    let logs: Vec<&str> = recording
+        .messages
+        .iter()
+        .filter_map(|m| match &m.recorded {
+            Recorded::Log(_, text) => Some(text.as_str()),
+            _ => None,
+        })
+        .collect();
+    assert!(logs[0].starts_with("run started"), "{logs:?}");
+    assert_eq!(logs.last(), Some(&"run ended"));
+    // The profile is there, and it is the one that ran.
+    let toml = recording.profile_toml().expect("profile metadata");
+    assert!(toml.contains("duration_s = 4"), "{toml}");
+    // Values read back as they were: the decided class of the last tick
+    // matches the summary's time in gain being spent somewhere, and the
+    // tick times are the 100 Hz grid.
+    let times: Vec<u64> = recording
+        .messages
+        .iter()
+        .filter_map(|m| match &m.recorded {
+            Recorded::Tick(t) => Some(t.t_ns),
+            _ => None,
+        })
+        .collect();
+    assert!(
+        times
+            .iter()
+            .enumerate()
+            .all(|(i, &t)| t == i as u64 * 10_000_000)
+    );
+    // The recorded outputs score to the run's own summary.
+    let mut scorer = exohal_hal::StepScorer::new();
+    let mut tick = None;
+    let mut legs = [exohal_core::LegTelemetry::default(); 2];
+    let mut commands = [exohal_core::MotorCommand::Release; 2];
+    let mut flush = |tick: &Option<exohal_hal::record::TickMessage>,
+                     legs: &[exohal_core::LegTelemetry; 2],
+                     commands: &[exohal_core::MotorCommand; 2]| {
+        if let Some(t) = tick {
+            let out = exohal_core::TickOutput {
+                t_ns: t.t_ns,
+                commands: *commands,
+                legs: *legs,
+                safety: t.safety,
+                rejected_classifications: t.rejected_classifications,
+            };
+            scorer.observe(&out, t.truth);
+        }
+    };
+    for m in &recording.messages {
+        match &m.recorded {
+            Recorded::Tick(t) => {
+                flush(&tick, &legs, &commands);
+                tick = Some(*t);
+            }
+            Recorded::Leg(leg, l) => legs[*leg] = l.telemetry,
+            Recorded::Command(leg, c) => commands[*leg] = c.command,
+            _ => {}
+        }
+    }
+    flush(&tick, &legs, &commands);
+    let score = scorer.score();
+    assert_eq!(
+        serde_json::json!({"left": score.steps[0], "right": score.steps[1]}),
+        summary["steps"]
+    );
+    assert_eq!(serde_json::json!(score.confusion), summary["confusion"]);
+}
+
+#[test]
+fn an_existing_file_is_never_overwritten() {
+    let path = temp("existing.mcap");
+    std::fs::write(&path, b"precious").unwrap();
+    let out = exohal(&[
+        "run",
+        "--profile",
+        "sim",
+        "--duration",
+        "1",
+        "--record",
+        path.to_str().unwrap(),
+    ]);
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains(path.to_str().unwrap()) && stderr.contains("never overwritten"),
+        "{stderr}"
+    );
+    assert_eq!(std::fs::read(&path).unwrap(), b"precious");
+}
+
+#[test]
+fn the_re_run_reproduces_a_recording_bit_for_bit() {
+    let (path, _) = record("check.mcap", "6", &[]);
+    let out = exohal(&["replay", path.to_str().unwrap(), "--check"]);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        stdout.contains("reproduced bit for bit: 601 ticks"),
+        "{stdout}"
+    );
+}
+
+/// Copies the recording at `from` to `to`, passing each message's JSON
+/// through `edit` (topic, log time, JSON) and keeping everything else.
+fn rewrite(from: &Path, to: &Path, edit: &mut dyn FnMut(&str, u64, &mut serde_json::Value)) {
+    let bytes = std::fs::read(from).unwrap();
+    let mut writer = mcap::Writer::new(std::fs::File::create(to).unwrap()).unwrap();
+    for record in mcap::read::LinearReader::new(&bytes).unwrap() {
+        if let mcap::records::Record::Metadata(m) = record.unwrap() {
+            writer.write_metadata(&m).unwrap();
+        }
+    }
+    for message in mcap::MessageStream::new(&bytes).unwrap() {
+        let mut message = message.unwrap();
+        let mut value: serde_json::Value = serde_json::from_slice(&message.data).unwrap();
+        edit(&message.channel.topic, message.log_time, &mut value);
+        message.data = serde_json::to_vec(&value).unwrap().into();
+        writer.write(&message).unwrap();
+    }
+    writer.finish().unwrap();
+}
+
+#[test]
+fn check_reports_exactly_the_command_that_was_edited() {
+    let (path, _) = record("edit-source.mcap", "6", &[]);
+    let edited = temp("edited.mcap");
+    // One command of the right motor, 3.5 s in, while assisting.
+    let target_ns = 3_500_000_000u64;
+    let mut original = None;
+    rewrite(&path, &edited, &mut |topic, log_ns, value| {
+        if topic == "/motor/right/command" && log_ns == target_ns {
+            let v = value["command"]["velocity_rad_s"]
+                .as_f64()
+                .expect("a velocity command");
+            original = Some(v);
+            value["command"]["velocity_rad_s"] = serde_json::json!(v + 0.25);
+        }
+    });
+    let original = original.expect("the command at 3.5 s was found");
+    // The unedited copy still checks, so the rewrite itself is faithful.
+    let copy = temp("copy.mcap");
+    rewrite(&path, &copy, &mut |_, _, _| {});
+    assert!(
+        exohal(&["replay", copy.to_str().unwrap(), "--check"])
+            .status
+            .success()
+    );
+
+    let out = exohal(&["replay", edited.to_str().unwrap(), "--check"]);
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    let expected = format!(
+        "first divergence at t = 3.500 s (3500000000 ns), channel /motor/right/command, field command.velocity_rad_s: recorded {}, re-run {}",
+        serde_json::json!(original + 0.25),
+        serde_json::json!(original)
+    );
+    assert!(stderr.contains(&expected), "{stderr}\nexpected: {expected}");
+}
+
+#[test]
+fn a_sigkilled_recording_streams_up_to_its_last_complete_chunk() {
+    // The whole protocol with every frame rendered takes minutes; it is
+    // killed a few seconds in, mid-chunk.
+    let path = temp("killed.mcap");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_exohal"))
+        .args([
+            "run",
+            "--profile",
+            "sim",
+            "--record",
+            path.to_str().unwrap(),
+        ])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let started = Instant::now();
+    while std::fs::metadata(&path).map_or(0, |m| m.len()) < 3_000_000 {
+        assert!(
+            started.elapsed() < Duration::from_secs(120),
+            "the recording never grew"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    std::thread::sleep(Duration::from_millis(300));
+    child.kill().unwrap(); // SIGKILL
+    child.wait().unwrap();
+
+    let recording = Recording::read(&path).unwrap();
+    let ticks: Vec<u64> = recording
+        .messages
+        .iter()
+        .filter_map(|m| match &m.recorded {
+            Recorded::Tick(t) => Some(t.t_ns),
+            _ => None,
+        })
+        .collect();
+    assert!(ticks.len() > 300, "only {} ticks survived", ticks.len());
+    assert!(
+        ticks
+            .iter()
+            .enumerate()
+            .all(|(i, &t)| t == i as u64 * 10_000_000),
+        "ticks are contiguous from the start"
+    );
+    assert!(
+        recording.truncated.is_some(),
+        "a killed writer leaves no summary"
+    );
+    // What survived replays bit for bit.
+    let out = exohal(&["replay", path.to_str().unwrap(), "--check"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    // Python's streaming reader gets the same messages, then the end.
+    if python_mcap() {
+        let script = r#"
+import sys
+from mcap.reader import NonSeekingReader
+from mcap.exceptions import McapError
+n = 0
+with open(sys.argv[1], "rb") as f:
+    try:
+        for _ in NonSeekingReader(f).iter_messages(log_time_order=False):
+            n += 1
+    except McapError:
+        pass
+print(n)
+"#;
+        let out = Command::new("python3")
+            .args(["-c", script, path.to_str().unwrap()])
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let n: usize = String::from_utf8_lossy(&out.stdout).trim().parse().unwrap();
+        assert_eq!(n, recording.messages.len());
+    }
+}
+
+/// Whether python3 can import `mcap`. Set `EXOHAL_REQUIRE_PYTHON=1` (CI
+/// does) to fail instead of skip when it cannot.
+fn python_mcap() -> bool {
+    let probe = Command::new("python3").args(["-c", "import mcap"]).output();
+    if probe.is_ok_and(|o| o.status.success()) {
+        return true;
+    }
+    assert!(
+        std::env::var_os("EXOHAL_REQUIRE_PYTHON").is_none(),
+        "EXOHAL_REQUIRE_PYTHON is set but python3 cannot import mcap"
+    );
+    eprintln!("SKIPPED: python3 with the mcap package is not installed (pip install mcap)");
+    false
+}
+
+/// Python's `mcap` package, as users read recordings.
+#[test]
+fn pythons_mcap_reader_opens_a_recording() {
+    if !python_mcap() {
+        return;
+    }
+    let (path, summary) = record("python.mcap", "2", &[]);
+    let script = r#"
+import base64, json, sys
+from mcap.reader import make_reader
+with open(sys.argv[1], "rb") as f:
+    reader = make_reader(f)
+    summary = reader.get_summary()
+    counts = {}
+    for schema, channel, message in reader.iter_messages():
+        data = json.loads(message.data)
+        counts[channel.topic] = counts.get(channel.topic, 0) + 1
+        if channel.topic == "/camera":
+            assert schema.name == "foxglove.CompressedImage", schema.name
+            assert base64.b64decode(data["data"])[:2] == b"\xff\xd8"
+            assert data["format"] == "jpeg"
+        if channel.topic == "/log":
+            assert schema.name == "foxglove.Log"
+    profile = [m for m in reader.iter_metadata() if m.name == "exohal.profile"]
+    assert len(profile) == 1
+    chunks = {c.compression for c in summary.chunk_indexes}
+    print(json.dumps({"counts": counts, "compression": sorted(chunks)}))
+"#;
+    let out = Command::new("python3")
+        .args(["-c", script, path.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let seen: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(seen["compression"], serde_json::json!(["zstd"]));
+    assert_eq!(seen["counts"]["/tick"], summary["counts"]["ticks"]);
+    assert_eq!(seen["counts"]["/camera"], summary["counts"]["frames"]);
+}
