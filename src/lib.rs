@@ -2,7 +2,10 @@
 //! a thin clap front over these modules, so tests and fuzz targets call the
 //! same code the CLI runs.
 
+pub mod eval;
 pub mod fuzz_harness;
 pub mod phase_csv;
+pub mod plots;
 pub mod replay;
 pub mod run;
+pub mod sparc;

@@ -44,6 +44,11 @@ enum Command {
     /// decision and command is reproduced bit for bit, or reports the first
     /// divergence (time, channel, field, both values) and exits non-zero.
     Replay(ReplayArgs),
+    /// The paper's analysis of a recording: per-step precision with the
+    /// confusion matrix, accuracy around transitions, per-frame precision,
+    /// per segment steps, cadence, peak swing velocity and SPARC, and with
+    /// gas-analyser data the net metabolic power and cost of transport.
+    Eval(EvalArgs),
     /// Lists the profiles, or shows one resolved.
     #[command(subcommand)]
     Profiles(ProfilesCommand),
@@ -84,6 +89,29 @@ struct ReplayArgs {
     /// Confirms that the controller reproduces the recording bit for bit.
     #[arg(long)]
     check: bool,
+}
+
+#[derive(Args)]
+struct EvalArgs {
+    /// The MCAP recording.
+    file: PathBuf,
+    /// Also writes the analysis as JSON to this file.
+    #[arg(long)]
+    json: Option<PathBuf>,
+    /// Writes PNG plots into this folder (terrain timeline, phase and
+    /// reference, confusion matrix, SPARC per segment).
+    #[arg(long, value_name = "DIR")]
+    plots: Option<PathBuf>,
+    /// Breath-by-breath gas-analyser CSV: columns t_s (run time), VO2 and
+    /// VCO2 (mL/min). Needs --mass and --rest.
+    #[arg(long, value_name = "FILE.csv", requires_all = ["mass", "rest"])]
+    metabolic: Option<PathBuf>,
+    /// The wearer's mass, kg.
+    #[arg(long, value_name = "KG")]
+    mass: Option<f64>,
+    /// The standing-rest window of the gas-analyser data, s (run time).
+    #[arg(long, value_name = "START:END", allow_hyphen_values = true)]
+    rest: Option<String>,
 }
 
 #[derive(Subcommand)]
@@ -381,12 +409,64 @@ fn replay(args: &ReplayArgs) -> Result<()> {
     }
 }
 
+fn eval(args: &EvalArgs) -> Result<()> {
+    let metabolic = match (&args.metabolic, args.mass, &args.rest) {
+        (Some(csv), Some(mass_kg), Some(rest)) => {
+            let text =
+                std::fs::read_to_string(csv).with_context(|| format!("{}", csv.display()))?;
+            let samples = exohal::eval::parse_metabolic_csv(&text, &csv.display().to_string())
+                .map_err(anyhow::Error::msg)?;
+            let (a, b) = rest
+                .split_once(':')
+                .and_then(|(a, b)| {
+                    Some((a.trim().parse::<f64>().ok()?, b.trim().parse::<f64>().ok()?))
+                })
+                .filter(|(a, b)| a < b)
+                .with_context(|| {
+                    format!("--rest {rest}: expected START:END in seconds, START < END")
+                })?;
+            anyhow::ensure!(
+                mass_kg.is_finite() && mass_kg > 0.0,
+                "--mass {mass_kg}: expected a positive mass in kg"
+            );
+            Some(exohal::eval::Metabolic {
+                samples,
+                mass_kg,
+                rest_s: (a, b),
+            })
+        }
+        _ => None,
+    };
+    let bar = ProgressBar::new_spinner();
+    bar.set_message(format!("reading {}", args.file.display()));
+    bar.enable_steady_tick(std::time::Duration::from_millis(100));
+    let recording = exohal_hal::recording::Recording::read(&args.file)?;
+    bar.set_message(format!("analysing {}", args.file.display()));
+    let (evaluation, series) = exohal::eval::evaluate(&recording, metabolic.as_ref(), &mut |_| {})
+        .map_err(|e| anyhow::anyhow!("{}: {e}", args.file.display()))?;
+    bar.finish_and_clear();
+    print!("{}", evaluation.render());
+    if let Some(path) = &args.json {
+        let text = serde_json::to_string_pretty(&evaluation)?;
+        std::fs::write(path, text + "\n").with_context(|| format!("{}", path.display()))?;
+    }
+    if let Some(dir) = &args.plots {
+        let written =
+            exohal::plots::write_plots(dir, &evaluation, &series).map_err(anyhow::Error::msg)?;
+        for p in written {
+            println!("plot: {}", p.display());
+        }
+    }
+    Ok(())
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match &cli.command {
         Command::Phase(args) => phase(args),
         Command::Run(args) => run(args),
         Command::Replay(args) => replay(args),
+        Command::Eval(args) => eval(args),
         Command::Profiles(c) => profiles(c),
         Command::Plugins(c) => plugins(c),
     };

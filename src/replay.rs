@@ -145,6 +145,7 @@ pub fn check_recording(
                     t_ns: out.t_ns,
                     events: tick.events,
                     truth: tick.truth,
+                    distance_m: tick.distance_m,
                     safety: out.safety,
                     rejected_classifications: out.rejected_classifications,
                 }))

@@ -366,6 +366,7 @@ pub fn run_real_time(
                 input: &input,
                 output: &out,
                 truth,
+                distance_m: world.as_ref().and_then(|w| w.distance_m()),
                 events,
             });
             run.ticks += 1;

@@ -119,6 +119,8 @@ pub struct TickView<'a> {
     pub output: &'a TickOutput,
     /// The true terrain under each leg, when the world knows it.
     pub truth: [Option<Terrain>; 2],
+    /// Distance walked along the path, m, when the world knows it.
+    pub distance_m: Option<f64>,
     /// What the runner told the controller besides the input.
     pub events: TickEvents,
 }
@@ -132,6 +134,8 @@ pub struct TickMessage {
     pub events: TickEvents,
     /// The true terrain under the left and the right leg, when known.
     pub truth: [Option<Terrain>; 2],
+    /// Distance walked along the path, m, when known.
+    pub distance_m: Option<f64>,
     /// The safety supervisor's decision.
     pub safety: SafetyTelemetry,
     /// Classifications the vote rejected this tick.
@@ -308,6 +312,7 @@ impl RecordSink {
                 t_ns: out.t_ns,
                 events: view.events,
                 truth: view.truth,
+                distance_m: view.distance_m,
                 safety: out.safety,
                 rejected_classifications: out.rejected_classifications,
             },

@@ -28,6 +28,11 @@ pub trait World {
     fn finished(&self) -> bool;
     /// The true terrain under `leg` now, if the world knows it.
     fn truth(&self, leg: Leg) -> Option<Terrain>;
+    /// How far the wearer has walked along the path, m, if the world knows
+    /// it (for the cost of transport).
+    fn distance_m(&self) -> Option<f64> {
+        None
+    }
 }
 
 /// Settings of a virtual-time run.
@@ -199,6 +204,7 @@ pub fn run_virtual(
                 input: &input,
                 output: &out,
                 truth: [world.truth(Leg::Left), world.truth(Leg::Right)],
+                distance_m: world.distance_m(),
                 events,
             });
             run.ticks += 1;

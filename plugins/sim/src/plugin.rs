@@ -258,4 +258,8 @@ impl exohal_hal::World for SimRunWorld {
             .ok()
             .map(|w| w.sample().stride_terrain[leg.index()])
     }
+
+    fn distance_m(&self) -> Option<f64> {
+        self.0.lock().ok().map(|w| w.sample().distance_m)
+    }
 }
