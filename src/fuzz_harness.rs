@@ -27,8 +27,24 @@ pub fn profile(data: &[u8]) {
     let _ = exohal_hal::Profile::parse("fuzz.toml", toml, &overrides, &registry);
 }
 
+/// Target `recording`: the MCAP reading path of `exohal replay` and
+/// `exohal eval`. Truncated and corrupted files are errors, never panics;
+/// whatever reads is then evaluated and re-run.
+pub fn recording(data: &[u8]) {
+    let Ok(recording) = exohal_hal::recording::Recording::parse(data) else {
+        return;
+    };
+    let _ = crate::eval::evaluate(&recording, None, &mut |_| {});
+    let registry = crate::run::registry();
+    let _ = crate::replay::check_recording(&recording, "fuzz.mcap", &registry);
+}
+
 /// The body of one fuzz target.
 pub type Target = fn(&[u8]);
 
 /// Every target, by name, for the corpus replay.
-pub const TARGETS: &[(&str, Target)] = &[("phase_csv", phase_csv), ("profile", profile)];
+pub const TARGETS: &[(&str, Target)] = &[
+    ("phase_csv", phase_csv),
+    ("profile", profile),
+    ("recording", recording),
+];
