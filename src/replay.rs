@@ -8,7 +8,9 @@
 //! by field, floats bit for bit. The first difference is reported with its
 //! time, channel, field and both values.
 
-use exohal_core::{Classification, Controller, ImuSample, MotorState, TickInput, TickOutput};
+use exohal_core::{
+    Classification, Controller, ImuSample, MotorState, Terrain, TickInput, TickOutput,
+};
 use exohal_hal::record::{CommandMessage, LegMessage, TickMessage};
 use exohal_hal::recording::{Recorded, Recording};
 use exohal_hal::{Profile, Registry};
@@ -269,5 +271,207 @@ mod tests {
             Some("telemetry.gain".into()),
             "-0.0 and 0.0 differ in their bits"
         );
+    }
+}
+
+/// One step whose gain a counterfactual replay changed.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct ChangedStep {
+    /// `left` or `right`.
+    pub leg: &'static str,
+    /// Step start, s.
+    pub t_s: f64,
+    /// The class whose gain the recorded run applied.
+    pub recorded: Terrain,
+    /// The class whose gain the re-run applied.
+    pub rerun: Terrain,
+}
+
+/// What a counterfactual replay found.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Counterfactual {
+    /// Step starts compared (both legs).
+    pub steps: u64,
+    /// The steps whose gain changed, in time order.
+    pub changed: Vec<ChangedStep>,
+    /// Per-class step precision of the recorded run against the truth.
+    pub recorded_precision: [Option<f64>; 3],
+    /// The same for the re-run.
+    pub rerun_precision: [Option<f64>; 3],
+    /// The re-run's summary.
+    #[serde(skip)]
+    pub summary: Option<crate::run::Summary>,
+}
+
+/// Step starts of a recording: (leg, time, class of the gain applied).
+fn step_gains(recording: &Recording) -> Vec<(usize, u64, Terrain)> {
+    recording
+        .messages
+        .iter()
+        .filter_map(|m| match &m.recorded {
+            Recorded::Leg(leg, l) if l.telemetry.step_start => {
+                Some((*leg, l.t_ns, l.telemetry.gain_class))
+            }
+            _ => None,
+        })
+        .collect()
+}
+
+/// The profile of a counterfactual replay of `file`: the recorded profile
+/// with every device but the classifier replaced by the recording, the
+/// classifier by `classifier`, recording to `out`, then `overrides`.
+pub fn counterfactual_profile(
+    recording: &Recording,
+    file: &Path,
+    classifier: &str,
+    overrides: &[String],
+    out: &Path,
+    registry: &Registry,
+) -> Result<Profile, String> {
+    let origin = file.display().to_string();
+    let toml_text = recording.profile_toml().ok_or_else(|| {
+        format!("{origin}: no exohal.profile metadata: not recorded by exohal run")
+    })?;
+    let mut table: toml::Table = toml_text
+        .parse()
+        .map_err(|e| format!("{origin}: the recorded profile: {e}"))?;
+    let device = |plugin: &str| {
+        let mut t = toml::Table::new();
+        t.insert("plugin".into(), toml::Value::String(plugin.into()));
+        toml::Value::Table(t)
+    };
+    table.remove("world");
+    let mut replay = toml::Table::new();
+    replay.insert(
+        "file".into(),
+        toml::Value::String(
+            file.to_str()
+                .ok_or_else(|| format!("{origin}: the path is not valid UTF-8"))?
+                .into(),
+        ),
+    );
+    table.insert("replay".into(), toml::Value::Table(replay));
+    table.insert("camera".into(), device("replay"));
+    table.insert("classifier".into(), device(classifier));
+    for kind in ["imu", "motor"] {
+        let mut legs = toml::Table::new();
+        legs.insert("left".into(), device("replay"));
+        legs.insert("right".into(), device("replay"));
+        table.insert(kind.into(), toml::Value::Table(legs));
+    }
+    if let Some(toml::Value::Table(run)) = table.get_mut("run") {
+        run.insert(
+            "record".into(),
+            toml::Value::String(
+                out.to_str()
+                    .ok_or_else(|| format!("{}: the path is not valid UTF-8", out.display()))?
+                    .into(),
+            ),
+        );
+    }
+    let text = toml::to_string(&table).map_err(|e| e.to_string())?;
+    Profile::parse(
+        &format!("{origin} (recorded profile, classifier {classifier})"),
+        &text,
+        overrides,
+        registry,
+    )
+    .map_err(|e| e.to_string())
+}
+
+/// Re-classifies the recorded frames of `file` with `classifier`, re-runs
+/// the controller on the recorded IMU samples and motor feedback, records
+/// the re-run to `out`, and compares the gain of every step.
+pub fn counterfactual(
+    file: &Path,
+    classifier: &str,
+    overrides: &[String],
+    out: &Path,
+    registry: &Registry,
+    stop: &std::sync::atomic::AtomicBool,
+    progress: &mut dyn FnMut(f64),
+) -> Result<Counterfactual, String> {
+    let original = Recording::read(file).map_err(|e| e.to_string())?;
+    let profile = counterfactual_profile(&original, file, classifier, overrides, out, registry)?;
+    let rearm = std::sync::atomic::AtomicBool::new(false);
+    let summary = crate::run::run_profile(
+        &profile,
+        registry,
+        crate::run::Pacing::Virtual,
+        stop,
+        &rearm,
+        progress,
+    )
+    .map_err(|e| e.to_string())?;
+    let rerun = Recording::read(out).map_err(|e| e.to_string())?;
+    let before = step_gains(&original);
+    let after: std::collections::BTreeMap<(usize, u64), Terrain> = step_gains(&rerun)
+        .into_iter()
+        .map(|(leg, t, c)| ((leg, t), c))
+        .collect();
+    let mut changed = Vec::new();
+    let mut steps = 0;
+    for (leg, t, recorded) in before {
+        let Some(&rerun) = after.get(&(leg, t)) else {
+            continue;
+        };
+        steps += 1;
+        if rerun != recorded {
+            changed.push(ChangedStep {
+                leg: ["left", "right"][leg],
+                t_s: t as f64 * 1e-9,
+                recorded,
+                rerun,
+            });
+        }
+    }
+    let (recorded_eval, _) = crate::eval::evaluate(&original, None, &mut |_| {})?;
+    let precision = |m: &std::collections::BTreeMap<&'static str, Option<f64>>| {
+        Terrain::ALL.map(|t| m[t.abbreviation()])
+    };
+    Ok(Counterfactual {
+        steps,
+        changed,
+        recorded_precision: precision(&recorded_eval.step_precision),
+        rerun_precision: precision(&summary.step_precision),
+        summary: Some(summary),
+    })
+}
+
+impl Counterfactual {
+    /// The human-readable report.
+    pub fn render(&self) -> String {
+        use std::fmt::Write;
+        let pct = |p: Option<f64>| p.map_or("-".to_string(), |p| format!("{:.1} %", 100.0 * p));
+        let mut s = String::new();
+        let _ = writeln!(
+            s,
+            "{} of {} steps changed gain",
+            self.changed.len(),
+            self.steps
+        );
+        for c in &self.changed {
+            let _ = writeln!(
+                s,
+                "  {:>8.2} s  {:<5}  {} -> {}",
+                c.t_s,
+                c.leg,
+                c.recorded.abbreviation(),
+                c.rerun.abbreviation()
+            );
+        }
+        for (name, p) in [
+            ("recorded", &self.recorded_precision),
+            ("re-run", &self.rerun_precision),
+        ] {
+            let _ = writeln!(
+                s,
+                "per-step precision, {name}: IS {}, LG {}, DS {}",
+                pct(p[0]),
+                pct(p[1]),
+                pct(p[2])
+            );
+        }
+        s
     }
 }

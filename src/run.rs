@@ -7,6 +7,7 @@ use exohal_hal::{
     BuildContext, Devices, Profile, RealTimeConfig, RealTimeRun, RecordMode, RecordStats, Recorder,
     Registry, RunScore, StepScorer, TickView, VirtualConfig, run_real_time, run_virtual,
 };
+use exohal_replay::{ReplayPlugin, ReplayWorld};
 use exohal_sim::{SimPlugin, SimRunWorld, WorldConfig};
 use exohal_stub::plugin::{ConstantPlugin, StubPlugin};
 use serde::Serialize;
@@ -40,6 +41,7 @@ pub fn registry() -> Registry {
     r.register(Box::new(SimPlugin));
     r.register(Box::new(StubPlugin));
     r.register(Box::new(ConstantPlugin));
+    r.register(Box::new(ReplayPlugin));
     r
 }
 
@@ -207,6 +209,11 @@ pub enum Pacing {
     RealTime(RealTimeConfig),
 }
 
+/// What device plugins downcast to find the world they share.
+type WorldHandle = std::sync::Arc<dyn std::any::Any + Send + Sync>;
+/// The share of the run done at a tick time.
+type Progress = Box<dyn Fn(u64) -> f64>;
+
 /// Builds the profile's devices and runs them. `stop` ends the run early
 /// (motors ramped to zero first); `progress` is told the share of the run
 /// done, now and then.
@@ -222,12 +229,47 @@ pub fn run_profile(
         origin: profile.origin.clone(),
         message,
     };
-    let world_table = profile.world.as_ref().ok_or_else(|| {
-        setup("this profile has no [world]; profiles for real hardware need their drivers, which are not available yet".into())
-    })?;
-    let world = WorldConfig::build(world_table, profile.run.seed)
-        .map_err(|m| setup(format!("[world] {m}")))?;
-    let mut sim = SimRunWorld(world.clone());
+    // The world: a simulated one, or a recording played back.
+    let (mut world, handle, done): (Box<dyn exohal_hal::World>, WorldHandle, Progress) = match (
+        &profile.world,
+        &profile.replay,
+    ) {
+        (Some(table), None) => {
+            let shared = WorldConfig::build(table, profile.run.seed)
+                .map_err(|m| setup(format!("[world] {m}")))?;
+            let sim = SimRunWorld(shared.clone());
+            let handle = sim.handle();
+            let length_m = shared.lock().map_or(1.0, |w| w.path().length_m());
+            let done = move |_t_ns: u64| {
+                shared
+                    .lock()
+                    .map_or(0.0, |w| w.sample().distance_m / length_m)
+            };
+            (Box::new(sim), handle, Box::new(done))
+        }
+        (None, Some(replay)) => {
+            if replay.file.as_os_str().is_empty() {
+                return Err(setup(
+                    "replay.file is not set: name the recording with --set replay.file=run.mcap"
+                        .into(),
+                ));
+            }
+            let tape = ReplayWorld::open(&replay.file).map_err(setup)?;
+            let handle = tape.handle();
+            let last_ns = tape.tape().last_tick_ns().max(1);
+            let done = move |t_ns: u64| t_ns as f64 / last_ns as f64;
+            (Box::new(tape), handle, Box::new(done))
+        }
+        (Some(_), Some(_)) => {
+            return Err(setup(
+                "a profile has either [world] (simulation) or [replay] (a recording), not both"
+                    .into(),
+            ));
+        }
+        (None, None) => {
+            return Err(setup("this profile has no [world] and no [replay]; profiles for real hardware need their drivers, which are not available yet".into()));
+        }
+    };
     // The recording opens first: an existing file stops the run before any
     // device opens.
     let recorder = match &profile.run.record {
@@ -242,12 +284,11 @@ pub fn run_profile(
         || registry
             .get(&profile.classifier.plugin)
             .is_none_or(|p| p.reads_pixels());
-    let length_m = world.lock().map_or(1.0, |w| w.path().length_m());
     let ctx = |section: &str, leg: Option<Leg>| BuildContext {
         section: section.to_string(),
         leg,
         seed: profile.run.seed,
-        world: Some(sim.handle()),
+        world: Some(handle.clone()),
         pixels_needed,
     };
     let plugin = |name: &str| {
@@ -307,13 +348,11 @@ pub fn run_profile(
         }
         scorer.observe(out, truth);
         if out.t_ns % 1_000_000_000 < 10_000_000 {
-            let done = match duration_ns {
+            let share = match duration_ns {
                 Some(d) => out.t_ns as f64 / d,
-                None => world
-                    .lock()
-                    .map_or(0.0, |w| w.sample().distance_m / length_m),
+                None => done(out.t_ns),
             };
-            progress(done.clamp(0.0, 1.0));
+            progress(share.clamp(0.0, 1.0));
         }
         rejected += u64::from(out.rejected_classifications);
         for (i, leg) in out.legs.iter().enumerate() {
@@ -361,7 +400,7 @@ pub fn run_profile(
             let run = run_virtual(
                 &mut controller,
                 &mut devices,
-                &mut sim,
+                world.as_mut(),
                 &config,
                 stop,
                 sink.as_ref(),
@@ -389,7 +428,7 @@ pub fn run_profile(
             let run = run_real_time(
                 &mut controller,
                 devices,
-                Some(&mut sim),
+                Some(world.as_mut()),
                 &config,
                 stop,
                 rearm,

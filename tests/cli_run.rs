@@ -166,7 +166,7 @@ fn bad_profiles_name_the_file_the_line_and_the_key() {
     let err = failing(&["run", "--profile", &plugin]);
     assert!(
         err.contains(
-            "classifier.plugin: no classifier plugin \"resnet\"; expected one of stub, constant"
+            "classifier.plugin: no classifier plugin \"resnet\"; expected one of stub, constant, replay"
         ),
         "{err}"
     );
@@ -196,7 +196,7 @@ fn bad_profiles_name_the_file_the_line_and_the_key() {
     );
     let err = failing(&["run", "--profile", "nonesuch"]);
     assert!(
-        err.contains("no such profile; known profiles: sim, sim-vision-off, sim-exo-off"),
+        err.contains("no such profile; known profiles: sim, sim-vision-off, sim-exo-off, replay"),
         "{err}"
     );
 }

@@ -412,3 +412,88 @@ with open(sys.argv[1], "rb") as f:
     assert_eq!(seen["counts"]["/tick"], summary["counts"]["ticks"]);
     assert_eq!(seen["counts"]["/camera"], summary["counts"]["frames"]);
 }
+
+#[test]
+fn the_replay_profile_plays_a_recording_back_to_the_same_decisions() {
+    let (path, original) = record("replayed.mcap", "8", &[]);
+    let json = temp("replayed.json");
+    let out = exohal(&[
+        "run",
+        "--profile",
+        "replay",
+        "--set",
+        &format!("replay.file={}", path.display()),
+        "--json",
+        json.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let replayed: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    for key in [
+        "steps",
+        "confusion",
+        "step_precision",
+        "transition_accuracy",
+    ] {
+        assert_eq!(replayed[key], original[key], "{key}");
+    }
+    assert_eq!(replayed["counts"]["ticks"], original["counts"]["ticks"]);
+
+    let out = exohal(&["run", "--profile", "replay"]);
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("replay.file is not set"), "{stderr}");
+}
+
+#[test]
+fn a_counterfactual_replay_reports_the_steps_whose_gain_changed() {
+    let (path, _) = record("counterfactual-source.mcap", "30", &[]);
+    let original = Recording::read(&path).unwrap();
+    // The steps the recorded run spent in a stair gain: a classifier that
+    // always says level ground changes exactly those.
+    let stair_steps = original
+        .messages
+        .iter()
+        .filter(|m| {
+            matches!(&m.recorded, Recorded::Leg(_, l)
+                if l.telemetry.step_start && l.telemetry.gain_class != exohal_core::Terrain::LevelGround)
+        })
+        .count();
+    assert!(stair_steps > 5, "the first 30 s reach the stairs");
+    let out_path = temp("counterfactual.mcap");
+    let out = exohal(&[
+        "replay",
+        path.to_str().unwrap(),
+        "--classifier",
+        "constant",
+        "--set",
+        "classifier.terrain=LG",
+        "--out",
+        out_path.to_str().unwrap(),
+    ]);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        stdout.contains(&format!("{stair_steps} of ")),
+        "expected {stair_steps} changed steps: {stdout}"
+    );
+    assert!(stdout.contains("IS -> LG"), "{stdout}");
+    assert!(
+        stdout.contains("per-step precision, re-run: IS -, LG "),
+        "{stdout}"
+    );
+    // The re-run is a recording like any other: it checks bit for bit.
+    assert!(
+        exohal(&["replay", out_path.to_str().unwrap(), "--check"])
+            .status
+            .success()
+    );
+}

@@ -42,6 +42,7 @@ pub const SHIPPED: &[(&str, &str)] = &[
         "sim-exo-off",
         include_str!("../../profiles/sim-exo-off.toml"),
     ),
+    ("replay", include_str!("../../profiles/replay.toml")),
 ];
 
 /// How a run is paced and seeded.
@@ -93,6 +94,14 @@ impl Default for RunSection {
     }
 }
 
+/// `[replay]`: the recording a replay profile plays back.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ReplaySection {
+    /// The MCAP file (`exohal run --record`).
+    pub file: std::path::PathBuf,
+}
+
 /// The mid-level controller's settings.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -128,6 +137,8 @@ struct Document {
     run: RunSection,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     world: Option<toml::Table>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    replay: Option<ReplaySection>,
     camera: toml::Table,
     classifier: toml::Table,
     imu: Legs<toml::Table>,
@@ -171,6 +182,8 @@ pub struct Profile {
     pub run: RunSection,
     /// The simulated world, for profiles that have one.
     pub world: Option<toml::Table>,
+    /// The recording played back, for replay profiles.
+    pub replay: Option<ReplaySection>,
     /// The camera.
     pub camera: DeviceSection,
     /// The classifier.
@@ -610,6 +623,7 @@ impl Profile {
             description: doc.description,
             run: doc.run,
             world: doc.world,
+            replay: doc.replay,
             camera,
             classifier,
             imu,

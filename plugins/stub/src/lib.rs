@@ -176,12 +176,22 @@ impl Classifier for ConfusionClassifier {
 
 /// A classifier that always answers `terrain` with `confidence`.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(deny_unknown_fields, default)]
 pub struct ConstantClassifier {
     /// The answer.
     pub terrain: Terrain,
     /// Its confidence, in [0, 1].
     pub confidence: f32,
+}
+
+impl Default for ConstantClassifier {
+    /// Level ground, confidence 0.9.
+    fn default() -> Self {
+        Self {
+            terrain: Terrain::LevelGround,
+            confidence: 0.9,
+        }
+    }
 }
 
 impl Classifier for ConstantClassifier {
@@ -309,7 +319,7 @@ mod tests {
 /// plugin, for profiles.
 pub mod plugin {
     use super::{ConfusionClassifier, ConfusionConfig, ConstantClassifier};
-    use exohal_core::{Classifier, DeviceError, ErrorKind, Terrain};
+    use exohal_core::{Classifier, DeviceError, ErrorKind};
     use exohal_hal::registry::{
         BuildContext, DeviceKind, Plugin, PluginInfo, default_params, parse_params,
     };
@@ -369,10 +379,7 @@ pub mod plugin {
         }
 
         fn parameters(&self, _kind: DeviceKind) -> toml::Table {
-            default_params(&ConstantClassifier {
-                terrain: Terrain::LevelGround,
-                confidence: 0.9,
-            })
+            default_params(&ConstantClassifier::default())
         }
 
         fn reads_pixels(&self) -> bool {
