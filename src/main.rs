@@ -481,12 +481,17 @@ fn eval(args: &EvalArgs) -> Result<()> {
         }
         _ => None,
     };
-    let bar = ProgressBar::new_spinner();
-    bar.set_message(format!("reading {}", args.file.display()));
-    bar.enable_steady_tick(std::time::Duration::from_millis(100));
+    let spinner = ProgressBar::new_spinner();
+    spinner.set_message(format!("reading {}", args.file.display()));
+    spinner.enable_steady_tick(std::time::Duration::from_millis(100));
     let recording = exohal_hal::recording::Recording::read(&args.file)?;
+    spinner.finish_and_clear();
+    let bar = ProgressBar::new(1000);
     bar.set_message(format!("analysing {}", args.file.display()));
-    let (evaluation, series) = exohal::eval::evaluate(&recording, metabolic.as_ref(), &mut |_| {})
+    let (evaluation, series) =
+        exohal::eval::evaluate(&recording, metabolic.as_ref(), &mut |share| {
+            bar.set_position((share * 1000.0) as u64)
+        })
         .map_err(|e| anyhow::anyhow!("{}: {e}", args.file.display()))?;
     bar.finish_and_clear();
     print!("{}", evaluation.render());

@@ -497,3 +497,18 @@ fn a_counterfactual_replay_reports_the_steps_whose_gain_changed() {
             .success()
     );
 }
+
+#[test]
+fn a_real_time_recording_counts_its_drops_and_re_runs_bit_for_bit() {
+    // The real-time runner: the control loop never waits for the recorder,
+    // frames come from the vision thread. At 100 Hz nothing should drop.
+    let (path, summary) = record("realtime.mcap", "2", &["--realtime"]);
+    assert_eq!(summary["recording"]["dropped"], 0, "{summary}");
+    assert!(summary["recording"]["frames"].as_u64().unwrap() > 30);
+    let out = exohal(&["replay", path.to_str().unwrap(), "--check"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}

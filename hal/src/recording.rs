@@ -48,7 +48,8 @@ pub struct Message {
     pub topic: String,
     /// Log time, ns (the tick at which it entered or left the controller).
     pub log_ns: u64,
-    /// The raw JSON, for exact comparisons.
+    /// The raw JSON, for exact comparisons (empty for `/camera`, whose
+    /// JPEG is in [`Recorded::Frame`]).
     pub json: Vec<u8>,
     /// The decoded message.
     pub recorded: Recorded,
@@ -134,10 +135,16 @@ impl Recording {
             let data: &[u8] = &message.data;
             let recorded = decode(&topic, data)
                 .map_err(|e| format!("{topic} message at log time {log_ns} ns: {e}"))?;
+            // A frame's JSON is its base64 JPEG again: kept once, decoded.
+            let json = if topic == topic::CAMERA {
+                Vec::new()
+            } else {
+                data.to_vec()
+            };
             recording.messages.push(Message {
                 topic,
                 log_ns,
-                json: data.to_vec(),
+                json,
                 recorded,
             });
         }
