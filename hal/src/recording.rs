@@ -107,46 +107,83 @@ impl Recording {
             return Err("not an MCAP file (no MCAP magic at the start)".into());
         }
         let mut recording = Recording::default();
-        // Metadata records sit outside the chunks.
-        let reader = mcap::read::LinearReader::new(bytes).map_err(|e| e.to_string())?;
-        for record in reader {
-            match record {
-                Ok(mcap::records::Record::Metadata(m)) => {
-                    recording.metadata.insert(m.name, m.metadata);
+        // The sans-io reader with a record length limit: a corrupt chunk
+        // header that claims gigabytes is refused instead of allocated
+        // (mcap 0.26's MessageStream sets no limit). No honest chunk of a
+        // file is larger than the file times any compression ratio seen in
+        // practice.
+        let limit = bytes.len().saturating_mul(64).clamp(1 << 20, 1 << 30);
+        let mut reader = mcap::sans_io::LinearReader::new_with_options(
+            mcap::sans_io::LinearReaderOptions::default().with_record_length_limit(limit),
+        );
+        let mut topics: BTreeMap<u16, String> = BTreeMap::new();
+        let mut rest = bytes;
+        let stopped = |recording: &Recording, e: &dyn std::fmt::Display| {
+            format!(
+                "reading stopped after {} messages: {e}",
+                recording.messages.len()
+            )
+        };
+        while let Some(event) = reader.next_event() {
+            let (opcode, data) = match event {
+                Ok(mcap::sans_io::LinearReadEvent::ReadRequest(need)) => {
+                    let n = need.min(rest.len());
+                    reader.insert(n).copy_from_slice(&rest[..n]);
+                    reader.notify_read(n);
+                    rest = &rest[n..];
+                    continue;
                 }
-                Ok(_) => {}
-                Err(_) => break, // reported by the message stream below
-            }
-        }
-        let stream = mcap::MessageStream::new(bytes).map_err(|e| e.to_string())?;
-        for message in stream {
-            let message = match message {
-                Ok(m) => m,
+                Ok(mcap::sans_io::LinearReadEvent::Record { opcode, data }) => (opcode, data),
                 Err(e) => {
-                    recording.truncated = Some(format!(
-                        "reading stopped after {} messages: {e}",
-                        recording.messages.len()
-                    ));
+                    recording.truncated = Some(stopped(&recording, &e));
                     break;
                 }
             };
-            let topic = message.channel.topic.clone();
-            let log_ns = message.log_time;
-            let data: &[u8] = &message.data;
-            let recorded = decode(&topic, data)
-                .map_err(|e| format!("{topic} message at log time {log_ns} ns: {e}"))?;
-            // A frame's JSON is its base64 JPEG again: kept once, decoded.
-            let json = if topic == topic::CAMERA {
-                Vec::new()
-            } else {
-                data.to_vec()
+            let record = match mcap::parse_record(opcode, data) {
+                Ok(record) => record,
+                Err(e) => {
+                    recording.truncated = Some(stopped(&recording, &e));
+                    break;
+                }
             };
-            recording.messages.push(Message {
-                topic,
-                log_ns,
-                json,
-                recorded,
-            });
+            match record {
+                mcap::records::Record::Channel(c) => {
+                    topics.insert(c.id, c.topic);
+                }
+                mcap::records::Record::Metadata(m) => {
+                    recording.metadata.insert(m.name, m.metadata);
+                }
+                mcap::records::Record::Message { header, data } => {
+                    let log_ns = header.log_time;
+                    let Some(topic) = topics.get(&header.channel_id).cloned() else {
+                        return Err(format!(
+                            "message at log time {log_ns} ns on channel {}, which no channel record declared",
+                            header.channel_id
+                        ));
+                    };
+                    let recorded = decode(&topic, &data)
+                        .map_err(|e| format!("{topic} message at log time {log_ns} ns: {e}"))?;
+                    // A frame's JSON is its base64 JPEG again: kept once, decoded.
+                    let json = if topic == topic::CAMERA {
+                        Vec::new()
+                    } else {
+                        data.into_owned()
+                    };
+                    recording.messages.push(Message {
+                        topic,
+                        log_ns,
+                        json,
+                        recorded,
+                    });
+                }
+                _ => {}
+            }
+        }
+        if recording.truncated.is_none() && !rest.is_empty() {
+            recording.truncated = Some(format!(
+                "{} bytes after the end of the file were not read",
+                rest.len()
+            ));
         }
         Ok(recording)
     }
