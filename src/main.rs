@@ -233,6 +233,9 @@ fn run(args: &RunArgs) -> Result<()> {
         std::fs::write(path, json + "\n")
             .with_context(|| format!("cannot write {}", path.display()))?;
     }
+    if let Some(e) = &summary.recording_error {
+        anyhow::bail!("the recording failed: {e}");
+    }
     if summary.interrupted {
         anyhow::bail!("interrupted: motors ramped to zero and released, summary written");
     }

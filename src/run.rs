@@ -195,6 +195,9 @@ pub struct Summary {
     /// The recording, when the run was recorded.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub recording: Option<RecordingSummary>,
+    /// Why the recording failed, if it did (the run itself went on).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub recording_error: Option<String>,
     /// Figures that depend on the wall clock (everything else is
     /// reproducible from the seed).
     pub wall: Wall,
@@ -469,8 +472,11 @@ pub fn run_profile(
             }
             drop(sink);
             let path = recorder.path().display().to_string();
-            let stats = recorder.finish().map_err(|e| setup(e.to_string()))?;
-            Some((path, stats))
+            // A failed recording does not cost the run its summary.
+            match recorder.finish() {
+                Ok(stats) => Some((path, Ok(stats))),
+                Err(e) => Some((path, Err(e.to_string()))),
+            }
         }
         None => None,
     };
@@ -545,7 +551,7 @@ fn summarise(
     rejected: u64,
     tracking_rms: [f64; 2],
     safety_events: Vec<SafetyEventSummary>,
-    recording: Option<&(String, RecordStats)>,
+    recording: Option<&(String, Result<RecordStats, String>)>,
     started: SystemTime,
     wall_time_s: f64,
     cpu_time_s: f64,
@@ -605,13 +611,16 @@ fn summarise(
             ("fallback_steps", score.fallback_steps.iter().sum::<u64>()),
         ]),
         safety_events,
-        recording: recording.map(|(path, stats)| RecordingSummary {
-            path: path.clone(),
-            messages: stats.messages,
-            frames: stats.frames,
-            dropped: stats.dropped,
-            bytes: stats.bytes,
+        recording: recording.and_then(|(path, stats)| {
+            stats.as_ref().ok().map(|stats| RecordingSummary {
+                path: path.clone(),
+                messages: stats.messages,
+                frames: stats.frames,
+                dropped: stats.dropped,
+                bytes: stats.bytes,
+            })
         }),
+        recording_error: recording.and_then(|(_, stats)| stats.as_ref().err().cloned()),
         wall: Wall {
             started_at_unix_s: started
                 .duration_since(UNIX_EPOCH)
@@ -628,8 +637,8 @@ fn summarise(
             jitter_max_us: realtime.map(|r| r.jitter_max_us),
             deadline_misses: realtime.map(|r| r.deadline_misses),
             privileges: realtime.map(|r| r.privileges.clone()).unwrap_or_default(),
-            recorder_jpeg_s: recording.map(|(_, s)| s.jpeg_encode_s),
-            recorder_write_s: recording.map(|(_, s)| s.write_s),
+            recorder_jpeg_s: recording.and_then(|(_, s)| s.as_ref().ok().map(|s| s.jpeg_encode_s)),
+            recorder_write_s: recording.and_then(|(_, s)| s.as_ref().ok().map(|s| s.write_s)),
         },
     }
 }
@@ -697,6 +706,9 @@ impl Summary {
         let _ = writeln!(s, "safety events: {}", self.safety_events.len());
         for e in &self.safety_events {
             let _ = writeln!(s, "  {:>8.2} s  {}  -> {}", e.t_s, e.faults, e.state);
+        }
+        if let Some(e) = &self.recording_error {
+            let _ = writeln!(s, "recording FAILED: {e}");
         }
         if let Some(r) = &self.recording {
             let _ = writeln!(
