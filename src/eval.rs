@@ -22,6 +22,7 @@
 //!   the cost of transport `CoT = P_net / (m g v)` with `v` the segment's
 //!   distance (from the recorded walk along the path) over its time.
 
+use crate::report::{StepReport, by_class, percent};
 use crate::sparc::sparc;
 use exohal_core::{LegTelemetry, MotorCommand, Terrain, TickOutput};
 use exohal_hal::StepScorer;
@@ -110,17 +111,6 @@ pub struct Segment {
     pub cost_of_transport: Option<f64>,
 }
 
-/// Accuracy around one kind of terrain change.
-#[derive(Clone, Debug, PartialEq, Serialize)]
-pub struct Transition {
-    /// Changes of this kind seen (both legs).
-    pub count: u64,
-    /// Share of correct decisions on the step before.
-    pub before: f64,
-    /// Share of correct decisions on the step after.
-    pub after: f64,
-}
-
 /// The analysis of one recording; `--json` writes it.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct Evaluation {
@@ -128,14 +118,10 @@ pub struct Evaluation {
     pub duration_s: f64,
     /// Control ticks.
     pub ticks: u64,
-    /// Scored steps per leg.
-    pub steps: BTreeMap<&'static str, u64>,
-    /// Per-class precision of the per-step decisions.
-    pub step_precision: BTreeMap<&'static str, Option<f64>>,
-    /// `[truth][decided]` step counts, IS, LG, DS.
-    pub confusion: [[u64; 3]; 3],
-    /// Accuracy on the step before and after each change (`"LG->IS"`, ...).
-    pub transition_accuracy: BTreeMap<String, Transition>,
+    /// Steps, per-step precision, confusion, transition accuracy, scored
+    /// as `exohal run` scores them.
+    #[serde(flatten)]
+    pub decisions: StepReport,
     /// Per-class precision of the classifier's per-frame answers.
     pub frame_precision: BTreeMap<&'static str, Option<f64>>,
     /// `[truth][predicted]` frame counts.
@@ -172,14 +158,6 @@ fn precision(confusion: &[[u64; 3]; 3]) -> [Option<f64>; 3] {
         let decided: u64 = (0..3).map(|t| confusion[t][k]).sum();
         (decided > 0).then(|| confusion[k][k] as f64 / decided as f64)
     })
-}
-
-fn by_class<T: Clone>(values: [T; 3]) -> BTreeMap<&'static str, T> {
-    Terrain::ALL
-        .iter()
-        .zip(values)
-        .map(|(t, v)| (t.abbreviation(), v))
-        .collect()
 }
 
 fn mean(values: &[f64]) -> Option<f64> {
@@ -350,23 +328,7 @@ pub fn evaluate(
     let evaluation = Evaluation {
         duration_s: last_ns as f64 * 1e-9,
         ticks,
-        steps: BTreeMap::from([("left", score.steps[0]), ("right", score.steps[1])]),
-        step_precision: by_class(score.precision),
-        confusion: score.confusion,
-        transition_accuracy: score
-            .transitions
-            .iter()
-            .map(|t| {
-                (
-                    format!("{}->{}", t.from, t.to),
-                    Transition {
-                        count: t.count,
-                        before: t.before,
-                        after: t.after,
-                    },
-                )
-            })
-            .collect(),
+        decisions: StepReport::from_score(&score),
         frame_precision: by_class(precision(&frame_confusion)),
         frame_confusion,
         segments: by_class(segments),
@@ -405,43 +367,19 @@ impl Evaluation {
     /// The human-readable report.
     pub fn render(&self) -> String {
         use std::fmt::Write;
-        let pct = |p: Option<f64>| p.map_or("-".to_string(), |p| format!("{:.1} %", 100.0 * p));
+        let pct = percent;
         let opt =
             |v: Option<f64>, digits: usize| v.map_or("-".to_string(), |v| format!("{v:.digits$}"));
         let mut s = String::new();
         let _ = writeln!(
             s,
             "{:.1} s, {} ticks; steps: left {}, right {}",
-            self.duration_s, self.ticks, self.steps["left"], self.steps["right"]
+            self.duration_s,
+            self.ticks,
+            self.decisions.steps["left"],
+            self.decisions.steps["right"]
         );
-        let _ = writeln!(
-            s,
-            "per-step precision: IS {}, LG {}, DS {}   (paper: 85.6 %, 97.6 %, 91.1 %)",
-            pct(self.step_precision["IS"]),
-            pct(self.step_precision["LG"]),
-            pct(self.step_precision["DS"])
-        );
-        let _ = writeln!(s, "confusion (rows truth, columns decided; IS LG DS):");
-        for (t, row) in Terrain::ALL.iter().zip(self.confusion) {
-            let _ = writeln!(
-                s,
-                "  {}  {:>5} {:>6} {:>6}",
-                t.abbreviation(),
-                row[0],
-                row[1],
-                row[2]
-            );
-        }
-        let _ = writeln!(s, "transitions (accuracy on the step before / after):");
-        for (name, t) in &self.transition_accuracy {
-            let _ = writeln!(
-                s,
-                "  {name}  {:>5.1} % / {:>5.1} %   ({} changes)",
-                100.0 * t.before,
-                100.0 * t.after,
-                t.count
-            );
-        }
+        self.decisions.render_into(&mut s);
         let _ = writeln!(
             s,
             "per-frame precision: IS {}, LG {}, DS {}",

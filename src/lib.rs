@@ -7,5 +7,6 @@ pub mod fuzz_harness;
 pub mod phase_csv;
 pub mod plots;
 pub mod replay;
+pub mod report;
 pub mod run;
 pub mod sparc;

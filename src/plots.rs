@@ -198,7 +198,7 @@ fn confusion(path: &Path, evaluation: &Evaluation) -> Result<(), String> {
         .build_cartesian_2d(0.0..3.0, 0.0..3.0)
         .map_err(|e| e.to_string())?;
     let names = ["IS", "LG", "DS"];
-    let m = &evaluation.confusion;
+    let m = &evaluation.decisions.confusion;
     for truth in 0..3 {
         let row_total: u64 = m[truth].iter().sum::<u64>().max(1);
         for decided in 0..3 {

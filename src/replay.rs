@@ -426,14 +426,11 @@ pub fn counterfactual(
         }
     }
     let (recorded_eval, _) = crate::eval::evaluate(&original, None, &mut |_| {})?;
-    let precision = |m: &std::collections::BTreeMap<&'static str, Option<f64>>| {
-        Terrain::ALL.map(|t| m[t.abbreviation()])
-    };
     Ok(Counterfactual {
         steps,
         changed,
-        recorded_precision: precision(&recorded_eval.step_precision),
-        rerun_precision: precision(&summary.step_precision),
+        recorded_precision: recorded_eval.decisions.precision(),
+        rerun_precision: summary.decisions.precision(),
         summary: Some(summary),
     })
 }
@@ -442,7 +439,7 @@ impl Counterfactual {
     /// The human-readable report.
     pub fn render(&self) -> String {
         use std::fmt::Write;
-        let pct = |p: Option<f64>| p.map_or("-".to_string(), |p| format!("{:.1} %", 100.0 * p));
+        let pct = crate::report::percent;
         let mut s = String::new();
         let _ = writeln!(
             s,

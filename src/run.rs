@@ -1,7 +1,8 @@
 //! `exohal run`: a profile's devices built from the registry, driven by a
 //! runner, scored, and summarised.
 
-use exohal_core::{Controller, Leg, Terrain};
+use crate::report::StepReport;
+use exohal_core::{Controller, Leg};
 use exohal_hal::record::LogLevel;
 use exohal_hal::{
     BuildContext, Devices, Profile, RealTimeConfig, RealTimeRun, RecordMode, RecordStats, Recorder,
@@ -88,17 +89,6 @@ pub struct GainTime {
     pub released: f64,
 }
 
-/// One change of terrain's accuracy.
-#[derive(Clone, Debug, PartialEq, Serialize)]
-pub struct Transition {
-    /// Changes seen over both legs.
-    pub count: u64,
-    /// Share of correct decisions on the step before.
-    pub before: f64,
-    /// Share of correct decisions on the step after.
-    pub after: f64,
-}
-
 /// Everything that depends on the wall clock.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct Wall {
@@ -176,14 +166,9 @@ pub struct Summary {
     pub interrupted: bool,
     /// Run time, s.
     pub duration_s: f64,
-    /// Scored steps per leg.
-    pub steps: BTreeMap<&'static str, u64>,
-    /// Per-class precision of the per-step decisions, TP / (TP + FP).
-    pub step_precision: BTreeMap<&'static str, Option<f64>>,
-    /// `confusion[truth][decided]`, classes in IS, LG, DS order.
-    pub confusion: [[u64; 3]; 3],
-    /// Accuracy on the step before and after each kind of terrain change.
-    pub transition_accuracy: BTreeMap<String, Transition>,
+    /// Steps, per-step precision, confusion, transition accuracy.
+    #[serde(flatten)]
+    pub decisions: StepReport,
     /// Time spent under each gain, per leg.
     pub time_in_gain_s: BTreeMap<&'static str, GainTime>,
     /// RMS of θref − motor position while assisted, per leg, rad.
@@ -556,7 +541,6 @@ fn summarise(
     wall_time_s: f64,
     cpu_time_s: f64,
 ) -> Summary {
-    let names = Terrain::ALL.map(|t| t.abbreviation());
     let duration_s = run.duration_ns as f64 * 1e-9;
     Summary {
         profile: profile.origin.clone(),
@@ -564,27 +548,7 @@ fn summarise(
         seed: profile.run.seed,
         interrupted: run.interrupted,
         duration_s,
-        steps: BTreeMap::from([("left", score.steps[0]), ("right", score.steps[1])]),
-        step_precision: names
-            .iter()
-            .zip(score.precision)
-            .map(|(n, p)| (*n, p))
-            .collect(),
-        confusion: score.confusion,
-        transition_accuracy: score
-            .transitions
-            .iter()
-            .map(|t| {
-                (
-                    format!("{}->{}", t.from, t.to),
-                    Transition {
-                        count: t.count,
-                        before: t.before,
-                        after: t.after,
-                    },
-                )
-            })
-            .collect(),
+        decisions: StepReport::from_score(score),
         time_in_gain_s: Leg::BOTH
             .iter()
             .map(|leg| {
@@ -648,7 +612,6 @@ impl Summary {
     pub fn render(&self) -> String {
         use std::fmt::Write;
         let mut s = String::new();
-        let pct = |p: Option<f64>| p.map_or("-".to_string(), |p| format!("{:.1} %", 100.0 * p));
         let _ = writeln!(
             s,
             "exohal run: {} ({}), seed {}, {:.1} s of walking",
@@ -657,29 +620,11 @@ impl Summary {
         let _ = writeln!(
             s,
             "steps: left {}, right {} ({} from the maximum-extension fallback)",
-            self.steps["left"], self.steps["right"], self.counts["fallback_steps"]
+            self.decisions.steps["left"],
+            self.decisions.steps["right"],
+            self.counts["fallback_steps"]
         );
-        let _ = writeln!(
-            s,
-            "per-step precision: IS {}, LG {}, DS {}   (paper: 85.6 %, 97.6 %, 91.1 %)",
-            pct(self.step_precision["IS"]),
-            pct(self.step_precision["LG"]),
-            pct(self.step_precision["DS"])
-        );
-        let _ = writeln!(s, "confusion (rows truth, columns decided; IS LG DS):");
-        for (name, row) in ["IS", "LG", "DS"].iter().zip(self.confusion) {
-            let _ = writeln!(s, "  {name} {:>6} {:>6} {:>6}", row[0], row[1], row[2]);
-        }
-        let _ = writeln!(s, "transitions (accuracy on the step before / after):");
-        for (kind, t) in &self.transition_accuracy {
-            let _ = writeln!(
-                s,
-                "  {kind:<7} {:>5.1} % / {:>5.1} %   ({} changes)",
-                100.0 * t.before,
-                100.0 * t.after,
-                t.count
-            );
-        }
+        self.decisions.render_into(&mut s);
         let _ = writeln!(s, "time in each gain (s):");
         for (leg, g) in &self.time_in_gain_s {
             let _ = writeln!(

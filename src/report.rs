@@ -1,0 +1,112 @@
+//! The per-step decisions scored as the paper scores them, in the one shape
+//! `exohal run`, `exohal eval` and the counterfactual replay all report.
+
+use exohal_core::Terrain;
+use exohal_hal::RunScore;
+use serde::Serialize;
+use std::collections::BTreeMap;
+use std::fmt::Write;
+
+/// Accuracy around one kind of terrain change.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Transition {
+    /// Changes seen over both legs.
+    pub count: u64,
+    /// Share of correct decisions on the step before.
+    pub before: f64,
+    /// Share of correct decisions on the step after.
+    pub after: f64,
+}
+
+/// Steps, per-class precision, confusion and transition accuracy. Flattened
+/// into the JSON of the reports that carry it.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct StepReport {
+    /// Scored steps per leg.
+    pub steps: BTreeMap<&'static str, u64>,
+    /// Per-class precision of the per-step decisions, TP / (TP + FP); None
+    /// for a class never decided.
+    pub step_precision: BTreeMap<&'static str, Option<f64>>,
+    /// `confusion[truth][decided]`, classes in IS, LG, DS order.
+    pub confusion: [[u64; 3]; 3],
+    /// Accuracy on the step before and after each kind of change
+    /// (`"LG->IS"`, ...).
+    pub transition_accuracy: BTreeMap<String, Transition>,
+}
+
+/// A share as a percentage, `-` when there is none.
+pub fn percent(p: Option<f64>) -> String {
+    p.map_or("-".to_string(), |p| format!("{:.1} %", 100.0 * p))
+}
+
+/// Values in [`Terrain::ALL`] order, keyed by abbreviation.
+pub fn by_class<T>(values: [T; 3]) -> BTreeMap<&'static str, T> {
+    Terrain::ALL
+        .iter()
+        .zip(values)
+        .map(|(t, v)| (t.abbreviation(), v))
+        .collect()
+}
+
+impl StepReport {
+    /// The report of a score.
+    pub fn from_score(score: &RunScore) -> Self {
+        Self {
+            steps: BTreeMap::from([("left", score.steps[0]), ("right", score.steps[1])]),
+            step_precision: by_class(score.precision),
+            confusion: score.confusion,
+            transition_accuracy: score
+                .transitions
+                .iter()
+                .map(|t| {
+                    (
+                        format!("{}->{}", t.from, t.to),
+                        Transition {
+                            count: t.count,
+                            before: t.before,
+                            after: t.after,
+                        },
+                    )
+                })
+                .collect(),
+        }
+    }
+
+    /// Precision in [`Terrain::ALL`] order.
+    pub fn precision(&self) -> [Option<f64>; 3] {
+        Terrain::ALL.map(|t| self.step_precision[t.abbreviation()])
+    }
+
+    /// Writes the precision line, the confusion matrix and the transitions.
+    pub fn render_into(&self, s: &mut String) {
+        let p = self.precision();
+        let _ = writeln!(
+            s,
+            "per-step precision: IS {}, LG {}, DS {}   (paper: 85.6 %, 97.6 %, 91.1 %)",
+            percent(p[0]),
+            percent(p[1]),
+            percent(p[2])
+        );
+        let _ = writeln!(s, "confusion (rows truth, columns decided; IS LG DS):");
+        for (t, row) in Terrain::ALL.iter().zip(self.confusion) {
+            let _ = writeln!(
+                s,
+                "  {} {:>6} {:>6} {:>6}",
+                t.abbreviation(),
+                row[0],
+                row[1],
+                row[2]
+            );
+        }
+        let _ = writeln!(s, "transitions (accuracy on the step before / after):");
+        for (kind, t) in &self.transition_accuracy {
+            let _ = writeln!(
+                s,
+                "  {kind:<7} {:>5.1} % / {:>5.1} %   ({} changes)",
+                100.0 * t.before,
+                100.0 * t.after,
+                t.count
+            );
+        }
+    }
+}
