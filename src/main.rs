@@ -487,7 +487,10 @@ fn eval(args: &EvalArgs) -> Result<()> {
     let spinner = ProgressBar::new_spinner();
     spinner.set_message(format!("reading {}", args.file.display()));
     spinner.enable_steady_tick(std::time::Duration::from_millis(100));
-    let recording = exohal_hal::recording::Recording::read(&args.file)?;
+    let recording = exohal_hal::recording::Recording::read_with(
+        &args.file,
+        exohal_hal::recording::Pixels::Skip,
+    )?;
     spinner.finish_and_clear();
     let bar = ProgressBar::new(1000);
     bar.set_message(format!("analysing {}", args.file.display()));

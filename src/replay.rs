@@ -80,7 +80,7 @@ pub enum CheckError {
 
 /// Re-runs the controller on the recording at `path`.
 pub fn check(path: &Path, registry: &Registry) -> Result<CheckReport, CheckError> {
-    let recording = Recording::read(path)?;
+    let recording = Recording::read_with(path, exohal_hal::recording::Pixels::Skip)?;
     check_recording(&recording, &path.display().to_string(), registry)
 }
 
@@ -391,7 +391,8 @@ pub fn counterfactual(
     stop: &std::sync::atomic::AtomicBool,
     progress: &mut dyn FnMut(f64),
 ) -> Result<Counterfactual, String> {
-    let original = Recording::read(file).map_err(|e| e.to_string())?;
+    let original = Recording::read_with(file, exohal_hal::recording::Pixels::Skip)
+        .map_err(|e| e.to_string())?;
     let profile = counterfactual_profile(&original, file, classifier, overrides, out, registry)?;
     let rearm = std::sync::atomic::AtomicBool::new(false);
     let summary = crate::run::run_profile(
@@ -403,7 +404,8 @@ pub fn counterfactual(
         progress,
     )
     .map_err(|e| e.to_string())?;
-    let rerun = Recording::read(out).map_err(|e| e.to_string())?;
+    let rerun = Recording::read_with(out, exohal_hal::recording::Pixels::Skip)
+        .map_err(|e| e.to_string())?;
     let before = step_gains(&original);
     let after: std::collections::BTreeMap<(usize, u64), Terrain> = step_gains(&rerun)
         .into_iter()

@@ -13,6 +13,15 @@ use exohal_core::{Classification, ImuSample, MotorState};
 use std::collections::BTreeMap;
 use std::path::Path;
 
+/// Whether frames' pixels are decoded when a recording is read.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Pixels {
+    /// Decode each frame's JPEG from its base64.
+    Decode,
+    /// Leave [`Recorded::Frame::jpeg`] empty (the frame's time is read).
+    Skip,
+}
+
 /// One recorded message, decoded.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Recorded {
@@ -89,20 +98,32 @@ pub enum ReadError {
 }
 
 impl Recording {
-    /// Reads the file at `path`.
+    /// Reads the file at `path`, frames' JPEG included.
     pub fn read(path: &Path) -> Result<Self, ReadError> {
+        Self::read_with(path, Pixels::Decode)
+    }
+
+    /// Reads the file at `path`; `pixels` says whether frames' JPEG is
+    /// decoded from base64 or left empty (analysis and re-runs need only
+    /// the frame times).
+    pub fn read_with(path: &Path, pixels: Pixels) -> Result<Self, ReadError> {
         let bytes = std::fs::read(path).map_err(|source| ReadError::Io {
             path: path.display().to_string(),
             source,
         })?;
-        Self::parse(&bytes).map_err(|message| ReadError::Format {
+        Self::parse_with(&bytes, pixels).map_err(|message| ReadError::Format {
             path: path.display().to_string(),
             message,
         })
     }
 
-    /// Parses a recording held in memory.
+    /// Parses a recording held in memory, frames' JPEG included.
     pub fn parse(bytes: &[u8]) -> Result<Self, String> {
+        Self::parse_with(bytes, Pixels::Decode)
+    }
+
+    /// Parses a recording held in memory (see [`Recording::read_with`]).
+    pub fn parse_with(bytes: &[u8], pixels: Pixels) -> Result<Self, String> {
         if !bytes.starts_with(mcap::MAGIC) {
             return Err("not an MCAP file (no MCAP magic at the start)".into());
         }
@@ -161,7 +182,7 @@ impl Recording {
                             header.channel_id
                         ));
                     };
-                    let recorded = decode(&topic, &data)
+                    let recorded = decode(&topic, &data, pixels)
                         .map_err(|e| format!("{topic} message at log time {log_ns} ns: {e}"))?;
                     // A frame's JSON is its base64 JPEG again: kept once, decoded.
                     let json = if topic == topic::CAMERA {
@@ -201,7 +222,7 @@ fn leg_of(topics: [&str; 2], topic: &str) -> Option<usize> {
     topics.iter().position(|t| *t == topic)
 }
 
-fn decode(topic_name: &str, data: &[u8]) -> Result<Recorded, String> {
+fn decode(topic_name: &str, data: &[u8], pixels: Pixels) -> Result<Recorded, String> {
     fn json<T: serde::de::DeserializeOwned>(data: &[u8]) -> Result<T, String> {
         serde_json::from_slice(data).map_err(|e| e.to_string())
     }
@@ -228,19 +249,26 @@ fn decode(topic_name: &str, data: &[u8]) -> Result<Recorded, String> {
                 nsec: u64,
             }
             #[derive(serde::Deserialize)]
-            struct Image {
+            struct Image<'a> {
                 timestamp: Time,
-                data: String,
-                format: String,
+                #[serde(borrow)]
+                data: std::borrow::Cow<'a, str>,
+                #[serde(borrow)]
+                format: std::borrow::Cow<'a, str>,
             }
-            let image: Image = json(data)?;
+            let image: Image = serde_json::from_slice(data).map_err(|e| e.to_string())?;
             if image.format != "jpeg" {
                 return Err(format!("format {:?}, expected \"jpeg\"", image.format));
             }
-            use base64::Engine;
-            let jpeg = base64::engine::general_purpose::STANDARD
-                .decode(image.data.as_bytes())
-                .map_err(|e| format!("data: {e}"))?;
+            let jpeg = match pixels {
+                Pixels::Decode => {
+                    use base64::Engine;
+                    base64::engine::general_purpose::STANDARD
+                        .decode(image.data.as_bytes())
+                        .map_err(|e| format!("data: {e}"))?
+                }
+                Pixels::Skip => Vec::new(),
+            };
             Ok(Recorded::Frame {
                 t_ns: image
                     .timestamp
