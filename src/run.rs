@@ -73,6 +73,36 @@ pub struct SafetyEventSummary {
     pub state: String,
 }
 
+/// A safety event as the control loop notes it (no allocation).
+#[derive(Clone, Copy, Debug)]
+enum SafetyEvent {
+    /// The operator re-armed the controller at this tick.
+    Rearmed(u64),
+    /// These faults appeared at this tick, leaving the supervisor in this state.
+    Faults(
+        u64,
+        exohal_core::control::FaultSet,
+        exohal_core::control::SafetyState,
+    ),
+}
+
+impl SafetyEvent {
+    fn summary(self) -> SafetyEventSummary {
+        match self {
+            SafetyEvent::Rearmed(t_ns) => SafetyEventSummary {
+                t_s: t_ns as f64 * 1e-9,
+                faults: "re-armed".into(),
+                state: "active".into(),
+            },
+            SafetyEvent::Faults(t_ns, faults, state) => SafetyEventSummary {
+                t_s: t_ns as f64 * 1e-9,
+                faults: faults.to_string(),
+                state: format!("{state:?}").to_lowercase(),
+            },
+        }
+    }
+}
+
 /// Per-leg time under each gain, s.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct GainTime {
@@ -310,7 +340,10 @@ pub fn run_profile(
     };
     let mut controller = Controller::new(profile.controller).map_err(|e| setup(e.to_string()))?;
     let mut scorer = StepScorer::new();
-    let mut events = Vec::new();
+    // Safety events as they happen, kept compact: the callback runs inside
+    // the control loop, where nothing allocates (room for 4096 events is
+    // made before the run; the strings are made after it).
+    let mut events: Vec<SafetyEvent> = Vec::with_capacity(4096);
     let mut rejected = 0u64;
     let started = SystemTime::now();
     let clock = Instant::now();
@@ -352,28 +385,22 @@ pub fn run_profile(
         }
         if previous_state == Some(exohal_core::control::SafetyState::Released)
             && out.safety.state == exohal_core::control::SafetyState::Active
+            && events.len() < events.capacity()
         {
-            events.push(SafetyEventSummary {
-                t_s: out.t_ns as f64 * 1e-9,
-                faults: "re-armed".into(),
-                state: "active".into(),
-            });
+            events.push(SafetyEvent::Rearmed(out.t_ns));
         }
         previous_state = Some(out.safety.state);
         if !out.safety.new.is_empty() {
-            let event = SafetyEventSummary {
-                t_s: out.t_ns as f64 * 1e-9,
-                faults: out.safety.new.to_string(),
-                state: format!("{:?}", out.safety.state).to_lowercase(),
-            };
             if let Some(sink) = &sink {
-                sink.log(
-                    out.t_ns,
-                    LogLevel::Warning,
-                    format!("safety: {} ({})", event.faults, event.state),
-                );
+                sink.safety(out.t_ns, out.safety.new, out.safety.state);
             }
-            events.push(event);
+            if events.len() < events.capacity() {
+                events.push(SafetyEvent::Faults(
+                    out.t_ns,
+                    out.safety.new,
+                    out.safety.state,
+                ));
+            }
         }
         last_tick_ns = out.t_ns;
     };
@@ -477,7 +504,7 @@ pub fn run_profile(
         realtime.as_ref(),
         rejected,
         tracking_rms,
-        events,
+        events.into_iter().map(SafetyEvent::summary).collect(),
         recording.as_ref(),
         started,
         wall_time_s,

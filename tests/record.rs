@@ -513,3 +513,63 @@ fn a_real_time_recording_counts_its_drops_and_re_runs_bit_for_bit() {
         String::from_utf8_lossy(&out.stderr)
     );
 }
+
+#[test]
+fn a_sigterm_during_a_recorded_run_is_logged_closed_and_re_runs_bit_for_bit() {
+    let path = temp("sigterm.mcap");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_exohal"))
+        .args([
+            "run",
+            "--profile",
+            "sim",
+            "--record",
+            path.to_str().unwrap(),
+        ])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let started = Instant::now();
+    while std::fs::metadata(&path).map_or(0, |m| m.len()) < 1_000_000 {
+        assert!(
+            started.elapsed() < Duration::from_secs(120),
+            "the recording never grew"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let killed = Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(killed.success());
+    let status = child.wait().unwrap();
+    assert!(!status.success(), "an interrupted run exits non-zero");
+
+    let recording = Recording::read(&path).unwrap();
+    assert_eq!(recording.truncated, None, "the file was closed properly");
+    let logs: Vec<(u8, &str)> = recording
+        .messages
+        .iter()
+        .filter_map(|m| match &m.recorded {
+            Recorded::Log(level, text) => Some((*level, text.as_str())),
+            _ => None,
+        })
+        .collect();
+    assert!(
+        logs.iter()
+            .any(|(level, text)| *level == 3 && text.contains("safety: external")),
+        "the fault is a warning: {logs:?}"
+    );
+    assert!(
+        logs.last()
+            .is_some_and(|(_, text)| text.starts_with("run interrupted")),
+        "{logs:?}"
+    );
+    // The external fault is replayed at its tick, so the ramp-down re-runs too.
+    let out = exohal(&["replay", path.to_str().unwrap(), "--check"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}

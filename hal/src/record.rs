@@ -46,7 +46,7 @@
 //! and names it.
 
 use base64::Engine;
-use exohal_core::control::SafetyTelemetry;
+use exohal_core::control::{FaultSet, SafetyState, SafetyTelemetry};
 use exohal_core::{
     Classification, Frame, ImuSample, LegTelemetry, MotorCommand, MotorState, PixelFormat, Terrain,
     TickInput, TickOutput,
@@ -255,6 +255,11 @@ enum Entry {
         level: LogLevel,
         message: String,
     },
+    Safety {
+        t_ns: u64,
+        faults: FaultSet,
+        state: SafetyState,
+    },
 }
 
 /// The sending side of a recording: cheap to clone, one per thread that
@@ -286,7 +291,9 @@ impl RecordSink {
         self.send(Entry::Frame(frame.clone()));
     }
 
-    /// Records one control tick: inputs, events, outputs. Never allocates.
+    /// Records one control tick: inputs, events, outputs. Never allocates
+    /// (in back-pressure mode a full queue blocks, which only virtual time
+    /// uses).
     pub fn tick(&self, view: &TickView<'_>) {
         let mut classifications = [None; MAX_CLASSIFICATIONS_PER_TICK];
         for (slot, c) in classifications
@@ -319,6 +326,16 @@ impl RecordSink {
             legs: out.legs,
             commands: out.commands,
         }));
+    }
+
+    /// Records a safety event as a warning line; the text is made by the
+    /// recorder thread, so this never allocates.
+    pub fn safety(&self, t_ns: u64, faults: FaultSet, state: SafetyState) {
+        self.send(Entry::Safety {
+            t_ns,
+            faults,
+            state,
+        });
     }
 
     /// Records a log line.
@@ -606,20 +623,21 @@ impl ChannelWriter {
                 self.tick(&tick)?;
                 tick.message.t_ns
             }
+            Entry::Safety {
+                t_ns,
+                faults,
+                state,
+            } => {
+                let message = format!("safety: {faults} ({})", format!("{state:?}").to_lowercase());
+                self.log_line(t_ns, LogLevel::Warning, &message)?;
+                t_ns
+            }
             Entry::Log {
                 t_ns,
                 level,
                 message,
             } => {
-                let value = serde_json::json!({
-                    "timestamp": foxglove_time(t_ns),
-                    "level": level as u8,
-                    "message": message,
-                    "name": "exohal",
-                    "file": "",
-                    "line": 0,
-                });
-                self.write_value(self.channels.log, t_ns, t_ns, &value)?;
+                self.log_line(t_ns, level, &message)?;
                 t_ns
             }
         };
@@ -630,6 +648,18 @@ impl ChannelWriter {
         self.stats.jpeg_encode_s += encode_s;
         self.stats.write_s += started.elapsed().as_secs_f64() - encode_s;
         Ok(())
+    }
+
+    fn log_line(&mut self, t_ns: u64, level: LogLevel, message: &str) -> Result<(), RecordError> {
+        let value = serde_json::json!({
+            "timestamp": foxglove_time(t_ns),
+            "level": level as u8,
+            "message": message,
+            "name": "exohal",
+            "file": "",
+            "line": 0,
+        });
+        self.write_value(self.channels.log, t_ns, t_ns, &value)
     }
 
     /// Writes one frame, JPEG-encoding raw pixels; returns the encoding time, s.
