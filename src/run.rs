@@ -468,6 +468,18 @@ pub fn run_profile(
     let recording = match recorder {
         Some(recorder) => {
             if let Some(sink) = &sink {
+                // What the OS granted or refused the real-time loop, logged
+                // at the run's start (a refusal is a warning).
+                if let Ok((_, Some(rt))) = &result {
+                    for line in &rt.privileges {
+                        let level = if line.contains("refused") {
+                            LogLevel::Warning
+                        } else {
+                            LogLevel::Info
+                        };
+                        sink.log(0, level, line.clone());
+                    }
+                }
                 let message = match &result {
                     Ok((c, _)) if c.interrupted => {
                         "run interrupted; motors ramped to zero and released".to_string()

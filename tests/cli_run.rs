@@ -1,19 +1,13 @@
 //! `exohal run`, `exohal profiles` and `exohal plugins` as users run them.
 
 use std::path::PathBuf;
-use std::process::{Command, Output};
+use std::process::Command;
 
-fn exohal(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_exohal"))
-        .args(args)
-        .output()
-        .expect("run exohal")
-}
+mod common;
+use common::exohal;
 
 fn temp(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("exohal-cli-run-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir.join(name)
+    common::temp("cli-run", name)
 }
 
 fn run_json(args: &[&str], name: &str) -> serde_json::Value {

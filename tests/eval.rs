@@ -9,14 +9,12 @@ use exohal_core::{
 use exohal_hal::record::{RecordMode, Recorder, TickEvents, TickView};
 use std::f64::consts::TAU;
 use std::path::PathBuf;
-use std::process::Command;
+
+mod common;
+use common::exohal;
 
 fn temp(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("exohal-eval-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let path = dir.join(name);
-    let _ = std::fs::remove_file(&path);
-    path
+    common::temp("eval", name)
 }
 
 /// 20 s at 100 Hz: level ground for 10 s, then incline stairs, walked at
@@ -149,21 +147,20 @@ fn eval_reports_the_known_figures() {
     std::fs::write(&csv, rows).unwrap();
     let json = temp("eval.json");
     let plots = temp("plots");
-    let out = Command::new(env!("CARGO_BIN_EXE_exohal"))
-        .args(["eval", recording.to_str().unwrap(), "--json"])
-        .arg(&json)
-        .arg("--plots")
-        .arg(&plots)
-        .args([
-            "--metabolic",
-            csv.to_str().unwrap(),
-            "--mass",
-            "70",
-            "--rest",
-            "-60:-1",
-        ])
-        .output()
-        .unwrap();
+    let out = exohal(&[
+        "eval",
+        recording.to_str().unwrap(),
+        "--json",
+        json.to_str().unwrap(),
+        "--plots",
+        plots.to_str().unwrap(),
+        "--metabolic",
+        csv.to_str().unwrap(),
+        "--mass",
+        "70",
+        "--rest",
+        "-60:-1",
+    ]);
     assert!(
         out.status.success(),
         "{}",
@@ -251,18 +248,16 @@ fn bad_metabolic_input_is_named() {
     let recording = known_recording("known-bad-csv.mcap");
     let csv = temp("bad.csv");
     std::fs::write(&csv, "t_s,VO2,VCO2\n0,300,250\n1,abc,250\n").unwrap();
-    let out = Command::new(env!("CARGO_BIN_EXE_exohal"))
-        .args(["eval", recording.to_str().unwrap()])
-        .args([
-            "--metabolic",
-            csv.to_str().unwrap(),
-            "--mass",
-            "70",
-            "--rest",
-            "0:1",
-        ])
-        .output()
-        .unwrap();
+    let out = exohal(&[
+        "eval",
+        recording.to_str().unwrap(),
+        "--metabolic",
+        csv.to_str().unwrap(),
+        "--mass",
+        "70",
+        "--rest",
+        "0:1",
+    ]);
     assert!(!out.status.success());
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(

@@ -4,22 +4,14 @@
 
 use exohal_hal::recording::{Recorded, Recording};
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Command;
 use std::time::{Duration, Instant};
 
-fn exohal(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_exohal"))
-        .args(args)
-        .output()
-        .expect("run exohal")
-}
+mod common;
+use common::exohal;
 
 fn temp(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("exohal-record-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let path = dir.join(name);
-    let _ = std::fs::remove_file(&path);
-    path
+    common::temp("record", name)
 }
 
 /// Records `seconds` of the sim profile to a fresh file and returns it with
@@ -506,6 +498,25 @@ fn a_real_time_recording_counts_its_drops_and_re_runs_bit_for_bit() {
     assert_eq!(summary["recording"]["dropped"], 0, "{summary}");
     // The vision thread renders as fast as the machine lets it: some frames.
     assert!(summary["recording"]["frames"].as_u64().unwrap() > 5);
+    // What the OS granted or refused is in the log, refusals as warnings.
+    let recording = Recording::read(&path).unwrap();
+    let privileges: Vec<(u8, String)> = recording
+        .messages
+        .iter()
+        .filter_map(|m| match &m.recorded {
+            Recorded::Log(level, text) if text.starts_with("SCHED_FIFO") => {
+                Some((*level, text.clone()))
+            }
+            _ => None,
+        })
+        .collect();
+    assert_eq!(privileges.len(), 1, "{privileges:?}");
+    let (level, text) = &privileges[0];
+    assert_eq!(
+        *level,
+        if text.contains("refused") { 3 } else { 2 },
+        "{text}"
+    );
     let out = exohal(&["replay", path.to_str().unwrap(), "--check"]);
     assert!(
         out.status.success(),

@@ -1,0 +1,22 @@
+//! Helpers the CLI-level test files share.
+
+use std::path::PathBuf;
+use std::process::{Command, Output};
+
+/// Runs the `exohal` binary under test with `args`.
+pub fn exohal(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_exohal"))
+        .args(args)
+        .output()
+        .expect("run exohal")
+}
+
+/// A fresh path `name` in this test binary's own temporary folder (`suite`
+/// keeps the binaries apart); whatever was there is removed.
+pub fn temp(suite: &str, name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("exohal-{suite}-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join(name);
+    let _ = std::fs::remove_file(&path);
+    path
+}
