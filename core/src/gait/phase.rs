@@ -40,9 +40,9 @@
 //! has risen clear of it, about a quarter cycle later. Its confirmations cut
 //! the walk into cycles. A cycle that ends without a step start gets one at
 //! its end: [`PhaseUpdate::fallback_step`]. On steady gait φ passes its step
-//! start near the minimum, before the confirmation, so the fallback never
-//! fires (none on the scenarios below but one on "fast"; about 20 per leg on
-//! the paper's protocol, all at stair entries). A fallback step start is late
+//! start near the minimum, before the confirmation, so the fallback rarely
+//! fires: once in all the scenarios below (in "fast"), and 15 to 19 times
+//! per leg over the paper's protocol, all at stair entries. A fallback step start is late
 //! and carries no information about φ1, so it does not align ψ, and φ need
 //! not read 0 there.
 //!
