@@ -20,7 +20,10 @@
 //!   by Péronnet and Massicotte (1991), `P = 16.89 VO2 + 4.84 VCO2` (W, with
 //!   VO2 and VCO2 in mL/s) minus the mean over a standing-rest window, and
 //!   the cost of transport `CoT = P_net / (m g v)` with `v` the segment's
-//!   distance (from the recorded walk along the path) over its time.
+//!   distance over its time. The distance is the recorded walk along the
+//!   simulated path; a run that recorded none (real hardware) takes it from
+//!   its profile's `[course]` (`path` or `segments`, as in `[world]`),
+//!   assumed walked whole.
 
 use crate::report::{StepReport, by_class, percent};
 use crate::sparc::sparc;
@@ -304,9 +307,19 @@ pub fn evaluate(
         }
     }
 
+    // Without a recorded distance (real runs), the course the profile
+    // describes, walked whole.
+    let course = if distance_known {
+        None
+    } else {
+        course_distances(recording)?
+    };
     let segments = std::array::from_fn(|k| {
         let time_s = class_time_ns[k] as f64 * 1e-9;
-        let distance_m = distance_known.then_some(class_distance[k]);
+        let distance_m = match course {
+            Some(lengths) => Some(lengths[k]),
+            None => distance_known.then_some(class_distance[k]),
+        };
         let cost_of_transport = match (net_w[k], distance_m, metabolic) {
             (Some(p), Some(d), Some(m)) if d > 0.0 && time_s > 0.0 => {
                 Some(p / (m.mass_kg * G * (d / time_s)))
@@ -336,6 +349,30 @@ pub fn evaluate(
         truncated: recording.truncated.clone(),
     };
     Ok((evaluation, series))
+}
+
+/// Per class, the length of the recorded profile's `[course]` (or, failing
+/// that, `[world]` path), m; None when the profile describes neither.
+fn course_distances(recording: &Recording) -> Result<Option<[f64; 3]>, String> {
+    let Some(text) = recording.profile_toml() else {
+        return Ok(None);
+    };
+    let table: toml::Table = text
+        .parse()
+        .map_err(|e| format!("the recorded profile: {e}"))?;
+    let Some(course) = ["course", "world"]
+        .iter()
+        .find_map(|key| table.get(*key).and_then(toml::Value::as_table))
+    else {
+        return Ok(None);
+    };
+    let (_, path) = exohal_sim::WorldConfig::parse(course)
+        .map_err(|e| format!("the recorded profile's course: {e}"))?;
+    let mut lengths = [0.0; 3];
+    for segment in path.segments() {
+        lengths[segment.terrain().index()] += segment.length_m();
+    }
+    Ok(Some(lengths))
 }
 
 /// Scores one recorded tick and adds it to the series.

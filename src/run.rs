@@ -25,13 +25,15 @@ pub fn load_profile(
     dir: Option<&std::path::Path>,
 ) -> Result<Profile, exohal_hal::ProfileError> {
     let profile = Profile::load(spec, overrides, registry, dir)?;
-    if let Some(world) = &profile.world {
-        WorldConfig::parse(world).map_err(|message| exohal_hal::ProfileError {
-            origin: profile.origin.clone(),
-            line: None,
-            key: Some("world".into()),
-            message,
-        })?;
+    for (key, table) in [("world", &profile.world), ("course", &profile.course)] {
+        if let Some(table) = table {
+            WorldConfig::parse(table).map_err(|message| exohal_hal::ProfileError {
+                origin: profile.origin.clone(),
+                line: None,
+                key: Some(key.into()),
+                message,
+            })?;
+        }
     }
     Ok(profile)
 }

@@ -25,8 +25,23 @@ fn temp(name: &str) -> PathBuf {
 /// 10 Hz are classified as their truth, except every fifth level-ground
 /// frame, answered IS.
 fn known_recording(name: &str) -> PathBuf {
+    known_recording_with(name, true, None)
+}
+
+/// [`known_recording`], with or without the distance walked, and with
+/// `profile` (TOML) as the recorded profile.
+fn known_recording_with(name: &str, distance: bool, profile: Option<&str>) -> PathBuf {
     let path = temp(name);
-    let recorder = Recorder::create(&path, RecordMode::BackPressure, 64, &[]).unwrap();
+    let metadata: Vec<(&str, std::collections::BTreeMap<String, String>)> = profile
+        .map(|toml| {
+            (
+                exohal_hal::record::PROFILE_METADATA,
+                std::collections::BTreeMap::from([("toml".to_string(), toml.to_string())]),
+            )
+        })
+        .into_iter()
+        .collect();
+    let recorder = Recorder::create(&path, RecordMode::BackPressure, 64, &metadata).unwrap();
     let sink = recorder.sink();
     let truth_at = |t: f64| {
         if t < 10.0 {
@@ -113,7 +128,7 @@ fn known_recording(name: &str) -> PathBuf {
             input: &input,
             output: &output,
             truth: [Some(truth), Some(truth)],
-            distance_m: Some(1.2 * t),
+            distance_m: distance.then_some(1.2 * t),
             events: TickEvents::default(),
         });
     }
@@ -264,4 +279,48 @@ fn bad_metabolic_input_is_named() {
         stderr.contains("bad.csv:3: column VO2: \"abc\" is not a number"),
         "{stderr}"
     );
+}
+
+#[test]
+fn without_a_recorded_distance_the_profiles_course_gives_it() {
+    // A real run records no distance; its profile says what was walked.
+    let course = r#"
+[course]
+segments = [
+  { kind = "level", length_m = 15.0 },
+  { kind = "stairs-up", steps = 30, rise_m = 0.18, tread_m = 0.3 },
+]
+"#;
+    let recording = known_recording_with("course.mcap", false, Some(course));
+    let json = temp("course.json");
+    let out = exohal(&[
+        "eval",
+        recording.to_str().unwrap(),
+        "--json",
+        json.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let e: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    close(&e["segments"]["LG"]["distance_m"], 15.0, 1e-12, "LG");
+    close(&e["segments"]["IS"]["distance_m"], 9.0, 1e-12, "IS");
+    close(&e["segments"]["DS"]["distance_m"], 0.0, 1e-12, "DS");
+
+    // And with neither, the distance is unknown rather than made up.
+    let bare = known_recording_with("bare.mcap", false, None);
+    let json = temp("bare.json");
+    let out = exohal(&[
+        "eval",
+        bare.to_str().unwrap(),
+        "--json",
+        json.to_str().unwrap(),
+    ]);
+    assert!(out.status.success());
+    let e: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert!(e["segments"]["LG"]["distance_m"].is_null());
 }

@@ -139,6 +139,8 @@ struct Document {
     world: Option<toml::Table>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     replay: Option<ReplaySection>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    course: Option<toml::Table>,
     camera: toml::Table,
     classifier: toml::Table,
     imu: Legs<toml::Table>,
@@ -184,6 +186,11 @@ pub struct Profile {
     pub world: Option<toml::Table>,
     /// The recording played back, for replay profiles.
     pub replay: Option<ReplaySection>,
+    /// The course walked, for runs whose world does not know the distance
+    /// (real hardware): `path` or `segments` as in `[world]`. `exohal eval`
+    /// takes each segment class's distance from it for the cost of
+    /// transport.
+    pub course: Option<toml::Table>,
     /// The camera.
     pub camera: DeviceSection,
     /// The classifier.
@@ -624,6 +631,7 @@ impl Profile {
             run: doc.run,
             world: doc.world,
             replay: doc.replay,
+            course: doc.course,
             camera,
             classifier,
             imu,
