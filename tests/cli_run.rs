@@ -16,22 +16,14 @@ fn run_json(args: &[&str], name: &str) -> serde_json::Value {
     all.extend_from_slice(args);
     all.extend_from_slice(&["--json", path.to_str().unwrap()]);
     let out = exohal(&all);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap()
+    common::succeeded(&out);
+    common::read_json(&path)
 }
 
 #[test]
 fn the_sim_profile_walks_the_protocol_and_reports_the_papers_figures() {
     let out = exohal(&["run", "--profile", "sim"]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    common::succeeded(&out);
     let text = String::from_utf8(out.stdout).unwrap();
     assert!(text.contains("per-step precision: IS "), "{text}");
     let json = run_json(&["--profile", "sim"], "sim.json");
@@ -267,8 +259,7 @@ fn sigterm_ramps_to_zero_writes_the_summary_and_exits_non_zero() {
         stderr.contains("interrupted: motors ramped to zero and released"),
         "{stderr}"
     );
-    let summary: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let summary = common::read_json(&json);
     assert_eq!(summary["interrupted"], true);
     let events = summary["safety_events"].as_array().unwrap();
     assert!(
@@ -397,8 +388,7 @@ fn after_a_fault_assistance_stays_off_until_the_operator_re_arms() {
     child.stdin.as_mut().unwrap().write_all(b"arm\n").unwrap();
     let out = child.wait_with_output().unwrap();
     assert!(out.status.success());
-    let summary: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let summary = common::read_json(&json);
     let events: Vec<(f64, String)> = summary["safety_events"]
         .as_array()
         .unwrap()

@@ -176,13 +176,8 @@ fn eval_reports_the_known_figures() {
         "--rest",
         "-60:-1",
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let e: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    common::succeeded(&out);
+    let e = common::read_json(&json);
 
     // Left: starts 0.25 .. 19.25 (20), the last never closed: 19 scored;
     // right: 0.75 .. 19.75, 19 scored.
@@ -299,13 +294,8 @@ segments = [
         "--json",
         json.to_str().unwrap(),
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let e: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    common::succeeded(&out);
+    let e = common::read_json(&json);
     close(&e["segments"]["LG"]["distance_m"], 15.0, 1e-12, "LG");
     close(&e["segments"]["IS"]["distance_m"], 9.0, 1e-12, "IS");
     close(&e["segments"]["DS"]["distance_m"], 0.0, 1e-12, "DS");
@@ -320,7 +310,6 @@ segments = [
         json.to_str().unwrap(),
     ]);
     assert!(out.status.success());
-    let e: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let e = common::read_json(&json);
     assert!(e["segments"]["LG"]["distance_m"].is_null());
 }

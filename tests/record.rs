@@ -32,12 +32,8 @@ fn record(name: &str, seconds: &str, extra: &[&str]) -> (PathBuf, serde_json::Va
     ];
     args.extend_from_slice(extra);
     let out = exohal(&args);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let summary = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    common::succeeded(&out);
+    let summary = common::read_json(&json);
     (path, summary)
 }
 
@@ -261,12 +257,10 @@ fn check_reports_exactly_the_command_that_was_edited() {
     assert!(stderr.contains(&expected), "{stderr}\nexpected: {expected}");
 }
 
-#[test]
-fn a_sigkilled_recording_streams_up_to_its_last_complete_chunk() {
-    // The whole protocol with every frame rendered takes minutes; it is
-    // killed a few seconds in, mid-chunk.
-    let path = temp("killed.mcap");
-    let mut child = Command::new(env!("CARGO_BIN_EXE_exohal"))
+/// Starts recording the whole protocol (every frame rendered: minutes) to
+/// `path` and returns once the file holds `bytes`.
+fn recording_in_background(path: &Path, bytes: u64) -> std::process::Child {
+    let child = Command::new(env!("CARGO_BIN_EXE_exohal"))
         .args([
             "run",
             "--profile",
@@ -279,13 +273,22 @@ fn a_sigkilled_recording_streams_up_to_its_last_complete_chunk() {
         .spawn()
         .unwrap();
     let started = Instant::now();
-    while std::fs::metadata(&path).map_or(0, |m| m.len()) < 3_000_000 {
+    while std::fs::metadata(path).map_or(0, |m| m.len()) < bytes {
         assert!(
             started.elapsed() < Duration::from_secs(120),
             "the recording never grew"
         );
         std::thread::sleep(Duration::from_millis(50));
     }
+    child
+}
+
+#[test]
+fn a_sigkilled_recording_streams_up_to_its_last_complete_chunk() {
+    // The whole protocol with every frame rendered takes minutes; it is
+    // killed a few seconds in, mid-chunk.
+    let path = temp("killed.mcap");
+    let mut child = recording_in_background(&path, 3_000_000);
     std::thread::sleep(Duration::from_millis(300));
     child.kill().unwrap(); // SIGKILL
     child.wait().unwrap();
@@ -313,11 +316,7 @@ fn a_sigkilled_recording_streams_up_to_its_last_complete_chunk() {
     );
     // What survived replays bit for bit.
     let out = exohal(&["replay", path.to_str().unwrap(), "--check"]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    common::succeeded(&out);
     // Python's streaming reader gets the same messages, then the end.
     if python_mcap() {
         let script = r#"
@@ -394,11 +393,7 @@ with open(sys.argv[1], "rb") as f:
         .args(["-c", script, path.to_str().unwrap()])
         .output()
         .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    common::succeeded(&out);
     let seen: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(seen["compression"], serde_json::json!(["zstd"]));
     assert_eq!(seen["counts"]["/tick"], summary["counts"]["ticks"]);
@@ -418,13 +413,8 @@ fn the_replay_profile_plays_a_recording_back_to_the_same_decisions() {
         "--json",
         json.to_str().unwrap(),
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let replayed: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    common::succeeded(&out);
+    let replayed = common::read_json(&json);
     for key in [
         "steps",
         "confusion",
@@ -518,36 +508,13 @@ fn a_real_time_recording_counts_its_drops_and_re_runs_bit_for_bit() {
         "{text}"
     );
     let out = exohal(&["replay", path.to_str().unwrap(), "--check"]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    common::succeeded(&out);
 }
 
 #[test]
 fn a_sigterm_during_a_recorded_run_is_logged_closed_and_re_runs_bit_for_bit() {
     let path = temp("sigterm.mcap");
-    let mut child = Command::new(env!("CARGO_BIN_EXE_exohal"))
-        .args([
-            "run",
-            "--profile",
-            "sim",
-            "--record",
-            path.to_str().unwrap(),
-        ])
-        .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::null())
-        .spawn()
-        .unwrap();
-    let started = Instant::now();
-    while std::fs::metadata(&path).map_or(0, |m| m.len()) < 1_000_000 {
-        assert!(
-            started.elapsed() < Duration::from_secs(120),
-            "the recording never grew"
-        );
-        std::thread::sleep(Duration::from_millis(50));
-    }
+    let mut child = recording_in_background(&path, 1_000_000);
     let killed = Command::new("kill")
         .args(["-TERM", &child.id().to_string()])
         .status()
@@ -578,9 +545,5 @@ fn a_sigterm_during_a_recorded_run_is_logged_closed_and_re_runs_bit_for_bit() {
     );
     // The external fault is replayed at its tick, so the ramp-down re-runs too.
     let out = exohal(&["replay", path.to_str().unwrap(), "--check"]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    common::succeeded(&out);
 }
