@@ -14,9 +14,15 @@
 //!   (conditional integration).
 //! * **Feed-forward** of the reference slope `ṙ` (the spline provides it),
 //!   `Kff = 0` by default, which is the paper's plain PID.
-//! * **Bumpless enable**: [`Pid::enable`] seeds the integral so the first
-//!   output equals the motor's measured velocity, and the derivative filter
-//!   with the measured position.
+//! * **Bumpless enable**: [`Pid::enable`] adds a transfer term that makes
+//!   the first output equal the motor's measured velocity, and seeds the
+//!   derivative filter with the measured position. The transfer term fades
+//!   with time constant `transfer_fade_s`, handing over to the PID within a
+//!   few tenths of a second. (Seeding the integral instead, the textbook
+//!   transfer, makes the integral cancel the proportional and feed-forward
+//!   terms of the moment of enabling, and with `Ki = 2` it then takes some
+//!   ten seconds to unwind: a lasting tracking offset whenever the reference
+//!   is moving when the motors are armed.)
 
 use crate::config::{ConfigError, check_range};
 use crate::types::{NS_PER_S, TimeNs};
@@ -40,6 +46,9 @@ pub struct PidConfig {
     pub integral_limit_rad_s: f64,
     /// Largest magnitude of the output, rad/s.
     pub output_limit_rad_s: f64,
+    /// Time constant of the bumpless transfer term's fade, s (0: no
+    /// transfer; the first output is the PID's own).
+    pub transfer_fade_s: f64,
 }
 
 impl Default for PidConfig {
@@ -52,6 +61,7 @@ impl Default for PidConfig {
             derivative_filter_s: 0.02,
             integral_limit_rad_s: 5.0,
             output_limit_rad_s: 20.0,
+            transfer_fade_s: 0.1,
         }
     }
 }
@@ -81,7 +91,8 @@ impl PidConfig {
             self.output_limit_rad_s,
             0.0,
             1e3,
-        )
+        )?;
+        check_range(&key("transfer_fade_s"), self.transfer_fade_s, 0.0, 10.0)
     }
 }
 
@@ -98,6 +109,9 @@ pub struct PidTerms {
     pub d: f64,
     /// Feed-forward term, rad/s.
     pub ff: f64,
+    /// The fading bumpless-transfer term, rad/s.
+    #[serde(default)]
+    pub transfer: f64,
     /// Clamped output, rad/s.
     pub output_rad_s: f64,
     /// Whether the output hit its limit.
@@ -109,6 +123,7 @@ pub struct PidTerms {
 pub struct Pid {
     config: PidConfig,
     integral: f64,
+    transfer: f64,
     rate: f64,
     previous: Option<(TimeNs, f64)>,
     enabled: bool,
@@ -121,6 +136,7 @@ impl Pid {
         Ok(Self {
             config,
             integral: 0.0,
+            transfer: 0.0,
             rate: 0.0,
             previous: None,
             enabled: false,
@@ -144,14 +160,16 @@ impl Pid {
     ) {
         let c = &self.config;
         let error = reference - position;
-        // The integral that makes p + i + d + ff equal the measured velocity.
-        let seed = velocity - c.kp * error + c.kd * velocity - c.kff * reference_rate;
-        let limit = self.config.integral_limit_rad_s;
-        self.integral = if self.config.ki > 0.0 && seed.is_finite() {
-            seed.clamp(-limit, limit)
+        // The transfer that makes p + d + ff + transfer equal the measured
+        // velocity; the integral starts from zero.
+        let transfer = velocity - c.kp * error + c.kd * velocity - c.kff * reference_rate;
+        let limit = c.output_limit_rad_s;
+        self.transfer = if c.transfer_fade_s > 0.0 && transfer.is_finite() {
+            transfer.clamp(-limit, limit)
         } else {
             0.0
         };
+        self.integral = 0.0;
         self.rate = if velocity.is_finite() { velocity } else { 0.0 };
         self.previous = position.is_finite().then_some((t_ns, position));
         self.enabled = true;
@@ -161,6 +179,7 @@ impl Pid {
     pub fn disable(&mut self) {
         self.enabled = false;
         self.integral = 0.0;
+        self.transfer = 0.0;
         self.previous = None;
     }
 
@@ -199,7 +218,12 @@ impl Pid {
         let p = c.kp * error;
         let d = -c.kd * rate;
         let ff = c.kff * reference_rate;
-        let unclamped = p + self.integral + d + ff;
+        let transfer = if dt > 0.0 && c.transfer_fade_s > 0.0 {
+            self.transfer * (-dt / c.transfer_fade_s).exp()
+        } else {
+            self.transfer
+        };
+        let unclamped = p + self.integral + d + ff + transfer;
         let limit = c.output_limit_rad_s;
         let pushing_out =
             (unclamped >= limit && error > 0.0) || (unclamped <= -limit && error < 0.0);
@@ -208,7 +232,7 @@ impl Pid {
             let il = c.integral_limit_rad_s;
             integral = (integral + c.ki * error * dt).clamp(-il, il);
         }
-        let total = p + integral + d + ff;
+        let total = p + integral + d + ff + transfer;
         if !(total.is_finite() && rate.is_finite()) {
             // Absurd inputs (a position of 1e308 rad) overflow the terms: keep
             // the state as it was and command nothing.
@@ -216,6 +240,7 @@ impl Pid {
         }
         self.rate = rate;
         self.integral = integral;
+        self.transfer = transfer;
         if self.previous.is_none_or(|(t_prev, _)| t_ns > t_prev) {
             self.previous = Some((t_ns, position));
         }
@@ -226,6 +251,7 @@ impl Pid {
             i: self.integral,
             d,
             ff,
+            transfer,
             output_rad_s: output,
             saturated: output != total,
         }
@@ -242,6 +268,33 @@ mod tests {
         pid.enable(0, 0.10, 0.0, 0.05, 1.5);
         let out = pid.update(0, 0.10, 0.0, 0.05);
         assert!((out.output_rad_s - 1.5).abs() < 1e-9, "{out:?}");
+    }
+
+    #[test]
+    fn enabling_while_the_reference_moves_hands_over_within_half_a_second() {
+        // Armed at rest while the reference sweeps at -6 rad/s (kff = 1):
+        // the first output is the motor's velocity, 0; the transfer then
+        // fades and the integral is left with nothing to unwind.
+        let mut pid = Pid::new(PidConfig {
+            kff: 1.0,
+            ..Default::default()
+        })
+        .unwrap();
+        pid.enable(0, -0.1, -6.0, 0.0, 0.0);
+        let first = pid.update(0, -0.1, -6.0, 0.0);
+        assert!(first.output_rad_s.abs() < 1e-9, "{first:?}");
+        assert!((first.transfer - 8.0).abs() < 1e-9, "{first:?}");
+        // Hold a small constant error for 0.5 s.
+        let mut last = first;
+        for k in 1..=50u64 {
+            last = pid.update(k * 10_000_000, -0.05, 0.0, 0.0);
+        }
+        assert!(last.transfer.abs() < 0.1, "faded: {last:?}");
+        assert!(last.i.abs() < 0.1, "nothing wound up: {last:?}");
+        assert!(
+            last.output_rad_s < -0.9,
+            "the PID acts on the error: {last:?}"
+        );
     }
 
     #[test]
