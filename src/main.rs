@@ -55,6 +55,137 @@ enum Command {
     /// Lists the plugins.
     #[command(subcommand)]
     Plugins(PluginsCommand),
+    /// Serves a wire-level emulator of a device on a new pseudo-terminal and
+    /// prints its path (`/dev/pts/N`) as the first line, for any client.
+    #[command(subcommand)]
+    Emulate(EmulateCommand),
+    /// Bring-up tools for a Bosch BNO055 on a serial port.
+    #[command(subcommand)]
+    Bno055(Bno055Command),
+}
+
+#[derive(Subcommand)]
+enum EmulateCommand {
+    /// A BNO055 in UART mode (115200 8N1) following the simulated walker's
+    /// hip on the paper's protocol in wall-clock time: page 0 and the page-1
+    /// configuration registers, statuses, mode-switch and reset timing,
+    /// calibration. Serves until Ctrl-C.
+    Bno055(EmulateBno055Args),
+}
+
+#[derive(Args)]
+struct EmulateBno055Args {
+    /// A fault to inject (repeatable): drop=P, garbage=P, overrun=P[:BURST],
+    /// slow=MS[:P], disconnect=S, silent=S.
+    #[arg(long = "fault", value_name = "FAULT")]
+    faults: Vec<String>,
+    /// Seed of the walk, the faults and the sensor's calibration offsets.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// The hip the sensor sits on: left or right.
+    #[arg(long, default_value = "left", value_parser = parse_leg)]
+    leg: exohal_core::Leg,
+    /// The chip axis pointing up the thigh.
+    #[arg(long, default_value = "-x", allow_hyphen_values = true)]
+    up_axis: String,
+    /// The chip axis pointing forward.
+    #[arg(long, default_value = "+z", allow_hyphen_values = true)]
+    forward_axis: String,
+    /// The chip's tilt on the thigh, degrees (what a driver's
+    /// standing_offset_deg then has to be).
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    tilt_deg: f64,
+}
+
+fn parse_leg(s: &str) -> Result<exohal_core::Leg, String> {
+    match s {
+        "left" => Ok(exohal_core::Leg::Left),
+        "right" => Ok(exohal_core::Leg::Right),
+        other => Err(format!("{other:?}: expected left or right")),
+    }
+}
+
+#[derive(Subcommand)]
+enum Bno055Command {
+    /// Brings the sensor up and reports chip id, firmware, self-test,
+    /// calibration status and a few live samples.
+    Probe {
+        /// The serial port (`/dev/ttyUSB0`, `/dev/pts/N`).
+        port: String,
+        /// Prints the report as JSON.
+        #[arg(long)]
+        json: bool,
+        /// How many samples, 100 ms apart.
+        #[arg(long, default_value_t = 5)]
+        samples: usize,
+        /// Fusion mode: imu or ndof.
+        #[arg(long, default_value = "imu", value_parser = parse_fusion)]
+        fusion: exohal_bno055::sensor::FusionMode,
+        /// Saves the calibration profile to this file if the sensor is fully
+        /// calibrated by the last sample.
+        #[arg(long, value_name = "FILE")]
+        save_calibration: Option<PathBuf>,
+    },
+}
+
+fn parse_fusion(s: &str) -> Result<exohal_bno055::sensor::FusionMode, String> {
+    match s {
+        "imu" => Ok(exohal_bno055::sensor::FusionMode::Imu),
+        "ndof" => Ok(exohal_bno055::sensor::FusionMode::Ndof),
+        other => Err(format!("{other:?}: expected imu or ndof")),
+    }
+}
+
+fn emulate(command: &EmulateCommand) -> Result<()> {
+    let EmulateCommand::Bno055(args) = command;
+    let axis = |name: &str, value: &str| {
+        value
+            .parse::<exohal_bno055::mounting::SignedAxis>()
+            .map_err(|m| anyhow::anyhow!("--{name}: {m}"))
+    };
+    let mounting = exohal_bno055::mounting::Mounting::new(
+        axis("up-axis", &args.up_axis)?,
+        axis("forward-axis", &args.forward_axis)?,
+        args.tilt_deg.to_radians(),
+    )
+    .map_err(|m| anyhow::anyhow!("--up-axis, --forward-axis: {m}"))?;
+    let stop = Arc::new(AtomicBool::new(false));
+    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(signal, stop.clone())
+            .context("cannot install the signal handler")?;
+    }
+    let options = exohal::bno055_cli::EmulateOptions {
+        faults: args.faults.clone(),
+        seed: args.seed,
+        leg: args.leg,
+        mounting,
+    };
+    exohal::bno055_cli::emulate(&options, &mut io::stdout(), stop).map_err(anyhow::Error::msg)
+}
+
+fn bno055(command: &Bno055Command) -> Result<()> {
+    let Bno055Command::Probe {
+        port,
+        json,
+        samples,
+        fusion,
+        save_calibration,
+    } = command;
+    let report = exohal::bno055_cli::probe(
+        port,
+        *fusion,
+        (*samples).max(1),
+        save_calibration.as_deref(),
+    )?;
+    if *json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        print!("{}", exohal::bno055_cli::describe(&report));
+    }
+    if !report.self_test.passed {
+        anyhow::bail!("self-test failed: {}", report.self_test.failed.join(", "));
+    }
+    Ok(())
 }
 
 #[derive(Args)]
@@ -174,7 +305,13 @@ fn run(args: &RunArgs) -> Result<()> {
         signal_hook::flag::register(signal, stop.clone())
             .context("cannot install the signal handler")?;
     }
-    let pacing = if args.realtime {
+    // Real hardware (or its wire-level emulators) runs in real time only.
+    let hardware = exohal::run::hardware_section(&profile, &registry);
+    if let (Some(section), false) = (&hardware, args.realtime) {
+        eprintln!("{section} drives real hardware: running in real time");
+    }
+    let realtime = args.realtime || hardware.is_some();
+    let pacing = if realtime {
         let r = &profile.run;
         exohal::run::Pacing::RealTime(exohal_hal::RealTimeConfig {
             rate_hz: r.rate_hz,
@@ -189,7 +326,7 @@ fn run(args: &RunArgs) -> Result<()> {
     };
     // The operator re-arms after a fault by typing `arm` (DESIGN §6).
     let rearm = Arc::new(AtomicBool::new(false));
-    if args.realtime {
+    if realtime {
         let rearm = rearm.clone();
         std::thread::spawn(move || {
             for line in io::stdin().lines().map_while(Result::ok) {
@@ -524,6 +661,8 @@ fn main() -> ExitCode {
         Command::Eval(args) => eval(args),
         Command::Profiles(c) => profiles(c),
         Command::Plugins(c) => plugins(c),
+        Command::Emulate(c) => emulate(c),
+        Command::Bno055(c) => bno055(c),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -2,6 +2,7 @@
 //! runner, scored, and summarised.
 
 use crate::report::StepReport;
+use exohal_bno055::Bno055Plugin;
 use exohal_core::{Controller, Leg};
 use exohal_hal::record::LogLevel;
 use exohal_hal::{
@@ -9,7 +10,7 @@ use exohal_hal::{
     Registry, RunScore, StepScorer, TickView, VirtualConfig, run_real_time, run_virtual,
 };
 use exohal_replay::{ReplayPlugin, ReplayWorld};
-use exohal_sim::{SimPlugin, SimRunWorld, WorldConfig};
+use exohal_sim::{SimBody, SimPlugin, SimRunWorld, WorldConfig};
 use exohal_stub::plugin::{ConstantPlugin, StubPlugin};
 use serde::Serialize;
 use std::collections::BTreeMap;
@@ -45,7 +46,24 @@ pub fn registry() -> Registry {
     r.register(Box::new(StubPlugin));
     r.register(Box::new(ConstantPlugin));
     r.register(Box::new(ReplayPlugin));
+    r.register(Box::new(Bno055Plugin));
     r
+}
+
+/// The first device section of `profile` whose plugin drives real hardware
+/// (or a wire-level emulator of it), as `[imu.left] bno055`: such a profile
+/// runs in real time only.
+pub fn hardware_section(profile: &Profile, registry: &Registry) -> Option<String> {
+    let sections = [&profile.camera, &profile.classifier]
+        .into_iter()
+        .chain(profile.imu.iter())
+        .chain(profile.motor.iter());
+    for s in sections {
+        if registry.get(&s.plugin).is_some_and(|p| p.is_hardware()) {
+            return Some(format!("[{}] {}", s.section, s.plugin));
+        }
+    }
+    None
 }
 
 /// What went wrong setting up or running.
@@ -249,14 +267,23 @@ pub fn run_profile(
         origin: profile.origin.clone(),
         message,
     };
-    // The world: a simulated one, or a recording played back.
-    let (mut world, handle, done): (Box<dyn exohal_hal::World>, WorldHandle, Progress) = match (
-        &profile.world,
-        &profile.replay,
-    ) {
+    if let (Pacing::Virtual, Some(section)) = (&pacing, hardware_section(profile, registry)) {
+        return Err(setup(format!(
+            "{section} drives real hardware, which runs in real time only (exohal run switches to real time for such profiles by itself)"
+        )));
+    }
+    // The world: a simulated one, a recording played back, or none (real
+    // hardware everywhere).
+    let mut body: Option<std::sync::Arc<dyn exohal_hal::BodyMotion>> = None;
+    let (mut world, handle, done): (
+        Option<Box<dyn exohal_hal::World>>,
+        Option<WorldHandle>,
+        Progress,
+    ) = match (&profile.world, &profile.replay) {
         (Some(table), None) => {
             let shared = WorldConfig::build(table, profile.run.seed)
                 .map_err(|m| setup(format!("[world] {m}")))?;
+            body = Some(std::sync::Arc::new(SimBody(shared.clone())));
             let sim = SimRunWorld(shared.clone());
             let handle = sim.handle();
             let length_m = shared.lock().map_or(1.0, |w| w.path().length_m());
@@ -265,7 +292,7 @@ pub fn run_profile(
                     .lock()
                     .map_or(0.0, |w| w.sample().distance_m / length_m)
             };
-            (Box::new(sim), handle, Box::new(done))
+            (Some(Box::new(sim)), Some(handle), Box::new(done))
         }
         (None, Some(replay)) => {
             if replay.file.as_os_str().is_empty() {
@@ -278,7 +305,7 @@ pub fn run_profile(
             let handle = tape.handle();
             let last_ns = tape.tape().last_tick_ns().max(1);
             let done = move |t_ns: u64| t_ns as f64 / last_ns as f64;
-            (Box::new(tape), handle, Box::new(done))
+            (Some(Box::new(tape)), Some(handle), Box::new(done))
         }
         (Some(_), Some(_)) => {
             return Err(setup(
@@ -287,9 +314,13 @@ pub fn run_profile(
             ));
         }
         (None, None) => {
-            return Err(setup("this profile has no [world] and no [replay]; profiles for real hardware need their drivers, which are not available yet".into()));
+            if matches!(pacing, Pacing::Virtual) {
+                return Err(setup("this profile has no [world] and no [replay], and virtual time needs one of them".into()));
+            }
+            (None, None, Box::new(|_t_ns: u64| 0.0))
         }
     };
+    let run_clock = exohal_hal::RunClock::new();
     // The recording opens first: an existing file stops the run before any
     // device opens.
     let recorder = match &profile.run.record {
@@ -308,8 +339,10 @@ pub fn run_profile(
         section: section.to_string(),
         leg,
         seed: profile.run.seed,
-        world: Some(handle.clone()),
+        world: handle.clone(),
         pixels_needed,
+        clock: run_clock.clone(),
+        body: body.clone(),
     };
     let plugin = |name: &str| {
         registry
@@ -414,15 +447,25 @@ pub fn run_profile(
                 duration_s: profile.run.duration_s,
                 ..Default::default()
             };
-            let run = run_virtual(
-                &mut controller,
-                &mut devices,
-                world.as_mut(),
-                &config,
-                stop,
-                sink.as_ref(),
-                &mut on_tick,
-            );
+            // Checked above: a virtual-time profile has a world.
+            let run = match world.as_deref_mut() {
+                Some(world) => run_virtual(
+                    &mut controller,
+                    &mut devices,
+                    world,
+                    &config,
+                    stop,
+                    sink.as_ref(),
+                    &mut on_tick,
+                ),
+                None => Err(exohal_hal::virtual_time::RunError::Device {
+                    device: "world",
+                    error: exohal_core::DeviceError::new(
+                        exohal_core::ErrorKind::Config,
+                        "virtual time needs a [world] or a [replay]",
+                    ),
+                }),
+            };
             run.map(|run| {
                 let counts = RunCounts {
                     ticks: run.ticks,
@@ -445,11 +488,14 @@ pub fn run_profile(
             let run = run_real_time(
                 &mut controller,
                 devices,
-                Some(world.as_mut()),
+                world
+                    .as_mut()
+                    .map(|w| w.as_mut() as &mut dyn exohal_hal::World),
                 &config,
                 stop,
                 rearm,
                 sink.clone(),
+                &run_clock,
                 &mut on_tick,
             );
             run.map(|run| {

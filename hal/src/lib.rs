@@ -5,8 +5,10 @@
 //! set of [`Devices`], and the scoring of a run as the paper scores it
 //! ([`score`]): the plugin registry ([`registry`]), the profiles
 //! ([`profile`]), the virtual-time and real-time runners ([`virtual_time`],
-//! [`real_time`]) and the MCAP recorder ([`record`]).
+//! [`real_time`]), the MCAP recorder ([`record`]), the serial transport
+//! ([`serial`]) and the run's clock for real drivers ([`clock`]).
 
+pub mod clock;
 pub mod devices;
 pub mod profile;
 pub mod real_time;
@@ -14,12 +16,14 @@ pub mod record;
 pub mod recording;
 pub mod registry;
 pub mod score;
+pub mod serial;
 pub mod virtual_time;
 
+pub use clock::RunClock;
 pub use devices::Devices;
 pub use profile::{DeviceSection, Profile, ProfileError};
 pub use real_time::{RealTimeConfig, RealTimeRun, run_real_time};
 pub use record::{RecordMode, RecordSink, RecordStats, Recorder, TickEvents, TickView};
-pub use registry::{BuildContext, DeviceKind, Plugin, PluginInfo, Registry};
+pub use registry::{BodyMotion, BuildContext, DeviceKind, Plugin, PluginInfo, Registry};
 pub use score::{RunScore, StepScorer};
 pub use virtual_time::{VirtualConfig, VirtualRun, World, run_virtual};

@@ -43,6 +43,8 @@ pub const SHIPPED: &[(&str, &str)] = &[
         include_str!("../../profiles/sim-exo-off.toml"),
     ),
     ("replay", include_str!("../../profiles/replay.toml")),
+    ("emulated", include_str!("../../profiles/emulated.toml")),
+    ("exosuit", include_str!("../../profiles/exosuit.toml")),
 ];
 
 /// How a run is paced and seeded.

@@ -16,12 +16,13 @@
 //! * **Time.** Tick times are nanoseconds since the run started (the first
 //!   deadline is 0), the same origin the virtual-time runner uses; simulated
 //!   devices stamp their samples on it. Drivers of real devices stamp theirs
-//!   with `CLOCK_MONOTONIC` and will need the run's start from the runner
-//!   (no real driver exists yet).
+//!   with `CLOCK_MONOTONIC` and convert with the [`RunClock`] they were built
+//!   with, whose origin this runner sets to its first deadline.
 //! * **Privileges.** SCHED_FIFO for the control thread, `mlockall` and CPU
 //!   pinning are tried, and the outcome of each is reported in plain words
 //!   when the OS refuses.
 
+use crate::clock::RunClock;
 use crate::devices::Devices;
 use crate::record::{RecordSink, TickEvents, TickView};
 use crate::virtual_time::{RunError, World};
@@ -87,15 +88,7 @@ pub struct RealTimeRun {
     pub privileges: Vec<String>,
 }
 
-fn now_ns() -> u64 {
-    let mut ts = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: `ts` is a valid, writable timespec.
-    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
-    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
-}
+use crate::clock::monotonic_ns as now_ns;
 
 fn sleep_until_ns(deadline_ns: u64) {
     let ts = libc::timespec {
@@ -206,7 +199,8 @@ impl LatenessHistogram {
 /// for the threads; `stop` behaves as in the virtual-time runner. `rearm` is
 /// the operator's request to re-arm after a fault (DESIGN §6): the runner
 /// takes it at the next tick, and the supervisor refuses while a fault is
-/// still present.
+/// still present. `clock` is the one the devices were built with: its
+/// origin becomes the first deadline.
 // Every argument is a distinct input of the run; a struct would only move
 // the list elsewhere.
 #[allow(clippy::too_many_arguments)]
@@ -218,6 +212,7 @@ pub fn run_real_time(
     stop: &AtomicBool,
     rearm: &AtomicBool,
     frames: Option<RecordSink>,
+    clock: &RunClock,
     on_tick: &mut dyn FnMut(&TickView<'_>),
 ) -> Result<RealTimeRun, RunError> {
     let Devices {
@@ -239,6 +234,7 @@ pub fn run_real_time(
 
     let period_ns = (1e9 / config.rate_hz).round().max(1.0) as u64;
     let start_ns = now_ns();
+    clock.set_origin(start_ns);
     let vision_stop = Arc::new(AtomicBool::new(false));
     let (sender, receiver) = sync_channel::<Classification>(32);
     let vision_error: Arc<Mutex<Option<RunError>>> = Arc::new(Mutex::new(None));

@@ -7,6 +7,7 @@
 //! keys and wrong types are errors, before any device opens
 //! ([`Plugin::validate`]).
 
+use crate::clock::RunClock;
 use exohal_core::{Camera, Classifier, DeviceError, ErrorKind, Imu, Leg, Motor};
 use std::any::Any;
 use std::fmt;
@@ -79,6 +80,19 @@ pub struct BuildContext {
     /// Whether anything downstream reads a frame's pixels (a camera may skip
     /// producing them when not).
     pub pixels_needed: bool,
+    /// The run's clock: drivers of real devices stamp samples with it.
+    pub clock: RunClock,
+    /// The simulated body, when the profile has one: what wire-level
+    /// emulators of sensors move along.
+    pub body: Option<Arc<dyn BodyMotion>>,
+}
+
+/// The motion of the simulated body, for emulators of real sensors: the
+/// thigh's sagittal hip angle as it is now.
+pub trait BodyMotion: Send + Sync {
+    /// Hip flexion angle (rad, flexion positive) and its velocity (rad/s) of
+    /// `leg` now.
+    fn hip(&self, leg: Leg) -> (f64, f64);
 }
 
 /// A backend: factories for the device kinds it provides. Each factory
@@ -98,6 +112,12 @@ pub trait Plugin: Send + Sync {
     /// only the truth does not, and the camera may then skip rendering).
     fn reads_pixels(&self) -> bool {
         true
+    }
+
+    /// Whether its devices are real hardware (or wire-level emulators of
+    /// it), which only the real-time runner can drive.
+    fn is_hardware(&self) -> bool {
+        false
     }
 
     /// A camera.

@@ -231,6 +231,22 @@ impl Plugin for SimPlugin {
     }
 }
 
+/// The walker's body as wire-level emulators of real sensors see it: the
+/// hip of each leg at the world's current time.
+pub struct SimBody(pub SharedWorld);
+
+impl exohal_hal::BodyMotion for SimBody {
+    fn hip(&self, leg: Leg) -> (f64, f64) {
+        self.0.lock().map_or((0.0, 0.0), |w| {
+            let s = w.sample();
+            (
+                s.hip_deg[leg.index()].to_radians(),
+                s.hip_velocity_deg_s[leg.index()].to_radians(),
+            )
+        })
+    }
+}
+
 /// The world as the virtual-time runner drives it.
 pub struct SimRunWorld(pub SharedWorld);
 

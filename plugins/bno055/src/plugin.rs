@@ -1,0 +1,273 @@
+//! The `bno055` plugin: a thigh IMU on a serial port, or on an emulator
+//! served on a pseudo-terminal (`port = "emulate"`).
+
+use crate::client::LinkPolicy;
+use crate::driver::{Bno055Imu, DriverConfig};
+use crate::emulator::{BodyHip, EmulatorConfig, Faults};
+use crate::mounting::{Mounting, SignedAxis};
+use crate::sensor::{
+    AngleUnit, FusionMode, IDENTITY_REMAP, OrientationOutput, SensorConfig, remap_registers,
+};
+use exohal_core::{DeviceError, ErrorKind, Imu, Leg};
+use exohal_hal::registry::{
+    BuildContext, DeviceKind, Plugin, PluginInfo, default_params, parse_params,
+};
+use nalgebra::Rotation3;
+use serde::{Deserialize, Serialize};
+use std::path::PathBuf;
+use std::time::Duration;
+
+/// What `port` says to serve an emulator instead of opening a port.
+pub const EMULATE: &str = "emulate";
+
+/// The `[imu.*]` parameters of the bno055 plugin.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Bno055Params {
+    /// The serial port (`/dev/ttyUSB0`, better a stable udev name such as
+    /// `/dev/exohal-imu-left`), or `"emulate"`.
+    pub port: String,
+    /// Baud rate; the BNO055's UART runs at 115200.
+    pub baud: u32,
+    /// Samples per second, 1-100 (the fusion runs at 100 Hz).
+    pub rate_hz: f64,
+    /// `"imu"` (accelerometer and gyroscope) or `"ndof"` (with the
+    /// magnetometer).
+    pub fusion: FusionMode,
+    /// `"quaternion"` or `"euler"`.
+    pub orientation: OrientationOutput,
+    /// `"radians"` or `"degrees"` on the sensor (converted to SI anyway).
+    pub units: AngleUnit,
+    /// Reported X, Y, Z as signed chip axes (AXIS_MAP_CONFIG and _SIGN).
+    pub axis_remap: [SignedAxis; 3],
+    /// The (reported) sensor axis pointing up the thigh, towards the hip.
+    pub up_axis: SignedAxis,
+    /// The (reported) sensor axis pointing forward.
+    pub forward_axis: SignedAxis,
+    /// What the hip angle reads when the wearer stands upright, degrees;
+    /// subtracted.
+    pub standing_offset_deg: f64,
+    /// Calibration profile file: restored at start if it exists, saved at
+    /// stop once the sensor is fully calibrated.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub calibration_file: Option<PathBuf>,
+    /// Use the board's 32 kHz crystal.
+    pub external_crystal: bool,
+    /// Resends of a request after BUS_OVER_RUN, a timeout or garbage.
+    pub retries: u32,
+    /// How long a sample's reply may take, ms.
+    pub read_timeout_ms: u64,
+    /// A sensor silent this long is an error of the run, ms.
+    pub stale_after_ms: u64,
+    /// The emulator behind `port = "emulate"`.
+    pub emulator: EmulatorParams,
+}
+
+/// `[imu.*.emulator]`: the emulated sensor.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EmulatorParams {
+    /// Faults to inject, e.g. `["overrun=0.02:3", "garbage=0.01"]`.
+    pub faults: Vec<String>,
+    /// The chip's tilt on the thigh, degrees (what `standing_offset_deg`
+    /// should then be).
+    pub tilt_deg: f64,
+    /// Seed of faults and calibration offsets; absent: from the run's seed
+    /// and the leg.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub seed: Option<u64>,
+}
+
+impl Default for EmulatorParams {
+    fn default() -> Self {
+        Self {
+            faults: Vec::new(),
+            tilt_deg: 0.0,
+            seed: None,
+        }
+    }
+}
+
+impl Default for Bno055Params {
+    fn default() -> Self {
+        Self {
+            port: String::new(),
+            baud: 115_200,
+            rate_hz: 100.0,
+            fusion: FusionMode::Imu,
+            orientation: OrientationOutput::Quaternion,
+            units: AngleUnit::Radians,
+            axis_remap: IDENTITY_REMAP,
+            up_axis: SignedAxis::new(0, true),
+            forward_axis: SignedAxis::new(2, false),
+            standing_offset_deg: 0.0,
+            calibration_file: None,
+            external_crystal: false,
+            retries: 4,
+            read_timeout_ms: 20,
+            stale_after_ms: 500,
+            emulator: EmulatorParams::default(),
+        }
+    }
+}
+
+impl Bno055Params {
+    /// Checks every key; the message names it.
+    pub fn validate(&self) -> Result<(SensorConfig, Faults), String> {
+        if self.port.trim().is_empty() {
+            return Err("port: give the serial port (e.g. \"/dev/ttyUSB0\") or \"emulate\"".into());
+        }
+        if self.baud == 0 {
+            return Err("baud: must be > 0 (the BNO055 speaks 115200)".into());
+        }
+        if !(self.rate_hz >= 1.0 && self.rate_hz <= 100.0) {
+            return Err(format!(
+                "rate_hz: expected 1-100 (the fusion output runs at 100 Hz), got {}",
+                self.rate_hz
+            ));
+        }
+        if !self.standing_offset_deg.is_finite() || self.standing_offset_deg.abs() > 90.0 {
+            return Err(format!(
+                "standing_offset_deg: expected -90 to 90, got {}",
+                self.standing_offset_deg
+            ));
+        }
+        if !(1..=1000).contains(&self.read_timeout_ms) {
+            return Err(format!(
+                "read_timeout_ms: expected 1-1000, got {}",
+                self.read_timeout_ms
+            ));
+        }
+        if !(10..=60_000).contains(&self.stale_after_ms) {
+            return Err(format!(
+                "stale_after_ms: expected 10-60000, got {}",
+                self.stale_after_ms
+            ));
+        }
+        if self.retries > 20 {
+            return Err(format!("retries: expected 0-20, got {}", self.retries));
+        }
+        remap_registers(self.axis_remap).map_err(|m| format!("axis_remap: {m}"))?;
+        let mounting = Mounting::new(
+            self.up_axis,
+            self.forward_axis,
+            self.standing_offset_deg.to_radians(),
+        )
+        .map_err(|m| format!("up_axis, forward_axis: {m}"))?;
+        let faults =
+            Faults::parse(&self.emulator.faults).map_err(|m| format!("emulator.faults: {m}"))?;
+        if !self.emulator.tilt_deg.is_finite() || self.emulator.tilt_deg.abs() > 90.0 {
+            return Err(format!(
+                "emulator.tilt_deg: expected -90 to 90, got {}",
+                self.emulator.tilt_deg
+            ));
+        }
+        Ok((
+            SensorConfig {
+                fusion: self.fusion,
+                orientation: self.orientation,
+                units: self.units,
+                axis_remap: self.axis_remap,
+                mounting,
+                external_crystal: self.external_crystal,
+            },
+            faults,
+        ))
+    }
+}
+
+/// The chip-frame mounting that, seen through `remap`, is `reported`: what
+/// an emulator behind a remapping driver must model.
+pub fn chip_mounting(remap: [SignedAxis; 3], reported: &Mounting, tilt_rad: f64) -> Mounting {
+    let (config, sign) = remap_registers(remap).unwrap_or((0x24, 0));
+    let matrix =
+        crate::emulator::remap_rotation(config, sign).unwrap_or_else(nalgebra::Matrix3::identity);
+    // reported = A·chip, so chip_from_thigh = Aᵀ·reported_from_thigh.
+    let chip_from_thigh =
+        Rotation3::from_matrix_unchecked(matrix.transpose()) * reported.sensor_from_thigh();
+    Mounting::from_rotation(chip_from_thigh, tilt_rad)
+}
+
+/// The `bno055` plugin.
+pub struct Bno055Plugin;
+
+impl Plugin for Bno055Plugin {
+    fn info(&self) -> PluginInfo {
+        PluginInfo {
+            name: "bno055",
+            version: env!("CARGO_PKG_VERSION"),
+            summary: "Bosch BNO055 thigh IMU over its UART protocol (or port = \"emulate\": a wire-level emulator on a pseudo-terminal)",
+            kinds: &[DeviceKind::Imu],
+        }
+    }
+
+    fn parameters(&self, kind: DeviceKind) -> toml::Table {
+        match kind {
+            DeviceKind::Imu => default_params(&Bno055Params::default()),
+            _ => toml::Table::new(),
+        }
+    }
+
+    fn validate(&self, kind: DeviceKind, params: &toml::Table) -> Result<(), String> {
+        match kind {
+            DeviceKind::Imu => parse_params::<Bno055Params>(params)?.validate().map(drop),
+            other => Err(format!("the bno055 plugin provides no {other}")),
+        }
+    }
+
+    fn is_hardware(&self) -> bool {
+        true
+    }
+
+    fn imu(
+        &self,
+        params: &toml::Table,
+        ctx: &BuildContext,
+    ) -> Result<Box<dyn Imu + Send>, DeviceError> {
+        let config_error =
+            |m: String| DeviceError::new(ErrorKind::Config, format!("[{}] {m}", ctx.section));
+        let p: Bno055Params = parse_params(params).map_err(config_error)?;
+        let (sensor, faults) = p.validate().map_err(config_error)?;
+        let leg = ctx.leg.unwrap_or(Leg::Left);
+        let emulate = p.port.trim() == EMULATE;
+        let emulator = if emulate {
+            let body = ctx.body.clone().ok_or_else(|| {
+                config_error(
+                    "port = \"emulate\" needs a simulated body for the emulator to follow: add a [world] section".into(),
+                )
+            })?;
+            let config = EmulatorConfig {
+                mounting: chip_mounting(
+                    p.axis_remap,
+                    &sensor.mounting,
+                    p.emulator.tilt_deg.to_radians(),
+                ),
+                heading_rad: 0.5,
+                seed: p
+                    .emulator
+                    .seed
+                    .unwrap_or(ctx.seed.wrapping_mul(31).wrapping_add(leg as u64 + 1)),
+                faults,
+            };
+            Some((config, BodyHip { body, leg }))
+        } else {
+            None
+        };
+        let config = DriverConfig {
+            section: ctx.section.clone(),
+            port: (!emulate).then(|| p.port.clone()),
+            baud: p.baud,
+            sensor,
+            rate_hz: p.rate_hz,
+            calibration_file: p.calibration_file.clone(),
+            policy: LinkPolicy {
+                retries: p.retries,
+                read_timeout: Duration::from_millis(p.read_timeout_ms),
+                ..LinkPolicy::default()
+            },
+            stale_after: Duration::from_millis(p.stale_after_ms),
+            emulator,
+        };
+        Ok(Box::new(Bno055Imu::new(config, ctx.clock.clone())))
+    }
+}

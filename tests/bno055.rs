@@ -1,0 +1,298 @@
+//! The BNO055 tools from the command line: `exohal emulate bno055` served on
+//! a pseudo-terminal, probed by `exohal bno055 probe` and by Adafruit's
+//! CircuitPython driver, and the `emulated` profile running the whole
+//! controller on the real driver.
+
+mod common;
+
+use common::{exohal, read_json, succeeded, temp};
+use std::io::{BufRead, BufReader};
+use std::process::{Child, Command, Stdio};
+
+/// `exohal emulate bno055` in the background; stopped (SIGTERM) on drop.
+struct Emulator {
+    child: Child,
+    path: String,
+}
+
+impl Emulator {
+    fn start(args: &[&str]) -> Emulator {
+        let mut child = Command::new(env!("CARGO_BIN_EXE_exohal"))
+            .args(["emulate", "bno055"])
+            .args(args)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("start the emulator");
+        let mut line = String::new();
+        BufReader::new(child.stdout.take().unwrap())
+            .read_line(&mut line)
+            .expect("the emulator's first line");
+        let path = line.trim().to_string();
+        assert!(
+            path.starts_with("/dev/pts/"),
+            "first line is the port: {line:?}"
+        );
+        Emulator { child, path }
+    }
+}
+
+impl Drop for Emulator {
+    fn drop(&mut self) {
+        // SAFETY: plain kill(2) on our own child's pid.
+        unsafe { libc::kill(self.child.id() as i32, libc::SIGTERM) };
+        let _ = self.child.wait();
+    }
+}
+
+#[test]
+fn probe_reports_chip_self_test_calibration_and_angles_of_the_emulator() {
+    let emulator = Emulator::start(&["--seed", "3"]);
+    let out = exohal(&[
+        "bno055",
+        "probe",
+        &emulator.path,
+        "--json",
+        "--samples",
+        "4",
+    ]);
+    let report: serde_json::Value = serde_json::from_str(&succeeded(&out)).expect("JSON");
+    assert_eq!(report["port"], emulator.path.as_str());
+    assert_eq!(report["chip_id"], "0xA0");
+    assert_eq!(
+        report["sensor_ids"],
+        serde_json::json!(["0xFB", "0x32", "0x0F"])
+    );
+    assert_eq!(report["software_revision"], "3.17");
+    assert_eq!(report["self_test"]["passed"], true);
+    let samples = report["samples"].as_array().unwrap();
+    assert_eq!(samples.len(), 4);
+    for s in samples {
+        let q: Vec<f64> = s["quaternion"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_f64().unwrap())
+            .collect();
+        let norm = q.iter().map(|v| v * v).sum::<f64>().sqrt();
+        assert!((norm - 1.0).abs() < 1e-3, "unit quaternion: {q:?}");
+        let hip = s["hip_deg"].as_f64().unwrap();
+        assert!((-40.0..80.0).contains(&hip), "a walking hip: {hip}");
+        assert!(s["calibration"]["gyro"].as_u64().unwrap() <= 3);
+    }
+    // The walker walks: the angle changes over 300 ms.
+    let first = samples[0]["hip_deg"].as_f64().unwrap();
+    assert!(
+        samples
+            .iter()
+            .any(|s| (s["hip_deg"].as_f64().unwrap() - first).abs() > 1.0)
+    );
+    // The text form, on the same emulator (a second client).
+    let text = succeeded(&exohal(&[
+        "bno055",
+        "probe",
+        &emulator.path,
+        "--samples",
+        "1",
+    ]));
+    assert!(
+        text.contains("CHIP_ID 0xA0") && text.contains("self-test: 0x0F (all passed)"),
+        "{text}"
+    );
+}
+
+#[test]
+fn probe_of_a_missing_port_names_it() {
+    let out = exohal(&["bno055", "probe", "/dev/exohal-no-such-imu"]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("/dev/exohal-no-such-imu"), "{err}");
+}
+
+#[test]
+fn emulate_rejects_a_bad_fault_naming_it() {
+    let out = exohal(&["emulate", "bno055", "--fault", "warp=2"]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("warp"));
+}
+
+/// The Python that runs the interop scripts: `EXOHAL_PYTHON`, else python3.
+fn python() -> String {
+    std::env::var("EXOHAL_PYTHON").unwrap_or_else(|_| "python3".into())
+}
+
+/// Whether the Python can import Adafruit's driver and pyserial. With
+/// `EXOHAL_REQUIRE_PYTHON=1` (CI) a missing package fails instead.
+fn python_adafruit() -> bool {
+    let probe = Command::new(python())
+        .args(["-c", "import adafruit_bno055, serial"])
+        .output();
+    if probe.is_ok_and(|o| o.status.success()) {
+        return true;
+    }
+    assert!(
+        std::env::var_os("EXOHAL_REQUIRE_PYTHON").is_none(),
+        "EXOHAL_REQUIRE_PYTHON is set but {} cannot import adafruit_bno055 and serial",
+        python()
+    );
+    eprintln!(
+        "SKIPPED: Adafruit's BNO055 driver is not installed (pip install adafruit-circuitpython-bno055 pyserial)"
+    );
+    false
+}
+
+#[test]
+fn adafruits_circuitpython_driver_runs_unmodified_against_the_emulator() {
+    if !python_adafruit() {
+        return;
+    }
+    let emulator = Emulator::start(&["--seed", "4"]);
+    let script = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/tests/python/adafruit_bno055_probe.py"
+    );
+    let out = Command::new(python())
+        .args([script, &emulator.path])
+        .output()
+        .unwrap();
+    let read: serde_json::Value =
+        serde_json::from_str(&succeeded(&out)).expect("JSON from the script");
+    assert_eq!(
+        read["mode"], 0x0C,
+        "Adafruit's driver leaves the sensor in NDOF"
+    );
+    assert_eq!(read["temperature"], 25);
+    assert!(
+        (read["quaternion_norm"].as_f64().unwrap() - 1.0).abs() < 1e-3,
+        "{read}"
+    );
+    let g: Vec<f64> = read["gravity"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_f64().unwrap())
+        .collect();
+    let norm = g.iter().map(|v| v * v).sum::<f64>().sqrt();
+    assert!((norm - 9.81).abs() < 0.05, "gravity in m/s²: {g:?}");
+    let heading = read["euler"][0].as_f64().unwrap();
+    assert!(
+        (0.0..360.0).contains(&heading),
+        "heading in degrees: {heading}"
+    );
+    assert_eq!(read["accel_range"], 0x01, "the reset value: 4 g");
+    assert_eq!(
+        read["accel_range_after"], 0x02,
+        "8 g, written on page 1 in CONFIG mode"
+    );
+    assert_eq!(read["mode_after"], 0x0C, "back in NDOF");
+}
+
+#[test]
+fn the_emulated_profile_runs_the_controller_on_the_real_driver() {
+    let json = temp("bno055", "emulated.json");
+    let out = exohal(&[
+        "run",
+        "--profile",
+        "emulated",
+        "--duration",
+        "6",
+        "--json",
+        json.to_str().unwrap(),
+    ]);
+    let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
+    succeeded(&out);
+    assert!(
+        stderr.contains("[imu.left] bno055 drives real hardware: running in real time"),
+        "{stderr}"
+    );
+    let summary = read_json(&json);
+    assert_eq!(summary["counts"]["ticks"], 601);
+    for leg in ["left", "right"] {
+        assert!(
+            summary["steps"][leg].as_u64().unwrap() >= 3,
+            "{leg}: {}",
+            summary["steps"]
+        );
+        assert!(
+            summary["time_in_gain_s"][leg]["released"].as_f64().unwrap() < 0.5,
+            "assisted: {}",
+            summary["time_in_gain_s"]
+        );
+    }
+    let events = summary["safety_events"].as_array().unwrap();
+    assert!(
+        events
+            .iter()
+            .all(|e| !e["faults"].as_str().unwrap().contains("imu")),
+        "the driver kept both IMUs fresh: {events:?}"
+    );
+    assert!(
+        summary["wall"]["jitter_p99_us"].is_number(),
+        "a real-time run"
+    );
+}
+
+#[test]
+fn the_emulated_profile_survives_injected_uart_faults() {
+    let json = temp("bno055", "faults.json");
+    let out = exohal(&[
+        "run",
+        "--profile",
+        "emulated",
+        "--duration",
+        "4",
+        "--json",
+        json.to_str().unwrap(),
+        "--set",
+        r#"imu.left.emulator.faults=["overrun=0.05:2", "garbage=0.05", "drop=0.02"]"#,
+    ]);
+    succeeded(&out);
+    let summary = read_json(&json);
+    let events = summary["safety_events"].as_array().unwrap();
+    assert!(
+        events
+            .iter()
+            .all(|e| !e["faults"].as_str().unwrap().contains("imu")),
+        "retries hide the faults from the controller: {events:?}"
+    );
+}
+
+#[test]
+fn bad_bno055_keys_are_named() {
+    for (set, key) in [
+        (r#"imu.left.axis_remap=["+x", "+x", "+z"]"#, "axis_remap"),
+        ("imu.left.up_axis=\"+q\"", "up_axis"),
+        ("imu.right.rate_hz=400", "rate_hz"),
+        ("imu.left.emulator.faults=[\"warp=1\"]", "faults"),
+    ] {
+        let out = exohal(&["run", "--profile", "emulated", "--set", set]);
+        assert!(!out.status.success(), "{set}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains(key), "{set}: {err}");
+    }
+}
+
+#[test]
+fn the_exosuit_profile_names_the_bno055_on_both_legs_and_what_is_missing() {
+    let out = exohal(&["profiles", "show", "exosuit"]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    // The camera, classifier and motor drivers are not in this build: the
+    // profile stops at loading, naming the first missing plugin.
+    assert!(!out.status.success());
+    assert!(err.contains("c920"), "{err}");
+    let text = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/profiles/exosuit.toml"
+    ))
+    .unwrap();
+    let profile: toml::Table = toml::from_str(&text).unwrap();
+    let registry = exohal::run::registry();
+    let bno055 = registry.get("bno055").unwrap();
+    for leg in ["left", "right"] {
+        let mut section = profile["imu"][leg].as_table().unwrap().clone();
+        assert_eq!(section.remove("plugin").unwrap().as_str(), Some("bno055"));
+        bno055
+            .validate(exohal_hal::DeviceKind::Imu, &section)
+            .unwrap_or_else(|e| panic!("imu.{leg}: {e}"));
+    }
+}
