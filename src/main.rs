@@ -373,6 +373,12 @@ fn run(args: &RunArgs) -> Result<()> {
     if let Some(e) = &summary.recording_error {
         anyhow::bail!("the recording failed: {e}");
     }
+    if !summary.stop_errors.is_empty() {
+        anyhow::bail!(
+            "a device failed at stop: {}",
+            summary.stop_errors.join("; ")
+        );
+    }
     if summary.interrupted {
         anyhow::bail!("interrupted: motors ramped to zero and released, summary written");
     }

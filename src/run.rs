@@ -233,6 +233,10 @@ pub struct Summary {
     /// Why the recording failed, if it did (the run itself went on).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub recording_error: Option<String>,
+    /// What devices reported when they were stopped (a calibration profile
+    /// that could not be saved, say); the run itself ended normally.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub stop_errors: Vec<String>,
     /// Figures that depend on the wall clock (everything else is
     /// reproducible from the seed).
     pub wall: Wall,
@@ -672,6 +676,7 @@ fn summarise(
             })
         }),
         recording_error: recording.and_then(|(_, stats)| stats.as_ref().err().cloned()),
+        stop_errors: realtime.map(|r| r.stop_errors.clone()).unwrap_or_default(),
         wall: Wall {
             started_at_unix_s: started
                 .duration_since(UNIX_EPOCH)
@@ -741,6 +746,9 @@ impl Summary {
         }
         if let Some(e) = &self.recording_error {
             let _ = writeln!(s, "recording FAILED: {e}");
+        }
+        for e in &self.stop_errors {
+            let _ = writeln!(s, "at stop, FAILED: {e}");
         }
         if let Some(r) = &self.recording {
             let _ = writeln!(

@@ -86,6 +86,8 @@ pub struct RealTimeRun {
     pub interrupted: bool,
     /// What the OS granted or refused (SCHED_FIFO, mlockall, affinity).
     pub privileges: Vec<String>,
+    /// What devices reported when they were stopped.
+    pub stop_errors: Vec<String>,
 }
 
 use crate::clock::monotonic_ns as now_ns;
@@ -379,11 +381,18 @@ pub fn run_real_time(
         }
         Ok(())
     })();
-    for m in motor.iter_mut() {
-        let _ = m.stop();
+    // Every device is stopped whatever happened; what a stop reports (a
+    // calibration profile that could not be saved, a motor that did not
+    // acknowledge its release) is kept for the summary.
+    for i in 0..2 {
+        if let Err(e) = motor[i].stop() {
+            run.stop_errors.push(format!("{}: stop: {e}", MOTOR[i]));
+        }
     }
-    for i in imu.iter_mut() {
-        let _ = i.stop();
+    for i in 0..2 {
+        if let Err(e) = imu[i].stop() {
+            run.stop_errors.push(format!("{}: stop: {e}", IMU[i]));
+        }
     }
     vision_stop.store(true, Ordering::Relaxed);
     let _ = vision.join();
@@ -392,7 +401,15 @@ pub fn run_real_time(
     run.jitter_max_us = lateness.max_ns as f64 / 1e3;
     run.classified = classified.load(Ordering::Relaxed);
     run.classifications_dropped = dropped.load(Ordering::Relaxed);
-    result.map(|()| run)
+    match result {
+        Ok(()) => Ok(run),
+        // The run's own error comes first; the stops' follow in its message.
+        Err(RunError::Device { device, mut error }) if !run.stop_errors.is_empty() => {
+            error.message = format!("{}; at stop: {}", error.message, run.stop_errors.join("; "));
+            Err(RunError::Device { device, error })
+        }
+        Err(e) => Err(e),
+    }
 }
 
 #[cfg(test)]

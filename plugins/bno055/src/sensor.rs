@@ -253,6 +253,14 @@ impl CalibrationProfile {
         let text = format!(
             "# BNO055 calibration profile (registers 0x55-0x6A), {note}.\n# Restored at start-up in CONFIG mode; delete it to calibrate afresh.\n{body}"
         );
+        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir).map_err(|e| {
+                format!(
+                    "{}: cannot create the folder for the calibration profile: {e}",
+                    dir.display()
+                )
+            })?;
+        }
         let tmp = path.with_extension("tmp");
         std::fs::write(&tmp, text)
             .and_then(|()| std::fs::rename(&tmp, path))
