@@ -379,3 +379,20 @@ fn the_calibration_profile_is_saved_at_the_end_of_a_run_and_a_failed_save_is_rep
         "{err}"
     );
 }
+
+#[test]
+fn a_recorded_run_on_the_real_driver_replays_bit_for_bit() {
+    let path = temp("bno055", "emulated.mcap");
+    let p = path.to_str().unwrap();
+    succeeded(&exohal(&[
+        "run",
+        "--profile",
+        "emulated",
+        "--duration",
+        "3",
+        "--record",
+        p,
+    ]));
+    let out = succeeded(&exohal(&["replay", p, "--check"]));
+    assert!(out.contains("reproduced bit for bit: 301 ticks"), "{out}");
+}

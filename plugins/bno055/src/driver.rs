@@ -75,6 +75,7 @@ pub struct Bno055Imu {
     slot: Arc<Mutex<Slot>>,
     running: Option<Running>,
     emulator: Option<EmulatorThread>,
+    active_port: Option<String>,
     last_seq: u64,
 }
 
@@ -87,6 +88,7 @@ impl Bno055Imu {
             slot: Arc::new(Mutex::new(Slot::default())),
             running: None,
             emulator: None,
+            active_port: None,
             last_seq: 0,
         }
     }
@@ -96,9 +98,10 @@ impl Bno055Imu {
         self.slot.lock().map(|s| s.stats).unwrap_or_default()
     }
 
-    /// The port in use (the emulator's pseudo-terminal when emulated).
+    /// The port in use since `start` (the emulator's pseudo-terminal when
+    /// emulated).
     pub fn port(&self) -> Option<&str> {
-        self.config.port.as_deref()
+        self.active_port.as_deref()
     }
 
     fn error(&self, kind: ErrorKind, message: impl std::fmt::Display) -> DeviceError {
@@ -106,7 +109,7 @@ impl Bno055Imu {
     }
 
     fn start_emulator(&mut self) -> Result<String, DeviceError> {
-        let (config, hip) = self.config.emulator.take().ok_or_else(|| {
+        let (config, hip) = self.config.emulator.clone().ok_or_else(|| {
             self.error(
                 ErrorKind::Config,
                 "port = \"emulate\" needs a simulated body ([world])",
@@ -147,12 +150,12 @@ impl Imu for Bno055Imu {
         }
         let port = match self.config.port.clone() {
             Some(p) => p,
-            None => {
-                let path = self.start_emulator()?;
-                self.config.port = Some(path.clone());
-                path
-            }
+            None => self.start_emulator()?,
         };
+        self.active_port = Some(port.clone());
+        // A restart starts afresh: no error, no sample of the last session.
+        self.slot = Arc::new(Mutex::new(Slot::default()));
+        self.last_seq = 0;
         let calibration = match &self.config.calibration_file {
             Some(path) if path.exists() => {
                 Some(CalibrationProfile::load(path).map_err(|m| self.error(ErrorKind::Config, m))?)

@@ -545,6 +545,11 @@ fn port_emulate_serves_its_own_emulator_following_the_body() {
             .all(|s| (s.hip_flexion_rad + 0.1).abs() < 2e-3)
     );
     imu.stop().unwrap();
+    // Stopped, it starts again on a fresh emulator.
+    imu.start().expect("restart");
+    let (samples, error) = collect(&mut imu, Duration::from_millis(300));
+    assert!(error.is_none() && !samples.is_empty(), "{error:?}");
+    imu.stop().unwrap();
 }
 
 #[test]
