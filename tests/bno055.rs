@@ -297,42 +297,36 @@ fn the_exosuit_profile_names_the_bno055_on_both_legs_and_what_is_missing() {
     }
 }
 
+/// `--set` of the left IMU's calibration file.
+fn calibration_file(path: &std::path::Path) -> String {
+    format!(
+        "imu.left.calibration_file={}",
+        toml::Value::String(path.display().to_string())
+    )
+}
+
+/// `exohal run --profile emulated` for `duration` seconds with `set`.
+fn run_emulated(duration: &str, set: &str) -> std::process::Output {
+    exohal(&[
+        "run",
+        "--profile",
+        "emulated",
+        "--duration",
+        duration,
+        "--set",
+        set,
+    ])
+}
+
 #[test]
 fn the_calibration_profile_is_saved_at_the_end_of_a_run_and_a_failed_save_is_reported() {
+    use exohal_bno055::sensor::CalibrationProfile;
     let dir = temp("bno055", "calibration");
     let _ = std::fs::remove_dir_all(&dir);
     let file = dir.join("imu-left.toml");
-    let set = format!(
-        "imu.left.calibration_file={}",
-        toml::Value::String(file.display().to_string())
-    );
     // IMU fusion calibrates in about 3 s on the emulator; the run saves it.
-    succeeded(&exohal(&[
-        "run",
-        "--profile",
-        "emulated",
-        "--duration",
-        "4",
-        "--set",
-        &set,
-    ]));
+    succeeded(&run_emulated("4", &calibration_file(&file)));
     let text = std::fs::read_to_string(&file).expect("the profile was saved");
-    // And without a restore a run that short does not calibrate: no save.
-    let fresh = dir.join("fresh.toml");
-    let fresh_set = format!(
-        "imu.left.calibration_file={}",
-        toml::Value::String(fresh.display().to_string())
-    );
-    succeeded(&exohal(&[
-        "run",
-        "--profile",
-        "emulated",
-        "--duration",
-        "0.5",
-        "--set",
-        &fresh_set,
-    ]));
-    assert!(!fresh.exists(), "not calibrated in 0.5 s: nothing saved");
     for key in [
         "accel_offset",
         "mag_offset",
@@ -342,36 +336,28 @@ fn the_calibration_profile_is_saved_at_the_end_of_a_run_and_a_failed_save_is_rep
     ] {
         assert!(text.contains(key), "{text}");
     }
-    let saved = exohal_bno055::sensor::CalibrationProfile::load(&file).unwrap();
-    // The next run restores it: the sensor is then fully calibrated within
-    // a second (a fresh one needs 3 s), so this short run saves it again.
+    let saved = CalibrationProfile::load(&file).unwrap();
+    // Without a restore, a run this short does not calibrate: no save.
+    let fresh = dir.join("fresh.toml");
+    succeeded(&run_emulated("0.5", &calibration_file(&fresh)));
+    assert!(!fresh.exists(), "not calibrated in 0.5 s: nothing saved");
+    // With the file, the next run restores it: the sensor is then fully
+    // calibrated within a second, so the same short run saves it again.
     let before = std::fs::metadata(&file).unwrap().modified().unwrap();
     std::thread::sleep(std::time::Duration::from_millis(20));
-    succeeded(&exohal(&[
-        "run",
-        "--profile",
-        "emulated",
-        "--duration",
-        "0.5",
-        "--set",
-        &set,
-    ]));
+    succeeded(&run_emulated("0.5", &calibration_file(&file)));
     let after = std::fs::metadata(&file).unwrap().modified().unwrap();
     assert!(after > before, "re-saved: calibrated at once, so restored");
-    let load =
-        |path: &std::path::Path| exohal_bno055::sensor::CalibrationProfile::load(path).unwrap();
-    assert_eq!(load(&file), saved, "the same sensor, the same offsets");
+    assert_eq!(
+        CalibrationProfile::load(&file).unwrap(),
+        saved,
+        "the same sensor, the same offsets"
+    );
     // A profile that cannot be saved fails the run's exit status, naming it.
-    let bad = "imu.left.calibration_file=\"/proc/exohal-no-such/imu.toml\"";
-    let out = exohal(&[
-        "run",
-        "--profile",
-        "emulated",
-        "--duration",
+    let out = run_emulated(
         "4",
-        "--set",
-        bad,
-    ]);
+        &calibration_file(std::path::Path::new("/proc/exohal-no-such/imu.toml")),
+    );
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(

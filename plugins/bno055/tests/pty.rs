@@ -51,6 +51,14 @@ fn serve_emulator(config: EmulatorConfig, motion: Box<dyn Motion>) -> Served {
     }
 }
 
+/// An emulator with the default mounting holding the hip at 0.3 rad.
+fn serve_holding(faults: &str, seed: u64) -> Served {
+    serve_emulator(
+        emulator_config(SensorConfig::default().mounting, faults, seed),
+        Box::new(HOLD),
+    )
+}
+
 const HOLD: Swing = Swing {
     offset_rad: 0.3,
     amplitude_rad: 0.0,
@@ -219,10 +227,7 @@ fn collect(
 
 #[test]
 fn the_driver_streams_on_its_own_thread_and_stamps_run_time() {
-    let served = serve_emulator(
-        emulator_config(SensorConfig::default().mounting, "", 3),
-        Box::new(HOLD),
-    );
+    let served = serve_holding("", 3);
     let clock = RunClock::new();
     let mut imu = driver(Some(served.path.clone()), None, clock.clone());
     imu.start().expect("start");
@@ -264,10 +269,7 @@ fn calibration_is_saved_when_complete_and_restored_at_start() {
     )
     .own_profile();
     {
-        let served = serve_emulator(
-            emulator_config(SensorConfig::default().mounting, "", seed),
-            Box::new(HOLD),
-        );
+        let served = serve_holding("", seed);
         let mut imu = driver(
             Some(served.path.clone()),
             Some(file.clone()),
@@ -296,10 +298,7 @@ fn calibration_is_saved_when_complete_and_restored_at_start() {
         "the file holds the sensor's 22 bytes"
     );
     // A fresh sensor restored from the file calibrates at once.
-    let served = serve_emulator(
-        emulator_config(SensorConfig::default().mounting, "", seed),
-        Box::new(HOLD),
-    );
+    let served = serve_holding("", seed);
     let mut imu = driver(
         Some(served.path.clone()),
         Some(file.clone()),
@@ -317,10 +316,7 @@ fn calibration_is_saved_when_complete_and_restored_at_start() {
     imu.stop().unwrap();
     // A file that is not a profile is an error naming it.
     std::fs::write(&file, "accel_offset = 3\n").unwrap();
-    let served = serve_emulator(
-        emulator_config(SensorConfig::default().mounting, "", seed),
-        Box::new(HOLD),
-    );
+    let served = serve_holding("", seed);
     let e = driver(
         Some(served.path.clone()),
         Some(file.clone()),
@@ -346,10 +342,7 @@ fn under_faults(
     // Bring-up on a clean line (the faults start with the stream): the
     // emulator's faults apply from its first byte, so bring it up through
     // them too, as on a real noisy line.
-    let served = serve_emulator(
-        emulator_config(SensorConfig::default().mounting, faults, 5),
-        Box::new(HOLD),
-    );
+    let served = serve_holding(faults, 5);
     let mut imu = driver(Some(served.path.clone()), None, RunClock::new());
     imu.start()
         .unwrap_or_else(|e| panic!("start under {faults}: {e}"));
@@ -396,10 +389,7 @@ fn retries_bus_over_run_bursts() {
 
 #[test]
 fn a_burst_longer_than_the_retries_is_an_error_naming_port_and_status() {
-    let served = serve_emulator(
-        emulator_config(SensorConfig::default().mounting, "overrun=1:1", 6),
-        Box::new(HOLD),
-    );
+    let served = serve_holding("overrun=1:1", 6);
     let mut sensor = sensor_on(&served.path, SensorConfig::default());
     let e = sensor.link_mut().read_u8(page0::CHIP_ID).unwrap_err();
     assert_eq!(e.kind, ErrorKind::Busy);
