@@ -78,7 +78,7 @@ pub enum RunFailure {
         message: String,
     },
     /// A device failed during the run.
-    #[error("{0}")]
+    #[error(transparent)]
     Device(#[from] exohal_hal::virtual_time::RunError),
 }
 

@@ -105,7 +105,9 @@ impl Bno055Imu {
     }
 
     fn error(&self, kind: ErrorKind, message: impl std::fmt::Display) -> DeviceError {
-        DeviceError::new(kind, format!("[{}] {message}", self.config.section))
+        // The runner names the device (`imu.left: ...`); the message names
+        // the sensor and its port.
+        DeviceError::new(kind, message.to_string())
     }
 
     fn start_emulator(&mut self) -> Result<String, DeviceError> {
@@ -180,7 +182,6 @@ impl Imu for Bno055Imu {
             policy: self.config.policy,
             stale_after_ns: self.config.stale_after.as_nanos() as u64,
             calibration_file: self.config.calibration_file.clone(),
-            section: self.config.section.clone(),
         };
         let thread = std::thread::Builder::new()
             .name(format!("bno055 {}", self.config.section))
@@ -246,7 +247,6 @@ struct Reader {
     policy: LinkPolicy,
     stale_after_ns: u64,
     calibration_file: Option<PathBuf>,
-    section: String,
 }
 
 impl Reader {
@@ -303,13 +303,12 @@ impl Reader {
                 Err(e) => {
                     let message = if e.retryable() {
                         format!(
-                            "[{}] no sample for {} ms: {}",
-                            self.section,
+                            "no sample for {} ms: {}",
                             (now - last_good) / 1_000_000,
                             e.message
                         )
                     } else {
-                        format!("[{}] {}", self.section, e.message)
+                        e.message
                     };
                     let e = DeviceError::new(e.kind, message);
                     if let Ok(mut slot) = self.slot.lock() {
@@ -337,7 +336,12 @@ impl Reader {
                         .save(path, &format!("saved from {}", sensor.link().port()))
                         .map_err(|m| DeviceError::new(ErrorKind::Other, m))
                 })
-                .map_err(|e| DeviceError::new(e.kind, format!("[{}] {}", self.section, e.message)));
+                .map_err(|e| {
+                    DeviceError::new(
+                        e.kind,
+                        format!("saving the calibration profile: {}", e.message),
+                    )
+                });
         }
         let _ = sensor.park();
         result

@@ -38,12 +38,14 @@ pub struct Bno055Params {
     pub orientation: OrientationOutput,
     /// `"radians"` or `"degrees"` on the sensor (converted to SI anyway).
     pub units: AngleUnit,
-    /// Reported X, Y, Z as signed chip axes (AXIS_MAP_CONFIG and _SIGN).
-    pub axis_remap: [SignedAxis; 3],
-    /// The (reported) sensor axis pointing up the thigh, towards the hip.
-    pub up_axis: SignedAxis,
+    /// Reported X, Y, Z as signed chip axes (AXIS_MAP_CONFIG and _SIGN),
+    /// e.g. `["+y", "-x", "+z"]`.
+    pub axis_remap: [String; 3],
+    /// The (reported) sensor axis pointing up the thigh, towards the hip:
+    /// `+x`, `-x`, `+y`, `-y`, `+z` or `-z`.
+    pub up_axis: String,
     /// The (reported) sensor axis pointing forward.
-    pub forward_axis: SignedAxis,
+    pub forward_axis: String,
     /// What the hip angle reads when the wearer stands upright, degrees;
     /// subtracted.
     pub standing_offset_deg: f64,
@@ -97,9 +99,9 @@ impl Default for Bno055Params {
             fusion: FusionMode::Imu,
             orientation: OrientationOutput::Quaternion,
             units: AngleUnit::Radians,
-            axis_remap: IDENTITY_REMAP,
-            up_axis: SignedAxis::new(0, true),
-            forward_axis: SignedAxis::new(2, false),
+            axis_remap: IDENTITY_REMAP.map(|a| a.to_string()),
+            up_axis: "-x".into(),
+            forward_axis: "+z".into(),
             standing_offset_deg: 0.0,
             calibration_file: None,
             external_crystal: false,
@@ -147,10 +149,18 @@ impl Bno055Params {
         if self.retries > 20 {
             return Err(format!("retries: expected 0-20, got {}", self.retries));
         }
-        remap_registers(self.axis_remap).map_err(|m| format!("axis_remap: {m}"))?;
+        let axis = |key: &str, value: &str| -> Result<SignedAxis, String> {
+            value.parse().map_err(|m| format!("{key}: {m}"))
+        };
+        let axis_remap = [
+            axis("axis_remap[0]", &self.axis_remap[0])?,
+            axis("axis_remap[1]", &self.axis_remap[1])?,
+            axis("axis_remap[2]", &self.axis_remap[2])?,
+        ];
+        remap_registers(axis_remap).map_err(|m| format!("axis_remap: {m}"))?;
         let mounting = Mounting::new(
-            self.up_axis,
-            self.forward_axis,
+            axis("up_axis", &self.up_axis)?,
+            axis("forward_axis", &self.forward_axis)?,
             self.standing_offset_deg.to_radians(),
         )
         .map_err(|m| format!("up_axis, forward_axis: {m}"))?;
@@ -167,7 +177,7 @@ impl Bno055Params {
                 fusion: self.fusion,
                 orientation: self.orientation,
                 units: self.units,
-                axis_remap: self.axis_remap,
+                axis_remap,
                 mounting,
                 external_crystal: self.external_crystal,
             },
@@ -238,7 +248,7 @@ impl Plugin for Bno055Plugin {
             })?;
             let config = EmulatorConfig {
                 mounting: chip_mounting(
-                    p.axis_remap,
+                    sensor.axis_remap,
                     &sensor.mounting,
                     p.emulator.tilt_deg.to_radians(),
                 ),

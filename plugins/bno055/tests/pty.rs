@@ -448,7 +448,7 @@ fn a_disconnect_is_an_error_of_read_naming_the_port() {
     let e = error.expect("the hang-up surfaces as an error");
     assert_eq!(e.kind, ErrorKind::Disconnected, "{e}");
     assert!(
-        e.message.contains("/dev/pts/") && e.message.contains("imu.left"),
+        e.message.contains("/dev/pts/") && e.message.contains("bno055"),
         "{e}"
     );
 }
