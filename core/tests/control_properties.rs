@@ -91,7 +91,13 @@ proptest! {
             }
             rig.step(&out.commands);
         }
-        prop_assert!(changes > 0 || schedule.windows(2).all(|w| w[0].0 == w[1].0) , "no gain change happened");
+        // A change of class that lasts two and a half strides holds at least
+        // one whole stride, whose vote it wins; a shorter one may legitimately
+        // end before any step of its own is decided.
+        let lasting_change = schedule
+            .windows(2)
+            .any(|w| w[0].0 != w[1].0 && w[1].1 * gait_hz >= 2.5);
+        prop_assert!(changes > 0 || !lasting_change, "no gain change happened");
     }
 
     /// θref has no jump at all: after the first knot (which sets the start),
