@@ -6,8 +6,10 @@
 //! ([`score`]): the plugin registry ([`registry`]), the profiles
 //! ([`profile`]), the virtual-time and real-time runners ([`virtual_time`],
 //! [`real_time`]), the MCAP recorder ([`record`]), the serial transport
-//! ([`serial`]) and the run's clock for real drivers ([`clock`]).
+//! ([`serial`]), CAN frames and candump logs ([`can`]) and the run's clock
+//! for real drivers ([`clock`]).
 
+pub mod can;
 pub mod clock;
 pub mod devices;
 pub mod profile;
