@@ -6,10 +6,12 @@
 //! ([`score`]): the plugin registry ([`registry`]), the profiles
 //! ([`profile`]), the virtual-time and real-time runners ([`virtual_time`],
 //! [`real_time`]), the MCAP recorder ([`record`]), the serial transport
-//! ([`serial`]), CAN frames and candump logs ([`can`]) and the run's clock
+//! ([`serial`]), CAN frames and candump logs ([`can`]), the CAN transport and an
+//! in-process bus with faults ([`can_bus`]) and the run's clock
 //! for real drivers ([`clock`]).
 
 pub mod can;
+pub mod can_bus;
 pub mod clock;
 pub mod devices;
 pub mod profile;
