@@ -7,7 +7,7 @@
 //! ([`profile`]), the virtual-time and real-time runners ([`virtual_time`],
 //! [`real_time`]), the MCAP recorder ([`record`]), the serial transport
 //! ([`serial`]), CAN frames and candump logs ([`can`]), the CAN transport and an
-//! in-process bus with faults ([`can_bus`]) and the run's clock
+//! in-process bus with faults ([`can_bus`]), slcan adapters ([`slcan`]) and the run's clock
 //! for real drivers ([`clock`]).
 
 pub mod can;
@@ -21,6 +21,7 @@ pub mod recording;
 pub mod registry;
 pub mod score;
 pub mod serial;
+pub mod slcan;
 pub mod virtual_time;
 
 pub use clock::RunClock;
