@@ -94,6 +94,36 @@ pub fn bno055(data: &[u8]) {
     }
 }
 
+/// Target `ak60`: the candump line reader and the AK60-6 frame decoders
+/// (servo feedback and commands, MIT legacy and V3, in both modes and both
+/// position sides) behind `exohal ak60 decode`. Every line of the input is
+/// one candump line.
+pub fn ak60(data: &[u8]) {
+    use crate::ak60_cli::{DecodeOptions, Mode, decode};
+    use exohal_ak60::servo::PositionSide;
+    for (mode, position_side) in [
+        (Mode::Servo, PositionSide::Output),
+        (Mode::Mit, PositionSide::Rotor),
+    ] {
+        let options = DecodeOptions {
+            mode,
+            position_side,
+            ..DecodeOptions::default()
+        };
+        let (mut out, mut err) = (Vec::new(), Vec::new());
+        let counts = decode(data, &mut out, &mut err, &options).unwrap_or_default();
+        // One JSON line per frame decoded, one stderr line per one not.
+        assert_eq!(
+            out.iter().filter(|&&b| b == b'\n').count() as u64,
+            counts.decoded
+        );
+        assert_eq!(
+            err.iter().filter(|&&b| b == b'\n').count() as u64,
+            counts.not_understood
+        );
+    }
+}
+
 /// The body of one fuzz target.
 pub type Target = fn(&[u8]);
 
@@ -103,4 +133,5 @@ pub const TARGETS: &[(&str, Target)] = &[
     ("profile", profile),
     ("recording", recording),
     ("bno055", bno055),
+    ("ak60", ak60),
 ];

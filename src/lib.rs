@@ -2,6 +2,7 @@
 //! a thin clap front over these modules, so tests and fuzz targets call the
 //! same code the CLI runs.
 
+pub mod ak60_cli;
 pub mod bno055_cli;
 pub mod eval;
 pub mod fuzz_harness;

@@ -62,6 +62,139 @@ enum Command {
     /// Bring-up tools for a Bosch BNO055 on a serial port.
     #[command(subcommand)]
     Bno055(Bno055Command),
+    /// Bus tools for the T-Motor AK60-6 on CAN.
+    #[command(subcommand)]
+    Ak60(Ak60Command),
+}
+
+#[derive(Subcommand)]
+enum Ak60Command {
+    /// Decodes a candump log (`candump -L` lines: `(timestamp) iface
+    /// ID#DATA`): one JSON object per frame on stdout, one a line, fields in
+    /// output-side SI units; lines and frames it does not understand go to
+    /// stderr with their line numbers.
+    Decode {
+        /// The log (`-` for standard input).
+        file: PathBuf,
+        /// How standard (11-bit) frames are read: servo (they are not the
+        /// motor's) or mit (legacy MIT).
+        #[arg(long, default_value = "servo", value_parser = parse_ak60_mode)]
+        mode: exohal::ak60_cli::Mode,
+        /// Which shaft the servo feedback's position is of (firmware
+        /// differs): output or rotor.
+        #[arg(long, default_value = "output", value_parser = parse_position_side)]
+        position_side: exohal_ak60::servo::PositionSide,
+        /// Legacy MIT replies' temperature byte: celsius or offset40.
+        #[arg(long, default_value = "celsius", value_parser = parse_temperature_byte)]
+        temperature: exohal_ak60::mit::TemperatureByte,
+    },
+    /// Prints the `ID#DATA` of one command, as `cansend` takes it.
+    ///
+    /// Servo fields: duty, current_a, brake_current_a, velocity_rad_s,
+    /// position_rad (with velocity_rad_s and acceleration_rad_s2: position
+    /// and speed), origin=temporary|permanent. MIT fields: position_rad,
+    /// velocity_rad_s, kp, kd, torque_nm (absent: 0), or
+    /// special=enter|exit|zero (legacy firmware).
+    Encode {
+        /// servo or mit.
+        #[arg(long, value_parser = parse_ak60_mode)]
+        mode: exohal::ak60_cli::Mode,
+        /// MIT framing: legacy (V1.x, V2) or v3.
+        #[arg(long, default_value = "legacy", value_parser = parse_mit_firmware)]
+        firmware: exohal::ak60_cli::MitFirmware,
+        /// The driver id, 0-255 (decimal, or hex as 0x68).
+        #[arg(long, value_parser = parse_driver_id)]
+        id: u8,
+        /// FIELD=VALUE, in SI units.
+        #[arg(allow_hyphen_values = true)]
+        fields: Vec<String>,
+    },
+}
+
+fn parse_driver_id(s: &str) -> Result<u8, String> {
+    let parsed = match s.strip_prefix("0x").or_else(|| s.strip_prefix("0X")) {
+        Some(hex) => u8::from_str_radix(hex, 16),
+        None => s.parse::<u8>(),
+    };
+    parsed.map_err(|_| format!("{s:?}: expected a driver id 0-255 (or 0x00-0xFF)"))
+}
+
+fn parse_ak60_mode(s: &str) -> Result<exohal::ak60_cli::Mode, String> {
+    match s {
+        "servo" => Ok(exohal::ak60_cli::Mode::Servo),
+        "mit" => Ok(exohal::ak60_cli::Mode::Mit),
+        other => Err(format!("{other:?}: expected servo or mit")),
+    }
+}
+
+fn parse_position_side(s: &str) -> Result<exohal_ak60::servo::PositionSide, String> {
+    match s {
+        "output" => Ok(exohal_ak60::servo::PositionSide::Output),
+        "rotor" => Ok(exohal_ak60::servo::PositionSide::Rotor),
+        other => Err(format!("{other:?}: expected output or rotor")),
+    }
+}
+
+fn parse_temperature_byte(s: &str) -> Result<exohal_ak60::mit::TemperatureByte, String> {
+    match s {
+        "celsius" => Ok(exohal_ak60::mit::TemperatureByte::Celsius),
+        "offset40" => Ok(exohal_ak60::mit::TemperatureByte::Offset40),
+        other => Err(format!("{other:?}: expected celsius or offset40")),
+    }
+}
+
+fn parse_mit_firmware(s: &str) -> Result<exohal::ak60_cli::MitFirmware, String> {
+    match s {
+        "legacy" => Ok(exohal::ak60_cli::MitFirmware::Legacy),
+        "v3" => Ok(exohal::ak60_cli::MitFirmware::V3),
+        other => Err(format!("{other:?}: expected legacy or v3")),
+    }
+}
+
+fn ak60(command: &Ak60Command) -> Result<()> {
+    match command {
+        Ak60Command::Decode {
+            file,
+            mode,
+            position_side,
+            temperature,
+        } => {
+            let options = exohal::ak60_cli::DecodeOptions {
+                mode: *mode,
+                position_side: *position_side,
+                temperature: *temperature,
+                ..Default::default()
+            };
+            let input: Box<dyn io::BufRead> = if file.as_os_str() == "-" {
+                Box::new(io::stdin().lock())
+            } else {
+                Box::new(BufReader::new(
+                    File::open(file).with_context(|| format!("cannot open {}", file.display()))?,
+                ))
+            };
+            let mut out = BufWriter::new(io::stdout().lock());
+            let counts = exohal::ak60_cli::decode(input, &mut out, &mut io::stderr(), &options)?;
+            out.flush()?;
+            eprintln!(
+                "{}: {} frames decoded, {} lines or frames not understood (listed above)",
+                file.display(),
+                counts.decoded,
+                counts.not_understood
+            );
+            Ok(())
+        }
+        Ak60Command::Encode {
+            mode,
+            firmware,
+            id,
+            fields,
+        } => {
+            let frame = exohal::ak60_cli::encode(*mode, *firmware, *id, fields)
+                .map_err(anyhow::Error::msg)?;
+            println!("{}", exohal_hal::can::format_candump(&frame));
+            Ok(())
+        }
+    }
 }
 
 #[derive(Subcommand)]
@@ -669,6 +802,7 @@ fn main() -> ExitCode {
         Command::Plugins(c) => plugins(c),
         Command::Emulate(c) => emulate(c),
         Command::Bno055(c) => bno055(c),
+        Command::Ak60(c) => ak60(c),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -2,7 +2,8 @@
 //!
 //! The frame is plain data (classic CAN: an 11-bit standard or 29-bit
 //! extended identifier and up to 8 data bytes). [`parse_candump_line`] reads
-//! one line of `candump -L` (`(1700000000.123456) can0 2903#004B000000002100`)
+//! one line of `candump -L` (`(1700000000.123456) can0 2903#004B000000002100`,
+//! optionally followed by the direction, `R` or `T`, as python-can writes it)
 //! and [`format_candump`] writes the `ID#DATA` part the same way `cansend`
 //! takes it: three hex digits for a standard identifier, eight for an
 //! extended one.
@@ -116,11 +117,20 @@ pub enum CandumpError {
 pub fn parse_candump_line(line: &str) -> Result<CandumpLine<'_>, CandumpError> {
     let shape = || CandumpError::Shape(line.to_string());
     let mut parts = line.split_whitespace();
-    let (Some(stamp), Some(interface), Some(frame), None) =
-        (parts.next(), parts.next(), parts.next(), parts.next())
-    else {
+    let (Some(stamp), Some(interface), Some(frame), direction, None) = (
+        parts.next(),
+        parts.next(),
+        parts.next(),
+        parts.next(),
+        parts.next(),
+    ) else {
         return Err(shape());
     };
+    // python-can's writer (and newer can-utils) append the direction: R
+    // received, T transmitted.
+    if direction.is_some_and(|d| d != "R" && d != "T") {
+        return Err(shape());
+    }
     let stamp = stamp
         .strip_prefix('(')
         .and_then(|s| s.strip_suffix(')'))
@@ -182,6 +192,9 @@ mod tests {
         assert_eq!(format_candump(&s.frame), "068#FFFFFFFFFFFFFFFC");
         let empty = parse_candump_line("(1.0) can0 123#").unwrap();
         assert!(empty.frame.data().is_empty());
+        let tagged = parse_candump_line("(1.0) can0 00000302#00000AF7 R").unwrap();
+        assert_eq!(tagged.frame.id(), 0x302);
+        assert!(parse_candump_line("(1.0) can0 123#00 X").is_err());
     }
 
     #[test]

@@ -1,4 +1,6 @@
-//! Helpers the CLI-level test files share.
+//! Helpers the CLI-level test files share. Each test binary compiles its
+//! own copy and uses only some of them.
+#![allow(dead_code)]
 
 use std::path::PathBuf;
 use std::process::{Command, Output};

@@ -199,6 +199,12 @@ pub fn decode_legacy(frame: &CanFrame, r: &MitRanges) -> Result<(u8, MitCommand)
             "a legacy MIT command is 8 bytes on an 11-bit identifier",
         ));
     }
+    if frame.id() > 0xFF {
+        return Err(CodecError::frame(
+            frame,
+            "the identifier is beyond a driver id (0-255): not a motor's frame",
+        ));
+    }
     let d: Vec<u32> = d.iter().map(|&b| b as u32).collect();
     let p = (d[0] << 8) | d[1];
     let v = (d[2] << 4) | (d[3] >> 4);

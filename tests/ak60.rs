@@ -1,0 +1,274 @@
+//! `exohal ak60 decode` and `exohal ak60 encode`: candump logs in, one JSON
+//! object per frame out, every line it does not understand reported with
+//! its number; commands out as `cansend` takes them; and logs written by
+//! python-can read back.
+
+mod common;
+
+use common::{exohal, succeeded, temp};
+use std::process::Command;
+
+const LOG: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/ak60-candump.log");
+
+fn decode(args: &[&str]) -> (Vec<serde_json::Value>, String) {
+    let mut all = vec!["ak60", "decode"];
+    all.extend_from_slice(args);
+    let out = exohal(&all);
+    let stdout = succeeded(&out);
+    let frames = stdout
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("{l:?}: {e}")))
+        .collect();
+    (frames, String::from_utf8_lossy(&out.stderr).into_owned())
+}
+
+#[test]
+fn decodes_servo_frames_and_reports_every_other_line_by_number() {
+    let (frames, stderr) = decode(&[LOG]);
+    let lines: Vec<u64> = frames.iter().map(|f| f["line"].as_u64().unwrap()).collect();
+    assert_eq!(lines, [1, 2, 3, 4, 11], "{stderr}");
+    // The real bring-up frame: driver 3 at 7.5° of the output, 33 °C.
+    let fb = &frames[0];
+    assert_eq!(fb["kind"], "servo_feedback");
+    assert_eq!(fb["driver_id"], 3);
+    assert!((fb["position_rad"].as_f64().unwrap() - 7.5f64.to_radians()).abs() < 1e-12);
+    assert_eq!(fb["temperature_c"], 33.0);
+    assert_eq!(fb["error_name"], "none");
+    assert_eq!(fb["t_s"], 1_700_000_000.000_1);
+    // The manual's worked examples, read back.
+    assert_eq!(frames[1]["kind"], "position");
+    assert!((frames[1]["position_rad"].as_f64().unwrap() - 600f64.to_radians()).abs() < 1e-9);
+    assert_eq!(frames[2]["kind"], "position_speed");
+    assert_eq!(frames[3]["current_a"], 4.0);
+    assert_eq!(frames[4]["kind"], "mit_v3_command");
+    for n in [5, 6, 7, 8, 9] {
+        assert!(
+            stderr.contains(&format!("line {n}: ")),
+            "line {n} reported: {stderr}"
+        );
+    }
+    assert!(stderr.contains("8 bytes, not 4"), "{stderr}");
+    assert!(
+        stderr.contains("5 frames decoded, 5 lines or frames not understood"),
+        "{stderr}"
+    );
+}
+
+#[test]
+fn mit_mode_reads_legacy_frames_and_rotor_side_feedback_divides_by_the_gearbox() {
+    let (frames, stderr) = decode(&["--mode", "mit", LOG]);
+    let kinds: Vec<&str> = frames.iter().map(|f| f["kind"].as_str().unwrap()).collect();
+    assert_eq!(
+        kinds,
+        [
+            "servo_feedback",
+            "position",
+            "position_speed",
+            "current",
+            "mit_special",
+            "mit_reply",
+            "mit_v3_command"
+        ],
+        "{stderr}"
+    );
+    let reply = &frames[5];
+    assert_eq!(
+        reply["driver_id"], 3,
+        "byte 0 names the driver of a reply on id 0"
+    );
+    assert_eq!(reply["temperature_c"], 65.0);
+    assert!(
+        stderr.contains("line 9: ") && stderr.contains("beyond a driver id"),
+        "another node's frame: {stderr}"
+    );
+    let (frames, _) = decode(&["--position-side", "rotor", LOG]);
+    assert!((frames[0]["position_rad"].as_f64().unwrap() - 1.25f64.to_radians()).abs() < 1e-12);
+    let (frames, _) = decode(&["--mode", "mit", "--temperature", "offset40", LOG]);
+    assert_eq!(frames[5]["temperature_c"], 25.0);
+}
+
+#[test]
+fn encode_prints_the_manuals_frames() {
+    let p600 = 600f64.to_radians().to_string();
+    let p1000 = 1000f64.to_radians().to_string();
+    let v = (10_000.0 * 2.0 * std::f64::consts::PI / (60.0 * 14.0 * 6.0)).to_string();
+    for (args, expected) in [
+        (
+            vec![
+                "--mode",
+                "servo",
+                "--id",
+                "0x68",
+                &format!("position_rad={p600}"),
+            ],
+            "00000468#005B8D80",
+        ),
+        (
+            vec![
+                "--mode",
+                "servo",
+                "--id",
+                "104",
+                &format!("position_rad={p1000}"),
+                &format!("velocity_rad_s={v}"),
+                &format!("acceleration_rad_s2={v}"),
+            ],
+            "00000668#0098968003E803E8",
+        ),
+        (
+            vec!["--mode", "servo", "--id", "0x68", "current_a=4"],
+            "00000168#00000FA0",
+        ),
+        (
+            vec!["--mode", "servo", "--id", "3", "origin=temporary"],
+            "00000503#00",
+        ),
+        (
+            vec!["--mode", "mit", "--id", "1", "special=exit"],
+            "001#FFFFFFFFFFFFFFFD",
+        ),
+        (vec!["--mode", "mit", "--id", "1"], "001#8000800000000800"),
+    ] {
+        let mut all = vec!["ak60", "encode"];
+        all.extend(args.iter().copied());
+        let out = succeeded(&exohal(&all));
+        assert_eq!(out.trim(), expected, "{args:?}");
+    }
+}
+
+#[test]
+fn encode_names_what_is_wrong() {
+    for (args, needle) in [
+        (
+            vec!["--mode", "servo", "--id", "1", "current_a=61"],
+            "current_a = 61 is outside -60 to 60",
+        ),
+        (
+            vec!["--mode", "servo", "--id", "1", "current_a=4", "kp=3"],
+            "kp: not a field",
+        ),
+        (
+            vec!["--mode", "servo", "--id", "1", "warp=9"],
+            "servo mode takes one of",
+        ),
+        (
+            vec![
+                "--mode",
+                "mit",
+                "--firmware",
+                "v3",
+                "--id",
+                "1",
+                "special=enter",
+            ],
+            "no special frames",
+        ),
+        (
+            vec!["--mode", "mit", "--id", "1", "kp=x"],
+            "kp=x: not a number",
+        ),
+        (
+            vec!["--mode", "servo", "--id", "0x1FF", "current_a=1"],
+            "driver id",
+        ),
+    ] {
+        let mut all = vec!["ak60", "encode"];
+        all.extend(args.iter().copied());
+        let out = exohal(&all);
+        assert!(!out.status.success(), "{args:?}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains(needle), "{args:?}: {err}");
+    }
+}
+
+/// Whether python-can is installed. With `EXOHAL_REQUIRE_PYTHON=1` (CI) a
+/// missing package fails instead.
+fn python_can() -> bool {
+    let python = std::env::var("EXOHAL_PYTHON").unwrap_or_else(|_| "python3".into());
+    if Command::new(&python)
+        .args(["-c", "import can"])
+        .output()
+        .is_ok_and(|o| o.status.success())
+    {
+        return true;
+    }
+    assert!(
+        std::env::var_os("EXOHAL_REQUIRE_PYTHON").is_none(),
+        "EXOHAL_REQUIRE_PYTHON is set but {python} cannot import can (python-can)"
+    );
+    eprintln!("SKIPPED: python-can is not installed (pip install python-can)");
+    false
+}
+
+#[test]
+fn reads_a_log_written_by_python_can() {
+    if !python_can() {
+        return;
+    }
+    let python = std::env::var("EXOHAL_PYTHON").unwrap_or_else(|_| "python3".into());
+    let encoded: Vec<String> = [
+        vec!["--mode", "servo", "--id", "2", "velocity_rad_s=3.5"],
+        vec![
+            "--mode",
+            "mit",
+            "--id",
+            "2",
+            "position_rad=0.5",
+            "kp=20",
+            "kd=1",
+            "torque_nm=-2",
+        ],
+        vec![
+            "--mode",
+            "mit",
+            "--firmware",
+            "v3",
+            "--id",
+            "2",
+            "velocity_rad_s=-4",
+        ],
+    ]
+    .iter()
+    .map(|args| {
+        let mut all = vec!["ak60", "encode"];
+        all.extend(args.iter().copied());
+        succeeded(&exohal(&all)).trim().to_string()
+    })
+    .collect();
+    let log = temp("ak60", "python-can.log");
+    let script = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/tests/python/python_can_candump.py"
+    );
+    let out = Command::new(&python)
+        .arg(script)
+        .arg(&log)
+        .args(&encoded)
+        .output()
+        .unwrap();
+    succeeded(&out);
+    let (frames, stderr) = decode(&["--mode", "mit", log.to_str().unwrap()]);
+    assert_eq!(frames.len(), 3, "{stderr}");
+    assert!(
+        (frames[0]["velocity_rad_s"].as_f64().unwrap() - 3.5).abs() < 2e-3,
+        "{}",
+        frames[0]
+    );
+    assert_eq!(frames[1]["kind"], "mit_command");
+    assert!(
+        (frames[1]["kp"].as_f64().unwrap() - 20.0).abs() < 0.13,
+        "{}",
+        frames[1]
+    );
+    assert!(
+        (frames[1]["torque_nm"].as_f64().unwrap() + 2.0).abs() < 0.008,
+        "{}",
+        frames[1]
+    );
+    assert!(
+        (frames[2]["velocity_rad_s"].as_f64().unwrap() + 4.0).abs() < 0.03,
+        "{}",
+        frames[2]
+    );
+    assert_eq!(frames[2]["interface"], "can0");
+}
