@@ -2,9 +2,11 @@
 //!
 //! The T-Motor (CubeMars) AK60-6 on CAN. So far: the framing of servo mode
 //! and of MIT mode (legacy and V3 firmware) in output-side SI units
-//! ([`servo`], [`mit`]), with the mechanics they share ([`units`]). The
-//! transport, the driver, the emulator and the bus tools build on these.
+//! ([`servo`], [`mit`]), with the mechanics they share ([`units`]), and an
+//! emulated drive without I/O ([`emulator`]). The driver and the emulator's
+//! slcan server build on these.
 
+pub mod emulator;
 pub mod mit;
 pub mod servo;
 pub mod units;

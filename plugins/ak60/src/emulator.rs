@@ -1,0 +1,494 @@
+//! An AK60-6 on the bus, without I/O: frames in, frames out, at times the
+//! caller gives (the bus, or an slcan server, carries them).
+//!
+//! It runs servo mode, legacy MIT mode or V3 MIT mode. The dynamics are the
+//! issue's model: a first-order velocity loop (0.1 s by default) inside the
+//! torque and speed limits, the current that torque takes, and I²R heating
+//! of a lumped winding that trips the over-temperature error at 100 °C (the
+//! drive then lets go). Servo and V3 firmware upload the `0x29xx` feedback
+//! periodically (50 Hz by default, as motors ship); legacy MIT firmware
+//! answers each command, on identifier 0 or with 6 bytes if asked to (the
+//! quirks of old firmware).
+
+use crate::mit::{self, MitCommand, MitRanges, MitReply, Special, TemperatureByte};
+use crate::servo::{self, MotorErrorCode, PositionSide, ServoCommand, ServoFeedback};
+use exohal_hal::can::CanFrame;
+
+/// Which firmware the emulated drive runs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Firmware {
+    /// Servo mode (the default).
+    Servo,
+    /// MIT mode, V1.x/V2 framing.
+    MitLegacy,
+    /// MIT mode, V3 framing.
+    MitV3,
+}
+
+/// The emulated drive.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct EmulatorConfig {
+    /// Its driver id.
+    pub driver_id: u8,
+    /// Its firmware.
+    pub firmware: Firmware,
+    /// Periodic feedback rate, Hz (servo and V3).
+    pub feedback_hz: f64,
+    /// Time constant of the velocity loop, s.
+    pub velocity_time_constant_s: f64,
+    /// Output torque limit, N·m (peak 9).
+    pub max_torque_nm: f64,
+    /// Output speed limit, rad/s.
+    pub max_speed_rad_s: f64,
+    /// Output-side torque constant, N·m/A (0.119 × 6).
+    pub torque_constant_nm_a: f64,
+    /// Reflected inertia at the output, kg·m².
+    pub inertia_kg_m2: f64,
+    /// Phase resistance, Ω.
+    pub resistance_ohm: f64,
+    /// Heat capacity of the winding, J/K.
+    pub heat_capacity_j_k: f64,
+    /// Thermal resistance to ambient, K/W.
+    pub thermal_resistance_k_w: f64,
+    /// Ambient temperature, °C.
+    pub ambient_c: f64,
+    /// Over-temperature trip, °C.
+    pub trip_c: f64,
+    /// Legacy MIT: reply on identifier 0 (the driver in byte 0).
+    pub reply_on_id_zero: bool,
+    /// Legacy MIT: 6-byte replies without temperature and error.
+    pub six_byte_replies: bool,
+    /// Which shaft the feedback's position is of.
+    pub position_side: PositionSide,
+}
+
+impl Default for EmulatorConfig {
+    fn default() -> Self {
+        Self {
+            driver_id: 1,
+            firmware: Firmware::Servo,
+            feedback_hz: 50.0,
+            velocity_time_constant_s: 0.1,
+            max_torque_nm: 9.0,
+            max_speed_rad_s: 40.0,
+            torque_constant_nm_a: 0.119 * 6.0,
+            inertia_kg_m2: 0.002,
+            resistance_ohm: 0.3,
+            heat_capacity_j_k: 20.0,
+            thermal_resistance_k_w: 2.0,
+            ambient_c: 25.0,
+            trip_c: 100.0,
+            reply_on_id_zero: false,
+            six_byte_replies: false,
+            position_side: PositionSide::Output,
+        }
+    }
+}
+
+/// What the drive is doing.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Drive {
+    /// No current: the shaft coasts.
+    Free,
+    Current(f64),
+    Speed(f64),
+    Position(f64),
+    Mit(MitCommand),
+}
+
+/// The emulated AK60-6.
+#[derive(Clone, Debug)]
+pub struct Ak60Emulator {
+    config: EmulatorConfig,
+    ranges: MitRanges,
+    drive: Drive,
+    mit_entered: bool,
+    position_rad: f64,
+    velocity_rad_s: f64,
+    current_a: f64,
+    temperature_c: f64,
+    error: MotorErrorCode,
+    t_ns: Option<u64>,
+    next_feedback_ns: u64,
+}
+
+impl Ak60Emulator {
+    /// A drive at rest at position 0, ambient temperature, no error.
+    pub fn new(config: EmulatorConfig) -> Self {
+        Self {
+            ranges: match config.firmware {
+                Firmware::MitV3 => MitRanges::AKA_V3,
+                _ => MitRanges::DRIVER_MANUAL_V1_0_18,
+            },
+            drive: Drive::Free,
+            mit_entered: false,
+            position_rad: 0.0,
+            velocity_rad_s: 0.0,
+            current_a: 0.0,
+            temperature_c: config.ambient_c,
+            error: MotorErrorCode::None,
+            t_ns: None,
+            next_feedback_ns: 0,
+            config,
+        }
+    }
+
+    /// Output position, rad.
+    pub fn position_rad(&self) -> f64 {
+        self.position_rad
+    }
+
+    /// Output velocity, rad/s.
+    pub fn velocity_rad_s(&self) -> f64 {
+        self.velocity_rad_s
+    }
+
+    /// Winding temperature, °C.
+    pub fn temperature_c(&self) -> f64 {
+        self.temperature_c
+    }
+
+    /// The error the drive reports.
+    pub fn error(&self) -> MotorErrorCode {
+        self.error
+    }
+
+    /// Whether the drive applies any torque.
+    pub fn is_driving(&self) -> bool {
+        self.drive != Drive::Free
+    }
+
+    /// Makes the drive report `error` and let go (an injected fault).
+    pub fn inject(&mut self, error: MotorErrorCode) {
+        self.error = error;
+        if error != MotorErrorCode::None {
+            self.drive = Drive::Free;
+        }
+    }
+
+    /// Takes one frame off the bus at `now_ns`; returns the replies.
+    /// Frames for other drivers, and frames the firmware does not speak,
+    /// are ignored, as a drive ignores them.
+    pub fn receive(&mut self, frame: &CanFrame, now_ns: u64) -> Vec<CanFrame> {
+        self.advance(now_ns);
+        let id = self.config.driver_id;
+        match self.config.firmware {
+            Firmware::Servo => {
+                if let Ok((to, command)) = servo::decode_command(frame) {
+                    if to == id {
+                        self.servo_command(command);
+                    }
+                }
+                Vec::new()
+            }
+            Firmware::MitV3 => {
+                if let Ok((to, command)) = mit::decode_v3(frame, &self.ranges) {
+                    if to == id {
+                        self.set_drive(Drive::Mit(command));
+                    }
+                }
+                Vec::new()
+            }
+            Firmware::MitLegacy => {
+                if frame.is_extended() || frame.id() != id as u32 {
+                    return Vec::new();
+                }
+                match Special::of(frame.data()) {
+                    Some(Special::Enter) => self.mit_entered = true,
+                    Some(Special::Exit) => {
+                        self.mit_entered = false;
+                        self.drive = Drive::Free;
+                    }
+                    Some(Special::SetZero) => self.position_rad = 0.0,
+                    None => match mit::decode_legacy(frame, &self.ranges) {
+                        Ok((_, command)) if self.mit_entered => self.set_drive(Drive::Mit(command)),
+                        _ => return Vec::new(),
+                    },
+                }
+                vec![self.legacy_reply()]
+            }
+        }
+    }
+
+    fn servo_command(&mut self, command: ServoCommand) {
+        match command {
+            ServoCommand::Current { amps } => self.set_drive(Drive::Current(amps)),
+            ServoCommand::CurrentBrake { amps } => {
+                self.set_drive(Drive::Current(-amps * self.velocity_rad_s.signum()))
+            }
+            ServoCommand::Duty { duty } => {
+                self.set_drive(Drive::Speed(duty * self.config.max_speed_rad_s))
+            }
+            ServoCommand::Speed { rad_s } => self.set_drive(Drive::Speed(rad_s)),
+            ServoCommand::Position { rad } | ServoCommand::PositionSpeed { rad, .. } => {
+                self.set_drive(Drive::Position(rad))
+            }
+            ServoCommand::SetOrigin { .. } => self.position_rad = 0.0,
+        }
+    }
+
+    fn set_drive(&mut self, drive: Drive) {
+        // A drive in error stays free until the error clears.
+        if self.error == MotorErrorCode::None {
+            self.drive = match drive {
+                Drive::Current(0.0) => Drive::Free,
+                d => d,
+            };
+        }
+    }
+
+    fn legacy_reply(&self) -> CanFrame {
+        let reply = MitReply {
+            driver_id: self.config.driver_id,
+            position_rad: self.position_rad,
+            velocity_rad_s: self.velocity_rad_s,
+            torque_nm: self.current_a * self.config.torque_constant_nm_a,
+            temperature_c: Some(self.temperature_c),
+            error: Some(self.error),
+        };
+        let frame = mit::encode_legacy_reply(&reply, &self.ranges, TemperatureByte::Celsius);
+        let id = if self.config.reply_on_id_zero {
+            0
+        } else {
+            frame.id()
+        };
+        let len = if self.config.six_byte_replies { 6 } else { 8 };
+        CanFrame::new(id, false, &frame.data()[..len]).unwrap_or(frame)
+    }
+
+    /// The torque the drive asks for now, N·m, before the limit.
+    fn demanded_torque(&self) -> f64 {
+        let c = &self.config;
+        let velocity_loop = |target: f64| {
+            let target = target.clamp(-c.max_speed_rad_s, c.max_speed_rad_s);
+            c.inertia_kg_m2 * (target - self.velocity_rad_s) / c.velocity_time_constant_s
+        };
+        match self.drive {
+            Drive::Free => 0.0,
+            Drive::Current(a) => a * c.torque_constant_nm_a,
+            Drive::Speed(v) => velocity_loop(v),
+            Drive::Position(p) => velocity_loop(10.0 * (p - self.position_rad)),
+            Drive::Mit(m) => {
+                m.kp * (m.position_rad - self.position_rad)
+                    + m.kd * (m.velocity_rad_s - self.velocity_rad_s)
+                    + m.torque_nm
+            }
+        }
+    }
+
+    /// Lets time pass to `now_ns` (1 ms steps); returns the periodic
+    /// feedback frames due meanwhile (servo and V3 firmware).
+    pub fn advance(&mut self, now_ns: u64) -> Vec<CanFrame> {
+        let mut out = Vec::new();
+        let mut t = *self.t_ns.get_or_insert(now_ns);
+        let periodic = self.config.firmware != Firmware::MitLegacy && self.config.feedback_hz > 0.0;
+        let period_ns = (1e9 / self.config.feedback_hz.max(1e-3)) as u64;
+        while t < now_ns {
+            let step_ns = (now_ns - t).min(1_000_000);
+            let dt = step_ns as f64 * 1e-9;
+            let c = self.config;
+            let torque = self
+                .demanded_torque()
+                .clamp(-c.max_torque_nm, c.max_torque_nm);
+            self.current_a = torque / c.torque_constant_nm_a;
+            self.velocity_rad_s = (self.velocity_rad_s + torque / c.inertia_kg_m2 * dt)
+                .clamp(-c.max_speed_rad_s, c.max_speed_rad_s);
+            if self.drive == Drive::Free {
+                // Coasting: friction brings the shaft to rest in about 0.2 s.
+                self.velocity_rad_s *= (-dt / 0.2f64).exp();
+            }
+            self.position_rad += self.velocity_rad_s * dt;
+            let heating = self.current_a * self.current_a * c.resistance_ohm;
+            let cooling = (self.temperature_c - c.ambient_c) / c.thermal_resistance_k_w;
+            self.temperature_c += (heating - cooling) / c.heat_capacity_j_k * dt;
+            if self.temperature_c >= c.trip_c && self.error == MotorErrorCode::None {
+                self.inject(MotorErrorCode::MotorOverTemperature);
+            }
+            t += step_ns;
+            if periodic && t >= self.next_feedback_ns {
+                self.next_feedback_ns = t + period_ns;
+                out.push(self.feedback());
+            }
+        }
+        self.t_ns = Some(t);
+        out
+    }
+
+    /// The `0x29xx` feedback frame now.
+    pub fn feedback(&self) -> CanFrame {
+        servo::encode_feedback(
+            &ServoFeedback {
+                driver_id: self.config.driver_id,
+                position_rad: self.position_rad,
+                velocity_rad_s: self.velocity_rad_s,
+                current_a: self.current_a,
+                temperature_c: self.temperature_c,
+                error: self.error,
+            },
+            self.config.position_side,
+        )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mit::encode_special;
+    use crate::servo::{PositionSide, decode_feedback, encode_command};
+
+    const MS: u64 = 1_000_000;
+
+    fn servo_drive() -> Ak60Emulator {
+        Ak60Emulator::new(EmulatorConfig::default())
+    }
+
+    #[test]
+    fn servo_feedback_comes_at_50_hz_and_follows_a_speed_command_first_order() {
+        let mut m = servo_drive();
+        m.advance(0);
+        let command = encode_command(1, &ServoCommand::Speed { rad_s: 10.0 }).unwrap();
+        m.receive(&command, 0);
+        let frames = m.advance(1000 * MS);
+        assert!(
+            (49..=51).contains(&frames.len()),
+            "{} feedback frames in 1 s",
+            frames.len()
+        );
+        // After one time constant 63 %, after five 99 %.
+        let mut at_tau = servo_drive();
+        at_tau.advance(0);
+        at_tau.receive(&command, 0);
+        at_tau.advance(100 * MS);
+        assert!(
+            (at_tau.velocity_rad_s() - 6.32).abs() < 0.2,
+            "{}",
+            at_tau.velocity_rad_s()
+        );
+        let last = decode_feedback(frames.last().unwrap(), PositionSide::Output).unwrap();
+        assert!((last.velocity_rad_s - 10.0).abs() < 0.1, "{last:?}");
+        assert!(last.position_rad > 8.0, "it moved: {last:?}");
+        // Frames for another driver are ignored.
+        let other = encode_command(2, &ServoCommand::Speed { rad_s: -10.0 }).unwrap();
+        m.receive(&other, 1000 * MS);
+        m.advance(1500 * MS);
+        assert!(m.velocity_rad_s() > 9.9);
+    }
+
+    #[test]
+    fn torque_saturates_and_holding_current_trips_over_temperature() {
+        let mut m = servo_drive();
+        m.advance(0);
+        m.receive(
+            &encode_command(1, &ServoCommand::Current { amps: 60.0 }).unwrap(),
+            0,
+        );
+        m.advance(10 * MS);
+        assert!(
+            (m.current_a - 9.0 / (0.119 * 6.0)).abs() < 1e-9,
+            "limited to 9 N·m: {} A",
+            m.current_a
+        );
+        // Hold 12.6 A against a stalled shaft: 48 W into 20 J/K behind
+        // 2 K/W settles at 120 °C with a 40 s time constant, so it passes
+        // 100 °C after about a minute.
+        let mut stalled = Ak60Emulator::new(EmulatorConfig {
+            max_speed_rad_s: 0.0,
+            ..EmulatorConfig::default()
+        });
+        stalled.advance(0);
+        stalled.receive(
+            &encode_command(1, &ServoCommand::Current { amps: 12.6 }).unwrap(),
+            0,
+        );
+        let frames = stalled.advance(50_000 * MS);
+        assert_eq!(
+            stalled.error(),
+            MotorErrorCode::None,
+            "{} °C at 50 s",
+            stalled.temperature_c()
+        );
+        let frames = [frames, stalled.advance(90_000 * MS)].concat();
+        assert_eq!(stalled.error(), MotorErrorCode::MotorOverTemperature);
+        assert!(!stalled.is_driving(), "the drive let go");
+        let last = decode_feedback(frames.last().unwrap(), PositionSide::Output).unwrap();
+        assert_eq!(last.error, MotorErrorCode::MotorOverTemperature);
+        assert!(last.current_a.abs() < 0.01);
+        // It cools; a new command is refused while the error stands.
+        stalled.receive(
+            &encode_command(1, &ServoCommand::Current { amps: 1.0 }).unwrap(),
+            90_000 * MS,
+        );
+        assert!(!stalled.is_driving());
+    }
+
+    #[test]
+    fn legacy_mit_answers_each_frame_and_obeys_only_once_entered() {
+        let mut m = Ak60Emulator::new(EmulatorConfig {
+            firmware: Firmware::MitLegacy,
+            ..EmulatorConfig::default()
+        });
+        let r = MitRanges::DRIVER_MANUAL_V1_0_18;
+        let hold = MitCommand {
+            position_rad: 1.0,
+            kp: 20.0,
+            kd: 1.0,
+            ..MitCommand::RELEASE
+        };
+        let command = mit::encode_legacy(1, &hold, &r).unwrap();
+        assert!(
+            m.receive(&command, 0).is_empty(),
+            "not in MIT mode yet: no answer, no motion"
+        );
+        let replies = m.receive(&encode_special(1, Special::Enter), 0);
+        assert_eq!(replies.len(), 1);
+        assert!(
+            m.advance(100 * MS).is_empty(),
+            "legacy firmware uploads nothing by itself"
+        );
+        m.receive(&command, 100 * MS);
+        let reply = m.receive(&command, 2000 * MS).pop().unwrap();
+        let decoded = mit::decode_legacy_reply(&reply, &r, TemperatureByte::Celsius).unwrap();
+        assert!((decoded.position_rad - 1.0).abs() < 0.01, "{decoded:?}");
+        m.receive(&encode_special(1, Special::Exit), 2000 * MS);
+        assert!(!m.is_driving(), "exit lets go");
+    }
+
+    #[test]
+    fn old_firmware_quirks_replies_on_id_zero_and_six_bytes() {
+        let mut m = Ak60Emulator::new(EmulatorConfig {
+            firmware: Firmware::MitLegacy,
+            driver_id: 5,
+            reply_on_id_zero: true,
+            six_byte_replies: true,
+            ..EmulatorConfig::default()
+        });
+        let reply = m
+            .receive(&encode_special(5, Special::Enter), 0)
+            .pop()
+            .unwrap();
+        assert_eq!(reply.id(), 0);
+        assert_eq!(reply.data().len(), 6);
+        assert_eq!(reply.data()[0], 5, "the driver in byte 0");
+    }
+
+    #[test]
+    fn v3_mit_commands_move_it_and_feedback_is_the_servo_frame() {
+        let mut m = Ak60Emulator::new(EmulatorConfig {
+            firmware: Firmware::MitV3,
+            ..EmulatorConfig::default()
+        });
+        m.advance(0);
+        let spin = MitCommand {
+            velocity_rad_s: 5.0,
+            kd: 2.0,
+            ..MitCommand::RELEASE
+        };
+        assert!(
+            m.receive(&mit::encode_v3(1, &spin, &MitRanges::AKA_V3).unwrap(), 0)
+                .is_empty()
+        );
+        let frames = m.advance(500 * MS);
+        let last = decode_feedback(frames.last().unwrap(), PositionSide::Output).unwrap();
+        assert!((last.velocity_rad_s - 5.0).abs() < 0.2, "{last:?}");
+    }
+}
