@@ -204,6 +204,26 @@ enum EmulateCommand {
     /// configuration registers, statuses, mode-switch and reset timing,
     /// calibration. Serves until Ctrl-C.
     Bno055(EmulateBno055Args),
+    /// An AK60-6 behind an slcan (LAWICEL) adapter: open the port with any
+    /// slcan client (python-can's slcan interface, slcand) at 1 Mbit/s and
+    /// drive the motor as behind a CANable. Serves until Ctrl-C.
+    Ak60(EmulateAk60Args),
+}
+
+#[derive(Args)]
+struct EmulateAk60Args {
+    /// The drive's id, 0-255 (decimal, or hex as 0x68).
+    #[arg(long, default_value = "1", value_parser = parse_driver_id)]
+    id: u8,
+    /// Firmware: servo, mit (legacy framing) or mit-v3.
+    #[arg(long, default_value = "servo")]
+    mode: String,
+    /// A fault to inject (repeatable): drop=P, silent=S, overtemperature=S.
+    #[arg(long = "fault", value_name = "FAULT")]
+    faults: Vec<String>,
+    /// Seed of the drop fault.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
 }
 
 #[derive(Args)]
@@ -269,8 +289,43 @@ fn parse_fusion(s: &str) -> Result<exohal_bno055::sensor::FusionMode, String> {
     }
 }
 
+fn emulate_ak60(args: &EmulateAk60Args) -> Result<()> {
+    use exohal_ak60::emulator::{Ak60Emulator, EmulatorConfig, Firmware};
+    let firmware = match args.mode.as_str() {
+        "servo" => Firmware::Servo,
+        "mit" => Firmware::MitLegacy,
+        "mit-v3" => Firmware::MitV3,
+        other => anyhow::bail!("--mode {other:?}: expected servo, mit or mit-v3"),
+    };
+    let faults =
+        exohal_ak60::slcan_server::ServeFaults::parse(&args.faults).map_err(anyhow::Error::msg)?;
+    let stop = Arc::new(AtomicBool::new(false));
+    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(signal, stop.clone())
+            .context("cannot install the signal handler")?;
+    }
+    let (master, keep) = exohal_hal::serial::pty_pair().context("cannot open a pseudo-terminal")?;
+    let path = master.slave_path().to_string();
+    println!("{path}");
+    io::stdout().flush()?;
+    eprintln!(
+        "AK60-6 emulator ({}, driver id {}) behind an slcan adapter on {path}; Ctrl-C stops.",
+        args.mode, args.id
+    );
+    let drive = Ak60Emulator::new(EmulatorConfig {
+        driver_id: args.id,
+        firmware,
+        ..EmulatorConfig::default()
+    });
+    exohal_ak60::slcan_server::serve(master, keep, drive, faults, args.seed, stop)
+        .with_context(|| format!("serving {path}"))
+}
+
 fn emulate(command: &EmulateCommand) -> Result<()> {
-    let EmulateCommand::Bno055(args) = command;
+    let args = match command {
+        EmulateCommand::Bno055(args) => args,
+        EmulateCommand::Ak60(args) => return emulate_ak60(args),
+    };
     let axis = |name: &str, value: &str| {
         value
             .parse::<exohal_bno055::mounting::SignedAxis>()

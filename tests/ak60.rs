@@ -272,3 +272,75 @@ fn reads_a_log_written_by_python_can() {
     );
     assert_eq!(frames[2]["interface"], "can0");
 }
+
+#[test]
+fn python_cans_slcan_interface_drives_the_emulated_motor() {
+    if !python_can() {
+        return;
+    }
+    use std::io::{BufRead, BufReader};
+    let mut emulator = Command::new(env!("CARGO_BIN_EXE_exohal"))
+        .args(["emulate", "ak60", "--id", "3"])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut port = String::new();
+    BufReader::new(emulator.stdout.take().unwrap())
+        .read_line(&mut port)
+        .unwrap();
+    let port = port.trim().to_string();
+    assert!(port.starts_with("/dev/pts/"), "{port:?}");
+    let speed = succeeded(&exohal(&[
+        "ak60",
+        "encode",
+        "--mode",
+        "servo",
+        "--id",
+        "3",
+        "velocity_rad_s=6",
+    ]));
+    let python = std::env::var("EXOHAL_PYTHON").unwrap_or_else(|_| "python3".into());
+    let script = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/tests/python/python_can_slcan.py"
+    );
+    let out = Command::new(&python)
+        .args([script, &port, "0.8", speed.trim()])
+        .output()
+        .unwrap();
+    // SAFETY: plain kill(2) on our own child's pid.
+    unsafe { libc::kill(emulator.id() as i32, libc::SIGTERM) };
+    let _ = emulator.wait();
+    let received = succeeded(&out);
+    let feedback: Vec<_> = received
+        .lines()
+        .map(|l| {
+            let (id, data) = l.split_once('#').unwrap();
+            let bytes: Vec<u8> = (0..data.len() / 2)
+                .map(|i| u8::from_str_radix(&data[2 * i..2 * i + 2], 16).unwrap())
+                .collect();
+            exohal_hal::can::CanFrame::new(
+                u32::from_str_radix(id, 16).unwrap(),
+                id.len() == 8,
+                &bytes,
+            )
+            .unwrap()
+        })
+        .map(|f| {
+            exohal_ak60::servo::decode_feedback(&f, exohal_ak60::servo::PositionSide::Output)
+                .unwrap()
+        })
+        .collect();
+    assert!(
+        feedback.len() >= 25,
+        "about 50 Hz for 0.8 s: {}",
+        feedback.len()
+    );
+    assert!(feedback.iter().all(|f| f.driver_id == 3));
+    let last = feedback.last().unwrap();
+    assert!(
+        (last.velocity_rad_s - 6.0).abs() < 0.2,
+        "the motor follows the speed command: {last:?}"
+    );
+}

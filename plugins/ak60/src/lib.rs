@@ -9,6 +9,7 @@
 pub mod emulator;
 pub mod mit;
 pub mod servo;
+pub mod slcan_server;
 pub mod units;
 
 /// Why a value cannot be put in a frame, or a frame is not the one
