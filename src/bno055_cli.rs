@@ -202,8 +202,7 @@ pub fn probe(
     }
     if let Some(path) = save {
         let c = out.last().map(|s| s.calibration).unwrap_or_default();
-        let mag_ok = c.mag == 3 || fusion == FusionMode::Imu;
-        if c.system == 3 && c.gyro == 3 && c.accel == 3 && mag_ok {
+        if fusion.fully_calibrated(c) {
             let profile = sensor.calibration_profile()?;
             profile
                 .save(path, &format!("saved by exohal bno055 probe from {port}"))

@@ -60,6 +60,22 @@ pub struct Bno055Link {
     received: Vec<u8>,
 }
 
+/// The request a message is about; formatted only when there is an error,
+/// so the sampling loop formats nothing.
+#[derive(Clone, Copy, Debug)]
+struct Op {
+    write: bool,
+    register: u8,
+    len: usize,
+}
+
+impl std::fmt::Display for Op {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let op = if self.write { "write" } else { "read" };
+        write!(f, "{op} 0x{:02X} ({} bytes)", self.register, self.len)
+    }
+}
+
 /// Why one attempt failed.
 enum Attempt {
     Status(Status),
@@ -102,7 +118,7 @@ impl Bno055Link {
         self.policy = policy;
     }
 
-    fn error(&self, kind: ErrorKind, what: &str, detail: impl std::fmt::Display) -> DeviceError {
+    fn error(&self, kind: ErrorKind, what: Op, detail: impl std::fmt::Display) -> DeviceError {
         DeviceError::new(kind, format!("bno055 on {}: {what}: {detail}", self.port()))
     }
 
@@ -128,20 +144,28 @@ impl Bno055Link {
 
     fn read_chunk(&mut self, register: u8, out: &mut [u8]) -> Result<(), DeviceError> {
         let len = out.len() as u8;
-        let what = format!("read 0x{register:02X} ({len} bytes)");
+        let what = Op {
+            write: false,
+            register,
+            len: len as usize,
+        };
         let request = read_request(register, len);
         let timeout = self.policy.read_timeout;
-        self.transact(&what, &request, Expect::Read(len), timeout, Some(out))
+        self.transact(what, &request, Expect::Read(len), timeout, Some(out))
     }
 
     /// Writes `data` from `register` (of the selected page).
     pub fn write(&mut self, register: u8, data: &[u8]) -> Result<(), DeviceError> {
         for (k, chunk) in data.chunks(MAX_TRANSFER).enumerate() {
             let at = register.wrapping_add((k * MAX_TRANSFER) as u8);
-            let what = format!("write 0x{at:02X} ({} bytes)", chunk.len());
+            let what = Op {
+                write: true,
+                register: at,
+                len: chunk.len(),
+            };
             let request = WriteRequest::new(at, chunk);
             let timeout = self.policy.write_timeout;
-            self.transact(&what, request.as_bytes(), Expect::Write, timeout, None)?;
+            self.transact(what, request.as_bytes(), Expect::Write, timeout, None)?;
         }
         Ok(())
     }
@@ -163,7 +187,7 @@ impl Bno055Link {
 
     fn transact(
         &mut self,
-        what: &str,
+        what: Op,
         request: &[u8],
         expect: Expect,
         timeout: Duration,

@@ -14,7 +14,7 @@
 
 use crate::client::{Bno055Link, LinkPolicy, LinkStats};
 use crate::emulator::{BodyHip, Emulator, EmulatorConfig, serve};
-use crate::sensor::{Bno055, CalibrationProfile, FusionMode, Reading, SensorConfig};
+use crate::sensor::{Bno055, CalibrationProfile, Reading, SensorConfig};
 use exohal_core::{CalibrationStatus, DeviceError, ErrorKind, Imu, ImuSample};
 use exohal_hal::clock::{RunClock, monotonic_ns};
 use exohal_hal::serial::{SerialLink, pty_pair};
@@ -287,8 +287,7 @@ impl Reader {
                     last_good = now;
                     previous = Some(r);
                     let c = r.calibration;
-                    let mag_ok = c.mag == 3 || sensor.config().fusion == FusionMode::Imu;
-                    calibrated = c.system == 3 && c.gyro == 3 && c.accel == 3 && mag_ok;
+                    calibrated = sensor.config().fusion.fully_calibrated(c);
                     if let Ok(mut slot) = self.slot.lock() {
                         slot.latest = Some((now, r.hip_flexion_rad, r.hip_velocity_rad_s, c));
                         slot.seq += 1;

@@ -26,6 +26,14 @@ pub enum FusionMode {
 }
 
 impl FusionMode {
+    /// Whether `c` is a full calibration for this mode: system, gyroscope
+    /// and accelerometer at 3, and the magnetometer too when the fusion
+    /// uses it (what is worth saving as a calibration profile).
+    pub fn fully_calibrated(self, c: CalibrationStatus) -> bool {
+        let mag_ok = c.mag == 3 || self == FusionMode::Imu;
+        c.system == 3 && c.gyro == 3 && c.accel == 3 && mag_ok
+    }
+
     /// The OPR_MODE value.
     pub fn operating_mode(self) -> OperatingMode {
         match self {
