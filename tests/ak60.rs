@@ -5,7 +5,7 @@
 
 mod common;
 
-use common::{exohal, succeeded, temp};
+use common::{exohal, python, python_has, succeeded, temp};
 use std::process::Command;
 
 const LOG: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/ak60-candump.log");
@@ -181,31 +181,12 @@ fn encode_names_what_is_wrong() {
     }
 }
 
-/// Whether python-can is installed. With `EXOHAL_REQUIRE_PYTHON=1` (CI) a
-/// missing package fails instead.
-fn python_can() -> bool {
-    let python = std::env::var("EXOHAL_PYTHON").unwrap_or_else(|_| "python3".into());
-    if Command::new(&python)
-        .args(["-c", "import can"])
-        .output()
-        .is_ok_and(|o| o.status.success())
-    {
-        return true;
-    }
-    assert!(
-        std::env::var_os("EXOHAL_REQUIRE_PYTHON").is_none(),
-        "EXOHAL_REQUIRE_PYTHON is set but {python} cannot import can (python-can)"
-    );
-    eprintln!("SKIPPED: python-can is not installed (pip install python-can)");
-    false
-}
-
 #[test]
 fn reads_a_log_written_by_python_can() {
-    if !python_can() {
+    if !python_has("can", "python-can") {
         return;
     }
-    let python = std::env::var("EXOHAL_PYTHON").unwrap_or_else(|_| "python3".into());
+    let python = python();
     let encoded: Vec<String> = [
         vec!["--mode", "servo", "--id", "2", "velocity_rad_s=3.5"],
         vec![
@@ -275,7 +256,7 @@ fn reads_a_log_written_by_python_can() {
 
 #[test]
 fn python_cans_slcan_interface_drives_the_emulated_motor() {
-    if !python_can() {
+    if !python_has("can", "python-can") {
         return;
     }
     use std::io::{BufRead, BufReader};
@@ -300,7 +281,7 @@ fn python_cans_slcan_interface_drives_the_emulated_motor() {
         "3",
         "velocity_rad_s=6",
     ]));
-    let python = std::env::var("EXOHAL_PYTHON").unwrap_or_else(|_| "python3".into());
+    let python = python();
     let script = concat!(
         env!("CARGO_MANIFEST_DIR"),
         "/tests/python/python_can_slcan.py"
@@ -315,18 +296,7 @@ fn python_cans_slcan_interface_drives_the_emulated_motor() {
     let received = succeeded(&out);
     let feedback: Vec<_> = received
         .lines()
-        .map(|l| {
-            let (id, data) = l.split_once('#').unwrap();
-            let bytes: Vec<u8> = (0..data.len() / 2)
-                .map(|i| u8::from_str_radix(&data[2 * i..2 * i + 2], 16).unwrap())
-                .collect();
-            exohal_hal::can::CanFrame::new(
-                u32::from_str_radix(id, 16).unwrap(),
-                id.len() == 8,
-                &bytes,
-            )
-            .unwrap()
-        })
+        .map(|l| exohal_hal::can::parse_frame(l).unwrap())
         .map(|f| {
             exohal_ak60::servo::decode_feedback(&f, exohal_ak60::servo::PositionSide::Output)
                 .unwrap()

@@ -5,7 +5,7 @@
 
 mod common;
 
-use common::{exohal, read_json, succeeded, temp};
+use common::{exohal, python, python_has, read_json, succeeded, temp};
 use std::io::{BufRead, BufReader};
 use std::process::{Child, Command, Stdio};
 
@@ -116,34 +116,12 @@ fn emulate_rejects_a_bad_fault_naming_it() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("warp"));
 }
 
-/// The Python that runs the interop scripts: `EXOHAL_PYTHON`, else python3.
-fn python() -> String {
-    std::env::var("EXOHAL_PYTHON").unwrap_or_else(|_| "python3".into())
-}
-
-/// Whether the Python can import Adafruit's driver and pyserial. With
-/// `EXOHAL_REQUIRE_PYTHON=1` (CI) a missing package fails instead.
-fn python_adafruit() -> bool {
-    let probe = Command::new(python())
-        .args(["-c", "import adafruit_bno055, serial"])
-        .output();
-    if probe.is_ok_and(|o| o.status.success()) {
-        return true;
-    }
-    assert!(
-        std::env::var_os("EXOHAL_REQUIRE_PYTHON").is_none(),
-        "EXOHAL_REQUIRE_PYTHON is set but {} cannot import adafruit_bno055 and serial",
-        python()
-    );
-    eprintln!(
-        "SKIPPED: Adafruit's BNO055 driver is not installed (pip install adafruit-circuitpython-bno055 pyserial)"
-    );
-    false
-}
-
 #[test]
 fn adafruits_circuitpython_driver_runs_unmodified_against_the_emulator() {
-    if !python_adafruit() {
+    if !python_has(
+        "adafruit_bno055, serial",
+        "adafruit-circuitpython-bno055 pyserial",
+    ) {
         return;
     }
     let emulator = Emulator::start(&["--seed", "4"]);

@@ -332,7 +332,7 @@ with open(sys.argv[1], "rb") as f:
         pass
 print(n)
 "#;
-        let out = Command::new("python3")
+        let out = Command::new(common::python())
             .args(["-c", script, path.to_str().unwrap()])
             .output()
             .unwrap();
@@ -346,19 +346,9 @@ print(n)
     }
 }
 
-/// Whether python3 can import `mcap`. Set `EXOHAL_REQUIRE_PYTHON=1` (CI
-/// does) to fail instead of skip when it cannot.
+/// Whether python3 can import `mcap` (see `common::python_has`).
 fn python_mcap() -> bool {
-    let probe = Command::new("python3").args(["-c", "import mcap"]).output();
-    if probe.is_ok_and(|o| o.status.success()) {
-        return true;
-    }
-    assert!(
-        std::env::var_os("EXOHAL_REQUIRE_PYTHON").is_none(),
-        "EXOHAL_REQUIRE_PYTHON is set but python3 cannot import mcap"
-    );
-    eprintln!("SKIPPED: python3 with the mcap package is not installed (pip install mcap)");
-    false
+    common::python_has("mcap", "mcap")
 }
 
 /// Python's `mcap` package, as users read recordings.
@@ -389,7 +379,7 @@ with open(sys.argv[1], "rb") as f:
     chunks = {c.compression for c in summary.chunk_indexes}
     print(json.dumps({"counts": counts, "compression": sorted(chunks)}))
 "#;
-    let out = Command::new("python3")
+    let out = Command::new(common::python())
         .args(["-c", script, path.to_str().unwrap()])
         .output()
         .unwrap();

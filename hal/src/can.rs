@@ -113,6 +113,41 @@ pub enum CandumpError {
     Unsupported(&'static str, String),
 }
 
+/// Parses a frame in `cansend` notation, `ID#DATA` (3 hex digits of
+/// identifier for a standard frame, 8 for an extended one).
+pub fn parse_frame(frame: &str) -> Result<CanFrame, CandumpError> {
+    if frame.contains("##") {
+        return Err(CandumpError::Unsupported("CAN FD", frame.to_string()));
+    }
+    let (id, data) = frame
+        .split_once('#')
+        .ok_or_else(|| CandumpError::Shape(frame.to_string()))?;
+    if data.starts_with('R') {
+        return Err(CandumpError::Unsupported("remote", frame.to_string()));
+    }
+    let extended = match id.len() {
+        3 => false,
+        8 => true,
+        _ => return Err(CandumpError::Identifier(id.to_string())),
+    };
+    let id_value = u32::from_str_radix(id, 16)
+        .ok()
+        .filter(|_| id.bytes().all(|b| b.is_ascii_hexdigit()))
+        .ok_or_else(|| CandumpError::Identifier(id.to_string()))?;
+    if extended && id_value & 0x2000_0000 != 0 {
+        return Err(CandumpError::Unsupported("error", frame.to_string()));
+    }
+    if data.len() % 2 != 0 || data.len() > 16 || !data.bytes().all(|b| b.is_ascii_hexdigit()) {
+        return Err(CandumpError::Data(data.to_string()));
+    }
+    let mut bytes = [0u8; 8];
+    for (i, b) in bytes.iter_mut().enumerate().take(data.len() / 2) {
+        *b = u8::from_str_radix(&data[2 * i..2 * i + 2], 16).unwrap_or(0);
+    }
+    CanFrame::new(id_value, extended, &bytes[..data.len() / 2])
+        .ok_or_else(|| CandumpError::Identifier(id.to_string()))
+}
+
 /// Parses one `candump -L` line.
 pub fn parse_candump_line(line: &str) -> Result<CandumpLine<'_>, CandumpError> {
     let shape = || CandumpError::Shape(line.to_string());
@@ -140,33 +175,10 @@ pub fn parse_candump_line(line: &str) -> Result<CandumpLine<'_>, CandumpError> {
         .ok()
         .filter(|t| t.is_finite())
         .ok_or_else(|| CandumpError::Timestamp(stamp.to_string()))?;
-    if frame.contains("##") {
-        return Err(CandumpError::Unsupported("CAN FD", frame.to_string()));
-    }
-    let (id, data) = frame.split_once('#').ok_or_else(shape)?;
-    if data.starts_with('R') {
-        return Err(CandumpError::Unsupported("remote", frame.to_string()));
-    }
-    let extended = match id.len() {
-        3 => false,
-        8 => true,
-        _ => return Err(CandumpError::Identifier(id.to_string())),
-    };
-    let id_value = u32::from_str_radix(id, 16)
-        .ok()
-        .filter(|_| id.bytes().all(|b| b.is_ascii_hexdigit()))
-        .ok_or_else(|| CandumpError::Identifier(id.to_string()))?;
-    if extended && id_value & 0x2000_0000 != 0 {
-        return Err(CandumpError::Unsupported("error", frame.to_string()));
-    }
-    if data.len() % 2 != 0 || data.len() > 16 || !data.bytes().all(|b| b.is_ascii_hexdigit()) {
-        return Err(CandumpError::Data(data.to_string()));
-    }
-    let bytes: Vec<u8> = (0..data.len() / 2)
-        .map(|i| u8::from_str_radix(&data[2 * i..2 * i + 2], 16).unwrap_or(0))
-        .collect();
-    let frame = CanFrame::new(id_value, extended, &bytes)
-        .ok_or_else(|| CandumpError::Identifier(id.to_string()))?;
+    let frame = parse_frame(frame).map_err(|e| match e {
+        CandumpError::Shape(_) => shape(),
+        other => other,
+    })?;
     Ok(CandumpLine {
         timestamp_s,
         interface,
@@ -195,6 +207,7 @@ mod tests {
         let tagged = parse_candump_line("(1.0) can0 00000302#00000AF7 R").unwrap();
         assert_eq!(tagged.frame.id(), 0x302);
         assert!(parse_candump_line("(1.0) can0 123#00 X").is_err());
+        assert_eq!(parse_frame("068#FFFFFFFFFFFFFFFC"), Ok(s.frame));
     }
 
     #[test]

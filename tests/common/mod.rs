@@ -39,3 +39,31 @@ pub fn succeeded(out: &Output) -> String {
 pub fn read_json(path: &std::path::Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
 }
+
+/// The Python that runs the interop scripts: `EXOHAL_PYTHON`, else python3.
+pub fn python() -> String {
+    std::env::var("EXOHAL_PYTHON").unwrap_or_else(|_| "python3".into())
+}
+
+/// Whether that Python can `import modules` (e.g. `"adafruit_bno055,
+/// serial"`). Without them the test says it was skipped, naming what to
+/// `pip install`; with `EXOHAL_REQUIRE_PYTHON=1` (CI does) it fails
+/// instead.
+pub fn python_has(modules: &str, pip: &str) -> bool {
+    let probe = Command::new(python())
+        .args(["-c", &format!("import {modules}")])
+        .output();
+    if probe.is_ok_and(|o| o.status.success()) {
+        return true;
+    }
+    assert!(
+        std::env::var_os("EXOHAL_REQUIRE_PYTHON").is_none(),
+        "EXOHAL_REQUIRE_PYTHON is set but {} cannot import {modules}",
+        python()
+    );
+    eprintln!(
+        "SKIPPED: {modules} not importable by {} (pip install {pip})",
+        python()
+    );
+    false
+}
