@@ -283,14 +283,15 @@ impl CalibrationProfile {
 
 /// Block of registers one sample reads: GYR (0x14) to CALIB_STAT (0x35).
 const SAMPLE_START: u8 = page0::GYR_DATA;
-const SAMPLE_LEN: usize = (page0::CALIB_STAT - page0::GYR_DATA + 1) as usize;
+/// The length of one sample block.
+pub const SAMPLE_BLOCK_LEN: usize = (page0::CALIB_STAT - page0::GYR_DATA + 1) as usize;
 
 fn i16_at(block: &[u8], reg: u8, index: usize) -> f64 {
     let at = (reg - SAMPLE_START) as usize + 2 * index;
     i16::from_le_bytes([block[at], block[at + 1]]) as f64
 }
 
-fn quaternion_norm(block: &[u8; SAMPLE_LEN]) -> f64 {
+fn quaternion_norm(block: &[u8; SAMPLE_BLOCK_LEN]) -> f64 {
     let q = [0, 1, 2, 3].map(|i| i16_at(block, page0::QUA_DATA, i) / scale::QUATERNION_LSB);
     q.iter().map(|v| v * v).sum::<f64>().sqrt()
 }
@@ -501,7 +502,7 @@ impl Bno055 {
     /// the wire that still looked like one) is a bad frame, retried by the
     /// caller.
     pub fn read(&mut self) -> Result<Reading, DeviceError> {
-        let mut block = [0u8; SAMPLE_LEN];
+        let mut block = [0u8; SAMPLE_BLOCK_LEN];
         self.link.read(SAMPLE_START, &mut block)?;
         let norm = quaternion_norm(&block);
         if norm != 0.0 && !(0.98..=1.02).contains(&norm) {
@@ -513,12 +514,7 @@ impl Bno055 {
                 ),
             ));
         }
-        Ok(self.decode(&block))
-    }
-
-    /// Decodes a sample block (registers 0x14-0x35).
-    pub fn decode(&self, block: &[u8; SAMPLE_LEN]) -> Reading {
-        decode_sample(&self.config, block)
+        Ok(decode_sample(&self.config, &block))
     }
 
     /// Reads the calibration profile: CONFIG mode, the 22 bytes, then back
@@ -541,11 +537,8 @@ impl Bno055 {
     }
 }
 
-/// The length of one sample block.
-pub const SAMPLE_BLOCK_LEN: usize = SAMPLE_LEN;
-
 /// Decodes a sample block (registers 0x14-0x35) under `config`.
-pub fn decode_sample(config: &SensorConfig, block: &[u8; SAMPLE_LEN]) -> Reading {
+pub fn decode_sample(config: &SensorConfig, block: &[u8; SAMPLE_BLOCK_LEN]) -> Reading {
     let (per_rad, per_rad_s) = match config.units {
         AngleUnit::Radians => (scale::EULER_LSB_PER_RAD, scale::GYRO_LSB_PER_RPS),
         AngleUnit::Degrees => (
