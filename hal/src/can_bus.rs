@@ -24,8 +24,19 @@ pub trait CanTransport: Send {
     /// error (socketcan's ENOBUFS), and so is a bus that is off.
     fn send(&mut self, frame: &CanFrame) -> Result<(), DeviceError>;
     /// The next frame received, waiting at most `timeout`; `None` when none
-    /// came.
+    /// came. A bus that went off is an error here too, so that a driver's
+    /// receiving thread notices it without sending.
     fn recv(&mut self, timeout: Duration) -> Result<Option<CanFrame>, DeviceError>;
+    /// Another handle on the same node (the same socket, adapter or bus
+    /// endpoint), so that one thread may receive while another sends: a
+    /// frame sent on either reaches neither, as with one socket. Only one
+    /// handle should receive.
+    fn try_clone(&self) -> Result<Box<dyn CanTransport>, DeviceError>;
+    /// Leaves the bus in order (an slcan adapter closes its channel);
+    /// dropping the handle closes it too, less politely.
+    fn close(&mut self) -> Result<(), DeviceError> {
+        Ok(())
+    }
 }
 
 /// Faults of an [`InProcessBus`], each drawn per frame sent.
@@ -116,8 +127,10 @@ impl InProcessBus {
             open: true,
         });
         BusEndpoint {
-            shared: self.shared.clone(),
-            node: state.nodes.len() - 1,
+            node: Arc::new(NodeHandle {
+                shared: self.shared.clone(),
+                node: state.nodes.len() - 1,
+            }),
         }
     }
 
@@ -129,6 +142,7 @@ impl InProcessBus {
     /// Takes the bus off (every send fails) or brings it back.
     pub fn set_bus_off(&self, off: bool) {
         self.lock().bus_off = off;
+        self.shared.arrived.notify_all();
     }
 
     /// What the bus carried so far.
@@ -142,22 +156,38 @@ impl InProcessBus {
     }
 }
 
-/// One node's access to an [`InProcessBus`].
+/// One node's access to an [`InProcessBus`]; clones
+/// ([`CanTransport::try_clone`]) share the node, which leaves the bus when
+/// the last of them is dropped.
 pub struct BusEndpoint {
+    node: Arc<NodeHandle>,
+}
+
+struct NodeHandle {
     shared: Arc<Shared>,
     node: usize,
 }
 
-impl BusEndpoint {
+impl NodeHandle {
     fn lock(&self) -> MutexGuard<'_, State> {
         self.shared
             .state
             .lock()
             .unwrap_or_else(|poisoned| poisoned.into_inner())
     }
+
+    fn bus_off_error(&self) -> DeviceError {
+        DeviceError::new(
+            ErrorKind::Disconnected,
+            format!(
+                "{}: bus-off: the controller stopped after too many errors",
+                self.shared.name
+            ),
+        )
+    }
 }
 
-impl Drop for BusEndpoint {
+impl Drop for NodeHandle {
     fn drop(&mut self) {
         let mut state = self.lock();
         let node = &mut state.nodes[self.node];
@@ -176,20 +206,21 @@ fn draw(rng: &mut u64) -> f64 {
 
 impl CanTransport for BusEndpoint {
     fn name(&self) -> &str {
-        &self.shared.name
+        &self.node.shared.name
+    }
+
+    fn try_clone(&self) -> Result<Box<dyn CanTransport>, DeviceError> {
+        Ok(Box::new(BusEndpoint {
+            node: self.node.clone(),
+        }))
     }
 
     fn send(&mut self, frame: &CanFrame) -> Result<(), DeviceError> {
-        let mut guard = self.lock();
+        let this = &*self.node;
+        let mut guard = this.lock();
         let state = &mut *guard;
         if state.bus_off {
-            return Err(DeviceError::new(
-                ErrorKind::Disconnected,
-                format!(
-                    "{}: bus-off: the controller stopped after too many errors",
-                    self.shared.name
-                ),
-            ));
+            return Err(this.bus_off_error());
         }
         state.sent += 1;
         let faults = state.faults;
@@ -208,7 +239,7 @@ impl CanTransport for BusEndpoint {
         }
         let at = Instant::now() + faults.delay;
         for (i, node) in state.nodes.iter_mut().enumerate() {
-            if i == self.node || !node.open {
+            if i == this.node || !node.open {
                 continue;
             }
             if node.queue.len() >= RECEIVE_QUEUE {
@@ -218,24 +249,28 @@ impl CanTransport for BusEndpoint {
             }
         }
         drop(guard);
-        self.shared.arrived.notify_all();
+        this.shared.arrived.notify_all();
         Ok(())
     }
 
     fn recv(&mut self, timeout: Duration) -> Result<Option<CanFrame>, DeviceError> {
+        let this = &*self.node;
         let deadline = Instant::now() + timeout;
-        let mut state = self.lock();
+        let mut state = this.lock();
         loop {
+            if state.bus_off {
+                return Err(this.bus_off_error());
+            }
             let now = Instant::now();
-            let head = state.nodes[self.node].queue.front().map(|(at, _)| *at);
+            let head = state.nodes[this.node].queue.front().map(|(at, _)| *at);
             match head {
                 Some(at) if at <= now => {
-                    return Ok(state.nodes[self.node].queue.pop_front().map(|(_, f)| f));
+                    return Ok(state.nodes[this.node].queue.pop_front().map(|(_, f)| f));
                 }
                 _ if now >= deadline => return Ok(None),
                 Some(at) => {
                     let wait = at.min(deadline) - now;
-                    state = self
+                    state = this
                         .shared
                         .arrived
                         .wait_timeout(state, wait)
@@ -243,7 +278,7 @@ impl CanTransport for BusEndpoint {
                         .unwrap_or_else(|p| p.into_inner().0);
                 }
                 None => {
-                    state = self
+                    state = this
                         .shared
                         .arrived
                         .wait_timeout(state, deadline - now)
@@ -340,8 +375,44 @@ mod tests {
             e.message.contains("test0") && e.message.contains("bus-off"),
             "{e}"
         );
+        let mut rx = bus.endpoint();
+        assert_eq!(
+            rx.recv(Duration::from_millis(5)).unwrap_err().kind,
+            ErrorKind::Disconnected,
+            "a receiver learns of it too"
+        );
         bus.set_bus_off(false);
         assert!(tx.send(&frame(1, &[])).is_ok());
+    }
+
+    #[test]
+    fn clones_share_their_node_and_it_leaves_the_bus_with_the_last() {
+        let bus = InProcessBus::new("test0", 1);
+        let mut a = bus.endpoint();
+        let mut a2 = a.try_clone().unwrap();
+        let mut b = bus.endpoint();
+        a2.send(&frame(7, &[1])).unwrap();
+        assert_eq!(
+            a.recv(Duration::from_millis(5)).unwrap(),
+            None,
+            "a clone's frame is the node's own"
+        );
+        assert_eq!(
+            b.recv(Duration::from_millis(50)).unwrap(),
+            Some(frame(7, &[1]))
+        );
+        b.send(&frame(8, &[2])).unwrap();
+        assert_eq!(
+            a2.recv(Duration::from_millis(50)).unwrap(),
+            Some(frame(8, &[2]))
+        );
+        drop(a);
+        b.send(&frame(9, &[])).unwrap();
+        assert_eq!(
+            a2.recv(Duration::from_millis(50)).unwrap(),
+            Some(frame(9, &[])),
+            "still on the bus while a clone lives"
+        );
     }
 
     #[test]

@@ -7,7 +7,7 @@
 //! ([`profile`]), the virtual-time and real-time runners ([`virtual_time`],
 //! [`real_time`]), the MCAP recorder ([`record`]), the serial transport
 //! ([`serial`]), CAN frames and candump logs ([`can`]), the CAN transport and an
-//! in-process bus with faults ([`can_bus`]), slcan adapters ([`slcan`]) and the run's clock
+//! in-process bus with faults ([`can_bus`]), slcan adapters ([`slcan`]), kernel CAN interfaces ([`socketcan`]) and the run's clock
 //! for real drivers ([`clock`]).
 
 pub mod can;
@@ -22,6 +22,7 @@ pub mod registry;
 pub mod score;
 pub mod serial;
 pub mod slcan;
+pub mod socketcan;
 pub mod virtual_time;
 
 pub use clock::RunClock;
@@ -29,6 +30,8 @@ pub use devices::Devices;
 pub use profile::{DeviceSection, Profile, ProfileError};
 pub use real_time::{RealTimeConfig, RealTimeRun, run_real_time};
 pub use record::{RecordMode, RecordSink, RecordStats, Recorder, TickEvents, TickView};
-pub use registry::{BodyMotion, BuildContext, DeviceKind, Plugin, PluginInfo, Registry};
+pub use registry::{
+    BodyMotion, BuildContext, DeviceKind, Plugin, PluginInfo, Registry, SharedResources,
+};
 pub use score::{RunScore, StepScorer};
 pub use virtual_time::{VirtualConfig, VirtualRun, World, run_virtual};

@@ -10,8 +10,9 @@
 use crate::clock::RunClock;
 use exohal_core::{Camera, Classifier, DeviceError, ErrorKind, Imu, Leg, Motor};
 use std::any::Any;
+use std::collections::HashMap;
 use std::fmt;
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 
 /// The kinds of device a plugin can provide.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -85,6 +86,30 @@ pub struct BuildContext {
     /// The simulated body, when the profile has one: what wire-level
     /// emulators of sensors move along.
     pub body: Option<Arc<dyn BodyMotion>>,
+    /// What the devices of one run share (an emulated CAN bus both motors
+    /// are on), by name.
+    pub shared: SharedResources,
+}
+
+/// Values the devices of one run share, by name; each run has its own.
+#[derive(Clone, Default)]
+pub struct SharedResources(Arc<Mutex<HashMap<String, Arc<dyn Any + Send + Sync>>>>);
+
+impl SharedResources {
+    /// The value under `key`, made by `make` if there is none yet; `None`
+    /// if `key` holds a value of another type.
+    pub fn get_or_insert_with<T: Any + Send + Sync>(
+        &self,
+        key: &str,
+        make: impl FnOnce() -> T,
+    ) -> Option<Arc<T>> {
+        let mut map = self.0.lock().unwrap_or_else(|p| p.into_inner());
+        map.entry(key.to_string())
+            .or_insert_with(|| Arc::new(make()))
+            .clone()
+            .downcast::<T>()
+            .ok()
+    }
 }
 
 /// The motion of the simulated body, for emulators of real sensors: the

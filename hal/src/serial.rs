@@ -22,6 +22,17 @@ pub trait ByteLink: Send {
     fn read(&mut self, buffer: &mut [u8], timeout: Duration) -> Result<usize, DeviceError>;
     /// Drops every byte received and not yet read.
     fn discard_input(&mut self) -> Result<(), DeviceError>;
+    /// Another handle on the same port, so that one thread may read while
+    /// another writes. Links that cannot be shared say so.
+    fn try_clone(&self) -> Result<Box<dyn ByteLink>, DeviceError> {
+        Err(DeviceError::new(
+            ErrorKind::Unsupported,
+            format!(
+                "{}: this link cannot be shared between threads",
+                self.name()
+            ),
+        ))
+    }
 }
 
 /// A serial port of the OS (a USB adapter, an on-board UART, or the slave
@@ -128,6 +139,16 @@ impl ByteLink for SerialLink {
         self.port
             .clear(ClearBuffer::Input)
             .map_err(|e| DeviceError::new(ErrorKind::Disconnected, format!("{}: {e}", self.name)))
+    }
+
+    fn try_clone(&self) -> Result<Box<dyn ByteLink>, DeviceError> {
+        let port = self.port.try_clone_native().map_err(|e| {
+            DeviceError::new(ErrorKind::Other, format!("{}: clone: {e}", self.name))
+        })?;
+        Ok(Box::new(SerialLink {
+            port,
+            name: self.name.clone(),
+        }))
     }
 }
 

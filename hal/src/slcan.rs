@@ -32,17 +32,40 @@ pub fn bitrate_command(bitrate: u32) -> Option<&'static str> {
     })
 }
 
+/// The longest line [`encode_line`] writes: `T`, 8 identifier digits, the
+/// length, 16 data digits and the CR.
+pub const MAX_LINE: usize = 27;
+
+/// Writes the line that sends `frame`, CR included, into `out` without
+/// allocating (the control loop sends through this); returns its length.
+pub fn encode_line(frame: &CanFrame, out: &mut [u8; MAX_LINE]) -> usize {
+    const HEX: &[u8; 16] = b"0123456789ABCDEF";
+    let (kind, digits) = if frame.is_extended() {
+        (b'T', 8)
+    } else {
+        (b't', 3)
+    };
+    out[0] = kind;
+    for i in 0..digits {
+        out[1 + i] = HEX[((frame.id() >> (4 * (digits - 1 - i))) & 0xF) as usize];
+    }
+    let mut n = 1 + digits;
+    out[n] = b'0' + frame.data().len() as u8;
+    n += 1;
+    for &b in frame.data() {
+        out[n] = HEX[(b >> 4) as usize];
+        out[n + 1] = HEX[(b & 0xF) as usize];
+        n += 2;
+    }
+    out[n] = b'\r';
+    n + 1
+}
+
 /// The line (without its CR) that sends `frame`.
 pub fn encode_frame(frame: &CanFrame) -> String {
-    let mut s = if frame.is_extended() {
-        format!("T{:08X}{}", frame.id(), frame.data().len())
-    } else {
-        format!("t{:03X}{}", frame.id(), frame.data().len())
-    };
-    for b in frame.data() {
-        s.push_str(&format!("{b:02X}"));
-    }
-    s
+    let mut line = [0u8; MAX_LINE];
+    let n = encode_line(frame, &mut line);
+    String::from_utf8_lossy(&line[..n - 1]).into_owned()
 }
 
 /// One line from an adapter.
@@ -212,11 +235,6 @@ impl SlcanLink {
             self.pending.extend_from_slice(&chunk[..n]);
         }
     }
-
-    /// Closes the channel (`C`).
-    pub fn close(&mut self) -> Result<(), DeviceError> {
-        self.command("C", true)
-    }
 }
 
 impl CanTransport for SlcanLink {
@@ -224,9 +242,26 @@ impl CanTransport for SlcanLink {
         &self.name
     }
 
+    /// Closes the channel (`C`).
+    fn close(&mut self) -> Result<(), DeviceError> {
+        self.command("C", true)
+    }
+
+    /// Another handle on the adapter's port; it reads lines of its own, so
+    /// one handle should receive while the other sends.
+    fn try_clone(&self) -> Result<Box<dyn CanTransport>, DeviceError> {
+        Ok(Box::new(SlcanLink {
+            link: self.link.try_clone()?,
+            name: self.name.clone(),
+            pending: Vec::with_capacity(64),
+            lines: Default::default(),
+        }))
+    }
+
     fn send(&mut self, frame: &CanFrame) -> Result<(), DeviceError> {
-        let line = encode_frame(frame);
-        self.write_line(&line)
+        let mut line = [0u8; MAX_LINE];
+        let n = encode_line(frame, &mut line);
+        self.link.write_all(&line[..n])
     }
 
     fn recv(&mut self, timeout: Duration) -> Result<Option<CanFrame>, DeviceError> {
