@@ -44,6 +44,11 @@ pub struct EmulatorConfig {
     pub torque_constant_nm_a: f64,
     /// Reflected inertia at the output, kg·m².
     pub inertia_kg_m2: f64,
+    /// Coulomb (dry) friction at the output, N·m: a torque below it does
+    /// not move the shaft from rest.
+    pub coulomb_friction_nm: f64,
+    /// Viscous friction at the output, N·m per rad/s.
+    pub viscous_friction_nm_s: f64,
     /// Phase resistance, Ω.
     pub resistance_ohm: f64,
     /// Heat capacity of the winding, J/K.
@@ -60,6 +65,11 @@ pub struct EmulatorConfig {
     pub six_byte_replies: bool,
     /// Which shaft the feedback's position is of.
     pub position_side: PositionSide,
+    /// MIT ranges; `None`: the firmware's (AKA V3 for V3, the driver
+    /// manual's for legacy).
+    pub mit_ranges: Option<MitRanges>,
+    /// How legacy replies encode the temperature.
+    pub temperature_byte: TemperatureByte,
 }
 
 impl Default for EmulatorConfig {
@@ -73,6 +83,8 @@ impl Default for EmulatorConfig {
             max_speed_rad_s: 40.0,
             torque_constant_nm_a: 0.119 * 6.0,
             inertia_kg_m2: 0.002,
+            coulomb_friction_nm: 0.05,
+            viscous_friction_nm_s: 0.01,
             resistance_ohm: 0.3,
             heat_capacity_j_k: 20.0,
             thermal_resistance_k_w: 2.0,
@@ -81,6 +93,8 @@ impl Default for EmulatorConfig {
             reply_on_id_zero: false,
             six_byte_replies: false,
             position_side: PositionSide::Output,
+            mit_ranges: None,
+            temperature_byte: TemperatureByte::Celsius,
         }
     }
 }
@@ -116,10 +130,10 @@ impl Ak60Emulator {
     /// A drive at rest at position 0, ambient temperature, no error.
     pub fn new(config: EmulatorConfig) -> Self {
         Self {
-            ranges: match config.firmware {
+            ranges: config.mit_ranges.unwrap_or(match config.firmware {
                 Firmware::MitV3 => MitRanges::AKA_V3,
                 _ => MitRanges::DRIVER_MANUAL_V1_0_18,
-            },
+            }),
             drive: Drive::Free,
             mit_entered: false,
             position_rad: 0.0,
@@ -166,11 +180,17 @@ impl Ak60Emulator {
         }
     }
 
-    /// Takes one frame off the bus at `now_ns`; returns the replies.
-    /// Frames for other drivers, and frames the firmware does not speak,
-    /// are ignored, as a drive ignores them.
+    /// Takes one frame off the bus at `now_ns`; returns the periodic
+    /// feedback that fell due meanwhile, then the replies. Frames for other
+    /// drivers, and frames the firmware does not speak, are ignored, as a
+    /// drive ignores them.
     pub fn receive(&mut self, frame: &CanFrame, now_ns: u64) -> Vec<CanFrame> {
-        self.advance(now_ns);
+        let mut out = self.advance(now_ns);
+        out.extend(self.respond(frame));
+        out
+    }
+
+    fn respond(&mut self, frame: &CanFrame) -> Vec<CanFrame> {
         let id = self.config.driver_id;
         match self.config.firmware {
             Firmware::Servo => {
@@ -246,7 +266,7 @@ impl Ak60Emulator {
             temperature_c: Some(self.temperature_c),
             error: Some(self.error),
         };
-        let frame = mit::encode_legacy_reply(&reply, &self.ranges, TemperatureByte::Celsius);
+        let frame = mit::encode_legacy_reply(&reply, &self.ranges, self.config.temperature_byte);
         let id = if self.config.reply_on_id_zero {
             0
         } else {
@@ -256,12 +276,28 @@ impl Ak60Emulator {
         CanFrame::new(id, false, &frame.data()[..len]).unwrap_or(frame)
     }
 
-    /// The torque the drive asks for now, N·m, before the limit.
+    /// The friction torque at `velocity_rad_s` (opposing it), N·m.
+    fn friction_nm(&self, velocity_rad_s: f64) -> f64 {
+        let c = &self.config;
+        c.coulomb_friction_nm * sign(velocity_rad_s) + c.viscous_friction_nm_s * velocity_rad_s
+    }
+
+    /// The torque the drive asks for now, N·m, before the limit. The
+    /// velocity loop's integral action cancels friction in steady state,
+    /// modelled as compensating it outright, so that the closed loop is
+    /// first order.
     fn demanded_torque(&self) -> f64 {
         let c = &self.config;
         let velocity_loop = |target: f64| {
             let target = target.clamp(-c.max_speed_rad_s, c.max_speed_rad_s);
-            c.inertia_kg_m2 * (target - self.velocity_rad_s) / c.velocity_time_constant_s
+            let v = self.velocity_rad_s;
+            // From rest, the friction to overcome is ahead, toward the target.
+            let compensation = if v == 0.0 {
+                c.coulomb_friction_nm * sign(target)
+            } else {
+                self.friction_nm(v)
+            };
+            c.inertia_kg_m2 * (target - v) / c.velocity_time_constant_s + compensation
         };
         match self.drive {
             Drive::Free => 0.0,
@@ -291,11 +327,23 @@ impl Ak60Emulator {
                 .demanded_torque()
                 .clamp(-c.max_torque_nm, c.max_torque_nm);
             self.current_a = torque / c.torque_constant_nm_a;
-            self.velocity_rad_s = (self.velocity_rad_s + torque / c.inertia_kg_m2 * dt)
-                .clamp(-c.max_speed_rad_s, c.max_speed_rad_s);
-            if self.drive == Drive::Free {
-                // Coasting: friction brings the shaft to rest in about 0.2 s.
-                self.velocity_rad_s *= (-dt / 0.2f64).exp();
+            let v = self.velocity_rad_s;
+            if v == 0.0 && torque.abs() <= c.coulomb_friction_nm {
+                // Stiction: at rest, a torque below dry friction moves nothing.
+            } else {
+                let friction = if v == 0.0 {
+                    c.coulomb_friction_nm * sign(torque)
+                } else {
+                    self.friction_nm(v)
+                };
+                let next = v + (torque - friction) / c.inertia_kg_m2 * dt;
+                // Friction stops the shaft; it does not turn it round.
+                self.velocity_rad_s =
+                    if v != 0.0 && sign(next) != sign(v) && torque.abs() <= c.coulomb_friction_nm {
+                        0.0
+                    } else {
+                        next.clamp(-c.max_speed_rad_s, c.max_speed_rad_s)
+                    };
             }
             self.position_rad += self.velocity_rad_s * dt;
             let heating = self.current_a * self.current_a * c.resistance_ohm;
@@ -327,6 +375,17 @@ impl Ak60Emulator {
             },
             self.config.position_side,
         )
+    }
+}
+
+/// -1, 0 or 1 (`f64::signum` is 1 at 0).
+fn sign(x: f64) -> f64 {
+    if x > 0.0 {
+        1.0
+    } else if x < 0.0 {
+        -1.0
+    } else {
+        0.0
     }
 }
 
@@ -375,6 +434,21 @@ mod tests {
     }
 
     #[test]
+    fn feedback_keeps_its_rate_when_commands_arrive_between_advances() {
+        // A command every 10 ms, taken at a later time than the last
+        // advance: the feedback that fell due in between comes with the
+        // replies, not lost.
+        let mut m = servo_drive();
+        let command = encode_command(1, &ServoCommand::Speed { rad_s: 1.0 }).unwrap();
+        let mut feedback = 0;
+        for tick in 0..100u64 {
+            feedback += m.advance(tick * 10 * MS).len();
+            feedback += m.receive(&command, tick * 10 * MS + 7 * MS).len();
+        }
+        assert!((49..=51).contains(&feedback), "{feedback} frames in 1 s");
+    }
+
+    #[test]
     fn torque_saturates_and_holding_current_trips_over_temperature() {
         let mut m = servo_drive();
         m.advance(0);
@@ -419,6 +493,38 @@ mod tests {
             90_000 * MS,
         );
         assert!(!stalled.is_driving());
+    }
+
+    #[test]
+    fn dry_friction_holds_a_released_shaft_and_stops_a_coasting_one() {
+        // Legacy MIT's "zero" torque is 12-bit quantized: about 0.0037 N·m.
+        let mut m = Ak60Emulator::new(EmulatorConfig {
+            firmware: Firmware::MitLegacy,
+            ..EmulatorConfig::default()
+        });
+        m.receive(&encode_special(1, Special::Enter), 0);
+        let release =
+            mit::encode_legacy(1, &MitCommand::RELEASE, &MitRanges::DRIVER_MANUAL_V1_0_18).unwrap();
+        m.receive(&release, 0);
+        m.advance(2000 * MS);
+        assert_eq!(m.velocity_rad_s(), 0.0);
+        assert_eq!(m.position_rad(), 0.0);
+        // Spun up, then let go, the shaft comes to rest and stays there.
+        let mut s = servo_drive();
+        s.receive(
+            &encode_command(1, &ServoCommand::Speed { rad_s: 10.0 }).unwrap(),
+            0,
+        );
+        s.advance(1000 * MS);
+        s.receive(
+            &encode_command(1, &ServoCommand::Current { amps: 0.0 }).unwrap(),
+            1000 * MS,
+        );
+        s.advance(3000 * MS);
+        assert_eq!(s.velocity_rad_s(), 0.0);
+        let at_rest = s.position_rad();
+        s.advance(4000 * MS);
+        assert_eq!(s.position_rad(), at_rest);
     }
 
     #[test]

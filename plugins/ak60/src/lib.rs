@@ -6,8 +6,12 @@
 //! emulated drive without I/O ([`emulator`]). The driver and the emulator's
 //! slcan server build on these.
 
+pub mod driver;
+pub mod emulated_bus;
 pub mod emulator;
+pub mod faults;
 pub mod mit;
+pub mod plugin;
 pub mod servo;
 pub mod slcan_server;
 pub mod units;

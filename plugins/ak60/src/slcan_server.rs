@@ -9,6 +9,7 @@
 //! lines while the channel is open.
 
 use crate::emulator::Ak60Emulator;
+use crate::faults::{DriveFaults, FaultTimeline};
 use exohal_hal::can::CanFrame;
 use exohal_hal::serial::{PtyKeepAlive, PtyMaster};
 use exohal_hal::slcan::{SlcanLine, encode_frame, parse_line};
@@ -16,48 +17,10 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-/// Faults of the served drive.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub struct ServeFaults {
-    /// Probability that a frame from the drive is lost.
-    pub drop: f64,
-    /// The drive falls silent after this long, s.
-    pub silent_after_s: Option<f64>,
-    /// The drive reports motor over-temperature after this long, s.
-    pub overtemperature_after_s: Option<f64>,
-}
-
-impl ServeFaults {
-    /// The syntax of [`ServeFaults::parse`].
-    pub const SYNTAX: &'static str = "drop=P, silent=S, overtemperature=S";
-
-    /// Faults from `name=value` specs.
-    pub fn parse(specs: &[String]) -> Result<Self, String> {
-        let mut f = ServeFaults::default();
-        for spec in specs {
-            let bad = |why: &str| format!("fault {spec:?}: {why}; expected {}", Self::SYNTAX);
-            let (name, value) = spec.split_once('=').ok_or_else(|| bad("no '='"))?;
-            let v: f64 = value
-                .trim()
-                .parse()
-                .ok()
-                .filter(|v: &f64| v.is_finite() && *v >= 0.0)
-                .ok_or_else(|| bad("not a number >= 0"))?;
-            match name.trim() {
-                "drop" if v <= 1.0 => f.drop = v,
-                "drop" => return Err(bad("a probability is at most 1")),
-                "silent" => f.silent_after_s = Some(v),
-                "overtemperature" => f.overtemperature_after_s = Some(v),
-                other => return Err(bad(&format!("unknown fault {other:?}"))),
-            }
-        }
-        Ok(f)
-    }
-}
-
 /// The adapter's side of the LAWICEL protocol, without I/O.
 struct Adapter {
     open: bool,
+    bus_off: bool,
     line: Vec<u8>,
 }
 
@@ -86,7 +49,10 @@ impl Adapter {
             }
             Some('V') if line.len() == 1 => (b"V1013\r".to_vec(), None),
             Some('N') if line.len() == 1 => (b"NEXAK\r".to_vec(), None),
+            // Status flags: bit 5 (0x20) is the bus error (bus-off) flag.
+            Some('F') if line.len() == 1 && self.bus_off => (b"F20\r".to_vec(), None),
             Some('F') if line.len() == 1 => (b"F00\r".to_vec(), None),
+            Some('t' | 'T') if self.bus_off => (refuse, None),
             Some('Z') if line.len() == 2 => (ok, None),
             Some('t' | 'T') if self.open => match parse_line(line) {
                 Ok(SlcanLine::Frame(f)) => {
@@ -109,7 +75,7 @@ pub fn serve(
     mut master: PtyMaster,
     keep_alive: PtyKeepAlive,
     mut drive: Ak60Emulator,
-    faults: ServeFaults,
+    faults: DriveFaults,
     seed: u64,
     stop: Arc<AtomicBool>,
 ) -> std::io::Result<()> {
@@ -117,26 +83,18 @@ pub fn serve(
     let now_ns = || started.elapsed().as_nanos() as u64;
     let mut adapter = Adapter {
         open: false,
+        bus_off: false,
         line: Vec::new(),
     };
-    let mut rng = seed | 1;
-    let mut draw = move || {
-        rng ^= rng << 13;
-        rng ^= rng >> 7;
-        rng ^= rng << 17;
-        (rng >> 11) as f64 / (1u64 << 53) as f64
-    };
-    let mut overheated = false;
+    let mut timeline = FaultTimeline::new(faults, seed);
     let mut buffer = [0u8; 256];
     while !stop.load(Ordering::Relaxed) {
         let n = master.read(&mut buffer, Duration::from_millis(1))?;
         let now = now_ns();
-        let t_s = now as f64 * 1e-9;
-        if !overheated && faults.overtemperature_after_s.is_some_and(|s| t_s >= s) {
-            overheated = true;
-            drive.inject(crate::servo::MotorErrorCode::MotorOverTemperature);
-        }
-        let silent = faults.silent_after_s.is_some_and(|s| t_s >= s);
+        let effects = timeline.apply(&mut drive, now);
+        // After bus-off the adapter's controller refuses to send, as a real
+        // adapter's does until it is reopened.
+        adapter.bus_off = effects.bus_off;
         let mut out: Vec<CanFrame> = drive.advance(now);
         for &b in &buffer[..n] {
             if b != b'\r' {
@@ -155,9 +113,9 @@ pub fn serve(
                 out.extend(drive.receive(&frame, now));
             }
         }
-        if adapter.open && !silent {
+        if adapter.open && !effects.silent && !effects.bus_off {
             for frame in out {
-                if faults.drop > 0.0 && draw() < faults.drop {
+                if timeline.drops_frame() {
                     continue;
                 }
                 let mut line = encode_frame(&frame).into_bytes();
@@ -188,7 +146,7 @@ mod tests {
         let server = {
             let stop = stop.clone();
             let drive = Ak60Emulator::new(EmulatorConfig::default());
-            std::thread::spawn(move || serve(master, keep, drive, ServeFaults::default(), 1, stop))
+            std::thread::spawn(move || serve(master, keep, drive, DriveFaults::default(), 1, stop))
         };
         let link = SerialLink::open(&path, 115_200).unwrap();
         let mut bus = SlcanLink::open(Box::new(link), 1_000_000).expect("open");
@@ -214,6 +172,7 @@ mod tests {
     fn the_adapter_refuses_frames_while_closed_and_unknown_commands() {
         let mut a = Adapter {
             open: false,
+            bus_off: false,
             line: Vec::new(),
         };
         assert_eq!(a.command("t0018FFFFFFFFFFFFFFFD").0, b"\x07");
@@ -229,10 +188,12 @@ mod tests {
         assert!(frame.is_none());
         let (ack, frame) = a.command("T00000301400000FA0");
         assert_eq!((ack, frame.map(|f| f.id())), (b"Z\r".to_vec(), Some(0x301)));
-        assert!(
-            ServeFaults::parse(&["warp=1".into()])
-                .unwrap_err()
-                .contains("warp")
+        a.bus_off = true;
+        assert_eq!(
+            a.command("T00000301400000FA0").0,
+            b"\x07",
+            "bus-off: refused"
         );
+        assert_eq!(a.command("F").0, b"F20\r");
     }
 }

@@ -1,0 +1,577 @@
+//! The `ak60` plugin: an AK60-6 on a kernel CAN interface (`bus = "can0"`),
+//! behind an slcan adapter (`bus = "slcan:/dev/ttyACM0"`), or emulated on
+//! an in-process bus that the run's motors share (`bus = "emulate"`).
+
+use crate::driver::{Ak60Motor, DriverConfig, Opener};
+use crate::emulated_bus::{EmulatedDrive, WithEmulatedDrive};
+use crate::emulator::{Ak60Emulator, EmulatorConfig, Firmware};
+use crate::faults::DriveFaults;
+use crate::mit::{MitRanges, TemperatureByte};
+use crate::servo::PositionSide;
+use exohal_core::{DeviceError, ErrorKind, Leg, Motor};
+use exohal_hal::can_bus::{CanTransport, InProcessBus};
+use exohal_hal::registry::{
+    BuildContext, DeviceKind, Plugin, PluginInfo, default_params, parse_params,
+};
+use exohal_hal::serial::SerialLink;
+use exohal_hal::slcan::SlcanLink;
+use exohal_hal::socketcan::SocketCan;
+use serde::{Deserialize, Serialize};
+use std::time::Duration;
+
+/// What `bus` says to emulate the drives on an in-process bus.
+pub const EMULATE: &str = "emulate";
+/// The prefix of an slcan adapter's port in `bus`.
+pub const SLCAN_PREFIX: &str = "slcan:";
+
+/// Servo or MIT mode.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ControlMode {
+    /// Servo mode: speed commands, the periodic `0x29xx` feedback.
+    Servo,
+    /// MIT mode: velocity with damping, replies or `0x29xx` feedback.
+    Mit,
+}
+
+/// Which MIT framing the firmware speaks.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum MitFraming {
+    /// V1.x/V2: 11-bit frames, enter and exit frames, a reply per command.
+    Legacy,
+    /// V3: 29-bit frames `0x8xx`, the periodic feedback.
+    V3,
+}
+
+/// MIT ranges: a preset (`"driver-manual-v1.0.18"`, `"aka-v3"`) or a
+/// table.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum RangesParam {
+    /// A named preset.
+    Preset(String),
+    /// Explicit ranges.
+    Table {
+        /// ±position, rad.
+        position_rad: f64,
+        /// ±velocity, rad/s.
+        velocity_rad_s: f64,
+        /// ±torque, N·m.
+        torque_nm: f64,
+        /// Largest Kp, N·m/rad.
+        kp_max: f64,
+        /// Largest Kd, N·m·s/rad.
+        kd_max: f64,
+    },
+}
+
+/// Rotation sense.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Direction {
+    /// The drive's positive rotation is ours.
+    Normal,
+    /// Every sign flipped (a motor mounted mirrored).
+    Reversed,
+}
+
+/// The `[motor.*]` parameters of the ak60 plugin.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Ak60Params {
+    /// `"can0"` (a kernel CAN interface), `"slcan:/dev/ttyACM0"` (an
+    /// slcan adapter) or `"emulate"`.
+    pub bus: String,
+    /// The driver id, 1-254 (`exohal ak60 probe` finds it).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub id: Option<u8>,
+    /// `"servo"` or `"mit"`: the mode the drive's firmware runs.
+    pub mode: ControlMode,
+    /// MIT mode: `"legacy"` (V1.x/V2) or `"v3"`.
+    pub mit_framing: MitFraming,
+    /// MIT ranges; absent: the framing's (driver manual V1.0.18 for
+    /// legacy, AKA V3 for V3).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub mit_ranges: Option<RangesParam>,
+    /// Which shaft the `0x29xx` feedback's position is of: `"output"` or
+    /// `"rotor"` (firmware-dependent; check on the bench).
+    pub feedback_position: String,
+    /// Legacy MIT replies' temperature byte: `"celsius"` or `"offset40"`.
+    pub temperature_byte: String,
+    /// `"normal"` or `"reversed"`.
+    pub direction: Direction,
+    /// Velocity commands are clamped to this, rad/s (output).
+    pub max_velocity_rad_s: f64,
+    /// MIT damping for velocity commands, N·m·s/rad.
+    pub mit_kd: f64,
+    /// No feedback for this long is an error, ms.
+    pub feedback_timeout_ms: u64,
+    /// How long start waits for the drive, ms.
+    pub start_timeout_ms: u64,
+    /// Report positions relative to the position at start.
+    pub zero_at_start: bool,
+    /// slcan: the CAN bitrate, bit/s.
+    pub bitrate: u32,
+    /// slcan: the adapter's serial baud rate (USB adapters ignore it).
+    pub serial_baud: u32,
+    /// The emulated drive behind `bus = "emulate"`.
+    pub emulator: EmulatorParams,
+}
+
+/// `[motor.*.emulator]`: the emulated drive.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EmulatorParams {
+    /// Faults to inject, e.g. `["silent=5", "overtemperature=3"]` (seconds
+    /// from start).
+    pub faults: Vec<String>,
+    /// Periodic feedback rate, Hz.
+    pub feedback_hz: f64,
+    /// Velocity loop time constant, s.
+    pub velocity_time_constant_s: f64,
+    /// Legacy MIT: replies on identifier 0.
+    pub reply_on_id_zero: bool,
+    /// Legacy MIT: 6-byte replies.
+    pub six_byte_replies: bool,
+    /// Seed of lost frames; absent: from the run's seed and the leg.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub seed: Option<u64>,
+}
+
+impl Default for EmulatorParams {
+    fn default() -> Self {
+        let d = EmulatorConfig::default();
+        Self {
+            faults: Vec::new(),
+            feedback_hz: d.feedback_hz,
+            velocity_time_constant_s: d.velocity_time_constant_s,
+            reply_on_id_zero: false,
+            six_byte_replies: false,
+            seed: None,
+        }
+    }
+}
+
+impl Default for Ak60Params {
+    fn default() -> Self {
+        let d = DriverConfig::servo("", 1);
+        Self {
+            bus: String::new(),
+            id: None,
+            mode: ControlMode::Servo,
+            mit_framing: MitFraming::Legacy,
+            mit_ranges: None,
+            feedback_position: "output".into(),
+            temperature_byte: "celsius".into(),
+            direction: Direction::Normal,
+            max_velocity_rad_s: d.max_velocity_rad_s,
+            mit_kd: d.mit_kd,
+            feedback_timeout_ms: d.feedback_timeout.as_millis() as u64,
+            start_timeout_ms: d.start_timeout.as_millis() as u64,
+            zero_at_start: true,
+            bitrate: 1_000_000,
+            serial_baud: 115_200,
+            emulator: EmulatorParams::default(),
+        }
+    }
+}
+
+/// The bus a motor is on.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum BusSpec {
+    /// A kernel CAN interface.
+    SocketCan(String),
+    /// An slcan adapter's serial port.
+    Slcan(String),
+    /// The run's in-process bus of emulated drives.
+    Emulated,
+}
+
+impl BusSpec {
+    /// Reads `bus` (`can0`, `slcan:/dev/ttyACM0`, `emulate`).
+    pub fn parse(bus: &str) -> Result<BusSpec, String> {
+        let bus = bus.trim();
+        if bus.is_empty() {
+            return Err("give the CAN interface (\"can0\"), an slcan adapter (\"slcan:/dev/ttyACM0\") or \"emulate\"".into());
+        }
+        if bus == EMULATE {
+            return Ok(BusSpec::Emulated);
+        }
+        if let Some(port) = bus.strip_prefix(SLCAN_PREFIX) {
+            if port.is_empty() {
+                return Err("slcan: give the adapter's port, e.g. \"slcan:/dev/ttyACM0\"".into());
+            }
+            return Ok(BusSpec::Slcan(port.to_string()));
+        }
+        if bus.len() > 15 || bus.contains('/') || bus.contains(char::is_whitespace) {
+            return Err(format!(
+                "{bus:?} is not a network interface name (at most 15 characters, no '/'); an slcan adapter is \"slcan:{bus}\""
+            ));
+        }
+        Ok(BusSpec::SocketCan(bus.to_string()))
+    }
+
+    /// Opens a real bus (not the emulated one).
+    pub fn open(
+        &self,
+        bitrate: u32,
+        serial_baud: u32,
+    ) -> Result<Box<dyn CanTransport>, DeviceError> {
+        match self {
+            BusSpec::SocketCan(interface) => Ok(Box::new(SocketCan::open(interface)?)),
+            BusSpec::Slcan(port) => {
+                let link = SerialLink::open(port, serial_baud)?;
+                Ok(Box::new(SlcanLink::open(Box::new(link), bitrate)?))
+            }
+            BusSpec::Emulated => Err(DeviceError::new(
+                ErrorKind::Config,
+                "the emulated bus is opened by the plugin",
+            )),
+        }
+    }
+}
+
+/// Parses `"output"` / `"rotor"`.
+pub fn parse_position_side(s: &str) -> Result<PositionSide, String> {
+    match s {
+        "output" => Ok(PositionSide::Output),
+        "rotor" => Ok(PositionSide::Rotor),
+        other => Err(format!("expected \"output\" or \"rotor\", got {other:?}")),
+    }
+}
+
+/// Parses `"celsius"` / `"offset40"`.
+pub fn parse_temperature_byte(s: &str) -> Result<TemperatureByte, String> {
+    match s {
+        "celsius" => Ok(TemperatureByte::Celsius),
+        "offset40" => Ok(TemperatureByte::Offset40),
+        other => Err(format!(
+            "expected \"celsius\" or \"offset40\", got {other:?}"
+        )),
+    }
+}
+
+/// A checked configuration: the driver's, the bus, and the emulator's.
+pub struct Checked {
+    /// The driver.
+    pub driver: DriverConfig,
+    /// The bus.
+    pub bus: BusSpec,
+    /// The emulated drive and its faults, for `bus = "emulate"`.
+    pub emulator: (EmulatorConfig, DriveFaults),
+}
+
+impl Ak60Params {
+    /// Checks every key for the motor of `leg` in `section`; the message
+    /// names the key.
+    pub fn check(&self, section: &str) -> Result<Checked, String> {
+        let bus = BusSpec::parse(&self.bus).map_err(|m| format!("bus: {m}"))?;
+        let id = self.id.ok_or(
+            "id: give the drive's CAN id, 1-254 (`exohal ak60 probe BUS --id N` checks one)",
+        )?;
+        if !(1..=254).contains(&id) {
+            return Err(format!("id: expected 1-254, got {id}"));
+        }
+        let firmware = match (self.mode, self.mit_framing) {
+            (ControlMode::Servo, _) => Firmware::Servo,
+            (ControlMode::Mit, MitFraming::Legacy) => Firmware::MitLegacy,
+            (ControlMode::Mit, MitFraming::V3) => Firmware::MitV3,
+        };
+        let ranges = match &self.mit_ranges {
+            None if firmware == Firmware::MitV3 => MitRanges::AKA_V3,
+            None => MitRanges::DRIVER_MANUAL_V1_0_18,
+            Some(RangesParam::Preset(p)) => match p.as_str() {
+                "driver-manual-v1.0.18" => MitRanges::DRIVER_MANUAL_V1_0_18,
+                "aka-v3" => MitRanges::AKA_V3,
+                other => {
+                    return Err(format!(
+                        "mit_ranges: expected \"driver-manual-v1.0.18\", \"aka-v3\" or a table, got {other:?}"
+                    ));
+                }
+            },
+            Some(RangesParam::Table {
+                position_rad,
+                velocity_rad_s,
+                torque_nm,
+                kp_max,
+                kd_max,
+            }) => {
+                let r = MitRanges {
+                    position_rad: *position_rad,
+                    velocity_rad_s: *velocity_rad_s,
+                    torque_nm: *torque_nm,
+                    kp_max: *kp_max,
+                    kd_max: *kd_max,
+                };
+                if [
+                    r.position_rad,
+                    r.velocity_rad_s,
+                    r.torque_nm,
+                    r.kp_max,
+                    r.kd_max,
+                ]
+                .iter()
+                .any(|v| !(v.is_finite() && *v > 0.0))
+                {
+                    return Err(format!("mit_ranges: every range must be > 0, got {r:?}"));
+                }
+                r
+            }
+        };
+        let position_side = parse_position_side(&self.feedback_position)
+            .map_err(|m| format!("feedback_position: {m}"))?;
+        let temperature = parse_temperature_byte(&self.temperature_byte)
+            .map_err(|m| format!("temperature_byte: {m}"))?;
+        if !(self.max_velocity_rad_s > 0.0 && self.max_velocity_rad_s <= 50.0) {
+            return Err(format!(
+                "max_velocity_rad_s: expected more than 0 and at most 50 (the AK60-6 tops out near 40), got {}",
+                self.max_velocity_rad_s
+            ));
+        }
+        if !(self.mit_kd > 0.0 && self.mit_kd <= ranges.kd_max) {
+            return Err(format!(
+                "mit_kd: expected more than 0 and at most the range's {}, got {}",
+                ranges.kd_max, self.mit_kd
+            ));
+        }
+        if !(5..=10_000).contains(&self.feedback_timeout_ms) {
+            return Err(format!(
+                "feedback_timeout_ms: expected 5-10000, got {}",
+                self.feedback_timeout_ms
+            ));
+        }
+        if !(10..=60_000).contains(&self.start_timeout_ms) {
+            return Err(format!(
+                "start_timeout_ms: expected 10-60000, got {}",
+                self.start_timeout_ms
+            ));
+        }
+        if exohal_hal::slcan::bitrate_command(self.bitrate).is_none() {
+            return Err(format!(
+                "bitrate: slcan has 10k, 20k, 50k, 100k, 125k, 250k, 500k, 800k and 1M bit/s (the AK60-6 runs at 1000000), got {}",
+                self.bitrate
+            ));
+        }
+        let e = &self.emulator;
+        let faults = DriveFaults::parse(&e.faults).map_err(|m| format!("emulator.faults: {m}"))?;
+        if !(e.feedback_hz >= 1.0 && e.feedback_hz <= 500.0) {
+            return Err(format!(
+                "emulator.feedback_hz: expected 1-500 (the drive's range), got {}",
+                e.feedback_hz
+            ));
+        }
+        if !(e.velocity_time_constant_s > 0.0 && e.velocity_time_constant_s <= 10.0) {
+            return Err(format!(
+                "emulator.velocity_time_constant_s: expected more than 0 and at most 10, got {}",
+                e.velocity_time_constant_s
+            ));
+        }
+        let driver = DriverConfig {
+            section: section.to_string(),
+            driver_id: id,
+            firmware,
+            position_side,
+            ranges,
+            temperature,
+            reversed: self.direction == Direction::Reversed,
+            max_velocity_rad_s: self.max_velocity_rad_s,
+            mit_kd: self.mit_kd,
+            feedback_timeout: Duration::from_millis(self.feedback_timeout_ms),
+            start_timeout: Duration::from_millis(self.start_timeout_ms),
+            zero_at_start: self.zero_at_start,
+        };
+        let emulator = EmulatorConfig {
+            driver_id: id,
+            firmware,
+            feedback_hz: e.feedback_hz,
+            velocity_time_constant_s: e.velocity_time_constant_s,
+            reply_on_id_zero: e.reply_on_id_zero,
+            six_byte_replies: e.six_byte_replies,
+            position_side,
+            mit_ranges: Some(ranges),
+            temperature_byte: temperature,
+            ..EmulatorConfig::default()
+        };
+        Ok(Checked {
+            driver,
+            bus,
+            emulator: (emulator, faults),
+        })
+    }
+}
+
+/// The run's emulated CAN bus, shared by its emulated motors.
+pub struct EmulatedCan(pub InProcessBus);
+
+/// The `ak60` plugin.
+pub struct Ak60Plugin;
+
+impl Plugin for Ak60Plugin {
+    fn info(&self) -> PluginInfo {
+        PluginInfo {
+            name: "ak60",
+            version: env!("CARGO_PKG_VERSION"),
+            summary: "T-Motor AK60-6 on CAN (socketcan or slcan), servo or MIT mode (or bus = \"emulate\": wire-level emulators on an in-process bus)",
+            kinds: &[DeviceKind::Motor],
+        }
+    }
+
+    fn parameters(&self, kind: DeviceKind) -> toml::Table {
+        match kind {
+            DeviceKind::Motor => default_params(&Ak60Params::default()),
+            _ => toml::Table::new(),
+        }
+    }
+
+    fn validate(&self, kind: DeviceKind, params: &toml::Table) -> Result<(), String> {
+        match kind {
+            DeviceKind::Motor => parse_params::<Ak60Params>(params)?.check("").map(drop),
+            other => Err(format!("the ak60 plugin provides no {other}")),
+        }
+    }
+
+    fn is_hardware(&self) -> bool {
+        true
+    }
+
+    fn motor(
+        &self,
+        params: &toml::Table,
+        ctx: &BuildContext,
+    ) -> Result<Box<dyn Motor + Send>, DeviceError> {
+        let config_error =
+            |m: String| DeviceError::new(ErrorKind::Config, format!("[{}] {m}", ctx.section));
+        let p: Ak60Params = parse_params(params).map_err(config_error)?;
+        let checked = p.check(&ctx.section).map_err(config_error)?;
+        let (bitrate, baud) = (p.bitrate, p.serial_baud);
+        let opener: Opener = match checked.bus {
+            BusSpec::Emulated => {
+                let seed = ctx.seed;
+                let bus = ctx
+                    .shared
+                    .get_or_insert_with("ak60.emulated-can", || {
+                        EmulatedCan(InProcessBus::new("emulated-can0", seed))
+                    })
+                    .ok_or_else(|| config_error("the emulated bus is taken".into()))?;
+                let (drive, faults) = checked.emulator;
+                let leg = ctx.leg.unwrap_or(Leg::Left);
+                let fault_seed = p
+                    .emulator
+                    .seed
+                    .unwrap_or(seed.wrapping_mul(31).wrapping_add(leg as u64 + 11));
+                Box::new(move || {
+                    let emulated =
+                        EmulatedDrive::spawn(&bus.0, Ak60Emulator::new(drive), faults, fault_seed)
+                            .map_err(|e| {
+                                DeviceError::new(ErrorKind::Other, format!("emulated drive: {e}"))
+                            })?;
+                    Ok(
+                        Box::new(WithEmulatedDrive::new(Box::new(bus.0.endpoint()), emulated))
+                            as Box<dyn CanTransport>,
+                    )
+                })
+            }
+            spec => Box::new(move || spec.open(bitrate, baud)),
+        };
+        Ok(Box::new(Ak60Motor::new(
+            checked.driver,
+            opener,
+            ctx.clock.clone(),
+        )))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn params(toml_text: &str) -> Ak60Params {
+        toml::from_str(toml_text).unwrap()
+    }
+
+    #[test]
+    fn buses_parse_and_bad_ones_say_why() {
+        assert_eq!(
+            BusSpec::parse("can0"),
+            Ok(BusSpec::SocketCan("can0".into()))
+        );
+        assert_eq!(
+            BusSpec::parse("slcan:/dev/ttyACM0"),
+            Ok(BusSpec::Slcan("/dev/ttyACM0".into()))
+        );
+        assert_eq!(BusSpec::parse("emulate"), Ok(BusSpec::Emulated));
+        assert!(
+            BusSpec::parse("/dev/ttyACM0")
+                .unwrap_err()
+                .contains("slcan:/dev/ttyACM0")
+        );
+        assert!(BusSpec::parse("").is_err());
+        assert!(BusSpec::parse("slcan:").is_err());
+    }
+
+    #[test]
+    fn every_key_is_checked_and_named() {
+        let ok = params("bus = \"can0\"\nid = 3");
+        let c = ok.check("motor.left").unwrap();
+        assert_eq!(c.driver.driver_id, 3);
+        assert_eq!(c.driver.firmware, Firmware::Servo);
+        for (text, key) in [
+            ("bus = \"can0\"", "id"),
+            ("bus = \"can0\"\nid = 0", "id"),
+            (
+                "bus = \"can0\"\nid = 1\nmax_velocity_rad_s = 0",
+                "max_velocity_rad_s",
+            ),
+            ("bus = \"can0\"\nid = 1\nmit_kd = 9", "mit_kd"),
+            ("bus = \"can0\"\nid = 1\nmit_ranges = \"v9\"", "mit_ranges"),
+            (
+                "bus = \"can0\"\nid = 1\nfeedback_position = \"shaft\"",
+                "feedback_position",
+            ),
+            (
+                "bus = \"can0\"\nid = 1\ntemperature_byte = \"kelvin\"",
+                "temperature_byte",
+            ),
+            ("bus = \"can0\"\nid = 1\nbitrate = 1234", "bitrate"),
+            (
+                "bus = \"can0\"\nid = 1\nfeedback_timeout_ms = 1",
+                "feedback_timeout_ms",
+            ),
+            (
+                "bus = \"emulate\"\nid = 1\n[emulator]\nfaults = [\"warp=1\"]",
+                "emulator.faults",
+            ),
+            (
+                "bus = \"emulate\"\nid = 1\n[emulator]\nfeedback_hz = 0",
+                "emulator.feedback_hz",
+            ),
+        ] {
+            let e = params(text).check("motor.left").err().unwrap_or_default();
+            assert!(e.starts_with(key), "{text:?}: {e}");
+        }
+        let table: toml::Table = toml::from_str("bus = \"can0\"\nid = 1\nspeed = 3").unwrap();
+        assert!(
+            Ak60Plugin
+                .validate(DeviceKind::Motor, &table)
+                .unwrap_err()
+                .contains("speed")
+        );
+    }
+
+    #[test]
+    fn mit_ranges_follow_the_framing_unless_given() {
+        let v3 = params("bus = \"can0\"\nid = 1\nmode = \"mit\"\nmit_framing = \"v3\"")
+            .check("m")
+            .unwrap();
+        assert_eq!(v3.driver.firmware, Firmware::MitV3);
+        assert_eq!(v3.driver.ranges, MitRanges::AKA_V3);
+        let custom = params(
+            "bus = \"can0\"\nid = 1\nmode = \"mit\"\nmit_ranges = { position_rad = 12.5, velocity_rad_s = 41.87, torque_nm = 9.0, kp_max = 500.0, kd_max = 100.0 }",
+        )
+        .check("m")
+        .unwrap();
+        assert_eq!(custom.driver.ranges.velocity_rad_s, 41.87);
+        assert_eq!(custom.emulator.0.mit_ranges, Some(custom.driver.ranges));
+    }
+}
