@@ -109,6 +109,35 @@ enum Ak60Command {
         #[arg(allow_hyphen_values = true)]
         fields: Vec<String>,
     },
+    /// Talks to a motor: waits for its feedback, reports it and its rate,
+    /// and leaves it released. Commands no motion. When nothing answers it
+    /// says what to check and which other drive ids it heard.
+    Probe {
+        /// The bus: a CAN interface (can0) or an slcan adapter
+        /// (slcan:/dev/ttyACM0).
+        bus: String,
+        /// The driver id (decimal, or hex as 0x68).
+        #[arg(long, value_parser = parse_driver_id)]
+        id: u8,
+        /// servo or mit.
+        #[arg(long, default_value = "servo", value_parser = parse_ak60_mode)]
+        mode: exohal::ak60_cli::Mode,
+        /// MIT framing: legacy (V1.x, V2) or v3.
+        #[arg(long, default_value = "legacy", value_parser = parse_mit_firmware)]
+        firmware: exohal::ak60_cli::MitFirmware,
+        /// Which shaft the servo feedback's position is of: output or rotor.
+        #[arg(long, default_value = "output", value_parser = parse_position_side)]
+        position_side: exohal_ak60::servo::PositionSide,
+        /// How long to listen, ms.
+        #[arg(long, default_value_t = 1000)]
+        listen_ms: u64,
+        /// slcan adapters: the CAN bitrate, bit/s.
+        #[arg(long, default_value_t = 1_000_000)]
+        bitrate: u32,
+        /// Print the report as one JSON object.
+        #[arg(long)]
+        json: bool,
+    },
 }
 
 fn parse_driver_id(s: &str) -> Result<u8, String> {
@@ -194,6 +223,50 @@ fn ak60(command: &Ak60Command) -> Result<()> {
             println!("{}", exohal_hal::can::format_candump(&frame));
             Ok(())
         }
+        Ak60Command::Probe {
+            bus,
+            id,
+            mode,
+            firmware,
+            position_side,
+            listen_ms,
+            bitrate,
+            json,
+        } => {
+            let report = exohal::ak60_cli::probe(&exohal::ak60_cli::ProbeOptions {
+                bus: bus.clone(),
+                id: *id,
+                mode: *mode,
+                firmware: *firmware,
+                position_side: *position_side,
+                listen: std::time::Duration::from_millis(*listen_ms),
+                bitrate: *bitrate,
+            })
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+            if *json {
+                println!("{}", serde_json::to_string(&report)?);
+            } else {
+                println!(
+                    "ak60 id {} on {} ({}): feedback {:.1} Hz; position {:.4} rad, velocity {:.3} rad/s, current {:.2} A, {:.0} °C, {}",
+                    report.driver_id,
+                    report.bus,
+                    report.firmware,
+                    report.feedback_hz,
+                    report.position_rad,
+                    report.velocity_rad_s,
+                    report.current_a,
+                    report.temperature_c,
+                    match report.fault {
+                        exohal_core::MotorFault::NoFault => "no error".to_string(),
+                        f => format!(
+                            "error: {}",
+                            serde_json::to_value(f)?.as_str().unwrap_or("?")
+                        ),
+                    }
+                );
+            }
+            Ok(())
+        }
     }
 }
 
@@ -218,7 +291,8 @@ struct EmulateAk60Args {
     /// Firmware: servo, mit (legacy framing) or mit-v3.
     #[arg(long, default_value = "servo")]
     mode: String,
-    /// A fault to inject (repeatable): drop=P, silent=S, overtemperature=S.
+    /// A fault to inject (repeatable): drop=P, silent=S, overtemperature=S,
+    /// overcurrent=S, busoff=S (P a probability, S seconds from start).
     #[arg(long = "fault", value_name = "FAULT")]
     faults: Vec<String>,
     /// Seed of the drop fault.
@@ -298,7 +372,7 @@ fn emulate_ak60(args: &EmulateAk60Args) -> Result<()> {
         other => anyhow::bail!("--mode {other:?}: expected servo, mit or mit-v3"),
     };
     let faults =
-        exohal_ak60::slcan_server::ServeFaults::parse(&args.faults).map_err(anyhow::Error::msg)?;
+        exohal_ak60::faults::DriveFaults::parse(&args.faults).map_err(anyhow::Error::msg)?;
     let stop = Arc::new(AtomicBool::new(false));
     for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
         signal_hook::flag::register(signal, stop.clone())

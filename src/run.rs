@@ -47,6 +47,7 @@ pub fn registry() -> Registry {
     r.register(Box::new(ConstantPlugin));
     r.register(Box::new(ReplayPlugin));
     r.register(Box::new(Bno055Plugin));
+    r.register(Box::new(exohal_ak60::plugin::Ak60Plugin));
     r
 }
 
@@ -339,6 +340,7 @@ pub fn run_profile(
         || registry
             .get(&profile.classifier.plugin)
             .is_none_or(|p| p.reads_pixels());
+    let shared = exohal_hal::SharedResources::default();
     let ctx = |section: &str, leg: Option<Leg>| BuildContext {
         section: section.to_string(),
         leg,
@@ -347,6 +349,7 @@ pub fn run_profile(
         pixels_needed,
         clock: run_clock.clone(),
         body: body.clone(),
+        shared: shared.clone(),
     };
     let plugin = |name: &str| {
         registry
