@@ -1,12 +1,52 @@
 //! `exohal ak60 decode` and `exohal ak60 encode`: candump logs in, one JSON
 //! object per frame out, every line it does not understand reported with
 //! its number; commands out as `cansend` takes them; and logs written by
-//! python-can read back.
+//! python-can read back. `exohal ak60 probe` against `exohal emulate ak60`
+//! over slcan on a pseudo-terminal, and the emulated profile driving two
+//! emulated drives through the real driver, faults included.
 
 mod common;
 
-use common::{exohal, python, python_has, succeeded, temp};
+use common::{exohal, python, python_has, read_json, succeeded, temp};
+use std::io::{BufRead, BufReader};
 use std::process::Command;
+
+/// `exohal emulate ak60 ARGS` on a pseudo-terminal; stopped when dropped.
+struct Emulator {
+    child: std::process::Child,
+    port: String,
+}
+
+impl Emulator {
+    fn start(args: &[&str]) -> Emulator {
+        let mut child = Command::new(env!("CARGO_BIN_EXE_exohal"))
+            .args(["emulate", "ak60"])
+            .args(args)
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .unwrap();
+        let mut port = String::new();
+        BufReader::new(child.stdout.take().unwrap())
+            .read_line(&mut port)
+            .unwrap();
+        let port = port.trim().to_string();
+        assert!(port.starts_with("/dev/pts/"), "{port:?}");
+        Emulator { child, port }
+    }
+
+    fn bus(&self) -> String {
+        format!("slcan:{}", self.port)
+    }
+}
+
+impl Drop for Emulator {
+    fn drop(&mut self) {
+        // SAFETY: plain kill(2) on our own child's pid.
+        unsafe { libc::kill(self.child.id() as i32, libc::SIGTERM) };
+        let _ = self.child.wait();
+    }
+}
 
 const LOG: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/ak60-candump.log");
 
@@ -259,19 +299,8 @@ fn python_cans_slcan_interface_drives_the_emulated_motor() {
     if !python_has("can", "python-can") {
         return;
     }
-    use std::io::{BufRead, BufReader};
-    let mut emulator = Command::new(env!("CARGO_BIN_EXE_exohal"))
-        .args(["emulate", "ak60", "--id", "3"])
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::null())
-        .spawn()
-        .unwrap();
-    let mut port = String::new();
-    BufReader::new(emulator.stdout.take().unwrap())
-        .read_line(&mut port)
-        .unwrap();
-    let port = port.trim().to_string();
-    assert!(port.starts_with("/dev/pts/"), "{port:?}");
+    let emulator = Emulator::start(&["--id", "3"]);
+    let port = emulator.port.clone();
     let speed = succeeded(&exohal(&[
         "ak60",
         "encode",
@@ -290,9 +319,7 @@ fn python_cans_slcan_interface_drives_the_emulated_motor() {
         .args([script, &port, "0.8", speed.trim()])
         .output()
         .unwrap();
-    // SAFETY: plain kill(2) on our own child's pid.
-    unsafe { libc::kill(emulator.id() as i32, libc::SIGTERM) };
-    let _ = emulator.wait();
+    drop(emulator);
     let received = succeeded(&out);
     let feedback: Vec<_> = received
         .lines()
@@ -313,4 +340,197 @@ fn python_cans_slcan_interface_drives_the_emulated_motor() {
         (last.velocity_rad_s - 6.0).abs() < 0.2,
         "the motor follows the speed command: {last:?}"
     );
+}
+
+fn probe(bus: &str, args: &[&str]) -> std::process::Output {
+    let mut all = vec!["ak60", "probe", bus, "--json", "--listen-ms", "600"];
+    all.extend_from_slice(args);
+    exohal(&all)
+}
+
+#[test]
+fn probe_reports_a_servo_drive_its_feedback_rate_and_leaves_it_still() {
+    let emulator = Emulator::start(&["--id", "0x21"]);
+    let out = probe(&emulator.bus(), &["--id", "0x21"]);
+    let report: serde_json::Value = serde_json::from_str(succeeded(&out).trim()).unwrap();
+    assert_eq!(report["driver_id"], 0x21);
+    assert_eq!(report["firmware"], "servo");
+    let hz = report["feedback_hz"].as_f64().unwrap();
+    assert!(
+        (40.0..=60.0).contains(&hz),
+        "the drive uploads at 50 Hz: {hz}"
+    );
+    assert_eq!(report["fault"], "no_fault");
+    assert_eq!(report["velocity_rad_s"], 0.0, "a probe commands no motion");
+    assert_eq!(report["temperature_c"], 25.0);
+}
+
+#[test]
+fn probe_speaks_legacy_and_v3_mit() {
+    for (mode, args) in [
+        ("mit", vec!["--mode", "mit"]),
+        ("mit-v3", vec!["--mode", "mit", "--firmware", "v3"]),
+    ] {
+        let emulator = Emulator::start(&["--id", "4", "--mode", mode]);
+        let mut all = vec!["--id", "4"];
+        all.extend(args);
+        let out = probe(&emulator.bus(), &all);
+        let report: serde_json::Value = serde_json::from_str(succeeded(&out).trim()).unwrap();
+        let hz = report["feedback_hz"].as_f64().unwrap();
+        let expected = if mode == "mit" { 100.0 } else { 50.0 };
+        assert!(
+            (hz - expected).abs() < expected * 0.25,
+            "{mode}: {hz} Hz, expected about {expected} (a reply per release, or the upload)"
+        );
+        // At rest, within one LSB of the reply's 12-bit velocity (90/4095
+        // rad/s) and 16-bit position fields.
+        assert!(
+            report["velocity_rad_s"].as_f64().unwrap().abs() < 0.023
+                && report["position_rad"].as_f64().unwrap().abs() < 0.001,
+            "{mode}: released, the shaft stays put: {report}"
+        );
+    }
+}
+
+#[test]
+fn probe_of_a_silent_id_says_what_to_check_and_which_ids_answered() {
+    let emulator = Emulator::start(&["--id", "3"]);
+    let out = probe(&emulator.bus(), &["--id", "5"]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    for needle in [
+        "0x2905",
+        "driver id(s) 3",
+        "UART cable",
+        "periodic status upload",
+    ] {
+        assert!(err.contains(needle), "{needle:?}: {err}");
+    }
+    let out = exohal(&["ak60", "probe", "exohal-no-can9", "--id", "1"]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("exohal-no-can9: cannot open"), "{err}");
+}
+
+/// `exohal run --profile emulated` for `seconds` with `sets`; the JSON
+/// summary when it succeeded.
+fn run_emulated(seconds: &str, sets: &[&str]) -> (std::process::Output, Option<serde_json::Value>) {
+    let json = temp("ak60", &format!("run-{}.json", sets.join("-").len()));
+    let mut args = vec![
+        "run",
+        "--profile",
+        "emulated",
+        "--duration",
+        seconds,
+        "--json",
+        json.to_str().unwrap(),
+    ];
+    for set in sets {
+        args.extend(["--set", set]);
+    }
+    let out = exohal(&args);
+    let summary = json.exists().then(|| read_json(&json));
+    (out, summary)
+}
+
+#[test]
+fn the_emulated_profile_drives_both_emulated_motors_through_the_driver() {
+    let (out, summary) = run_emulated("5", &[]);
+    succeeded(&out);
+    let summary = summary.unwrap();
+    for leg in ["left", "right"] {
+        // Tracking is computed from the driver's feedback: a driver that
+        // lost frames, confused the ids or flipped a sign would not track.
+        let rms = summary["tracking_rms_rad"][leg].as_f64().unwrap();
+        assert!(rms > 0.01 && rms < 0.35, "{leg}: {rms} rad RMS");
+        assert!(
+            summary["time_in_gain_s"][leg]["released"].as_f64().unwrap() < 0.5,
+            "{}",
+            summary["time_in_gain_s"]
+        );
+    }
+    assert_eq!(summary["safety_events"], serde_json::json!([]));
+}
+
+#[test]
+fn a_drive_error_code_is_a_safety_event_and_assistance_ends() {
+    let (out, summary) = run_emulated("4", &[r#"motor.left.emulator.faults=["overcurrent=2"]"#]);
+    succeeded(&out);
+    let summary = summary.unwrap();
+    let events = summary["safety_events"].as_array().unwrap();
+    let event = events
+        .iter()
+        .find(|e| {
+            e["faults"]
+                .as_str()
+                .unwrap()
+                .contains("motor-drive-fault (left)")
+        })
+        .unwrap_or_else(|| panic!("{events:?}"));
+    let t = event["t_s"].as_f64().unwrap();
+    assert!(
+        (2.0..2.2).contains(&t),
+        "within a feedback period of the fault: {t}"
+    );
+    for leg in ["left", "right"] {
+        let released = summary["time_in_gain_s"][leg]["released"].as_f64().unwrap();
+        assert!(released > 1.5, "{leg}: released {released} s");
+    }
+}
+
+#[test]
+fn a_silent_drive_or_a_bus_off_ends_the_run_naming_it() {
+    for (fault, needles) in [
+        (
+            "silent=1.5",
+            vec!["motor.left", "no feedback for", "feedback_timeout_ms = 100"],
+        ),
+        ("busoff=1.5", vec!["bus-off", "emulated-can0"]),
+    ] {
+        let set = format!("motor.left.emulator.faults=[\"{fault}\"]");
+        let (out, _) = run_emulated("4", &[&set]);
+        assert!(!out.status.success(), "{fault}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        for needle in needles {
+            assert!(err.contains(needle), "{fault}: {needle:?} in {err}");
+        }
+    }
+}
+
+#[test]
+fn bad_ak60_keys_are_named() {
+    for (set, key) in [
+        ("motor.left.id=0", "id"),
+        ("motor.left.bus=\"/dev/ttyACM0\"", "slcan:/dev/ttyACM0"),
+        ("motor.right.mode=\"torque\"", "mode"),
+        ("motor.right.mit_kd=50", "mit_kd"),
+        ("motor.left.emulator.faults=[\"warp=1\"]", "faults"),
+    ] {
+        let out = exohal(&["run", "--profile", "emulated", "--set", set]);
+        assert!(!out.status.success(), "{set}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains(key), "{set}: {err}");
+    }
+}
+
+#[test]
+fn the_exosuit_profile_names_the_ak60_on_can0_for_both_legs() {
+    let text = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/profiles/exosuit.toml"
+    ))
+    .unwrap();
+    let profile: toml::Table = toml::from_str(&text).unwrap();
+    let registry = exohal::run::registry();
+    let ak60 = registry.get("ak60").unwrap();
+    let mut ids = Vec::new();
+    for leg in ["left", "right"] {
+        let mut section = profile["motor"][leg].as_table().unwrap().clone();
+        assert_eq!(section.remove("plugin").unwrap().as_str(), Some("ak60"));
+        assert_eq!(section["bus"].as_str(), Some("can0"));
+        ids.push(section["id"].as_integer().unwrap());
+        ak60.validate(exohal_hal::DeviceKind::Motor, &section)
+            .unwrap_or_else(|e| panic!("motor.{leg}: {e}"));
+    }
+    assert_ne!(ids[0], ids[1], "two drives on one bus need two ids");
 }

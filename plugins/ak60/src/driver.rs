@@ -606,3 +606,81 @@ impl Drop for Ak60Motor {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn config(firmware: Firmware, reversed: bool) -> DriverConfig {
+        DriverConfig {
+            firmware,
+            reversed,
+            ranges: if firmware == Firmware::MitV3 {
+                MitRanges::AKA_V3
+            } else {
+                MitRanges::DRIVER_MANUAL_V1_0_18
+            },
+            ..DriverConfig::servo("test", 7)
+        }
+    }
+
+    proptest! {
+        /// A velocity command reaches the drive as the drive's own decoder
+        /// reads it: clamped, signed by the direction, within one LSB.
+        #[test]
+        fn velocity_commands_arrive_as_sent(
+            v in -60.0f64..60.0,
+            reversed: bool,
+            which in 0usize..3,
+        ) {
+            let firmware = [Firmware::Servo, Firmware::MitLegacy, Firmware::MitV3][which];
+            let c = config(firmware, reversed);
+            let frame = command_frame(MotorCommand::Velocity { velocity_rad_s: v }, &c).unwrap();
+            let expected = v.clamp(-c.max_velocity_rad_s, c.max_velocity_rad_s)
+                * if reversed { -1.0 } else { 1.0 };
+            let (id, got, lsb) = match firmware {
+                Firmware::Servo => match servo::decode_command(&frame).unwrap() {
+                    (id, ServoCommand::Speed { rad_s }) => (id, rad_s, crate::units::erpm_to_output_rad_s(1.0)),
+                    other => panic!("{other:?}"),
+                },
+                Firmware::MitLegacy | Firmware::MitV3 => {
+                    let (id, m) = if firmware == Firmware::MitLegacy {
+                        mit::decode_legacy(&frame, &c.ranges).unwrap()
+                    } else {
+                        mit::decode_v3(&frame, &c.ranges).unwrap()
+                    };
+                    prop_assert_eq!(m.kp, 0.0);
+                    prop_assert!((m.kd - c.mit_kd).abs() <= c.ranges.kd_max / 4095.0);
+                    (id, m.velocity_rad_s, 2.0 * c.ranges.velocity_rad_s / 4095.0)
+                }
+            };
+            prop_assert_eq!(id, 7);
+            prop_assert!((got - expected).abs() <= lsb, "{} vs {}", got, expected);
+        }
+
+        /// Every release is zero current, or zero gains and (within one
+        /// LSB) zero torque.
+        #[test]
+        fn a_release_is_zero_assistance(reversed: bool, which in 0usize..3) {
+            let firmware = [Firmware::Servo, Firmware::MitLegacy, Firmware::MitV3][which];
+            let c = config(firmware, reversed);
+            let frame = command_frame(MotorCommand::Release, &c).unwrap();
+            match firmware {
+                Firmware::Servo => prop_assert_eq!(
+                    servo::decode_command(&frame).unwrap(),
+                    (7, ServoCommand::Current { amps: 0.0 })
+                ),
+                _ => {
+                    let (_, m) = if firmware == Firmware::MitLegacy {
+                        mit::decode_legacy(&frame, &c.ranges).unwrap()
+                    } else {
+                        mit::decode_v3(&frame, &c.ranges).unwrap()
+                    };
+                    prop_assert!(m.kp == 0.0 && m.kd == 0.0);
+                    prop_assert!(m.torque_nm.abs() <= 2.0 * c.ranges.torque_nm / 4095.0);
+                }
+            }
+        }
+    }
+}

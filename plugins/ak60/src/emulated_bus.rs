@@ -7,6 +7,7 @@
 use crate::emulator::Ak60Emulator;
 use crate::faults::{DriveFaults, FaultTimeline};
 use exohal_core::DeviceError;
+use exohal_hal::RunClock;
 use exohal_hal::can::CanFrame;
 use exohal_hal::can_bus::{CanTransport, InProcessBus};
 use std::sync::Arc;
@@ -21,13 +22,15 @@ pub struct EmulatedDrive {
 }
 
 impl EmulatedDrive {
-    /// Puts `drive` on `bus`, suffering `faults` (times from now); `seed`
-    /// draws lost frames.
+    /// Puts `drive` on `bus`, suffering `faults` at their times on
+    /// `clock` (the run's: a fault at 5 s comes 5 s into the run, however
+    /// long the devices took to start); `seed` draws lost frames.
     pub fn spawn(
         bus: &InProcessBus,
         mut drive: Ak60Emulator,
         faults: DriveFaults,
         seed: u64,
+        clock: RunClock,
     ) -> std::io::Result<Self> {
         let mut endpoint = bus.endpoint();
         let bus = bus.clone();
@@ -42,7 +45,7 @@ impl EmulatedDrive {
                     let mut bus_off = false;
                     while !stop.load(Ordering::Relaxed) {
                         let now = started.elapsed().as_nanos() as u64;
-                        let effects = timeline.apply(&mut drive, now);
+                        let effects = timeline.apply(&mut drive, clock.now_ns());
                         if effects.bus_off && !bus_off {
                             bus_off = true;
                             bus.set_bus_off(true);

@@ -1,4 +1,5 @@
-//! Faults an emulated drive suffers, on a timeline: what `exohal emulate
+//! Faults an emulated drive suffers, on a timeline (seconds from the drive's
+//! start when served alone, from the run's start on the emulated profile): what `exohal emulate
 //! ak60 --fault` and a profile's `[motor.*.emulator] faults` inject.
 
 use crate::emulator::Ak60Emulator;
@@ -77,10 +78,10 @@ impl FaultTimeline {
         }
     }
 
-    /// Injects the error codes due by `now_ns` into `drive`; returns what
-    /// holds now.
-    pub fn apply(&mut self, drive: &mut Ak60Emulator, now_ns: u64) -> Effects {
-        let t_s = now_ns as f64 * 1e-9;
+    /// Injects the error codes due by `fault_time_ns` (the time faults are
+    /// given in) into `drive`; returns what holds now.
+    pub fn apply(&mut self, drive: &mut Ak60Emulator, fault_time_ns: u64) -> Effects {
+        let t_s = fault_time_ns as f64 * 1e-9;
         let due = |at: Option<f64>| at.is_some_and(|s| t_s >= s);
         for (i, (at, code)) in [
             (

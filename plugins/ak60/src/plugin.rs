@@ -124,7 +124,7 @@ pub struct Ak60Params {
 #[serde(deny_unknown_fields, default)]
 pub struct EmulatorParams {
     /// Faults to inject, e.g. `["silent=5", "overtemperature=3"]` (seconds
-    /// from start).
+    /// of run time).
     pub faults: Vec<String>,
     /// Periodic feedback rate, Hz.
     pub feedback_hz: f64,
@@ -456,16 +456,22 @@ impl Plugin for Ak60Plugin {
                     .ok_or_else(|| config_error("the emulated bus is taken".into()))?;
                 let (drive, faults) = checked.emulator;
                 let leg = ctx.leg.unwrap_or(Leg::Left);
+                let clock = ctx.clock.clone();
                 let fault_seed = p
                     .emulator
                     .seed
                     .unwrap_or(seed.wrapping_mul(31).wrapping_add(leg as u64 + 11));
                 Box::new(move || {
-                    let emulated =
-                        EmulatedDrive::spawn(&bus.0, Ak60Emulator::new(drive), faults, fault_seed)
-                            .map_err(|e| {
-                                DeviceError::new(ErrorKind::Other, format!("emulated drive: {e}"))
-                            })?;
+                    let emulated = EmulatedDrive::spawn(
+                        &bus.0,
+                        Ak60Emulator::new(drive),
+                        faults,
+                        fault_seed,
+                        clock.clone(),
+                    )
+                    .map_err(|e| {
+                        DeviceError::new(ErrorKind::Other, format!("emulated drive: {e}"))
+                    })?;
                     Ok(
                         Box::new(WithEmulatedDrive::new(Box::new(bus.0.endpoint()), emulated))
                             as Box<dyn CanTransport>,

@@ -29,8 +29,9 @@ fn bench(driver: DriverConfig, drive: EmulatorConfig, faults: &[&str]) -> Bench 
     let opener: Opener = {
         let bus = bus.clone();
         Box::new(move || {
-            let emulated = EmulatedDrive::spawn(&bus, Ak60Emulator::new(drive), faults, 3)
-                .map_err(|e| exohal_core::DeviceError::new(ErrorKind::Other, e))?;
+            let emulated =
+                EmulatedDrive::spawn(&bus, Ak60Emulator::new(drive), faults, 3, RunClock::new())
+                    .map_err(|e| exohal_core::DeviceError::new(ErrorKind::Other, e))?;
             Ok(
                 Box::new(WithEmulatedDrive::new(Box::new(bus.endpoint()), emulated))
                     as Box<dyn CanTransport>,
@@ -391,7 +392,8 @@ fn two_drives_share_a_bus_and_each_driver_hears_only_its_own() {
                     ..EmulatorConfig::default()
                 });
                 let emulated =
-                    EmulatedDrive::spawn(&bus, drive, DriveFaults::default(), 1).unwrap();
+                    EmulatedDrive::spawn(&bus, drive, DriveFaults::default(), 1, RunClock::new())
+                        .unwrap();
                 Ok(
                     Box::new(WithEmulatedDrive::new(Box::new(bus.endpoint()), emulated))
                         as Box<dyn CanTransport>,
