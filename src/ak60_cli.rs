@@ -187,6 +187,58 @@ pub fn decode(
     Ok(counts)
 }
 
+/// The decode options a profile's motor section implies: the framing its
+/// mode says, the firmware's position side, temperature byte and MIT
+/// ranges. Reads only `[motor.LEG]` (the rest of the profile need not load
+/// in this build), which must name the ak60 plugin.
+pub fn options_from_profile(
+    spec: &str,
+    leg: exohal_core::Leg,
+    dir: Option<&std::path::Path>,
+) -> Result<DecodeOptions, String> {
+    use exohal_ak60::emulator::Firmware;
+    use exohal_ak60::plugin::Ak60Params;
+    let (origin, text) = exohal_hal::profile::find(spec, dir).map_err(|e| e.to_string())?;
+    let table: toml::Table = toml::from_str(&text).map_err(|e| format!("{origin}: {e}"))?;
+    let key = format!("motor.{}", leg.name());
+    let mut section = table
+        .get("motor")
+        .and_then(|m| m.get(leg.name()))
+        .and_then(|s| s.as_table())
+        .cloned()
+        .ok_or_else(|| format!("{origin}: no [{key}] section"))?;
+    match section.remove("plugin").as_ref().and_then(|p| p.as_str()) {
+        Some("ak60") => {}
+        other => {
+            return Err(format!(
+                "{origin}: [{key}] plugin is {other:?}, not \"ak60\""
+            ));
+        }
+    }
+    let params: Ak60Params = exohal_hal::registry::parse_params(&section)
+        .map_err(|m| format!("{origin}: [{key}] {m}"))?;
+    let checked = params
+        .check(&key)
+        .map_err(|m| format!("{origin}: [{key}] {m}"))?;
+    let d = checked.driver;
+    let mut o = DecodeOptions {
+        mode: if d.firmware == Firmware::MitLegacy {
+            Mode::Mit
+        } else {
+            Mode::Servo
+        },
+        position_side: d.position_side,
+        temperature: d.temperature,
+        ..DecodeOptions::default()
+    };
+    match d.firmware {
+        Firmware::MitLegacy => o.legacy_ranges = d.ranges,
+        Firmware::MitV3 => o.v3_ranges = d.ranges,
+        Firmware::Servo => {}
+    }
+    Ok(o)
+}
+
 /// MIT framing for `encode`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum MitFirmware {
@@ -386,9 +438,8 @@ pub fn probe(o: &ProbeOptions) -> Result<ProbeReport, exohal_core::DeviceError> 
     let mut motor = Ak60Motor::new(config, opener, exohal_hal::RunClock::new());
     motor.start()?;
     let started = std::time::Instant::now();
-    let mut first: Option<exohal_core::MotorState> = None;
+    let counted_before = motor.frame_counts().feedback;
     let mut last = None;
-    let mut frames = 0u64;
     let result = (|| {
         while started.elapsed() < o.listen {
             // Legacy firmware answers commands only: a release each tick.
@@ -396,8 +447,6 @@ pub fn probe(o: &ProbeOptions) -> Result<ProbeReport, exohal_core::DeviceError> 
                 motor.write(MotorCommand::Release)?;
             }
             if let Some(state) = motor.read()? {
-                frames += 1;
-                first.get_or_insert(state);
                 last = Some(state);
             }
             // Legacy firmware replies to each release: 100 Hz, as in a run.
@@ -410,6 +459,8 @@ pub fn probe(o: &ProbeOptions) -> Result<ProbeReport, exohal_core::DeviceError> 
         }
         Ok::<(), DeviceError>(())
     })();
+    let seconds = started.elapsed().as_secs_f64();
+    let frames = motor.frame_counts().feedback - counted_before;
     let stopped = motor.stop();
     result?;
     stopped?;
@@ -419,8 +470,6 @@ pub fn probe(o: &ProbeOptions) -> Result<ProbeReport, exohal_core::DeviceError> 
             format!("ak60 id {}: answered at start, then fell silent", o.id),
         )
     })?;
-    // The rate from the feedback's own arrival stamps, first to last.
-    let span_s = first.map_or(0.0, |f| (state.t_ns - f.t_ns) as f64 * 1e-9);
     Ok(ProbeReport {
         bus: o.bus.clone(),
         driver_id: o.id,
@@ -429,11 +478,7 @@ pub fn probe(o: &ProbeOptions) -> Result<ProbeReport, exohal_core::DeviceError> 
             Firmware::MitLegacy => "mit-legacy",
             Firmware::MitV3 => "mit-v3",
         },
-        feedback_hz: if span_s > 0.0 {
-            (frames - 1) as f64 / span_s
-        } else {
-            0.0
-        },
+        feedback_hz: frames as f64 / seconds,
         feedback_frames: frames,
         position_rad: state.position_rad,
         velocity_rad_s: state.velocity_rad_s,

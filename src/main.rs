@@ -76,17 +76,26 @@ enum Ak60Command {
     Decode {
         /// The log (`-` for standard input).
         file: PathBuf,
+        /// Read the firmware variant (mode, position side, temperature
+        /// byte, MIT ranges) from this profile's ak60 motor section; the
+        /// flags below override it.
+        #[arg(long)]
+        profile: Option<String>,
+        /// With --profile: the motor section, left or right.
+        #[arg(long, default_value = "left", value_parser = parse_leg)]
+        motor: exohal_core::Leg,
         /// How standard (11-bit) frames are read: servo (they are not the
-        /// motor's) or mit (legacy MIT).
-        #[arg(long, default_value = "servo", value_parser = parse_ak60_mode)]
-        mode: exohal::ak60_cli::Mode,
+        /// motor's; the default) or mit (legacy MIT).
+        #[arg(long, value_parser = parse_ak60_mode)]
+        mode: Option<exohal::ak60_cli::Mode>,
         /// Which shaft the servo feedback's position is of (firmware
-        /// differs): output or rotor.
-        #[arg(long, default_value = "output", value_parser = parse_position_side)]
-        position_side: exohal_ak60::servo::PositionSide,
-        /// Legacy MIT replies' temperature byte: celsius or offset40.
-        #[arg(long, default_value = "celsius", value_parser = parse_temperature_byte)]
-        temperature: exohal_ak60::mit::TemperatureByte,
+        /// differs): output (the default) or rotor.
+        #[arg(long, value_parser = exohal_ak60::plugin::parse_position_side)]
+        position_side: Option<exohal_ak60::servo::PositionSide>,
+        /// Legacy MIT replies' temperature byte: celsius (the default) or
+        /// offset40.
+        #[arg(long, value_parser = exohal_ak60::plugin::parse_temperature_byte)]
+        temperature: Option<exohal_ak60::mit::TemperatureByte>,
     },
     /// Prints the `ID#DATA` of one command, as `cansend` takes it.
     ///
@@ -126,7 +135,7 @@ enum Ak60Command {
         #[arg(long, default_value = "legacy", value_parser = parse_mit_firmware)]
         firmware: exohal::ak60_cli::MitFirmware,
         /// Which shaft the servo feedback's position is of: output or rotor.
-        #[arg(long, default_value = "output", value_parser = parse_position_side)]
+        #[arg(long, default_value = "output", value_parser = exohal_ak60::plugin::parse_position_side)]
         position_side: exohal_ak60::servo::PositionSide,
         /// How long to listen, ms.
         #[arg(long, default_value_t = 1000)]
@@ -156,22 +165,6 @@ fn parse_ak60_mode(s: &str) -> Result<exohal::ak60_cli::Mode, String> {
     }
 }
 
-fn parse_position_side(s: &str) -> Result<exohal_ak60::servo::PositionSide, String> {
-    match s {
-        "output" => Ok(exohal_ak60::servo::PositionSide::Output),
-        "rotor" => Ok(exohal_ak60::servo::PositionSide::Rotor),
-        other => Err(format!("{other:?}: expected output or rotor")),
-    }
-}
-
-fn parse_temperature_byte(s: &str) -> Result<exohal_ak60::mit::TemperatureByte, String> {
-    match s {
-        "celsius" => Ok(exohal_ak60::mit::TemperatureByte::Celsius),
-        "offset40" => Ok(exohal_ak60::mit::TemperatureByte::Offset40),
-        other => Err(format!("{other:?}: expected celsius or offset40")),
-    }
-}
-
 fn parse_mit_firmware(s: &str) -> Result<exohal::ak60_cli::MitFirmware, String> {
     match s {
         "legacy" => Ok(exohal::ak60_cli::MitFirmware::Legacy),
@@ -184,16 +177,22 @@ fn ak60(command: &Ak60Command) -> Result<()> {
     match command {
         Ak60Command::Decode {
             file,
+            profile,
+            motor,
             mode,
             position_side,
             temperature,
         } => {
-            let options = exohal::ak60_cli::DecodeOptions {
-                mode: *mode,
-                position_side: *position_side,
-                temperature: *temperature,
-                ..Default::default()
+            let mut options = match profile {
+                Some(spec) => {
+                    exohal::ak60_cli::options_from_profile(spec, *motor, profiles_dir().as_deref())
+                        .map_err(anyhow::Error::msg)?
+                }
+                None => exohal::ak60_cli::DecodeOptions::default(),
             };
+            options.mode = mode.unwrap_or(options.mode);
+            options.position_side = position_side.unwrap_or(options.position_side);
+            options.temperature = temperature.unwrap_or(options.temperature);
             let input: Box<dyn io::BufRead> = if file.as_os_str() == "-" {
                 Box::new(io::stdin().lock())
             } else {
@@ -298,6 +297,18 @@ struct EmulateAk60Args {
     /// Seed of the drop fault.
     #[arg(long, default_value_t = 1)]
     seed: u64,
+    /// Periodic feedback rate, Hz (servo and V3 firmware; 1-500).
+    #[arg(long, default_value_t = 50.0)]
+    feedback_hz: f64,
+    /// Which shaft the feedback's position is of: output or rotor.
+    #[arg(long, default_value = "output", value_parser = exohal_ak60::plugin::parse_position_side)]
+    position_side: exohal_ak60::servo::PositionSide,
+    /// Legacy MIT: reply on identifier 0 (old firmware's quirk).
+    #[arg(long)]
+    reply_on_id_zero: bool,
+    /// Legacy MIT: 6-byte replies without temperature and error.
+    #[arg(long)]
+    six_byte_replies: bool,
 }
 
 #[derive(Args)]
@@ -373,6 +384,12 @@ fn emulate_ak60(args: &EmulateAk60Args) -> Result<()> {
     };
     let faults =
         exohal_ak60::faults::DriveFaults::parse(&args.faults).map_err(anyhow::Error::msg)?;
+    if !(1.0..=500.0).contains(&args.feedback_hz) {
+        anyhow::bail!(
+            "--feedback-hz {}: expected 1-500 (the drive's range)",
+            args.feedback_hz
+        );
+    }
     let stop = Arc::new(AtomicBool::new(false));
     for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
         signal_hook::flag::register(signal, stop.clone())
@@ -389,6 +406,10 @@ fn emulate_ak60(args: &EmulateAk60Args) -> Result<()> {
     let drive = Ak60Emulator::new(EmulatorConfig {
         driver_id: args.id,
         firmware,
+        feedback_hz: args.feedback_hz,
+        position_side: args.position_side,
+        reply_on_id_zero: args.reply_on_id_zero,
+        six_byte_replies: args.six_byte_replies,
         ..EmulatorConfig::default()
     });
     exohal_ak60::slcan_server::serve(master, keep, drive, faults, args.seed, stop)

@@ -534,3 +534,38 @@ fn the_exosuit_profile_names_the_ak60_on_can0_for_both_legs() {
     }
     assert_ne!(ids[0], ids[1], "two drives on one bus need two ids");
 }
+
+#[test]
+fn decode_takes_the_firmware_variant_from_a_profile_and_flags_override_it() {
+    let profile = temp("ak60", "rotor.toml");
+    std::fs::write(
+        &profile,
+        "[motor.left]\nplugin = \"ak60\"\nbus = \"can0\"\nid = 3\nfeedback_position = \"rotor\"\n\
+         [motor.right]\nplugin = \"sim\"\n",
+    )
+    .unwrap();
+    let p = profile.to_str().unwrap();
+    let (frames, _) = decode(&["--profile", p, LOG]);
+    let rad = frames[0]["position_rad"].as_f64().unwrap();
+    assert!(
+        (rad - 7.5f64.to_radians() / 6.0).abs() < 1e-12,
+        "rotor side: {rad}"
+    );
+    let (frames, _) = decode(&["--profile", p, "--position-side", "output", LOG]);
+    let rad = frames[0]["position_rad"].as_f64().unwrap();
+    assert!(
+        (rad - 7.5f64.to_radians()).abs() < 1e-12,
+        "the flag wins: {rad}"
+    );
+    let out = exohal(&["ak60", "decode", "--profile", p, "--motor", "right", LOG]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("[motor.right]") && err.contains("\"sim\""),
+        "{err}"
+    );
+    // The shipped exosuit profile loads for this even before its camera
+    // driver exists.
+    let (frames, _) = decode(&["--profile", "exosuit", LOG]);
+    assert_eq!(frames.len(), 5);
+}

@@ -213,6 +213,17 @@ pub fn command_frame(command: MotorCommand, config: &DriverConfig) -> Option<Can
     }
 }
 
+/// Frames the receiving thread counted.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct FrameCounts {
+    /// Every frame received.
+    pub received: u64,
+    /// Feedback from our drive.
+    pub feedback: u64,
+    /// Frames of our drive's shape that did not decode.
+    pub malformed: u64,
+}
+
 /// What the receiving thread shares with the control thread.
 #[derive(Default)]
 struct Slot {
@@ -224,8 +235,10 @@ struct Slot {
     first_position_rad: Option<f64>,
     /// The error that ended the receiving thread.
     error: Option<DeviceError>,
-    /// Frames received, frames of our shape that did not decode.
+    /// Frames received; our drive's feedback among them; frames of our
+    /// shape that did not decode.
     received: u64,
+    feedback: u64,
     malformed: u64,
     /// Ids of other drives heard (a bit each), for the start hint.
     other_drives: [u64; 4],
@@ -449,10 +462,14 @@ impl Ak60Motor {
         self.running.as_ref().map(|r| r.zero_rad)
     }
 
-    /// Frames received and frames of the drive's shape that did not decode.
-    pub fn frame_counts(&self) -> (u64, u64) {
+    /// What the receiving thread counted since start.
+    pub fn frame_counts(&self) -> FrameCounts {
         let slot = lock(&self.slot);
-        (slot.received, slot.malformed)
+        FrameCounts {
+            received: slot.received,
+            feedback: slot.feedback,
+            malformed: slot.malformed,
+        }
     }
 }
 
@@ -482,6 +499,7 @@ fn receive(
         s.received += 1;
         match received {
             Received::Feedback(f) => {
+                s.feedback += 1;
                 let zero = *s.first_position_rad.get_or_insert(f.position_rad);
                 s.last_arrival_ns = Some(arrival);
                 s.latest = Some(MotorState {

@@ -354,7 +354,13 @@ impl Ak60Emulator {
             }
             t += step_ns;
             if periodic && t >= self.next_feedback_ns {
-                self.next_feedback_ns = t + period_ns;
+                // On the period's grid, so that the rate does not drift with
+                // how finely time is stepped; after a long gap, from now.
+                self.next_feedback_ns = if self.next_feedback_ns + period_ns > t {
+                    self.next_feedback_ns + period_ns
+                } else {
+                    t + period_ns
+                };
                 out.push(self.feedback());
             }
         }
@@ -431,6 +437,18 @@ mod tests {
         m.receive(&other, 1000 * MS);
         m.advance(1500 * MS);
         assert!(m.velocity_rad_s() > 9.9);
+    }
+
+    #[test]
+    fn the_feedback_rate_does_not_drift_with_uneven_steps() {
+        // Advanced every 1.07 ms (a serving loop's 1 ms wait plus work):
+        // still 200 frames a second at 200 Hz.
+        let mut m = Ak60Emulator::new(EmulatorConfig {
+            feedback_hz: 200.0,
+            ..EmulatorConfig::default()
+        });
+        let frames: usize = (0..=934u64).map(|i| m.advance(i * 1_070_000).len()).sum();
+        assert!((199..=201).contains(&frames), "{frames} frames in 1 s");
     }
 
     #[test]

@@ -205,7 +205,7 @@ pub fn decode_legacy(frame: &CanFrame, r: &MitRanges) -> Result<(u8, MitCommand)
             "the identifier is beyond a driver id (0-255): not a motor's frame",
         ));
     }
-    let d: Vec<u32> = d.iter().map(|&b| b as u32).collect();
+    let d: [u32; 8] = std::array::from_fn(|i| d[i] as u32);
     let p = (d[0] << 8) | d[1];
     let v = (d[2] << 4) | (d[3] >> 4);
     let kp = ((d[3] & 0xF) << 8) | d[4];
@@ -240,7 +240,7 @@ pub fn decode_v3(frame: &CanFrame, r: &MitRanges) -> Result<(u8, MitCommand), Co
             "a V3 MIT command is 8 bytes on the 29-bit identifier 0x8xx",
         ));
     }
-    let d: Vec<u32> = d.iter().map(|&b| b as u32).collect();
+    let d: [u32; 8] = std::array::from_fn(|i| d[i] as u32);
     let kp = (d[0] << 4) | (d[1] >> 4);
     let kd = ((d[1] & 0xF) << 8) | d[2];
     let p = (d[3] << 8) | d[4];
@@ -289,10 +289,10 @@ pub fn decode_legacy_reply(
             "a legacy MIT reply is 6 or 8 bytes on an 11-bit identifier",
         ));
     }
-    let u: Vec<u32> = d.iter().map(|&b| b as u32).collect();
-    let p = (u[1] << 8) | u[2];
-    let v = (u[3] << 4) | (u[4] >> 4);
-    let t = ((u[4] & 0xF) << 8) | u[5];
+    let u = |i: usize| d[i] as u32;
+    let p = (u(1) << 8) | u(2);
+    let v = (u(3) << 4) | (u(4) >> 4);
+    let t = ((u(4) & 0xF) << 8) | u(5);
     let (temperature_c, error) = if d.len() == 8 {
         let raw = d[6] as f64;
         let c = match temperature {
