@@ -415,7 +415,9 @@ fn probe_of_a_silent_id_says_what_to_check_and_which_ids_answered() {
 /// `exohal run --profile emulated` for `seconds` with `sets`; the JSON
 /// summary when it succeeded.
 fn run_emulated(seconds: &str, sets: &[&str]) -> (std::process::Output, Option<serde_json::Value>) {
-    let json = temp("ak60", &format!("run-{}.json", sets.join("-").len()));
+    static RUNS: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+    let n = RUNS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let json = temp("ak60", &format!("run-{n}.json"));
     let mut args = vec![
         "run",
         "--profile",
@@ -568,4 +570,25 @@ fn decode_takes_the_firmware_variant_from_a_profile_and_flags_override_it() {
     // driver exists.
     let (frames, _) = decode(&["--profile", "exosuit", LOG]);
     assert_eq!(frames.len(), 5);
+}
+
+#[test]
+fn the_emulated_profile_runs_legacy_mit_drives_too() {
+    // Legacy MIT drives answer only commands: the driver's watchdog must
+    // not count the time the other devices take to start.
+    let (out, summary) = run_emulated(
+        "3",
+        &[
+            "motor.left.mode=\"mit\"",
+            "motor.right.mode=\"mit\"",
+            "motor.right.mit_framing=\"v3\"",
+        ],
+    );
+    succeeded(&out);
+    let summary = summary.unwrap();
+    for leg in ["left", "right"] {
+        let rms = summary["tracking_rms_rad"][leg].as_f64().unwrap();
+        assert!(rms > 0.005 && rms < 0.35, "{leg}: {rms} rad RMS");
+    }
+    assert_eq!(summary["safety_events"], serde_json::json!([]));
 }

@@ -88,6 +88,10 @@ impl DriverConfig {
     }
 }
 
+/// At stop, a drive reporting at most this current has taken the release,
+/// A (about 0.36 N·m at the output: sensor noise, not assistance).
+pub const RELEASED_CURRENT_A: f64 = 0.5;
+
 /// What one frame off the bus is to a driver of `driver_id`.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Received {
@@ -269,6 +273,9 @@ pub struct Ak60Motor {
     /// Whether the newest feedback read carried an error code: while it
     /// does, every command is a release.
     drive_faulted: bool,
+    /// Legacy MIT, whose drive speaks only when spoken to: when the oldest
+    /// command not yet answered was sent (monotonic ns).
+    unanswered_since_ns: Option<u64>,
     bus_name: String,
 }
 
@@ -286,6 +293,7 @@ impl Ak60Motor {
             slot: Arc::new(Mutex::new(Slot::default())),
             running: None,
             drive_faulted: false,
+            unanswered_since_ns: None,
             bus_name: String::new(),
         }
     }
@@ -314,9 +322,15 @@ impl Ak60Motor {
         })
     }
 
-    /// Waits until a feedback arrives after `since_ns` (monotonic), at most
-    /// `timeout`.
-    fn wait_feedback(&self, since_ns: u64, timeout: Duration) -> Result<bool, DeviceError> {
+    /// Waits, at most `timeout`, for a feedback that arrived after
+    /// `since_ns` (monotonic) and that `accept` takes; returns whether one
+    /// came.
+    fn wait_feedback(
+        &self,
+        since_ns: u64,
+        timeout: Duration,
+        accept: impl Fn(&MotorState) -> bool,
+    ) -> Result<bool, DeviceError> {
         let until = monotonic_ns() + timeout.as_nanos() as u64;
         loop {
             {
@@ -324,7 +338,9 @@ impl Ak60Motor {
                 if let Some(e) = slot.error.take() {
                     return Err(e);
                 }
-                if slot.last_arrival_ns.is_some_and(|t| t >= since_ns) {
+                if slot.last_arrival_ns.is_some_and(|t| t >= since_ns)
+                    && slot.latest.as_ref().is_some_and(&accept)
+                {
                     return Ok(true);
                 }
             }
@@ -421,20 +437,20 @@ impl Ak60Motor {
             // Servo drives upload feedback on their own; listen first, then
             // make sure the drive is released.
             Firmware::Servo => {
-                if !self.wait_feedback(since, self.config.start_timeout)? {
+                if !self.wait_feedback(since, self.config.start_timeout, |_| true)? {
                     return Err(self.silent_drive_error());
                 }
                 self.send(&release)?;
             }
             Firmware::MitV3 => {
                 self.send(&release)?;
-                if !self.wait_feedback(since, self.config.start_timeout)? {
+                if !self.wait_feedback(since, self.config.start_timeout, |_| true)? {
                     return Err(self.silent_drive_error());
                 }
             }
             Firmware::MitLegacy => {
                 self.send(&mit::encode_special(self.config.driver_id, Special::Enter))?;
-                if !self.wait_feedback(since, self.config.start_timeout)? {
+                if !self.wait_feedback(since, self.config.start_timeout, |_| true)? {
                     return Err(self.silent_drive_error());
                 }
                 self.send(&release)?;
@@ -454,6 +470,7 @@ impl Ak60Motor {
             r.zero_rad = zero;
         }
         self.drive_faulted = false;
+        self.unanswered_since_ns = None;
         Ok(())
     }
 
@@ -546,6 +563,9 @@ impl Motor for Ak60Motor {
         };
         let frame = command_frame(command, &self.config)
             .ok_or_else(|| self.error(ErrorKind::Other, "cannot encode the command"))?;
+        if self.config.firmware == Firmware::MitLegacy && self.unanswered_since_ns.is_none() {
+            self.unanswered_since_ns = Some(monotonic_ns());
+        }
         self.send(&frame)
     }
 
@@ -570,14 +590,33 @@ impl Motor for Ak60Motor {
         if let Some(state) = state {
             self.drive_faulted = state.fault.is_fault();
         }
-        let silent_ns = last.map_or(0, |t| now.saturating_sub(t));
+        // Servo and V3 drives upload on their own: silence counts from the
+        // last feedback. A legacy drive only answers: silence counts from
+        // the oldest command it has not answered (none while nothing is
+        // sent, as while the other devices start).
+        let silent_ns = match self.config.firmware {
+            Firmware::MitLegacy => match self.unanswered_since_ns {
+                Some(sent) if last.is_some_and(|t| t >= sent) => {
+                    self.unanswered_since_ns = None;
+                    0
+                }
+                Some(sent) => now.saturating_sub(sent),
+                None => 0,
+            },
+            Firmware::Servo | Firmware::MitV3 => last.map_or(0, |t| now.saturating_sub(t)),
+        };
         if silent_ns > self.config.feedback_timeout.as_nanos() as u64 {
             return Err(self.error(
                 ErrorKind::Timeout,
                 format!(
-                    "no feedback for {} ms (feedback_timeout_ms = {}): the drive lost power or its CAN link, or stopped its status upload",
+                    "no feedback for {} ms (feedback_timeout_ms = {}): {}",
                     silent_ns / 1_000_000,
-                    self.config.feedback_timeout.as_millis()
+                    self.config.feedback_timeout.as_millis(),
+                    if self.config.firmware == Firmware::MitLegacy {
+                        "the drive stopped answering commands (power, its CAN link, or it left MIT mode)"
+                    } else {
+                        "the drive lost power or its CAN link, or stopped its status upload"
+                    }
                 ),
             ));
         }
@@ -598,17 +637,30 @@ impl Motor for Ak60Motor {
         }
         if result.is_ok() {
             // Servo and V3 drives keep uploading; a legacy drive answers the
-            // exit. Either way a feedback after the release says the drive
-            // is there to take it.
-            result = match self.wait_feedback(
-                since,
-                self.config.feedback_timeout.max(Duration::from_millis(50)),
-            ) {
+            // exit. A feedback after the release with no current to speak of
+            // says the drive took it.
+            let timeout = self.config.feedback_timeout.max(Duration::from_millis(50));
+            result = match self
+                .wait_feedback(since, timeout, |s| s.current_a.abs() <= RELEASED_CURRENT_A)
+            {
                 Ok(true) => Ok(()),
-                Ok(false) => Err(self.error(
-                    ErrorKind::Timeout,
-                    "release sent, but no feedback followed to show the drive took it",
-                )),
+                Ok(false) => {
+                    let slot = lock(&self.slot);
+                    let heard = slot.last_arrival_ns.is_some_and(|t| t >= since);
+                    let current = slot.latest.map(|s| s.current_a);
+                    drop(slot);
+                    Err(self.error(
+                        ErrorKind::Timeout,
+                        match (heard, current) {
+                            (true, Some(a)) => format!(
+                                "release sent, but {} ms later the drive still reports {a:.2} A",
+                                timeout.as_millis()
+                            ),
+                            _ => "release sent, but no feedback followed to show the drive took it"
+                                .to_string(),
+                        },
+                    ))
+                }
                 Err(e) => Err(e),
             };
         }

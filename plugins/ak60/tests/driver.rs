@@ -490,3 +490,65 @@ fn non_finite_or_excessive_commands_are_clamped_or_released() {
     };
     assert!((rad_s - d.max_velocity_rad_s).abs() < 0.01, "{rad_s}");
 }
+
+#[test]
+fn a_drive_that_keeps_its_current_after_the_release_is_reported_at_stop() {
+    // A drive that acknowledges frames and ignores them (as with the
+    // vendor's UART cable plugged in), still carrying 3 A: a hand-made node
+    // uploading that feedback at 50 Hz.
+    let bus = InProcessBus::new("stuck", 1);
+    let mut drive = bus.endpoint();
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let uploader = {
+        let stop = stop.clone();
+        std::thread::spawn(move || {
+            let frame = servo::encode_feedback(
+                &servo::ServoFeedback {
+                    driver_id: 1,
+                    position_rad: 0.0,
+                    velocity_rad_s: 2.0,
+                    current_a: 3.0,
+                    temperature_c: 30.0,
+                    error: servo::MotorErrorCode::None,
+                },
+                PositionSide::Output,
+            );
+            while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+                drive.send(&frame).unwrap();
+                std::thread::sleep(Duration::from_millis(20));
+            }
+        })
+    };
+    let opener: Opener = {
+        let bus = bus.clone();
+        Box::new(move || Ok(Box::new(bus.endpoint()) as Box<dyn CanTransport>))
+    };
+    let mut motor = Ak60Motor::new(DriverConfig::servo("m", 1), opener, RunClock::new());
+    motor.start().unwrap();
+    let e = motor.stop().unwrap_err();
+    assert!(e.message.contains("still reports 3.00 A"), "{e}");
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    uploader.join().unwrap();
+}
+
+#[test]
+fn a_legacy_drive_is_not_silent_while_nothing_is_asked_of_it_but_is_when_it_stops_answering() {
+    let (d, e) = mit(3, Firmware::MitLegacy);
+    let mut b = bench(d, e, &["silent=1.0"]);
+    b.motor.start().unwrap();
+    // As while the run's other devices start: no commands, so no replies.
+    std::thread::sleep(Duration::from_millis(400));
+    assert!(b.motor.read().is_ok(), "nothing was asked yet");
+    drive(&mut b.motor, MotorCommand::Release, 0.3);
+    let started = Instant::now();
+    let err = loop {
+        b.motor.write(MotorCommand::Release).unwrap();
+        std::thread::sleep(Duration::from_millis(10));
+        if let Err(e) = b.motor.read() {
+            break e;
+        }
+        assert!(started.elapsed() < Duration::from_secs(3), "no watchdog");
+    };
+    assert!(err.message.contains("stopped answering"), "{err}");
+    let _ = b.motor.stop();
+}
