@@ -182,6 +182,48 @@ pub fn ak60_frame(data: &[u8]) {
     }
 }
 
+/// Target `camera_frame`: one captured buffer through the camera's frame
+/// path: as MJPEG (Huffman tables inserted when missing, decoded, fitted
+/// to 64x64) and as a YUYV frame whose size bytes 0-1 give (width, height
+/// in 2-pixel and 1-pixel units, at most 64).
+pub fn camera_frame(data: &[u8]) {
+    use exohal_c920::caps::{Choice, FourCc};
+    use exohal_c920::device::decode_and_fit;
+    use exohal_c920::resize::Fitter;
+    let mut fitter = Fitter::new();
+    let (mut scratch, mut out) = (Vec::new(), Vec::new());
+    let mjpg = Choice {
+        fourcc: FourCc::MJPG,
+        width: 0,
+        height: 0,
+        fps: 30.0,
+    };
+    if decode_and_fit(data, &mjpg, &mut fitter, 64, 64, &mut scratch, &mut out).is_ok() {
+        assert_eq!(out.len(), 64 * 64 * 3);
+    }
+    if data.len() >= 2 {
+        let yuyv = Choice {
+            fourcc: FourCc::YUYV,
+            width: 2 * (1 + data[0] as u32 % 32),
+            height: 1 + data[1] as u32 % 64,
+            fps: 30.0,
+        };
+        if decode_and_fit(
+            &data[2..],
+            &yuyv,
+            &mut fitter,
+            64,
+            64,
+            &mut scratch,
+            &mut out,
+        )
+        .is_ok()
+        {
+            assert_eq!(out.len(), 64 * 64 * 3);
+        }
+    }
+}
+
 /// The body of one fuzz target.
 pub type Target = fn(&[u8]);
 
@@ -193,4 +235,5 @@ pub const TARGETS: &[(&str, Target)] = &[
     ("bno055", bno055),
     ("ak60", ak60),
     ("ak60_frame", ak60_frame),
+    ("camera_frame", camera_frame),
 ];

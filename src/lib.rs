@@ -4,6 +4,7 @@
 
 pub mod ak60_cli;
 pub mod bno055_cli;
+pub mod camera_cli;
 pub mod eval;
 pub mod fuzz_harness;
 pub mod phase_csv;

@@ -65,6 +65,71 @@ enum Command {
     /// Bus tools for the T-Motor AK60-6 on CAN.
     #[command(subcommand)]
     Ak60(Ak60Command),
+    /// V4L2 cameras: what is attached, and what one delivers.
+    #[command(subcommand)]
+    Camera(CameraCommand),
+    /// Every image of a folder through a classifier plugin: per-image
+    /// predictions and, when the images are labelled (sub-folders IS/, LG/,
+    /// DS/ or a CSV index), the confusion matrix and per-class precision.
+    /// Images that do not decode are reported by name and the rest go on.
+    Classify(ClassifyArgs),
+}
+
+#[derive(Subcommand)]
+enum CameraCommand {
+    /// Lists the V4L2 capture devices with their formats, sizes and rates.
+    List {
+        /// One JSON document instead of text.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Opens a camera, negotiates a mode, streams and reports the format
+    /// set and the frame rate measured.
+    Probe {
+        /// The device (`/dev/video0`, `/dev/v4l/by-id/...`).
+        device: String,
+        /// mjpg or yuyv.
+        #[arg(long, default_value = "mjpg")]
+        format: String,
+        /// Capture width asked for.
+        #[arg(long, default_value_t = 640)]
+        width: u32,
+        /// Capture height asked for.
+        #[arg(long, default_value_t = 480)]
+        height: u32,
+        /// Frame rate asked for.
+        #[arg(long, default_value_t = 30.0)]
+        fps: f64,
+        /// How long to stream, s.
+        #[arg(long, default_value_t = 3.0)]
+        seconds: f64,
+        /// One JSON object instead of text.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+#[derive(Args)]
+struct ClassifyArgs {
+    /// The classifier plugin (`exohal plugins list` names them).
+    #[arg(long)]
+    classifier: String,
+    /// A parameter of the classifier, KEY=VALUE (repeatable).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    sets: Vec<String>,
+    /// The folder of JPEG or PNG images.
+    #[arg(long)]
+    images: PathBuf,
+    /// A CSV index of `filename,category` rows labelling the images.
+    #[arg(long)]
+    index: Option<PathBuf>,
+    /// The classifier's input size, pixels (images are centre-cropped to
+    /// its aspect and resized).
+    #[arg(long, default_value_t = 400)]
+    size: u32,
+    /// One JSON document: images, errors, confusion, precision.
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(Subcommand)]
@@ -171,6 +236,75 @@ fn parse_mit_firmware(s: &str) -> Result<exohal::ak60_cli::MitFirmware, String> 
         "v3" => Ok(exohal::ak60_cli::MitFirmware::V3),
         other => Err(format!("{other:?}: expected legacy or v3")),
     }
+}
+
+fn camera(command: &CameraCommand) -> Result<()> {
+    match command {
+        CameraCommand::List { json } => {
+            println!("{}", exohal::camera_cli::list(*json));
+            Ok(())
+        }
+        CameraCommand::Probe {
+            device,
+            format,
+            width,
+            height,
+            fps,
+            seconds,
+            json,
+        } => {
+            let request = exohal::camera_cli::request(format, *width, *height, *fps)
+                .map_err(anyhow::Error::msg)?;
+            let report = exohal::camera_cli::probe(device, request, *seconds)
+                .map_err(|e| anyhow::anyhow!("{e}"))?;
+            if *json {
+                println!("{}", serde_json::to_string(&report)?);
+            } else {
+                println!(
+                    "{} ({}): {} {}x{}, {:.2} fps set, {:.2} fps measured over {} frames ({} did not decode)",
+                    report.device,
+                    report.card,
+                    report.format,
+                    report.width,
+                    report.height,
+                    report.fps_set,
+                    report.fps_measured,
+                    report.frames,
+                    report.bad_frames
+                );
+            }
+            Ok(())
+        }
+    }
+}
+
+fn classify(args: &ClassifyArgs) -> Result<()> {
+    let registry = exohal::run::registry();
+    let doc = exohal::camera_cli::classify(
+        &registry,
+        &exohal::camera_cli::ClassifyOptions {
+            plugin: &args.classifier,
+            sets: &args.sets,
+            images: &args.images,
+            index: args.index.as_deref(),
+            width: args.size,
+            height: args.size,
+        },
+    )
+    .map_err(anyhow::Error::msg)?;
+    for e in doc["errors"].as_array().into_iter().flatten() {
+        eprintln!(
+            "{}: {}",
+            e["path"].as_str().unwrap_or(""),
+            e["error"].as_str().unwrap_or("")
+        );
+    }
+    if args.json {
+        println!("{}", serde_json::to_string(&doc)?);
+    } else {
+        println!("{}", exohal::camera_cli::classify_text(&doc));
+    }
+    Ok(())
 }
 
 fn ak60(command: &Ak60Command) -> Result<()> {
@@ -953,6 +1087,8 @@ fn main() -> ExitCode {
         Command::Emulate(c) => emulate(c),
         Command::Bno055(c) => bno055(c),
         Command::Ak60(c) => ak60(c),
+        Command::Camera(c) => camera(c),
+        Command::Classify(args) => classify(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

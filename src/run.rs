@@ -48,6 +48,8 @@ pub fn registry() -> Registry {
     r.register(Box::new(ReplayPlugin));
     r.register(Box::new(Bno055Plugin));
     r.register(Box::new(exohal_ak60::plugin::Ak60Plugin));
+    r.register(Box::new(exohal_c920::plugin::C920Plugin));
+    r.register(Box::new(exohal_c920::plugin::ImagesPlugin));
     r
 }
 

@@ -254,10 +254,10 @@ fn bad_bno055_keys_are_named() {
 fn the_exosuit_profile_names_the_bno055_on_both_legs_and_what_is_missing() {
     let out = exohal(&["profiles", "show", "exosuit"]);
     let err = String::from_utf8_lossy(&out.stderr);
-    // The camera and classifier drivers are not in this build: the
-    // profile stops at loading, naming the first missing plugin.
+    // The classifier driver is not in this build: the profile stops at
+    // loading, naming the missing plugin.
     assert!(!out.status.success());
-    assert!(err.contains("c920"), "{err}");
+    assert!(err.contains("candle"), "{err}");
     let text = std::fs::read_to_string(concat!(
         env!("CARGO_MANIFEST_DIR"),
         "/profiles/exosuit.toml"

@@ -45,6 +45,7 @@ pub const SHIPPED: &[(&str, &str)] = &[
     ("replay", include_str!("../../profiles/replay.toml")),
     ("emulated", include_str!("../../profiles/emulated.toml")),
     ("exosuit", include_str!("../../profiles/exosuit.toml")),
+    ("images", include_str!("../../profiles/images.toml")),
 ];
 
 /// How a run is paced and seeded.
@@ -372,6 +373,16 @@ fn key_at_line(text: &str, line: usize) -> Option<String> {
         }
     }
     None
+}
+
+/// Applies `key=value` overrides (dotted keys; values parsed as TOML, a
+/// bare word being a string) to `table`, as `--set` does to a profile.
+pub fn apply_overrides(table: &mut toml::Table, overrides: &[String]) -> Result<(), String> {
+    for spec in overrides {
+        let (path, value) = parse_override(spec)?;
+        set_path(table, &path, value)?;
+    }
+    Ok(())
 }
 
 /// Splits `key=value` and parses the value as TOML (a bare word is a string).

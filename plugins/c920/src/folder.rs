@@ -1,0 +1,375 @@
+//! A folder of JPEG or PNG images as a camera, labelled by sub-folder
+//! names (`IS/`, `LG/`, `DS/`, or `incline_stairs/`, `level_ground/`,
+//! `decline_stairs/`) or by a CSV index (`filename,category`), so that
+//! classifiers and the whole controller run on one's own photos.
+//!
+//! [`ImageSet`] finds and labels the images; [`load`] decodes one (the
+//! camera's own MJPEG decoder for JPEG, the `png` crate for PNG) and
+//! [`FolderCamera`] plays them at a rate on a thread of its own, fitted to
+//! the classifier's input, each frame carrying its label as the truth.
+
+use crate::mjpeg;
+use crate::resize::Fitter;
+use exohal_core::{Camera, DeviceError, ErrorKind, Frame, PixelFormat, Terrain};
+use exohal_hal::RunClock;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex, MutexGuard};
+use std::thread::JoinHandle;
+use std::time::Duration;
+
+/// One image and its label.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Item {
+    /// The file.
+    pub path: PathBuf,
+    /// Its class, when labelled.
+    pub truth: Option<Terrain>,
+}
+
+/// The images of a folder, in path order.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ImageSet {
+    /// The folder.
+    pub root: PathBuf,
+    /// The images.
+    pub items: Vec<Item>,
+}
+
+/// The class a folder or CSV category names: the abbreviations or the
+/// paper's names, any case, `-`, `_` or space between words.
+pub fn parse_label(name: &str) -> Option<Terrain> {
+    let n: String = name
+        .trim()
+        .to_ascii_lowercase()
+        .chars()
+        .map(|c| if c == '-' || c == ' ' { '_' } else { c })
+        .collect();
+    match n.as_str() {
+        "is" | "incline_stairs" | "stairs_up" | "upstairs" => Some(Terrain::InclineStairs),
+        "lg" | "level_ground" | "level" => Some(Terrain::LevelGround),
+        "ds" | "decline_stairs" | "stairs_down" | "downstairs" => Some(Terrain::DeclineStairs),
+        _ => None,
+    }
+}
+
+fn is_image(path: &Path) -> bool {
+    path.extension()
+        .and_then(|e| e.to_str())
+        .is_some_and(|e| matches!(e.to_ascii_lowercase().as_str(), "jpg" | "jpeg" | "png"))
+}
+
+fn walk(dir: &Path, out: &mut Vec<PathBuf>) -> Result<(), String> {
+    let entries = std::fs::read_dir(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    for entry in entries {
+        let path = entry.map_err(|e| format!("{}: {e}", dir.display()))?.path();
+        if path.is_dir() {
+            walk(&path, out)?;
+        } else if is_image(&path) {
+            out.push(path);
+        }
+    }
+    Ok(())
+}
+
+impl ImageSet {
+    /// The images under `root`, labelled by `index` (a CSV file of
+    /// `filename,category` rows, filenames relative to `root`; a header row
+    /// is skipped) or else by the name of the sub-folder right under
+    /// `root` that holds them (images elsewhere are unlabelled).
+    pub fn open(root: &Path, index: Option<&Path>) -> Result<ImageSet, String> {
+        if !root.is_dir() {
+            return Err(format!("{}: not a folder", root.display()));
+        }
+        let items = match index {
+            Some(csv_path) => Self::indexed(root, csv_path)?,
+            None => {
+                let mut paths = Vec::new();
+                walk(root, &mut paths)?;
+                paths.sort();
+                paths
+                    .into_iter()
+                    .map(|path| {
+                        let truth = path
+                            .strip_prefix(root)
+                            .ok()
+                            .and_then(|rel| {
+                                let mut parts = rel.components();
+                                let first = parts.next()?;
+                                parts.next()?; // a sub-folder, not a file at the root
+                                first.as_os_str().to_str()
+                            })
+                            .and_then(parse_label);
+                        Item { path, truth }
+                    })
+                    .collect()
+            }
+        };
+        if items.is_empty() {
+            return Err(format!(
+                "{}: no JPEG or PNG images (*.jpg, *.jpeg, *.png)",
+                root.display()
+            ));
+        }
+        Ok(ImageSet {
+            root: root.to_path_buf(),
+            items,
+        })
+    }
+
+    fn indexed(root: &Path, csv_path: &Path) -> Result<Vec<Item>, String> {
+        let mut reader = csv::ReaderBuilder::new()
+            .has_headers(false)
+            .flexible(true)
+            .trim(csv::Trim::All)
+            .from_path(csv_path)
+            .map_err(|e| format!("{}: {e}", csv_path.display()))?;
+        let mut items = Vec::new();
+        for (n, record) in reader.records().enumerate() {
+            let line = n + 1;
+            let record = record.map_err(|e| format!("{}: line {line}: {e}", csv_path.display()))?;
+            let (Some(file), Some(category)) = (record.get(0), record.get(1)) else {
+                return Err(format!(
+                    "{}: line {line}: expected filename,category",
+                    csv_path.display()
+                ));
+            };
+            if line == 1 && file.eq_ignore_ascii_case("filename") {
+                continue;
+            }
+            let truth = parse_label(category).ok_or_else(|| {
+                format!(
+                    "{}: line {line}: category {category:?} is not IS, LG or DS",
+                    csv_path.display()
+                )
+            })?;
+            let path = root.join(file);
+            if !path.is_file() {
+                return Err(format!(
+                    "{}: line {line}: {} does not exist",
+                    csv_path.display(),
+                    path.display()
+                ));
+            }
+            items.push(Item {
+                path,
+                truth: Some(truth),
+            });
+        }
+        Ok(items)
+    }
+
+    /// Whether every image has a label.
+    pub fn labelled(&self) -> bool {
+        self.items.iter().all(|i| i.truth.is_some())
+    }
+}
+
+/// Decodes an image file to (width, height, RGB8); the error names the
+/// file and what is wrong.
+pub fn load(path: &Path) -> Result<mjpeg::Rgb, String> {
+    let bytes = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let is_png = bytes.starts_with(b"\x89PNG\r\n\x1a\n");
+    let decoded = if is_png {
+        decode_png(&bytes)
+    } else {
+        mjpeg::decode_rgb(&bytes).map_err(|e| e.to_string())
+    };
+    decoded.map_err(|e| format!("{}: {e}", path.display()))
+}
+
+/// A PNG of any colour type and depth, as RGB8.
+pub fn decode_png(bytes: &[u8]) -> Result<mjpeg::Rgb, String> {
+    let mut decoder = png::Decoder::new(std::io::Cursor::new(bytes));
+    decoder.set_transformations(png::Transformations::normalize_to_color8());
+    let mut reader = decoder.read_info().map_err(|e| format!("not a PNG: {e}"))?;
+    let mut buffer = vec![
+        0;
+        reader
+            .output_buffer_size()
+            .ok_or("PNG too large to decode")?
+    ];
+    let info = reader
+        .next_frame(&mut buffer)
+        .map_err(|e| format!("PNG does not decode: {e}"))?;
+    let (w, h) = (info.width, info.height);
+    let data = &buffer[..info.buffer_size()];
+    let rgb = match info.color_type {
+        png::ColorType::Rgb => data.to_vec(),
+        png::ColorType::Rgba => data
+            .chunks_exact(4)
+            .flat_map(|p| [p[0], p[1], p[2]])
+            .collect(),
+        png::ColorType::Grayscale => data.iter().flat_map(|&g| [g, g, g]).collect(),
+        png::ColorType::GrayscaleAlpha => data.chunks_exact(2).flat_map(|p| [p[0]; 3]).collect(),
+        png::ColorType::Indexed => return Err("indexed PNG not expanded".into()),
+    };
+    Ok((w, h, rgb))
+}
+
+/// Decodes `path` and fits it to `width` x `height`.
+pub fn load_fitted(
+    path: &Path,
+    fitter: &mut Fitter,
+    width: u32,
+    height: u32,
+) -> Result<Vec<u8>, String> {
+    let (w, h, rgb) = load(path)?;
+    let mut out = Vec::new();
+    fitter
+        .fit(&rgb, w, h, width, height, &mut out)
+        .map_err(|e| format!("{}: {e}", path.display()))?;
+    Ok(out)
+}
+
+/// How a [`FolderCamera`] plays its images.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FolderConfig {
+    /// Frames per second.
+    pub fps: f64,
+    /// Start again after the last image (else the camera stalls there).
+    pub repeat: bool,
+    /// Output size, pixels.
+    pub width: u32,
+    /// Height.
+    pub height: u32,
+}
+
+#[derive(Default)]
+struct Slot {
+    latest: Option<Frame>,
+    error: Option<DeviceError>,
+    bad: Vec<String>,
+    played: u64,
+}
+
+/// A folder of images played as a camera.
+pub struct FolderCamera {
+    set: ImageSet,
+    config: FolderConfig,
+    clock: RunClock,
+    slot: Arc<Mutex<Slot>>,
+    running: Option<(Arc<AtomicBool>, JoinHandle<()>)>,
+}
+
+fn lock(slot: &Mutex<Slot>) -> MutexGuard<'_, Slot> {
+    slot.lock().unwrap_or_else(|p| p.into_inner())
+}
+
+impl FolderCamera {
+    /// A camera playing `set`, stamping frames on `clock`.
+    pub fn new(set: ImageSet, config: FolderConfig, clock: RunClock) -> Self {
+        Self {
+            set,
+            config,
+            clock,
+            slot: Arc::new(Mutex::new(Slot::default())),
+            running: None,
+        }
+    }
+
+    /// Files that did not decode so far (each reported once, then skipped).
+    pub fn bad_files(&self) -> Vec<String> {
+        lock(&self.slot).bad.clone()
+    }
+}
+
+impl Camera for FolderCamera {
+    fn start(&mut self) -> Result<(), DeviceError> {
+        if self.running.is_some() {
+            return Ok(());
+        }
+        let stop = Arc::new(AtomicBool::new(false));
+        let (set, config, clock, slot, flag) = (
+            self.set.clone(),
+            self.config.clone(),
+            self.clock.clone(),
+            self.slot.clone(),
+            stop.clone(),
+        );
+        let thread = std::thread::Builder::new()
+            .name("exohal-images".into())
+            .spawn(move || {
+                let period = Duration::from_secs_f64(1.0 / config.fps);
+                let mut fitter = Fitter::new();
+                let mut next = std::time::Instant::now();
+                let mut i = 0usize;
+                let mut skipped_in_a_row = 0usize;
+                while !flag.load(Ordering::Relaxed) {
+                    if i == set.items.len() {
+                        if !config.repeat {
+                            return;
+                        }
+                        i = 0;
+                    }
+                    let item = &set.items[i];
+                    i += 1;
+                    match load_fitted(&item.path, &mut fitter, config.width, config.height) {
+                        Ok(data) => {
+                            skipped_in_a_row = 0;
+                            let now = std::time::Instant::now();
+                            if next > now {
+                                std::thread::sleep(next - now);
+                            }
+                            next += period;
+                            let mut s = lock(&slot);
+                            s.played += 1;
+                            s.latest = Some(Frame {
+                                t_ns: clock.now_ns(),
+                                width: config.width,
+                                height: config.height,
+                                format: PixelFormat::Rgb8,
+                                data,
+                                truth: item.truth,
+                            });
+                        }
+                        Err(why) => {
+                            skipped_in_a_row += 1;
+                            let mut s = lock(&slot);
+                            if !s.bad.contains(&why) {
+                                s.bad.push(why);
+                            }
+                            if skipped_in_a_row >= set.items.len() {
+                                s.error = Some(DeviceError::new(
+                                    ErrorKind::BadFrame,
+                                    format!(
+                                        "{}: no image decodes: {}",
+                                        set.root.display(),
+                                        s.bad.join("; ")
+                                    ),
+                                ));
+                                return;
+                            }
+                        }
+                    }
+                }
+            })
+            .map_err(|e| DeviceError::new(ErrorKind::Other, format!("image thread: {e}")))?;
+        self.running = Some((stop, thread));
+        Ok(())
+    }
+
+    fn read(&mut self) -> Result<Option<Frame>, DeviceError> {
+        let Ok(mut s) = self.slot.try_lock() else {
+            return Ok(None);
+        };
+        if let Some(e) = s.error.take() {
+            return Err(e);
+        }
+        Ok(s.latest.take())
+    }
+
+    fn stop(&mut self) -> Result<(), DeviceError> {
+        if let Some((stop, thread)) = self.running.take() {
+            stop.store(true, Ordering::Relaxed);
+            let _ = thread.join();
+        }
+        Ok(())
+    }
+}
+
+impl Drop for FolderCamera {
+    fn drop(&mut self) {
+        let _ = self.stop();
+    }
+}

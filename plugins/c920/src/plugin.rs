@@ -1,0 +1,284 @@
+//! The `c920` plugin (a V4L2 camera) and the `images` plugin (a folder of
+//! images played as a camera).
+
+use crate::caps::{FourCc, Request};
+use crate::device::{CONTROLS, V4l2Camera, V4l2Config, control};
+use crate::folder::{FolderCamera, FolderConfig, ImageSet};
+use exohal_core::{Camera, DeviceError, ErrorKind};
+use exohal_hal::registry::{
+    BuildContext, DeviceKind, Plugin, PluginInfo, default_params, parse_params,
+};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use std::time::Duration;
+
+/// The `[camera]` parameters of the c920 plugin.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct C920Params {
+    /// The device: `/dev/video0`, better its stable name under
+    /// `/dev/v4l/by-id/`.
+    pub device: String,
+    /// `"mjpg"` (the default) or `"yuyv"`.
+    pub format: String,
+    /// Capture size and rate asked for (the smallest mode covering them is
+    /// chosen).
+    pub width: u32,
+    /// Height, pixels.
+    pub height: u32,
+    /// Frames per second.
+    pub fps: f64,
+    /// MMAP buffers.
+    pub buffers: u32,
+    /// No frame for this long is an error, ms.
+    pub stall_timeout_ms: u64,
+    /// Frames are cropped and resized to this (the classifier's input).
+    pub output_width: u32,
+    /// Height, pixels.
+    pub output_height: u32,
+    /// V4L2 controls by name, set in name order at start.
+    pub controls: BTreeMap<String, i64>,
+}
+
+impl Default for C920Params {
+    fn default() -> Self {
+        Self {
+            device: "/dev/video0".into(),
+            format: "mjpg".into(),
+            width: 640,
+            height: 480,
+            fps: 30.0,
+            buffers: 4,
+            stall_timeout_ms: 500,
+            output_width: 400,
+            output_height: 400,
+            // The paper's 30 Hz needs the frame rate kept in low light.
+            controls: BTreeMap::from([("exposure_dynamic_framerate".to_string(), 0)]),
+        }
+    }
+}
+
+fn check_output(width: u32, height: u32) -> Result<(), String> {
+    if !(16..=4096).contains(&width) || !(16..=4096).contains(&height) {
+        return Err(format!(
+            "output_width, output_height: expected 16-4096 each, got {width}x{height}"
+        ));
+    }
+    Ok(())
+}
+
+impl C920Params {
+    /// Checks every key; the message names it.
+    pub fn check(&self) -> Result<V4l2Config, String> {
+        if self.device.trim().is_empty() {
+            return Err("device: give the V4L2 device, e.g. \"/dev/video0\"".into());
+        }
+        let fourcc = match self.format.to_ascii_lowercase().as_str() {
+            "mjpg" | "mjpeg" => FourCc::MJPG,
+            "yuyv" => FourCc::YUYV,
+            other => {
+                return Err(format!(
+                    "format: expected \"mjpg\" or \"yuyv\", got {other:?}"
+                ));
+            }
+        };
+        if !(16..=4096).contains(&self.width) || !(16..=4096).contains(&self.height) {
+            return Err(format!(
+                "width, height: expected 16-4096 each, got {}x{}",
+                self.width, self.height
+            ));
+        }
+        if !(self.fps >= 1.0 && self.fps <= 120.0) {
+            return Err(format!("fps: expected 1-120, got {}", self.fps));
+        }
+        if !(2..=32).contains(&self.buffers) {
+            return Err(format!("buffers: expected 2-32, got {}", self.buffers));
+        }
+        if !(50..=60_000).contains(&self.stall_timeout_ms) {
+            return Err(format!(
+                "stall_timeout_ms: expected 50-60000, got {}",
+                self.stall_timeout_ms
+            ));
+        }
+        check_output(self.output_width, self.output_height)?;
+        let mut controls = Vec::new();
+        for (name, &value) in &self.controls {
+            let c = control(name).ok_or_else(|| {
+                format!(
+                    "controls.{name}: unknown control; known: {}",
+                    CONTROLS.map(|c| c.name).join(", ")
+                )
+            })?;
+            controls.push((c, value));
+        }
+        Ok(V4l2Config {
+            device: self.device.clone(),
+            request: Request {
+                fourcc,
+                width: self.width,
+                height: self.height,
+                fps: self.fps,
+            },
+            buffers: self.buffers,
+            controls,
+            stall_timeout: Duration::from_millis(self.stall_timeout_ms),
+            output_width: self.output_width,
+            output_height: self.output_height,
+        })
+    }
+}
+
+/// The `[camera]` parameters of the images plugin.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ImagesParams {
+    /// The folder (relative paths are from the working directory).
+    pub dir: PathBuf,
+    /// A CSV index of `filename,category` rows; absent: sub-folder names
+    /// label the images.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub index: Option<PathBuf>,
+    /// Frames per second.
+    pub fps: f64,
+    /// Start again after the last image.
+    pub repeat: bool,
+    /// Output size (the classifier's input), pixels.
+    pub output_width: u32,
+    /// Height, pixels.
+    pub output_height: u32,
+}
+
+impl Default for ImagesParams {
+    fn default() -> Self {
+        Self {
+            dir: PathBuf::new(),
+            index: None,
+            fps: 30.0,
+            repeat: true,
+            output_width: 400,
+            output_height: 400,
+        }
+    }
+}
+
+impl ImagesParams {
+    /// Checks every key and finds the images.
+    pub fn check(&self) -> Result<(ImageSet, FolderConfig), String> {
+        if self.dir.as_os_str().is_empty() {
+            return Err("dir: give the folder of images".into());
+        }
+        if !(self.fps > 0.0 && self.fps <= 1000.0) {
+            return Err(format!(
+                "fps: expected more than 0 and at most 1000, got {}",
+                self.fps
+            ));
+        }
+        check_output(self.output_width, self.output_height)?;
+        let set = ImageSet::open(&self.dir, self.index.as_deref()).map_err(|m| {
+            if self.index.is_some() {
+                format!("index: {m}")
+            } else {
+                format!("dir: {m}")
+            }
+        })?;
+        Ok((
+            set,
+            FolderConfig {
+                fps: self.fps,
+                repeat: self.repeat,
+                width: self.output_width,
+                height: self.output_height,
+            },
+        ))
+    }
+}
+
+fn config_error(ctx: &BuildContext) -> impl Fn(String) -> DeviceError + '_ {
+    move |m| DeviceError::new(ErrorKind::Config, format!("[{}] {m}", ctx.section))
+}
+
+/// The `c920` plugin.
+pub struct C920Plugin;
+
+impl Plugin for C920Plugin {
+    fn info(&self) -> PluginInfo {
+        PluginInfo {
+            name: "c920",
+            version: env!("CARGO_PKG_VERSION"),
+            summary: "Logitech C920 (or any UVC webcam) over V4L2: MJPEG or YUYV, MMAP streaming, fitted to the classifier's input",
+            kinds: &[DeviceKind::Camera],
+        }
+    }
+
+    fn parameters(&self, kind: DeviceKind) -> toml::Table {
+        match kind {
+            DeviceKind::Camera => default_params(&C920Params::default()),
+            _ => toml::Table::new(),
+        }
+    }
+
+    fn validate(&self, kind: DeviceKind, params: &toml::Table) -> Result<(), String> {
+        match kind {
+            DeviceKind::Camera => parse_params::<C920Params>(params)?.check().map(drop),
+            other => Err(format!("the c920 plugin provides no {other}")),
+        }
+    }
+
+    fn is_hardware(&self) -> bool {
+        true
+    }
+
+    fn camera(
+        &self,
+        params: &toml::Table,
+        ctx: &BuildContext,
+    ) -> Result<Box<dyn Camera + Send>, DeviceError> {
+        let p: C920Params = parse_params(params).map_err(config_error(ctx))?;
+        let config = p.check().map_err(config_error(ctx))?;
+        Ok(Box::new(V4l2Camera::new(config, ctx.clock.clone())))
+    }
+}
+
+/// The `images` plugin.
+pub struct ImagesPlugin;
+
+impl Plugin for ImagesPlugin {
+    fn info(&self) -> PluginInfo {
+        PluginInfo {
+            name: "images",
+            version: env!("CARGO_PKG_VERSION"),
+            summary: "a folder of JPEG or PNG images played as a camera, labelled by sub-folder (IS/, LG/, DS/) or a CSV index",
+            kinds: &[DeviceKind::Camera],
+        }
+    }
+
+    fn parameters(&self, kind: DeviceKind) -> toml::Table {
+        match kind {
+            DeviceKind::Camera => default_params(&ImagesParams::default()),
+            _ => toml::Table::new(),
+        }
+    }
+
+    fn validate(&self, kind: DeviceKind, params: &toml::Table) -> Result<(), String> {
+        match kind {
+            DeviceKind::Camera => parse_params::<ImagesParams>(params)?.check().map(drop),
+            other => Err(format!("the images plugin provides no {other}")),
+        }
+    }
+
+    /// It plays at its rate in wall-clock time, as a camera does.
+    fn is_hardware(&self) -> bool {
+        true
+    }
+
+    fn camera(
+        &self,
+        params: &toml::Table,
+        ctx: &BuildContext,
+    ) -> Result<Box<dyn Camera + Send>, DeviceError> {
+        let p: ImagesParams = parse_params(params).map_err(config_error(ctx))?;
+        let (set, config) = p.check().map_err(config_error(ctx))?;
+        Ok(Box::new(FolderCamera::new(set, config, ctx.clock.clone())))
+    }
+}
