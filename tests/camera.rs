@@ -167,6 +167,7 @@ fn camera_probe_measures_a_real_camera() {
 #[test]
 fn the_images_profile_runs_the_controller_on_a_folder_camera() {
     let json = temp("camera", "images.json");
+    let one = common::one_run_at_a_time();
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_exohal"))
         .current_dir(env!("CARGO_MANIFEST_DIR"))
         .args([
@@ -180,6 +181,7 @@ fn the_images_profile_runs_the_controller_on_a_folder_camera() {
         ])
         .output()
         .unwrap();
+    drop(one);
     succeeded(&out);
     let summary = read_json(&json);
     let frames = summary["counts"]["frames"].as_u64().unwrap();

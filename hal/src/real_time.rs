@@ -113,6 +113,25 @@ fn os_error() -> String {
     std::io::Error::last_os_error().to_string()
 }
 
+/// SCHED_FIFO priority of drivers' I/O threads: below the control loop's
+/// usual 80, so that a device never delays a tick.
+pub const DRIVER_THREAD_PRIORITY: i32 = 75;
+/// SCHED_FIFO priority of wire-level emulators' threads: they stand in for
+/// hardware, which the host's load does not slow down.
+pub const EMULATOR_THREAD_PRIORITY: i32 = 70;
+
+/// Puts the calling thread on SCHED_FIFO at `priority`, best effort:
+/// returns whether the OS granted it (it needs CAP_SYS_NICE or an rtprio
+/// limit; without, the thread stays on the normal scheduler). Only for
+/// threads that block on I/O or timers, never spin.
+pub fn raise_this_thread(priority: i32) -> bool {
+    let param = libc::sched_param {
+        sched_priority: priority,
+    };
+    // SAFETY: `param` is a valid sched_param; pid 0 is this thread.
+    unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) == 0 }
+}
+
 /// Asks for the real-time privileges `config` wants, describing each outcome.
 fn request_privileges(config: &RealTimeConfig) -> Vec<String> {
     let mut notes = Vec::new();

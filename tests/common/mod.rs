@@ -5,12 +5,27 @@
 use std::path::PathBuf;
 use std::process::{Command, Output};
 
-/// Runs the `exohal` binary under test with `args`.
+/// Runs the `exohal` binary under test with `args`. An `exohal run` in real
+/// time (the emulated and images profiles, or `--realtime`) takes
+/// [`one_run_at_a_time`] first.
 pub fn exohal(args: &[&str]) -> Output {
+    let real_time = args.first() == Some(&"run")
+        && args
+            .iter()
+            .any(|a| matches!(*a, "emulated" | "images" | "--realtime"));
+    let _one = real_time.then(one_run_at_a_time);
     Command::new(env!("CARGO_BIN_EXE_exohal"))
         .args(args)
         .output()
         .expect("run exohal")
+}
+
+/// Held while a test runs `exohal run`: real-time runs of the emulated
+/// profiles keep their deadlines and their emulators' reply times only if
+/// two of them do not share this machine's cores (CI has two).
+pub fn one_run_at_a_time() -> std::sync::MutexGuard<'static, ()> {
+    static RUNS: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    RUNS.lock().unwrap_or_else(|p| p.into_inner())
 }
 
 /// A fresh path `name` in this test binary's own temporary folder (`suite`

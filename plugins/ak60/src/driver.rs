@@ -420,7 +420,12 @@ impl Ak60Motor {
             );
             std::thread::Builder::new()
                 .name(format!("exohal-ak60-{}", config.driver_id))
-                .spawn(move || receive(rx.as_mut(), &slot, &stop, &clock, &config))
+                .spawn(move || {
+                    exohal_hal::real_time::raise_this_thread(
+                        exohal_hal::real_time::DRIVER_THREAD_PRIORITY,
+                    );
+                    receive(rx.as_mut(), &slot, &stop, &clock, &config)
+                })
                 .map_err(|e| self.error(ErrorKind::Other, format!("receiving thread: {e}")))?
         };
         self.running = Some(Running {

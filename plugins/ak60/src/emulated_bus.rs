@@ -40,6 +40,9 @@ impl EmulatedDrive {
             std::thread::Builder::new()
                 .name("exohal-ak60-emulator".into())
                 .spawn(move || {
+                    exohal_hal::real_time::raise_this_thread(
+                        exohal_hal::real_time::EMULATOR_THREAD_PRIORITY,
+                    );
                     let started = Instant::now();
                     let mut timeline = FaultTimeline::new(faults, seed);
                     let mut bus_off = false;

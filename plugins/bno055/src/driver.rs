@@ -130,7 +130,12 @@ impl Bno055Imu {
             let stop = stop.clone();
             std::thread::Builder::new()
                 .name("bno055-emulator".into())
-                .spawn(move || serve(master, keep, emulator, stop))
+                .spawn(move || {
+                    exohal_hal::real_time::raise_this_thread(
+                        exohal_hal::real_time::EMULATOR_THREAD_PRIORITY,
+                    );
+                    serve(master, keep, emulator, stop)
+                })
                 .map_err(|e| self.error(ErrorKind::Other, e))?
         };
         self.emulator = Some(EmulatorThread { stop, thread });
@@ -185,7 +190,12 @@ impl Imu for Bno055Imu {
         };
         let thread = std::thread::Builder::new()
             .name(format!("bno055 {}", self.config.section))
-            .spawn(move || reader.run())
+            .spawn(move || {
+                exohal_hal::real_time::raise_this_thread(
+                    exohal_hal::real_time::DRIVER_THREAD_PRIORITY,
+                );
+                reader.run()
+            })
             .map_err(|e| self.error(ErrorKind::Other, e))?;
         self.running = Some(Running { stop, thread });
         Ok(())
