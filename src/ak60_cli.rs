@@ -423,11 +423,7 @@ pub fn probe(o: &ProbeOptions) -> Result<ProbeReport, exohal_core::DeviceError> 
     let config = DriverConfig {
         firmware,
         position_side: o.position_side,
-        ranges: if firmware == Firmware::MitV3 {
-            MitRanges::AKA_V3
-        } else {
-            MitRanges::DRIVER_MANUAL_V1_0_18
-        },
+        ranges: firmware.default_ranges(),
         zero_at_start: false,
         // A probe reads each feedback and never trips on a slow uploader.
         feedback_timeout: std::time::Duration::from_secs(2),

@@ -140,11 +140,8 @@ pub fn probe(device: &str, request: Request, seconds: f64) -> Result<ProbeReport
 
 /// A request from the CLI's format name.
 pub fn request(format: &str, width: u32, height: u32, fps: f64) -> Result<Request, String> {
-    let fourcc = match format.to_ascii_lowercase().as_str() {
-        "mjpg" | "mjpeg" => FourCc::MJPG,
-        "yuyv" => FourCc::YUYV,
-        other => return Err(format!("--format {other:?}: expected mjpg or yuyv")),
-    };
+    let fourcc = FourCc::from_name(format)
+        .ok_or_else(|| format!("--format {format:?}: expected mjpg or yuyv"))?;
     Ok(Request {
         fourcc,
         width,

@@ -691,11 +691,7 @@ mod tests {
         DriverConfig {
             firmware,
             reversed,
-            ranges: if firmware == Firmware::MitV3 {
-                MitRanges::AKA_V3
-            } else {
-                MitRanges::DRIVER_MANUAL_V1_0_18
-            },
+            ranges: firmware.default_ranges(),
             ..DriverConfig::servo("test", 7)
         }
     }

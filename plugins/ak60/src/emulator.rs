@@ -25,6 +25,17 @@ pub enum Firmware {
     MitV3,
 }
 
+impl Firmware {
+    /// The MIT ranges this firmware ships with: the AKA V3 manual's for V3,
+    /// the driver manual V1.0.18's otherwise.
+    pub fn default_ranges(self) -> MitRanges {
+        match self {
+            Firmware::MitV3 => MitRanges::AKA_V3,
+            Firmware::Servo | Firmware::MitLegacy => MitRanges::DRIVER_MANUAL_V1_0_18,
+        }
+    }
+}
+
 /// The emulated drive.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct EmulatorConfig {
@@ -130,10 +141,9 @@ impl Ak60Emulator {
     /// A drive at rest at position 0, ambient temperature, no error.
     pub fn new(config: EmulatorConfig) -> Self {
         Self {
-            ranges: config.mit_ranges.unwrap_or(match config.firmware {
-                Firmware::MitV3 => MitRanges::AKA_V3,
-                _ => MitRanges::DRIVER_MANUAL_V1_0_18,
-            }),
+            ranges: config
+                .mit_ranges
+                .unwrap_or(config.firmware.default_ranges()),
             drive: Drive::Free,
             mit_entered: false,
             position_rad: 0.0,

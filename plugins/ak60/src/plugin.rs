@@ -279,8 +279,7 @@ impl Ak60Params {
             (ControlMode::Mit, MitFraming::V3) => Firmware::MitV3,
         };
         let ranges = match &self.mit_ranges {
-            None if firmware == Firmware::MitV3 => MitRanges::AKA_V3,
-            None => MitRanges::DRIVER_MANUAL_V1_0_18,
+            None => firmware.default_ranges(),
             Some(RangesParam::Preset(p)) => match p.as_str() {
                 "driver-manual-v1.0.18" => MitRanges::DRIVER_MANUAL_V1_0_18,
                 "aka-v3" => MitRanges::AKA_V3,

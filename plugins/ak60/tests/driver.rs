@@ -56,15 +56,10 @@ fn servo(id: u8) -> (DriverConfig, EmulatorConfig) {
 }
 
 fn mit(id: u8, firmware: Firmware) -> (DriverConfig, EmulatorConfig) {
-    let ranges = if firmware == Firmware::MitV3 {
-        MitRanges::AKA_V3
-    } else {
-        MitRanges::DRIVER_MANUAL_V1_0_18
-    };
     (
         DriverConfig {
             firmware,
-            ranges,
+            ranges: firmware.default_ranges(),
             mit_kd: 0.5,
             ..DriverConfig::servo("motor.right", id)
         },

@@ -14,6 +14,16 @@ impl FourCc {
     pub const MJPG: FourCc = FourCc(*b"MJPG");
     /// Packed YUV 4:2:2.
     pub const YUYV: FourCc = FourCc(*b"YUYV");
+
+    /// The format a profile or the CLI names: `mjpg` (or `mjpeg`) or
+    /// `yuyv`, any case; the formats exohal decodes.
+    pub fn from_name(name: &str) -> Option<FourCc> {
+        match name.to_ascii_lowercase().as_str() {
+            "mjpg" | "mjpeg" => Some(FourCc::MJPG),
+            "yuyv" => Some(FourCc::YUYV),
+            _ => None,
+        }
+    }
 }
 
 impl fmt::Display for FourCc {

@@ -74,15 +74,12 @@ impl C920Params {
         if self.device.trim().is_empty() {
             return Err("device: give the V4L2 device, e.g. \"/dev/video0\"".into());
         }
-        let fourcc = match self.format.to_ascii_lowercase().as_str() {
-            "mjpg" | "mjpeg" => FourCc::MJPG,
-            "yuyv" => FourCc::YUYV,
-            other => {
-                return Err(format!(
-                    "format: expected \"mjpg\" or \"yuyv\", got {other:?}"
-                ));
-            }
-        };
+        let fourcc = FourCc::from_name(&self.format).ok_or_else(|| {
+            format!(
+                "format: expected \"mjpg\" or \"yuyv\", got {:?}",
+                self.format
+            )
+        })?;
         if !(16..=4096).contains(&self.width) || !(16..=4096).contains(&self.height) {
             return Err(format!(
                 "width, height: expected 16-4096 each, got {}x{}",
