@@ -7,7 +7,9 @@
 
 mod common;
 
-use common::{exohal, python, python_has, read_json, succeeded, temp};
+use common::{
+    emulated_rejects, exohal, exosuit_section, python, python_has, read_json, succeeded, temp,
+};
 use std::io::{BufRead, BufReader};
 use std::process::Command;
 
@@ -501,38 +503,26 @@ fn a_silent_drive_or_a_bus_off_ends_the_run_naming_it() {
 
 #[test]
 fn bad_ak60_keys_are_named() {
-    for (set, key) in [
+    emulated_rejects(&[
         ("motor.left.id=0", "id"),
         ("motor.left.bus=\"/dev/ttyACM0\"", "slcan:/dev/ttyACM0"),
         ("motor.right.mode=\"torque\"", "mode"),
         ("motor.right.mit_kd=50", "mit_kd"),
         ("motor.left.emulator.faults=[\"warp=1\"]", "faults"),
-    ] {
-        let out = exohal(&["run", "--profile", "emulated", "--set", set]);
-        assert!(!out.status.success(), "{set}");
-        let err = String::from_utf8_lossy(&out.stderr);
-        assert!(err.contains(key), "{set}: {err}");
-    }
+    ]);
 }
 
 #[test]
 fn the_exosuit_profile_names_the_ak60_on_can0_for_both_legs() {
-    let text = std::fs::read_to_string(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/profiles/exosuit.toml"
-    ))
-    .unwrap();
-    let profile: toml::Table = toml::from_str(&text).unwrap();
-    let registry = exohal::run::registry();
-    let ak60 = registry.get("ak60").unwrap();
     let mut ids = Vec::new();
     for leg in ["left", "right"] {
-        let mut section = profile["motor"][leg].as_table().unwrap().clone();
-        assert_eq!(section.remove("plugin").unwrap().as_str(), Some("ak60"));
+        let section = exosuit_section(
+            &format!("motor.{leg}"),
+            "ak60",
+            exohal_hal::DeviceKind::Motor,
+        );
         assert_eq!(section["bus"].as_str(), Some("can0"));
         ids.push(section["id"].as_integer().unwrap());
-        ak60.validate(exohal_hal::DeviceKind::Motor, &section)
-            .unwrap_or_else(|e| panic!("motor.{leg}: {e}"));
     }
     assert_ne!(ids[0], ids[1], "two drives on one bus need two ids");
 }

@@ -5,7 +5,9 @@
 
 mod common;
 
-use common::{exohal, python, python_has, read_json, succeeded, temp};
+use common::{
+    emulated_rejects, exohal, exosuit_section, python, python_has, read_json, succeeded, temp,
+};
 use std::io::{BufRead, BufReader};
 use std::process::{Child, Command, Stdio};
 
@@ -237,17 +239,12 @@ fn the_emulated_profile_survives_injected_uart_faults() {
 
 #[test]
 fn bad_bno055_keys_are_named() {
-    for (set, key) in [
+    emulated_rejects(&[
         (r#"imu.left.axis_remap=["+x", "+x", "+z"]"#, "axis_remap"),
         ("imu.left.up_axis=\"+q\"", "up_axis"),
         ("imu.right.rate_hz=400", "rate_hz"),
         ("imu.left.emulator.faults=[\"warp=1\"]", "faults"),
-    ] {
-        let out = exohal(&["run", "--profile", "emulated", "--set", set]);
-        assert!(!out.status.success(), "{set}");
-        let err = String::from_utf8_lossy(&out.stderr);
-        assert!(err.contains(key), "{set}: {err}");
-    }
+    ]);
 }
 
 #[test]
@@ -258,20 +255,8 @@ fn the_exosuit_profile_names_the_bno055_on_both_legs_and_what_is_missing() {
     // loading, naming the missing plugin.
     assert!(!out.status.success());
     assert!(err.contains("candle"), "{err}");
-    let text = std::fs::read_to_string(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/profiles/exosuit.toml"
-    ))
-    .unwrap();
-    let profile: toml::Table = toml::from_str(&text).unwrap();
-    let registry = exohal::run::registry();
-    let bno055 = registry.get("bno055").unwrap();
     for leg in ["left", "right"] {
-        let mut section = profile["imu"][leg].as_table().unwrap().clone();
-        assert_eq!(section.remove("plugin").unwrap().as_str(), Some("bno055"));
-        bno055
-            .validate(exohal_hal::DeviceKind::Imu, &section)
-            .unwrap_or_else(|e| panic!("imu.{leg}: {e}"));
+        exosuit_section(&format!("imu.{leg}"), "bno055", exohal_hal::DeviceKind::Imu);
     }
 }
 

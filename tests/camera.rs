@@ -3,7 +3,7 @@
 
 mod common;
 
-use common::{exohal, read_json, succeeded, temp};
+use common::{exohal, exosuit_section, read_json, succeeded, temp};
 use std::path::{Path, PathBuf};
 
 const SAMPLES: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/data/terrain-samples");
@@ -207,17 +207,5 @@ fn the_images_profile_runs_the_controller_on_a_folder_camera() {
 
 #[test]
 fn the_exosuit_profile_names_the_c920() {
-    let text = std::fs::read_to_string(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/profiles/exosuit.toml"
-    ))
-    .unwrap();
-    let profile: toml::Table = toml::from_str(&text).unwrap();
-    let mut camera = profile["camera"].as_table().unwrap().clone();
-    assert_eq!(camera.remove("plugin").unwrap().as_str(), Some("c920"));
-    exohal::run::registry()
-        .get("c920")
-        .unwrap()
-        .validate(exohal_hal::DeviceKind::Camera, &camera)
-        .unwrap();
+    exosuit_section("camera", "c920", exohal_hal::DeviceKind::Camera);
 }

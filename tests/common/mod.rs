@@ -82,3 +82,44 @@ pub fn python_has(modules: &str, pip: &str) -> bool {
     );
     false
 }
+
+/// The `[path]` section of the shipped exosuit profile (`"motor.left"`),
+/// checked to name `plugin` and validated by it as a `kind` device;
+/// returned without its `plugin` key.
+pub fn exosuit_section(path: &str, plugin: &str, kind: exohal_hal::DeviceKind) -> toml::Table {
+    let text = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/profiles/exosuit.toml"
+    ))
+    .unwrap();
+    let profile: toml::Table = toml::from_str(&text).unwrap();
+    let mut section = path
+        .split('.')
+        .try_fold(&profile, |t, k| t.get(k)?.as_table())
+        .unwrap_or_else(|| panic!("no [{path}] in the exosuit profile"))
+        .clone();
+    assert_eq!(
+        section
+            .remove("plugin")
+            .and_then(|p| p.as_str().map(str::to_string)),
+        Some(plugin.to_string()),
+        "[{path}] plugin"
+    );
+    exohal::run::registry()
+        .get(plugin)
+        .unwrap()
+        .validate(kind, &section)
+        .unwrap_or_else(|e| panic!("[{path}]: {e}"));
+    section
+}
+
+/// Asserts that `exohal run --profile emulated --set SET` fails naming
+/// `needle` (the key, or what it should be), for each pair.
+pub fn emulated_rejects(cases: &[(&str, &str)]) {
+    for (set, needle) in cases {
+        let out = exohal(&["run", "--profile", "emulated", "--set", set]);
+        assert!(!out.status.success(), "{set}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains(needle), "{set}: {err}");
+    }
+}

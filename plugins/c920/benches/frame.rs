@@ -61,48 +61,26 @@ fn bench(c: &mut Criterion) {
     let mut fitter = Fitter::new();
     let (mut scratch, mut out) = (Vec::new(), Vec::new());
     let mut group = c.benchmark_group("640x480 to 400x400 RGB");
-    group.bench_function("MJPEG without DHT (as the C920 sends it)", |b| {
-        b.iter(|| {
-            decode_and_fit(
-                black_box(&webcam),
-                &mjpg,
-                &mut fitter,
-                400,
-                400,
-                &mut scratch,
-                &mut out,
-            )
-            .unwrap()
-        })
-    });
-    group.bench_function("MJPEG with DHT", |b| {
-        b.iter(|| {
-            decode_and_fit(
-                black_box(&jpeg),
-                &mjpg,
-                &mut fitter,
-                400,
-                400,
-                &mut scratch,
-                &mut out,
-            )
-            .unwrap()
-        })
-    });
-    group.bench_function("YUYV", |b| {
-        b.iter(|| {
-            decode_and_fit(
-                black_box(&yuyv),
-                &yuyv_choice,
-                &mut fitter,
-                400,
-                400,
-                &mut scratch,
-                &mut out,
-            )
-            .unwrap()
-        })
-    });
+    for (name, frame, choice) in [
+        ("MJPEG without DHT (as the C920 sends it)", &webcam, &mjpg),
+        ("MJPEG with DHT", &jpeg, &mjpg),
+        ("YUYV", &yuyv, &yuyv_choice),
+    ] {
+        group.bench_function(name, |b| {
+            b.iter(|| {
+                decode_and_fit(
+                    black_box(frame),
+                    choice,
+                    &mut fitter,
+                    400,
+                    400,
+                    &mut scratch,
+                    &mut out,
+                )
+                .unwrap()
+            })
+        });
+    }
     group.finish();
 }
 
