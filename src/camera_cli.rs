@@ -170,15 +170,16 @@ pub struct ClassifyOptions<'a> {
 /// (`images`, `errors`, and, when labelled, `confusion` and `precision`).
 pub fn classify(registry: &Registry, o: &ClassifyOptions<'_>) -> Result<Value, String> {
     let plugin = registry
-        .get(o.plugin)
-        .filter(|p| p.info().kinds.contains(&DeviceKind::Classifier))
-        .ok_or_else(|| {
-            format!(
-                "--classifier {:?}: no such classifier plugin; known: {}",
-                o.plugin,
-                registry.names_for(DeviceKind::Classifier).join(", ")
-            )
-        })?;
+        .resolve(o.plugin)
+        .map_err(|e| format!("--classifier {:?}: {e}", o.plugin))?;
+    if !plugin.info().kinds.contains(&DeviceKind::Classifier) {
+        return Err(format!(
+            "--classifier {:?}: plugin {:?} provides no classifier; classifiers: {}",
+            o.plugin,
+            plugin.info().name,
+            registry.names_for(DeviceKind::Classifier).join(", ")
+        ));
+    }
     let mut params = toml::Table::new();
     exohal_hal::profile::apply_overrides(&mut params, o.sets)?;
     plugin

@@ -9,6 +9,7 @@ pub mod eval;
 pub mod fuzz_harness;
 pub mod phase_csv;
 pub mod plots;
+pub mod plugins_cli;
 pub mod replay;
 pub mod report;
 pub mod run;

@@ -691,8 +691,18 @@ enum ProfilesCommand {
 
 #[derive(Subcommand)]
 enum PluginsCommand {
-    /// Every plugin: name, device kinds, version and parameters.
+    /// Every built-in plugin (name, device kinds, version and parameters),
+    /// and the plugin search path.
     List,
+    /// Loads a plugin library and prints what it provides (exit 0), or
+    /// says why it is not a usable plugin (exit 1).
+    Inspect {
+        /// The library (`libexohal_example.so`).
+        file: PathBuf,
+        /// Print JSON instead of text.
+        #[arg(long)]
+        json: bool,
+    },
 }
 
 fn profiles_dir() -> Option<PathBuf> {
@@ -837,7 +847,16 @@ fn origin_spec(name: &str, origin: &str) -> String {
 }
 
 fn plugins(command: &PluginsCommand) -> Result<()> {
-    let PluginsCommand::List = command;
+    if let PluginsCommand::Inspect { file, json } = command {
+        let plugin = exohal_hal::dynamic::load(file)?;
+        let text = if *json {
+            serde_json::to_string_pretty(&exohal::plugins_cli::manifest_json(&plugin))?
+        } else {
+            exohal::plugins_cli::manifest_text(&plugin)
+        };
+        println!("{text}");
+        return Ok(());
+    }
     let registry = exohal::run::registry();
     for p in registry.plugins() {
         let info = p.info();
@@ -860,6 +879,34 @@ fn plugins(command: &PluginsCommand) -> Result<()> {
                 } else {
                     flat.join("; ")
                 }
+            );
+        }
+    }
+    let dirs: Vec<String> = registry
+        .search_path()
+        .iter()
+        .map(|d| d.display().to_string())
+        .collect();
+    println!(
+        "plugin libraries are looked for in: {} (EXOHAL_PLUGIN_PATH, then the executable's folder)",
+        dirs.join(", ")
+    );
+    // Listed, not loaded: loading runs a library's code (`inspect` does).
+    let (prefix, suffix) = (std::env::consts::DLL_PREFIX, std::env::consts::DLL_SUFFIX);
+    for dir in registry.search_path() {
+        let Ok(entries) = std::fs::read_dir(dir) else {
+            continue;
+        };
+        let mut found: Vec<String> = entries
+            .filter_map(|e| e.ok())
+            .map(|e| e.file_name().to_string_lossy().into_owned())
+            .filter(|n| n.starts_with(&format!("{prefix}exohal_")) && n.ends_with(suffix))
+            .collect();
+        found.sort();
+        for name in found {
+            println!(
+                "  {} (exohal plugins inspect it to see what it provides)",
+                dir.join(name).display()
             );
         }
     }

@@ -50,7 +50,29 @@ pub fn registry() -> Registry {
     r.register(Box::new(exohal_ak60::plugin::Ak60Plugin));
     r.register(Box::new(exohal_c920::plugin::C920Plugin));
     r.register(Box::new(exohal_c920::plugin::ImagesPlugin));
+    r.set_search_path(plugin_search_path());
     r
+}
+
+/// Where plugins named in a profile but not built in are looked for: each
+/// folder of `EXOHAL_PLUGIN_PATH` (separated by `:`), then the folder of the
+/// exohal executable (where `cargo build` puts the workspace's plugin
+/// libraries).
+pub fn plugin_search_path() -> Vec<std::path::PathBuf> {
+    let mut dirs: Vec<std::path::PathBuf> = std::env::var_os("EXOHAL_PLUGIN_PATH")
+        .map(|v| {
+            std::env::split_paths(&v)
+                .filter(|p| !p.as_os_str().is_empty())
+                .collect()
+        })
+        .unwrap_or_default();
+    if let Some(dir) = std::env::current_exe()
+        .ok()
+        .and_then(|e| e.parent().map(|d| d.to_path_buf()))
+    {
+        dirs.push(dir);
+    }
+    dirs
 }
 
 /// The first device section of `profile` whose plugin drives real hardware
@@ -62,7 +84,7 @@ pub fn hardware_section(profile: &Profile, registry: &Registry) -> Option<String
         .chain(profile.imu.iter())
         .chain(profile.motor.iter());
     for s in sections {
-        if registry.get(&s.plugin).is_some_and(|p| p.is_hardware()) {
+        if registry.for_section(s).is_some_and(|p| p.is_hardware()) {
             return Some(format!("[{}] {}", s.section, s.plugin));
         }
     }
@@ -143,7 +165,7 @@ pub struct GainTime {
 }
 
 /// Everything that depends on the wall clock.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
 pub struct Wall {
     /// Start, seconds since the Unix epoch.
     pub started_at_unix_s: f64,
@@ -340,7 +362,7 @@ pub fn run_profile(
     // While recording, every frame is rendered so that it can be recorded.
     let pixels_needed = recorder.is_some()
         || registry
-            .get(&profile.classifier.plugin)
+            .for_section(&profile.classifier)
             .is_none_or(|p| p.reads_pixels());
     let shared = exohal_hal::SharedResources::default();
     let ctx = |section: &str, leg: Option<Leg>| BuildContext {
@@ -353,30 +375,30 @@ pub fn run_profile(
         body: body.clone(),
         shared: shared.clone(),
     };
-    let plugin = |name: &str| {
+    let plugin = |s: &exohal_hal::DeviceSection| {
         registry
-            .get(name)
-            .ok_or_else(|| setup(format!("no plugin {name:?}")))
+            .for_section(s)
+            .ok_or_else(|| setup(format!("[{}]: no plugin {:?}", s.section, s.plugin)))
     };
     let e = |e: exohal_core::DeviceError| setup(e.to_string());
     let (c, k) = (&profile.camera, &profile.classifier);
     let imu = |leg: Leg| {
         let s = &profile.imu[leg.index()];
-        plugin(&s.plugin)?
+        plugin(s)?
             .imu(&s.params, &ctx(&s.section, Some(leg)))
             .map_err(e)
     };
     let motor = |leg: Leg| {
         let s = &profile.motor[leg.index()];
-        plugin(&s.plugin)?
+        plugin(s)?
             .motor(&s.params, &ctx(&s.section, Some(leg)))
             .map_err(e)
     };
     let mut devices = Devices {
-        camera: plugin(&c.plugin)?
+        camera: plugin(c)?
             .camera(&c.params, &ctx(&c.section, None))
             .map_err(e)?,
-        classifier: plugin(&k.plugin)?
+        classifier: plugin(k)?
             .classifier(&k.params, &ctx(&k.section, None))
             .map_err(e)?,
         imu: [imu(Leg::Left)?, imu(Leg::Right)?],

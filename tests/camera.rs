@@ -106,7 +106,9 @@ fn a_constant_classifier_gives_the_precision_that_follows() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("XX"));
     let out = exohal(&["classify", "--classifier", "sim", "--images", SAMPLES]);
-    assert!(String::from_utf8_lossy(&out.stderr).contains("no such classifier plugin"));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("plugin \"sim\" provides no classifier"));
+    let out = exohal(&["classify", "--classifier", "nosuch", "--images", SAMPLES]);
+    assert!(String::from_utf8_lossy(&out.stderr).contains("no plugin \"nosuch\": not built in"));
 }
 
 #[test]

@@ -14,6 +14,7 @@ pub mod can;
 pub mod can_bus;
 pub mod clock;
 pub mod devices;
+pub mod dynamic;
 pub mod profile;
 pub mod real_time;
 pub mod record;

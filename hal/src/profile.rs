@@ -21,7 +21,7 @@
 //! plugin = "sim"
 //! ```
 
-use crate::registry::{DeviceKind, Registry};
+use crate::registry::{DeviceKind, Plugin, Registry};
 use exohal_core::assist::{AssistGains, VoteConfig};
 use exohal_core::config::ConfigError;
 use exohal_core::control::{PidConfig, SafetyConfig};
@@ -29,7 +29,8 @@ use exohal_core::gait::{OscillatorConfig, PhaseConfig};
 use exohal_core::{ControllerConfig, Mode};
 use serde::{Deserialize, Serialize};
 use std::fmt;
-use std::path::Path;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 /// The profiles that ship with exohal, embedded: (name, TOML text).
 pub const SHIPPED: &[(&str, &str)] = &[
@@ -172,6 +173,10 @@ pub struct DeviceSection {
     pub kind: DeviceKind,
     /// The plugin's name.
     pub plugin: String,
+    /// The library the plugin comes from (canonical path), for plugins not
+    /// built in: named by path (`plugin = { path = "..." }`) or found by
+    /// name on the registry's search path.
+    pub library: Option<PathBuf>,
     /// Its parameters.
     pub params: toml::Table,
 }
@@ -413,6 +418,11 @@ fn set_path(table: &mut toml::Table, path: &[String], value: toml::Value) -> Res
         let entry = at
             .entry(part.clone())
             .or_insert_with(|| toml::Value::Table(toml::Table::new()));
+        // `plugin` is a name or a table: `--set camera.plugin.path=...`
+        // turns a named plugin into one from a library.
+        if part == "plugin" && entry.is_str() {
+            *entry = toml::Value::Table(toml::Table::new());
+        }
         at = entry
             .as_table_mut()
             .ok_or_else(|| format!("{} is a value, not a table", path[..=i].join(".")))?;
@@ -545,13 +555,74 @@ impl Profile {
          -> Result<DeviceSection, ProfileError> {
             let key = format!("{name}.plugin");
             let (line, note) = locate(&key);
-            let plugin = match raw.get("plugin") {
-                Some(toml::Value::String(p)) => p.clone(),
+            let builtins = registry.names_for(kind).join(", ");
+            let load_error = |key: String, e: crate::dynamic::LoadError| {
+                let (line, note) = locate(&key);
+                error(line, Some(key), format!("{e}{note}"))
+            };
+            let (plugin, library): (Arc<dyn Plugin>, Option<PathBuf>) = match raw.get("plugin") {
+                Some(toml::Value::String(p)) => match registry.get(p) {
+                    Some(builtin) => (builtin, None),
+                    None => match registry.load_by_name(p) {
+                        Ok(Some((path, lib))) => (lib, Some(path)),
+                        Ok(None) => {
+                            let searched: Vec<String> = registry
+                                .candidates(p)
+                                .iter()
+                                .map(|c| c.display().to_string())
+                                .collect();
+                            return Err(error(
+                                line,
+                                Some(key),
+                                format!(
+                                    "no {kind} plugin {p:?}; expected one of {builtins}, or a plugin library ({}){note}",
+                                    if searched.is_empty() {
+                                        "the plugin search path is empty; set EXOHAL_PLUGIN_PATH, or name the library with plugin = { path = \"...\" }".to_string()
+                                    } else {
+                                        format!("none of {} exists", searched.join(", "))
+                                    }
+                                ),
+                            ));
+                        }
+                        Err(e) => return Err(load_error(key, e)),
+                    },
+                },
+                Some(toml::Value::Table(t)) => {
+                    if let Some(other) = t.keys().find(|k| *k != "path") {
+                        return Err(error(
+                            line,
+                            Some(format!("{key}.{other}")),
+                            format!(
+                                "unknown key; a plugin table has only `path` (the library){note}"
+                            ),
+                        ));
+                    }
+                    let Some(toml::Value::String(path)) = t.get("path") else {
+                        return Err(error(
+                            line,
+                            Some(format!("{key}.path")),
+                            format!("expected the path of a plugin library (a string){note}"),
+                        ));
+                    };
+                    // Relative to the profile's folder (the current one for
+                    // shipped profiles).
+                    let base = Path::new(origin)
+                        .parent()
+                        .filter(|_| !origin.starts_with("builtin:"))
+                        .unwrap_or(Path::new(""));
+                    let path = base.join(path);
+                    match registry.load_library(&path) {
+                        Ok((path, lib)) => (lib, Some(path)),
+                        Err(e) => return Err(load_error(format!("{key}.path"), e)),
+                    }
+                }
                 Some(other) => {
                     return Err(error(
                         line,
                         Some(key),
-                        format!("expected a plugin name (a string), got {other}{note}"),
+                        format!(
+                            "expected a plugin name (a string) or {{ path = \"...\" }}, got {other}{note}"
+                        ),
                     ));
                 }
                 None => {
@@ -559,26 +630,24 @@ impl Profile {
                     return Err(error(
                         line,
                         Some(key),
-                        format!(
-                            "missing; expected one of {}",
-                            registry.names_for(kind).join(", ")
-                        ),
+                        format!("missing; expected one of {builtins}"),
                     ));
                 }
             };
-            let Some(p) = registry
-                .get(&plugin)
-                .filter(|p| p.info().kinds.contains(&kind))
-            else {
+            if !plugin.info().kinds.contains(&kind) {
+                let kinds: Vec<&str> = plugin.info().kinds.iter().map(|k| k.name()).collect();
                 return Err(error(
                     line,
                     Some(key),
                     format!(
-                        "no {kind} plugin {plugin:?}; expected one of {}{note}",
-                        registry.names_for(kind).join(", ")
+                        "plugin {:?} provides {}, not a {kind}; {kind} plugins: {builtins}{note}",
+                        plugin.info().name,
+                        kinds.join(", ")
                     ),
                 ));
-            };
+            }
+            let p = plugin;
+            let plugin = p.info().name.to_string();
             let mut params = raw.clone();
             params.remove("plugin");
             p.validate(kind, &params).map_err(|message| {
@@ -599,6 +668,7 @@ impl Profile {
                 section: name.to_string(),
                 kind,
                 plugin,
+                library,
                 params,
             })
         };
@@ -617,13 +687,21 @@ impl Profile {
         let mut resolved_doc = doc.clone();
         let fill = |s: &DeviceSection| {
             let mut t = registry
-                .get(&s.plugin)
+                .for_section(s)
                 .map(|p| p.parameters(s.kind))
                 .unwrap_or_default();
             for (k, v) in &s.params {
                 t.insert(k.clone(), v.clone());
             }
-            t.insert("plugin".into(), toml::Value::String(s.plugin.clone()));
+            let plugin = match &s.library {
+                Some(path) => {
+                    let mut lib = toml::Table::new();
+                    lib.insert("path".into(), path.display().to_string().into());
+                    toml::Value::Table(lib)
+                }
+                None => toml::Value::String(s.plugin.clone()),
+            };
+            t.insert("plugin".into(), plugin);
             t
         };
         resolved_doc.camera = fill(&camera);

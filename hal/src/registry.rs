@@ -8,10 +8,13 @@
 //! ([`Plugin::validate`]).
 
 use crate::clock::RunClock;
+use crate::dynamic::{self, DynamicPlugin, LoadError};
+use crate::profile::DeviceSection;
 use exohal_core::{Camera, Classifier, DeviceError, ErrorKind, Imu, Leg, Motor};
 use std::any::Any;
 use std::collections::HashMap;
 use std::fmt;
+use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 
 /// The kinds of device a plugin can provide.
@@ -118,6 +121,12 @@ pub trait BodyMotion: Send + Sync {
     /// Hip flexion angle (rad, flexion positive) and its velocity (rad/s) of
     /// `leg` now.
     fn hip(&self, leg: Leg) -> (f64, f64);
+
+    /// The body's time now, ns of run time, when it keeps its own (a
+    /// simulated world in virtual time does).
+    fn t_ns(&self) -> Option<u64> {
+        None
+    }
 }
 
 /// A backend: factories for the device kinds it provides. Each factory
@@ -200,10 +209,15 @@ pub fn default_params<T: serde::Serialize>(value: &T) -> toml::Table {
     toml::Table::try_from(value).unwrap_or_default()
 }
 
-/// The plugins known to this process.
+/// The plugins known to this process: the built-in ones, and the libraries
+/// loaded so far (each once, by canonical path), with the search path that
+/// finds a library by plugin name.
 #[derive(Default)]
 pub struct Registry {
-    plugins: Vec<Box<dyn Plugin>>,
+    plugins: Vec<Arc<dyn Plugin>>,
+    search_path: Vec<PathBuf>,
+    libraries: Mutex<Vec<(PathBuf, Arc<DynamicPlugin>)>>,
+    no_libraries: bool,
 }
 
 impl Registry {
@@ -216,27 +230,141 @@ impl Registry {
     pub fn register(&mut self, plugin: Box<dyn Plugin>) {
         let name = plugin.info().name;
         self.plugins.retain(|p| p.info().name != name);
-        self.plugins.push(plugin);
+        self.plugins.push(Arc::from(plugin));
     }
 
-    /// The plugin called `name`.
-    pub fn get(&self, name: &str) -> Option<&dyn Plugin> {
-        self.plugins
-            .iter()
-            .find(|p| p.info().name == name)
-            .map(|p| p.as_ref())
+    /// The built-in plugin called `name`.
+    pub fn get(&self, name: &str) -> Option<Arc<dyn Plugin>> {
+        self.plugins.iter().find(|p| p.info().name == name).cloned()
     }
 
-    /// Every plugin, in registration order.
+    /// The plugin a profile section names: its library when it has one,
+    /// else the built-in plugin, else a library loaded by that name.
+    pub fn for_section(&self, section: &DeviceSection) -> Option<Arc<dyn Plugin>> {
+        let libraries = self.libraries.lock().unwrap_or_else(|p| p.into_inner());
+        match &section.library {
+            Some(path) => libraries
+                .iter()
+                .find(|(p, _)| p == path)
+                .map(|(_, l)| l.clone() as Arc<dyn Plugin>),
+            None => self.get(&section.plugin),
+        }
+    }
+
+    /// The plugin `spec` names on a command line: a built-in name, a
+    /// library path (with a `/` or ending in the platform's library suffix),
+    /// or a name found on the search path.
+    pub fn resolve(&self, spec: &str) -> Result<Arc<dyn Plugin>, String> {
+        if let Some(p) = self.get(spec) {
+            return Ok(p);
+        }
+        if spec.contains('/') || spec.ends_with(std::env::consts::DLL_SUFFIX) {
+            return self
+                .load_library(Path::new(spec))
+                .map(|(_, p)| p as Arc<dyn Plugin>)
+                .map_err(|e| e.to_string());
+        }
+        match self.load_by_name(spec) {
+            Ok(Some((_, p))) => Ok(p),
+            Ok(None) => Err(format!(
+                "no plugin {spec:?}: not built in, and none of {} exists",
+                self.candidates(spec)
+                    .iter()
+                    .map(|c| c.display().to_string())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            )),
+            Err(e) => Err(e.to_string()),
+        }
+    }
+
+    /// Every built-in plugin, in registration order.
     pub fn plugins(&self) -> impl Iterator<Item = &dyn Plugin> {
         self.plugins.iter().map(|p| p.as_ref())
     }
 
-    /// The names of the plugins that provide `kind`.
+    /// The names of the built-in plugins that provide `kind`.
     pub fn names_for(&self, kind: DeviceKind) -> Vec<&'static str> {
         self.plugins()
             .filter(|p| p.info().kinds.contains(&kind))
             .map(|p| p.info().name)
             .collect()
+    }
+
+    /// Sets the directories searched for a plugin named in a profile that
+    /// is not built in, in order.
+    pub fn set_search_path(&mut self, dirs: Vec<PathBuf>) {
+        self.search_path = dirs;
+    }
+
+    /// Refuses to load any library from now on (for parsers fed untrusted
+    /// profiles, such as the fuzz targets: loading runs a library's code).
+    pub fn forbid_libraries(&mut self) {
+        self.no_libraries = true;
+    }
+
+    /// The directories searched for plugin libraries.
+    pub fn search_path(&self) -> &[PathBuf] {
+        &self.search_path
+    }
+
+    /// The library files plugin `name` may be in, for each directory of the
+    /// search path: `libexohal_NAME.so`, then `libNAME.so` (`-` becomes `_`).
+    pub fn candidates(&self, name: &str) -> Vec<PathBuf> {
+        let stem = name.replace('-', "_");
+        let (prefix, suffix) = (std::env::consts::DLL_PREFIX, std::env::consts::DLL_SUFFIX);
+        self.search_path
+            .iter()
+            .flat_map(|dir| {
+                [
+                    dir.join(format!("{prefix}exohal_{stem}{suffix}")),
+                    dir.join(format!("{prefix}{stem}{suffix}")),
+                ]
+            })
+            .collect()
+    }
+
+    /// Loads the library at `path`, or returns it if it is loaded already.
+    pub fn load_library(&self, path: &Path) -> Result<(PathBuf, Arc<DynamicPlugin>), LoadError> {
+        if self.no_libraries {
+            return Err(LoadError {
+                path: path.display().to_string(),
+                message: "loading plugin libraries is disabled here".into(),
+            });
+        }
+        let canonical = std::fs::canonicalize(path).map_err(|e| LoadError {
+            path: path.display().to_string(),
+            message: format!("cannot open: {e}"),
+        })?;
+        let mut libraries = self.libraries.lock().unwrap_or_else(|p| p.into_inner());
+        if let Some((_, l)) = libraries.iter().find(|(p, _)| *p == canonical) {
+            return Ok((canonical, l.clone()));
+        }
+        let plugin = Arc::new(dynamic::load(&canonical)?);
+        libraries.push((canonical.clone(), plugin.clone()));
+        Ok((canonical, plugin))
+    }
+
+    /// Finds plugin `name` on the search path and loads it. `Ok(None)` when
+    /// no candidate file exists; a file that is there but is not plugin
+    /// `name` is an error.
+    pub fn load_by_name(
+        &self,
+        name: &str,
+    ) -> Result<Option<(PathBuf, Arc<DynamicPlugin>)>, LoadError> {
+        let Some(file) = self.candidates(name).into_iter().find(|p| p.is_file()) else {
+            return Ok(None);
+        };
+        let (path, plugin) = self.load_library(&file)?;
+        if plugin.manifest().name != name {
+            return Err(LoadError {
+                path: path.display().to_string(),
+                message: format!(
+                    "found for plugin {name:?} on the search path, but it is plugin {:?}",
+                    plugin.manifest().name
+                ),
+            });
+        }
+        Ok(Some((path, plugin)))
     }
 }

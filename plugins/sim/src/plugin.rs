@@ -245,6 +245,10 @@ impl exohal_hal::BodyMotion for SimBody {
             )
         })
     }
+
+    fn t_ns(&self) -> Option<u64> {
+        self.0.lock().ok().map(|w| w.t_ns())
+    }
 }
 
 /// The world as the virtual-time runner drives it.
