@@ -892,7 +892,8 @@ fn plugins(command: &PluginsCommand) -> Result<()> {
         dirs.join(", ")
     );
     // Listed, not loaded: loading runs a library's code (`inspect` does).
-    let (prefix, suffix) = (std::env::consts::DLL_PREFIX, std::env::consts::DLL_SUFFIX);
+    let prefix = format!("{}exohal_", std::env::consts::DLL_PREFIX);
+    let suffix = std::env::consts::DLL_SUFFIX;
     for dir in registry.search_path() {
         let Ok(entries) = std::fs::read_dir(dir) else {
             continue;
@@ -900,7 +901,7 @@ fn plugins(command: &PluginsCommand) -> Result<()> {
         let mut found: Vec<String> = entries
             .filter_map(|e| e.ok())
             .map(|e| e.file_name().to_string_lossy().into_owned())
-            .filter(|n| n.starts_with(&format!("{prefix}exohal_")) && n.ends_with(suffix))
+            .filter(|n| n.starts_with(&prefix) && n.ends_with(suffix))
             .collect();
         found.sort();
         for name in found {

@@ -12,20 +12,10 @@ use std::process::{Command, Output};
 mod common;
 use common::exohal;
 
-/// The library `name` that cargo built for this test run: beside this test
-/// binary (target/debug/deps) or one folder up.
+/// The library `name` that cargo built for this test run.
 fn built_library(name: &str) -> PathBuf {
-    let exe = std::env::current_exe().unwrap();
-    let deps = exe.parent().unwrap();
-    let file = format!(
-        "{}{name}{}",
-        std::env::consts::DLL_PREFIX,
-        std::env::consts::DLL_SUFFIX
-    );
-    [deps.join(&file), deps.parent().unwrap().join(&file)]
-        .into_iter()
-        .find(|p| p.is_file())
-        .unwrap_or_else(|| panic!("{file} was not built next to {}", deps.display()))
+    exohal_hal::dynamic::built_beside_this_executable(name)
+        .unwrap_or_else(|| panic!("lib{name}.so was not built for this test"))
 }
 
 fn example() -> String {

@@ -312,13 +312,12 @@ impl Registry {
     /// search path: `libexohal_NAME.so`, then `libNAME.so` (`-` becomes `_`).
     pub fn candidates(&self, name: &str) -> Vec<PathBuf> {
         let stem = name.replace('-', "_");
-        let (prefix, suffix) = (std::env::consts::DLL_PREFIX, std::env::consts::DLL_SUFFIX);
         self.search_path
             .iter()
             .flat_map(|dir| {
                 [
-                    dir.join(format!("{prefix}exohal_{stem}{suffix}")),
-                    dir.join(format!("{prefix}{stem}{suffix}")),
+                    dir.join(dynamic::library_file_name(&format!("exohal_{stem}"))),
+                    dir.join(dynamic::library_file_name(&stem)),
                 ]
             })
             .collect()
@@ -334,7 +333,11 @@ impl Registry {
         }
         let canonical = std::fs::canonicalize(path).map_err(|e| LoadError {
             path: path.display().to_string(),
-            message: format!("cannot open: {e}"),
+            message: if e.kind() == std::io::ErrorKind::NotFound {
+                "no such file (a plugin library: is it built, and is the path right?)".into()
+            } else {
+                format!("cannot open: {e}")
+            },
         })?;
         let mut libraries = self.libraries.lock().unwrap_or_else(|p| p.into_inner());
         if let Some((_, l)) = libraries.iter().find(|(p, _)| *p == canonical) {

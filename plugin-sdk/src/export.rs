@@ -466,49 +466,27 @@ unsafe extern "C" fn destroy<T: ?Sized>(handle: Handle) {
     let _ = catch_unwind(AssertUnwindSafe(move || drop(device)));
 }
 
-unsafe extern "C" fn classifier_create<P: Plugin>(
-    params: *const abi::Param,
-    count: usize,
-    info: *const abi::BuildInfo,
-    out: *mut Handle,
-    error: *mut ErrorBuf,
-) -> i32 {
-    // SAFETY: forwarded from the host's call.
-    unsafe { create(params, count, info, out, error, P::classifier) }
+/// The `create` of each kind: [`create`] with the plugin's factory.
+macro_rules! creators {
+    ($($name:ident => $factory:ident),*) => {$(
+        unsafe extern "C" fn $name<P: Plugin>(
+            params: *const abi::Param,
+            count: usize,
+            info: *const abi::BuildInfo,
+            out: *mut Handle,
+            error: *mut ErrorBuf,
+        ) -> i32 {
+            // SAFETY: forwarded from the host's call.
+            unsafe { create(params, count, info, out, error, P::$factory) }
+        }
+    )*};
 }
-
-unsafe extern "C" fn imu_create<P: Plugin>(
-    params: *const abi::Param,
-    count: usize,
-    info: *const abi::BuildInfo,
-    out: *mut Handle,
-    error: *mut ErrorBuf,
-) -> i32 {
-    // SAFETY: forwarded from the host's call.
-    unsafe { create(params, count, info, out, error, P::imu) }
-}
-
-unsafe extern "C" fn camera_create<P: Plugin>(
-    params: *const abi::Param,
-    count: usize,
-    info: *const abi::BuildInfo,
-    out: *mut Handle,
-    error: *mut ErrorBuf,
-) -> i32 {
-    // SAFETY: forwarded from the host's call.
-    unsafe { create(params, count, info, out, error, P::camera) }
-}
-
-unsafe extern "C" fn motor_create<P: Plugin>(
-    params: *const abi::Param,
-    count: usize,
-    info: *const abi::BuildInfo,
-    out: *mut Handle,
-    error: *mut ErrorBuf,
-) -> i32 {
-    // SAFETY: forwarded from the host's call.
-    unsafe { create(params, count, info, out, error, P::motor) }
-}
+creators!(
+    camera_create => camera,
+    classifier_create => classifier,
+    imu_create => imu,
+    motor_create => motor
+);
 
 unsafe extern "C" fn classifier_classify(
     handle: Handle,

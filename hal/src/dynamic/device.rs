@@ -189,18 +189,46 @@ impl Instance {
     }
 }
 
-/// A device of one kind: its instance, table and `destroy`.
-pub(super) struct DynamicDevice<T: 'static> {
-    pub(super) instance: Instance,
-    pub(super) table: &'static T,
-    pub(super) destroy: abi::DestroyFn,
+/// What every kind's function table has: `create` and `destroy`.
+pub(super) trait KindTable: 'static {
+    /// Its `create`.
+    fn create(&self) -> abi::CreateFn;
+    /// Its `destroy`.
+    fn destroy(&self) -> abi::DestroyFn;
 }
 
-impl<T> Drop for DynamicDevice<T> {
+macro_rules! kind_table {
+    ($($t:ty),*) => {$(
+        impl KindTable for $t {
+            fn create(&self) -> abi::CreateFn {
+                self.create
+            }
+            fn destroy(&self) -> abi::DestroyFn {
+                self.destroy
+            }
+        }
+    )*};
+}
+kind_table!(
+    abi::CameraTable,
+    abi::ClassifierTable,
+    abi::ImuTable,
+    abi::MotorTable
+);
+
+/// A device of one kind: its instance and its kind's table. The table is
+/// `'static` in type only: it lives as long as the library, which
+/// `instance` keeps loaded.
+pub(super) struct DynamicDevice<T: KindTable> {
+    pub(super) instance: Instance,
+    pub(super) table: &'static T,
+}
+
+impl<T: KindTable> Drop for DynamicDevice<T> {
     fn drop(&mut self) {
         // SAFETY: the handle came from this table's `create` and is
         // destroyed once; the library is still loaded (`instance` holds it).
-        unsafe { (self.destroy)(self.instance.handle) };
+        unsafe { (self.table.destroy())(self.instance.handle) };
     }
 }
 

@@ -29,7 +29,8 @@ pub use device::ERROR_CAPACITY;
 use crate::registry::{BuildContext, DeviceKind, Plugin, PluginInfo};
 use descriptor::flat_numbers;
 use device::{
-    DynamicDevice, ErrorSlot, HostState, Instance, Label, host_body_hip, host_now_ns, table,
+    DynamicDevice, ErrorSlot, HostState, Instance, KindTable, Label, host_body_hip, host_now_ns,
+    table,
 };
 use exohal_core::{Camera, Classifier, DeviceError, ErrorKind, Imu, Motor};
 use exohal_plugin::abi::{self, PluginDescriptor, StrRef};
@@ -77,6 +78,27 @@ impl fmt::Debug for DynamicPlugin {
             .field("manifest", &self.manifest)
             .finish()
     }
+}
+
+/// The file name of library `stem` on this platform: `libSTEM.so`.
+pub fn library_file_name(stem: &str) -> String {
+    format!(
+        "{}{stem}{}",
+        std::env::consts::DLL_PREFIX,
+        std::env::consts::DLL_SUFFIX
+    )
+}
+
+/// Library `stem` as cargo builds it for the running test or bench: beside
+/// the executable (`target/*/deps`) or one folder up (`target/*`).
+pub fn built_beside_this_executable(stem: &str) -> Option<PathBuf> {
+    let exe = std::env::current_exe().ok()?;
+    let dir = exe.parent()?;
+    let file = library_file_name(stem);
+    [Some(dir.join(&file)), dir.parent().map(|d| d.join(&file))]
+        .into_iter()
+        .flatten()
+        .find(|p| p.is_file())
 }
 
 /// Loads the plugin library at `path`.
@@ -338,13 +360,13 @@ impl Plugin for DynamicPlugin {
         params: &toml::Table,
         ctx: &BuildContext,
     ) -> Result<Box<dyn Camera + Send>, DeviceError> {
-        let t = self.table_of(DeviceKind::Camera, self.descriptor().camera, ctx)?;
-        let instance = self.create(DeviceKind::Camera, t.create, params, ctx)?;
-        Ok(Box::new(DynamicDevice {
-            instance,
-            table: t,
-            destroy: t.destroy,
-        }))
+        let table = self.descriptor().camera;
+        Ok(Box::new(self.device(
+            DeviceKind::Camera,
+            table,
+            params,
+            ctx,
+        )?))
     }
 
     fn classifier(
@@ -352,13 +374,13 @@ impl Plugin for DynamicPlugin {
         params: &toml::Table,
         ctx: &BuildContext,
     ) -> Result<Box<dyn Classifier + Send>, DeviceError> {
-        let t = self.table_of(DeviceKind::Classifier, self.descriptor().classifier, ctx)?;
-        let instance = self.create(DeviceKind::Classifier, t.create, params, ctx)?;
-        Ok(Box::new(DynamicDevice {
-            instance,
-            table: t,
-            destroy: t.destroy,
-        }))
+        let table = self.descriptor().classifier;
+        Ok(Box::new(self.device(
+            DeviceKind::Classifier,
+            table,
+            params,
+            ctx,
+        )?))
     }
 
     fn imu(
@@ -366,13 +388,13 @@ impl Plugin for DynamicPlugin {
         params: &toml::Table,
         ctx: &BuildContext,
     ) -> Result<Box<dyn Imu + Send>, DeviceError> {
-        let t = self.table_of(DeviceKind::Imu, self.descriptor().imu, ctx)?;
-        let instance = self.create(DeviceKind::Imu, t.create, params, ctx)?;
-        Ok(Box::new(DynamicDevice {
-            instance,
-            table: t,
-            destroy: t.destroy,
-        }))
+        let table = self.descriptor().imu;
+        Ok(Box::new(self.device(
+            DeviceKind::Imu,
+            table,
+            params,
+            ctx,
+        )?))
     }
 
     fn motor(
@@ -380,17 +402,30 @@ impl Plugin for DynamicPlugin {
         params: &toml::Table,
         ctx: &BuildContext,
     ) -> Result<Box<dyn Motor + Send>, DeviceError> {
-        let t = self.table_of(DeviceKind::Motor, self.descriptor().motor, ctx)?;
-        let instance = self.create(DeviceKind::Motor, t.create, params, ctx)?;
-        Ok(Box::new(DynamicDevice {
-            instance,
-            table: t,
-            destroy: t.destroy,
-        }))
+        let table = self.descriptor().motor;
+        Ok(Box::new(self.device(
+            DeviceKind::Motor,
+            table,
+            params,
+            ctx,
+        )?))
     }
 }
 
 impl DynamicPlugin {
+    /// A device of `kind` made through its table at `ptr`.
+    fn device<T: KindTable>(
+        &self,
+        kind: DeviceKind,
+        ptr: *const T,
+        params: &toml::Table,
+        ctx: &BuildContext,
+    ) -> Result<DynamicDevice<T>, DeviceError> {
+        let table = self.table_of(kind, ptr, ctx)?;
+        let instance = self.create(kind, table.create(), params, ctx)?;
+        Ok(DynamicDevice { instance, table })
+    }
+
     fn table_of<T>(
         &self,
         kind: DeviceKind,

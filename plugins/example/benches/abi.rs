@@ -17,16 +17,7 @@ use std::path::PathBuf;
 use std::sync::Arc;
 
 fn library() -> PathBuf {
-    let exe = std::env::current_exe().unwrap();
-    let deps = exe.parent().unwrap();
-    let file = format!(
-        "{}exohal_example{}",
-        std::env::consts::DLL_PREFIX,
-        std::env::consts::DLL_SUFFIX
-    );
-    [deps.join(&file), deps.parent().unwrap().join(&file)]
-        .into_iter()
-        .find(|p| p.is_file())
+    exohal_hal::dynamic::built_beside_this_executable("exohal_example")
         .expect("libexohal_example.so is built with this bench")
 }
 

@@ -10,17 +10,8 @@ use std::sync::atomic::AtomicBool;
 
 /// The library cargo built for this test (this crate's cdylib).
 fn library() -> PathBuf {
-    let exe = std::env::current_exe().unwrap();
-    let deps = exe.parent().unwrap();
-    let file = format!(
-        "{}exohal_stub_dynamic{}",
-        std::env::consts::DLL_PREFIX,
-        std::env::consts::DLL_SUFFIX
-    );
-    [deps.join(&file), deps.parent().unwrap().join(&file)]
-        .into_iter()
-        .find(|p| p.is_file())
-        .unwrap_or_else(|| panic!("{file} was not built next to {}", deps.display()))
+    exohal_hal::dynamic::built_beside_this_executable("exohal_stub_dynamic")
+        .expect("libexohal_stub_dynamic.so is built with this test")
 }
 
 fn ctx(seed: u64) -> BuildContext {
