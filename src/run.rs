@@ -50,6 +50,7 @@ pub fn registry() -> Registry {
     r.register(Box::new(exohal_ak60::plugin::Ak60Plugin));
     r.register(Box::new(exohal_c920::plugin::C920Plugin));
     r.register(Box::new(exohal_c920::plugin::ImagesPlugin));
+    r.register(Box::new(exohal_candle::plugin::CandlePlugin));
     r.set_search_path(plugin_search_path());
     r
 }

@@ -251,10 +251,14 @@ fn bad_bno055_keys_are_named() {
 fn the_exosuit_profile_names_the_bno055_on_both_legs_and_what_is_missing() {
     let out = exohal(&["profiles", "show", "exosuit"]);
     let err = String::from_utf8_lossy(&out.stderr);
-    // The classifier driver is not in this build: the profile stops at
-    // loading, naming the missing plugin.
+    // No classifier weights ship for the real camera: the profile stops at
+    // loading, naming the missing file.
     assert!(!out.status.success());
-    assert!(err.contains("candle"), "{err}");
+    assert!(
+        err.contains("classifier.weights")
+            && err.contains("terrain-resnet18.safetensors: no such file"),
+        "{err}"
+    );
     for leg in ["left", "right"] {
         exosuit_section(&format!("imu.{leg}"), "bno055", exohal_hal::DeviceKind::Imu);
     }

@@ -1,0 +1,17 @@
+//! # exohal-candle
+//!
+//! The paper's terrain classifier: a ResNet-18 with torchvision's
+//! architecture and key names ([`resnet`]), run with candle, loading the
+//! weights PyTorch saved unchanged (`safetensors`, or the zip `.pth` of
+//! `torch.save(model.state_dict())`; [`weights`]), batch norm folded into
+//! the convolutions at load. [`model`] adds the metadata (classes, input
+//! size, normalisation) and the preprocessing of a camera frame;
+//! [`plugin`] is the `candle` classifier plugin.
+
+pub mod model;
+pub mod plugin;
+pub mod resnet;
+pub mod weights;
+
+pub use model::{ModelMeta, TerrainModel};
+pub use resnet::ResNet18;

@@ -1,0 +1,245 @@
+//! The terrain model: the network, what its outputs mean and how a frame
+//! becomes its input.
+//!
+//! The metadata comes from the profile's keys, else from a TOML file beside
+//! the weights (`model.safetensors` → `model.toml`), else the defaults:
+//! classes IS, LG, DS in that order, 400x400 input, ImageNet mean and std.
+
+use crate::resnet::ResNet18;
+use crate::weights::Weights;
+use candle_core::{Device, Tensor};
+use exohal_c920::mjpeg;
+use exohal_c920::resize::Fitter;
+use exohal_core::{Classification, Frame, PixelFormat, Terrain};
+use serde::Deserialize;
+use std::path::{Path, PathBuf};
+
+/// ImageNet's per-channel mean, as torchvision normalises.
+pub const IMAGENET_MEAN: [f32; 3] = [0.485, 0.456, 0.406];
+/// ImageNet's per-channel standard deviation.
+pub const IMAGENET_STD: [f32; 3] = [0.229, 0.224, 0.225];
+
+/// What the network's outputs and inputs are.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ModelMeta {
+    /// The network's outputs in order, each with the terrain it counts for
+    /// (several outputs may count for one terrain: their probabilities add).
+    pub classes: Vec<(String, Terrain)>,
+    /// Input width and height, pixels.
+    pub input_size: u32,
+    /// The width the weights must have, when the metadata says.
+    pub width: Option<usize>,
+    /// Per-channel mean subtracted from RGB in [0, 1].
+    pub mean: [f32; 3],
+    /// Per-channel standard deviation divided by.
+    pub std: [f32; 3],
+}
+
+impl Default for ModelMeta {
+    fn default() -> Self {
+        Self {
+            classes: Terrain::ALL
+                .iter()
+                .map(|t| (t.abbreviation().to_string(), *t))
+                .collect(),
+            input_size: 400,
+            width: None,
+            mean: IMAGENET_MEAN,
+            std: IMAGENET_STD,
+        }
+    }
+}
+
+/// The metadata's keys, in the file beside the weights or in the profile;
+/// each absent key keeps the value below it.
+#[derive(Clone, Debug, Default, PartialEq, Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct MetaKeys {
+    /// Output names in order: a terrain (`"IS"`), or `"NAME=TERRAIN"`.
+    pub classes: Option<Vec<String>>,
+    /// Input size, pixels (square).
+    pub input_size: Option<u32>,
+    /// The width the weights must have (64 for torchvision's).
+    pub width: Option<usize>,
+    /// Per-channel mean.
+    pub mean: Option<[f32; 3]>,
+    /// Per-channel standard deviation.
+    pub std: Option<[f32; 3]>,
+}
+
+/// `"IS"` or `"name=IS"`.
+fn class(spec: &str) -> Result<(String, Terrain), String> {
+    let (name, terrain) = spec.split_once('=').unwrap_or((spec, spec));
+    let terrain: Terrain = terrain.trim().parse().map_err(|e| {
+        format!("class {spec:?}: {e} (write a class as a terrain, IS, or as name=terrain, IS-S=IS)")
+    })?;
+    Ok((name.trim().to_string(), terrain))
+}
+
+impl ModelMeta {
+    /// The metadata file that goes with `weights`.
+    pub fn file_beside(weights: &Path) -> PathBuf {
+        weights.with_extension("toml")
+    }
+
+    /// `keys` over the file beside `weights` (when there is one) over the
+    /// defaults.
+    pub fn resolve(weights: &Path, keys: &MetaKeys) -> Result<ModelMeta, String> {
+        let file = Self::file_beside(weights);
+        let beside: MetaKeys = if file.is_file() {
+            let text =
+                std::fs::read_to_string(&file).map_err(|e| format!("{}: {e}", file.display()))?;
+            toml::from_str(&text)
+                .map_err(|e| format!("{}: {}", file.display(), e.message().trim()))?
+        } else {
+            MetaKeys::default()
+        };
+        let mut meta = ModelMeta::default();
+        let classes = keys.classes.as_ref().or(beside.classes.as_ref());
+        if let Some(classes) = classes {
+            if classes.is_empty() {
+                return Err("classes: expected at least one class".into());
+            }
+            meta.classes = classes.iter().map(|c| class(c)).collect::<Result<_, _>>()?;
+        }
+        meta.input_size = keys.input_size.or(beside.input_size).unwrap_or(400);
+        if !(32..=4096).contains(&meta.input_size) {
+            return Err(format!(
+                "input_size: expected 32 to 4096 pixels, got {}",
+                meta.input_size
+            ));
+        }
+        meta.width = keys.width.or(beside.width);
+        meta.mean = keys.mean.or(beside.mean).unwrap_or(IMAGENET_MEAN);
+        meta.std = keys.std.or(beside.std).unwrap_or(IMAGENET_STD);
+        if meta.std.iter().any(|s| !(s.is_finite() && *s > 0.0)) {
+            return Err(format!(
+                "std: expected positive numbers, got {:?}",
+                meta.std
+            ));
+        }
+        Ok(meta)
+    }
+}
+
+/// The network with its metadata and the buffers a frame goes through.
+pub struct TerrainModel {
+    net: ResNet18,
+    meta: ModelMeta,
+    fitter: Fitter,
+    fitted: Vec<u8>,
+    input: Vec<f32>,
+}
+
+impl TerrainModel {
+    /// Loads the weights at `path` with `meta` onto `device`.
+    pub fn load(path: &Path, meta: ModelMeta, device: &Device) -> Result<Self, String> {
+        let net = ResNet18::load(Weights::load(path)?, device)?;
+        if let Some(width) = meta.width.filter(|w| *w != net.width()) {
+            return Err(format!(
+                "{}: the network has width {}, its metadata says {width}",
+                path.display(),
+                net.width()
+            ));
+        }
+        if net.classes() != meta.classes.len() {
+            return Err(format!(
+                "{}: the network has {} outputs, its metadata names {} classes ({})",
+                path.display(),
+                net.classes(),
+                meta.classes.len(),
+                meta.classes
+                    .iter()
+                    .map(|(n, _)| n.as_str())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ));
+        }
+        Ok(Self {
+            net,
+            meta,
+            fitter: Fitter::new(),
+            fitted: Vec::new(),
+            input: Vec::new(),
+        })
+    }
+
+    /// Its metadata.
+    pub fn meta(&self) -> &ModelMeta {
+        &self.meta
+    }
+
+    /// The network.
+    pub fn net(&self) -> &ResNet18 {
+        &self.net
+    }
+
+    /// The network's input for an RGB8 image: fitted to the input size
+    /// (centred crop, bilinear), scaled to [0, 1], normalised, NCHW.
+    pub fn input(&mut self, rgb: &[u8], width: u32, height: u32) -> Result<Tensor, String> {
+        let size = self.meta.input_size;
+        self.fitter
+            .fit(rgb, width, height, size, size, &mut self.fitted)?;
+        let n = (size * size) as usize;
+        self.input.clear();
+        self.input.resize(3 * n, 0.0);
+        for (i, px) in self.fitted.chunks_exact(3).enumerate() {
+            for ch in 0..3 {
+                self.input[ch * n + i] =
+                    (f32::from(px[ch]) / 255.0 - self.meta.mean[ch]) / self.meta.std[ch];
+            }
+        }
+        Tensor::from_slice(
+            &self.input,
+            (1, 3, size as usize, size as usize),
+            self.net.device(),
+        )
+        .map_err(|e| e.to_string())
+    }
+
+    /// The network's probabilities, one per class of the metadata.
+    pub fn probabilities(
+        &mut self,
+        rgb: &[u8],
+        width: u32,
+        height: u32,
+    ) -> Result<Vec<f32>, String> {
+        let x = self.input(rgb, width, height)?;
+        self.net
+            .probabilities(&x)
+            .and_then(|p| p.flatten_all())
+            .and_then(|p| p.to_vec1::<f32>())
+            .map_err(|e| e.to_string())
+    }
+
+    /// A frame classified: probabilities summed per terrain, the top one
+    /// with its confidence.
+    pub fn classify(&mut self, frame: &Frame) -> Result<Classification, String> {
+        let probabilities = match frame.format {
+            PixelFormat::Rgb8 => self.probabilities(&frame.data, frame.width, frame.height)?,
+            PixelFormat::Jpeg => {
+                let (w, h, rgb) = mjpeg::decode_rgb(&frame.data).map_err(|e| e.to_string())?;
+                self.probabilities(&rgb, w, h)?
+            }
+        };
+        let mut per_terrain = [0.0f32; 3];
+        for ((_, terrain), p) in self.meta.classes.iter().zip(&probabilities) {
+            per_terrain[terrain.index()] += p;
+        }
+        let (top, confidence) =
+            per_terrain
+                .iter()
+                .copied()
+                .enumerate()
+                .fold(
+                    (1, f32::MIN),
+                    |best, (i, p)| if p > best.1 { (i, p) } else { best },
+                );
+        Ok(Classification {
+            t_ns: frame.t_ns,
+            terrain: Terrain::from_index(top).unwrap_or(Terrain::LevelGround),
+            confidence,
+            probabilities: per_terrain,
+        })
+    }
+}

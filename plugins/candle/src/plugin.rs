@@ -1,0 +1,164 @@
+//! `plugin = "candle"`: the ResNet-18 terrain classifier.
+//!
+//! ```toml
+//! [classifier]
+//! plugin = "candle"
+//! weights = "models/terrain-resnet18.safetensors"   # or a .pth state_dict
+//! # classes, input_size, width, mean, std: override the file beside the weights
+//! device = "cpu"                                    # or "cuda" (feature cuda)
+//! ```
+
+use crate::model::{MetaKeys, ModelMeta, TerrainModel};
+use candle_core::Device;
+use exohal_core::{Classification, Classifier, DeviceError, ErrorKind, Frame};
+use exohal_hal::registry::{
+    BuildContext, DeviceKind, Plugin, PluginInfo, default_params, parse_params,
+};
+use serde::{Deserialize, Serialize};
+use std::path::PathBuf;
+
+/// The weights a profile gets when it names none.
+pub const DEFAULT_WEIGHTS: &str = "models/terrain-resnet18.safetensors";
+
+/// The `candle` plugin's keys.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CandleParams {
+    /// The weights: a safetensors file or a PyTorch `.pth` state_dict.
+    #[serde(default = "default_weights")]
+    pub weights: String,
+    /// `cpu`, or `cuda` (built with the `cuda` feature).
+    #[serde(default = "default_device")]
+    pub device: String,
+    /// Metadata over the file beside the weights.
+    #[serde(flatten)]
+    pub meta: MetaKeys,
+}
+
+fn default_weights() -> String {
+    DEFAULT_WEIGHTS.into()
+}
+
+fn default_device() -> String {
+    "cpu".into()
+}
+
+impl Default for CandleParams {
+    fn default() -> Self {
+        Self {
+            weights: default_weights(),
+            device: default_device(),
+            meta: MetaKeys::default(),
+        }
+    }
+}
+
+impl CandleParams {
+    fn device(&self) -> Result<Device, String> {
+        match self.device.as_str() {
+            "cpu" => Ok(Device::Cpu),
+            "cuda" if cfg!(feature = "cuda") => {
+                Device::new_cuda(0).map_err(|e| format!("device = \"cuda\": {e}"))
+            }
+            "cuda" => Err("device = \"cuda\": this exohal was built without the cuda feature (cargo build --features exohal-candle/cuda)".into()),
+            other => Err(format!("device: expected \"cpu\" or \"cuda\", got {other:?}")),
+        }
+    }
+
+    /// Checks every key and that the weights file is there, opening nothing.
+    pub fn check(&self) -> Result<ModelMeta, String> {
+        self.device()?;
+        let path = PathBuf::from(&self.weights);
+        if !path.is_file() {
+            return Err(format!(
+                "{}: no such file (`weights` names a safetensors file or a PyTorch .pth state_dict)",
+                path.display()
+            ));
+        }
+        ModelMeta::resolve(&path, &self.meta)
+    }
+}
+
+/// The classifier: its settings, and the model once started.
+pub struct CandleClassifier {
+    params: CandleParams,
+    section: String,
+    model: Option<TerrainModel>,
+}
+
+impl CandleClassifier {
+    /// A classifier for `params`; `start` loads the model.
+    pub fn new(params: CandleParams, section: &str) -> Self {
+        Self {
+            params,
+            section: section.to_string(),
+            model: None,
+        }
+    }
+
+    fn config_error(&self, message: String) -> DeviceError {
+        DeviceError::new(
+            ErrorKind::Config,
+            format!("[{}] candle: {message}", self.section),
+        )
+    }
+}
+
+impl Classifier for CandleClassifier {
+    fn start(&mut self) -> Result<(), DeviceError> {
+        let meta = self.params.check().map_err(|m| self.config_error(m))?;
+        let device = self.params.device().map_err(|m| self.config_error(m))?;
+        let model = TerrainModel::load(std::path::Path::new(&self.params.weights), meta, &device)
+            .map_err(|m| self.config_error(m))?;
+        self.model = Some(model);
+        Ok(())
+    }
+
+    fn classify(&mut self, frame: &Frame) -> Result<Classification, DeviceError> {
+        let section = self.section.clone();
+        let model = self.model.as_mut().ok_or_else(|| {
+            DeviceError::new(ErrorKind::Other, format!("[{section}] candle: not started"))
+        })?;
+        model
+            .classify(frame)
+            .map_err(|m| DeviceError::new(ErrorKind::BadFrame, format!("[{section}] candle: {m}")))
+    }
+
+    fn stop(&mut self) -> Result<(), DeviceError> {
+        self.model = None;
+        Ok(())
+    }
+}
+
+/// `plugin = "candle"`.
+pub struct CandlePlugin;
+
+impl Plugin for CandlePlugin {
+    fn info(&self) -> PluginInfo {
+        PluginInfo {
+            name: "candle",
+            version: env!("CARGO_PKG_VERSION"),
+            summary: "ResNet-18 terrain classifier (torchvision's architecture, PyTorch weights) on candle",
+            kinds: &[DeviceKind::Classifier],
+        }
+    }
+
+    fn parameters(&self, _kind: DeviceKind) -> toml::Table {
+        default_params(&CandleParams::default())
+    }
+
+    fn validate(&self, _kind: DeviceKind, params: &toml::Table) -> Result<(), String> {
+        let p: CandleParams = parse_params(params)?;
+        p.check().map(|_| ())
+    }
+
+    fn classifier(
+        &self,
+        params: &toml::Table,
+        ctx: &BuildContext,
+    ) -> Result<Box<dyn Classifier + Send>, DeviceError> {
+        let p: CandleParams =
+            parse_params(params).map_err(|m| DeviceError::new(ErrorKind::Config, m))?;
+        Ok(Box::new(CandleClassifier::new(p, &ctx.section)))
+    }
+}

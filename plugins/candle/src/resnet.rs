@@ -1,0 +1,243 @@
+//! ResNet-18 as torchvision builds it (He et al. 2016; torchvision's
+//! `resnet18`): a 7x7/2 convolution, 3x3/2 max pool, four stages of two
+//! basic blocks (widths w, 2w, 4w, 8w, the last three starting with a
+//! stride of 2 and a 1x1 downsample), global average pool, a linear head.
+//! torchvision's width is w = 64; any w works, with the same key names.
+//!
+//! Batch norm is folded into the convolution before it at load: for
+//! `y = gamma (conv(x) - mean) / sqrt(var + eps) + beta`, the convolution's
+//! weights are scaled by `gamma / sqrt(var + eps)` per output channel and
+//! the bias becomes `beta - mean gamma / sqrt(var + eps)` (computed in f64,
+//! stored in f32), so inference runs convolutions only.
+
+use crate::weights::Weights;
+use candle_core::{D, DType, Device, Tensor};
+use candle_nn::{Conv2d, Conv2dConfig, Linear, Module};
+
+/// torchvision's `BatchNorm2d` epsilon.
+pub const BATCH_NORM_EPS: f64 = 1e-5;
+
+fn c(e: candle_core::Error) -> String {
+    e.to_string()
+}
+
+/// A convolution with its batch norm folded in.
+fn conv_bn(
+    w: &mut Weights,
+    conv: &str,
+    bn: &str,
+    (inputs, outputs, kernel): (usize, usize, usize),
+    (stride, padding): (usize, usize),
+    device: &Device,
+) -> Result<Conv2d, String> {
+    let weight = w.take(
+        &format!("{conv}.weight"),
+        &[outputs, inputs, kernel, kernel],
+    )?;
+    let gamma = w.take(&format!("{bn}.weight"), &[outputs])?;
+    let beta = w.take(&format!("{bn}.bias"), &[outputs])?;
+    let mean = w.take(&format!("{bn}.running_mean"), &[outputs])?;
+    let var = w.take(&format!("{bn}.running_var"), &[outputs])?;
+    w.skip(&format!("{bn}.num_batches_tracked"));
+    let fold = || -> candle_core::Result<(Tensor, Tensor)> {
+        let scale = (gamma / (var + BATCH_NORM_EPS)?.sqrt()?)?;
+        let weight = weight.broadcast_mul(&scale.reshape((outputs, 1, 1, 1))?)?;
+        let bias = (beta - (mean * &scale)?)?;
+        Ok((
+            weight.to_dtype(DType::F32)?.to_device(device)?,
+            bias.to_dtype(DType::F32)?.to_device(device)?,
+        ))
+    };
+    let (weight, bias) = fold().map_err(|e| format!("folding `{bn}` into `{conv}`: {e}"))?;
+    Ok(Conv2d::new(
+        weight,
+        Some(bias),
+        Conv2dConfig {
+            padding,
+            stride,
+            dilation: 1,
+            groups: 1,
+            ..Default::default()
+        },
+    ))
+}
+
+/// torchvision's `BasicBlock`: two 3x3 convolutions and the shortcut.
+struct BasicBlock {
+    conv1: Conv2d,
+    conv2: Conv2d,
+    downsample: Option<Conv2d>,
+}
+
+impl BasicBlock {
+    fn load(
+        w: &mut Weights,
+        name: &str,
+        inputs: usize,
+        outputs: usize,
+        stride: usize,
+        device: &Device,
+    ) -> Result<Self, String> {
+        let conv1 = conv_bn(
+            w,
+            &format!("{name}.conv1"),
+            &format!("{name}.bn1"),
+            (inputs, outputs, 3),
+            (stride, 1),
+            device,
+        )?;
+        let conv2 = conv_bn(
+            w,
+            &format!("{name}.conv2"),
+            &format!("{name}.bn2"),
+            (outputs, outputs, 3),
+            (1, 1),
+            device,
+        )?;
+        let downsample = if stride != 1 || inputs != outputs {
+            Some(conv_bn(
+                w,
+                &format!("{name}.downsample.0"),
+                &format!("{name}.downsample.1"),
+                (inputs, outputs, 1),
+                (stride, 0),
+                device,
+            )?)
+        } else {
+            None
+        };
+        Ok(Self {
+            conv1,
+            conv2,
+            downsample,
+        })
+    }
+
+    fn forward(&self, x: &Tensor) -> candle_core::Result<Tensor> {
+        let out = self.conv2.forward(&self.conv1.forward(x)?.relu()?)?;
+        let shortcut = match &self.downsample {
+            Some(d) => d.forward(x)?,
+            None => x.clone(),
+        };
+        (out + shortcut)?.relu()
+    }
+}
+
+/// A ResNet-18 with batch norm folded in, ready for inference.
+pub struct ResNet18 {
+    width: usize,
+    classes: usize,
+    stem: Conv2d,
+    blocks: Vec<BasicBlock>,
+    fc: Linear,
+    device: Device,
+}
+
+impl ResNet18 {
+    /// Builds the network from `weights`, whose width (`conv1.weight`'s
+    /// output channels) and class count (`fc.weight`'s rows) it reads. Every
+    /// tensor must be there with torchvision's name and shape, and nothing
+    /// else may be.
+    pub fn load(mut weights: Weights, device: &Device) -> Result<Self, String> {
+        let width = match weights.shape("conv1.weight") {
+            Some(s) if s.len() == 4 && s[1] == 3 && s[2] == 7 && s[3] == 7 && s[0] > 0 => s[0],
+            Some(s) => {
+                return Err(format!(
+                    "{}: tensor `conv1.weight` has shape {s:?}, expected [width, 3, 7, 7] (torchvision's ResNet-18 stem)",
+                    weights.path().display()
+                ));
+            }
+            None => {
+                return Err(format!(
+                    "{}: tensor `conv1.weight` is missing: not a torchvision ResNet state_dict",
+                    weights.path().display()
+                ));
+            }
+        };
+        let classes = match weights.shape("fc.weight") {
+            Some(s) if s.len() == 2 && s[1] == 8 * width && s[0] > 0 => s[0],
+            Some(s) => {
+                return Err(format!(
+                    "{}: tensor `fc.weight` has shape {s:?}, expected [classes, {}]",
+                    weights.path().display(),
+                    8 * width
+                ));
+            }
+            None => {
+                return Err(format!(
+                    "{}: tensor `fc.weight` is missing",
+                    weights.path().display()
+                ));
+            }
+        };
+        let stem = conv_bn(&mut weights, "conv1", "bn1", (3, width, 7), (2, 3), device)?;
+        let mut blocks = Vec::with_capacity(8);
+        let mut inputs = width;
+        for (stage, (outputs, stride)) in
+            [(width, 1), (2 * width, 2), (4 * width, 2), (8 * width, 2)]
+                .into_iter()
+                .enumerate()
+        {
+            for b in 0..2 {
+                let name = format!("layer{}.{b}", stage + 1);
+                let s = if b == 0 { stride } else { 1 };
+                blocks.push(BasicBlock::load(
+                    &mut weights,
+                    &name,
+                    inputs,
+                    outputs,
+                    s,
+                    device,
+                )?);
+                inputs = outputs;
+            }
+        }
+        let fc_weight = weights.take("fc.weight", &[classes, 8 * width])?;
+        let fc_bias = weights.take("fc.bias", &[classes])?;
+        let to = |t: Tensor| t.to_dtype(DType::F32).and_then(|t| t.to_device(device));
+        let fc = Linear::new(to(fc_weight).map_err(c)?, Some(to(fc_bias).map_err(c)?));
+        weights.finish()?;
+        Ok(Self {
+            width,
+            classes,
+            stem,
+            blocks,
+            fc,
+            device: device.clone(),
+        })
+    }
+
+    /// The width of the first stage (64 for torchvision's).
+    pub fn width(&self) -> usize {
+        self.width
+    }
+
+    /// Number of outputs.
+    pub fn classes(&self) -> usize {
+        self.classes
+    }
+
+    /// Where it runs.
+    pub fn device(&self) -> &Device {
+        &self.device
+    }
+
+    /// Logits for a batch `x` of normalised images, NCHW f32.
+    pub fn forward(&self, x: &Tensor) -> candle_core::Result<Tensor> {
+        let x = self.stem.forward(x)?.relu()?;
+        // Max pool 3x3/2 with padding 1. torchvision pads with -inf; after
+        // the ReLU every value is >= 0, so zeros pad the same.
+        let x = x.pad_with_zeros(2, 1, 1)?.pad_with_zeros(3, 1, 1)?;
+        let mut x = x.max_pool2d_with_stride(3, 2)?;
+        for block in &self.blocks {
+            x = block.forward(&x)?;
+        }
+        let x = x.mean(D::Minus1)?.mean(D::Minus1)?;
+        self.fc.forward(&x)
+    }
+
+    /// Softmax probabilities for a batch `x`.
+    pub fn probabilities(&self, x: &Tensor) -> candle_core::Result<Tensor> {
+        candle_nn::ops::softmax(&self.forward(x)?, D::Minus1)
+    }
+}

@@ -1,0 +1,153 @@
+//! The candle ResNet-18 against PyTorch: `tools/resnet_golden.py` built a
+//! torchvision-compatible ResNet-18 (seeded, batch-norm statistics far from
+//! the identity), saved its state_dict as safetensors and as `torch.save`'s
+//! `.pth`, some images, and PyTorch's probabilities for them. Both files
+//! must give PyTorch's probabilities within 1e-4.
+//!
+//! `EXOHAL_RESNET_FULL=DIR` checks a full-width network at 400x400 as well
+//! (the script's `--width 64 --size 400` output; too large to commit).
+
+use candle_core::Device;
+use exohal_c920::folder::load;
+use exohal_candle::ResNet18;
+use exohal_candle::model::{MetaKeys, ModelMeta, TerrainModel};
+use exohal_candle::weights::Weights;
+use std::path::{Path, PathBuf};
+
+fn fixtures() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/resnet")
+}
+
+/// Checks every golden output of `dir` through the weights file `name`.
+fn check(dir: &Path, name: &str) -> f64 {
+    let golden: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("golden.json")).unwrap()).unwrap();
+    let weights = dir.join(name);
+    let meta = ModelMeta::resolve(&weights, &MetaKeys::default()).unwrap();
+    assert_eq!(
+        meta.input_size as u64,
+        golden["input_size"].as_u64().unwrap()
+    );
+    let mut model = TerrainModel::load(&weights, meta, &Device::Cpu).unwrap();
+    assert_eq!(
+        model.net().width() as u64,
+        golden["width"].as_u64().unwrap()
+    );
+    let mut worst = 0.0f64;
+    let outputs = golden["outputs"].as_array().unwrap();
+    assert!(outputs.len() >= 4);
+    for out in outputs {
+        let (w, h, rgb) = load(&dir.join(out["image"].as_str().unwrap())).unwrap();
+        let ours = model.probabilities(&rgb, w, h).unwrap();
+        let theirs: Vec<f64> = out["probabilities"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|p| p.as_f64().unwrap())
+            .collect();
+        assert_eq!(ours.len(), theirs.len());
+        for (a, b) in ours.iter().zip(&theirs) {
+            let d = (f64::from(*a) - b).abs();
+            worst = worst.max(d);
+            assert!(
+                d < 1e-4,
+                "{name} {}: {ours:?} vs PyTorch {theirs:?}",
+                out["image"]
+            );
+        }
+    }
+    worst
+}
+
+#[test]
+fn safetensors_and_pth_give_pytorchs_probabilities() {
+    let dir = fixtures();
+    let a = check(&dir, "model.safetensors");
+    let b = check(&dir, "model.pth");
+    println!("largest difference from PyTorch: safetensors {a:.2e}, pth {b:.2e}");
+}
+
+#[test]
+fn the_outputs_depend_on_the_image() {
+    // Otherwise the golden check above would prove little.
+    let golden: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(fixtures().join("golden.json")).unwrap())
+            .unwrap();
+    let p: Vec<f64> = golden["outputs"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|o| o["probabilities"][0].as_f64().unwrap())
+        .collect();
+    let spread =
+        p.iter().cloned().fold(f64::MIN, f64::max) - p.iter().cloned().fold(f64::MAX, f64::min);
+    assert!(spread > 0.1, "{p:?}");
+}
+
+#[test]
+fn a_full_width_network_at_400_matches_when_given() {
+    match std::env::var_os("EXOHAL_RESNET_FULL") {
+        Some(dir) => {
+            let worst = check(Path::new(&dir), "model.safetensors");
+            println!("full width at 400x400: largest difference {worst:.2e}");
+        }
+        None => println!(
+            "SKIPPED a_full_width_network_at_400_matches_when_given: set EXOHAL_RESNET_FULL to the output of tools/resnet_golden.py --width 64 --size 400 (needs torch)"
+        ),
+    }
+}
+
+#[test]
+fn a_missing_or_mis_shaped_tensor_names_it_and_both_shapes() {
+    let dir = fixtures();
+    let load = |edit: &dyn Fn(&mut std::collections::BTreeMap<String, candle_core::Tensor>)| {
+        let mut tensors: std::collections::BTreeMap<_, _> =
+            candle_core::safetensors::load(dir.join("model.safetensors"), &Device::Cpu)
+                .unwrap()
+                .into_iter()
+                .collect();
+        edit(&mut tensors);
+        ResNet18::load(
+            Weights::from_tensors("edited.safetensors", tensors),
+            &Device::Cpu,
+        )
+        .err()
+        .unwrap()
+    };
+    let e = load(&|t| {
+        t.remove("layer3.1.bn2.running_var");
+    });
+    assert!(
+        e.contains("tensor `layer3.1.bn2.running_var` is missing (expected shape [16])"),
+        "{e}"
+    );
+    let e = load(&|t| {
+        let x = candle_core::Tensor::zeros((16, 4, 3, 3), candle_core::DType::F32, &Device::Cpu)
+            .unwrap();
+        t.insert("layer3.0.conv1.weight".into(), x);
+    });
+    assert!(
+        e.contains(
+            "tensor `layer3.0.conv1.weight` has shape [16, 4, 3, 3], expected [16, 8, 3, 3]"
+        ),
+        "{e}"
+    );
+    let e = load(&|t| {
+        let x = candle_core::Tensor::zeros((4,), candle_core::DType::F32, &Device::Cpu).unwrap();
+        t.insert("head.extra".into(), x);
+    });
+    assert!(
+        e.contains("1 tensors are not part of a ResNet-18 (head.extra)"),
+        "{e}"
+    );
+    let e = load(&|t| {
+        let x = candle_core::Tensor::zeros((3, 16), candle_core::DType::F32, &Device::Cpu).unwrap();
+        t.insert("fc.weight".into(), x);
+    });
+    assert!(
+        e.contains("tensor `fc.weight` has shape [3, 16], expected [classes, 32]"),
+        "{e}"
+    );
+    let e = Weights::load(&dir.join("golden.json")).err().unwrap();
+    assert!(e.contains("not a PyTorch state_dict file"), "{e}");
+}

@@ -1,0 +1,106 @@
+//! The candle ResNet-18 classifier as users run it: in the simulated run,
+//! and through `exohal classify`, with the small PyTorch-saved fixture
+//! network of plugins/candle/tests/data/resnet (untrained: these tests check
+//! the plumbing; plugins/candle/tests/golden.rs checks the numbers against
+//! PyTorch).
+
+mod common;
+use common::{exohal, succeeded};
+
+const WEIGHTS: &str = "plugins/candle/tests/data/resnet/model.pth";
+
+#[test]
+fn the_sim_runs_with_the_candle_classifier() {
+    let json = common::temp("candle", "sim.json");
+    let weights = format!("classifier.weights=\"{WEIGHTS}\"");
+    let out = exohal(&[
+        "run",
+        "--profile",
+        "sim",
+        "--duration",
+        "8",
+        "--set",
+        "classifier.plugin=candle",
+        "--set",
+        &weights,
+        "--json",
+        json.to_str().unwrap(),
+    ]);
+    succeeded(&out);
+    let counts = &common::read_json(&json)["counts"];
+    assert!(counts["classified"].as_u64().unwrap() > 200, "{counts}");
+    assert_eq!(counts["classifier_errors"], 0, "{counts}");
+}
+
+#[test]
+fn classify_runs_a_folder_through_the_network() {
+    let weights = format!("weights=\"{WEIGHTS}\"");
+    let out = exohal(&[
+        "classify",
+        "--classifier",
+        "candle",
+        "--set",
+        &weights,
+        "--images",
+        "data/terrain-samples",
+        "--json",
+    ]);
+    let doc: serde_json::Value = serde_json::from_str(succeeded(&out).trim()).unwrap();
+    let images = doc["images"].as_array().unwrap();
+    assert_eq!(images.len(), 12);
+    let mut classes = std::collections::BTreeSet::new();
+    for i in images {
+        let p = &i["probabilities"];
+        let sum: f64 = ["IS", "LG", "DS"]
+            .iter()
+            .map(|c| p[c].as_f64().unwrap())
+            .sum();
+        assert!((sum - 1.0).abs() < 1e-5, "{i}");
+        classes.insert(i["class"].as_str().unwrap().to_string());
+    }
+    assert!(
+        classes.len() > 1,
+        "an untrained network still answers by image: {classes:?}"
+    );
+}
+
+#[test]
+fn bad_weights_and_metadata_are_named() {
+    let run = |sets: &[&str]| {
+        let mut args = vec![
+            "run",
+            "--profile",
+            "sim",
+            "--duration",
+            "1",
+            "--set",
+            "classifier.plugin=candle",
+        ];
+        for s in sets {
+            args.extend_from_slice(&["--set", s]);
+        }
+        exohal(&args)
+    };
+    let e =
+        String::from_utf8_lossy(&run(&["classifier.weights=\"README.md\""]).stderr).into_owned();
+    assert!(
+        e.contains("README.md: not a PyTorch state_dict file"),
+        "{e}"
+    );
+    let weights = format!("classifier.weights=\"{WEIGHTS}\"");
+    let out = run(&[&weights, "classifier.classes=[\"IS\", \"LG\"]"]);
+    let e = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert!(
+        e.contains("the network has 3 outputs, its metadata names 2 classes (IS, LG)"),
+        "{e}"
+    );
+    let out = run(&[&weights, "classifier.classes=[\"IS\", \"XX\", \"DS\"]"]);
+    let e = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert!(e.contains("class \"XX\": unknown terrain"), "{e}");
+    let out = run(&[&weights, "classifier.width=64"]);
+    let e = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert!(
+        e.contains("the network has width 4, its metadata says 64"),
+        "{e}"
+    );
+}
