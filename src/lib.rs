@@ -5,6 +5,7 @@
 pub mod ak60_cli;
 pub mod bno055_cli;
 pub mod camera_cli;
+pub mod dataset;
 pub mod eval;
 pub mod fuzz_harness;
 pub mod phase_csv;

@@ -73,6 +73,9 @@ enum Command {
     /// DS/ or a CSV index), the confusion matrix and per-class precision.
     /// Images that do not decode are reported by name and the rest go on.
     Classify(ClassifyArgs),
+    /// Training data for terrain classifiers.
+    #[command(subcommand)]
+    Dataset(DatasetCommand),
 }
 
 #[derive(Subcommand)]
@@ -107,6 +110,56 @@ enum CameraCommand {
         #[arg(long)]
         json: bool,
     },
+}
+
+#[derive(Subcommand)]
+enum DatasetCommand {
+    /// Renders labelled pictures with the sim camera's renderer into a
+    /// folder per class (OUT/IS, OUT/LG, OUT/DS): stair geometry, camera
+    /// height, pitch and field of view, walkway, textures, lighting,
+    /// exposure, blur and noise vary; the classes share textures, palettes
+    /// and lighting, so only geometry tells them apart.
+    Synth {
+        /// A new (or empty) folder.
+        #[arg(long)]
+        out: PathBuf,
+        /// Pictures per class.
+        #[arg(long)]
+        per_class: u64,
+        /// Seed of every picture.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Picture size, pixels (square).
+        #[arg(long, default_value_t = 400)]
+        size: u32,
+    },
+}
+
+fn dataset(command: &DatasetCommand) -> Result<()> {
+    let DatasetCommand::Synth {
+        out,
+        per_class,
+        seed,
+        size,
+    } = command;
+    if !(16..=2048).contains(size) {
+        anyhow::bail!("--size: expected 16 to 2048 pixels, got {size}");
+    }
+    let config = exohal_sim::synth::SynthConfig {
+        size: *size,
+        seed: *seed,
+        ..Default::default()
+    };
+    let bar = indicatif::ProgressBar::new(per_class * 3);
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+    exohal::dataset::synth(out, *per_class, &config, threads, &|| bar.inc(1))
+        .map_err(anyhow::Error::msg)?;
+    bar.finish_and_clear();
+    println!(
+        "{}: {per_class} pictures of each of IS, LG, DS, {size}x{size}, seed {seed}",
+        out.display()
+    );
+    Ok(())
 }
 
 #[derive(Args)]
@@ -1137,6 +1190,7 @@ fn main() -> ExitCode {
         Command::Ak60(c) => ak60(c),
         Command::Camera(c) => camera(c),
         Command::Classify(args) => classify(args),
+        Command::Dataset(c) => dataset(c),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -104,3 +104,66 @@ fn bad_weights_and_metadata_are_named() {
         "{e}"
     );
 }
+
+#[test]
+fn dataset_synth_writes_a_folder_per_class_reproducibly() {
+    let dir = |name: &str| {
+        let d = common::temp("candle", name);
+        let _ = std::fs::remove_dir_all(&d);
+        d
+    };
+    let (a, b) = (dir("synth-a"), dir("synth-b"));
+    for out in [&a, &b] {
+        succeeded(&exohal(&[
+            "dataset",
+            "synth",
+            "--out",
+            out.to_str().unwrap(),
+            "--per-class",
+            "4",
+            "--seed",
+            "5",
+            "--size",
+            "48",
+        ]));
+    }
+    for class in ["IS", "LG", "DS"] {
+        let mut files: Vec<_> = std::fs::read_dir(a.join(class))
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .collect();
+        files.sort();
+        assert_eq!(files.len(), 4, "{class}");
+        for f in &files {
+            let same = b.join(class).join(f.file_name().unwrap());
+            assert_eq!(
+                std::fs::read(f).unwrap(),
+                std::fs::read(same).unwrap(),
+                "the same seed, the same picture"
+            );
+            let (w, h, _) = exohal_c920::folder::load(f).unwrap();
+            assert_eq!((w, h), (48, 48));
+        }
+    }
+    let out = exohal(&[
+        "dataset",
+        "synth",
+        "--out",
+        a.to_str().unwrap(),
+        "--per-class",
+        "1",
+    ]);
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("not empty"),
+        "nothing is overwritten"
+    );
+    // `exohal classify` reads the layout.
+    let text = succeeded(&exohal(&[
+        "classify",
+        "--classifier",
+        "stub",
+        "--images",
+        a.to_str().unwrap(),
+    ]));
+    assert!(text.contains("precision:"), "{text}");
+}

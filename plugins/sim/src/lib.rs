@@ -11,6 +11,7 @@ pub mod kinematics;
 pub mod path;
 pub mod plugin;
 pub mod render;
+pub mod synth;
 pub mod walker;
 
 pub use devices::{Renderer, SharedWorld, SimCamera, SimImu, SimMotor, SimMotorConfig, SimWorld};
