@@ -19,7 +19,15 @@
 //!
 //! [imu.left]
 //! plugin = "sim"
+//!
+//! [imu.right]
+//! plugin = { path = "../target/release/libmy_imu.so" }   # a plugin library
 //! ```
+//!
+//! A `plugin` is a built-in name, a name found on the registry's plugin
+//! search path (`libexohal_NAME.so`), or `{ path = ... }`, relative to the
+//! profile's folder; the library's declared parameters are checked like a
+//! built-in plugin's.
 
 use crate::registry::{DeviceKind, Plugin, Registry};
 use exohal_core::assist::{AssistGains, VoteConfig};

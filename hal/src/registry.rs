@@ -238,8 +238,9 @@ impl Registry {
         self.plugins.iter().find(|p| p.info().name == name).cloned()
     }
 
-    /// The plugin a profile section names: its library when it has one,
-    /// else the built-in plugin, else a library loaded by that name.
+    /// The plugin a profile section names: its library when it has one
+    /// (named by path, or found by name on the search path when loading the
+    /// profile), else the built-in plugin.
     pub fn for_section(&self, section: &DeviceSection) -> Option<Arc<dyn Plugin>> {
         let libraries = self.libraries.lock().unwrap_or_else(|p| p.into_inner());
         match &section.library {
