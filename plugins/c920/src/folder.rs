@@ -37,8 +37,12 @@ pub struct ImageSet {
 }
 
 /// The class a folder or CSV category names: the abbreviations or the
-/// paper's names, any case, `-`, `_` or space between words.
+/// paper's names, any case, `-`, `_` or space between words; or one of
+/// ExoNet's 12 classes ([`exonet_label`]).
 pub fn parse_label(name: &str) -> Option<Terrain> {
+    if let Some(t) = exonet_label(name) {
+        return Some(t);
+    }
     let n: String = name
         .trim()
         .to_ascii_lowercase()
@@ -49,6 +53,29 @@ pub fn parse_label(name: &str) -> Option<Terrain> {
         "is" | "incline_stairs" | "stairs_up" | "upstairs" => Some(Terrain::InclineStairs),
         "lg" | "level_ground" | "level" => Some(Terrain::LevelGround),
         "ds" | "decline_stairs" | "stairs_down" | "downstairs" => Some(Terrain::DeclineStairs),
+        _ => None,
+    }
+}
+
+/// ExoNet's 12 classes (`IS-S`, `LG-T-DS`, ...; StairNet-style CSV
+/// indexes use them) mapped to ours by the terrain the walker is about to
+/// step on, which is what the camera looks at and what the next step's vote
+/// decides: a steady class (`-S`) is its own terrain, a transition (`A-T-B`)
+/// is its destination B, and doors, walls, seats and other obstacles (DW,
+/// SE, O) stand on level ground. So `IS-T-LG` (the top of a flight, the
+/// landing ahead) is LG and `LG-T-IS` (a flight ahead) is IS.
+pub fn exonet_label(name: &str) -> Option<Terrain> {
+    let terrain = |part: &str| match part {
+        "IS" => Some(Terrain::InclineStairs),
+        "DS" => Some(Terrain::DeclineStairs),
+        "LG" | "DW" | "SE" | "O" => Some(Terrain::LevelGround),
+        _ => None,
+    };
+    let upper = name.trim().to_ascii_uppercase();
+    let parts: Vec<&str> = upper.split('-').collect();
+    match parts.as_slice() {
+        [on, "S"] => terrain(on),
+        [from, "T", to] => terrain(from).and(terrain(to)),
         _ => None,
     }
 }
@@ -139,18 +166,23 @@ impl ImageSet {
             }
             let truth = parse_label(category).ok_or_else(|| {
                 format!(
-                    "{}: line {line}: category {category:?} is not IS, LG or DS",
+                    "{}: line {line}: category {category:?} is not IS, LG or DS (or one of ExoNet's 12 classes, such as LG-T-IS)",
                     csv_path.display()
                 )
             })?;
-            let path = root.join(file);
-            if !path.is_file() {
-                return Err(format!(
-                    "{}: line {line}: {} does not exist",
-                    csv_path.display(),
-                    path.display()
-                ));
-            }
+            // Relative to the root, or, as StairNet lays them out, under a
+            // folder named after the category.
+            let path = [root.join(file), root.join(category).join(file)]
+                .into_iter()
+                .find(|p| p.is_file())
+                .ok_or_else(|| {
+                    format!(
+                        "{}: line {line}: neither {} nor {} exists",
+                        csv_path.display(),
+                        root.join(file).display(),
+                        root.join(category).join(file).display()
+                    )
+                })?;
             items.push(Item {
                 path,
                 truth: Some(truth),

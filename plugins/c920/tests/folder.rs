@@ -95,6 +95,55 @@ fn a_csv_index_labels_the_images_and_its_mistakes_are_named_by_line() {
 }
 
 #[test]
+fn exonet_classes_map_to_the_terrain_ahead_and_stairnet_indexes_load() {
+    use exohal_c920::folder::exonet_label;
+    let (is, lg, ds) = (
+        Some(Terrain::InclineStairs),
+        Some(Terrain::LevelGround),
+        Some(Terrain::DeclineStairs),
+    );
+    for (class, terrain) in [
+        ("DS-T-LG", lg),
+        ("DW-S", lg),
+        ("DW-T-O", lg),
+        ("IS-S", is),
+        ("IS-T-DW", lg),
+        ("IS-T-LG", lg),
+        ("LG-S", lg),
+        ("LG-T-DS", ds),
+        ("LG-T-DW", lg),
+        ("LG-T-IS", is),
+        ("LG-T-O", lg),
+        ("LG-T-SE", lg),
+    ] {
+        assert_eq!(exonet_label(class), terrain, "{class}");
+    }
+    for bad in ["IS-X", "LG-T", "XX-S", "LG-T-XX", "IS-S-LG"] {
+        assert_eq!(exonet_label(bad), None, "{bad}");
+    }
+    // StairNet's layout: {root}/{category}/{filename}, indexed by a CSV.
+    let dir = fresh("stairnet");
+    for (category, file) in [
+        ("LG-T-IS", "a.jpg"),
+        ("IS-S", "b.jpg"),
+        ("DS-T-LG", "c.jpg"),
+    ] {
+        std::fs::create_dir_all(dir.join(category)).unwrap();
+        jpeg(&dir.join(category).join(file), 8, 8, [9, 9, 9]);
+    }
+    std::fs::write(
+        dir.join("index.csv"),
+        "filename,category\na.jpg,LG-T-IS\nb.jpg,IS-S\nc.jpg,DS-T-LG\n",
+    )
+    .unwrap();
+    let set = ImageSet::open(&dir, Some(&dir.join("index.csv"))).unwrap();
+    assert_eq!(
+        set.items.iter().map(|i| i.truth).collect::<Vec<_>>(),
+        [is, is, lg]
+    );
+}
+
+#[test]
 fn pngs_of_every_colour_type_and_depth_decode_to_rgb() {
     let dir = fresh("png");
     png(
