@@ -77,6 +77,30 @@ fn class(spec: &str) -> Result<(String, Terrain), String> {
 }
 
 impl ModelMeta {
+    /// Checks that a network of `width` and `classes` outputs fits this
+    /// metadata.
+    pub fn agrees_with(&self, path: &Path, width: usize, classes: usize) -> Result<(), String> {
+        if let Some(w) = self.width.filter(|w| *w != width) {
+            return Err(format!(
+                "{}: the network has width {width}, its metadata says {w}",
+                path.display()
+            ));
+        }
+        if classes != self.classes.len() {
+            return Err(format!(
+                "{}: the network has {classes} outputs, its metadata names {} classes ({})",
+                path.display(),
+                self.classes.len(),
+                self.classes
+                    .iter()
+                    .map(|(n, _)| n.as_str())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ));
+        }
+        Ok(())
+    }
+
     /// The metadata file that goes with `weights`.
     pub fn file_beside(weights: &Path) -> PathBuf {
         weights.with_extension("toml")
@@ -135,26 +159,7 @@ impl TerrainModel {
     /// Loads the weights at `path` with `meta` onto `device`.
     pub fn load(path: &Path, meta: ModelMeta, device: &Device) -> Result<Self, String> {
         let net = ResNet18::load(Weights::load(path)?, device)?;
-        if let Some(width) = meta.width.filter(|w| *w != net.width()) {
-            return Err(format!(
-                "{}: the network has width {}, its metadata says {width}",
-                path.display(),
-                net.width()
-            ));
-        }
-        if net.classes() != meta.classes.len() {
-            return Err(format!(
-                "{}: the network has {} outputs, its metadata names {} classes ({})",
-                path.display(),
-                net.classes(),
-                meta.classes.len(),
-                meta.classes
-                    .iter()
-                    .map(|(n, _)| n.as_str())
-                    .collect::<Vec<_>>()
-                    .join(", ")
-            ));
-        }
+        meta.agrees_with(path, net.width(), net.classes())?;
         Ok(Self {
             net,
             meta,

@@ -65,7 +65,8 @@ impl CandleParams {
         }
     }
 
-    /// Checks every key and that the weights file is there, opening nothing.
+    /// Checks every key, that the weights file is there, and that its
+    /// network's width and outputs fit the metadata, loading no tensor.
     pub fn check(&self) -> Result<ModelMeta, String> {
         self.device()?;
         let path = PathBuf::from(&self.weights);
@@ -75,7 +76,12 @@ impl CandleParams {
                 path.display()
             ));
         }
-        ModelMeta::resolve(&path, &self.meta)
+        let meta = ModelMeta::resolve(&path, &self.meta)?;
+        // The file's tensor shapes, read without loading the tensors.
+        let shapes = crate::weights::shapes(&path)?;
+        let (width, classes) = crate::resnet::dimensions(&path, |name| shapes.get(name).cloned())?;
+        meta.agrees_with(&path, width, classes)?;
+        Ok(meta)
     }
 }
 

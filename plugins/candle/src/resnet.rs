@@ -123,6 +123,41 @@ impl BasicBlock {
     }
 }
 
+/// The width (`conv1.weight`'s output channels) and class count
+/// (`fc.weight`'s rows) of the ResNet-18 whose tensor shapes `shape` gives.
+pub fn dimensions(
+    path: &std::path::Path,
+    shape: impl Fn(&str) -> Option<Vec<usize>>,
+) -> Result<(usize, usize), String> {
+    let width = match shape("conv1.weight") {
+        Some(s) if s.len() == 4 && s[1] == 3 && s[2] == 7 && s[3] == 7 && s[0] > 0 => s[0],
+        Some(s) => {
+            return Err(format!(
+                "{}: tensor `conv1.weight` has shape {s:?}, expected [width, 3, 7, 7] (torchvision's ResNet-18 stem)",
+                path.display()
+            ));
+        }
+        None => {
+            return Err(format!(
+                "{}: tensor `conv1.weight` is missing: not a torchvision ResNet state_dict",
+                path.display()
+            ));
+        }
+    };
+    let classes = match shape("fc.weight") {
+        Some(s) if s.len() == 2 && s[1] == 8 * width && s[0] > 0 => s[0],
+        Some(s) => {
+            return Err(format!(
+                "{}: tensor `fc.weight` has shape {s:?}, expected [classes, {}]",
+                path.display(),
+                8 * width
+            ));
+        }
+        None => return Err(format!("{}: tensor `fc.weight` is missing", path.display())),
+    };
+    Ok((width, classes))
+}
+
 /// A ResNet-18 with batch norm folded in, ready for inference.
 pub struct ResNet18 {
     width: usize,
@@ -139,37 +174,7 @@ impl ResNet18 {
     /// tensor must be there with torchvision's name and shape, and nothing
     /// else may be.
     pub fn load(mut weights: Weights, device: &Device) -> Result<Self, String> {
-        let width = match weights.shape("conv1.weight") {
-            Some(s) if s.len() == 4 && s[1] == 3 && s[2] == 7 && s[3] == 7 && s[0] > 0 => s[0],
-            Some(s) => {
-                return Err(format!(
-                    "{}: tensor `conv1.weight` has shape {s:?}, expected [width, 3, 7, 7] (torchvision's ResNet-18 stem)",
-                    weights.path().display()
-                ));
-            }
-            None => {
-                return Err(format!(
-                    "{}: tensor `conv1.weight` is missing: not a torchvision ResNet state_dict",
-                    weights.path().display()
-                ));
-            }
-        };
-        let classes = match weights.shape("fc.weight") {
-            Some(s) if s.len() == 2 && s[1] == 8 * width && s[0] > 0 => s[0],
-            Some(s) => {
-                return Err(format!(
-                    "{}: tensor `fc.weight` has shape {s:?}, expected [classes, {}]",
-                    weights.path().display(),
-                    8 * width
-                ));
-            }
-            None => {
-                return Err(format!(
-                    "{}: tensor `fc.weight` is missing",
-                    weights.path().display()
-                ));
-            }
-        };
+        let (width, classes) = dimensions(weights.path(), |name| weights.shape(name))?;
         let stem = conv_bn(&mut weights, "conv1", "bn1", (3, width, 7), (2, 3), device)?;
         let mut blocks = Vec::with_capacity(8);
         let mut inputs = width;

@@ -7,6 +7,59 @@ use candle_core::{DType, Device, Tensor};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
+/// The name and shape of every tensor in the weights file at `path`,
+/// without reading the tensors: a safetensors file's JSON header, or a
+/// `.pth` pickle's tensor records. For checking a profile before anything
+/// loads.
+pub fn shapes(path: &Path) -> Result<BTreeMap<String, Vec<usize>>, String> {
+    let err = |m: String| format!("{}: {m}", path.display());
+    if path.extension().is_some_and(|e| e == "safetensors") {
+        use std::io::Read;
+        let mut file = std::fs::File::open(path).map_err(|e| err(e.to_string()))?;
+        let mut len = [0u8; 8];
+        file.read_exact(&mut len)
+            .map_err(|e| err(format!("not a safetensors file ({e})")))?;
+        let len = u64::from_le_bytes(len);
+        if len > 100_000_000 {
+            return Err(err(format!("not a safetensors file (a {len}-byte header)")));
+        }
+        let mut header = vec![0u8; len as usize];
+        file.read_exact(&mut header)
+            .map_err(|e| err(format!("not a safetensors file ({e})")))?;
+        let header: serde_json::Map<String, serde_json::Value> = serde_json::from_slice(&header)
+            .map_err(|e| err(format!("not a safetensors file ({e})")))?;
+        Ok(header
+            .iter()
+            .filter(|(k, _)| *k != "__metadata__")
+            .filter_map(|(k, v)| {
+                let shape = v.get("shape")?.as_array()?;
+                let shape = shape
+                    .iter()
+                    .map(|d| d.as_u64().map(|d| d as usize))
+                    .collect::<Option<Vec<_>>>()?;
+                Some((k.strip_prefix("module.").unwrap_or(k).to_string(), shape))
+            })
+            .collect())
+    } else {
+        let infos = candle_core::pickle::read_pth_tensor_info(path, false, None).map_err(|e| {
+            err(format!(
+                "not a PyTorch state_dict file (torch.save(model.state_dict())): {e}"
+            ))
+        })?;
+        Ok(infos
+            .into_iter()
+            .map(|i| {
+                let name = i
+                    .name
+                    .strip_prefix("module.")
+                    .unwrap_or(&i.name)
+                    .to_string();
+                (name, i.layout.dims().to_vec())
+            })
+            .collect())
+    }
+}
+
 /// The tensors of one weights file, consumed as the network takes them.
 pub struct Weights {
     path: PathBuf,
