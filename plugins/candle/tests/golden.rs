@@ -4,8 +4,9 @@
 //! `.pth`, some images, and PyTorch's probabilities for them. Both files
 //! must give PyTorch's probabilities within 1e-4.
 //!
-//! `EXOHAL_RESNET_FULL=DIR` checks a full-width network at 400x400 as well
-//! (the script's `--width 64 --size 400` output; too large to commit).
+//! An ignored test checks a full-width network at 400x400 as well, run by
+//! hand with `EXOHAL_RESNET_FULL=DIR` (the script's `--width 64 --size 400`
+//! output; too large to commit).
 
 use candle_core::Device;
 use exohal_c920::folder::load;
@@ -84,17 +85,19 @@ fn the_outputs_depend_on_the_image() {
     assert!(spread > 0.1, "{p:?}");
 }
 
+/// By hand: `python3 tools/resnet_golden.py --out DIR --width 64 --size 400`,
+/// then `EXOHAL_RESNET_FULL=DIR cargo test -p exohal-candle --test golden -- --ignored`.
 #[test]
-fn a_full_width_network_at_400_matches_when_given() {
-    match std::env::var_os("EXOHAL_RESNET_FULL") {
-        Some(dir) => {
-            let worst = check(Path::new(&dir), "model.safetensors");
-            println!("full width at 400x400: largest difference {worst:.2e}");
-        }
-        None => println!(
-            "SKIPPED a_full_width_network_at_400_matches_when_given: set EXOHAL_RESNET_FULL to the output of tools/resnet_golden.py --width 64 --size 400 (needs torch)"
-        ),
-    }
+#[ignore = "needs EXOHAL_RESNET_FULL, the full-width fixtures that tools/resnet_golden.py makes with torch (about 90 MB, not committed)"]
+fn a_full_width_network_at_400_matches_pytorch() {
+    let dir = std::env::var_os("EXOHAL_RESNET_FULL").expect(
+        "EXOHAL_RESNET_FULL names the output of tools/resnet_golden.py --width 64 --size 400",
+    );
+    let worst = check(Path::new(&dir), "model.safetensors");
+    let worst_pth = check(Path::new(&dir), "model.pth");
+    println!(
+        "full width at 400x400: largest difference {worst:.2e} (safetensors), {worst_pth:.2e} (pth)"
+    );
 }
 
 #[test]
