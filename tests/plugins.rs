@@ -51,9 +51,10 @@ fn cc(source: &str, out: &Path, flags: &[&str]) {
     assert!(status.success(), "cc {source} failed");
 }
 
-/// The C plugin, built with `flags`, at a fresh path.
-fn c_plugin(name: &str, flags: &[&str]) -> PathBuf {
-    let path = common::temp("plugins", &format!("lib{name}.so"));
+/// The C plugin, built with `flags`, as `lib{name}.so` in a folder of
+/// `suite`'s own (tests run in parallel: each builds into its own folder).
+fn c_plugin(suite: &str, name: &str, flags: &[&str]) -> PathBuf {
+    let path = common::temp(&format!("plugins-{suite}"), &format!("lib{name}.so"));
     let mut all = vec!["-shared", "-fPIC"];
     all.extend_from_slice(flags);
     cc("constant.c", &path, &all);
@@ -108,7 +109,7 @@ fn the_example_plugin_runs_the_sim_by_path() {
 fn a_plugin_is_found_by_name_on_the_search_path() {
     // The C plugin "c-constant" is looked for as libexohal_c_constant.so,
     // then libc_constant.so, in each folder of EXOHAL_PLUGIN_PATH.
-    let lib = c_plugin("c_constant", &[]);
+    let lib = c_plugin("search", "c_constant", &[]);
     let dir = lib.parent().unwrap().to_path_buf();
     let json = common::temp("plugins", "by-name.json");
     let run = |name: &str| {
@@ -246,8 +247,8 @@ fn system_library() -> PathBuf {
 fn inspect_says_why_a_file_is_not_a_plugin() {
     let dir = common::temp("plugins", "a-directory");
     std::fs::create_dir_all(&dir).unwrap();
-    let v2 = c_plugin("c_v2", &["-DABI_VERSION=2"]);
-    let short = c_plugin("c_short", &["-DSTRUCT_SIZE=64"]);
+    let v2 = c_plugin("inspect", "c_v2", &["-DABI_VERSION=2"]);
+    let short = c_plugin("inspect", "c_short", &["-DSTRUCT_SIZE=64"]);
     let cases: Vec<(String, &str)> = vec![
         ("README.md".into(), "not a loadable shared library"),
         ("/no/such/libplugin.so".into(), "no such file"),
@@ -290,7 +291,7 @@ fn inspect_says_why_a_file_is_not_a_plugin() {
 
 #[test]
 fn a_plugin_written_in_c_loads_and_classifies() {
-    let lib = c_plugin("c_constant", &[]);
+    let lib = c_plugin("classify", "c_constant", &[]);
     let text = common::succeeded(&exohal(&["plugins", "inspect", lib.to_str().unwrap()]));
     assert!(text.contains("exohal plugin c-constant 1.0.0"), "{text}");
     let images = Path::new(env!("CARGO_MANIFEST_DIR")).join("data/terrain-samples");
