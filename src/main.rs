@@ -76,6 +76,144 @@ enum Command {
     /// Training data for terrain classifiers.
     #[command(subcommand)]
     Dataset(DatasetCommand),
+    /// Trains the candle ResNet-18 terrain classifier on labelled images
+    /// (a folder per class, IS/ LG/ DS/ or ExoNet's 12 class names, or a
+    /// StairNet/ExoNet-style CSV index) and writes a torchvision
+    /// `state_dict` as safetensors with its metadata beside it
+    /// (MODEL.toml), ready for `--set classifier.weights=MODEL`.
+    ///
+    /// Adam on cross-entropy, the learning rate multiplied by
+    /// `--lr-gamma` every `--lr-step` epochs, a stratified
+    /// train/validation/test split, augmentation (mirror, crop, brightness
+    /// and contrast). The epoch with the best validation accuracy is kept;
+    /// the test set's confusion matrix and per-class precision are those
+    /// of the saved file. A checkpoint after every epoch
+    /// (MODEL.checkpoint/) lets `--resume` carry on exactly.
+    ///
+    /// Presets: `cpu` (the default: width 16, 96x96, 12 epochs, learning
+    /// rate 1e-3 divided by ten every 5) and `paper` (the paper's recipe:
+    /// a full-width ResNet-18 at 400x400, Adam, batch 16, 60 epochs,
+    /// learning rate 0.1 divided by ten every 20, 80/10/10). Any option
+    /// below overrides its preset.
+    Train(TrainArgs),
+}
+
+#[derive(Args)]
+struct TrainArgs {
+    /// The images: a folder per class, or with --index a CSV.
+    #[arg(long)]
+    data: PathBuf,
+    /// A CSV index of `filename,category` rows (StairNet/ExoNet style).
+    #[arg(long)]
+    index: Option<PathBuf>,
+    /// Where the model goes (MODEL.safetensors; MODEL.toml beside it).
+    #[arg(long)]
+    out: PathBuf,
+    /// cpu or paper.
+    #[arg(long, default_value = "cpu")]
+    preset: String,
+    /// Epochs in all.
+    #[arg(long)]
+    epochs: Option<usize>,
+    /// Pictures per batch.
+    #[arg(long)]
+    batch: Option<usize>,
+    /// Starting learning rate.
+    #[arg(long)]
+    lr: Option<f64>,
+    /// Multiply the learning rate by --lr-gamma every this many epochs.
+    #[arg(long)]
+    lr_step: Option<usize>,
+    /// That factor.
+    #[arg(long)]
+    lr_gamma: Option<f64>,
+    /// Adam's L2 penalty (PyTorch's weight_decay).
+    #[arg(long)]
+    weight_decay: Option<f64>,
+    /// First-stage width of the ResNet-18 (64: torchvision's).
+    #[arg(long)]
+    width: Option<usize>,
+    /// Input side, pixels.
+    #[arg(long)]
+    input_size: Option<u32>,
+    /// train,validation,test fractions per class.
+    #[arg(long)]
+    split: Option<String>,
+    /// Seed of the split, initial weights, order and augmentation.
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Train on the pictures as they are.
+    #[arg(long)]
+    no_augment: bool,
+    /// The checkpoint folder (default MODEL.checkpoint beside MODEL).
+    #[arg(long)]
+    checkpoint: Option<PathBuf>,
+    /// Carry on from the checkpoint.
+    #[arg(long)]
+    resume: bool,
+    /// Also write the report as JSON.
+    #[arg(long)]
+    json: Option<PathBuf>,
+}
+
+fn train(args: &TrainArgs) -> Result<()> {
+    use exohal_candle::train::{Augment, Split, TrainConfig};
+    let mut config = match args.preset.as_str() {
+        "cpu" => TrainConfig::cpu(),
+        "paper" => TrainConfig::paper(),
+        other => anyhow::bail!("--preset {other:?}: expected cpu or paper"),
+    };
+    if let Some(v) = args.epochs {
+        config.epochs = v;
+    }
+    if let Some(v) = args.batch {
+        config.batch = v;
+    }
+    if let Some(v) = args.lr {
+        config.adam.lr = v;
+    }
+    if let Some(v) = args.lr_step {
+        config.lr_step_epochs = v;
+    }
+    if let Some(v) = args.lr_gamma {
+        config.lr_gamma = v;
+    }
+    if let Some(v) = args.weight_decay {
+        config.adam.weight_decay = v;
+    }
+    if let Some(v) = args.width {
+        config.width = v;
+    }
+    if let Some(v) = args.input_size {
+        config.input_size = v;
+    }
+    if let Some(v) = &args.split {
+        config.split = Split::parse(v).map_err(anyhow::Error::msg)?;
+    }
+    if let Some(v) = args.seed {
+        config.seed = v;
+    }
+    if args.no_augment {
+        config.augment = Augment::NONE;
+    }
+    let checkpoint = args
+        .checkpoint
+        .clone()
+        .unwrap_or_else(|| exohal_candle::train::default_checkpoint_dir(&args.out));
+    let report = exohal::train_cli::train(
+        &args.data,
+        args.index.as_deref(),
+        &args.out,
+        &checkpoint,
+        args.resume,
+        &config,
+    )
+    .map_err(anyhow::Error::msg)?;
+    if let Some(path) = &args.json {
+        let text = serde_json::to_string_pretty(&report)?;
+        std::fs::write(path, text + "\n").with_context(|| path.display().to_string())?;
+    }
+    Ok(())
 }
 
 #[derive(Subcommand)]
@@ -1191,6 +1329,7 @@ fn main() -> ExitCode {
         Command::Camera(c) => camera(c),
         Command::Classify(args) => classify(args),
         Command::Dataset(c) => dataset(c),
+        Command::Train(args) => train(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

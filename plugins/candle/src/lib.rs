@@ -11,6 +11,7 @@
 pub mod model;
 pub mod plugin;
 pub mod resnet;
+pub mod train;
 pub mod weights;
 
 pub use model::{ModelMeta, TerrainModel};
