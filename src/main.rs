@@ -84,8 +84,8 @@ enum Command {
     ///
     /// Adam on cross-entropy, the learning rate multiplied by
     /// `--lr-gamma` every `--lr-step` epochs, a stratified
-    /// train/validation/test split, augmentation (mirror, crop, brightness
-    /// and contrast). The epoch with the best validation accuracy is kept;
+    /// train/validation/test split, augmentation (mirror, brightness and
+    /// contrast; crops with `--crop`). The epoch with the best validation accuracy is kept;
     /// the test set's confusion matrix and per-class precision are those
     /// of the saved file. A checkpoint after every epoch
     /// (MODEL.checkpoint/) lets `--resume` carry on exactly.
@@ -145,6 +145,11 @@ struct TrainArgs {
     /// Train on the pictures as they are.
     #[arg(long)]
     no_augment: bool,
+    /// Also crop a random square of at least this fraction of the side and
+    /// scale it back (1: no crop, the default; labels that depend on what
+    /// is at a picture's edges, as the terrain ahead does, suffer crops).
+    #[arg(long)]
+    crop: Option<f64>,
     /// The checkpoint folder (default MODEL.checkpoint beside MODEL).
     #[arg(long)]
     checkpoint: Option<PathBuf>,
@@ -192,6 +197,12 @@ fn train(args: &TrainArgs) -> Result<()> {
     }
     if let Some(v) = args.seed {
         config.seed = v;
+    }
+    if let Some(crop) = args.crop {
+        if !(0.3..=1.0).contains(&crop) {
+            anyhow::bail!("--crop: expected a fraction from 0.3 to 1, got {crop}");
+        }
+        config.augment.min_crop = crop;
     }
     if args.no_augment {
         config.augment = Augment::NONE;

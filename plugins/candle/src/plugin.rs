@@ -112,6 +112,7 @@ impl CandleClassifier {
 
 impl Classifier for CandleClassifier {
     fn start(&mut self) -> Result<(), DeviceError> {
+        // Checked again: the file may have changed since validation.
         let meta = self.params.check().map_err(|m| self.config_error(m))?;
         let device = self.params.device().map_err(|m| self.config_error(m))?;
         let model = TerrainModel::load(std::path::Path::new(&self.params.weights), meta, &device)
@@ -121,8 +122,8 @@ impl Classifier for CandleClassifier {
     }
 
     fn classify(&mut self, frame: &Frame) -> Result<Classification, DeviceError> {
-        let section = self.section.clone();
-        let model = self.model.as_mut().ok_or_else(|| {
+        let Self { section, model, .. } = self;
+        let model = model.as_mut().ok_or_else(|| {
             DeviceError::new(ErrorKind::Other, format!("[{section}] candle: not started"))
         })?;
         model

@@ -1,6 +1,7 @@
 //! Labelled pictures for training a terrain classifier, rendered by the sim
 //! camera's renderer ([`crate::render`]) with everything but the geometry
-//! varied: stair rise and tread, flight length, where the camera stands,
+//! varied: stair rise and tread, flight length, one to three flights with
+//! landings between them, where the camera stands,
 //! its height, pitch and field of view, the walkway's width, the textures
 //! and lighting (the scene's seed), the exposure and white balance, then
 //! blur and sensor noise. The classes
@@ -83,27 +84,38 @@ pub fn sample(config: &SynthConfig, terrain: Terrain, index: u64) -> Sample {
             tread_m,
         }
     };
-    let path = Path::new(vec![
-        Segment::Level { length_m: before_m },
-        flight,
-        Segment::Level { length_m: 15.0 },
-    ])
-    .expect("a valid synthetic path");
-    let flight_m = steps as f64 * tread_m;
+    // One to three flights the same way, with landings between them, as
+    // stairwells are built (the paper's path has 1.5 m landings).
+    let flights = rng.random_range(1..=3u32);
+    let landing_m = rng.random_range(1.0..2.6);
+    let mut segments = vec![Segment::Level { length_m: before_m }];
+    for f in 0..flights {
+        if f > 0 {
+            segments.push(Segment::Level {
+                length_m: landing_m,
+            });
+        }
+        segments.push(flight);
+    }
+    segments.push(Segment::Level { length_m: 15.0 });
+    let path = Path::new(segments).expect("a valid synthetic path");
+    let stairs_m =
+        f64::from(flights) * f64::from(steps) * tread_m + f64::from(flights - 1) * landing_m;
     let (near, far) = (config.view_near_m, config.view_far_m);
-    // Where the camera stands: with the flight inside the view window for
-    // stairs; before the window reaches it, or on the level after it, for
-    // level ground.
+    // Where the camera stands: with a flight inside the view window for
+    // stairs; for level ground anywhere before the window reaches the
+    // first flight (a third of them just before it, where the label
+    // turns), on a landing, or on the level after the last flight. A draw
+    // whose label is not `terrain` is drawn again.
     let at_m = loop {
         let at = match terrain {
-            Terrain::LevelGround => {
-                if rng.random_bool(0.7) {
-                    rng.random_range(0.0..(before_m - far).max(0.1))
-                } else {
-                    rng.random_range(before_m + flight_m..before_m + flight_m + 8.0)
-                }
-            }
-            _ => rng.random_range((before_m - far + 0.05)..(before_m + flight_m - near)),
+            Terrain::LevelGround => match rng.random_range(0..10u32) {
+                0..=3 => rng.random_range(0.0..(before_m - far).max(0.1)),
+                4..=6 => rng.random_range((before_m - far - 1.5).max(0.0)..before_m - far + 0.3),
+                7 => rng.random_range(before_m..before_m + stairs_m),
+                _ => rng.random_range(before_m + stairs_m..before_m + stairs_m + 8.0),
+            },
+            _ => rng.random_range((before_m - far + 0.05)..(before_m + stairs_m - near)),
         };
         if path.salient_terrain(at + near, at + far) == terrain {
             break at;

@@ -139,10 +139,14 @@ impl Augment {
         min_crop: 1.0,
         photometric: 0.0,
     };
-    /// What the trainer does by default.
+    /// What the trainer does by default: mirror, brightness and contrast.
+    /// No crop: a terrain label says what lies in a window of ground
+    /// ahead, whose near and far ends are the picture's bottom and top
+    /// rows, so a crop can cut away the very stair edge a label rests on
+    /// (`--crop` turns it on for data labelled otherwise).
     pub const DEFAULT: Augment = Augment {
         flip: true,
-        min_crop: 0.85,
+        min_crop: 1.0,
         photometric: 0.25,
     };
 }
