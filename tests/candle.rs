@@ -167,3 +167,32 @@ fn dataset_synth_writes_a_folder_per_class_reproducibly() {
     ]));
     assert!(text.contains("precision:"), "{text}");
 }
+
+#[test]
+fn sim_candle_decides_steps_from_the_rendered_frames() {
+    // The whole protocol with the shipped model reading every rendered
+    // frame. The floor here, 85 % per class, is far above what a network
+    // that did not learn gets (the fixture above: about 20 %) and below
+    // what the shipped model measures (IS 89.8 %, LG 96.7 %, DS 89.7 %);
+    // the paper's LG 97.6 % and DS 91.1 % are not reached yet (the candle
+    // issue stays open for that).
+    let json = common::temp("candle", "sim-candle.json");
+    let out = exohal(&[
+        "run",
+        "--profile",
+        "sim-candle",
+        "--json",
+        json.to_str().unwrap(),
+    ]);
+    let text = succeeded(&out);
+    let doc = common::read_json(&json);
+    let counts = &doc["counts"];
+    assert_eq!(counts["classifier_errors"], 0, "{counts}");
+    assert_eq!(counts["frames_dropped"], 0, "{counts}");
+    assert!(counts["classified"].as_u64().unwrap() > 9000, "{counts}");
+    let precision = &doc["step_precision"];
+    for class in ["IS", "LG", "DS"] {
+        let p = precision[class].as_f64().unwrap();
+        assert!(p >= 0.85, "{class}: per-step precision {p}\n{text}");
+    }
+}

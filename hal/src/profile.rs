@@ -51,6 +51,7 @@ pub const SHIPPED: &[(&str, &str)] = &[
         "sim-exo-off",
         include_str!("../../profiles/sim-exo-off.toml"),
     ),
+    ("sim-candle", include_str!("../../profiles/sim-candle.toml")),
     ("replay", include_str!("../../profiles/replay.toml")),
     ("emulated", include_str!("../../profiles/emulated.toml")),
     ("exosuit", include_str!("../../profiles/exosuit.toml")),

@@ -19,11 +19,13 @@ fn fixtures() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/resnet")
 }
 
-/// Checks every golden output of `dir` through the weights file `name`.
+/// Checks every golden output of `dir` through the weights file `name`
+/// (relative to `dir`).
 fn check(dir: &Path, name: &str) -> f64 {
     let golden: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("golden.json")).unwrap()).unwrap();
     let weights = dir.join(name);
+    let name = weights.display().to_string();
     let meta = ModelMeta::resolve(&weights, &MetaKeys::default()).unwrap();
     assert_eq!(
         meta.input_size as u64,
@@ -66,6 +68,20 @@ fn safetensors_and_pth_give_pytorchs_probabilities() {
     let a = check(&dir, "model.safetensors");
     let b = check(&dir, "model.pth");
     println!("largest difference from PyTorch: safetensors {a:.2e}, pth {b:.2e}");
+}
+
+#[test]
+fn the_shipped_model_gives_pytorchs_probabilities() {
+    // tools/torch_check_model.py loaded models/sim-terrain-resnet18 into
+    // torchvision's topology with `load_state_dict(strict=True)` (so what
+    // `exohal train` saves is a torchvision state_dict, name for name) and
+    // saved its answers on pictures at the model's input size.
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/shipped");
+    let worst = check(
+        &dir,
+        "../../../../../models/sim-terrain-resnet18.safetensors",
+    );
+    println!("largest difference from PyTorch: {worst:.2e}");
 }
 
 #[test]
