@@ -182,7 +182,9 @@ fn bad_profiles_name_the_file_the_line_and_the_key() {
     );
     let err = failing(&["run", "--profile", "nonesuch"]);
     assert!(
-        err.contains("no such profile; known profiles: sim, sim-vision-off, sim-exo-off, replay"),
+        err.contains(
+            "no such profile; known profiles: sim, sim-vision-off, sim-exo-off, sim-candle, replay"
+        ),
         "{err}"
     );
 }
