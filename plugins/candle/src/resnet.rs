@@ -158,6 +158,23 @@ pub fn dimensions(
     Ok((width, classes))
 }
 
+/// The eight basic blocks of a ResNet-18 of first-stage width `width`, in
+/// order: torchvision's name (`layer1.0` ... `layer4.1`), input and output
+/// channels, stride. Each stage after the first halves the resolution in
+/// its first block and doubles the width.
+pub fn block_plan(width: usize) -> impl Iterator<Item = (String, usize, usize, usize)> {
+    [(width, 1), (2 * width, 2), (4 * width, 2), (8 * width, 2)]
+        .into_iter()
+        .enumerate()
+        .flat_map(move |(stage, (outputs, stride))| {
+            let inputs = if stage == 0 { width } else { outputs / 2 };
+            [
+                (format!("layer{}.0", stage + 1), inputs, outputs, stride),
+                (format!("layer{}.1", stage + 1), outputs, outputs, 1),
+            ]
+        })
+}
+
 /// A ResNet-18 with batch norm folded in, ready for inference.
 pub struct ResNet18 {
     width: usize,
@@ -177,25 +194,15 @@ impl ResNet18 {
         let (width, classes) = dimensions(weights.path(), |name| weights.shape(name))?;
         let stem = conv_bn(&mut weights, "conv1", "bn1", (3, width, 7), (2, 3), device)?;
         let mut blocks = Vec::with_capacity(8);
-        let mut inputs = width;
-        for (stage, (outputs, stride)) in
-            [(width, 1), (2 * width, 2), (4 * width, 2), (8 * width, 2)]
-                .into_iter()
-                .enumerate()
-        {
-            for b in 0..2 {
-                let name = format!("layer{}.{b}", stage + 1);
-                let s = if b == 0 { stride } else { 1 };
-                blocks.push(BasicBlock::load(
-                    &mut weights,
-                    &name,
-                    inputs,
-                    outputs,
-                    s,
-                    device,
-                )?);
-                inputs = outputs;
-            }
+        for (name, inputs, outputs, stride) in block_plan(width) {
+            blocks.push(BasicBlock::load(
+                &mut weights,
+                &name,
+                inputs,
+                outputs,
+                stride,
+                device,
+            )?);
         }
         let fc_weight = weights.take("fc.weight", &[classes, 8 * width])?;
         let fc_bias = weights.take("fc.bias", &[classes])?;

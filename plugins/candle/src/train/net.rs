@@ -8,7 +8,7 @@ use candle_nn::{
 };
 use std::collections::HashMap;
 
-use crate::resnet::BATCH_NORM_EPS;
+use crate::resnet::{BATCH_NORM_EPS, block_plan};
 
 /// torchvision's `BatchNorm2d` momentum.
 const BATCH_NORM_MOMENTUM: f64 = 0.1;
@@ -131,31 +131,17 @@ pub struct TrainNet {
 
 impl TrainNet {
     /// A freshly initialised network (candle's Kaiming-normal convolutions,
-    /// batch norm at identity, a uniform linear head), drawn from the
-    /// device's generator (seed it first for a reproducible start).
+    /// batch norm at identity, a uniform linear head), drawn from candle's
+    /// generator, which on the CPU cannot be seeded: training redraws the
+    /// weights from its own seed before the first step.
     pub fn new(width: usize, classes: usize, device: &Device) -> candle_core::Result<Self> {
         let vars = VarMap::new();
         let vb = VarBuilder::from_varmap(&vars, DType::F32, device);
         let conv1 = conv(3, width, 7, (2, 3), vb.pp("conv1"))?;
         let bn1 = bn(width, vb.pp("bn1"))?;
-        let mut blocks = Vec::with_capacity(8);
-        let mut inputs = width;
-        for (stage, (outputs, stride)) in
-            [(width, 1), (2 * width, 2), (4 * width, 2), (8 * width, 2)]
-                .into_iter()
-                .enumerate()
-        {
-            for b in 0..2 {
-                let vb = vb.pp(format!("layer{}.{b}", stage + 1));
-                blocks.push(Block::new(
-                    inputs,
-                    outputs,
-                    if b == 0 { stride } else { 1 },
-                    vb,
-                )?);
-                inputs = outputs;
-            }
-        }
+        let blocks = block_plan(width)
+            .map(|(name, inputs, outputs, stride)| Block::new(inputs, outputs, stride, vb.pp(name)))
+            .collect::<candle_core::Result<Vec<_>>>()?;
         let fc = candle_nn::linear(8 * width, classes, vb.pp("fc"))?;
         Ok(Self {
             vars,
