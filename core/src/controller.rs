@@ -236,10 +236,16 @@ impl Controller {
         self.safety.arm()
     }
 
-    /// Reports a fault from outside the control law (device error, signal,
-    /// operator stop): the next tick starts the ramp to zero.
+    /// Reports a fault from outside the control law (a signal, an operator
+    /// stop): the next tick starts the ramp to zero.
     pub fn report_external_fault(&mut self) {
         self.safety.report_external();
+    }
+
+    /// Reports that `leg`'s IMU (`imu`) or motor driver failed: the next
+    /// tick starts the ramp to zero on both legs.
+    pub fn report_device_error(&mut self, leg: Leg, imu: bool) {
+        self.safety.report_device_error(leg, imu);
     }
 
     /// One control tick, see the module doc.
@@ -339,6 +345,13 @@ impl Controller {
                 motor_position_rad: leg.motor.map_or(0.0, |m| m.position_rad),
                 pid: terms,
             };
+        }
+        for leg in Leg::BOTH {
+            let velocity = match commands[leg.index()] {
+                MotorCommand::Velocity { velocity_rad_s } => Some(velocity_rad_s),
+                MotorCommand::Release => None,
+            };
+            self.safety.note_command(leg, t, velocity);
         }
         TickOutput {
             t_ns: t,

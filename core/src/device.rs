@@ -20,7 +20,7 @@
 //! Times are [`TimeNs`](crate::TimeNs) on the runner's monotonic clock; units
 //! are SI and are stated in each type's field names.
 
-use crate::types::{Classification, Frame, ImuSample, MotorCommand, MotorState};
+use crate::types::{Classification, Frame, ImuSample, MotorCommand, MotorState, SentCommand};
 use std::fmt;
 
 /// What kind of failure a [`DeviceError`] is; generic code reacts on this
@@ -123,6 +123,13 @@ pub trait Motor {
     fn start(&mut self) -> Result<(), DeviceError>;
     /// Sends one command. Never blocks on the bus: a full queue is an error.
     fn write(&mut self, command: MotorCommand) -> Result<(), DeviceError>;
+    /// What the latest successful [`Motor::write`] of `command` put on the
+    /// wire, for the recording; `None` if it sent nothing. Drivers that
+    /// translate commands (modes, directions, limits) say what they sent;
+    /// the default is a motor that takes the command as given.
+    fn sent(&self, command: MotorCommand) -> Option<SentCommand> {
+        Some(SentCommand::as_given(command))
+    }
     /// The newest feedback, or `None` if none arrived since the last call.
     /// Never blocks.
     fn read(&mut self) -> Result<Option<MotorState>, DeviceError>;

@@ -34,6 +34,6 @@ pub mod types;
 pub use controller::{Controller, ControllerConfig, LegTelemetry, TickInput, TickOutput};
 pub use device::{Camera, Classifier, DeviceError, ErrorKind, Imu, Motor};
 pub use types::{
-    CalibrationStatus, Classification, Frame, ImuSample, Leg, Mode, MotorCommand, MotorFault,
-    MotorState, PixelFormat, Terrain, TimeNs,
+    CalibrationStatus, Classification, Frame, FrameDefect, ImuSample, Leg, Mode, MotorCommand,
+    MotorFault, MotorState, PixelFormat, SentCommand, Terrain, TimeNs,
 };

@@ -250,6 +250,62 @@ impl MotorCommand {
     }
 }
 
+/// A command as a motor's driver put it on the wire, in SI units named in
+/// each field (what `/motor/*/command` records beside the controller's
+/// [`MotorCommand`]).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(tag = "mode", rename_all = "kebab-case")]
+pub enum SentCommand {
+    /// Servo mode, current loop; zero current releases the motor.
+    ServoCurrent {
+        /// Phase current, A.
+        current_a: f64,
+    },
+    /// Servo mode, speed loop.
+    ServoVelocity {
+        /// Output-shaft velocity, rad/s.
+        velocity_rad_s: f64,
+    },
+    /// MIT mode: torque = kp·(position − θ) + kd·(velocity − ω) + torque.
+    Mit {
+        /// Position set point, rad at the output.
+        position_rad: f64,
+        /// Velocity set point, rad/s at the output.
+        velocity_rad_s: f64,
+        /// Position gain, N·m/rad.
+        kp: f64,
+        /// Velocity gain, N·m·s/rad.
+        kd: f64,
+        /// Feed-forward torque, N·m.
+        torque_nm: f64,
+    },
+}
+
+impl SentCommand {
+    /// How a motor that takes the controller's command as given (simulated,
+    /// speed-controlled) receives it: a release is zero current.
+    pub fn as_given(command: MotorCommand) -> Self {
+        match command {
+            MotorCommand::Release => SentCommand::ServoCurrent { current_a: 0.0 },
+            MotorCommand::Velocity { velocity_rad_s } => {
+                SentCommand::ServoVelocity { velocity_rad_s }
+            }
+        }
+    }
+
+    /// Whether the motor is released: zero current in servo mode, zero
+    /// torque with zero gains in MIT mode (DESIGN §6).
+    pub fn is_release(&self) -> bool {
+        match *self {
+            SentCommand::ServoCurrent { current_a } => current_a == 0.0,
+            SentCommand::ServoVelocity { .. } => false,
+            SentCommand::Mit {
+                kp, kd, torque_nm, ..
+            } => kp == 0.0 && kd == 0.0 && torque_nm == 0.0,
+        }
+    }
+}
+
 /// Fault reported by a motor's own drive, as the AK-series error byte lists
 /// them (CubeMars driver manual, servo feedback byte 7).
 #[derive(
@@ -344,4 +400,113 @@ pub struct Frame {
     /// The true terrain ahead, when the source knows it (simulation, labelled
     /// image folders, recordings with ground truth).
     pub truth: Option<Terrain>,
+}
+
+/// Why a frame cannot be what it says it is.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum FrameDefect {
+    /// A raw frame whose buffer does not hold `width * height * 3` bytes (a
+    /// transfer cut short): (expected, held).
+    WrongLength(usize, usize),
+    /// A JPEG that does not start with SOI or has no EOI near its end.
+    NotAJpeg,
+}
+
+impl fmt::Display for FrameDefect {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            FrameDefect::WrongLength(expected, held) => {
+                write!(f, "an RGB frame needs {expected} bytes and holds {held}")
+            }
+            FrameDefect::NotAJpeg => f.write_str(
+                "not a complete JPEG (no SOI marker at its start, or no EOI near its end)",
+            ),
+        }
+    }
+}
+
+impl Frame {
+    /// Checks that the buffer is what the header says, cheaply (no
+    /// decoding): the vision path rejects a frame that fails it before a
+    /// classifier sees it.
+    pub fn check(&self) -> Result<(), FrameDefect> {
+        match self.format {
+            PixelFormat::Rgb8 => {
+                let expected = self.width as usize * self.height as usize * 3;
+                if self.data.len() == expected {
+                    Ok(())
+                } else {
+                    Err(FrameDefect::WrongLength(expected, self.data.len()))
+                }
+            }
+            PixelFormat::Jpeg => {
+                // Some UVC cameras pad a frame after its EOI: look for it in
+                // the last 4 KiB.
+                let d = &self.data;
+                let tail = &d[d.len().saturating_sub(4096)..];
+                let has_eoi = tail.windows(2).any(|w| w == [0xFF, 0xD9]);
+                if d.len() >= 4 && d[..2] == [0xFF, 0xD8] && has_eoi {
+                    Ok(())
+                } else {
+                    Err(FrameDefect::NotAJpeg)
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_frame_check_finds_short_buffers_and_broken_jpegs() {
+        let rgb = |bytes: usize| Frame {
+            t_ns: 0,
+            width: 4,
+            height: 2,
+            format: PixelFormat::Rgb8,
+            data: vec![0; bytes],
+            truth: None,
+        };
+        assert_eq!(rgb(24).check(), Ok(()));
+        assert_eq!(rgb(12).check(), Err(FrameDefect::WrongLength(24, 12)));
+        let jpeg = |data: Vec<u8>| Frame {
+            format: PixelFormat::Jpeg,
+            data,
+            ..rgb(0)
+        };
+        assert_eq!(jpeg(vec![0xFF, 0xD8, 7, 0xFF, 0xD9]).check(), Ok(()));
+        // Padding after the EOI, as some UVC cameras send.
+        assert_eq!(jpeg(vec![0xFF, 0xD8, 7, 0xFF, 0xD9, 0, 0]).check(), Ok(()));
+        assert_eq!(
+            jpeg(vec![0xFF, 0xD8, 7, 8, 9]).check(),
+            Err(FrameDefect::NotAJpeg)
+        );
+        assert_eq!(
+            jpeg(vec![1, 2, 3, 0xFF, 0xD9]).check(),
+            Err(FrameDefect::NotAJpeg)
+        );
+    }
+
+    #[test]
+    fn a_release_is_zero_current_or_zero_torque_and_gains() {
+        assert!(SentCommand::as_given(MotorCommand::Release).is_release());
+        let v = MotorCommand::Velocity {
+            velocity_rad_s: 0.0,
+        };
+        assert!(
+            !SentCommand::as_given(v).is_release(),
+            "a speed of 0 holds the motor"
+        );
+        let mit = |kd: f64| SentCommand::Mit {
+            position_rad: 0.0,
+            velocity_rad_s: 0.0,
+            kp: 0.0,
+            kd,
+            torque_nm: 0.0,
+        };
+        assert!(mit(0.0).is_release());
+        assert!(!mit(0.5).is_release(), "damping is assistance");
+    }
 }

@@ -196,7 +196,11 @@ proptest! {
         limit in 1.0..20.0f64,
     ) {
         let config = ControllerConfig {
-            safety: SafetyConfig { ramp_time_ms: ramp_ms, ..Default::default() },
+            safety: SafetyConfig {
+                ramp_time_ms: ramp_ms,
+                release_bound_ms: (ramp_ms + 100.0).max(500.0),
+                ..Default::default()
+            },
             pid: PidConfig { output_limit_rad_s: limit, ..Default::default() },
             ..Default::default()
         };

@@ -4,8 +4,13 @@
 //! * **Checks.** IMU freshness, finite and plausible hip angles (range, and
 //!   the jump between consecutive samples), motor feedback freshness and
 //!   finiteness, the drive's own fault code, motor temperature and speed, and
-//!   faults the runner reports ([`FaultKind::External`]: a device error, a
-//!   signal). Classifier liveness is watched too, but losing vision is not a
+//!   faults the runner reports (a device's driver failing, per leg; and
+//!   [`FaultKind::External`]: a signal, an operator stop). The IMU's own
+//!   calibration is watched (a sensor that had been calibrated and falls to
+//!   zero has lost its reference), and each motor's measured speed is held
+//!   to the envelope between the commands sent and a first-order response
+//!   to them as slow as the drive's speed loop may be: a speed that stays
+//!   outside means the drive no longer does what it is told. Classifier liveness is watched too, but losing vision is not a
 //!   fault: the controller degrades to Vision Off gains instead.
 //! * **Ramp.** On the first fault the command scale falls linearly from its
 //!   value to zero over `ramp_time_ms`, measured from the tick that detected
@@ -32,8 +37,13 @@ pub struct SafetyConfig {
     pub motor_timeout_ms: f64,
     /// Longest time without a classification before vision counts as lost, ms.
     pub classifier_timeout_ms: f64,
-    /// Time from a fault to zero assistance, ms.
+    /// Time from a fault's detection to zero assistance, ms.
     pub ramp_time_ms: f64,
+    /// The promise: from a fault's onset to zero assistance (detection plus
+    /// ramp) takes at most this long, ms (500 by default). The fault matrix
+    /// holds every injected fault to it; a profile may tighten it (with
+    /// shorter timeouts and ramp), and must leave room for its ramp.
+    pub release_bound_ms: f64,
     /// Largest plausible hip angle magnitude, rad.
     pub max_hip_angle_rad: f64,
     /// Largest plausible change of hip angle between consecutive samples, rad.
@@ -47,6 +57,16 @@ pub struct SafetyConfig {
     /// Re-arm automatically after the faults stayed clear this long, ms; 0
     /// means only [`SafetySupervisor::arm`] re-arms.
     pub auto_rearm_ms: f64,
+    /// The slowest time constant the drive's speed loop may have, ms: a
+    /// healthy drive's speed lies between the command and a first-order
+    /// response this slow to it ([`FaultKind::MotorDiverge`]); 0 turns the
+    /// check off.
+    pub motor_time_constant_ms: f64,
+    /// How far outside that envelope the measured speed may be, rad/s at
+    /// the output, before it counts as divergence.
+    pub max_velocity_residual_rad_s: f64,
+    /// How long the residual must stay above its limit, ms.
+    pub velocity_residual_ms: f64,
 }
 
 impl Default for SafetyConfig {
@@ -56,12 +76,16 @@ impl Default for SafetyConfig {
             motor_timeout_ms: 100.0,
             classifier_timeout_ms: 1000.0,
             ramp_time_ms: 200.0,
+            release_bound_ms: 500.0,
             max_hip_angle_rad: 150f64.to_radians(),
             max_hip_jump_rad: 30f64.to_radians(),
             max_motor_velocity_rad_s: 25.0,
             max_motor_position_rad: 100.0,
             max_temperature_c: 80.0,
             auto_rearm_ms: 0.0,
+            motor_time_constant_ms: 100.0,
+            max_velocity_residual_rad_s: 4.0,
+            velocity_residual_ms: 100.0,
         }
     }
 }
@@ -84,6 +108,23 @@ impl SafetyConfig {
             60_000.0,
         )?;
         check_range(&key("ramp_time_ms"), self.ramp_time_ms, 0.0, 5_000.0)?;
+        check_range(
+            &key("release_bound_ms"),
+            self.release_bound_ms,
+            10.0,
+            5_000.0,
+        )?;
+        // Detection takes a tick at least: the ramp alone must fit the bound.
+        if self.ramp_time_ms + 10.0 > self.release_bound_ms {
+            return Err(ConfigError {
+                key: key("ramp_time_ms"),
+                expected: format!(
+                    "at most {} - 10 (release_bound_ms, less a tick for detection)",
+                    self.release_bound_ms
+                ),
+                got: self.ramp_time_ms.to_string(),
+            });
+        }
         check_range(&key("max_hip_angle_rad"), self.max_hip_angle_rad, 0.1, 3.2)?;
         check_range(&key("max_hip_jump_rad"), self.max_hip_jump_rad, 0.01, 6.3)?;
         check_range(
@@ -98,7 +139,27 @@ impl SafetyConfig {
             0.0,
             200.0,
         )?;
-        check_range(&key("auto_rearm_ms"), self.auto_rearm_ms, 0.0, 3_600_000.0)
+        check_range(&key("auto_rearm_ms"), self.auto_rearm_ms, 0.0, 3_600_000.0)?;
+        if self.motor_time_constant_ms != 0.0 {
+            check_range(
+                &key("motor_time_constant_ms"),
+                self.motor_time_constant_ms,
+                1.0,
+                10_000.0,
+            )?;
+        }
+        check_range(
+            &key("max_velocity_residual_rad_s"),
+            self.max_velocity_residual_rad_s,
+            0.1,
+            1e3,
+        )?;
+        check_range(
+            &key("velocity_residual_ms"),
+            self.velocity_residual_ms,
+            0.0,
+            10_000.0,
+        )
     }
 }
 
@@ -124,21 +185,60 @@ pub enum FaultKind {
     MotorOverTemperature = 6,
     /// Measured motor speed above `max_motor_velocity_rad_s`.
     MotorOverspeed = 7,
-    /// Reported by the runner: a device error, a signal, an operator stop.
+    /// Reported by the runner: a signal, an operator stop.
     External = 8,
+    /// The IMU's gyroscope or fusion calibration fell to zero after it had
+    /// been full.
+    ImuCalibrationLost = 9,
+    /// The measured motor speed left the speed-loop model of the commands
+    /// by more than `max_velocity_residual_rad_s` for `velocity_residual_ms`.
+    MotorDiverge = 10,
+    /// Reported by the runner: the IMU's driver failed (port gone, protocol
+    /// lost beyond its retries).
+    ImuDeviceError = 11,
+    /// Reported by the runner: the motor's driver failed (bus-off, send
+    /// refused).
+    MotorDeviceError = 12,
 }
 
 impl FaultKind {
-    const PER_LEG: [FaultKind; 8] = [
-        FaultKind::ImuTimeout,
-        FaultKind::ImuInvalid,
-        FaultKind::ImuJump,
-        FaultKind::MotorTimeout,
-        FaultKind::MotorInvalid,
-        FaultKind::MotorDrive,
-        FaultKind::MotorOverTemperature,
-        FaultKind::MotorOverspeed,
+    /// The kinds that concern one leg, in bit order: those before
+    /// [`FaultKind::External`] and those after it.
+    const PER_LEG: [[FaultKind; 8]; 2] = [
+        [
+            FaultKind::ImuTimeout,
+            FaultKind::ImuInvalid,
+            FaultKind::ImuJump,
+            FaultKind::MotorTimeout,
+            FaultKind::MotorInvalid,
+            FaultKind::MotorDrive,
+            FaultKind::MotorOverTemperature,
+            FaultKind::MotorOverspeed,
+        ],
+        [
+            FaultKind::ImuCalibrationLost,
+            FaultKind::MotorDiverge,
+            FaultKind::ImuDeviceError,
+            FaultKind::MotorDeviceError,
+            // Padding: the second row has four kinds.
+            FaultKind::ImuCalibrationLost,
+            FaultKind::ImuCalibrationLost,
+            FaultKind::ImuCalibrationLost,
+            FaultKind::ImuCalibrationLost,
+        ],
     ];
+
+    /// Whether the fault concerns an IMU (else a motor, or neither).
+    pub fn is_imu(self) -> bool {
+        matches!(
+            self,
+            FaultKind::ImuTimeout
+                | FaultKind::ImuInvalid
+                | FaultKind::ImuJump
+                | FaultKind::ImuCalibrationLost
+                | FaultKind::ImuDeviceError
+        )
+    }
 
     /// A kebab-case name.
     pub fn name(self) -> &'static str {
@@ -152,6 +252,10 @@ impl FaultKind {
             FaultKind::MotorOverTemperature => "motor-over-temperature",
             FaultKind::MotorOverspeed => "motor-overspeed",
             FaultKind::External => "external",
+            FaultKind::ImuCalibrationLost => "imu-calibration-lost",
+            FaultKind::MotorDiverge => "motor-diverge",
+            FaultKind::ImuDeviceError => "imu-device-error",
+            FaultKind::MotorDeviceError => "motor-device-error",
         }
     }
 }
@@ -220,17 +324,20 @@ impl FaultSet {
 
     /// The faults, in bit order.
     pub fn iter(self) -> impl Iterator<Item = Fault> {
-        let per_leg = FaultKind::PER_LEG.into_iter().flat_map(|kind| {
-            Leg::BOTH.into_iter().map(move |leg| Fault {
-                kind,
-                leg: Some(leg),
+        let per_leg = |kinds: &'static [FaultKind]| {
+            kinds.iter().flat_map(|&kind| {
+                Leg::BOTH.into_iter().map(move |leg| Fault {
+                    kind,
+                    leg: Some(leg),
+                })
             })
-        });
-        per_leg
+        };
+        per_leg(&FaultKind::PER_LEG[0])
             .chain(std::iter::once(Fault {
                 kind: FaultKind::External,
                 leg: None,
             }))
+            .chain(per_leg(&FaultKind::PER_LEG[1][..4]))
             .filter(move |f| self.contains(*f))
     }
 }
@@ -303,6 +410,13 @@ pub struct SafetySupervisor {
     scale: f64,
     clear_since_ns: Option<TimeNs>,
     vision_last_ns: Option<TimeNs>,
+    /// Per leg: whether gyroscope and fusion calibration have been full.
+    imu_was_calibrated: [[bool; 2]; 2],
+    motor_last_velocity: [Option<f64>; 2],
+    /// The speed-loop model per leg: (time, modelled speed, commanded
+    /// speed), while a velocity is commanded.
+    motor_model: [Option<(TimeNs, f64, f64)>; 2],
+    residual_since_ns: [Option<TimeNs>; 2],
 }
 
 fn ms_to_ns(ms: f64) -> u64 {
@@ -328,6 +442,10 @@ impl SafetySupervisor {
             scale: 0.0,
             clear_since_ns: None,
             vision_last_ns: None,
+            imu_was_calibrated: [[false; 2]; 2],
+            motor_last_velocity: [None; 2],
+            motor_model: [None; 2],
+            residual_since_ns: [None; 2],
         })
     }
 
@@ -363,6 +481,21 @@ impl SafetySupervisor {
             return false;
         }
         self.imu_last_ns[leg.index()] = Some(sample.t_ns);
+        // Lost: the gyroscope's or the fusion's calibration falls to zero
+        // after it had been full (a sensor still calibrating after power-up
+        // is no fault).
+        let c = sample.calibration;
+        let i = leg.index();
+        let was = &mut self.imu_was_calibrated[i];
+        was[0] |= c.gyro == 3;
+        was[1] |= c.system == 3;
+        if (was[0] && c.gyro == 0) || (was[1] && c.system == 0) {
+            self.pending.insert(Fault {
+                kind: FaultKind::ImuCalibrationLost,
+                leg: Some(leg),
+            });
+            return false;
+        }
         true
     }
 
@@ -399,8 +532,68 @@ impl SafetySupervisor {
             FaultKind::MotorOverspeed,
             state.velocity_rad_s.abs() > self.config.max_motor_velocity_rad_s,
         );
-        self.motor_condition[leg.index()] = condition;
+        let i = leg.index();
+        self.motor_last_velocity[i] = Some(state.velocity_rad_s);
+        let residual = self.motor_model[i].map(|(model_ns, modelled, commanded)| {
+            // The model carried forward to the feedback's time.
+            let dt_s = state.t_ns.saturating_sub(model_ns) as f64 * 1e-9;
+            let tau_s = self.config.motor_time_constant_ms * 1e-3;
+            let slowest = modelled + (commanded - modelled) * (1.0 - (-dt_s / tau_s).exp());
+            // A drive as slow as the model is at `slowest`, an instant one
+            // at the command: a healthy one is between the two.
+            let (lo, hi) = (slowest.min(commanded), slowest.max(commanded));
+            (lo - state.velocity_rad_s)
+                .max(state.velocity_rad_s - hi)
+                .max(0.0)
+        });
+        if residual.is_some_and(|r| r > self.config.max_velocity_residual_rad_s) {
+            let since = *self.residual_since_ns[i].get_or_insert(state.t_ns);
+            flag(
+                FaultKind::MotorDiverge,
+                state.t_ns.saturating_sub(since) >= ms_to_ns(self.config.velocity_residual_ms),
+            );
+        } else {
+            self.residual_since_ns[i] = None;
+        }
+        self.motor_condition[i] = condition;
         true
+    }
+
+    /// Notes the command sent to `leg`'s motor at `t_ns`: a velocity, or
+    /// `None` for a release (a free motor has no expected speed). Drives the
+    /// speed-loop model [`FaultKind::MotorDiverge`] is judged by.
+    pub fn note_command(&mut self, leg: Leg, t_ns: TimeNs, velocity_rad_s: Option<f64>) {
+        let i = leg.index();
+        if self.config.motor_time_constant_ms <= 0.0 {
+            return;
+        }
+        let tau_s = self.config.motor_time_constant_ms * 1e-3;
+        self.motor_model[i] = match (velocity_rad_s, self.motor_model[i]) {
+            (None, _) => {
+                self.residual_since_ns[i] = None;
+                None
+            }
+            (Some(v), Some((model_ns, modelled, commanded))) => {
+                let dt_s = t_ns.saturating_sub(model_ns) as f64 * 1e-9;
+                let now = modelled + (commanded - modelled) * (1.0 - (-dt_s / tau_s).exp());
+                Some((t_ns, now, v))
+            }
+            // From a release the model starts at the measured speed.
+            (Some(v), None) => Some((t_ns, self.motor_last_velocity[i].unwrap_or(0.0), v)),
+        };
+    }
+
+    /// Reports that `leg`'s IMU (`imu`) or motor driver failed; the runner
+    /// stops reading that device.
+    pub fn report_device_error(&mut self, leg: Leg, imu: bool) {
+        self.pending.insert(Fault {
+            kind: if imu {
+                FaultKind::ImuDeviceError
+            } else {
+                FaultKind::MotorDeviceError
+            },
+            leg: Some(leg),
+        });
     }
 
     /// Notes a classification that arrived at `t_ns`.
@@ -408,7 +601,8 @@ impl SafetySupervisor {
         self.vision_last_ns = Some(self.vision_last_ns.map_or(t_ns, |v| v.max(t_ns)));
     }
 
-    /// Reports a fault from outside the control law (device error, signal).
+    /// Reports a fault from outside the control law (a signal, an operator
+    /// stop).
     pub fn report_external(&mut self) {
         self.pending.insert(Fault {
             kind: FaultKind::External,
@@ -620,6 +814,106 @@ mod tests {
         }));
     }
 
+    fn armed() -> SafetySupervisor {
+        let mut s = SafetySupervisor::new(SafetyConfig::default()).unwrap();
+        feed(&mut s, 0);
+        s.evaluate(0);
+        s.arm().unwrap();
+        s
+    }
+
+    #[test]
+    fn calibration_lost_after_full_calibration_trips_but_never_calibrated_does_not() {
+        let mut s = armed();
+        let mut sample = imu(10_000_000, 0.1);
+        sample.calibration = CalibrationStatus {
+            system: 0,
+            gyro: 1,
+            accel: 0,
+            mag: 0,
+        };
+        // Never calibrated in this run (FULL only came from the helper's
+        // other leg): a right-leg sensor still calibrating is no fault.
+        let mut fresh = SafetySupervisor::new(SafetyConfig::default()).unwrap();
+        assert!(fresh.check_imu(Leg::Right, &sample));
+        // The left sensor was fully calibrated (feed) and falls to zero.
+        assert!(!s.check_imu(Leg::Left, &sample));
+        s.check_imu(Leg::Right, &imu(10_000_000, 0.1));
+        let out = s.evaluate(10_000_000);
+        assert_eq!(out.state, SafetyState::Ramping);
+        assert!(out.new.contains(Fault {
+            kind: FaultKind::ImuCalibrationLost,
+            leg: Some(Leg::Left)
+        }));
+    }
+
+    #[test]
+    fn a_motor_that_does_not_follow_its_speed_loop_diverges() {
+        let config = SafetyConfig::default();
+        let tau_s = config.motor_time_constant_ms * 1e-3;
+        // Drives that follow a 5 rad/s step as slowly as the model allows,
+        // or at once; then one that runs 8 rad/s off it from 210 ms.
+        for (drive, instant, offset) in [
+            ("slow", false, 0.0),
+            ("instant", true, 0.0),
+            ("off", false, 8.0),
+        ] {
+            let mut s = armed();
+            let mut slow = 0.0;
+            let mut tripped_at = None;
+            for k in 1..=60u64 {
+                let t = k * 10_000_000;
+                for leg in Leg::BOTH {
+                    s.check_imu(leg, &imu(t, 0.1));
+                    let mut m = motor(t);
+                    let speed = if instant { 5.0 } else { slow };
+                    m.velocity_rad_s = speed + if k > 20 { offset } else { 0.0 };
+                    s.check_motor(leg, &m);
+                }
+                let out = s.evaluate(t);
+                if out.new.contains(Fault {
+                    kind: FaultKind::MotorDiverge,
+                    leg: Some(Leg::Left),
+                }) {
+                    tripped_at.get_or_insert(t);
+                }
+                for leg in Leg::BOTH {
+                    s.note_command(leg, t, Some(5.0));
+                }
+                slow += (5.0 - slow) * (1.0 - (-0.01 / tau_s).exp());
+            }
+            match (offset, tripped_at) {
+                (0.0, None) => {}
+                (0.0, Some(t)) => panic!("the {drive} drive, healthy, tripped at {t} ns"),
+                (_, Some(t)) => {
+                    // The offset starts at tick 21 (210 ms); 100 ms later it trips.
+                    assert!(
+                        (300_000_000..=330_000_000).contains(&t),
+                        "tripped at {t} ns"
+                    );
+                }
+                (_, None) => panic!("a diverging drive never tripped"),
+            }
+        }
+    }
+
+    #[test]
+    fn a_device_error_trips_both_legs_and_names_the_device() {
+        let mut s = armed();
+        s.report_device_error(Leg::Right, false);
+        feed(&mut s, 10_000_000);
+        let out = s.evaluate(10_000_000);
+        assert_eq!(out.state, SafetyState::Ramping);
+        assert_eq!(out.new.to_string(), "motor-device-error (right)");
+        let mut t = 10_000_000;
+        while t < 300_000_000 {
+            t += 10_000_000;
+            feed(&mut s, t);
+            s.evaluate(t);
+        }
+        assert_eq!(s.state(), SafetyState::Released);
+    }
+
     #[test]
     fn fault_set_lists_its_members() {
         let mut f = FaultSet::EMPTY;
@@ -633,5 +927,20 @@ mod tests {
         });
         assert_eq!(f.to_string(), "motor-drive-fault (right), external");
         assert_eq!(f.iter().count(), 2);
+        f.insert(Fault {
+            kind: FaultKind::MotorDeviceError,
+            leg: Some(Leg::Left),
+        });
+        f.insert(Fault {
+            kind: FaultKind::ImuCalibrationLost,
+            leg: Some(Leg::Right),
+        });
+        assert_eq!(
+            f.to_string(),
+            "motor-drive-fault (right), external, imu-calibration-lost (right), motor-device-error (left)"
+        );
+        // Bits of the kinds recorded before the later ones were added keep
+        // their places (recordings store the set as a number).
+        assert_eq!(f.0 & (1 << 16), 1 << 16);
     }
 }
