@@ -88,6 +88,7 @@ pub fn emulate(
             heading_rad: 0.5,
             seed: options.seed,
             faults,
+            fault_clock: None,
         },
         Box::new(WalkerHip::paper(options.leg, options.seed)),
     );

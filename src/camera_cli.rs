@@ -195,6 +195,7 @@ pub fn classify(registry: &Registry, o: &ClassifyOptions<'_>) -> Result<Value, S
         clock: RunClock::new(),
         body: None,
         shared: SharedResources::default(),
+        faults: Vec::new(),
     };
     let mut classifier = plugin
         .classifier(&params, &ctx)

@@ -830,6 +830,10 @@ struct RunArgs {
     /// existing file is never overwritten.
     #[arg(long, value_name = "PATH")]
     record: Option<PathBuf>,
+    /// Injects a fault at T_S seconds of run time, e.g.
+    /// imu.left:disconnect@5 (repeatable; see --help for every kind).
+    #[arg(long = "fault", value_name = "DEVICE:KIND@T_S", long_help = exohal_hal::inject::FAULT_HELP)]
+    faults: Vec<exohal_hal::FaultSpec>,
 }
 
 #[derive(Args)]
@@ -925,8 +929,9 @@ fn run(args: &RunArgs) -> Result<()> {
         // A TOML string, so that any path survives the override parser.
         set.push(format!("run.record={}", toml::Value::String(path.into())));
     }
-    let profile =
+    let mut profile =
         exohal::run::load_profile(&args.profile, &set, &registry, profiles_dir().as_deref())?;
+    profile.add_faults(&args.faults, &registry)?;
     // Ctrl-C and SIGTERM end the run cleanly: the runner ramps the motors to
     // zero and releases them, and the summary is still written.
     let stop = Arc::new(AtomicBool::new(false));
@@ -1010,6 +1015,17 @@ fn run(args: &RunArgs) -> Result<()> {
     }
     if summary.interrupted {
         anyhow::bail!("interrupted: motors ramped to zero and released, summary written");
+    }
+    if !summary.device_failures.is_empty() {
+        let failed: Vec<String> = summary
+            .device_failures
+            .iter()
+            .map(|f| format!("{} at {:.2} s: {}", f.device, f.t_s, f.error))
+            .collect();
+        anyhow::bail!(
+            "a device failed during the run (assistance was stopped, the run went on recorded): {}",
+            failed.join("; ")
+        );
     }
     Ok(())
 }

@@ -129,6 +129,16 @@ pub fn check_recording(
                 if tick.events.external_fault {
                     controller.report_external_fault();
                 }
+                for leg in exohal_core::Leg::BOTH {
+                    let bits = exohal_hal::devices::device_error_bit::IMU[leg.index()];
+                    if tick.events.device_errors & bits != 0 {
+                        controller.report_device_error(leg, true);
+                    }
+                    let bits = exohal_hal::devices::device_error_bit::MOTOR[leg.index()];
+                    if tick.events.device_errors & bits != 0 {
+                        controller.report_device_error(leg, false);
+                    }
+                }
                 let out = controller.tick(&TickInput {
                     t_ns: tick.t_ns,
                     imu,
@@ -158,10 +168,13 @@ pub fn check_recording(
                     telemetry: out.legs[*leg],
                 })
             }),
-            Recorded::Command(leg, _) => output.map(|out| {
+            // What went on the wire is the driver's, which an open-loop
+            // re-run does not have: the controller's command is compared.
+            Recorded::Command(leg, recorded) => output.map(|out| {
                 to_value(&CommandMessage {
                     t_ns: out.t_ns,
                     command: out.commands[*leg],
+                    sent: recorded.sent,
                 })
             }),
             _ => None,

@@ -108,15 +108,28 @@ pub enum RunFailure {
     Device(#[from] exohal_hal::virtual_time::RunError),
 }
 
-/// A safety event as the summary reports it.
+/// A safety event as the summary reports it (`safety_events` in `--json`).
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct SafetyEventSummary {
     /// Run time, s.
     pub t_s: f64,
-    /// The faults that appeared.
+    /// The device concerned: `imu.left`, `motor.right`, `camera`,
+    /// `classifier`, `recorder`, `process` (a signal) or `operator`.
+    pub device: String,
+    /// What happened: a fault's name (`imu-timeout`), `vision-lost`,
+    /// `vision-restored`, `recording-stopped` or `re-armed`.
+    pub kind: String,
+    /// The fault as the supervisor names it, leg included
+    /// (`imu-timeout (left)`); for other events, the kind.
     pub faults: String,
+    /// What the controller did.
+    pub action: String,
     /// The supervisor's state after it.
     pub state: String,
+    /// From this event to zero assistance (every motor released, or sent
+    /// nothing), s: for the event that tripped the supervisor; 0 when
+    /// assistance was already zero.
+    pub time_to_zero_s: Option<f64>,
 }
 
 /// A safety event as the control loop notes it (no allocation).
@@ -124,29 +137,127 @@ pub struct SafetyEventSummary {
 enum SafetyEvent {
     /// The operator re-armed the controller at this tick.
     Rearmed(u64),
-    /// These faults appeared at this tick, leaving the supervisor in this state.
-    Faults(
-        u64,
-        exohal_core::control::FaultSet,
-        exohal_core::control::SafetyState,
-    ),
+    /// These faults appeared at this tick, leaving the supervisor in this
+    /// state; the state before; when assistance reached zero afterwards.
+    Faults {
+        t_ns: u64,
+        faults: exohal_core::control::FaultSet,
+        state: exohal_core::control::SafetyState,
+        before: Option<exohal_core::control::SafetyState>,
+        zero_ns: Option<u64>,
+    },
+    /// Classifications stopped arriving: Vision Off gains from now on.
+    VisionLost(u64),
+    /// Classifications arrive again.
+    VisionRestored(u64),
+    /// The recording failed (a full disk); the run goes on.
+    RecordingStopped(u64),
 }
 
+const VISION_LOST: &str = "vision-lost";
+const VISION_RESTORED: &str = "vision-restored";
+use exohal_hal::inject::fault_device;
+
 impl SafetyEvent {
-    fn summary(self) -> SafetyEventSummary {
+    fn summaries(self, out: &mut Vec<SafetyEventSummary>) {
+        use exohal_core::control::SafetyState;
+        let state_name = |s: SafetyState| format!("{s:?}").to_lowercase();
+        let other =
+            |t_ns: u64, device: &str, kind: &str, action: &str, state: &str| SafetyEventSummary {
+                t_s: t_ns as f64 * 1e-9,
+                device: device.into(),
+                kind: kind.into(),
+                faults: kind.into(),
+                action: action.into(),
+                state: state.into(),
+                time_to_zero_s: None,
+            };
         match self {
-            SafetyEvent::Rearmed(t_ns) => SafetyEventSummary {
-                t_s: t_ns as f64 * 1e-9,
-                faults: "re-armed".into(),
-                state: "active".into(),
-            },
-            SafetyEvent::Faults(t_ns, faults, state) => SafetyEventSummary {
-                t_s: t_ns as f64 * 1e-9,
-                faults: faults.to_string(),
-                state: format!("{state:?}").to_lowercase(),
-            },
+            SafetyEvent::Rearmed(t_ns) => out.push(other(
+                t_ns,
+                "operator",
+                "re-armed",
+                "assistance resumes",
+                "active",
+            )),
+            SafetyEvent::VisionLost(t_ns) => out.push(other(
+                t_ns,
+                "vision",
+                VISION_LOST,
+                "degraded to Vision Off gains; assistance goes on",
+                "active",
+            )),
+            SafetyEvent::VisionRestored(t_ns) => out.push(other(
+                t_ns,
+                "vision",
+                VISION_RESTORED,
+                "Vision On gains again from the next step",
+                "active",
+            )),
+            SafetyEvent::RecordingStopped(t_ns) => out.push(other(
+                t_ns,
+                "recorder",
+                "recording-stopped",
+                "recording stopped (the file is readable up to its last complete chunk); assistance goes on",
+                "active",
+            )),
+            SafetyEvent::Faults {
+                t_ns,
+                faults,
+                state,
+                before,
+                zero_ns,
+            } => {
+                for (i, fault) in faults.iter().enumerate() {
+                    let action = exohal_hal::inject::fault_action(before);
+                    out.push(SafetyEventSummary {
+                        t_s: t_ns as f64 * 1e-9,
+                        device: fault_device(fault).into(),
+                        kind: fault.kind.name().into(),
+                        faults: fault.to_string(),
+                        action: action.into(),
+                        state: state_name(state),
+                        // Once per event: on its first fault.
+                        time_to_zero_s: match before {
+                            _ if i > 0 => None,
+                            Some(SafetyState::Active) => {
+                                zero_ns.map(|z| z.saturating_sub(t_ns) as f64 * 1e-9)
+                            }
+                            Some(SafetyState::Ramping) => None,
+                            _ => Some(0.0),
+                        },
+                    });
+                }
+            }
         }
     }
+}
+
+/// An injected fault and what followed, as the summary reports it
+/// (`injected_faults` in `--json`), measured from the fault's onset.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct InjectedFaultSummary {
+    /// `DEVICE:KIND@T_S`.
+    pub fault: String,
+    /// Onset, s of run time.
+    pub at_s: f64,
+    /// From the onset to zero assistance for the rest of the run, s (0 if
+    /// it was zero already); `None` for faults that do not stop assistance
+    /// (camera, classifier, recorder), or if assistance never stopped.
+    pub time_to_zero_s: Option<f64>,
+    /// Whether assistance went on (vision and recorder faults).
+    pub assistance_continued: bool,
+}
+
+/// A device that failed during the run.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct DeviceFailureSummary {
+    /// Run time, s.
+    pub t_s: f64,
+    /// The device (`imu.left`).
+    pub device: String,
+    /// What its driver said.
+    pub error: String,
 }
 
 /// Per-leg time under each gain, s.
@@ -253,6 +364,14 @@ pub struct Summary {
     pub counts: BTreeMap<&'static str, u64>,
     /// Safety events, in order.
     pub safety_events: Vec<SafetyEventSummary>,
+    /// The faults injected (`--fault`, `[[faults]]`), each with the time
+    /// from its onset to zero assistance.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub injected_faults: Vec<InjectedFaultSummary>,
+    /// Devices that failed for good during the run (the run went on without
+    /// them, assistance stopped for an IMU or a motor).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub device_failures: Vec<DeviceFailureSummary>,
     /// The recording, when the run was recorded.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub recording: Option<RecordingSummary>,
@@ -350,7 +469,7 @@ pub fn run_profile(
             (None, None, Box::new(|_t_ns: u64| 0.0))
         }
     };
-    let run_clock = exohal_hal::RunClock::new();
+    let run_clock = exohal_hal::RunClock::for_run();
     // The recording opens first: an existing file stops the run before any
     // device opens.
     let recorder = match &profile.run.record {
@@ -359,6 +478,22 @@ pub fn run_profile(
         }
         None => None,
     };
+    for fault in &profile.faults {
+        match (fault.target, fault.kind, &recorder, &pacing) {
+            (exohal_hal::FaultTarget::Recorder, _, None, _) => {
+                return Err(setup(format!(
+                    "cannot inject {fault}: the run is not recorded (add --record PATH)"
+                )));
+            }
+            (exohal_hal::FaultTarget::Recorder, _, Some(r), _) => r.inject_disk_full(fault.at_ns()),
+            (exohal_hal::FaultTarget::Classifier, "slow", _, Pacing::Virtual) => {
+                return Err(setup(format!(
+                    "cannot inject {fault} in virtual time, where the classifier's latency is run.classifier_latency_ms; run with --realtime, or set run.classifier_latency_ms"
+                )));
+            }
+            _ => {}
+        }
+    }
     let sink = recorder.as_ref().map(Recorder::sink);
     // While recording, every frame is rendered so that it can be recorded.
     let pixels_needed = recorder.is_some()
@@ -375,6 +510,7 @@ pub fn run_profile(
         clock: run_clock.clone(),
         body: body.clone(),
         shared: shared.clone(),
+        faults: profile.injections_for(section),
     };
     let plugin = |s: &exohal_hal::DeviceSection| {
         registry
@@ -395,13 +531,32 @@ pub fn run_profile(
             .motor(&s.params, &ctx(&s.section, Some(leg)))
             .map_err(e)
     };
+    let mut camera = plugin(c)?
+        .camera(&c.params, &ctx(&c.section, None))
+        .map_err(e)?;
+    let camera_faults = profile.injections_for("camera");
+    if !camera_faults.is_empty() {
+        camera = Box::new(exohal_hal::inject::FaultyCamera::new(
+            camera,
+            &camera_faults,
+        ));
+    }
+    let mut classifier = plugin(k)?
+        .classifier(&k.params, &ctx(&k.section, None))
+        .map_err(e)?;
+    let classifier_faults = profile.injections_for("classifier");
+    if !classifier_faults.is_empty() {
+        let slow_by =
+            std::time::Duration::from_secs_f64(1.5e-3 * profile.controller.vote.staleness_ms);
+        classifier = Box::new(exohal_hal::inject::FaultyClassifier::new(
+            classifier,
+            &classifier_faults,
+            slow_by,
+        ));
+    }
     let mut devices = Devices {
-        camera: plugin(c)?
-            .camera(&c.params, &ctx(&c.section, None))
-            .map_err(e)?,
-        classifier: plugin(k)?
-            .classifier(&k.params, &ctx(&k.section, None))
-            .map_err(e)?,
+        camera,
+        classifier,
         imu: [imu(Leg::Left)?, imu(Leg::Right)?],
         motor: [motor(Leg::Left)?, motor(Leg::Right)?],
     };
@@ -417,6 +572,10 @@ pub fn run_profile(
     let cpu_before = cpu_time_s();
     let duration_ns = profile.run.duration_s.map(|d| d * 1e9);
     let mut previous_state = None;
+    let mut awaiting_zero: Option<usize> = None;
+    let mut released_since: Option<u64> = None;
+    let mut vision_ok: Option<bool> = None;
+    let mut recording_stopped = false;
     let mut tracking = [(0.0f64, 0u64); 2];
     let mut last_tick_ns = 0u64;
     if let Some(sink) = &sink {
@@ -450,23 +609,76 @@ pub fn run_profile(
                 tracking[i].1 += 1;
             }
         }
+        let room = events.len() < events.capacity();
         if previous_state == Some(exohal_core::control::SafetyState::Released)
             && out.safety.state == exohal_core::control::SafetyState::Active
-            && events.len() < events.capacity()
+            && room
         {
+            if let Some(sink) = &sink {
+                sink.event(out.t_ns, "operator", "re-armed", "assistance resumes");
+            }
             events.push(SafetyEvent::Rearmed(out.t_ns));
         }
-        previous_state = Some(out.safety.state);
         if !out.safety.new.is_empty() {
             if let Some(sink) = &sink {
-                sink.safety(out.t_ns, out.safety.new, out.safety.state);
+                sink.safety(out.t_ns, out.safety.new, out.safety.state, previous_state);
             }
-            if events.len() < events.capacity() {
-                events.push(SafetyEvent::Faults(
-                    out.t_ns,
-                    out.safety.new,
-                    out.safety.state,
-                ));
+            if room {
+                events.push(SafetyEvent::Faults {
+                    t_ns: out.t_ns,
+                    faults: out.safety.new,
+                    state: out.safety.state,
+                    before: previous_state,
+                    zero_ns: None,
+                });
+                if previous_state == Some(exohal_core::control::SafetyState::Active) {
+                    awaiting_zero = Some(events.len() - 1);
+                }
+            }
+        }
+        previous_state = Some(out.safety.state);
+        // Zero assistance: every motor released, or sent nothing.
+        let zero = view.sent.iter().all(|s| s.is_none_or(|c| c.is_release()));
+        if zero {
+            released_since.get_or_insert(out.t_ns);
+            if let Some(SafetyEvent::Faults { zero_ns, .. }) =
+                awaiting_zero.take().and_then(|i| events.get_mut(i))
+            {
+                *zero_ns = Some(out.t_ns);
+            }
+        } else {
+            released_since = None;
+        }
+        // Vision is lost once it had been there, and restored after that.
+        match (vision_ok, out.safety.vision_ok) {
+            (None, true) => vision_ok = Some(true),
+            (Some(was), now) if was != now => {
+                vision_ok = Some(now);
+                let (kind, action) = if now {
+                    (VISION_RESTORED, "Vision On gains again from the next step")
+                } else {
+                    (
+                        VISION_LOST,
+                        "degraded to Vision Off gains; assistance goes on",
+                    )
+                };
+                if let Some(sink) = &sink {
+                    sink.event(out.t_ns, "vision", kind, action);
+                }
+                if room {
+                    events.push(if now {
+                        SafetyEvent::VisionRestored(out.t_ns)
+                    } else {
+                        SafetyEvent::VisionLost(out.t_ns)
+                    });
+                }
+            }
+            _ => {}
+        }
+        if !recording_stopped && sink.as_ref().is_some_and(|s| s.failed()) {
+            recording_stopped = true;
+            if room {
+                events.push(SafetyEvent::RecordingStopped(out.t_ns));
             }
         }
         last_tick_ns = out.t_ns;
@@ -506,7 +718,9 @@ pub fn run_profile(
                     classified: run.classified,
                     frames_dropped: run.frames_dropped,
                     classifier_errors: run.classifier_errors,
+                    defective_frames: run.defective_frames,
                     interrupted: run.interrupted,
+                    failures: run.failures.list(),
                 };
                 (counts, None)
             })
@@ -538,7 +752,9 @@ pub fn run_profile(
                     classified: run.classified,
                     frames_dropped: run.classifications_dropped,
                     classifier_errors: 0,
+                    defective_frames: run.defective_frames,
                     interrupted: run.interrupted,
+                    failures: run.failures.list(),
                 };
                 (counts, Some(run))
             })
@@ -585,6 +801,24 @@ pub fn run_profile(
         None => None,
     };
     let (counts, realtime) = result?;
+    let injected: Vec<InjectedFaultSummary> = profile
+        .faults
+        .iter()
+        .map(|f| {
+            let stops = matches!(
+                f.target,
+                exohal_hal::FaultTarget::Imu(_) | exohal_hal::FaultTarget::Motor(_)
+            );
+            InjectedFaultSummary {
+                fault: f.to_string(),
+                at_s: f.at_s,
+                time_to_zero_s: released_since
+                    .filter(|_| stops && f.at_ns() <= counts.duration_ns)
+                    .map(|r| r.saturating_sub(f.at_ns()) as f64 * 1e-9),
+                assistance_continued: !stops,
+            }
+        })
+        .collect();
     let wall_time_s = clock.elapsed().as_secs_f64();
     let cpu_s = cpu_time_s() - cpu_before;
     let score = scorer.score();
@@ -596,7 +830,14 @@ pub fn run_profile(
         realtime.as_ref(),
         rejected,
         tracking_rms,
-        events.into_iter().map(SafetyEvent::summary).collect(),
+        {
+            let mut out = Vec::with_capacity(events.len());
+            for e in events {
+                e.summaries(&mut out);
+            }
+            out
+        },
+        injected,
         recording.as_ref(),
         started,
         wall_time_s,
@@ -643,7 +884,9 @@ struct RunCounts {
     classified: u64,
     frames_dropped: u64,
     classifier_errors: u64,
+    defective_frames: u64,
     interrupted: bool,
+    failures: Vec<(u64, &'static str, String)>,
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -655,6 +898,7 @@ fn summarise(
     rejected: u64,
     tracking_rms: [f64; 2],
     safety_events: Vec<SafetyEventSummary>,
+    injected_faults: Vec<InjectedFaultSummary>,
     recording: Option<&(String, Result<RecordStats, String>)>,
     started: SystemTime,
     wall_time_s: f64,
@@ -690,10 +934,21 @@ fn summarise(
             ("classified", run.classified),
             ("frames_dropped", run.frames_dropped),
             ("classifier_errors", run.classifier_errors),
+            ("defective_frames", run.defective_frames),
             ("rejected_classifications", rejected),
             ("fallback_steps", score.fallback_steps.iter().sum::<u64>()),
         ]),
         safety_events,
+        injected_faults,
+        device_failures: run
+            .failures
+            .iter()
+            .map(|(t_ns, device, message)| DeviceFailureSummary {
+                t_s: *t_ns as f64 * 1e-9,
+                device: device.to_string(),
+                error: message.clone(),
+            })
+            .collect(),
         recording: recording.and_then(|(path, stats)| {
             stats.as_ref().ok().map(|stats| RecordingSummary {
                 path: path.clone(),
@@ -770,7 +1025,26 @@ impl Summary {
         );
         let _ = writeln!(s, "safety events: {}", self.safety_events.len());
         for e in &self.safety_events {
-            let _ = writeln!(s, "  {:>8.2} s  {}  -> {}", e.t_s, e.faults, e.state);
+            let zero = e
+                .time_to_zero_s
+                .map(|z| format!(" (zero assistance after {:.0} ms)", z * 1e3))
+                .unwrap_or_default();
+            let _ = writeln!(
+                s,
+                "  {:>8.2} s  {:<12} {}  -> {}: {}{zero}",
+                e.t_s, e.device, e.faults, e.state, e.action
+            );
+        }
+        for f in &self.injected_faults {
+            let outcome = match (f.time_to_zero_s, f.assistance_continued) {
+                (_, true) => "assistance went on".to_string(),
+                (Some(z), false) => format!("zero assistance {:.0} ms after its onset", z * 1e3),
+                (None, false) => "assistance NEVER reached zero".to_string(),
+            };
+            let _ = writeln!(s, "injected {}: {outcome}", f.fault);
+        }
+        for f in &self.device_failures {
+            let _ = writeln!(s, "  {:>8.2} s  {} FAILED: {}", f.t_s, f.device, f.error);
         }
         if let Some(e) = &self.recording_error {
             let _ = writeln!(s, "recording FAILED: {e}");

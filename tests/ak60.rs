@@ -483,7 +483,7 @@ fn a_drive_error_code_is_a_safety_event_and_assistance_ends() {
 }
 
 #[test]
-fn a_silent_drive_or_a_bus_off_ends_the_run_naming_it() {
+fn a_silent_drive_or_a_bus_off_stops_assistance_and_fails_the_run_naming_it() {
     for (fault, needles) in [
         (
             "silent=1.5",

@@ -130,6 +130,9 @@ fn known_recording_with(name: &str, distance: bool, profile: Option<&str>) -> Pa
             truth: [Some(truth), Some(truth)],
             distance_m: distance.then_some(1.2 * t),
             events: TickEvents::default(),
+            sent: output
+                .commands
+                .map(|c| Some(exohal_core::SentCommand::as_given(c))),
         });
     }
     drop(sink);

@@ -457,6 +457,7 @@ fn a_device_keeps_its_library_loaded() {
         clock: RunClock::new(),
         body: None,
         shared: SharedResources::default(),
+        faults: Vec::new(),
     };
     let mut classifier =
         exohal_hal::Plugin::classifier(&*plugin, &toml::Table::new(), &ctx).unwrap();

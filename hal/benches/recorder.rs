@@ -147,6 +147,9 @@ fn feed(mode: RecordMode, seconds: u64, paced: bool) -> (exohal_hal::RecordStats
             truth: [Some(Terrain::LevelGround); 2],
             distance_m: Some(1.2 * t),
             events: TickEvents::default(),
+            sent: output
+                .commands
+                .map(|c| Some(exohal_core::SentCommand::as_given(c))),
         });
     }
     drop(sink);

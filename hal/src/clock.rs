@@ -25,19 +25,38 @@ pub fn monotonic_ns() -> u64 {
 #[derive(Clone, Debug, Default)]
 pub struct RunClock {
     origin_ns: Arc<AtomicU64>,
+    started: Arc<std::sync::atomic::AtomicBool>,
 }
 
 impl RunClock {
-    /// A clock whose origin is now (the runner moves it to the run's start).
+    /// A clock whose origin is now, running from now (a runner may move
+    /// the origin to its start).
     pub fn new() -> Self {
         let clock = Self::default();
         clock.set_origin(monotonic_ns());
         clock
     }
 
+    /// A run's clock: its origin is now, but it is not running until the
+    /// runner sets the origin at its first deadline ([`RunClock::running_ns`]
+    /// is `None` until then), so that nothing timed on it happens while the
+    /// devices start.
+    pub fn for_run() -> Self {
+        let clock = Self::default();
+        clock.origin_ns.store(monotonic_ns(), Ordering::Release);
+        clock
+    }
+
     /// Sets the run's start, on the monotonic clock.
     pub fn set_origin(&self, origin_ns: u64) {
         self.origin_ns.store(origin_ns, Ordering::Release);
+        self.started.store(true, Ordering::Release);
+    }
+
+    /// The run time now, once a runner has set the origin ([`None`] while
+    /// the devices are still starting): what injected faults are timed by.
+    pub fn running_ns(&self) -> Option<u64> {
+        self.started.load(Ordering::Acquire).then(|| self.now_ns())
     }
 
     /// The run time of a monotonic timestamp (0 for anything before the

@@ -15,6 +15,7 @@ pub mod can_bus;
 pub mod clock;
 pub mod devices;
 pub mod dynamic;
+pub mod inject;
 pub mod profile;
 pub mod real_time;
 pub mod record;
@@ -28,6 +29,7 @@ pub mod virtual_time;
 
 pub use clock::RunClock;
 pub use devices::Devices;
+pub use inject::{FaultSpec, FaultTarget, Injection};
 pub use profile::{DeviceSection, Profile, ProfileError};
 pub use real_time::{RealTimeConfig, RealTimeRun, run_real_time};
 pub use record::{RecordMode, RecordSink, RecordStats, Recorder, TickEvents, TickView};

@@ -170,6 +170,8 @@ struct Document {
     pid: PidConfig,
     #[serde(default)]
     safety: SafetyConfig,
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    faults: Vec<crate::inject::FaultSpec>,
 }
 
 /// One device: the plugin that drives it and its parameters (every key of
@@ -218,6 +220,8 @@ pub struct Profile {
     pub motor: [DeviceSection; 2],
     /// The controller.
     pub controller: ControllerConfig,
+    /// Faults to inject (`[[faults]]`, and `exohal run --fault`).
+    pub faults: Vec<crate::inject::FaultSpec>,
     /// The whole profile after overrides, with every default filled in.
     pub resolved: toml::Table,
 }
@@ -737,8 +741,95 @@ impl Profile {
             imu,
             motor,
             controller,
+            faults: doc.faults,
             resolved,
         })
+        .and_then(|profile| {
+            profile.check_faults(registry)?;
+            Ok(profile)
+        })
+    }
+
+    /// Adds faults to inject (`exohal run --fault`), checked as `[[faults]]`
+    /// entries are, and writes them into the resolved profile (which a
+    /// recording keeps).
+    pub fn add_faults(
+        &mut self,
+        faults: &[crate::inject::FaultSpec],
+        registry: &Registry,
+    ) -> Result<(), ProfileError> {
+        self.faults.extend_from_slice(faults);
+        self.check_faults(registry)?;
+        let list: Vec<toml::Value> = self
+            .faults
+            .iter()
+            .filter_map(|f| toml::Value::try_from(f).ok())
+            .collect();
+        self.resolved
+            .insert("faults".into(), toml::Value::Array(list));
+        Ok(())
+    }
+
+    /// The device section a fault target names (none for the recorder).
+    pub fn section_of(&self, target: crate::inject::FaultTarget) -> Option<&DeviceSection> {
+        use crate::inject::FaultTarget;
+        match target {
+            FaultTarget::Camera => Some(&self.camera),
+            FaultTarget::Classifier => Some(&self.classifier),
+            FaultTarget::Imu(leg) => Some(&self.imu[leg.index()]),
+            FaultTarget::Motor(leg) => Some(&self.motor[leg.index()]),
+            FaultTarget::Recorder => None,
+        }
+    }
+
+    /// The faults of `section`, as its plugin receives them.
+    pub fn injections_for(&self, section: &str) -> Vec<crate::inject::Injection> {
+        self.faults
+            .iter()
+            .filter(|f| f.target.path() == section)
+            .map(|f| crate::inject::Injection {
+                kind: f.kind,
+                at_ns: f.at_ns(),
+            })
+            .collect()
+    }
+
+    /// Checks that every IMU and motor fault goes to a device whose plugin
+    /// can inject it (camera, classifier and recorder faults work with any).
+    fn check_faults(&self, registry: &Registry) -> Result<(), ProfileError> {
+        for fault in &self.faults {
+            let Some(section) = self.section_of(fault.target) else {
+                continue;
+            };
+            if matches!(section.kind, DeviceKind::Camera | DeviceKind::Classifier) {
+                continue;
+            }
+            let supported = registry
+                .for_section(section)
+                .map(|p| p.injectable_faults(section.kind, &section.params))
+                .unwrap_or(&[]);
+            if !supported.contains(&fault.kind) {
+                let offer = if supported.is_empty() {
+                    format!(
+                        "plugin {:?} injects no faults here; IMU and motor faults go into the wire-level emulators (plugin bno055 with port = \"emulate\", plugin ak60 with bus = \"emulate\", as in profile emulated)",
+                        section.plugin
+                    )
+                } else {
+                    format!(
+                        "plugin {:?} injects {} here",
+                        section.plugin,
+                        supported.join(", ")
+                    )
+                };
+                return Err(ProfileError {
+                    origin: self.origin.clone(),
+                    line: None,
+                    key: Some("faults".into()),
+                    message: format!("cannot inject {fault}: {offer}"),
+                });
+            }
+        }
+        Ok(())
     }
 }
 

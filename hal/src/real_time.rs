@@ -23,9 +23,9 @@
 //!   when the OS refuses.
 
 use crate::clock::RunClock;
-use crate::devices::Devices;
+use crate::devices::{DeviceFailures, Devices, read_leg, write_leg};
 use crate::record::{RecordSink, TickEvents, TickView};
-use crate::virtual_time::{RunError, World};
+use crate::virtual_time::{RunError, World, classify_guarded};
 use exohal_core::{Classification, Controller, DeviceError, Leg, TickInput};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc::{TrySendError, sync_channel};
@@ -88,6 +88,12 @@ pub struct RealTimeRun {
     pub privileges: Vec<String>,
     /// What devices reported when they were stopped.
     pub stop_errors: Vec<String>,
+    /// Frames rejected before classification because their buffer was not
+    /// what their header said.
+    pub defective_frames: u64,
+    /// Devices that failed for good during the run (the run went on without
+    /// them; see [`crate::run_virtual`]).
+    pub failures: DeviceFailures,
 }
 
 use crate::clock::monotonic_ns as now_ns;
@@ -258,50 +264,73 @@ pub fn run_real_time(
     clock.set_origin(start_ns);
     let vision_stop = Arc::new(AtomicBool::new(false));
     let (sender, receiver) = sync_channel::<Classification>(32);
-    let vision_error: Arc<Mutex<Option<RunError>>> = Arc::new(Mutex::new(None));
+    // What the vision thread lost for good: (camera, classifier).
+    type Lost = (Option<(u64, DeviceError)>, Option<(u64, DeviceError)>);
+    let vision_lost: Arc<Mutex<Lost>> = Arc::new(Mutex::new((None, None)));
     let dropped = Arc::new(AtomicU64::new(0));
     let classified = Arc::new(AtomicU64::new(0));
+    let defective = Arc::new(AtomicU64::new(0));
     let vision = {
-        let (vision_stop, vision_error, dropped, classified) = (
+        let (vision_stop, vision_lost, dropped, classified, defective) = (
             vision_stop.clone(),
-            vision_error.clone(),
+            vision_lost.clone(),
             dropped.clone(),
             classified.clone(),
+            defective.clone(),
         );
+        let clock = clock.clone();
         std::thread::Builder::new()
             .name("exohal-vision".into())
             .spawn(move || {
+                let lose = |which: usize, error: DeviceError| {
+                    if let Ok(mut lost) = vision_lost.lock() {
+                        let entry = Some((clock.now_ns(), error));
+                        if which == 0 {
+                            lost.0 = entry
+                        } else {
+                            lost.1 = entry
+                        }
+                    }
+                };
+                let mut classifier_lost = false;
                 while !vision_stop.load(Ordering::Relaxed) {
                     let read = camera.read();
                     if let (Ok(Some(frame)), Some(sink)) = (&read, &frames) {
                         sink.frame(frame);
                     }
                     match read {
-                        Ok(Some(frame)) => match classifier.classify(&frame) {
+                        Ok(Some(frame)) if frame.check().is_err() => {
+                            defective.fetch_add(1, Ordering::Relaxed);
+                        }
+                        Ok(Some(_)) if classifier_lost => {}
+                        Ok(Some(frame)) => match classify_guarded(classifier.as_mut(), &frame) {
                             Ok(c) => {
                                 classified.fetch_add(1, Ordering::Relaxed);
                                 if let Err(TrySendError::Full(_)) = sender.try_send(c) {
                                     dropped.fetch_add(1, Ordering::Relaxed);
                                 }
                             }
-                            Err(e) if e.retryable() => {}
-                            Err(_) => {} // the supervisor's classifier timeout degrades to Vision Off
+                            // The classifier is gone; the camera goes on
+                            // being recorded. The supervisor's classifier
+                            // timeout degrades the run to Vision Off.
+                            Err((e, true)) => {
+                                classifier_lost = true;
+                                lose(1, e);
+                            }
+                            Err(_) => {}
                         },
                         Ok(None) => std::thread::sleep(Duration::from_millis(1)),
                         Err(e) if e.retryable() => std::thread::sleep(Duration::from_millis(1)),
                         Err(e) => {
-                            if let Ok(mut slot) = vision_error.lock() {
-                                *slot = Some(RunError::Device {
-                                    device: "camera",
-                                    error: e,
-                                });
-                            }
-                            return;
+                            lose(0, e);
+                            break;
                         }
                     }
                 }
                 let _ = camera.stop();
-                let _ = classifier.stop();
+                if !classifier_lost {
+                    let _ = classifier.stop();
+                }
             })
             .map_err(|e| RunError::Device {
                 device: "vision thread",
@@ -320,97 +349,118 @@ pub fn run_real_time(
     };
     let mut delivered: Vec<Classification> = Vec::with_capacity(32);
     let mut armed = false;
-    let result = (|| {
-        loop {
-            let deadline = start_ns + run.ticks * period_ns;
-            let t_ns = deadline - start_ns;
-            if limit_ns.is_some_and(|l| t_ns > l)
-                || (limit_ns.is_none() && world.as_ref().is_some_and(|w| w.finished()))
-            {
-                break;
+    let mut next_events = 0u8;
+    // Nothing in the loop ends the run with an error: a device that fails
+    // is left alone and reported to the controller (see `run_virtual`).
+    loop {
+        let deadline = start_ns + run.ticks * period_ns;
+        let t_ns = deadline - start_ns;
+        if limit_ns.is_some_and(|l| t_ns > l)
+            || (limit_ns.is_none() && world.as_ref().is_some_and(|w| w.finished()))
+        {
+            break;
+        }
+        if config.spin_us > 0 {
+            sleep_until_ns(deadline.saturating_sub(config.spin_us * 1000));
+            while now_ns() < deadline {
+                std::hint::spin_loop();
             }
-            if config.spin_us > 0 {
-                sleep_until_ns(deadline.saturating_sub(config.spin_us * 1000));
-                while now_ns() < deadline {
-                    std::hint::spin_loop();
-                }
-            } else {
-                while now_ns() < deadline {
-                    sleep_until_ns(deadline);
-                }
-            }
-            lateness.record(now_ns().saturating_sub(deadline));
-            let mut events = TickEvents::default();
-            if stop.load(Ordering::Relaxed) && !run.interrupted {
-                run.interrupted = true;
-                controller.report_external_fault();
-                events.external_fault = true;
-            }
-            if let Some(w) = world.as_mut() {
-                w.advance_to(t_ns);
-            }
-            delivered.clear();
-            while let Ok(c) = receiver.try_recv() {
-                delivered.push(c);
-            }
-            let mut imu_samples = [None; 2];
-            let mut motor_states = [None; 2];
-            for i in 0..2 {
-                imu_samples[i] = imu[i].read().map_err(device(IMU[i]))?;
-                motor_states[i] = motor[i].read().map_err(device(MOTOR[i]))?;
-            }
-            let input = TickInput {
-                t_ns,
-                imu: imu_samples,
-                motor: motor_states,
-                classifications: &delivered,
-            };
-            let out = controller.tick(&input);
-            for i in 0..2 {
-                motor[i].write(out.commands[i]).map_err(device(MOTOR[i]))?;
-            }
-            if !armed {
-                armed = controller.arm().is_ok();
-                events.arm = true;
-            } else if rearm.swap(false, Ordering::Relaxed) && !run.interrupted {
-                let _ = controller.arm();
-                events.arm = true;
-            }
-            let truth = world
-                .as_ref()
-                .map_or([None, None], |w| [w.truth(Leg::Left), w.truth(Leg::Right)]);
-            on_tick(&TickView {
-                input: &input,
-                output: &out,
-                truth,
-                distance_m: world.as_ref().and_then(|w| w.distance_m()),
-                events,
-            });
-            run.ticks += 1;
-            run.duration_ns = t_ns;
-            if now_ns() > deadline + period_ns {
-                run.deadline_misses += 1;
-            }
-            if let Some(e) = vision_error.lock().ok().and_then(|mut slot| slot.take()) {
-                return Err(e);
-            }
-            if run.interrupted && out.commands.iter().all(|c| c.is_release()) {
-                break;
+        } else {
+            while now_ns() < deadline {
+                sleep_until_ns(deadline);
             }
         }
-        Ok(())
-    })();
+        lateness.record(now_ns().saturating_sub(deadline));
+        let mut events = TickEvents::default();
+        if stop.load(Ordering::Relaxed) && !run.interrupted {
+            run.interrupted = true;
+            controller.report_external_fault();
+            events.external_fault = true;
+        }
+        if let Some(w) = world.as_mut() {
+            w.advance_to(t_ns);
+        }
+        delivered.clear();
+        while let Ok(c) = receiver.try_recv() {
+            delivered.push(c);
+        }
+        events.device_errors |= std::mem::take(&mut next_events);
+        let mut imu_samples = [None; 2];
+        let mut motor_states = [None; 2];
+        for leg in Leg::BOTH {
+            let i = leg.index();
+            (imu_samples[i], motor_states[i]) = read_leg(
+                (imu[i].as_mut(), motor[i].as_mut()),
+                leg,
+                t_ns,
+                &mut run.failures,
+                controller,
+                &mut events,
+            );
+        }
+        let input = TickInput {
+            t_ns,
+            imu: imu_samples,
+            motor: motor_states,
+            classifications: &delivered,
+        };
+        let out = controller.tick(&input);
+        let mut sent = [None; 2];
+        for leg in Leg::BOTH {
+            let i = leg.index();
+            sent[i] = write_leg(
+                motor[i].as_mut(),
+                leg,
+                out.commands[i],
+                t_ns,
+                &mut run.failures,
+                controller,
+                &mut next_events,
+            );
+        }
+        if !armed {
+            armed = controller.arm().is_ok();
+            events.arm = true;
+        } else if rearm.swap(false, Ordering::Relaxed) && !run.interrupted {
+            let _ = controller.arm();
+            events.arm = true;
+        }
+        let truth = world
+            .as_ref()
+            .map_or([None, None], |w| [w.truth(Leg::Left), w.truth(Leg::Right)]);
+        on_tick(&TickView {
+            input: &input,
+            output: &out,
+            truth,
+            distance_m: world.as_ref().and_then(|w| w.distance_m()),
+            events,
+            sent,
+        });
+        run.ticks += 1;
+        run.duration_ns = t_ns;
+        if now_ns() > deadline + period_ns {
+            run.deadline_misses += 1;
+        }
+        if run.interrupted && out.commands.iter().all(|c| c.is_release()) {
+            break;
+        }
+    }
     // Every device is stopped whatever happened; what a stop reports (a
     // calibration profile that could not be saved, a motor that did not
     // acknowledge its release) is kept for the summary.
+    // A device that already failed says so again at stop: that is no news.
     for i in 0..2 {
         if let Err(e) = motor[i].stop() {
-            run.stop_errors.push(format!("{}: stop: {e}", MOTOR[i]));
+            if run.failures.motor[i].is_none() {
+                run.stop_errors.push(format!("{}: stop: {e}", MOTOR[i]));
+            }
         }
     }
     for i in 0..2 {
         if let Err(e) = imu[i].stop() {
-            run.stop_errors.push(format!("{}: stop: {e}", IMU[i]));
+            if run.failures.imu[i].is_none() {
+                run.stop_errors.push(format!("{}: stop: {e}", IMU[i]));
+            }
         }
     }
     vision_stop.store(true, Ordering::Relaxed);
@@ -420,15 +470,12 @@ pub fn run_real_time(
     run.jitter_max_us = lateness.max_ns as f64 / 1e3;
     run.classified = classified.load(Ordering::Relaxed);
     run.classifications_dropped = dropped.load(Ordering::Relaxed);
-    match result {
-        Ok(()) => Ok(run),
-        // The run's own error comes first; the stops' follow in its message.
-        Err(RunError::Device { device, mut error }) if !run.stop_errors.is_empty() => {
-            error.message = format!("{}; at stop: {}", error.message, run.stop_errors.join("; "));
-            Err(RunError::Device { device, error })
-        }
-        Err(e) => Err(e),
+    run.defective_frames = defective.load(Ordering::Relaxed);
+    if let Ok(mut lost) = vision_lost.lock() {
+        run.failures.camera = lost.0.take();
+        run.failures.classifier = lost.1.take();
     }
+    Ok(run)
 }
 
 #[cfg(test)]

@@ -20,6 +20,7 @@
 //! | `/controller/left`, `/controller/right` | `exohal.LegTelemetry` | control tick: every stage of that leg |
 //! | `/motor/left/command`, `/motor/right/command` | `exohal.MotorCommand` | control tick |
 //! | `/log` | `foxglove.Log` | log line (run start and end, every warning) |
+//! | `/safety` | `exohal.SafetyEvent` | safety event: a fault (one per fault), vision lost or restored, a re-arm |
 //!
 //! Log time is the control tick at which a message entered or left the
 //! controller (for a frame, its acquisition time); publish time is when the
@@ -48,15 +49,15 @@
 use base64::Engine;
 use exohal_core::control::{FaultSet, SafetyState, SafetyTelemetry};
 use exohal_core::{
-    Classification, Frame, ImuSample, LegTelemetry, MotorCommand, MotorState, PixelFormat, Terrain,
-    TickInput, TickOutput,
+    Classification, Frame, ImuSample, LegTelemetry, MotorCommand, MotorState, PixelFormat,
+    SentCommand, Terrain, TickInput, TickOutput,
 };
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::fs::{File, OpenOptions};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc::{Receiver, SyncSender, TrySendError, sync_channel};
 use std::thread::JoinHandle;
 use std::time::Instant;
@@ -81,6 +82,8 @@ pub mod topic {
     pub const MOTOR_COMMAND: [&str; 2] = ["/motor/left/command", "/motor/right/command"];
     /// Log lines, `foxglove.Log`.
     pub const LOG: &str = "/log";
+    /// Safety events, `exohal.SafetyEvent`.
+    pub const SAFETY: &str = "/safety";
 }
 
 /// Name of the metadata record that holds the resolved profile.
@@ -108,6 +111,15 @@ pub struct TickEvents {
     /// `Controller::arm` was called after the tick (until the first arming
     /// succeeds, and at each operator re-arm).
     pub arm: bool,
+    /// Drivers that failed before the tick and were reported to the
+    /// controller (`Controller::report_device_error`), as
+    /// [`crate::devices::device_error_bit`]s.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub device_errors: u8,
+}
+
+fn is_zero(bits: &u8) -> bool {
+    *bits == 0
 }
 
 /// One control tick as a runner sees it.
@@ -123,6 +135,9 @@ pub struct TickView<'a> {
     pub distance_m: Option<f64>,
     /// What the runner told the controller besides the input.
     pub events: TickEvents,
+    /// What each motor's driver put on the wire this tick (`None`: nothing
+    /// was sent).
+    pub sent: [Option<SentCommand>; 2],
 }
 
 /// `/tick`: the per-tick backbone.
@@ -151,13 +166,37 @@ pub struct LegMessage {
     pub telemetry: LegTelemetry,
 }
 
-/// `/motor/left|right/command`.
+/// `/motor/left|right/command`: one message per command sent to the
+/// motor, none for a tick that sent nothing (a failed or bus-off motor).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct CommandMessage {
     /// Tick time, ns.
     pub t_ns: u64,
-    /// The command written to the motor.
+    /// What the controller asked for.
     pub command: MotorCommand,
+    /// What the driver put on the wire, in SI units named in each field
+    /// (`mode` says which: `servo-current` with `current_a`,
+    /// `servo-velocity` with `velocity_rad_s`, or `mit` with
+    /// `position_rad`, `velocity_rad_s`, `kp`, `kd`, `torque_nm`).
+    #[serde(flatten, default, skip_serializing_if = "Option::is_none")]
+    pub sent: Option<SentCommand>,
+}
+
+/// `/safety`: one safety event.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
+pub struct SafetyEventMessage {
+    /// Tick time, ns.
+    pub t_ns: u64,
+    /// The device concerned (`imu.left`, `motor.right`, `vision`,
+    /// `process`, `operator`).
+    pub device: String,
+    /// A fault's name (`imu-timeout`), `vision-lost`, `vision-restored` or
+    /// `re-armed`.
+    pub kind: String,
+    /// What the controller did.
+    pub action: String,
+    /// The supervisor's state after it.
+    pub state: String,
 }
 
 /// `/camera/truth`.
@@ -231,6 +270,9 @@ pub struct RecordStats {
     /// Time the recorder thread spent serialising and writing, s (JPEG
     /// encoding excluded).
     pub write_s: f64,
+    /// Camera frames not recorded because their buffer was not what their
+    /// header said (each is a warning in `/log`).
+    pub defective_frames: u64,
 }
 
 /// One tick's worth of messages, fixed size so that queueing it never
@@ -243,6 +285,19 @@ struct TickEntry {
     message: TickMessage,
     legs: [LegTelemetry; 2],
     commands: [MotorCommand; 2],
+    sent: [Option<SentCommand>; 2],
+}
+
+impl Entry {
+    fn log_time(&self) -> u64 {
+        match self {
+            Entry::Frame(frame) => frame.t_ns,
+            Entry::Tick(tick) => tick.message.t_ns,
+            Entry::Log { t_ns, .. } | Entry::Safety { t_ns, .. } | Entry::Event { t_ns, .. } => {
+                *t_ns
+            }
+        }
+    }
 }
 
 // A tick is queued by value: boxing it would allocate in the control loop.
@@ -259,6 +314,13 @@ enum Entry {
         t_ns: u64,
         faults: FaultSet,
         state: SafetyState,
+        before: Option<SafetyState>,
+    },
+    Event {
+        t_ns: u64,
+        device: &'static str,
+        kind: &'static str,
+        action: &'static str,
     },
 }
 
@@ -269,6 +331,7 @@ pub struct RecordSink {
     sender: SyncSender<Entry>,
     mode: RecordMode,
     dropped: Arc<AtomicU64>,
+    failed: Arc<AtomicBool>,
 }
 
 impl RecordSink {
@@ -325,16 +388,36 @@ impl RecordSink {
             },
             legs: out.legs,
             commands: out.commands,
+            sent: view.sent,
         }));
     }
 
-    /// Records a safety event as a warning line; the text is made by the
-    /// recorder thread, so this never allocates.
-    pub fn safety(&self, t_ns: u64, faults: FaultSet, state: SafetyState) {
+    /// Records new faults: a `/safety` message per fault and a warning
+    /// line; `before` is the supervisor's state before them. The text is
+    /// made by the recorder thread, so this never allocates.
+    pub fn safety(
+        &self,
+        t_ns: u64,
+        faults: FaultSet,
+        state: SafetyState,
+        before: Option<SafetyState>,
+    ) {
         self.send(Entry::Safety {
             t_ns,
             faults,
             state,
+            before,
+        });
+    }
+
+    /// Records another safety event (vision lost, a re-arm) on `/safety`
+    /// and as a warning line; never allocates.
+    pub fn event(&self, t_ns: u64, device: &'static str, kind: &'static str, action: &'static str) {
+        self.send(Entry::Event {
+            t_ns,
+            device,
+            kind,
+            action,
         });
     }
 
@@ -351,6 +434,38 @@ impl RecordSink {
     pub fn dropped(&self) -> u64 {
         self.dropped.load(Ordering::Relaxed)
     }
+
+    /// Whether writing has failed (a full disk, an I/O error): the file holds
+    /// what was written before, and nothing more will be. One atomic load.
+    pub fn failed(&self) -> bool {
+        self.failed.load(Ordering::Relaxed)
+    }
+}
+
+/// The recording's file: writes go straight to it, and fail with ENOSPC
+/// once an injected disk-full fault is due.
+struct RecordFile {
+    file: File,
+    full: Arc<AtomicBool>,
+}
+
+impl std::io::Write for RecordFile {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        if self.full.load(Ordering::Relaxed) {
+            return Err(std::io::Error::from_raw_os_error(libc::ENOSPC));
+        }
+        self.file.write(buf)
+    }
+
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.file.flush()
+    }
+}
+
+impl std::io::Seek for RecordFile {
+    fn seek(&mut self, pos: std::io::SeekFrom) -> std::io::Result<u64> {
+        self.file.seek(pos)
+    }
 }
 
 /// A recording in progress: the writer thread and the first sink.
@@ -358,6 +473,7 @@ pub struct Recorder {
     sink: RecordSink,
     thread: JoinHandle<Result<RecordStats, RecordError>>,
     path: PathBuf,
+    disk_full_at_ns: Arc<AtomicU64>,
 }
 
 impl Recorder {
@@ -382,25 +498,44 @@ impl Recorder {
                 std::io::ErrorKind::AlreadyExists => RecordError::Exists(path.to_path_buf()),
                 _ => io(e),
             })?;
+        let full = Arc::new(AtomicBool::new(false));
+        let file = RecordFile {
+            file,
+            full: full.clone(),
+        };
         let mut writer = ChannelWriter::new(file, path)?;
         for (name, entries) in metadata {
             writer.metadata(name, entries)?;
         }
         let (sender, receiver) = sync_channel(queue_len.max(1));
         let dropped = Arc::new(AtomicU64::new(0));
-        let thread = std::thread::Builder::new()
-            .name("exohal-recorder".into())
-            .spawn(move || writer.run(receiver))
-            .map_err(io)?;
+        let failed = Arc::new(AtomicBool::new(false));
+        let disk_full_at_ns = Arc::new(AtomicU64::new(u64::MAX));
+        let thread = {
+            let (failed, disk_full_at_ns) = (failed.clone(), disk_full_at_ns.clone());
+            std::thread::Builder::new()
+                .name("exohal-recorder".into())
+                .spawn(move || writer.run(receiver, &failed, &full, &disk_full_at_ns))
+                .map_err(io)?
+        };
         Ok(Self {
             sink: RecordSink {
                 sender,
                 mode,
                 dropped,
+                failed,
             },
             thread,
             path: path.to_path_buf(),
+            disk_full_at_ns,
         })
+    }
+
+    /// Injects a full disk (`recorder:disk-full`): from the first entry
+    /// whose log time is `at_ns` or later, every write fails with ENOSPC.
+    /// The file keeps the chunks written before.
+    pub fn inject_disk_full(&self, at_ns: u64) {
+        self.disk_full_at_ns.store(at_ns, Ordering::Relaxed);
     }
 
     /// A sink that feeds this recording.
@@ -443,11 +578,12 @@ struct Channels {
     controller: [u16; 2],
     motor_command: [u16; 2],
     log: u16,
+    safety: u16,
 }
 
 /// The writer thread's state.
 struct ChannelWriter {
-    mcap: mcap::Writer<File>,
+    mcap: mcap::Writer<RecordFile>,
     path: PathBuf,
     channels: Channels,
     sequence: BTreeMap<u16, u32>,
@@ -467,12 +603,25 @@ const COMPRESSED_IMAGE_SCHEMA: &str = r#"{"title":"foxglove.CompressedImage","de
 /// `foxglove.Log`, as Foxglove defines it.
 const LOG_SCHEMA: &str = r#"{"title":"foxglove.Log","description":"A log message","type":"object","properties":{"timestamp":{"type":"object","title":"time","properties":{"sec":{"type":"integer","minimum":0},"nsec":{"type":"integer","minimum":0,"maximum":999999999}},"description":"Timestamp of log message"},"level":{"title":"foxglove.LogLevel","description":"Log level","oneOf":[{"title":"UNKNOWN","const":0},{"title":"DEBUG","const":1},{"title":"INFO","const":2},{"title":"WARNING","const":3},{"title":"ERROR","const":4},{"title":"FATAL","const":5}]},"message":{"type":"string","description":"Log message"},"name":{"type":"string","description":"Process or node name"},"file":{"type":"string","description":"Filename"},"line":{"type":"integer","minimum":0,"description":"Line number in the file"}}}"#;
 
+/// An error and what caused it (the MCAP writer's I/O errors carry the OS's
+/// reason, ENOSPC say, only as their source).
+fn with_causes(e: &dyn std::error::Error) -> String {
+    let mut message = e.to_string();
+    let mut cause = e.source();
+    while let Some(c) = cause {
+        message.push_str(": ");
+        message.push_str(&c.to_string());
+        cause = c.source();
+    }
+    message
+}
+
 fn foxglove_time(t_ns: u64) -> serde_json::Value {
     serde_json::json!({ "sec": t_ns / 1_000_000_000, "nsec": t_ns % 1_000_000_000 })
 }
 
 impl ChannelWriter {
-    fn new(file: File, path: &Path) -> Result<Self, RecordError> {
+    fn new(file: RecordFile, path: &Path) -> Result<Self, RecordError> {
         let mcap_error = |e: mcap::McapError| RecordError::Mcap {
             path: path.to_path_buf(),
             message: e.to_string(),
@@ -507,6 +656,8 @@ impl ChannelWriter {
             schema("exohal.LegTelemetry", &schema_json::<LegMessage>()).map_err(mcap_error)?;
         let command_schema =
             schema("exohal.MotorCommand", &schema_json::<CommandMessage>()).map_err(mcap_error)?;
+        let safety_schema = schema("exohal.SafetyEvent", &schema_json::<SafetyEventMessage>())
+            .map_err(mcap_error)?;
         let none = BTreeMap::new();
         let mut channel = |schema: u16, topic: &str| mcap.add_channel(schema, topic, "json", &none);
         let pair = |channel: &mut dyn FnMut(u16, &str) -> mcap::McapResult<u16>,
@@ -527,6 +678,7 @@ impl ChannelWriter {
             motor_command: pair(&mut channel, command_schema, topic::MOTOR_COMMAND)
                 .map_err(mcap_error)?,
             log: channel(log_schema, topic::LOG).map_err(mcap_error)?,
+            safety: channel(safety_schema, topic::SAFETY).map_err(mcap_error)?,
         };
         Ok(Self {
             mcap,
@@ -574,7 +726,7 @@ impl ChannelWriter {
             .write_to_known_channel(&header, &self.json)
             .map_err(|e| RecordError::Mcap {
                 path: self.path.clone(),
-                message: e.to_string(),
+                message: with_causes(&e),
             })?;
         self.stats.messages += 1;
         Ok(())
@@ -592,18 +744,38 @@ impl ChannelWriter {
         self.write(channel, log_time, publish_time)
     }
 
-    fn run(mut self, receiver: Receiver<Entry>) -> Result<RecordStats, RecordError> {
+    fn run(
+        mut self,
+        receiver: Receiver<Entry>,
+        failed: &AtomicBool,
+        full: &AtomicBool,
+        disk_full_at_ns: &AtomicU64,
+    ) -> Result<RecordStats, RecordError> {
         let mut result = Ok(());
         for entry in receiver.iter() {
-            if let Err(e) = self.entry(entry) {
+            if result.is_err() {
                 // Keep draining so that senders never block on a dead
-                // recorder; report the first failure at the end.
-                if result.is_ok() {
-                    result = Err(e);
-                }
+                // recorder, without writing; report the failure at the end.
+                continue;
+            }
+            if entry.log_time() >= disk_full_at_ns.load(Ordering::Relaxed) {
+                full.store(true, Ordering::Relaxed);
+            }
+            if let Err(e) = self.entry(entry) {
+                failed.store(true, Ordering::Relaxed);
+                result = Err(e);
             }
         }
-        let finished = self.mcap.finish().map_err(|e| self.mcap_error(e));
+        if let Err(e) = result {
+            // Nothing more can be written: the file ends with its last
+            // complete chunk, which a streaming reader reads (the writer's
+            // drop tries to close it and fails quietly).
+            return Err(e);
+        }
+        let finished = self
+            .mcap
+            .finish()
+            .map_err(|e| self.mcap_error(with_causes(&e)));
         result?;
         finished?;
         self.stats.bytes = std::fs::metadata(&self.path).map_or(0, |m| m.len());
@@ -627,9 +799,44 @@ impl ChannelWriter {
                 t_ns,
                 faults,
                 state,
+                before,
             } => {
-                let message = format!("safety: {faults} ({})", format!("{state:?}").to_lowercase());
+                let state = format!("{state:?}").to_lowercase();
+                let message = format!("safety: {faults} ({state})");
                 self.log_line(t_ns, LogLevel::Warning, &message)?;
+                for fault in faults.iter() {
+                    let event = SafetyEventMessage {
+                        t_ns,
+                        device: crate::inject::fault_device(fault).into(),
+                        kind: fault.kind.name().into(),
+                        action: crate::inject::fault_action(before).into(),
+                        state: state.clone(),
+                    };
+                    self.write_value(self.channels.safety, t_ns, t_ns, &event)?;
+                }
+                t_ns
+            }
+            Entry::Event {
+                t_ns,
+                device,
+                kind,
+                action,
+            } => {
+                let message = format!("safety: {device}: {kind}: {action}");
+                self.log_line(t_ns, LogLevel::Warning, &message)?;
+                let event = SafetyEventMessage {
+                    t_ns,
+                    device: device.into(),
+                    kind: kind.into(),
+                    action: action.into(),
+                    state: if kind == "re-armed" {
+                        "active"
+                    } else {
+                        "unchanged"
+                    }
+                    .into(),
+                };
+                self.write_value(self.channels.safety, t_ns, t_ns, &event)?;
                 t_ns
             }
             Entry::Log {
@@ -643,7 +850,9 @@ impl ChannelWriter {
         };
         if log_time >= self.last_flush_ns.saturating_add(FLUSH_INTERVAL_NS) {
             self.last_flush_ns = log_time;
-            self.mcap.flush().map_err(|e| self.mcap_error(e))?;
+            self.mcap
+                .flush()
+                .map_err(|e| self.mcap_error(with_causes(&e)))?;
         }
         self.stats.jpeg_encode_s += encode_s;
         self.stats.write_s += started.elapsed().as_secs_f64() - encode_s;
@@ -665,6 +874,14 @@ impl ChannelWriter {
     /// Writes one frame, JPEG-encoding raw pixels; returns the encoding time, s.
     fn frame(&mut self, frame: &Frame) -> Result<f64, RecordError> {
         let mut encode_s = 0.0;
+        if let Err(defect) = frame.check() {
+            // A broken frame is no reason to stop recording everything else:
+            // it is noted where it would have been.
+            self.stats.defective_frames += 1;
+            let message = format!("camera frame at {} ns not recorded: {defect}", frame.t_ns);
+            self.log_line(frame.t_ns, LogLevel::Warning, &message)?;
+            return Ok(0.0);
+        }
         let jpeg: &[u8] = match frame.format {
             PixelFormat::Jpeg => &frame.data,
             PixelFormat::Rgb8 => {
@@ -727,11 +944,14 @@ impl ChannelWriter {
                 telemetry: tick.legs[leg],
             };
             self.write_value(self.channels.controller[leg], t, t, &telemetry)?;
-            let command = CommandMessage {
-                t_ns: t,
-                command: tick.commands[leg],
-            };
-            self.write_value(self.channels.motor_command[leg], t, t, &command)?;
+            if let Some(sent) = tick.sent[leg] {
+                let command = CommandMessage {
+                    t_ns: t,
+                    command: tick.commands[leg],
+                    sent: Some(sent),
+                };
+                self.write_value(self.channels.motor_command[leg], t, t, &command)?;
+            }
         }
         Ok(())
     }

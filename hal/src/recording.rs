@@ -8,7 +8,10 @@
 //! message that does not parse as its topic's type, or a topic this version
 //! does not know are errors naming the file, the topic and the log time.
 
-use crate::record::{CommandMessage, FrameTruth, LegMessage, PROFILE_METADATA, TickMessage, topic};
+use crate::record::{
+    CommandMessage, FrameTruth, LegMessage, PROFILE_METADATA, SafetyEventMessage, TickMessage,
+    topic,
+};
 use exohal_core::{Classification, ImuSample, MotorState};
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -48,6 +51,8 @@ pub enum Recorded {
     Command(usize, CommandMessage),
     /// `/log`: level and text.
     Log(u8, String),
+    /// `/safety`.
+    Safety(SafetyEventMessage),
 }
 
 /// A recorded message with its header.
@@ -240,6 +245,7 @@ fn decode(topic_name: &str, data: &[u8], pixels: Pixels) -> Result<Recorded, Str
     }
     match topic_name {
         topic::TICK => Ok(Recorded::Tick(json(data)?)),
+        topic::SAFETY => Ok(Recorded::Safety(json(data)?)),
         topic::CLASSIFICATION => Ok(Recorded::Classification(json(data)?)),
         topic::CAMERA_TRUTH => Ok(Recorded::FrameTruth(json(data)?)),
         topic::CAMERA => {

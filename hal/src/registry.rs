@@ -92,6 +92,9 @@ pub struct BuildContext {
     /// What the devices of one run share (an emulated CAN bus both motors
     /// are on), by name.
     pub shared: SharedResources,
+    /// Faults to inject into this device (only kinds the plugin listed in
+    /// [`Plugin::injectable_faults`] for these parameters).
+    pub faults: Vec<crate::inject::Injection>,
 }
 
 /// Values the devices of one run share, by name; each run has its own.
@@ -146,6 +149,15 @@ pub trait Plugin: Send + Sync {
     /// only the truth does not, and the camera may then skip rendering).
     fn reads_pixels(&self) -> bool {
         true
+    }
+
+    /// The fault kinds ([`crate::inject`]) this plugin injects into a
+    /// device of `kind` built from `params`, for `exohal run --fault`: a
+    /// wire-level emulator names those it can produce on the wire. Camera and
+    /// classifier faults need nothing from the plugin.
+    fn injectable_faults(&self, kind: DeviceKind, params: &toml::Table) -> &'static [&'static str] {
+        let _ = (kind, params);
+        &[]
     }
 
     /// Whether its devices are real hardware (or wire-level emulators of

@@ -12,7 +12,7 @@
 //! during the run, so the same inputs and settings give the same outputs,
 //! bit for bit.
 
-use crate::devices::Devices;
+use crate::devices::{DeviceFailures, Devices, read_leg, write_leg};
 use crate::record::{RecordSink, TickEvents, TickView};
 use exohal_core::{Classification, Controller, DeviceError, Leg, Terrain, TickInput};
 use std::collections::VecDeque;
@@ -61,7 +61,7 @@ impl Default for VirtualConfig {
 }
 
 /// Counts of a virtual-time run.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[derive(Clone, Debug, Default, PartialEq)]
 pub struct VirtualRun {
     /// Control ticks run.
     pub ticks: u64,
@@ -77,6 +77,11 @@ pub struct VirtualRun {
     pub frames_dropped: u64,
     /// Classifier calls that failed.
     pub classifier_errors: u64,
+    /// Frames rejected before classification because their buffer was not
+    /// what their header said.
+    pub defective_frames: u64,
+    /// Devices that failed for good during the run.
+    pub failures: DeviceFailures,
 }
 
 /// Why a run stopped early.
@@ -104,6 +109,12 @@ const MOTOR_NAMES: [&str; 2] = ["motor.left", "motor.right"];
 /// fault to the controller, keeps ticking until the supervisor has ramped
 /// the assistance to zero and released the motors, then stops them and
 /// returns with [`VirtualRun::interrupted`] set.
+///
+/// A device that fails for good during the run does not end it: it is left
+/// alone from then on and reported to the controller (an IMU or a motor
+/// stops assistance on both legs; losing the camera or the classifier,
+/// which may also panic, degrades to Vision Off), and the run goes on,
+/// recorded, to its end ([`VirtualRun::failures`]).
 pub fn run_virtual(
     controller: &mut Controller,
     devices: &mut Devices,
@@ -136,88 +147,148 @@ pub fn run_virtual(
     let mut classifier_free_ns = 0u64;
     let mut waiting = None;
     let mut armed = false;
-    let result = (|| {
-        loop {
-            let t_ns = run.ticks * period_ns;
-            if t_ns > limit_ns || (config.duration_s.is_none() && world.finished()) {
-                break;
-            }
-            let mut events = TickEvents::default();
-            if stop.load(Ordering::Relaxed) && !run.interrupted {
-                run.interrupted = true;
-                controller.report_external_fault();
-                events.external_fault = true;
-            }
-            world.advance_to(t_ns);
+    let mut next_events = 0u8;
+    loop {
+        let t_ns = run.ticks * period_ns;
+        if t_ns > limit_ns || (config.duration_s.is_none() && world.finished()) {
+            break;
+        }
+        let mut events = TickEvents::default();
+        if stop.load(Ordering::Relaxed) && !run.interrupted {
+            run.interrupted = true;
+            controller.report_external_fault();
+            events.external_fault = true;
+        }
+        world.advance_to(t_ns);
 
-            if let Some(frame) = devices.camera.read().map_err(device("camera"))? {
+        let camera_read = match run.failures.camera {
+            Some(_) => Ok(None),
+            None => devices.camera.read(),
+        };
+        match camera_read {
+            Ok(Some(frame)) => {
                 run.frames += 1;
                 if let Some(sink) = frames {
                     sink.frame(&frame);
                 }
-                if waiting.replace(frame).is_some() {
+                if frame.check().is_err() {
+                    run.defective_frames += 1;
+                } else if waiting.replace(frame).is_some() {
                     run.frames_dropped += 1;
                 }
             }
-            if t_ns >= classifier_free_ns {
-                if let Some(frame) = waiting.take() {
-                    match devices.classifier.classify(&frame) {
-                        Ok(c) => {
-                            run.classified += 1;
-                            in_flight.push_back((t_ns + latency_ns, c));
-                        }
-                        Err(_) => run.classifier_errors += 1,
+            Ok(None) => {}
+            Err(e) if e.retryable() => {}
+            Err(e) => run.failures.camera = Some((t_ns, e)),
+        }
+        if t_ns >= classifier_free_ns && run.failures.classifier.is_none() {
+            if let Some(frame) = waiting.take() {
+                match classify_guarded(devices.classifier.as_mut(), &frame) {
+                    Ok(c) => {
+                        run.classified += 1;
+                        in_flight.push_back((t_ns + latency_ns, c));
                     }
-                    classifier_free_ns = t_ns + latency_ns;
+                    Err((e, true)) => run.failures.classifier = Some((t_ns, e)),
+                    Err(_) => run.classifier_errors += 1,
                 }
-            }
-            delivered.clear();
-            while in_flight.front().is_some_and(|(at, _)| *at <= t_ns) {
-                if let Some((_, c)) = in_flight.pop_front() {
-                    delivered.push(c);
-                }
-            }
-
-            let mut imu = [None; 2];
-            let mut motor = [None; 2];
-            for i in 0..2 {
-                imu[i] = devices.imu[i].read().map_err(device(IMU_NAMES[i]))?;
-                motor[i] = devices.motor[i].read().map_err(device(MOTOR_NAMES[i]))?;
-            }
-            let input = TickInput {
-                t_ns,
-                imu,
-                motor,
-                classifications: &delivered,
-            };
-            let out = controller.tick(&input);
-            for i in 0..2 {
-                devices.motor[i]
-                    .write(out.commands[i])
-                    .map_err(device(MOTOR_NAMES[i]))?;
-            }
-            if !armed {
-                armed = controller.arm().is_ok();
-                events.arm = true;
-            }
-            on_tick(&TickView {
-                input: &input,
-                output: &out,
-                truth: [world.truth(Leg::Left), world.truth(Leg::Right)],
-                distance_m: world.distance_m(),
-                events,
-            });
-            run.ticks += 1;
-            run.duration_ns = t_ns;
-            if run.interrupted && out.commands.iter().all(|c| c.is_release()) {
-                break;
+                classifier_free_ns = t_ns + latency_ns;
             }
         }
-        Ok(())
-    })();
+        delivered.clear();
+        while in_flight.front().is_some_and(|(at, _)| *at <= t_ns) {
+            if let Some((_, c)) = in_flight.pop_front() {
+                delivered.push(c);
+            }
+        }
+
+        events.device_errors |= std::mem::take(&mut next_events);
+        let mut imu = [None; 2];
+        let mut motor = [None; 2];
+        for leg in Leg::BOTH {
+            let i = leg.index();
+            (imu[i], motor[i]) = read_leg(
+                (devices.imu[i].as_mut(), devices.motor[i].as_mut()),
+                leg,
+                t_ns,
+                &mut run.failures,
+                controller,
+                &mut events,
+            );
+        }
+        let input = TickInput {
+            t_ns,
+            imu,
+            motor,
+            classifications: &delivered,
+        };
+        let out = controller.tick(&input);
+        let mut sent = [None; 2];
+        for leg in Leg::BOTH {
+            let i = leg.index();
+            sent[i] = write_leg(
+                devices.motor[i].as_mut(),
+                leg,
+                out.commands[i],
+                t_ns,
+                &mut run.failures,
+                controller,
+                &mut next_events,
+            );
+        }
+        if !armed {
+            armed = controller.arm().is_ok();
+            events.arm = true;
+        }
+        on_tick(&TickView {
+            input: &input,
+            output: &out,
+            truth: [world.truth(Leg::Left), world.truth(Leg::Right)],
+            distance_m: world.distance_m(),
+            events,
+            sent,
+        });
+        run.ticks += 1;
+        run.duration_ns = t_ns;
+        if run.interrupted && out.commands.iter().all(|c| c.is_release()) {
+            break;
+        }
+    }
     // Whatever happened, leave the motors released.
     for m in devices.motor.iter_mut() {
         let _ = m.stop();
     }
-    result.map(|()| run)
+    Ok(run)
+}
+
+/// Classifies `frame`, catching a panic: `Err((error, true))` when the
+/// classifier is lost for good (it panicked, or failed in a way no retry
+/// helps), `Err((error, false))` for one frame it could not classify.
+pub(crate) fn classify_guarded(
+    classifier: &mut (dyn exohal_core::Classifier + Send),
+    frame: &exohal_core::Frame,
+) -> Result<Classification, (DeviceError, bool)> {
+    match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| classifier.classify(frame))) {
+        Ok(Ok(c)) => Ok(c),
+        Ok(Err(e)) => {
+            let lost = matches!(
+                e.kind,
+                exohal_core::ErrorKind::Disconnected | exohal_core::ErrorKind::Config
+            );
+            Err((e, lost))
+        }
+        Err(panic) => {
+            let what = panic
+                .downcast_ref::<String>()
+                .map(String::as_str)
+                .or_else(|| panic.downcast_ref::<&str>().copied())
+                .unwrap_or("no message");
+            Err((
+                DeviceError::new(
+                    exohal_core::ErrorKind::Other,
+                    format!("the classifier panicked: {what}"),
+                ),
+                true,
+            ))
+        }
+    }
 }

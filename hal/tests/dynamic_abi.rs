@@ -225,6 +225,7 @@ fn ctx(section: &str, leg: Option<Leg>, body: bool) -> BuildContext {
         clock: RunClock::new(),
         body: body.then(|| Arc::new(Body) as Arc<dyn BodyMotion>),
         shared: SharedResources::default(),
+        faults: Vec::new(),
     }
 }
 

@@ -22,7 +22,9 @@
 use crate::emulator::Firmware;
 use crate::mit::{self, MitCommand, MitRanges, Special, TemperatureByte};
 use crate::servo::{self, MotorErrorCode, PositionSide, ServoCommand};
-use exohal_core::{DeviceError, ErrorKind, Motor, MotorCommand, MotorFault, MotorState};
+use exohal_core::{
+    DeviceError, ErrorKind, Motor, MotorCommand, MotorFault, MotorState, SentCommand,
+};
 use exohal_hal::RunClock;
 use exohal_hal::can::CanFrame;
 use exohal_hal::can_bus::CanTransport;
@@ -217,6 +219,42 @@ pub fn command_frame(command: MotorCommand, config: &DriverConfig) -> Option<Can
     }
 }
 
+/// What [`command_frame`] puts on the wire for `command`, in SI units, for
+/// the recording: the same clamping, direction and mode.
+pub fn sent_command(command: MotorCommand, config: &DriverConfig) -> SentCommand {
+    let sign = if config.reversed { -1.0 } else { 1.0 };
+    let velocity = match command {
+        MotorCommand::Velocity { velocity_rad_s } if velocity_rad_s.is_finite() => {
+            Some(sign * velocity_rad_s.clamp(-config.max_velocity_rad_s, config.max_velocity_rad_s))
+        }
+        _ => None,
+    };
+    match config.firmware {
+        Firmware::Servo => match velocity {
+            Some(velocity_rad_s) => SentCommand::ServoVelocity { velocity_rad_s },
+            None => SentCommand::ServoCurrent { current_a: 0.0 },
+        },
+        Firmware::MitLegacy | Firmware::MitV3 => {
+            let c = match velocity {
+                Some(v) => MitCommand {
+                    velocity_rad_s: v
+                        .clamp(-config.ranges.velocity_rad_s, config.ranges.velocity_rad_s),
+                    kd: config.mit_kd,
+                    ..MitCommand::RELEASE
+                },
+                None => MitCommand::RELEASE,
+            };
+            SentCommand::Mit {
+                position_rad: c.position_rad,
+                velocity_rad_s: c.velocity_rad_s,
+                kp: c.kp,
+                kd: c.kd,
+                torque_nm: c.torque_nm,
+            }
+        }
+    }
+}
+
 /// Frames the receiving thread counted.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct FrameCounts {
@@ -273,6 +311,7 @@ pub struct Ak60Motor {
     /// Whether the newest feedback read carried an error code: while it
     /// does, every command is a release.
     drive_faulted: bool,
+    last_sent: Option<SentCommand>,
     /// Legacy MIT, whose drive speaks only when spoken to: when the oldest
     /// command not yet answered was sent (monotonic ns).
     unanswered_since_ns: Option<u64>,
@@ -293,6 +332,7 @@ impl Ak60Motor {
             slot: Arc::new(Mutex::new(Slot::default())),
             running: None,
             drive_faulted: false,
+            last_sent: None,
             unanswered_since_ns: None,
             bus_name: String::new(),
         }
@@ -571,7 +611,14 @@ impl Motor for Ak60Motor {
         if self.config.firmware == Firmware::MitLegacy && self.unanswered_since_ns.is_none() {
             self.unanswered_since_ns = Some(monotonic_ns());
         }
-        self.send(&frame)
+        self.last_sent = None;
+        self.send(&frame)?;
+        self.last_sent = Some(sent_command(command, &self.config));
+        Ok(())
+    }
+
+    fn sent(&self, _command: MotorCommand) -> Option<SentCommand> {
+        self.last_sent
     }
 
     fn read(&mut self) -> Result<Option<MotorState>, DeviceError> {
@@ -693,6 +740,42 @@ mod tests {
             reversed,
             ranges: firmware.default_ranges(),
             ..DriverConfig::servo("test", 7)
+        }
+    }
+
+    #[test]
+    fn what_is_recorded_as_sent_is_what_the_frame_says() {
+        let v = MotorCommand::Velocity {
+            velocity_rad_s: 99.0,
+        };
+        // Servo: the clamped, direction-corrected speed; a release is 0 A.
+        let servo = config(Firmware::Servo, true);
+        let sent = sent_command(v, &servo);
+        let frame = command_frame(v, &servo).unwrap();
+        let (_, decoded) = servo::decode_command(&frame).unwrap();
+        let ServoCommand::Speed { rad_s } = decoded else {
+            panic!("{decoded:?}");
+        };
+        assert_eq!(
+            sent,
+            SentCommand::ServoVelocity {
+                velocity_rad_s: -servo.max_velocity_rad_s
+            }
+        );
+        assert!((rad_s + servo.max_velocity_rad_s).abs() < 0.01, "{rad_s}");
+        let release = sent_command(MotorCommand::Release, &servo);
+        assert_eq!(release, SentCommand::ServoCurrent { current_a: 0.0 });
+        assert!(release.is_release());
+        // MIT: a release is zero torque and zero gains.
+        for firmware in [Firmware::MitLegacy, Firmware::MitV3] {
+            let mit = config(firmware, false);
+            let release = sent_command(MotorCommand::Release, &mit);
+            assert!(release.is_release(), "{release:?}");
+            let SentCommand::Mit { kd, .. } = sent_command(v, &mit) else {
+                panic!("MIT sends MIT");
+            };
+            assert_eq!(kd, mit.mit_kd);
+            assert!(!sent_command(v, &mit).is_release());
         }
     }
 

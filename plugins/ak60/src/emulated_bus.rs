@@ -48,7 +48,7 @@ impl EmulatedDrive {
                     let mut bus_off = false;
                     while !stop.load(Ordering::Relaxed) {
                         let now = started.elapsed().as_nanos() as u64;
-                        let effects = timeline.apply(&mut drive, clock.now_ns());
+                        let effects = timeline.apply(&mut drive, clock.running_ns());
                         if effects.bus_off && !bus_off {
                             bus_off = true;
                             bus.set_bus_off(true);

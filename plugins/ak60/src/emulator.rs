@@ -81,6 +81,11 @@ pub struct EmulatorConfig {
     pub mit_ranges: Option<MitRanges>,
     /// How legacy replies encode the temperature.
     pub temperature_byte: TemperatureByte,
+    /// CAN command timeout, s: a driving drive that receives no command for
+    /// this long lets go by itself (0: never). Real drives have it as a
+    /// setting; it is what releases the motors after SIGKILL, when no
+    /// process is left to do it (docs/hardware.md).
+    pub command_timeout_s: f64,
 }
 
 impl Default for EmulatorConfig {
@@ -106,6 +111,7 @@ impl Default for EmulatorConfig {
             position_side: PositionSide::Output,
             mit_ranges: None,
             temperature_byte: TemperatureByte::Celsius,
+            command_timeout_s: 0.0,
         }
     }
 }
@@ -135,6 +141,9 @@ pub struct Ak60Emulator {
     error: MotorErrorCode,
     t_ns: Option<u64>,
     next_feedback_ns: u64,
+    last_command_ns: u64,
+    speed_offset_rad_s: f64,
+    command_timeouts: u64,
 }
 
 impl Ak60Emulator {
@@ -153,8 +162,29 @@ impl Ak60Emulator {
             error: MotorErrorCode::None,
             t_ns: None,
             next_feedback_ns: 0,
+            last_command_ns: 0,
+            speed_offset_rad_s: 0.0,
+            command_timeouts: 0,
             config,
         }
+    }
+
+    /// The winding and its surroundings are at `temperature_c` (a blocked
+    /// vent, a hot day): it reads that, and stays there (an injected fault).
+    pub fn overheat(&mut self, temperature_c: f64) {
+        self.temperature_c = temperature_c;
+        self.config.ambient_c = temperature_c;
+    }
+
+    /// The speed loop runs `offset_rad_s` off every target from now on (a
+    /// corrupted speed reference: an injected fault).
+    pub fn offset_speed(&mut self, offset_rad_s: f64) {
+        self.speed_offset_rad_s = offset_rad_s;
+    }
+
+    /// How often the command timeout released the drive.
+    pub fn command_timeouts(&self) -> u64 {
+        self.command_timeouts
     }
 
     /// Output position, rad.
@@ -258,6 +288,7 @@ impl Ak60Emulator {
     }
 
     fn set_drive(&mut self, drive: Drive) {
+        self.last_command_ns = self.t_ns.unwrap_or(0);
         // A drive in error stays free until the error clears.
         if self.error == MotorErrorCode::None {
             self.drive = match drive {
@@ -299,7 +330,8 @@ impl Ak60Emulator {
     fn demanded_torque(&self) -> f64 {
         let c = &self.config;
         let velocity_loop = |target: f64| {
-            let target = target.clamp(-c.max_speed_rad_s, c.max_speed_rad_s);
+            let target =
+                (target + self.speed_offset_rad_s).clamp(-c.max_speed_rad_s, c.max_speed_rad_s);
             let v = self.velocity_rad_s;
             // From rest, the friction to overcome is ahead, toward the target.
             let compensation = if v == 0.0 {
@@ -330,6 +362,14 @@ impl Ak60Emulator {
         let periodic = self.config.firmware != Firmware::MitLegacy && self.config.feedback_hz > 0.0;
         let period_ns = (1e9 / self.config.feedback_hz.max(1e-3)) as u64;
         while t < now_ns {
+            let timeout_ns = (self.config.command_timeout_s * 1e9) as u64;
+            if timeout_ns > 0
+                && self.drive != Drive::Free
+                && t.saturating_sub(self.last_command_ns) > timeout_ns
+            {
+                self.drive = Drive::Free;
+                self.command_timeouts += 1;
+            }
             let step_ns = (now_ns - t).min(1_000_000);
             let dt = step_ns as f64 * 1e-9;
             let c = self.config;
@@ -415,6 +455,70 @@ mod tests {
 
     fn servo_drive() -> Ak60Emulator {
         Ak60Emulator::new(EmulatorConfig::default())
+    }
+
+    #[test]
+    fn without_commands_a_driving_drive_lets_go_after_its_can_timeout() {
+        let mut m = Ak60Emulator::new(EmulatorConfig {
+            command_timeout_s: 0.25,
+            ..EmulatorConfig::default()
+        });
+        m.advance(0);
+        let command = encode_command(1, &ServoCommand::Speed { rad_s: 10.0 }).unwrap();
+        // Commands every 10 ms keep it driving.
+        for k in 0..50 {
+            m.receive(&command, k * 10 * MS);
+        }
+        m.advance(600 * MS);
+        assert!(m.is_driving(), "fresh commands: still driving");
+        // Then the process is killed: nothing more comes.
+        m.advance(740 * MS);
+        assert!(
+            m.is_driving(),
+            "250 ms have not passed since the last command"
+        );
+        m.advance(760 * MS);
+        assert!(!m.is_driving(), "the drive let go by itself");
+        assert_eq!(m.command_timeouts(), 1);
+        // A drive with the timeout off (the factory setting) never lets go.
+        let mut factory = servo_drive();
+        factory.advance(0);
+        factory.receive(&command, 0);
+        factory.advance(5000 * MS);
+        assert!(factory.is_driving());
+    }
+
+    #[test]
+    fn a_speed_offset_and_a_hot_winding_are_what_the_faults_inject() {
+        let mut m = servo_drive();
+        m.advance(0);
+        m.offset_speed(8.0);
+        m.receive(
+            &encode_command(1, &ServoCommand::Speed { rad_s: 2.0 }).unwrap(),
+            0,
+        );
+        m.advance(1000 * MS);
+        assert!(
+            (m.velocity_rad_s() - 10.0).abs() < 0.2,
+            "{}",
+            m.velocity_rad_s()
+        );
+        m.overheat(90.0);
+        m.receive(
+            &encode_command(1, &ServoCommand::Current { amps: 0.0 }).unwrap(),
+            1000 * MS,
+        );
+        m.advance(3000 * MS);
+        assert!(
+            (m.temperature_c() - 90.0).abs() < 0.5,
+            "{}",
+            m.temperature_c()
+        );
+        assert_eq!(
+            m.error(),
+            MotorErrorCode::None,
+            "hot, but below the drive's own trip"
+        );
     }
 
     #[test]

@@ -18,12 +18,22 @@ pub struct DriveFaults {
     pub overcurrent_after_s: Option<f64>,
     /// The bus goes off: nothing is sent or received any more.
     pub bus_off_after_s: Option<f64>,
+    /// The winding reads [`HOT_C`] and stays there, with no error code.
+    pub hot_after_s: Option<f64>,
+    /// The speed loop runs [`DIVERGE_RAD_S`] off every target.
+    pub diverge_after_s: Option<f64>,
 }
+
+/// The temperature of the `hot` fault, °C: above the supervisor's default
+/// 80 °C limit, below the drive's own 100 °C trip.
+pub const HOT_C: f64 = 90.0;
+
+/// The speed error of the `diverge` fault, rad/s at the output.
+pub const DIVERGE_RAD_S: f64 = 8.0;
 
 impl DriveFaults {
     /// The syntax of [`DriveFaults::parse`].
-    pub const SYNTAX: &'static str =
-        "drop=P, silent=S, overtemperature=S, overcurrent=S, busoff=S (P a probability, S seconds)";
+    pub const SYNTAX: &'static str = "drop=P, silent=S, overtemperature=S, overcurrent=S, busoff=S, hot=S, diverge=S (P a probability, S seconds)";
 
     /// Faults from `name=value` specs, e.g. `["drop=0.01", "silent=5"]`.
     pub fn parse(specs: &[String]) -> Result<Self, String> {
@@ -44,6 +54,8 @@ impl DriveFaults {
                 "overtemperature" => f.overtemperature_after_s = Some(v),
                 "overcurrent" => f.overcurrent_after_s = Some(v),
                 "busoff" => f.bus_off_after_s = Some(v),
+                "hot" => f.hot_after_s = Some(v),
+                "diverge" => f.diverge_after_s = Some(v),
                 other => return Err(bad(&format!("unknown fault {other:?}"))),
             }
         }
@@ -65,7 +77,7 @@ pub struct Effects {
 pub struct FaultTimeline {
     faults: DriveFaults,
     rng: u64,
-    injected: [bool; 2],
+    injected: [bool; 4],
 }
 
 impl FaultTimeline {
@@ -74,15 +86,24 @@ impl FaultTimeline {
         Self {
             faults,
             rng: seed | 1,
-            injected: [false; 2],
+            injected: [false; 4],
         }
     }
 
     /// Injects the error codes due by `fault_time_ns` (the time faults are
-    /// given in) into `drive`; returns what holds now.
-    pub fn apply(&mut self, drive: &mut Ak60Emulator, fault_time_ns: u64) -> Effects {
-        let t_s = fault_time_ns as f64 * 1e-9;
+    /// given in; `None` before it starts, when nothing is due) into `drive`;
+    /// returns what holds now.
+    pub fn apply(&mut self, drive: &mut Ak60Emulator, fault_time_ns: Option<u64>) -> Effects {
+        let t_s = fault_time_ns.map_or(f64::NEG_INFINITY, |t| t as f64 * 1e-9);
         let due = |at: Option<f64>| at.is_some_and(|s| t_s >= s);
+        if !self.injected[2] && due(self.faults.hot_after_s) {
+            self.injected[2] = true;
+            drive.overheat(HOT_C);
+        }
+        if !self.injected[3] && due(self.faults.diverge_after_s) {
+            self.injected[3] = true;
+            drive.offset_speed(DIVERGE_RAD_S);
+        }
         for (i, (at, code)) in [
             (
                 self.faults.overtemperature_after_s,
@@ -153,11 +174,11 @@ mod tests {
             DriveFaults::parse(&["overcurrent=1".into(), "silent=2".into()]).unwrap(),
             1,
         );
-        assert_eq!(t.apply(&mut drive, 500_000_000), Effects::default());
+        assert_eq!(t.apply(&mut drive, Some(500_000_000)), Effects::default());
         assert_eq!(drive.error(), MotorErrorCode::None);
-        t.apply(&mut drive, 1_000_000_000);
+        t.apply(&mut drive, Some(1_000_000_000));
         assert_eq!(drive.error(), MotorErrorCode::OverCurrent);
-        assert!(t.apply(&mut drive, 2_000_000_000).silent);
+        assert!(t.apply(&mut drive, Some(2_000_000_000)).silent);
         let mut none = FaultTimeline::new(DriveFaults::default(), 1);
         assert!(!(0..100).any(|_| none.drops_frame()));
         let mut all = FaultTimeline::new(

@@ -137,6 +137,10 @@ pub struct EmulatorParams {
     /// Seed of lost frames; absent: from the run's seed and the leg.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub seed: Option<u64>,
+    /// The drive's CAN command timeout, ms: with no command for this long
+    /// it lets go by itself (0: never). Set it on real drives too
+    /// (docs/hardware.md).
+    pub command_timeout_ms: f64,
 }
 
 impl Default for EmulatorParams {
@@ -149,6 +153,7 @@ impl Default for EmulatorParams {
             reply_on_id_zero: false,
             six_byte_replies: false,
             seed: None,
+            command_timeout_ms: 250.0,
         }
     }
 }
@@ -366,6 +371,12 @@ impl Ak60Params {
                 e.velocity_time_constant_s
             ));
         }
+        if !(e.command_timeout_ms.is_finite() && (0.0..=60_000.0).contains(&e.command_timeout_ms)) {
+            return Err(format!(
+                "emulator.command_timeout_ms: expected 0 (none) to 60000, got {}",
+                e.command_timeout_ms
+            ));
+        }
         let driver = DriverConfig {
             section: section.to_string(),
             driver_id: id,
@@ -390,6 +401,7 @@ impl Ak60Params {
             position_side,
             mit_ranges: Some(ranges),
             temperature_byte: temperature,
+            command_timeout_s: e.command_timeout_ms * 1e-3,
             ..EmulatorConfig::default()
         };
         Ok(Checked {
@@ -434,6 +446,25 @@ impl Plugin for Ak60Plugin {
         true
     }
 
+    fn injectable_faults(&self, kind: DeviceKind, params: &toml::Table) -> &'static [&'static str] {
+        let emulated = params
+            .get("bus")
+            .and_then(|b| b.as_str())
+            .is_some_and(|b| b.trim() == "emulate");
+        if kind == DeviceKind::Motor && emulated {
+            &[
+                "silent",
+                "over-temperature",
+                "over-current",
+                "hot",
+                "bus-off",
+                "diverge",
+            ]
+        } else {
+            &[]
+        }
+    }
+
     fn motor(
         &self,
         params: &toml::Table,
@@ -453,7 +484,23 @@ impl Plugin for Ak60Plugin {
                         EmulatedCan(InProcessBus::new("emulated-can0", seed))
                     })
                     .ok_or_else(|| config_error("the emulated bus is taken".into()))?;
-                let (drive, faults) = checked.emulator;
+                let (drive, mut faults) = checked.emulator;
+                for i in &ctx.faults {
+                    let at = Some(i.at_ns as f64 * 1e-9);
+                    let slot = match i.kind {
+                        "silent" => &mut faults.silent_after_s,
+                        "over-temperature" => &mut faults.overtemperature_after_s,
+                        "over-current" => &mut faults.overcurrent_after_s,
+                        "hot" => &mut faults.hot_after_s,
+                        "bus-off" => &mut faults.bus_off_after_s,
+                        "diverge" => &mut faults.diverge_after_s,
+                        _ => continue,
+                    };
+                    *slot = match (*slot, at) {
+                        (Some(a), Some(b)) => Some(a.min(b)),
+                        (a, b) => a.or(b),
+                    };
+                }
                 let leg = ctx.leg.unwrap_or(Leg::Left);
                 let clock = ctx.clock.clone();
                 let fault_seed = p

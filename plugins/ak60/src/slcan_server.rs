@@ -91,7 +91,7 @@ pub fn serve(
     while !stop.load(Ordering::Relaxed) {
         let n = master.read(&mut buffer, Duration::from_millis(1))?;
         let now = now_ns();
-        let effects = timeline.apply(&mut drive, now);
+        let effects = timeline.apply(&mut drive, Some(now));
         // After bus-off the adapter's controller refuses to send, as a real
         // adapter's does until it is reopened.
         adapter.bus_off = effects.bus_off;

@@ -112,11 +112,25 @@ pub struct Faults {
     /// Stop answering after this long, s, with the line still up (a sensor
     /// that browned out behind its adapter).
     pub silent_after_s: Option<f64>,
+    /// From this time, s, random bytes take the place of every reply (a
+    /// broken ground, a noisy line).
+    pub noise_after_s: Option<f64>,
+    /// From this time, s, every request is answered BUS_OVER_RUN.
+    pub overrun_after_s: Option<f64>,
+    /// From this time, s, the hip angle reads [`JUMP_RAD`] more: a finite
+    /// angle, but an impossible step between two samples.
+    pub jump_after_s: Option<f64>,
+    /// At this time, s, the fusion loses its calibration and starts
+    /// calibrating afresh (CALIB_STAT falls to 0).
+    pub calibration_lost_after_s: Option<f64>,
 }
+
+/// The step of the `jump` fault, rad.
+pub const JUMP_RAD: f64 = 1.2;
 
 impl Faults {
     /// The syntax [`Faults::add`] accepts, for help texts.
-    pub const SYNTAX: &'static str = "drop=P, garbage=P, overrun=P[:BURST], slow=MS[:P], disconnect=S, silent=S (P a probability 0-1, S seconds from the start)";
+    pub const SYNTAX: &'static str = "drop=P, garbage=P, overrun=P[:BURST], slow=MS[:P], disconnect=S, silent=S, noise=S, overrun-from=S, jump=S, calibration-lost=S (P a probability 0-1, S seconds from the start: of the run when a profile serves the emulator, else of the emulator)";
 
     /// Adds one fault given as `name=value`: `drop=0.1`, `garbage=0.05`,
     /// `overrun=0.02:5` (probability, burst length), `slow=30:0.5` (ms,
@@ -167,6 +181,10 @@ impl Faults {
             }
             "disconnect" => self.disconnect_after_s = Some(number(first)?),
             "silent" => self.silent_after_s = Some(number(first)?),
+            "noise" => self.noise_after_s = Some(number(first)?),
+            "overrun-from" => self.overrun_after_s = Some(number(first)?),
+            "jump" => self.jump_after_s = Some(number(first)?),
+            "calibration-lost" => self.calibration_lost_after_s = Some(number(first)?),
             other => return Err(bad(&format!("unknown fault {other:?}"))),
         }
         Ok(())
@@ -195,6 +213,10 @@ pub struct EmulatorConfig {
     pub seed: u64,
     /// Injected faults.
     pub faults: Faults,
+    /// The clock fault times are read on: a run's (faults come that far
+    /// into the run, however long the driver took to start), or `None` for
+    /// the emulator's own time since it started.
+    pub fault_clock: Option<exohal_hal::RunClock>,
 }
 
 impl Default for EmulatorConfig {
@@ -204,6 +226,7 @@ impl Default for EmulatorConfig {
             heading_rad: 0.5,
             seed: 1,
             faults: Faults::default(),
+            fault_clock: None,
         }
     }
 }
@@ -237,6 +260,11 @@ pub struct Emulator {
     rng: StdRng,
     refreshed_tick: Option<u64>,
     epoch_ns: Option<u64>,
+    /// The `calibration-lost` fault has struck.
+    calibration_lost: bool,
+    /// The time of the request being answered (what `send` judges timed
+    /// faults by).
+    last_now_ns: u64,
 }
 
 fn page0_defaults() -> [u8; 128] {
@@ -387,6 +415,8 @@ impl Emulator {
             rng: StdRng::seed_from_u64(seed),
             refreshed_tick: None,
             epoch_ns: None,
+            calibration_lost: false,
+            last_now_ns: 0,
             config,
             motion,
         }
@@ -417,9 +447,35 @@ impl Emulator {
         (self.pages[0][page0::PAGE_ID as usize] & 1) as usize
     }
 
+    /// Whether a fault timed `at_s` is due, on the fault clock (`now_ns`,
+    /// the emulator's own time, when it has none).
+    pub fn fault_due(&self, at_s: Option<f64>, now_ns: u64) -> bool {
+        let Some(at_s) = at_s else {
+            return false;
+        };
+        let t_ns = match &self.config.fault_clock {
+            Some(clock) => match clock.running_ns() {
+                Some(t) => t,
+                None => return false,
+            },
+            None => now_ns,
+        };
+        t_ns as f64 >= at_s * 1e9
+    }
+
     /// Lets time pass: finishes mode switches and resets.
     pub fn advance(&mut self, now_ns: u64) {
         self.epoch_ns.get_or_insert(now_ns);
+        if !self.calibration_lost
+            && self.fault_due(self.config.faults.calibration_lost_after_s, now_ns)
+        {
+            // The fusion starts calibrating afresh, from nothing.
+            self.calibration_lost = true;
+            self.restored = false;
+            if self.fusion_since_ns.is_some() {
+                self.fusion_since_ns = Some(now_ns);
+            }
+        }
         if self.reset_until_ns.is_some_and(|t| now_ns >= t) {
             self.reset_until_ns = None;
         }
@@ -443,12 +499,7 @@ impl Emulator {
         if self.reset_until_ns.is_some() {
             return; // deaf while it resets
         }
-        if self
-            .config
-            .faults
-            .silent_after_s
-            .is_some_and(|s| now_ns as f64 >= s * 1e9)
-        {
+        if self.fault_due(self.config.faults.silent_after_s, now_ns) {
             return;
         }
         if !bytes.is_empty() {
@@ -511,6 +562,16 @@ impl Emulator {
 
     /// Sends a reply through the fault injection.
     fn send(&mut self, mut bytes: Vec<u8>, out: &mut Vec<Outgoing>) {
+        if self.fault_due(self.config.faults.noise_after_s, self.last_now_ns) {
+            // Line noise where the reply should be.
+            let n = bytes.len();
+            bytes.clear();
+            bytes.extend((0..n).map(|_| self.rng.random::<u8>()));
+            // Noise is never a valid reply header.
+            if matches!(bytes[0], READ_REPLY | STATUS_REPLY) {
+                bytes[0] = 0x00;
+            }
+        }
         let f = &self.config.faults;
         let (drop, garbage, slow, slow_ms) = (f.drop, f.garbage, f.slow, f.slow_ms);
         if drop > 0.0 && self.rng.random_bool(drop) {
@@ -531,6 +592,10 @@ impl Emulator {
     }
 
     fn request(&mut self, request: &[u8], now_ns: u64, out: &mut Vec<Outgoing>) {
+        self.last_now_ns = now_ns;
+        if self.fault_due(self.config.faults.overrun_after_s, now_ns) {
+            return self.reply_status(Status::BusOverRun, out);
+        }
         // The fusion is busy: a burst of BUS_OVER_RUN answers.
         if self.overruns_left > 0 {
             self.overruns_left -= 1;
@@ -708,6 +773,11 @@ impl Emulator {
         }
         let t_s = (tick * 10 * MS) as f64 * 1e-9;
         let (hip, rate) = self.motion.hip(t_s);
+        let hip = if self.fault_due(self.config.faults.jump_after_s, now_ns) {
+            hip + JUMP_RAD
+        } else {
+            hip
+        };
         let m = &self.config.mounting;
         let world_from_chip =
             m.world_from_sensor(hip + m.standing_offset_rad(), 0.0, self.config.heading_rad);
@@ -796,16 +866,13 @@ pub fn serve(
     const BYTE_NS: u64 = 1_000_000_000 * 10 / 115_200;
     let started = Instant::now();
     let now_ns = || started.elapsed().as_nanos() as u64;
-    let disconnect_ns = emulator
-        .faults()
-        .disconnect_after_s
-        .map(|s| (s * 1e9) as u64);
+    let disconnect_at_s = emulator.faults().disconnect_after_s;
     let mut buffer = [0u8; 512];
     let mut out = Vec::new();
     let mut pending: Vec<(u64, Vec<u8>)> = Vec::new();
     let mut line_free_ns = 0u64;
     while !stop.load(Ordering::Relaxed) {
-        if disconnect_ns.is_some_and(|d| now_ns() >= d) {
+        if emulator.fault_due(disconnect_at_s, now_ns()) {
             break;
         }
         let wait = pending
@@ -1017,6 +1084,52 @@ mod tests {
             [0xEE, 0x01]
         );
         assert_eq!((e.register(0, 0x41), e.register(0, 0x42)), (0x21, 0x04));
+    }
+
+    #[test]
+    fn timed_faults_parse_and_wait_for_the_run_clock() {
+        let f: Faults = "noise=1,overrun-from=2,jump=3,calibration-lost=4"
+            .parse()
+            .unwrap();
+        assert_eq!(
+            (
+                f.noise_after_s,
+                f.overrun_after_s,
+                f.jump_after_s,
+                f.calibration_lost_after_s
+            ),
+            (Some(1.0), Some(2.0), Some(3.0), Some(4.0))
+        );
+        let clock = exohal_hal::RunClock::for_run();
+        let e = Emulator::new(
+            EmulatorConfig {
+                faults: f,
+                fault_clock: Some(clock.clone()),
+                ..EmulatorConfig::default()
+            },
+            Box::new(Swing {
+                offset_rad: 0.0,
+                amplitude_rad: 0.0,
+                frequency_hz: 1.0,
+            }),
+        );
+        // Before the run starts nothing is due, however long the emulator
+        // has been up.
+        assert!(!e.fault_due(Some(0.0), 10_000_000_000));
+        clock.set_origin(exohal_hal::clock::monotonic_ns() - 1_500_000_000);
+        assert!(e.fault_due(Some(1.0), 0));
+        assert!(!e.fault_due(Some(2.0), 0));
+        // Without a run clock, the emulator's own time counts.
+        let alone = Emulator::new(
+            EmulatorConfig::default(),
+            Box::new(Swing {
+                offset_rad: 0.0,
+                amplitude_rad: 0.0,
+                frequency_hz: 1.0,
+            }),
+        );
+        assert!(alone.fault_due(Some(1.0), 1_000_000_000));
+        assert!(!alone.fault_due(Some(1.0), 999_999_999));
     }
 
     #[test]

@@ -17,6 +17,40 @@ use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
 use std::time::Duration;
 
+/// The `exohal run --fault` kinds the emulator injects
+/// ([`exohal_hal::inject::IMU_FAULTS`]).
+const INJECTABLE: &[&str] = &[
+    "disconnect",
+    "garbage",
+    "overrun",
+    "silent",
+    "jump",
+    "calibration-lost",
+];
+
+/// `faults` with the run's injected ones added, each at its run time.
+fn with_injections(mut faults: Faults, injections: &[exohal_hal::Injection]) -> Faults {
+    for i in injections {
+        let at = Some(i.at_ns as f64 * 1e-9);
+        let earliest = |was: Option<f64>| match (was, at) {
+            (Some(a), Some(b)) => Some(a.min(b)),
+            (a, b) => a.or(b),
+        };
+        match i.kind {
+            "disconnect" => faults.disconnect_after_s = earliest(faults.disconnect_after_s),
+            "garbage" => faults.noise_after_s = earliest(faults.noise_after_s),
+            "overrun" => faults.overrun_after_s = earliest(faults.overrun_after_s),
+            "silent" => faults.silent_after_s = earliest(faults.silent_after_s),
+            "jump" => faults.jump_after_s = earliest(faults.jump_after_s),
+            "calibration-lost" => {
+                faults.calibration_lost_after_s = earliest(faults.calibration_lost_after_s)
+            }
+            _ => {}
+        }
+    }
+    faults
+}
+
 /// What `port` says to serve an emulator instead of opening a port.
 pub const EMULATE: &str = "emulate";
 
@@ -229,6 +263,18 @@ impl Plugin for Bno055Plugin {
         true
     }
 
+    fn injectable_faults(&self, kind: DeviceKind, params: &toml::Table) -> &'static [&'static str] {
+        let emulated = params
+            .get("port")
+            .and_then(|p| p.as_str())
+            .is_some_and(|p| p.trim() == EMULATE);
+        if kind == DeviceKind::Imu && emulated {
+            INJECTABLE
+        } else {
+            &[]
+        }
+    }
+
     fn imu(
         &self,
         params: &toml::Table,
@@ -257,7 +303,8 @@ impl Plugin for Bno055Plugin {
                     .emulator
                     .seed
                     .unwrap_or(ctx.seed.wrapping_mul(31).wrapping_add(leg as u64 + 1)),
-                faults,
+                faults: with_injections(faults, &ctx.faults),
+                fault_clock: Some(ctx.clock.clone()),
             };
             Some((config, BodyHip { body, leg }))
         } else {

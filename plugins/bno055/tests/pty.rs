@@ -79,6 +79,7 @@ fn emulator_config(mounting: Mounting, faults: &str, seed: u64) -> EmulatorConfi
         heading_rad: 1.1,
         seed,
         faults: faults.parse().expect("faults"),
+        fault_clock: None,
     }
 }
 

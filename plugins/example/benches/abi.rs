@@ -59,6 +59,7 @@ fn ctx(section: &str, leg: Option<Leg>) -> BuildContext {
         clock: RunClock::new(),
         body: Some(Arc::new(Walking)),
         shared: SharedResources::default(),
+        faults: Vec::new(),
     }
 }
 

@@ -24,6 +24,7 @@ fn ctx(seed: u64) -> BuildContext {
         clock: RunClock::new(),
         body: None,
         shared: SharedResources::default(),
+        faults: Vec::new(),
     }
 }
 
