@@ -155,7 +155,20 @@ enum SafetyEvent {
 }
 
 const VISION_LOST: &str = "vision-lost";
+const VISION_LOST_ACTION: &str = "degraded to Vision Off gains; assistance goes on";
 const VISION_RESTORED: &str = "vision-restored";
+const VISION_RESTORED_ACTION: &str = "Vision On gains again from the next step";
+const REARMED: &str = "re-armed";
+const REARMED_ACTION: &str = "assistance resumes";
+
+/// Notes `event` if there is room left (the list's room is made before the
+/// run: the control loop never allocates); returns where it went.
+fn note(events: &mut Vec<SafetyEvent>, event: SafetyEvent) -> Option<usize> {
+    (events.len() < events.capacity()).then(|| {
+        events.push(event);
+        events.len() - 1
+    })
+}
 use exohal_hal::inject::fault_device;
 
 impl SafetyEvent {
@@ -173,25 +186,21 @@ impl SafetyEvent {
                 time_to_zero_s: None,
             };
         match self {
-            SafetyEvent::Rearmed(t_ns) => out.push(other(
-                t_ns,
-                "operator",
-                "re-armed",
-                "assistance resumes",
-                "active",
-            )),
+            SafetyEvent::Rearmed(t_ns) => {
+                out.push(other(t_ns, "operator", REARMED, REARMED_ACTION, "active"))
+            }
             SafetyEvent::VisionLost(t_ns) => out.push(other(
                 t_ns,
                 "vision",
                 VISION_LOST,
-                "degraded to Vision Off gains; assistance goes on",
+                VISION_LOST_ACTION,
                 "active",
             )),
             SafetyEvent::VisionRestored(t_ns) => out.push(other(
                 t_ns,
                 "vision",
                 VISION_RESTORED,
-                "Vision On gains again from the next step",
+                VISION_RESTORED_ACTION,
                 "active",
             )),
             SafetyEvent::RecordingStopped(t_ns) => out.push(other(
@@ -609,31 +618,30 @@ pub fn run_profile(
                 tracking[i].1 += 1;
             }
         }
-        let room = events.len() < events.capacity();
-        if previous_state == Some(exohal_core::control::SafetyState::Released)
-            && out.safety.state == exohal_core::control::SafetyState::Active
-            && room
+        use exohal_core::control::SafetyState;
+        if previous_state == Some(SafetyState::Released) && out.safety.state == SafetyState::Active
         {
             if let Some(sink) = &sink {
-                sink.event(out.t_ns, "operator", "re-armed", "assistance resumes");
+                sink.event(out.t_ns, "operator", REARMED, REARMED_ACTION);
             }
-            events.push(SafetyEvent::Rearmed(out.t_ns));
+            note(&mut events, SafetyEvent::Rearmed(out.t_ns));
         }
         if !out.safety.new.is_empty() {
             if let Some(sink) = &sink {
                 sink.safety(out.t_ns, out.safety.new, out.safety.state, previous_state);
             }
-            if room {
-                events.push(SafetyEvent::Faults {
+            let at = note(
+                &mut events,
+                SafetyEvent::Faults {
                     t_ns: out.t_ns,
                     faults: out.safety.new,
                     state: out.safety.state,
                     before: previous_state,
                     zero_ns: None,
-                });
-                if previous_state == Some(exohal_core::control::SafetyState::Active) {
-                    awaiting_zero = Some(events.len() - 1);
-                }
+                },
+            );
+            if previous_state == Some(SafetyState::Active) {
+                awaiting_zero = at;
             }
         }
         previous_state = Some(out.safety.state);
@@ -654,32 +662,29 @@ pub fn run_profile(
             (None, true) => vision_ok = Some(true),
             (Some(was), now) if was != now => {
                 vision_ok = Some(now);
-                let (kind, action) = if now {
-                    (VISION_RESTORED, "Vision On gains again from the next step")
+                let (kind, action, event) = if now {
+                    (
+                        VISION_RESTORED,
+                        VISION_RESTORED_ACTION,
+                        SafetyEvent::VisionRestored(out.t_ns),
+                    )
                 } else {
                     (
                         VISION_LOST,
-                        "degraded to Vision Off gains; assistance goes on",
+                        VISION_LOST_ACTION,
+                        SafetyEvent::VisionLost(out.t_ns),
                     )
                 };
                 if let Some(sink) = &sink {
                     sink.event(out.t_ns, "vision", kind, action);
                 }
-                if room {
-                    events.push(if now {
-                        SafetyEvent::VisionRestored(out.t_ns)
-                    } else {
-                        SafetyEvent::VisionLost(out.t_ns)
-                    });
-                }
+                note(&mut events, event);
             }
             _ => {}
         }
         if !recording_stopped && sink.as_ref().is_some_and(|s| s.failed()) {
             recording_stopped = true;
-            if room {
-                events.push(SafetyEvent::RecordingStopped(out.t_ns));
-            }
+            note(&mut events, SafetyEvent::RecordingStopped(out.t_ns));
         }
         last_tick_ns = out.t_ns;
     };

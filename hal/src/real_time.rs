@@ -264,16 +264,17 @@ pub fn run_real_time(
     clock.set_origin(start_ns);
     let vision_stop = Arc::new(AtomicBool::new(false));
     let (sender, receiver) = sync_channel::<Classification>(32);
-    // What the vision thread lost for good: (camera, classifier).
-    type Lost = (Option<(u64, DeviceError)>, Option<(u64, DeviceError)>);
-    let vision_lost: Arc<Mutex<Lost>> = Arc::new(Mutex::new((None, None)));
+    // What the vision thread lost for good, and when.
+    type Lost = Arc<Mutex<Option<(u64, DeviceError)>>>;
+    let (camera_lost, classifier_lost): (Lost, Lost) = Default::default();
     let dropped = Arc::new(AtomicU64::new(0));
     let classified = Arc::new(AtomicU64::new(0));
     let defective = Arc::new(AtomicU64::new(0));
     let vision = {
-        let (vision_stop, vision_lost, dropped, classified, defective) = (
+        let (vision_stop, camera_lost, classifier_lost, dropped, classified, defective) = (
             vision_stop.clone(),
-            vision_lost.clone(),
+            camera_lost.clone(),
+            classifier_lost.clone(),
             dropped.clone(),
             classified.clone(),
             defective.clone(),
@@ -282,17 +283,12 @@ pub fn run_real_time(
         std::thread::Builder::new()
             .name("exohal-vision".into())
             .spawn(move || {
-                let lose = |which: usize, error: DeviceError| {
-                    if let Ok(mut lost) = vision_lost.lock() {
-                        let entry = Some((clock.now_ns(), error));
-                        if which == 0 {
-                            lost.0 = entry
-                        } else {
-                            lost.1 = entry
-                        }
+                let lose = |slot: &Lost, error: DeviceError| {
+                    if let Ok(mut slot) = slot.lock() {
+                        *slot = Some((clock.now_ns(), error));
                     }
                 };
-                let mut classifier_lost = false;
+                let mut classifier_gone = false;
                 while !vision_stop.load(Ordering::Relaxed) {
                     let read = camera.read();
                     if let (Ok(Some(frame)), Some(sink)) = (&read, &frames) {
@@ -302,7 +298,7 @@ pub fn run_real_time(
                         Ok(Some(frame)) if frame.check().is_err() => {
                             defective.fetch_add(1, Ordering::Relaxed);
                         }
-                        Ok(Some(_)) if classifier_lost => {}
+                        Ok(Some(_)) if classifier_gone => {}
                         Ok(Some(frame)) => match classify_guarded(classifier.as_mut(), &frame) {
                             Ok(c) => {
                                 classified.fetch_add(1, Ordering::Relaxed);
@@ -314,21 +310,21 @@ pub fn run_real_time(
                             // being recorded. The supervisor's classifier
                             // timeout degrades the run to Vision Off.
                             Err((e, true)) => {
-                                classifier_lost = true;
-                                lose(1, e);
+                                classifier_gone = true;
+                                lose(&classifier_lost, e);
                             }
                             Err(_) => {}
                         },
                         Ok(None) => std::thread::sleep(Duration::from_millis(1)),
                         Err(e) if e.retryable() => std::thread::sleep(Duration::from_millis(1)),
                         Err(e) => {
-                            lose(0, e);
+                            lose(&camera_lost, e);
                             break;
                         }
                     }
                 }
                 let _ = camera.stop();
-                if !classifier_lost {
+                if !classifier_gone {
                     let _ = classifier.stop();
                 }
             })
@@ -471,10 +467,8 @@ pub fn run_real_time(
     run.classified = classified.load(Ordering::Relaxed);
     run.classifications_dropped = dropped.load(Ordering::Relaxed);
     run.defective_frames = defective.load(Ordering::Relaxed);
-    if let Ok(mut lost) = vision_lost.lock() {
-        run.failures.camera = lost.0.take();
-        run.failures.classifier = lost.1.take();
-    }
+    run.failures.camera = camera_lost.lock().ok().and_then(|mut l| l.take());
+    run.failures.classifier = classifier_lost.lock().ok().and_then(|mut l| l.take());
     Ok(run)
 }
 
