@@ -156,6 +156,10 @@ struct TrainArgs {
     /// Carry on from the checkpoint.
     #[arg(long)]
     resume: bool,
+    /// Start from these weights (MODEL.safetensors of the same width, e.g.
+    /// a model trained before) instead of a seeded draw: fine-tuning.
+    #[arg(long, value_name = "MODEL.safetensors", conflicts_with = "resume")]
+    init: Option<PathBuf>,
     /// Also write the report as JSON.
     #[arg(long)]
     json: Option<PathBuf>,
@@ -207,6 +211,7 @@ fn train(args: &TrainArgs) -> Result<()> {
     if args.no_augment {
         config.augment = Augment::NONE;
     }
+    config.init = args.init.clone();
     let checkpoint = args
         .checkpoint
         .clone()

@@ -169,6 +169,32 @@ fn training_learns_what_it_is_shown() {
         accuracy >= 0.9,
         "accuracy {accuracy} on its own training set\n{out}"
     );
+    // Fine-tuning it (--init) for one epoch at a low rate keeps what it
+    // learned: it starts from the weights, not from a fresh draw.
+    let tuned = model.with_file_name("tuned.safetensors");
+    let out = succeeded(&train(
+        &data,
+        &tuned,
+        &[
+            "--epochs",
+            "1",
+            "--width",
+            "4",
+            "--lr",
+            "0.0001",
+            "--split",
+            "1,0,0",
+            "--no-augment",
+            "--init",
+            model.to_str().unwrap(),
+        ],
+    ));
+    assert!(out.contains("starting from"), "{out}");
+    let tuned_accuracy = classify_accuracy(&tuned, &data);
+    assert!(
+        tuned_accuracy >= 0.8,
+        "fine-tuned: {tuned_accuracy} (from {accuracy})\n{out}"
+    );
 }
 
 #[test]
@@ -228,6 +254,30 @@ fn bad_training_input_is_refused_with_what_was_wrong() {
         &["--preset", "gpu"],
     ));
     assert!(err.contains("expected cpu or paper"), "{err}");
+
+    // --init: weights of another width are named by tensor and shape.
+    let err = stderr(train(
+        &data,
+        &dir.join("m5.safetensors"),
+        &[
+            "--epochs",
+            "1",
+            "--init",
+            model.to_str().unwrap(),
+            "--width",
+            "3",
+        ],
+    ));
+    assert!(
+        err.contains("--init") && err.contains("has shape") && err.contains("expected"),
+        "{err}"
+    );
+    let err = stderr(train(
+        &data,
+        &dir.join("m6.safetensors"),
+        &["--epochs", "1", "--init", "/nonexistent.safetensors"],
+    ));
+    assert!(err.contains("--init: /nonexistent.safetensors"), "{err}");
 
     std::fs::remove_dir_all(data.join("LG")).unwrap();
     let err = stderr(train(

@@ -64,6 +64,10 @@ pub struct TrainConfig {
     /// Normalisation.
     pub mean: [f32; 3],
     pub std: [f32; 3],
+    /// Start from these weights (a torchvision state dict in safetensors of
+    /// this width: a model trained before, to fine-tune) instead of a
+    /// seeded draw.
+    pub init: Option<PathBuf>,
 }
 
 impl TrainConfig {
@@ -88,6 +92,7 @@ impl TrainConfig {
             augment: Augment::DEFAULT,
             mean: IMAGENET_MEAN,
             std: IMAGENET_STD,
+            init: None,
         }
     }
 
@@ -496,7 +501,15 @@ pub fn train(
                 state_path.display()
             ));
         }
-        initialise(&net, config.seed, device)?;
+        match &config.init {
+            Some(path) => {
+                let tensors = read_tensors(path, device).map_err(|e| format!("--init: {e}"))?;
+                net.load_state(&tensors)
+                    .map_err(|e| format!("--init: {}: {e}", path.display()))?;
+                observer.note(&format!("starting from {}", path.display()));
+            }
+            None => initialise(&net, config.seed, device)?,
+        }
     }
 
     // The cache slots: train pictures first, then validation, then test.
