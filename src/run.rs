@@ -124,7 +124,8 @@ pub struct SafetyEventSummary {
     pub faults: String,
     /// What the controller did.
     pub action: String,
-    /// The supervisor's state after it.
+    /// The supervisor's state after it (`unchanged` for events that do not
+    /// move it: vision lost or restored, the recording stopping).
     pub state: String,
     /// From this event to zero assistance (every motor released, or sent
     /// nothing), s: for the event that tripped the supervisor; 0 when
@@ -194,21 +195,21 @@ impl SafetyEvent {
                 "vision",
                 VISION_LOST,
                 VISION_LOST_ACTION,
-                "active",
+                "unchanged",
             )),
             SafetyEvent::VisionRestored(t_ns) => out.push(other(
                 t_ns,
                 "vision",
                 VISION_RESTORED,
                 VISION_RESTORED_ACTION,
-                "active",
+                "unchanged",
             )),
             SafetyEvent::RecordingStopped(t_ns) => out.push(other(
                 t_ns,
                 "recorder",
                 "recording-stopped",
                 "recording stopped (the file is readable up to its last complete chunk); assistance goes on",
-                "active",
+                "unchanged",
             )),
             SafetyEvent::Faults {
                 t_ns,
