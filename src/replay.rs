@@ -354,6 +354,9 @@ pub fn counterfactual_profile(
         toml::Value::Table(t)
     };
     table.remove("world");
+    // The faults injected into the recorded run are in its inputs already;
+    // the re-run injects none of its own.
+    table.remove("faults");
     let mut replay = toml::Table::new();
     replay.insert(
         "file".into(),

@@ -232,6 +232,28 @@ fn replays_bit_for_bit(fault: &str) {
         String::from_utf8_lossy(&out.stdout),
         String::from_utf8_lossy(&out.stderr)
     );
+    // A counterfactual re-run plays the recorded inputs, the fault's
+    // effects included, and injects nothing of its own.
+    let again = common::temp("faults", &format!("{name}-counterfactual.mcap"));
+    let out = Command::new(env!("CARGO_BIN_EXE_exohal"))
+        .args([
+            "replay",
+            record.to_str().unwrap(),
+            "--classifier",
+            "constant",
+            "--set",
+            "classifier.terrain=LG",
+            "--out",
+            again.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{fault}: counterfactual replay: {}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
 }
 
 /// Runs the emulated profile with `fault` for `run_s`, recorded. A run
