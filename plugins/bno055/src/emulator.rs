@@ -568,8 +568,11 @@ impl Emulator {
             bytes.clear();
             bytes.extend((0..n).map(|_| self.rng.random::<u8>()));
             // Noise is never a valid reply header.
-            if matches!(bytes[0], READ_REPLY | STATUS_REPLY) {
-                bytes[0] = 0x00;
+            if let Some(first) = bytes
+                .first_mut()
+                .filter(|b| matches!(**b, READ_REPLY | STATUS_REPLY))
+            {
+                *first = 0x00;
             }
         }
         let f = &self.config.faults;
