@@ -179,9 +179,15 @@ pub fn classify(frame: &CanFrame, config: &DriverConfig) -> Received {
     }
 }
 
-/// The frame that carries `command` to the drive; `None` for a command the
-/// framing cannot carry (it is clamped first, so none in practice).
-pub fn command_frame(command: MotorCommand, config: &DriverConfig) -> Option<CanFrame> {
+/// What a controller command becomes in the drive's mode, after the
+/// direction and the limits: the one translation both the frame and the
+/// recording are made from.
+enum DriveCommand {
+    Servo(ServoCommand),
+    Mit(MitCommand),
+}
+
+fn drive_command(command: MotorCommand, config: &DriverConfig) -> DriveCommand {
     let sign = if config.reversed { -1.0 } else { 1.0 };
     let velocity = match command {
         MotorCommand::Release => None,
@@ -191,67 +197,52 @@ pub fn command_frame(command: MotorCommand, config: &DriverConfig) -> Option<Can
         // A non-finite velocity is not a command: release.
         MotorCommand::Velocity { .. } => None,
     };
-    let id = config.driver_id;
     match config.firmware {
-        Firmware::Servo => {
-            let c = match velocity {
-                Some(rad_s) => ServoCommand::Speed { rad_s },
-                None => ServoCommand::Current { amps: 0.0 },
-            };
-            servo::encode_command(id, &c).ok()
+        Firmware::Servo => DriveCommand::Servo(match velocity {
+            Some(rad_s) => ServoCommand::Speed { rad_s },
+            None => ServoCommand::Current { amps: 0.0 },
+        }),
+        Firmware::MitLegacy | Firmware::MitV3 => DriveCommand::Mit(match velocity {
+            Some(v) => MitCommand {
+                velocity_rad_s: v
+                    .clamp(-config.ranges.velocity_rad_s, config.ranges.velocity_rad_s),
+                kd: config.mit_kd,
+                ..MitCommand::RELEASE
+            },
+            None => MitCommand::RELEASE,
+        }),
+    }
+}
+
+/// The frame that carries `command` to the drive; `None` for a command the
+/// framing cannot carry (it is clamped first, so none in practice).
+pub fn command_frame(command: MotorCommand, config: &DriverConfig) -> Option<CanFrame> {
+    let id = config.driver_id;
+    match drive_command(command, config) {
+        DriveCommand::Servo(c) => servo::encode_command(id, &c).ok(),
+        DriveCommand::Mit(c) if config.firmware == Firmware::MitLegacy => {
+            mit::encode_legacy(id, &c, &config.ranges).ok()
         }
-        Firmware::MitLegacy | Firmware::MitV3 => {
-            let c = match velocity {
-                Some(v) => MitCommand {
-                    velocity_rad_s: v
-                        .clamp(-config.ranges.velocity_rad_s, config.ranges.velocity_rad_s),
-                    kd: config.mit_kd,
-                    ..MitCommand::RELEASE
-                },
-                None => MitCommand::RELEASE,
-            };
-            if config.firmware == Firmware::MitLegacy {
-                mit::encode_legacy(id, &c, &config.ranges).ok()
-            } else {
-                mit::encode_v3(id, &c, &config.ranges).ok()
-            }
-        }
+        DriveCommand::Mit(c) => mit::encode_v3(id, &c, &config.ranges).ok(),
     }
 }
 
 /// What [`command_frame`] puts on the wire for `command`, in SI units, for
-/// the recording: the same clamping, direction and mode.
+/// the recording.
 pub fn sent_command(command: MotorCommand, config: &DriverConfig) -> SentCommand {
-    let sign = if config.reversed { -1.0 } else { 1.0 };
-    let velocity = match command {
-        MotorCommand::Velocity { velocity_rad_s } if velocity_rad_s.is_finite() => {
-            Some(sign * velocity_rad_s.clamp(-config.max_velocity_rad_s, config.max_velocity_rad_s))
-        }
-        _ => None,
-    };
-    match config.firmware {
-        Firmware::Servo => match velocity {
-            Some(velocity_rad_s) => SentCommand::ServoVelocity { velocity_rad_s },
-            None => SentCommand::ServoCurrent { current_a: 0.0 },
+    match drive_command(command, config) {
+        DriveCommand::Servo(ServoCommand::Speed { rad_s }) => SentCommand::ServoVelocity {
+            velocity_rad_s: rad_s,
         },
-        Firmware::MitLegacy | Firmware::MitV3 => {
-            let c = match velocity {
-                Some(v) => MitCommand {
-                    velocity_rad_s: v
-                        .clamp(-config.ranges.velocity_rad_s, config.ranges.velocity_rad_s),
-                    kd: config.mit_kd,
-                    ..MitCommand::RELEASE
-                },
-                None => MitCommand::RELEASE,
-            };
-            SentCommand::Mit {
-                position_rad: c.position_rad,
-                velocity_rad_s: c.velocity_rad_s,
-                kp: c.kp,
-                kd: c.kd,
-                torque_nm: c.torque_nm,
-            }
-        }
+        // The only other servo command the driver sends is the release.
+        DriveCommand::Servo(_) => SentCommand::ServoCurrent { current_a: 0.0 },
+        DriveCommand::Mit(c) => SentCommand::Mit {
+            position_rad: c.position_rad,
+            velocity_rad_s: c.velocity_rad_s,
+            kp: c.kp,
+            kd: c.kd,
+            torque_nm: c.torque_nm,
+        },
     }
 }
 
