@@ -53,7 +53,9 @@ impl DeviceFailures {
 
     /// Whether nothing failed.
     pub fn is_empty(&self) -> bool {
-        self.list().is_empty()
+        self.imu.iter().chain(&self.motor).all(Option::is_none)
+            && self.camera.is_none()
+            && self.classifier.is_none()
     }
 }
 
@@ -81,7 +83,7 @@ fn transient(e: &DeviceError) -> bool {
 /// Reads `leg`'s IMU and motor unless they failed; a read that fails for
 /// good marks the device failed, tells `controller` and sets the tick's
 /// event bit. Transient errors count as no new data.
-pub(crate) fn read_leg(
+fn read_leg(
     devices: (&mut (dyn Imu + Send), &mut (dyn Motor + Send)),
     leg: Leg,
     t_ns: u64,
@@ -122,7 +124,7 @@ pub(crate) fn read_leg(
 /// the wire. A failed write marks the motor failed and tells `controller`,
 /// which acts on it at the next tick: its event bit goes into
 /// `next_events`, the bits of the next tick.
-pub(crate) fn write_leg(
+fn write_leg(
     motor: &mut (dyn Motor + Send),
     leg: Leg,
     command: MotorCommand,
@@ -144,4 +146,59 @@ pub(crate) fn write_leg(
             None
         }
     }
+}
+
+/// The IMU and motor devices of both legs, as the runners hold them.
+pub(crate) type LegDevices<'a> = (
+    &'a mut [Box<dyn Imu + Send>; 2],
+    &'a mut [Box<dyn Motor + Send>; 2],
+);
+
+/// [`read_leg`] for both legs: each leg's IMU sample and motor feedback.
+pub(crate) fn read_legs(
+    (imu, motor): LegDevices<'_>,
+    t_ns: u64,
+    failures: &mut DeviceFailures,
+    controller: &mut Controller,
+    events: &mut crate::TickEvents,
+) -> ([Option<ImuSample>; 2], [Option<MotorState>; 2]) {
+    let mut samples = [None; 2];
+    let mut states = [None; 2];
+    for leg in Leg::BOTH {
+        let i = leg.index();
+        (samples[i], states[i]) = read_leg(
+            (imu[i].as_mut(), motor[i].as_mut()),
+            leg,
+            t_ns,
+            failures,
+            controller,
+            events,
+        );
+    }
+    (samples, states)
+}
+
+/// [`write_leg`] for both legs: what went on each wire.
+pub(crate) fn write_legs(
+    motor: &mut [Box<dyn Motor + Send>; 2],
+    commands: [MotorCommand; 2],
+    t_ns: u64,
+    failures: &mut DeviceFailures,
+    controller: &mut Controller,
+    next_events: &mut u8,
+) -> [Option<SentCommand>; 2] {
+    let mut sent = [None; 2];
+    for leg in Leg::BOTH {
+        let i = leg.index();
+        sent[i] = write_leg(
+            motor[i].as_mut(),
+            leg,
+            commands[i],
+            t_ns,
+            failures,
+            controller,
+            next_events,
+        );
+    }
+    sent
 }

@@ -292,6 +292,14 @@ pub struct Injection {
     pub at_ns: u64,
 }
 
+/// The earlier of a fault time already set (s, from an emulator's own
+/// `faults` list) and an injection's onset: what an emulator's timed fault
+/// becomes when both name it.
+pub fn earliest_s(set: Option<f64>, injection: &Injection) -> Option<f64> {
+    let at = injection.at_ns as f64 * 1e-9;
+    Some(set.map_or(at, |s| s.min(at)))
+}
+
 /// The onset of the first fault named `kind` among `faults`.
 pub fn onset(faults: &[Injection], kind: &str) -> Option<u64> {
     faults

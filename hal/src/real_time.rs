@@ -23,7 +23,7 @@
 //!   when the OS refuses.
 
 use crate::clock::RunClock;
-use crate::devices::{DeviceFailures, Devices, read_leg, write_leg};
+use crate::devices::{DeviceFailures, Devices, read_legs, write_legs};
 use crate::record::{RecordSink, TickEvents, TickView};
 use crate::virtual_time::{RunError, World, classify_guarded};
 use exohal_core::{Classification, Controller, DeviceError, Leg, TickInput};
@@ -381,19 +381,13 @@ pub fn run_real_time(
             delivered.push(c);
         }
         events.device_errors |= std::mem::take(&mut next_events);
-        let mut imu_samples = [None; 2];
-        let mut motor_states = [None; 2];
-        for leg in Leg::BOTH {
-            let i = leg.index();
-            (imu_samples[i], motor_states[i]) = read_leg(
-                (imu[i].as_mut(), motor[i].as_mut()),
-                leg,
-                t_ns,
-                &mut run.failures,
-                controller,
-                &mut events,
-            );
-        }
+        let (imu_samples, motor_states) = read_legs(
+            (&mut imu, &mut motor),
+            t_ns,
+            &mut run.failures,
+            controller,
+            &mut events,
+        );
         let input = TickInput {
             t_ns,
             imu: imu_samples,
@@ -401,19 +395,14 @@ pub fn run_real_time(
             classifications: &delivered,
         };
         let out = controller.tick(&input);
-        let mut sent = [None; 2];
-        for leg in Leg::BOTH {
-            let i = leg.index();
-            sent[i] = write_leg(
-                motor[i].as_mut(),
-                leg,
-                out.commands[i],
-                t_ns,
-                &mut run.failures,
-                controller,
-                &mut next_events,
-            );
-        }
+        let sent = write_legs(
+            &mut motor,
+            out.commands,
+            t_ns,
+            &mut run.failures,
+            controller,
+            &mut next_events,
+        );
         if !armed {
             armed = controller.arm().is_ok();
             events.arm = true;

@@ -12,7 +12,7 @@
 //! during the run, so the same inputs and settings give the same outputs,
 //! bit for bit.
 
-use crate::devices::{DeviceFailures, Devices, read_leg, write_leg};
+use crate::devices::{DeviceFailures, Devices, read_legs, write_legs};
 use crate::record::{RecordSink, TickEvents, TickView};
 use exohal_core::{Classification, Controller, DeviceError, Leg, Terrain, TickInput};
 use std::collections::VecDeque;
@@ -202,19 +202,13 @@ pub fn run_virtual(
         }
 
         events.device_errors |= std::mem::take(&mut next_events);
-        let mut imu = [None; 2];
-        let mut motor = [None; 2];
-        for leg in Leg::BOTH {
-            let i = leg.index();
-            (imu[i], motor[i]) = read_leg(
-                (devices.imu[i].as_mut(), devices.motor[i].as_mut()),
-                leg,
-                t_ns,
-                &mut run.failures,
-                controller,
-                &mut events,
-            );
-        }
+        let (imu, motor) = read_legs(
+            (&mut devices.imu, &mut devices.motor),
+            t_ns,
+            &mut run.failures,
+            controller,
+            &mut events,
+        );
         let input = TickInput {
             t_ns,
             imu,
@@ -222,19 +216,14 @@ pub fn run_virtual(
             classifications: &delivered,
         };
         let out = controller.tick(&input);
-        let mut sent = [None; 2];
-        for leg in Leg::BOTH {
-            let i = leg.index();
-            sent[i] = write_leg(
-                devices.motor[i].as_mut(),
-                leg,
-                out.commands[i],
-                t_ns,
-                &mut run.failures,
-                controller,
-                &mut next_events,
-            );
-        }
+        let sent = write_legs(
+            &mut devices.motor,
+            out.commands,
+            t_ns,
+            &mut run.failures,
+            controller,
+            &mut next_events,
+        );
         if !armed {
             armed = controller.arm().is_ok();
             events.arm = true;

@@ -486,7 +486,6 @@ impl Plugin for Ak60Plugin {
                     .ok_or_else(|| config_error("the emulated bus is taken".into()))?;
                 let (drive, mut faults) = checked.emulator;
                 for i in &ctx.faults {
-                    let at = Some(i.at_ns as f64 * 1e-9);
                     let slot = match i.kind {
                         "silent" => &mut faults.silent_after_s,
                         "over-temperature" => &mut faults.overtemperature_after_s,
@@ -496,10 +495,7 @@ impl Plugin for Ak60Plugin {
                         "diverge" => &mut faults.diverge_after_s,
                         _ => continue,
                     };
-                    *slot = match (*slot, at) {
-                        (Some(a), Some(b)) => Some(a.min(b)),
-                        (a, b) => a.or(b),
-                    };
+                    *slot = exohal_hal::inject::earliest_s(*slot, i);
                 }
                 let leg = ctx.leg.unwrap_or(Leg::Left);
                 let clock = ctx.clock.clone();

@@ -31,22 +31,16 @@ const INJECTABLE: &[&str] = &[
 /// `faults` with the run's injected ones added, each at its run time.
 fn with_injections(mut faults: Faults, injections: &[exohal_hal::Injection]) -> Faults {
     for i in injections {
-        let at = Some(i.at_ns as f64 * 1e-9);
-        let earliest = |was: Option<f64>| match (was, at) {
-            (Some(a), Some(b)) => Some(a.min(b)),
-            (a, b) => a.or(b),
+        let slot = match i.kind {
+            "disconnect" => &mut faults.disconnect_after_s,
+            "garbage" => &mut faults.noise_after_s,
+            "overrun" => &mut faults.overrun_after_s,
+            "silent" => &mut faults.silent_after_s,
+            "jump" => &mut faults.jump_after_s,
+            "calibration-lost" => &mut faults.calibration_lost_after_s,
+            _ => continue,
         };
-        match i.kind {
-            "disconnect" => faults.disconnect_after_s = earliest(faults.disconnect_after_s),
-            "garbage" => faults.noise_after_s = earliest(faults.noise_after_s),
-            "overrun" => faults.overrun_after_s = earliest(faults.overrun_after_s),
-            "silent" => faults.silent_after_s = earliest(faults.silent_after_s),
-            "jump" => faults.jump_after_s = earliest(faults.jump_after_s),
-            "calibration-lost" => {
-                faults.calibration_lost_after_s = earliest(faults.calibration_lost_after_s)
-            }
-            _ => {}
-        }
+        *slot = exohal_hal::inject::earliest_s(*slot, i);
     }
     faults
 }
