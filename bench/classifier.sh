@@ -1,30 +1,80 @@
 #!/usr/bin/env bash
-# The candle ResNet-18 against PyTorch (eager) and ONNX Runtime on the same
+# The candle ResNet-18 (its fast CPU path and candle's stock conv2d) against
+# PyTorch (eager and frozen TorchScript) and ONNX Runtime, on the same
 # full-width weights and inputs, batch 1, f32, at 400x400 and 224x224, on
-# every core, in one run; prints each runtime's median latency and its
-# ratio to ONNX Runtime.
+# every core, in one run. Each runtime times in its own process (so that its
+# peak memory is its own), ROUNDS times in turn (the machine's speed drifts;
+# each runtime's figure is the median over rounds of its per-round median).
+# Then end to end: `exohal classify` over a folder of 400x400 PNG files
+# against ONNX Runtime plus Pillow in Python on the same files.
 #
-#   bench/classifier.sh [RUNS]
+#   bench/classifier.sh [RUNS] [ROUNDS]
 #
-# Needs python3 with torch, torchvision, onnx, onnxruntime, safetensors and
-# numpy (EXOHAL_PYTHON picks the interpreter).
+# Prints, per runtime and size: ms, GFLOP/s, percent of the machine's
+# measured FMA peak, the ratio to ONNX Runtime, peak resident memory.
+# Needs python3 with torch, torchvision, onnx, onnxruntime, safetensors,
+# numpy and pillow (EXOHAL_PYTHON picks the interpreter).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 runs="${1:-20}"
+rounds="${2:-3}"
 python="${EXOHAL_PYTHON:-python3}"
 dir=$(mktemp -d)
 trap 'rm -rf "$dir"' EXIT
 
-echo "== PyTorch eager and ONNX Runtime ($("$python" -c 'import torch, onnxruntime; print("torch", torch.__version__, "onnxruntime", onnxruntime.__version__)'))"
-"$python" bench/classifier_peers.py "$dir" --runs "$runs" | tee "$dir/peers.jsonl"
-echo "== candle (exohal-candle)"
-EXOHAL_BENCH_DIR="$dir" EXOHAL_BENCH_RUNS="$runs" cargo bench --quiet -p exohal-candle --bench resnet | tee "$dir/candle.jsonl"
-echo "== ratios to ONNX Runtime (latency; 1.0 means as fast)"
-cat "$dir/peers.jsonl" "$dir/candle.jsonl" | "$python" -c '
-import json, sys
-rows = [json.loads(l) for l in sys.stdin if l.startswith("{")]
-ort = {r["size"]: r["ms"] for r in rows if r["runtime"] == "onnxruntime"}
-for r in sorted(rows, key=lambda r: (-r["size"], r["ms"])):
-    size, name, ms, diff = r["size"], r["runtime"], r["ms"], r["max_logit_diff_vs_pytorch"]
-    print(f"{size:>4}x{size:<4} {name:<14} {ms:8.1f} ms  {ms / ort[size]:5.2f}x  (max logit diff vs PyTorch {diff:.1e})")
-'
+"$python" bench/classifier_peers.py prepare "$dir"
+cargo build --quiet --release --bin exohal
+cargo bench --quiet -p exohal-candle --bench resnet --no-run 2>/dev/null
+candle() {
+    EXOHAL_BENCH_ONLY="$1" EXOHAL_BENCH_DIR="$dir" EXOHAL_BENCH_RUNS="$runs" \
+        cargo bench --quiet -p exohal-candle --bench resnet
+}
+candle peak > "$dir/peak.jsonl"
+exohal=target/release/exohal
+"$exohal" dataset synth --out "$dir/png" --per-class 20 --seed 5 --size 400 >/dev/null
+for round in $(seq "$rounds"); do
+    echo "== round $round of $rounds" >&2
+    candle fast >> "$dir/rows.jsonl"
+    candle stock >> "$dir/rows.jsonl"
+    for runtime in pytorch-eager pytorch-torchscript onnxruntime; do
+        "$python" bench/classifier_peers.py time "$dir" "$runtime" --runs "$runs" >> "$dir/rows.jsonl"
+    done
+    "$exohal" classify --classifier candle --set "classifier.weights=$dir/model.safetensors" \
+        --images "$dir/png" --json > "$dir/classify.json"
+    "$python" -c 'import json, sys; d = json.load(open(sys.argv[1])); print(json.dumps({"runtime": "exohal classify (candle fast)", "images": d["timing"]["images"], "ms_per_image": d["timing"]["ms_per_image"]}))' \
+        "$dir/classify.json" >> "$dir/e2e.jsonl"
+    "$python" bench/classifier_peers.py e2e "$dir" "$dir/png" --runs 3 >> "$dir/e2e.jsonl"
+done
+
+"$python" - "$dir" <<'EOF'
+import json, pathlib, statistics, sys
+dir = pathlib.Path(sys.argv[1])
+load = lambda name: [json.loads(l) for l in (dir / name).read_text().splitlines() if l.startswith("{")]
+peak = load("peak.jsonl")[0]
+flops = {int(k): v for k, v in json.loads((dir / "flops.json").read_text()).items()}
+rows = {}
+for r in load("rows.jsonl"):
+    rows.setdefault((r["runtime"], r["size"]), []).append(r)
+print(f"machine: FMA peak {peak['gflops']:.0f} GFLOP/s on {peak['threads']} threads (measured); "
+      f"ResNet-18 is {flops[400] / 1e9:.2f} GFLOP at 400x400, {flops[224] / 1e9:.2f} at 224x224")
+ms = {k: statistics.median(r["ms"] for r in v) for k, v in rows.items()}
+print(f"{'size':<8} {'runtime':<20} {'ms':>8} {'GFLOP/s':>8} {'% peak':>7} {'vs ORT':>7} {'peak MiB':>9} {'logit diff':>10}")
+for size in (400, 224):
+    ort = ms[("onnxruntime", size)]
+    for (runtime, s), m in sorted(ms.items(), key=lambda kv: kv[1]):
+        if s != size:
+            continue
+        gflops = flops[size] / m / 1e6
+        mib = max(r["peak_mib"] for r in rows[(runtime, s)])
+        diff = max(r["max_logit_diff_vs_pytorch"] for r in rows[(runtime, s)])
+        print(f"{size}x{size:<4} {runtime:<20} {m:8.1f} {gflops:8.0f} {100 * gflops / peak['gflops']:6.0f}% "
+              f"{m / ort:6.2f}x {mib:9.0f} {diff:10.1e}")
+e2e = {}
+for r in load("e2e.jsonl"):
+    e2e.setdefault(r["runtime"], []).append(r["ms_per_image"])
+ort = statistics.median(e2e["onnxruntime+pillow"])
+print(f"end to end, {load('e2e.jsonl')[0]['images']} PNG files of 400x400 (decode, fit, normalise, infer):")
+for runtime, v in e2e.items():
+    m = statistics.median(v)
+    print(f"  {runtime:<32} {m:8.1f} ms per image  {m / ort:5.2f}x")
+EOF

@@ -167,7 +167,9 @@ pub struct ClassifyOptions<'a> {
 }
 
 /// Every image through the classifier; the JSON document of `--json`
-/// (`images`, `errors`, and, when labelled, `confusion` and `precision`).
+/// (`images`, `errors`, `timing` (images classified, seconds from the
+/// first decode to the last answer, ms per image), and, when labelled,
+/// `confusion` and `precision`).
 pub fn classify(registry: &Registry, o: &ClassifyOptions<'_>) -> Result<Value, String> {
     let plugin = registry
         .resolve(o.plugin)
@@ -181,7 +183,14 @@ pub fn classify(registry: &Registry, o: &ClassifyOptions<'_>) -> Result<Value, S
         ));
     }
     let mut params = toml::Table::new();
-    exohal_hal::profile::apply_overrides(&mut params, o.sets)?;
+    // The keys are the classifier's own; `classifier.KEY`, as a profile's
+    // `--set` names them, is taken too.
+    let sets: Vec<String> = o
+        .sets
+        .iter()
+        .map(|s| s.strip_prefix("classifier.").unwrap_or(s).to_string())
+        .collect();
+    exohal_hal::profile::apply_overrides(&mut params, &sets)?;
     plugin
         .validate(DeviceKind::Classifier, &params)
         .map_err(|m| format!("--set for {}: {m}", o.plugin))?;
@@ -205,6 +214,8 @@ pub fn classify(registry: &Registry, o: &ClassifyOptions<'_>) -> Result<Value, S
     let mut images = Vec::new();
     let mut errors = Vec::new();
     let mut confusion = [[0u64; Terrain::COUNT]; Terrain::COUNT];
+    // Decoding, fitting and classifying, the model already loaded.
+    let started = std::time::Instant::now();
     for (i, item) in set.items.iter().enumerate() {
         let path = item.path.display().to_string();
         let frame = match load_fitted(&item.path, &mut fitter, o.width, o.height) {
@@ -231,8 +242,18 @@ pub fn classify(registry: &Registry, o: &ClassifyOptions<'_>) -> Result<Value, S
             Err(e) => errors.push(json!({"path": path, "error": e.to_string()})),
         }
     }
+    let seconds = started.elapsed().as_secs_f64();
     let _ = classifier.stop();
-    let mut doc = json!({"images": images, "errors": errors});
+    let done = images.len();
+    let mut doc = json!({
+        "images": images,
+        "errors": errors,
+        "timing": {
+            "images": done,
+            "seconds": seconds,
+            "ms_per_image": if done > 0 { seconds * 1e3 / done as f64 } else { 0.0 },
+        },
+    });
     if set.labelled() {
         let names = Terrain::ALL.map(|t| t.abbreviation());
         let mut matrix = serde_json::Map::new();

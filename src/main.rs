@@ -334,7 +334,7 @@ struct ClassifyArgs {
     /// its aspect and resized).
     #[arg(long, default_value_t = 400)]
     size: u32,
-    /// One JSON document: images, errors, confusion, precision.
+    /// One JSON document: images, errors, timing, confusion, precision.
     #[arg(long)]
     json: bool,
 }

@@ -69,6 +69,14 @@ fn the_stub_classifies_a_labelled_folder_with_a_confusion_matrix() {
         assert_eq!(row, 4, "{t}: four images each");
     }
     assert_eq!(doc["errors"], serde_json::json!([]));
+    assert_eq!(doc["timing"]["images"], 12);
+    let ms = doc["timing"]["ms_per_image"].as_f64().unwrap();
+    let seconds = doc["timing"]["seconds"].as_f64().unwrap();
+    assert!(
+        ms > 0.0 && (ms * 12.0 - seconds * 1e3).abs() < 1e-6,
+        "{}",
+        doc["timing"]
+    );
 }
 
 #[test]

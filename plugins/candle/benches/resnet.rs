@@ -7,8 +7,8 @@
 //!     bench/classifier.sh
 
 use candle_core::{Device, Tensor};
-use exohal_candle::ResNet18;
 use exohal_candle::weights::Weights;
+use exohal_candle::{FastResNet18, ResNet18};
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -34,6 +34,93 @@ fn npy_f32(path: &std::path::Path) -> Vec<f32> {
         .collect()
 }
 
+/// Median and fastest of `runs` timed calls after two warm-ups, ms.
+fn median_ms(runs: usize, mut run: impl FnMut()) -> (f64, f64) {
+    run();
+    run();
+    let mut times: Vec<f64> = (0..runs)
+        .map(|_| {
+            let t = Instant::now();
+            run();
+            t.elapsed().as_secs_f64() * 1e3
+        })
+        .collect();
+    times.sort_by(f64::total_cmp);
+    (times[times.len() / 2], times[0])
+}
+
+/// This process's peak resident memory (`VmHWM`), MiB.
+fn peak_mib() -> f64 {
+    std::fs::read_to_string("/proc/self/status")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("VmHWM:"))
+                .and_then(|l| l.split_whitespace().nth(1)?.parse::<f64>().ok())
+        })
+        .map_or(0.0, |kib| kib / 1024.0)
+}
+
+/// The machine's f32 fused multiply-add peak on every rayon thread,
+/// GFLOP/s: 24 independent AVX-512 chains per thread (two FMA ports' worth
+/// at any latency this side of 12 cycles; 0 without AVX-512F), best of five
+/// runs.
+fn fma_peak_gflops() -> f64 {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::arch::x86_64::*;
+        #[target_feature(enable = "avx512f")]
+        fn chains(iterations: u64) -> f32 {
+            // Two sets of twelve: LLVM keeps each in registers (one array
+            // of 24 it spills).
+            let mut even = [_mm512_set1_ps(0.5); 12];
+            let mut odd = [_mm512_set1_ps(0.25); 12];
+            let (a, b) = (_mm512_set1_ps(0.999_999), _mm512_set1_ps(1e-7));
+            for _ in 0..iterations {
+                for x in even.iter_mut() {
+                    *x = _mm512_fmadd_ps(*x, a, b);
+                }
+                for x in odd.iter_mut() {
+                    *x = _mm512_fmadd_ps(*x, a, b);
+                }
+            }
+            even.iter()
+                .chain(&odd)
+                .map(|x| _mm512_reduce_add_ps(*x))
+                .sum()
+        }
+        if !std::arch::is_x86_feature_detected!("avx512f") {
+            return 0.0;
+        }
+        let threads = rayon::current_num_threads();
+        let iterations = 20_000_000u64;
+        let mut best = 0.0f64;
+        for _ in 0..5 {
+            let t = Instant::now();
+            // One run on every thread of the pool at once.
+            // SAFETY: AVX-512F was detected above.
+            let sink: f32 = rayon::broadcast(|_| unsafe { chains(iterations) })
+                .iter()
+                .sum();
+            std::hint::black_box(sink);
+            let flops = threads as f64 * iterations as f64 * 24.0 * 16.0 * 2.0;
+            best = best.max(flops / t.elapsed().as_secs_f64() / 1e9);
+        }
+        best
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        0.0
+    }
+}
+
+fn max_diff(a: &[f32], b: &[f32]) -> f32 {
+    a.iter()
+        .zip(b)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0f32, f32::max)
+}
+
 fn main() {
     let Some(dir) = std::env::var_os("EXOHAL_BENCH_DIR").map(PathBuf::from) else {
         eprintln!(
@@ -45,39 +132,87 @@ fn main() {
         .ok()
         .and_then(|r| r.parse().ok())
         .unwrap_or(10);
+    // `EXOHAL_BENCH_ONLY=fast|stock` times one path (bench/classifier.sh
+    // runs each in its own process, to read its peak memory).
+    let only = std::env::var("EXOHAL_BENCH_ONLY").unwrap_or_default();
+    if only == "peak" {
+        println!(
+            "{{\"runtime\": \"fma-peak\", \"threads\": {}, \"gflops\": {:.1}}}",
+            rayon::current_num_threads(),
+            fma_peak_gflops()
+        );
+        return;
+    }
     let device = Device::Cpu;
     let weights = Weights::load(&dir.join("model.safetensors")).unwrap();
     let net = ResNet18::load(weights, &device).unwrap();
+    let mut fast = FastResNet18::cpu_supported().then(|| FastResNet18::from_net(&net).unwrap());
+    if fast.is_none() {
+        eprintln!("SKIPPED candle-fast: this CPU has no AVX-512F");
+    }
     for size in [400usize, 224] {
         let input = npy_f32(&dir.join(format!("input-{size}.npy")));
-        let x = Tensor::from_vec(input, (1, 3, size, size), &device).unwrap();
-        for _ in 0..2 {
-            net.forward(&x).unwrap();
-        }
-        let mut times: Vec<f64> = (0..runs)
-            .map(|_| {
-                let t = Instant::now();
-                net.forward(&x).unwrap();
-                t.elapsed().as_secs_f64() * 1e3
-            })
-            .collect();
-        times.sort_by(f64::total_cmp);
-        let logits = net
-            .forward(&x)
-            .unwrap()
-            .flatten_all()
-            .unwrap()
-            .to_vec1::<f32>()
-            .unwrap();
         let reference = npy_f32(&dir.join(format!("logits-{size}.npy")));
-        let diff = logits
-            .iter()
-            .zip(&reference)
-            .map(|(a, b)| (a - b).abs())
-            .fold(0.0f32, f32::max);
-        println!(
-            "{{\"runtime\": \"candle\", \"size\": {size}, \"ms\": {:.3}, \"max_logit_diff_vs_pytorch\": {diff:e}}}",
-            times[times.len() / 2]
-        );
+        let x = Tensor::from_vec(input.clone(), (1, 3, size, size), &device).unwrap();
+        if only != "fast" {
+            let (ms, min_ms) = median_ms(runs, || {
+                net.forward(&x).unwrap();
+            });
+            let logits = net
+                .forward(&x)
+                .unwrap()
+                .flatten_all()
+                .unwrap()
+                .to_vec1::<f32>()
+                .unwrap();
+            println!(
+                "{{\"runtime\": \"candle-stock\", \"size\": {size}, \"ms\": {ms:.3}, \"min_ms\": {min_ms:.3}, \"peak_mib\": {:.1}, \"max_logit_diff_vs_pytorch\": {:e}}}",
+                peak_mib(),
+                max_diff(&logits, &reference)
+            );
+        }
+        if let (Some(fast), true) = (fast.as_mut(), only != "stock") {
+            // The plugin's own path: the picture written into the network's
+            // input buffer, no tensor in between.
+            let fill = |fast: &mut FastResNet18| {
+                fast.input_mut(size, size)
+                    .fill(|y, x, c| input[(c * size + y) * size + x]);
+            };
+            let (ms, min_ms) = median_ms(runs, || {
+                fill(fast);
+                fast.logits_of_input();
+            });
+            fill(fast);
+            let logits = fast.logits_of_input().to_vec();
+            if std::env::var_os("EXOHAL_BENCH_LAYERS").is_some() {
+                let mut rows: Vec<(String, usize, f64)> = Vec::new();
+                for _ in 0..runs {
+                    fill(fast);
+                    let mut t = Instant::now();
+                    let mut i = 0;
+                    fast.logits_timed(|name, macs| {
+                        let dt = t.elapsed().as_secs_f64();
+                        if rows.len() <= i {
+                            rows.push((name.to_string(), macs, 0.0));
+                        }
+                        rows[i].2 += dt / runs as f64;
+                        i += 1;
+                        t = Instant::now();
+                    });
+                }
+                for (name, macs, s) in &rows {
+                    eprintln!(
+                        "{size} {name:<10} {:7.3} ms {:7.1} GFLOP/s",
+                        s * 1e3,
+                        2.0 * *macs as f64 / s / 1e9
+                    );
+                }
+            }
+            println!(
+                "{{\"runtime\": \"candle-fast\", \"size\": {size}, \"ms\": {ms:.3}, \"min_ms\": {min_ms:.3}, \"peak_mib\": {:.1}, \"max_logit_diff_vs_pytorch\": {:e}}}",
+                peak_mib(),
+                max_diff(&logits, &reference)
+            );
+        }
     }
 }

@@ -8,11 +8,13 @@
 //! size, normalisation) and the preprocessing of a camera frame;
 //! [`plugin`] is the `candle` classifier plugin.
 
+pub mod fast;
 pub mod model;
 pub mod plugin;
 pub mod resnet;
 pub mod train;
 pub mod weights;
 
+pub use fast::FastResNet18;
 pub use model::{ModelMeta, TerrainModel};
 pub use resnet::ResNet18;

@@ -5,6 +5,7 @@
 //! the weights (`model.safetensors` → `model.toml`), else the defaults:
 //! classes IS, LG, DS in that order, 400x400 input, ImageNet mean and std.
 
+use crate::fast::FastResNet18;
 use crate::resnet::ResNet18;
 use crate::weights::Weights;
 use candle_core::{Device, Tensor};
@@ -146,27 +147,93 @@ impl ModelMeta {
     }
 }
 
+/// Which code runs the network on the CPU.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Engine {
+    /// [`crate::fast`]: packed weights, NHWC, AVX-512 (candle's path where
+    /// the CPU lacks AVX-512F or the device is not the CPU).
+    #[default]
+    Fast,
+    /// candle's own `conv2d` and ops, NCHW.
+    Candle,
+}
+
+impl Engine {
+    /// Its name in a profile (`engine = "fast"`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Engine::Fast => "fast",
+            Engine::Candle => "candle",
+        }
+    }
+}
+
+impl std::str::FromStr for Engine {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "fast" => Ok(Engine::Fast),
+            "candle" => Ok(Engine::Candle),
+            other => Err(format!(
+                "engine: expected \"fast\" (packed AVX-512 kernels, candle's path without AVX-512) or \"candle\" (candle's conv2d), got {other:?}"
+            )),
+        }
+    }
+}
+
 /// The network with its metadata and the buffers a frame goes through.
 pub struct TerrainModel {
     net: ResNet18,
+    fast: Option<FastResNet18>,
     meta: ModelMeta,
     fitter: Fitter,
     fitted: Vec<u8>,
     input: Vec<f32>,
+    probabilities: Vec<f32>,
 }
 
 impl TerrainModel {
-    /// Loads the weights at `path` with `meta` onto `device`.
+    /// Loads the weights at `path` with `meta` onto `device`, on the fast
+    /// engine where it runs.
     pub fn load(path: &Path, meta: ModelMeta, device: &Device) -> Result<Self, String> {
+        Self::load_on(path, meta, device, Engine::Fast)
+    }
+
+    /// Loads the weights at `path` with `meta` onto `device`, run by
+    /// `engine` (`Fast` falls back to candle's path where it cannot run:
+    /// [`Self::engine`] says which runs).
+    pub fn load_on(
+        path: &Path,
+        meta: ModelMeta,
+        device: &Device,
+        engine: Engine,
+    ) -> Result<Self, String> {
         let net = ResNet18::load(Weights::load(path)?, device)?;
         meta.agrees_with(path, net.width(), net.classes())?;
+        let fast = match engine {
+            Engine::Fast if FastResNet18::cpu_supported() && device.is_cpu() => {
+                Some(FastResNet18::from_net(&net).map_err(|e| format!("{}: {e}", path.display()))?)
+            }
+            _ => None,
+        };
         Ok(Self {
             net,
+            fast,
+            probabilities: Vec::with_capacity(meta.classes.len()),
             meta,
             fitter: Fitter::new(),
             fitted: Vec::new(),
             input: Vec::new(),
         })
+    }
+
+    /// The engine that runs the network.
+    pub fn engine(&self) -> Engine {
+        if self.fast.is_some() {
+            Engine::Fast
+        } else {
+            Engine::Candle
+        }
     }
 
     /// Its metadata.
@@ -209,26 +276,70 @@ impl TerrainModel {
         width: u32,
         height: u32,
     ) -> Result<Vec<f32>, String> {
-        let x = self.input(rgb, width, height)?;
-        self.net
-            .probabilities(&x)
-            .and_then(|p| p.flatten_all())
-            .and_then(|p| p.to_vec1::<f32>())
-            .map_err(|e| e.to_string())
+        self.probabilities_of(rgb, width, height)
+            .map(<[f32]>::to_vec)
+    }
+
+    /// [`Self::probabilities`] into the model's own buffer: on the fast
+    /// engine, a frame of the size seen before allocates nothing.
+    pub fn probabilities_of(
+        &mut self,
+        rgb: &[u8],
+        width: u32,
+        height: u32,
+    ) -> Result<&[f32], String> {
+        let Some(fast) = self.fast.as_mut() else {
+            let x = self.input(rgb, width, height)?;
+            let p = self
+                .net
+                .probabilities(&x)
+                .and_then(|p| p.flatten_all())
+                .and_then(|p| p.to_vec1::<f32>())
+                .map_err(|e| e.to_string())?;
+            self.probabilities.clear();
+            self.probabilities.extend_from_slice(&p);
+            return Ok(&self.probabilities);
+        };
+        let size = self.meta.input_size;
+        self.fitter
+            .fit(rgb, width, height, size, size, &mut self.fitted)?;
+        let (mean, std) = (self.meta.mean, self.meta.std);
+        let side = size as usize;
+        let mut input = fast.input_mut(side, side);
+        for (row, fitted) in input.rows().zip(self.fitted.chunks_exact(side * 3)) {
+            for (px, rgb) in row.chunks_exact_mut(3).zip(fitted.chunks_exact(3)) {
+                for ch in 0..3 {
+                    px[ch] = (f32::from(rgb[ch]) / 255.0 - mean[ch]) / std[ch];
+                }
+            }
+        }
+        let logits = fast.logits_of_input();
+        // Softmax, shifted by the largest logit.
+        let top = logits.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+        self.probabilities.clear();
+        self.probabilities
+            .extend(logits.iter().map(|l| (l - top).exp()));
+        let sum: f32 = self.probabilities.iter().sum();
+        for p in &mut self.probabilities {
+            *p /= sum;
+        }
+        Ok(&self.probabilities)
     }
 
     /// A frame classified: probabilities summed per terrain, the top one
     /// with its confidence.
     pub fn classify(&mut self, frame: &Frame) -> Result<Classification, String> {
-        let probabilities = match frame.format {
-            PixelFormat::Rgb8 => self.probabilities(&frame.data, frame.width, frame.height)?,
+        match frame.format {
+            PixelFormat::Rgb8 => {
+                self.probabilities_of(&frame.data, frame.width, frame.height)?;
+            }
             PixelFormat::Jpeg => {
                 let (w, h, rgb) = mjpeg::decode_rgb(&frame.data).map_err(|e| e.to_string())?;
-                self.probabilities(&rgb, w, h)?
+                self.probabilities_of(&rgb, w, h)?;
             }
-        };
+        }
         let mut per_terrain = [0.0f32; 3];
-        for ((_, terrain), p) in self.meta.classes.iter().zip(&probabilities) {
+        for ((_, terrain), p) in self.meta.classes.iter().zip(&self.probabilities) {
             per_terrain[terrain.index()] += p;
         }
         let (top, confidence) =

@@ -6,9 +6,10 @@
 //! weights = "models/terrain-resnet18.safetensors"   # or a .pth state_dict
 //! # classes, input_size, width, mean, std: override the file beside the weights
 //! device = "cpu"                                    # or "cuda" (feature cuda)
+//! engine = "fast"                                   # or "candle": candle's own conv2d
 //! ```
 
-use crate::model::{MetaKeys, ModelMeta, TerrainModel};
+use crate::model::{Engine, MetaKeys, ModelMeta, TerrainModel};
 use candle_core::Device;
 use exohal_core::{Classification, Classifier, DeviceError, ErrorKind, Frame};
 use exohal_hal::registry::{
@@ -30,6 +31,10 @@ pub struct CandleParams {
     /// `cpu`, or `cuda` (built with the `cuda` feature).
     #[serde(default = "default_device")]
     pub device: String,
+    /// `fast` (packed AVX-512 kernels, [`crate::fast`]; candle's path on
+    /// a CPU without AVX-512F) or `candle` (candle's `conv2d`).
+    #[serde(default = "default_engine")]
+    pub engine: String,
     /// Metadata over the file beside the weights.
     #[serde(flatten)]
     pub meta: MetaKeys,
@@ -37,6 +42,10 @@ pub struct CandleParams {
 
 fn default_weights() -> String {
     DEFAULT_WEIGHTS.into()
+}
+
+fn default_engine() -> String {
+    Engine::Fast.name().into()
 }
 
 fn default_device() -> String {
@@ -48,6 +57,7 @@ impl Default for CandleParams {
         Self {
             weights: default_weights(),
             device: default_device(),
+            engine: default_engine(),
             meta: MetaKeys::default(),
         }
     }
@@ -65,10 +75,15 @@ impl CandleParams {
         }
     }
 
+    fn engine(&self) -> Result<Engine, String> {
+        self.engine.parse()
+    }
+
     /// Checks every key, that the weights file is there, and that its
     /// network's width and outputs fit the metadata, loading no tensor.
     pub fn check(&self) -> Result<ModelMeta, String> {
         self.device()?;
+        self.engine()?;
         let path = PathBuf::from(&self.weights);
         if !path.is_file() {
             return Err(format!(
@@ -115,8 +130,14 @@ impl Classifier for CandleClassifier {
         // Checked again: the file may have changed since validation.
         let meta = self.params.check().map_err(|m| self.config_error(m))?;
         let device = self.params.device().map_err(|m| self.config_error(m))?;
-        let model = TerrainModel::load(std::path::Path::new(&self.params.weights), meta, &device)
-            .map_err(|m| self.config_error(m))?;
+        let engine = self.params.engine().map_err(|m| self.config_error(m))?;
+        let model = TerrainModel::load_on(
+            std::path::Path::new(&self.params.weights),
+            meta,
+            &device,
+            engine,
+        )
+        .map_err(|m| self.config_error(m))?;
         self.model = Some(model);
         Ok(())
     }

@@ -248,6 +248,18 @@ impl ResNet18 {
         self.fc.forward(&x)
     }
 
+    /// The stem, each block's (conv1, conv2, downsample) and the head, batch
+    /// norm folded: what [`crate::fast`] packs.
+    #[allow(clippy::type_complexity)]
+    pub(crate) fn layers(&self) -> (&Conv2d, Vec<(&Conv2d, &Conv2d, Option<&Conv2d>)>, &Linear) {
+        let blocks = self
+            .blocks
+            .iter()
+            .map(|b| (&b.conv1, &b.conv2, b.downsample.as_ref()))
+            .collect();
+        (&self.stem, blocks, &self.fc)
+    }
+
     /// Softmax probabilities for a batch `x`.
     pub fn probabilities(&self, x: &Tensor) -> candle_core::Result<Tensor> {
         candle_nn::ops::softmax(&self.forward(x)?, D::Minus1)

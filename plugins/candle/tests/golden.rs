@@ -10,9 +10,9 @@
 
 use candle_core::Device;
 use exohal_c920::folder::load;
-use exohal_candle::ResNet18;
-use exohal_candle::model::{MetaKeys, ModelMeta, TerrainModel};
+use exohal_candle::model::{Engine, MetaKeys, ModelMeta, TerrainModel};
 use exohal_candle::weights::Weights;
+use exohal_candle::{FastResNet18, ResNet18};
 use std::path::{Path, PathBuf};
 
 fn fixtures() -> PathBuf {
@@ -20,8 +20,14 @@ fn fixtures() -> PathBuf {
 }
 
 /// Checks every golden output of `dir` through the weights file `name`
-/// (relative to `dir`).
+/// (relative to `dir`), on both engines.
 fn check(dir: &Path, name: &str) -> f64 {
+    let fast = check_on(dir, name, Engine::Fast);
+    let stock = check_on(dir, name, Engine::Candle);
+    fast.max(stock)
+}
+
+fn check_on(dir: &Path, name: &str, engine: Engine) -> f64 {
     let golden: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("golden.json")).unwrap()).unwrap();
     let weights = dir.join(name);
@@ -31,7 +37,12 @@ fn check(dir: &Path, name: &str) -> f64 {
         meta.input_size as u64,
         golden["input_size"].as_u64().unwrap()
     );
-    let mut model = TerrainModel::load(&weights, meta, &Device::Cpu).unwrap();
+    let mut model = TerrainModel::load_on(&weights, meta, &Device::Cpu, engine).unwrap();
+    if engine == Engine::Fast && !FastResNet18::cpu_supported() {
+        eprintln!("SKIPPED the fast engine: this CPU has no AVX-512F (candle's path ran instead)");
+    } else {
+        assert_eq!(model.engine(), engine);
+    }
     assert_eq!(
         model.net().width() as u64,
         golden["width"].as_u64().unwrap()
@@ -54,7 +65,7 @@ fn check(dir: &Path, name: &str) -> f64 {
             worst = worst.max(d);
             assert!(
                 d < 1e-4,
-                "{name} {}: {ours:?} vs PyTorch {theirs:?}",
+                "{name} on {engine:?} {}: {ours:?} vs PyTorch {theirs:?}",
                 out["image"]
             );
         }

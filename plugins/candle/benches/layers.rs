@@ -1,0 +1,99 @@
+//! Where the fast path's time goes: each convolution of a full-width
+//! ResNet-18 (torchvision's shapes, batch 1, f32) at 400x400 and 224x224,
+//! the max pool, and the whole network, on every rayon thread. Criterion
+//! reports each layer's time; the multiply-adds are in the names (GFLOP/s
+//! = 2 * MMAC / ms / 1000).
+//!
+//!     cargo bench -p exohal-candle --bench layers [-- FILTER]
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use exohal_candle::FastResNet18;
+use exohal_candle::fast::{Activation, PackedConv, activation, max_pool};
+use exohal_candle::resnet::block_plan;
+use std::hint::black_box;
+
+/// Deterministic values in [-0.05, 0.05).
+fn values(n: usize, seed: usize) -> Vec<f32> {
+    (0..n)
+        .map(|i| (((i * 2_654_435_761 + seed * 40_503) % 1000) as f32 / 1000.0 - 0.5) * 0.1)
+        .collect()
+}
+
+fn conv(inputs: usize, outputs: usize, kernel: usize, stride: usize, padding: usize) -> PackedConv {
+    let w = values(
+        outputs * inputs * kernel * kernel,
+        inputs + outputs + kernel,
+    );
+    let b = values(outputs, 7);
+    PackedConv::pack(&w, &b, (inputs, outputs, kernel), (stride, padding)).unwrap()
+}
+
+fn input(h: usize, c: usize, pad: usize) -> Activation {
+    activation(h, h, c, pad, |y, x, ch| {
+        ((y * 31 + x * 17 + ch) % 13) as f32 * 0.1
+    })
+}
+
+fn layers(c: &mut Criterion) {
+    if !FastResNet18::cpu_supported() {
+        eprintln!("SKIPPED: this CPU has no AVX-512F, the fast path does not run here");
+        return;
+    }
+    for size in [400usize, 224] {
+        let mut group = c.benchmark_group(format!("resnet18-{size}"));
+        group.sample_size(20);
+        let stem = conv(3, 64, 7, 2, 3);
+        let x = input(size, 3, 3);
+        let mut out = stem.output_for(&x, 1);
+        let mmac = |conv: &PackedConv, out: &Activation| {
+            conv.macs_per_pixel() * out.shape().0 * out.shape().1 / 1_000_000
+        };
+        group.bench_function(format!("conv1 7x7/2 3-64 {}MMAC", mmac(&stem, &out)), |b| {
+            b.iter(|| stem.run(black_box(&x), &mut out, None, true))
+        });
+        let (h, w, ch) = out.shape();
+        let mut pooled = activation((h - 1) / 2 + 1, (w - 1) / 2 + 1, ch, 1, |_, _, _| 0.0);
+        group.bench_function("maxpool 3x3/2", |b| {
+            b.iter(|| max_pool(black_box(&out), &mut pooled))
+        });
+        let mut side = pooled.shape().0;
+        for (name, inputs, outputs, stride) in block_plan(64) {
+            let x = input(side, inputs, 1);
+            let conv1 = conv(inputs, outputs, 3, stride, 1);
+            let mut mid = conv1.output_for(&x, 1);
+            group.bench_function(
+                format!(
+                    "{name}.conv1 3x3/{stride} {inputs}-{outputs} {}MMAC",
+                    mmac(&conv1, &mid)
+                ),
+                |b| b.iter(|| conv1.run(black_box(&x), &mut mid, None, true)),
+            );
+            let conv2 = conv(outputs, outputs, 3, 1, 1);
+            let mut out = conv2.output_for(&mid, 1);
+            let residual = input(mid.shape().0, outputs, 0);
+            group.bench_function(
+                format!(
+                    "{name}.conv2 3x3/1 {outputs}-{outputs} +res {}MMAC",
+                    mmac(&conv2, &out)
+                ),
+                |b| b.iter(|| conv2.run(black_box(&mid), &mut out, Some(&residual), true)),
+            );
+            if stride != 1 {
+                let down = conv(inputs, outputs, 1, stride, 0);
+                let mut short = down.output_for(&x, 0);
+                group.bench_function(
+                    format!(
+                        "{name}.downsample 1x1/{stride} {inputs}-{outputs} {}MMAC",
+                        mmac(&down, &short)
+                    ),
+                    |b| b.iter(|| down.run(black_box(&x), &mut short, None, false)),
+                );
+            }
+            side = out.shape().0;
+        }
+        group.finish();
+    }
+}
+
+criterion_group!(benches, layers);
+criterion_main!(benches);

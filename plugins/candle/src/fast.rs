@@ -1,0 +1,1109 @@
+//! The fast CPU path of the ResNet-18: the same network as [`ResNet18`]
+//! (batch norm already folded at its load), run by a small direct
+//! convolution beside candle instead of candle's `conv2d`.
+//!
+//! * **Weights are packed once**, when the network is built: per block of
+//!   32 output channels (16 where a layer has no more), kernel row by kernel
+//!   row, `kw * inputs + c` inner, the block's channels contiguous and
+//!   64-byte aligned, so that the inner loop loads one or two AVX-512
+//!   registers of weights per step.
+//! * **Activations are NHWC with a zero border** of one pixel (three for
+//!   the stem's input), so a kernel row of one output pixel is a contiguous
+//!   run of `kernel * inputs` values and no convolution pads or copies.
+//! * **The kernel** computes up to 14 output pixels by 32 channels in 28
+//!   accumulator registers: per step it loads the weights once and
+//!   broadcasts each pixel's input, 28 fused multiply-adds for 16 loads
+//!   (direct, or implicit-GEMM, convolution: no im2col). Bias, ReLU and the
+//!   residual add happen on the accumulators before the one store.
+//! * **Both cores**: each convolution splits its (channel block, output row)
+//!   items into one contiguous range per rayon thread, block-major, so a
+//!   thread reuses its block's weights across rows; the max pool splits
+//!   rows.
+//! * **No allocation in steady state**: every activation buffer is made on
+//!   the first frame of an input size and reused.
+//!
+//! The kernel needs AVX-512F, detected at run time
+//! ([`FastResNet18::cpu_supported`]); without it the plugin runs candle's
+//! own path. Summation order differs from candle's and PyTorch's, so
+//! outputs agree to rounding (the golden test holds both within 1e-4;
+//! `tests/fast_conv.rs` checks each convolution against candle's `conv2d`).
+//!
+//! Why not candle's `CustomOp`: an op's `cpu_fwd` returns a fresh storage
+//! per call and sees NCHW tensors, so activations could be neither reused
+//! nor kept NHWC between layers. Tensors stay candle tensors at the edges
+//! ([`FastResNet18::forward`]).
+
+use crate::resnet::ResNet18;
+use candle_core::{DType, Device, Tensor};
+use rayon::prelude::*;
+
+/// f32 per AVX-512 register.
+const LANES: usize = 16;
+/// Output pixels per kernel call: at two registers of channels, 28 of the
+/// 32 registers hold accumulators, the rest a step's weights and one
+/// broadcast input. (Layers of 16 channels or fewer use one register and
+/// keep the 14 pixels.)
+const MAX_PIXELS: usize = 14;
+
+/// One register's worth of f32, 64-byte aligned.
+#[repr(C, align(64))]
+#[derive(Clone, Copy, Default)]
+struct Lane([f32; LANES]);
+
+/// f32 storage aligned to 64 bytes.
+struct Aligned {
+    lanes: Vec<Lane>,
+    len: usize,
+}
+
+impl Aligned {
+    fn zeros(len: usize) -> Self {
+        Self {
+            lanes: vec![Lane::default(); len.div_ceil(LANES)],
+            len,
+        }
+    }
+
+    fn as_slice(&self) -> &[f32] {
+        // SAFETY: `lanes` holds `len.div_ceil(LANES) * LANES >= len`
+        // initialised f32, laid out contiguously (`repr(C)` array).
+        unsafe { std::slice::from_raw_parts(self.lanes.as_ptr().cast(), self.len) }
+    }
+
+    fn as_mut_slice(&mut self) -> &mut [f32] {
+        // SAFETY: as in `as_slice`, borrowed mutably.
+        unsafe { std::slice::from_raw_parts_mut(self.lanes.as_mut_ptr().cast(), self.len) }
+    }
+}
+
+/// An NHWC activation (batch 1) with a zero border of `pad` pixels.
+pub struct Activation {
+    height: usize,
+    width: usize,
+    channels: usize,
+    pad: usize,
+    data: Aligned,
+}
+
+impl Activation {
+    fn new(height: usize, width: usize, channels: usize, pad: usize) -> Self {
+        Self {
+            height,
+            width,
+            channels,
+            pad,
+            data: Aligned::zeros((height + 2 * pad) * (width + 2 * pad) * channels),
+        }
+    }
+
+    /// Index of channel 0 of pixel (`y`, `x`) in border coordinates (the
+    /// first interior pixel is (`pad`, `pad`)).
+    fn index(&self, y: usize, x: usize) -> usize {
+        (y * (self.width + 2 * self.pad) + x) * self.channels
+    }
+
+    fn row_len(&self) -> usize {
+        (self.width + 2 * self.pad) * self.channels
+    }
+
+    /// Height, width, channels.
+    pub fn shape(&self) -> (usize, usize, usize) {
+        (self.height, self.width, self.channels)
+    }
+
+    /// The value at (`y`, `x`, `c`) of the interior.
+    pub fn get(&self, y: usize, x: usize, c: usize) -> f32 {
+        self.data.as_slice()[self.index(y + self.pad, x + self.pad) + c]
+    }
+
+    /// Whether every border value is still zero (the convolutions that read
+    /// this activation count on it).
+    pub fn border_is_zero(&self) -> bool {
+        let (h, w, c, pad) = (self.height, self.width, self.channels, self.pad);
+        let data = self.data.as_slice();
+        (0..h + 2 * pad).all(|y| {
+            (0..w + 2 * pad).all(|x| {
+                let inside = (pad..pad + h).contains(&y) && (pad..pad + w).contains(&x);
+                inside
+                    || data[self.index(y, x)..self.index(y, x) + c]
+                        .iter()
+                        .all(|v| *v == 0.0)
+            })
+        })
+    }
+
+    /// An NCHW tensor of batch 1 as an activation with border `pad`.
+    pub fn from_nchw(x: &Tensor, pad: usize) -> candle_core::Result<Self> {
+        let (n, c, h, w) = x.dims4()?;
+        if n != 1 {
+            candle_core::bail!("the fast path runs batch 1, got a batch of {n}");
+        }
+        let values = x.to_dtype(DType::F32)?.flatten_all()?.to_vec1::<f32>()?;
+        let mut a = Self::new(h, w, c, pad);
+        a.fill(|y, x, ch| values[(ch * h + y) * w + x]);
+        Ok(a)
+    }
+
+    /// Sets every interior value to `value(y, x, c)`.
+    fn fill(&mut self, value: impl Fn(usize, usize, usize) -> f32) {
+        let (h, w, c, pad) = (self.height, self.width, self.channels, self.pad);
+        for y in 0..h {
+            let start = self.index(y + pad, pad);
+            let row = &mut self.data.as_mut_slice()[start..start + w * c];
+            for (x, px) in row.chunks_exact_mut(c).enumerate() {
+                for (ch, v) in px.iter_mut().enumerate() {
+                    *v = value(y, x, ch);
+                }
+            }
+        }
+    }
+}
+
+/// A convolution (batch norm folded) with its weights packed for the
+/// kernel.
+pub struct PackedConv {
+    kernel: usize,
+    stride: usize,
+    padding: usize,
+    inputs: usize,
+    outputs: usize,
+    /// Registers of output channels per block: 2 (32 channels), or 1 for
+    /// layers of 16 or fewer.
+    regs: usize,
+    blocks: usize,
+    /// `[block][kh][kw * inputs + c][regs * 16]`.
+    weights: Aligned,
+    /// `[block][regs * 16]`, zero past `outputs`.
+    bias: Aligned,
+}
+
+impl PackedConv {
+    /// Packs PyTorch-layout weights `[outputs][inputs][kernel][kernel]` and
+    /// a bias of `outputs`.
+    pub fn pack(
+        weight: &[f32],
+        bias: &[f32],
+        (inputs, outputs, kernel): (usize, usize, usize),
+        (stride, padding): (usize, usize),
+    ) -> Result<Self, String> {
+        if weight.len() != outputs * inputs * kernel * kernel || bias.len() != outputs {
+            return Err(format!(
+                "packing a {kernel}x{kernel} convolution {inputs} -> {outputs}: {} weights and {} biases, expected {} and {outputs}",
+                weight.len(),
+                bias.len(),
+                outputs * inputs * kernel * kernel
+            ));
+        }
+        if kernel == 0 || stride == 0 || padding >= kernel.max(2) {
+            return Err(format!(
+                "packing a convolution: kernel {kernel}, stride {stride}, padding {padding} is not supported"
+            ));
+        }
+        let regs = if outputs > LANES { 2 } else { 1 };
+        let block = regs * LANES;
+        let blocks = outputs.div_ceil(block);
+        let run = kernel * inputs;
+        let mut weights = Aligned::zeros(blocks * kernel * run * block);
+        let w = weights.as_mut_slice();
+        for b in 0..blocks {
+            for kh in 0..kernel {
+                for kw in 0..kernel {
+                    for c in 0..inputs {
+                        let j = kw * inputs + c;
+                        for l in 0..block {
+                            let o = b * block + l;
+                            if o < outputs {
+                                w[((b * kernel + kh) * run + j) * block + l] =
+                                    weight[((o * inputs + c) * kernel + kh) * kernel + kw];
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        let mut packed_bias = Aligned::zeros(blocks * block);
+        packed_bias.as_mut_slice()[..outputs].copy_from_slice(bias);
+        Ok(Self {
+            kernel,
+            stride,
+            padding,
+            inputs,
+            outputs,
+            regs,
+            blocks,
+            weights,
+            bias: packed_bias,
+        })
+    }
+
+    /// Packs a candle convolution (stride, padding and dilation 1 or as
+    /// ResNet-18 uses them; groups 1).
+    pub fn from_candle(conv: &candle_nn::Conv2d) -> Result<Self, String> {
+        let e = |e: candle_core::Error| e.to_string();
+        let cfg = conv.config();
+        if cfg.dilation != 1 || cfg.groups != 1 {
+            return Err(format!(
+                "the fast path packs convolutions of dilation 1 and groups 1, got {} and {}",
+                cfg.dilation, cfg.groups
+            ));
+        }
+        let (outputs, inputs, kh, kw) = conv.weight().dims4().map_err(e)?;
+        if kh != kw {
+            return Err(format!("the fast path packs square kernels, got {kh}x{kw}"));
+        }
+        let weight = conv
+            .weight()
+            .to_dtype(DType::F32)
+            .and_then(|w| w.flatten_all())
+            .and_then(|w| w.to_vec1::<f32>())
+            .map_err(e)?;
+        let bias = match conv.bias() {
+            Some(b) => b
+                .to_dtype(DType::F32)
+                .and_then(|b| b.to_vec1::<f32>())
+                .map_err(e)?,
+            None => vec![0.0; outputs],
+        };
+        Self::pack(
+            &weight,
+            &bias,
+            (inputs, outputs, kh),
+            (cfg.stride, cfg.padding),
+        )
+    }
+
+    /// Output height and width for an input of `height` x `width`.
+    pub fn output_size(&self, height: usize, width: usize) -> (usize, usize) {
+        let out = |n: usize| (n + 2 * self.padding).saturating_sub(self.kernel) / self.stride + 1;
+        (out(height), out(width))
+    }
+
+    /// Output channels.
+    pub fn outputs(&self) -> usize {
+        self.outputs
+    }
+
+    /// An activation this convolution can write for `input`, with a border
+    /// of `pad`.
+    pub fn output_for(&self, input: &Activation, pad: usize) -> Activation {
+        let (h, w) = self.output_size(input.height, input.width);
+        Activation::new(h, w, self.outputs, pad)
+    }
+
+    /// Multiply-adds per output pixel.
+    pub fn macs_per_pixel(&self) -> usize {
+        self.kernel * self.kernel * self.inputs * self.outputs
+    }
+
+    /// `out = relu?(conv(input) + bias + residual?)`, on every rayon
+    /// thread. `input` needs a border of at least `padding`; `out` (and
+    /// `residual`) the output's shape.
+    pub fn run(
+        &self,
+        input: &Activation,
+        out: &mut Activation,
+        residual: Option<&Activation>,
+        relu: bool,
+    ) {
+        let (ho, wo) = self.output_size(input.height, input.width);
+        let fits = input.channels == self.inputs
+            && input.pad >= self.padding
+            && (out.height, out.width, out.channels) == (ho, wo, self.outputs)
+            && residual.is_none_or(|r| (r.height, r.width, r.channels) == (ho, wo, self.outputs));
+        debug_assert!(fits, "a fast convolution got buffers of the wrong shape");
+        if !fits || !FastResNet18::cpu_supported() {
+            return;
+        }
+        let maxp = MAX_PIXELS;
+        let tiling = self.tiling(input, out, residual);
+        let (units, group) = match tiling {
+            // Rows per group: enough tiles that a chunk's weights, loaded
+            // into L1 by the first tile, serve several.
+            Tiling::Rows { tiles_per_row } => (ho, 8usize.div_ceil(tiles_per_row)),
+            Tiling::Flat { pixels, .. } => (pixels.div_ceil(maxp), 8),
+        };
+        let target = Target {
+            out: SharedMut(out.data.lanes.as_mut_ptr().cast::<f32>()),
+            geometry: Geometry::of(out),
+        };
+        let threads = rayon::current_num_threads().max(1);
+        // Split the units (rows or tiles) when the input outweighs the
+        // weights (each thread then reads all weights and its share of the
+        // input), else the channel blocks (all the input, its share of the
+        // weights).
+        let split_units = units >= 4 * threads && input.data.len > self.weights.len;
+        let work = |t: usize| {
+            if split_units {
+                let (first, end) = (t * units / threads, (t + 1) * units / threads);
+                for u0 in (first..end).step_by(group) {
+                    for block in 0..self.blocks {
+                        // SAFETY: the shapes were checked above; these
+                        // units belong to this thread alone.
+                        unsafe {
+                            self.units(
+                                input,
+                                target,
+                                residual,
+                                relu,
+                                tiling,
+                                block,
+                                u0..(u0 + group).min(end),
+                            )
+                        };
+                    }
+                }
+            } else {
+                let items = self.blocks * units;
+                let (mut item, end) = (t * items / threads, (t + 1) * items / threads);
+                while item < end {
+                    let (block, u0) = (item / units, item % units);
+                    let n = group.min(units - u0).min(end - item);
+                    // SAFETY: the shapes were checked above; these items
+                    // belong to this thread alone, and each writes only its
+                    // own pixels' channels of its block.
+                    unsafe { self.units(input, target, residual, relu, tiling, block, u0..u0 + n) };
+                    item += n;
+                }
+            }
+        };
+        (0..threads).into_par_iter().for_each(work);
+    }
+
+    /// How to cut the output into kernel calls: flat tiles where a
+    /// stride-1 3x3 convolution's input, output and residual share one
+    /// padded width and a row cannot be cut into full tiles, else rows.
+    fn tiling(
+        &self,
+        input: &Activation,
+        out: &Activation,
+        residual: Option<&Activation>,
+    ) -> Tiling {
+        let maxp = MAX_PIXELS;
+        let wo = out.width;
+        let tiles_per_row = wo.div_ceil(maxp);
+        let shared_width = self.stride == 1
+            && self.kernel == 3
+            && self.padding == 1
+            && input.pad == 1
+            && out.pad == 1
+            && input.width == wo
+            && residual.is_none_or(|r| r.pad == 1);
+        // Rows leave tiles short of `maxp` pixels; flat tiles compute the
+        // two border columns of every row as well.
+        let row_fill = wo as f64 / (tiles_per_row * maxp) as f64;
+        let flat_fill = wo as f64 / (wo + 2) as f64;
+        if shared_width && flat_fill > row_fill {
+            Tiling::Flat {
+                padded_width: wo + 2,
+                pixels: (out.height - 1) * (wo + 2) + wo,
+            }
+        } else {
+            Tiling::Rows { tiles_per_row }
+        }
+    }
+
+    /// The reduction's chunks: kernel rows and input channels whose packed
+    /// weights (one channel block's) fit in about half of L1, with whether
+    /// all input channels are in one chunk.
+    fn chunks(&self) -> (usize, usize) {
+        const CHUNK_BYTES: usize = 24 * 1024;
+        let lane_bytes = self.regs * LANES * 4;
+        let row_bytes = self.kernel * self.inputs * lane_bytes;
+        if row_bytes <= CHUNK_BYTES {
+            // Whole kernel rows: as many as fit.
+            ((CHUNK_BYTES / row_bytes).clamp(1, self.kernel), self.inputs)
+        } else {
+            (
+                1,
+                (CHUNK_BYTES / (self.kernel * lane_bytes)).clamp(1, self.inputs),
+            )
+        }
+    }
+
+    /// Units `units` (rows or flat tiles) of one channel block, chunk by
+    /// chunk of the reduction: each chunk's weights stay in L1 over the
+    /// units' tiles.
+    ///
+    /// # Safety
+    /// The buffers have the shapes `run` checked, AVX-512F is present, and
+    /// no other thread writes these units and block of `out`.
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn units(
+        &self,
+        input: &Activation,
+        target: Target,
+        residual: Option<&Activation>,
+        relu: bool,
+        tiling: Tiling,
+        block: usize,
+        units: std::ops::Range<usize>,
+    ) {
+        let lanes = self.regs * LANES;
+        let full_run = self.kernel * self.inputs;
+        let mut masks = [0u16; 2];
+        for (r, mask) in masks.iter_mut().enumerate().take(self.regs) {
+            let first = block * lanes + r * LANES;
+            let n = self.outputs.saturating_sub(first).min(LANES);
+            *mask = if n == LANES {
+                u16::MAX
+            } else {
+                (1u16 << n) - 1
+            };
+        }
+        let (chunk_rows, chunk_channels) = self.chunks();
+        let block_weights = block * self.kernel * full_run * lanes;
+        let input_data = input.data.as_slice().as_ptr();
+        let weight_data = self.weights.as_slice().as_ptr();
+        let mut kh0 = 0;
+        while kh0 < self.kernel {
+            let kernel_rows = chunk_rows.min(self.kernel - kh0);
+            let mut c0 = 0;
+            while c0 < self.inputs {
+                let channels = chunk_channels.min(self.inputs - c0);
+                let first = kh0 == 0 && c0 == 0;
+                let last = kh0 + kernel_rows == self.kernel && c0 + channels == self.inputs;
+                // All channels at once: a kernel row is one contiguous run.
+                let (columns, run) = if channels == self.inputs {
+                    (1, full_run)
+                } else {
+                    (self.kernel, channels)
+                };
+                for unit in units.clone() {
+                    self.for_each_tile(input, &target.geometry, residual, tiling, unit, |tile| {
+                        let args = TileArgs {
+                            // SAFETY (the `add`s): within the buffers, by
+                            // the shapes `run` checked.
+                            input: unsafe {
+                                input_data.add(tile.input_at + kh0 * input.row_len() + c0)
+                            },
+                            row_stride: input.row_len(),
+                            pixel_stride: self.stride * self.inputs,
+                            kernel_rows,
+                            columns,
+                            column_stride: self.inputs,
+                            run,
+                            weights: unsafe {
+                                weight_data.add(block_weights + (kh0 * full_run + c0) * lanes)
+                            },
+                            weight_row_stride: full_run * lanes,
+                            weight_column_stride: self.inputs * lanes,
+                            bias: unsafe { self.bias.as_slice().as_ptr().add(block * lanes) },
+                            residual: match (residual, tile.residual_at) {
+                                (Some(r), Some(at)) if last => unsafe {
+                                    r.data.as_slice().as_ptr().add(at + block * lanes)
+                                },
+                                _ => std::ptr::null(),
+                            },
+                            residual_stride: residual.map_or(0, |r| r.channels),
+                            out: unsafe { target.out.0.add(tile.out_at + block * lanes) },
+                            out_stride: target.geometry.channels,
+                            masks,
+                            skip: tile.skip,
+                            first,
+                            relu: relu && last,
+                        };
+                        // SAFETY: AVX-512F is present (checked by `run`),
+                        // and the tile's reads and writes lie inside the
+                        // buffers.
+                        unsafe { dispatch(self.regs, tile.pixels, &args) };
+                    });
+                }
+                c0 += channels;
+            }
+            kh0 += kernel_rows;
+        }
+    }
+
+    /// Calls `f` for each tile of `unit`: a row's tiles, or one flat tile.
+    fn for_each_tile(
+        &self,
+        input: &Activation,
+        out: &Geometry,
+        residual: Option<&Activation>,
+        tiling: Tiling,
+        unit: usize,
+        mut f: impl FnMut(TilePlace),
+    ) {
+        let maxp = MAX_PIXELS;
+        match tiling {
+            Tiling::Rows { tiles_per_row } => {
+                let y = unit;
+                let wo = out.width;
+                let off = input.pad - self.padding;
+                let (base, extra) = (wo / tiles_per_row, wo % tiles_per_row);
+                let mut x0 = 0;
+                for tile in 0..tiles_per_row {
+                    let pixels = base + usize::from(tile < extra);
+                    f(TilePlace {
+                        input_at: input.index(y * self.stride + off, x0 * self.stride + off),
+                        out_at: out.index(y, x0),
+                        residual_at: residual.map(|r| r.index(y + r.pad, x0 + r.pad)),
+                        pixels,
+                        skip: 0,
+                    });
+                    x0 += pixels;
+                }
+            }
+            Tiling::Flat {
+                padded_width,
+                pixels,
+            } => {
+                // Output pixel q = y * padded_width + x reads the input
+                // from border pixel q on (kernel row 0, column 0), and
+                // lands on border pixel q + padded_width + 1 of the output
+                // and the residual; x >= width are border columns.
+                let q0 = unit * maxp;
+                let n = maxp.min(pixels - q0);
+                let mut skip = 0u32;
+                for i in 0..n {
+                    if (q0 + i) % padded_width >= out.width {
+                        skip |= 1 << i;
+                    }
+                }
+                let landing = (q0 + padded_width + 1) * out.channels;
+                f(TilePlace {
+                    input_at: q0 * input.channels,
+                    out_at: landing,
+                    residual_at: residual.map(|r| (q0 + padded_width + 1) * r.channels),
+                    pixels: n,
+                    skip,
+                });
+            }
+        }
+    }
+}
+
+/// How a convolution's output is cut into kernel calls.
+#[derive(Clone, Copy, Debug)]
+enum Tiling {
+    /// Each output row in near-equal tiles of at most `max_pixels`.
+    Rows { tiles_per_row: usize },
+    /// Runs of consecutive pixels across rows of the border-padded grid
+    /// (`padded_width` wide, `pixels` up to the last real one).
+    Flat { padded_width: usize, pixels: usize },
+}
+
+/// Where one tile reads and writes, as indices into the buffers (channel
+/// block 0).
+struct TilePlace {
+    input_at: usize,
+    out_at: usize,
+    residual_at: Option<usize>,
+    pixels: usize,
+    /// Pixels not to store (border columns of a flat tile).
+    skip: u32,
+}
+
+/// Where a convolution writes.
+#[derive(Clone, Copy)]
+struct Target {
+    out: SharedMut,
+    geometry: Geometry,
+}
+
+/// A raw pointer to an output buffer that threads write disjoint parts of.
+#[derive(Clone, Copy)]
+struct SharedMut(*mut f32);
+// SAFETY: every thread writes its own (block, row) items only.
+unsafe impl Send for SharedMut {}
+unsafe impl Sync for SharedMut {}
+
+/// Where an output activation's interior pixels are.
+#[derive(Clone, Copy)]
+struct Geometry {
+    width: usize,
+    padded_width: usize,
+    channels: usize,
+    pad: usize,
+}
+
+impl Geometry {
+    fn of(a: &Activation) -> Self {
+        Self {
+            width: a.width,
+            padded_width: a.width + 2 * a.pad,
+            channels: a.channels,
+            pad: a.pad,
+        }
+    }
+
+    fn index(&self, y: usize, x: usize) -> usize {
+        ((y + self.pad) * self.padded_width + x + self.pad) * self.channels
+    }
+}
+
+/// One kernel call: `pixels` output pixels of one row, one channel block,
+/// one chunk of the reduction (kernel rows, and all or some input
+/// channels).
+struct TileArgs {
+    /// The first input value of the chunk (its first kernel row, column 0,
+    /// first channel) for the tile's first pixel.
+    input: *const f32,
+    /// Values between kernel rows.
+    row_stride: usize,
+    /// Values between neighbouring output pixels' inputs.
+    pixel_stride: usize,
+    kernel_rows: usize,
+    /// Kernel columns looped over (1 when `run` spans whole kernel rows).
+    columns: usize,
+    /// Input values between kernel columns.
+    column_stride: usize,
+    /// Contiguous input values per kernel column.
+    run: usize,
+    weights: *const f32,
+    weight_row_stride: usize,
+    weight_column_stride: usize,
+    bias: *const f32,
+    /// Null, or the residual at the tile's first pixel and block (on the
+    /// last chunk only).
+    residual: *const f32,
+    residual_stride: usize,
+    out: *mut f32,
+    out_stride: usize,
+    /// Which lanes of each register are real channels.
+    masks: [u16; 2],
+    /// Pixels of the tile not to store (bit i: pixel i).
+    skip: u32,
+    /// The reduction's first chunk: start from the bias, not from `out`.
+    first: bool,
+    /// Clamp at zero before storing (the last chunk only).
+    relu: bool,
+}
+
+/// Calls the kernel for `regs` registers of channels and `pixels` pixels.
+///
+/// # Safety
+/// AVX-512F is present and `args` points inside its buffers.
+unsafe fn dispatch(regs: usize, pixels: usize, args: &TileArgs) {
+    macro_rules! kernels {
+        ($($p:literal)*) => {
+            match (regs, pixels) {
+                $(
+                    (1, $p) => unsafe { kernel::tile::<$p, 1>(args) },
+                    (2, $p) => unsafe { kernel::tile::<$p, 2>(args) },
+                )*
+                _ => debug_assert!(false, "no kernel for {regs} registers and {pixels} pixels"),
+            }
+        };
+    }
+    kernels!(1 2 3 4 5 6 7 8 9 10 11 12 13 14);
+}
+
+#[cfg(target_arch = "x86_64")]
+mod kernel {
+    use super::{LANES, TileArgs};
+    use std::arch::x86_64::*;
+
+    /// `P` pixels by `R` registers of output channels.
+    ///
+    /// # Safety
+    /// AVX-512F is present, and every pointer of `a` is valid for the
+    /// reads and writes the tile makes.
+    /// Steps of the reduction per pass of the inner loop.
+    const UNROLL: usize = 4;
+
+    /// One step of the reduction: one input value per pixel times one
+    /// register row of weights.
+    ///
+    /// # Safety
+    /// AVX-512F is present; `weights` holds step `j` and each pixel's run
+    /// in `x` reaches `j`.
+    #[inline]
+    #[target_feature(enable = "avx512f")]
+    unsafe fn step<const P: usize, const R: usize>(
+        acc: &mut [[__m512; R]; P],
+        x: *const f32,
+        weights: *const f32,
+        pixel_stride: usize,
+        j: usize,
+    ) {
+        let lanes = R * LANES;
+        let mut w = [_mm512_setzero_ps(); R];
+        for r in 0..R {
+            // SAFETY: packed weights, 64-byte aligned per register.
+            w[r] = unsafe { _mm512_load_ps(weights.add(j * lanes + r * LANES)) };
+        }
+        for (i, px) in acc.iter_mut().enumerate() {
+            // SAFETY: pixel i's input run lies in the input.
+            let v = _mm512_set1_ps(unsafe { *x.add(i * pixel_stride + j) });
+            for r in 0..R {
+                px[r] = _mm512_fmadd_ps(v, w[r], px[r]);
+            }
+        }
+    }
+
+    #[target_feature(enable = "avx512f")]
+    pub unsafe fn tile<const P: usize, const R: usize>(a: &TileArgs) {
+        let mut acc = [[_mm512_setzero_ps(); R]; P];
+        for r in 0..R {
+            if a.first {
+                // SAFETY: the bias has `R * 16` values per block, aligned.
+                let b = unsafe { _mm512_load_ps(a.bias.add(r * LANES)) };
+                for px in acc.iter_mut() {
+                    px[r] = b;
+                }
+            } else {
+                for (i, px) in acc.iter_mut().enumerate() {
+                    // SAFETY: the partial sums the previous chunk stored.
+                    px[r] = unsafe {
+                        _mm512_maskz_loadu_ps(a.masks[r], a.out.add(i * a.out_stride + r * LANES))
+                    };
+                }
+            }
+        }
+        for kh in 0..a.kernel_rows {
+            for kw in 0..a.columns {
+                // SAFETY: the chunk's rows and weights, within their buffers.
+                let x = unsafe { a.input.add(kh * a.row_stride + kw * a.column_stride) };
+                let weights = unsafe {
+                    a.weights
+                        .add(kh * a.weight_row_stride + kw * a.weight_column_stride)
+                };
+                // Four steps per pass, so that the pixels' addresses are
+                // computed once for four loads (the steps become
+                // displacements).
+                let whole = a.run / UNROLL * UNROLL;
+                for j0 in (0..whole).step_by(UNROLL) {
+                    for u in 0..UNROLL {
+                        // SAFETY: as below.
+                        unsafe { step::<P, R>(&mut acc, x, weights, a.pixel_stride, j0 + u) };
+                    }
+                }
+                for j in whole..a.run {
+                    // SAFETY: within the run, as the loop above.
+                    unsafe { step::<P, R>(&mut acc, x, weights, a.pixel_stride, j) };
+                }
+            }
+        }
+        let zero = _mm512_setzero_ps();
+        for (i, px) in acc.iter().enumerate() {
+            if a.skip & (1 << i) != 0 {
+                continue;
+            }
+            for r in 0..R {
+                let mut v = px[r];
+                if !a.residual.is_null() {
+                    // SAFETY: the residual has the output's shape.
+                    let res = unsafe {
+                        _mm512_maskz_loadu_ps(
+                            a.masks[r],
+                            a.residual.add(i * a.residual_stride + r * LANES),
+                        )
+                    };
+                    v = _mm512_add_ps(v, res);
+                }
+                if a.relu {
+                    v = _mm512_max_ps(v, zero);
+                }
+                // SAFETY: masked to the real channels of this pixel.
+                unsafe {
+                    _mm512_mask_storeu_ps(a.out.add(i * a.out_stride + r * LANES), a.masks[r], v)
+                };
+            }
+        }
+    }
+}
+
+#[cfg(not(target_arch = "x86_64"))]
+mod kernel {
+    use super::TileArgs;
+
+    /// Never called: [`super::FastResNet18::cpu_supported`] is false here.
+    pub unsafe fn tile<const P: usize, const R: usize>(_: &TileArgs) {}
+}
+
+/// 3x3 max pool, stride 2, padding 1, of a ReLU's output (so the zero
+/// border pads as torchvision's -inf does).
+pub fn max_pool(input: &Activation, out: &mut Activation) {
+    let (ho, wo) = (
+        (input.height + 2 - 3) / 2 + 1,
+        (input.width + 2 - 3) / 2 + 1,
+    );
+    if input.pad < 1 || (out.height, out.width, out.channels) != (ho, wo, input.channels) {
+        debug_assert!(false, "max pool buffers of the wrong shape");
+        return;
+    }
+    let c = input.channels;
+    let src = input.data.as_slice();
+    let row_len = out.row_len();
+    let (pad, ipad) = (out.pad, input.pad);
+    out.data
+        .as_mut_slice()
+        .par_chunks_mut(row_len)
+        .skip(pad)
+        .take(ho)
+        .enumerate()
+        .for_each(|(y, row)| {
+            for x in 0..wo {
+                let px = &mut row[(x + pad) * c..(x + pad + 1) * c];
+                let first = input.index(2 * y + ipad - 1, 2 * x + ipad - 1);
+                px.copy_from_slice(&src[first..first + c]);
+                for dy in 0..3 {
+                    for dx in 0..3 {
+                        let at = input.index(2 * y + ipad - 1 + dy, 2 * x + ipad - 1 + dx);
+                        // A compare and select (one `vmaxps` per 16
+                        // channels); a ReLU's output has no NaN to order.
+                        for (m, v) in px.iter_mut().zip(&src[at..at + c]) {
+                            *m = if *v > *m { *v } else { *m };
+                        }
+                    }
+                }
+            }
+        });
+}
+
+/// torchvision's names of the eight blocks.
+const BLOCK_NAMES: [&str; 8] = [
+    "layer1.0", "layer1.1", "layer2.0", "layer2.1", "layer3.0", "layer3.1", "layer4.0", "layer4.1",
+];
+
+/// A basic block, packed.
+struct FastBlock {
+    conv1: PackedConv,
+    conv2: PackedConv,
+    downsample: Option<PackedConv>,
+}
+
+/// The buffers of one input size.
+struct Workspace {
+    height: usize,
+    width: usize,
+    input: Activation,
+    stem: Activation,
+    pool: Activation,
+    /// Per block: after conv1, the shortcut (when downsampled), the output.
+    blocks: Vec<(Activation, Option<Activation>, Activation)>,
+    pooled: Vec<f32>,
+    logits: Vec<f32>,
+}
+
+/// The ResNet-18 on the fast CPU path.
+pub struct FastResNet18 {
+    stem: PackedConv,
+    blocks: Vec<FastBlock>,
+    /// `[classes][features]`.
+    fc_weight: Vec<f32>,
+    fc_bias: Vec<f32>,
+    workspace: Option<Workspace>,
+}
+
+impl FastResNet18 {
+    /// Whether this CPU runs the kernel (AVX-512F, detected at run time).
+    pub fn cpu_supported() -> bool {
+        #[cfg(target_arch = "x86_64")]
+        {
+            std::arch::is_x86_feature_detected!("avx512f")
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        {
+            false
+        }
+    }
+
+    /// Packs `net` (on the CPU). Err names what could not be packed.
+    pub fn from_net(net: &ResNet18) -> Result<Self, String> {
+        if !matches!(net.device(), Device::Cpu) {
+            return Err("the fast path runs on the CPU".into());
+        }
+        let e = |e: candle_core::Error| e.to_string();
+        let (stem, blocks, fc) = net.layers();
+        let blocks = blocks
+            .iter()
+            .map(|(conv1, conv2, downsample)| {
+                Ok(FastBlock {
+                    conv1: PackedConv::from_candle(conv1)?,
+                    conv2: PackedConv::from_candle(conv2)?,
+                    downsample: downsample.map(PackedConv::from_candle).transpose()?,
+                })
+            })
+            .collect::<Result<Vec<_>, String>>()?;
+        let fc_weight = fc
+            .weight()
+            .flatten_all()
+            .and_then(|w| w.to_vec1::<f32>())
+            .map_err(e)?;
+        let fc_bias = match fc.bias() {
+            Some(b) => b.to_vec1::<f32>().map_err(e)?,
+            None => vec![0.0; net.classes()],
+        };
+        Ok(Self {
+            stem: PackedConv::from_candle(stem)?,
+            blocks,
+            fc_weight,
+            fc_bias,
+            workspace: None,
+        })
+    }
+
+    /// Number of outputs.
+    pub fn classes(&self) -> usize {
+        self.fc_bias.len()
+    }
+
+    fn workspace(&mut self, height: usize, width: usize) -> &mut Workspace {
+        let fits = self
+            .workspace
+            .as_ref()
+            .is_some_and(|w| (w.height, w.width) == (height, width));
+        if !fits {
+            let input = Activation::new(height, width, 3, self.stem.padding);
+            let stem = self.stem.output_for(&input, 1);
+            let (ph, pw) = ((stem.height - 1) / 2 + 1, (stem.width - 1) / 2 + 1);
+            let pool = Activation::new(ph, pw, stem.channels, 1);
+            let mut blocks = Vec::with_capacity(self.blocks.len());
+            let mut previous = (ph, pw, stem.channels);
+            for block in &self.blocks {
+                let x = Activation::new(previous.0, previous.1, previous.2, 1);
+                let mid = block.conv1.output_for(&x, 1);
+                let shortcut = block.downsample.as_ref().map(|d| d.output_for(&x, 1));
+                let out = block.conv2.output_for(&mid, 1);
+                previous = out.shape();
+                blocks.push((mid, shortcut, out));
+            }
+            self.workspace = Some(Workspace {
+                height,
+                width,
+                input,
+                stem,
+                pool,
+                blocks,
+                pooled: vec![0.0; previous.2],
+                logits: vec![0.0; self.classes()],
+            });
+        }
+        self.workspace
+            .as_mut()
+            .unwrap_or_else(|| unreachable!("the workspace was just made"))
+    }
+
+    /// The input buffer for a `height` x `width` picture, for
+    /// [`Self::logits_of_input`]: NHWC, write the interior.
+    pub fn input_mut(&mut self, height: usize, width: usize) -> InputWriter<'_> {
+        InputWriter(&mut self.workspace(height, width).input)
+    }
+
+    /// The logits of what [`Self::input_mut`] wrote last.
+    pub fn logits_of_input(&mut self) -> &[f32] {
+        self.logits_timed(|_, _| {})
+    }
+
+    /// [`Self::logits_of_input`], calling `after(name, multiply_adds)` as
+    /// each stage ends (the stem's convolution, the max pool, each
+    /// convolution of each block as [`Self::layers`] names it, the head):
+    /// what the per-layer benchmark times.
+    pub fn logits_timed(&mut self, mut after: impl FnMut(&str, usize)) -> &[f32] {
+        let Some(ws) = self.workspace.as_mut() else {
+            return &[];
+        };
+        let pixels = |a: &Activation| a.height * a.width;
+        self.stem.run(&ws.input, &mut ws.stem, None, true);
+        after("conv1", self.stem.macs_per_pixel() * pixels(&ws.stem));
+        max_pool(&ws.stem, &mut ws.pool);
+        after("maxpool", 0);
+        let mut x = &ws.pool;
+        for (i, (block, (mid, shortcut, out))) in
+            self.blocks.iter().zip(ws.blocks.iter_mut()).enumerate()
+        {
+            let name = BLOCK_NAMES.get(i).copied().unwrap_or("layer");
+            block.conv1.run(x, mid, None, true);
+            after(name, block.conv1.macs_per_pixel() * pixels(mid));
+            let residual = match (&block.downsample, shortcut.as_mut()) {
+                (Some(d), Some(s)) => {
+                    d.run(x, s, None, false);
+                    after(name, d.macs_per_pixel() * pixels(s));
+                    &*s
+                }
+                _ => x,
+            };
+            block.conv2.run(mid, out, Some(residual), true);
+            after(name, block.conv2.macs_per_pixel() * pixels(out));
+            x = out;
+        }
+        // Global average pool, then the head.
+        let (h, w, c) = x.shape();
+        ws.pooled.fill(0.0);
+        let data = x.data.as_slice();
+        for y in 0..h {
+            let start = x.index(y + x.pad, x.pad);
+            for px in data[start..start + w * c].chunks_exact(c) {
+                for (s, v) in ws.pooled.iter_mut().zip(px) {
+                    *s += v;
+                }
+            }
+        }
+        let n = (h * w) as f32;
+        for s in &mut ws.pooled {
+            *s /= n;
+        }
+        for (k, logit) in ws.logits.iter_mut().enumerate() {
+            let row = &self.fc_weight[k * c..(k + 1) * c];
+            *logit = self.fc_bias[k] + row.iter().zip(&ws.pooled).map(|(a, b)| a * b).sum::<f32>();
+        }
+        after("head", self.fc_weight.len());
+        &ws.logits
+    }
+
+    /// Logits for an NCHW batch-1 input tensor, as [`ResNet18::forward`].
+    pub fn forward(&mut self, x: &Tensor) -> candle_core::Result<Tensor> {
+        let (_, _, h, w) = x.dims4()?;
+        let pad = self.stem.padding;
+        let input = Activation::from_nchw(x, pad)?;
+        self.workspace(h, w).input = input;
+        let logits = self.logits_of_input().to_vec();
+        let n = logits.len();
+        Tensor::from_vec(logits, (1, n), &Device::Cpu)
+    }
+
+    /// The packed convolutions in order, named as torchvision names them
+    /// (for tests and the per-layer benchmark).
+    pub fn layers(&self) -> Vec<(String, &PackedConv)> {
+        let mut layers = vec![("conv1".to_string(), &self.stem)];
+        for (i, b) in self.blocks.iter().enumerate() {
+            let name = format!("layer{}.{}", i / 2 + 1, i % 2);
+            layers.push((format!("{name}.conv1"), &b.conv1));
+            layers.push((format!("{name}.conv2"), &b.conv2));
+            if let Some(d) = &b.downsample {
+                layers.push((format!("{name}.downsample"), d));
+            }
+        }
+        layers
+    }
+}
+
+/// Writes a picture into the network's input buffer.
+pub struct InputWriter<'a>(&'a mut Activation);
+
+impl InputWriter<'_> {
+    /// Sets every interior value to `value(y, x, channel)`.
+    pub fn fill(&mut self, value: impl Fn(usize, usize, usize) -> f32) {
+        self.0.fill(value);
+    }
+
+    /// The interior, row by row: row `y` is `width * 3` values, RGB per
+    /// pixel.
+    pub fn rows(&mut self) -> impl Iterator<Item = &mut [f32]> {
+        let (h, w, c, pad) = (self.0.height, self.0.width, self.0.channels, self.0.pad);
+        let row_len = self.0.row_len();
+        self.0
+            .data
+            .as_mut_slice()
+            .chunks_exact_mut(row_len)
+            .skip(pad)
+            .take(h)
+            .map(move |row| &mut row[pad * c..(pad + w) * c])
+    }
+}
+
+/// An activation for tests and benchmarks: `value(y, x, c)` inside a zero
+/// border of `pad`.
+pub fn activation(
+    height: usize,
+    width: usize,
+    channels: usize,
+    pad: usize,
+    value: impl Fn(usize, usize, usize) -> f32,
+) -> Activation {
+    let mut a = Activation::new(height, width, channels, pad);
+    a.fill(value);
+    a
+}

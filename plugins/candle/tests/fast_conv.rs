@@ -1,0 +1,237 @@
+//! The fast CPU path against candle's reference: each packed convolution
+//! against `candle_nn::Conv2d` (candle's `conv2d`) on random shapes, and the
+//! whole network against [`ResNet18::forward`].
+//!
+//! The kernel needs AVX-512F; on a CPU without it these tests say they were
+//! skipped (the plugin then runs candle's path, which the golden test
+//! checks).
+
+use candle_core::{DType, Device, Tensor};
+use candle_nn::{Conv2d, Conv2dConfig, Module};
+use exohal_candle::fast::{PackedConv, activation};
+use exohal_candle::{FastResNet18, ResNet18};
+use proptest::prelude::*;
+
+fn skipped() -> bool {
+    if FastResNet18::cpu_supported() {
+        return false;
+    }
+    eprintln!("SKIPPED: this CPU has no AVX-512F, so the fast path is not used here");
+    true
+}
+
+/// A deterministic pseudo-random value in [-1, 1) for index `i` and `seed`.
+fn value(seed: u64, i: usize) -> f32 {
+    let mut z = seed ^ (i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^= z >> 31;
+    (z >> 40) as f32 / (1u64 << 23) as f32 - 1.0
+}
+
+struct Case {
+    inputs: usize,
+    outputs: usize,
+    kernel: usize,
+    stride: usize,
+    padding: usize,
+    height: usize,
+    width: usize,
+    residual: bool,
+    relu: bool,
+    seed: u64,
+}
+
+/// Largest difference between the fast convolution and candle's, and the
+/// largest magnitude of candle's output.
+fn compare(c: &Case) -> (f32, f32) {
+    let dev = Device::Cpu;
+    let n_w = c.outputs * c.inputs * c.kernel * c.kernel;
+    let weight: Vec<f32> = (0..n_w).map(|i| value(c.seed, i) * 0.2).collect();
+    let bias: Vec<f32> = (0..c.outputs).map(|i| value(c.seed + 1, i)).collect();
+    let x: Vec<f32> = (0..c.inputs * c.height * c.width)
+        .map(|i| value(c.seed + 2, i))
+        .collect();
+    let conv = Conv2d::new(
+        Tensor::from_vec(
+            weight.clone(),
+            (c.outputs, c.inputs, c.kernel, c.kernel),
+            &dev,
+        )
+        .unwrap(),
+        Some(Tensor::from_vec(bias.clone(), c.outputs, &dev).unwrap()),
+        Conv2dConfig {
+            padding: c.padding,
+            stride: c.stride,
+            dilation: 1,
+            groups: 1,
+            ..Default::default()
+        },
+    );
+    let xt = Tensor::from_vec(x.clone(), (1, c.inputs, c.height, c.width), &dev).unwrap();
+    let mut reference = conv.forward(&xt).unwrap();
+    let (_, _, ho, wo) = reference.dims4().unwrap();
+    let res: Vec<f32> = (0..c.outputs * ho * wo)
+        .map(|i| value(c.seed + 3, i))
+        .collect();
+    if c.residual {
+        reference = (reference
+            + Tensor::from_vec(res.clone(), (1, c.outputs, ho, wo), &dev).unwrap())
+        .unwrap();
+    }
+    if c.relu {
+        reference = reference.relu().unwrap();
+    }
+    let reference = reference.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+
+    let packed = PackedConv::pack(
+        &weight,
+        &bias,
+        (c.inputs, c.outputs, c.kernel),
+        (c.stride, c.padding),
+    )
+    .unwrap();
+    assert_eq!(packed.output_size(c.height, c.width), (ho, wo));
+    let input = activation(
+        c.height,
+        c.width,
+        c.inputs,
+        c.padding.max(1),
+        |y, x_, ch| x[(ch * c.height + y) * c.width + x_],
+    );
+    let residual = activation(ho, wo, c.outputs, 1, |y, x_, ch| {
+        res[(ch * ho + y) * wo + x_]
+    });
+    let mut out = packed.output_for(&input, 1);
+    packed.run(&input, &mut out, c.residual.then_some(&residual), c.relu);
+    assert!(
+        out.border_is_zero(),
+        "the convolution wrote into its output's border"
+    );
+    let mut worst = 0.0f32;
+    let mut largest = 0.0f32;
+    for ch in 0..c.outputs {
+        for y in 0..ho {
+            for x_ in 0..wo {
+                let r = reference[(ch * ho + y) * wo + x_];
+                worst = worst.max((out.get(y, x_, ch) - r).abs());
+                largest = largest.max(r.abs());
+            }
+        }
+    }
+    (worst, largest)
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 48, ..ProptestConfig::default() })]
+
+    /// ResNet-18's convolutions: 7x7/2 pad 3 (the stem), 3x3/1 and 3x3/2
+    /// pad 1, 1x1/2 pad 0, with any channel counts (partial channel blocks
+    /// included), sizes down to one pixel (row tiles and, for 3x3/1, flat
+    /// tiles across rows), residual and ReLU on or off; the output's
+    /// border stays zero.
+    #[test]
+    fn the_fast_convolution_is_candles(
+        (kernel, stride, padding) in prop::sample::select(vec![(7, 2, 3), (3, 1, 1), (3, 2, 1), (1, 2, 0), (1, 1, 0), (3, 1, 0)]),
+        inputs in 1usize..40,
+        outputs in 1usize..70,
+        height in 1usize..24,
+        width in 1usize..33,
+        residual in any::<bool>(),
+        relu in any::<bool>(),
+        seed in any::<u64>(),
+    ) {
+        prop_assume!(height + 2 * padding >= kernel && width + 2 * padding >= kernel);
+        if skipped() {
+            return Ok(());
+        }
+        let case = Case { inputs, outputs, kernel, stride, padding, height, width, residual, relu, seed };
+        let (worst, largest) = compare(&case);
+        // f32 sums of up to 7 * 7 * 40 terms in another order.
+        prop_assert!(worst <= 1e-5 * (1.0 + largest) * (kernel * kernel * inputs) as f32,
+            "{kernel}x{kernel}/{stride} pad {padding}, {inputs} -> {outputs}, {height}x{width}: off by {worst} (largest {largest})");
+    }
+}
+
+#[test]
+fn full_width_layers_agree_with_candle() {
+    if skipped() {
+        return;
+    }
+    // The shapes of torchvision's ResNet-18 at 224x224, one conv per stage.
+    for (inputs, outputs, kernel, stride, padding, size) in [
+        (3, 64, 7, 2, 3, 224),
+        (64, 64, 3, 1, 1, 56),
+        (64, 128, 3, 2, 1, 56),
+        (128, 256, 1, 2, 0, 28),
+        (512, 512, 3, 1, 1, 7),
+    ] {
+        let case = Case {
+            inputs,
+            outputs,
+            kernel,
+            stride,
+            padding,
+            height: size,
+            width: size,
+            residual: true,
+            relu: true,
+            seed: 11,
+        };
+        let (worst, largest) = compare(&case);
+        assert!(
+            worst <= 1e-4 * (1.0 + largest),
+            "{inputs} -> {outputs} {kernel}x{kernel}/{stride}: off by {worst} (largest {largest})"
+        );
+    }
+}
+
+#[test]
+fn the_fast_network_gives_candles_logits() {
+    if skipped() {
+        return;
+    }
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    for (weights, size) in [
+        (dir.join("tests/data/resnet/model.safetensors"), 64usize),
+        (
+            dir.join("../../models/sim-terrain-resnet18.safetensors"),
+            96,
+        ),
+        (
+            dir.join("../../models/sim-terrain-resnet18.safetensors"),
+            67,
+        ),
+    ] {
+        let load = || {
+            ResNet18::load(
+                exohal_candle::weights::Weights::load(&weights).unwrap(),
+                &Device::Cpu,
+            )
+            .unwrap()
+        };
+        let net = load();
+        let mut fast = FastResNet18::from_net(&net).unwrap();
+        for seed in 0..3u64 {
+            let x: Vec<f32> = (0..3 * size * size).map(|i| value(seed, i) * 2.0).collect();
+            let x = Tensor::from_vec(x, (1, 3, size, size), &Device::Cpu).unwrap();
+            let want = net.forward(&x).unwrap().flatten_all().unwrap();
+            let got = fast.forward(&x).unwrap().flatten_all().unwrap();
+            let diff = (want - got)
+                .unwrap()
+                .abs()
+                .unwrap()
+                .max(0)
+                .unwrap()
+                .to_dtype(DType::F32)
+                .unwrap()
+                .to_scalar::<f32>()
+                .unwrap();
+            assert!(
+                diff < 1e-4,
+                "{} at {size}: logits off by {diff}",
+                weights.display()
+            );
+        }
+    }
+}
