@@ -1,6 +1,6 @@
 //! Where the fast path's time goes: each convolution of a full-width
 //! ResNet-18 (torchvision's shapes, batch 1, f32) at 400x400 and 224x224,
-//! the max pool, and the whole network, on every rayon thread. Criterion
+//! the max pool, and the whole network, on every core. Criterion
 //! reports each layer's time; the multiply-adds are in the names (GFLOP/s
 //! = 2 * MMAC / ms / 1000).
 //!
@@ -10,6 +10,7 @@ use criterion::{Criterion, criterion_group, criterion_main};
 use exohal_candle::FastResNet18;
 use exohal_candle::fast::{Activation, PackedConv, activation, max_pool};
 use exohal_candle::resnet::block_plan;
+use exohal_candle::workers::Workers;
 use std::hint::black_box;
 
 /// Deterministic values in [-0.05, 0.05).
@@ -39,6 +40,7 @@ fn layers(c: &mut Criterion) {
         eprintln!("SKIPPED: this CPU has no AVX-512F, the fast path does not run here");
         return;
     }
+    let workers = Workers::per_core();
     for size in [400usize, 224] {
         let mut group = c.benchmark_group(format!("resnet18-{size}"));
         group.sample_size(20);
@@ -49,12 +51,12 @@ fn layers(c: &mut Criterion) {
             conv.macs_per_pixel() * out.shape().0 * out.shape().1 / 1_000_000
         };
         group.bench_function(format!("conv1 7x7/2 3-64 {}MMAC", mmac(&stem, &out)), |b| {
-            b.iter(|| stem.run(black_box(&x), &mut out, None, true))
+            b.iter(|| stem.run(&workers, black_box(&x), &mut out, None, true))
         });
         let (h, w, ch) = out.shape();
         let mut pooled = activation((h - 1) / 2 + 1, (w - 1) / 2 + 1, ch, 1, |_, _, _| 0.0);
         group.bench_function("maxpool 3x3/2", |b| {
-            b.iter(|| max_pool(black_box(&out), &mut pooled))
+            b.iter(|| max_pool(&workers, black_box(&out), &mut pooled))
         });
         let mut side = pooled.shape().0;
         for (name, inputs, outputs, stride) in block_plan(64) {
@@ -66,7 +68,7 @@ fn layers(c: &mut Criterion) {
                     "{name}.conv1 3x3/{stride} {inputs}-{outputs} {}MMAC",
                     mmac(&conv1, &mid)
                 ),
-                |b| b.iter(|| conv1.run(black_box(&x), &mut mid, None, true)),
+                |b| b.iter(|| conv1.run(&workers, black_box(&x), &mut mid, None, true)),
             );
             let conv2 = conv(outputs, outputs, 3, 1, 1);
             let mut out = conv2.output_for(&mid, 1);
@@ -76,7 +78,9 @@ fn layers(c: &mut Criterion) {
                     "{name}.conv2 3x3/1 {outputs}-{outputs} +res {}MMAC",
                     mmac(&conv2, &out)
                 ),
-                |b| b.iter(|| conv2.run(black_box(&mid), &mut out, Some(&residual), true)),
+                |b| {
+                    b.iter(|| conv2.run(&workers, black_box(&mid), &mut out, Some(&residual), true))
+                },
             );
             if stride != 1 {
                 let down = conv(inputs, outputs, 1, stride, 0);
@@ -86,7 +90,7 @@ fn layers(c: &mut Criterion) {
                         "{name}.downsample 1x1/{stride} {inputs}-{outputs} {}MMAC",
                         mmac(&down, &short)
                     ),
-                    |b| b.iter(|| down.run(black_box(&x), &mut short, None, false)),
+                    |b| b.iter(|| down.run(&workers, black_box(&x), &mut short, None, false)),
                 );
             }
             side = out.shape().0;

@@ -61,7 +61,7 @@ fn peak_mib() -> f64 {
         .map_or(0.0, |kib| kib / 1024.0)
 }
 
-/// The machine's f32 fused multiply-add peak on every rayon thread,
+/// The machine's f32 fused multiply-add peak on every core (a rayon thread each),
 /// GFLOP/s: 24 independent AVX-512 chains per thread (two FMA ports' worth
 /// at any latency this side of 12 cycles; 0 without AVX-512F), best of five
 /// runs.

@@ -15,10 +15,11 @@
 //!   broadcasts each pixel's input, 28 fused multiply-adds for 16 loads
 //!   (direct, or implicit-GEMM, convolution: no im2col). Bias, ReLU and the
 //!   residual add happen on the accumulators before the one store.
-//! * **Both cores**: each convolution splits its (channel block, output row)
-//!   items into one contiguous range per rayon thread, block-major, so a
-//!   thread reuses its block's weights across rows; the max pool splits
-//!   rows.
+//! * **Every core** ([`Workers`]: the calling thread and a helper per other
+//!   core): a convolution whose input outweighs its weights splits the
+//!   output rows between them (each reads all weights and its rows), else
+//!   the channel blocks (each reads all the input and its blocks' weights);
+//!   the max pool splits rows.
 //! * **No allocation in steady state**: every activation buffer is made on
 //!   the first frame of an input size and reused.
 //!
@@ -34,8 +35,8 @@
 //! ([`FastResNet18::forward`]).
 
 use crate::resnet::ResNet18;
+use crate::workers::Workers;
 use candle_core::{DType, Device, Tensor};
-use rayon::prelude::*;
 
 /// f32 per AVX-512 register.
 const LANES: usize = 16;
@@ -44,6 +45,12 @@ const LANES: usize = 16;
 /// broadcast input. (Layers of 16 channels or fewer use one register and
 /// keep the 14 pixels.)
 const MAX_PIXELS: usize = 14;
+
+/// Output pixels per kernel call at `regs` registers of channels (28
+/// accumulators at most).
+const fn max_pixels(regs: usize) -> usize {
+    if regs > 2 { 28 / regs } else { MAX_PIXELS }
+}
 
 /// One register's worth of f32, 64-byte aligned.
 #[repr(C, align(64))]
@@ -186,6 +193,29 @@ impl PackedConv {
         (inputs, outputs, kernel): (usize, usize, usize),
         (stride, padding): (usize, usize),
     ) -> Result<Self, String> {
+        let regs = if outputs > LANES { 2 } else { 1 };
+        Self::pack_with_registers(
+            weight,
+            bias,
+            (inputs, outputs, kernel),
+            (stride, padding),
+            regs,
+        )
+    }
+
+    /// [`Self::pack`] with `regs` (1, 2 or 4) registers of output channels
+    /// per kernel call, for comparing kernel shapes.
+    #[doc(hidden)]
+    pub fn pack_with_registers(
+        weight: &[f32],
+        bias: &[f32],
+        (inputs, outputs, kernel): (usize, usize, usize),
+        (stride, padding): (usize, usize),
+        regs: usize,
+    ) -> Result<Self, String> {
+        if ![1, 2, 4].contains(&regs) {
+            return Err(format!("{regs} registers per block: expected 1, 2 or 4"));
+        }
         if weight.len() != outputs * inputs * kernel * kernel || bias.len() != outputs {
             return Err(format!(
                 "packing a {kernel}x{kernel} convolution {inputs} -> {outputs}: {} weights and {} biases, expected {} and {outputs}",
@@ -199,7 +229,6 @@ impl PackedConv {
                 "packing a convolution: kernel {kernel}, stride {stride}, padding {padding} is not supported"
             ));
         }
-        let regs = if outputs > LANES { 2 } else { 1 };
         let block = regs * LANES;
         let blocks = outputs.div_ceil(block);
         let run = kernel * inputs;
@@ -295,11 +324,12 @@ impl PackedConv {
         self.kernel * self.kernel * self.inputs * self.outputs
     }
 
-    /// `out = relu?(conv(input) + bias + residual?)`, on every rayon
-    /// thread. `input` needs a border of at least `padding`; `out` (and
+    /// `out = relu?(conv(input) + bias + residual?)`, on every part of
+    /// `workers`. `input` needs a border of at least `padding`; `out` (and
     /// `residual`) the output's shape.
     pub fn run(
         &self,
+        workers: &Workers,
         input: &Activation,
         out: &mut Activation,
         residual: Option<&Activation>,
@@ -314,7 +344,7 @@ impl PackedConv {
         if !fits || !FastResNet18::cpu_supported() {
             return;
         }
-        let maxp = MAX_PIXELS;
+        let maxp = max_pixels(self.regs);
         let tiling = self.tiling(input, out, residual);
         let (units, group) = match tiling {
             // Rows per group: enough tiles that a chunk's weights, loaded
@@ -326,7 +356,7 @@ impl PackedConv {
             out: SharedMut(out.data.lanes.as_mut_ptr().cast::<f32>()),
             geometry: Geometry::of(out),
         };
-        let threads = rayon::current_num_threads().max(1);
+        let threads = workers.parts();
         // Split the units (rows or tiles) when the input outweighs the
         // weights (each thread then reads all weights and its share of the
         // input), else the channel blocks (all the input, its share of the
@@ -366,7 +396,7 @@ impl PackedConv {
                 }
             }
         };
-        (0..threads).into_par_iter().for_each(work);
+        workers.run(&work);
     }
 
     /// How to cut the output into kernel calls: flat tiles where a
@@ -378,7 +408,7 @@ impl PackedConv {
         out: &Activation,
         residual: Option<&Activation>,
     ) -> Tiling {
-        let maxp = MAX_PIXELS;
+        let maxp = max_pixels(self.regs);
         let wo = out.width;
         let tiles_per_row = wo.div_ceil(maxp);
         let shared_width = self.stride == 1
@@ -440,7 +470,7 @@ impl PackedConv {
     ) {
         let lanes = self.regs * LANES;
         let full_run = self.kernel * self.inputs;
-        let mut masks = [0u16; 2];
+        let mut masks = [0u16; 4];
         for (r, mask) in masks.iter_mut().enumerate().take(self.regs) {
             let first = block * lanes + r * LANES;
             let n = self.outputs.saturating_sub(first).min(LANES);
@@ -524,7 +554,7 @@ impl PackedConv {
         unit: usize,
         mut f: impl FnMut(TilePlace),
     ) {
-        let maxp = MAX_PIXELS;
+        let maxp = max_pixels(self.regs);
         match tiling {
             Tiling::Rows { tiles_per_row } => {
                 let y = unit;
@@ -608,6 +638,14 @@ struct SharedMut(*mut f32);
 unsafe impl Send for SharedMut {}
 unsafe impl Sync for SharedMut {}
 
+impl SharedMut {
+    /// The pointer (a method, so that closures capture the `Sync` wrapper
+    /// rather than its field).
+    fn get(self) -> *mut f32 {
+        self.0
+    }
+}
+
 /// Where an output activation's interior pixels are.
 #[derive(Clone, Copy)]
 struct Geometry {
@@ -661,7 +699,7 @@ struct TileArgs {
     out: *mut f32,
     out_stride: usize,
     /// Which lanes of each register are real channels.
-    masks: [u16; 2],
+    masks: [u16; 4],
     /// Pixels of the tile not to store (bit i: pixel i).
     skip: u32,
     /// The reduction's first chunk: start from the bias, not from `out`.
@@ -682,6 +720,13 @@ unsafe fn dispatch(regs: usize, pixels: usize, args: &TileArgs) {
                     (1, $p) => unsafe { kernel::tile::<$p, 1>(args) },
                     (2, $p) => unsafe { kernel::tile::<$p, 2>(args) },
                 )*
+                (4, 1) => unsafe { kernel::tile::<1, 4>(args) },
+                (4, 2) => unsafe { kernel::tile::<2, 4>(args) },
+                (4, 3) => unsafe { kernel::tile::<3, 4>(args) },
+                (4, 4) => unsafe { kernel::tile::<4, 4>(args) },
+                (4, 5) => unsafe { kernel::tile::<5, 4>(args) },
+                (4, 6) => unsafe { kernel::tile::<6, 4>(args) },
+                (4, 7) => unsafe { kernel::tile::<7, 4>(args) },
                 _ => debug_assert!(false, "no kernel for {regs} registers and {pixels} pixels"),
             }
         };
@@ -814,7 +859,7 @@ mod kernel {
 
 /// 3x3 max pool, stride 2, padding 1, of a ReLU's output (so the zero
 /// border pads as torchvision's -inf does).
-pub fn max_pool(input: &Activation, out: &mut Activation) {
+pub fn max_pool(workers: &Workers, input: &Activation, out: &mut Activation) {
     let (ho, wo) = (
         (input.height + 2 - 3) / 2 + 1,
         (input.width + 2 - 3) / 2 + 1,
@@ -827,13 +872,15 @@ pub fn max_pool(input: &Activation, out: &mut Activation) {
     let src = input.data.as_slice();
     let row_len = out.row_len();
     let (pad, ipad) = (out.pad, input.pad);
-    out.data
-        .as_mut_slice()
-        .par_chunks_mut(row_len)
-        .skip(pad)
-        .take(ho)
-        .enumerate()
-        .for_each(|(y, row)| {
+    let parts = workers.parts();
+    let target = SharedMut(out.data.lanes.as_mut_ptr().cast::<f32>());
+    workers.run(&|part| {
+        for y in part * ho / parts..(part + 1) * ho / parts {
+            // SAFETY: row y of the interior belongs to this part alone, and
+            // lies inside `out` (its shape was checked above).
+            let row = unsafe {
+                std::slice::from_raw_parts_mut(target.get().add((y + pad) * row_len), row_len)
+            };
             for x in 0..wo {
                 let px = &mut row[(x + pad) * c..(x + pad + 1) * c];
                 let first = input.index(2 * y + ipad - 1, 2 * x + ipad - 1);
@@ -849,7 +896,8 @@ pub fn max_pool(input: &Activation, out: &mut Activation) {
                     }
                 }
             }
-        });
+        }
+    });
 }
 
 /// torchvision's names of the eight blocks.
@@ -885,6 +933,7 @@ pub struct FastResNet18 {
     fc_weight: Vec<f32>,
     fc_bias: Vec<f32>,
     workspace: Option<Workspace>,
+    workers: Workers,
 }
 
 impl FastResNet18 {
@@ -932,6 +981,7 @@ impl FastResNet18 {
             fc_weight,
             fc_bias,
             workspace: None,
+            workers: Workers::per_core(),
         })
     }
 
@@ -996,26 +1046,29 @@ impl FastResNet18 {
             return &[];
         };
         let pixels = |a: &Activation| a.height * a.width;
-        self.stem.run(&ws.input, &mut ws.stem, None, true);
+        self.stem
+            .run(&self.workers, &ws.input, &mut ws.stem, None, true);
         after("conv1", self.stem.macs_per_pixel() * pixels(&ws.stem));
-        max_pool(&ws.stem, &mut ws.pool);
+        max_pool(&self.workers, &ws.stem, &mut ws.pool);
         after("maxpool", 0);
         let mut x = &ws.pool;
         for (i, (block, (mid, shortcut, out))) in
             self.blocks.iter().zip(ws.blocks.iter_mut()).enumerate()
         {
             let name = BLOCK_NAMES.get(i).copied().unwrap_or("layer");
-            block.conv1.run(x, mid, None, true);
+            block.conv1.run(&self.workers, x, mid, None, true);
             after(name, block.conv1.macs_per_pixel() * pixels(mid));
             let residual = match (&block.downsample, shortcut.as_mut()) {
                 (Some(d), Some(s)) => {
-                    d.run(x, s, None, false);
+                    d.run(&self.workers, x, s, None, false);
                     after(name, d.macs_per_pixel() * pixels(s));
                     &*s
                 }
                 _ => x,
             };
-            block.conv2.run(mid, out, Some(residual), true);
+            block
+                .conv2
+                .run(&self.workers, mid, out, Some(residual), true);
             after(name, block.conv2.macs_per_pixel() * pixels(out));
             x = out;
         }

@@ -14,6 +14,7 @@ pub mod plugin;
 pub mod resnet;
 pub mod train;
 pub mod weights;
+pub mod workers;
 
 pub use fast::FastResNet18;
 pub use model::{ModelMeta, TerrainModel};

@@ -9,6 +9,7 @@
 use candle_core::{DType, Device, Tensor};
 use candle_nn::{Conv2d, Conv2dConfig, Module};
 use exohal_candle::fast::{PackedConv, activation};
+use exohal_candle::workers::Workers;
 use exohal_candle::{FastResNet18, ResNet18};
 use proptest::prelude::*;
 
@@ -45,6 +46,7 @@ struct Case {
 /// Largest difference between the fast convolution and candle's, and the
 /// largest magnitude of candle's output.
 fn compare(c: &Case) -> (f32, f32) {
+    let workers = Workers::per_core();
     let dev = Device::Cpu;
     let n_w = c.outputs * c.inputs * c.kernel * c.kernel;
     let weight: Vec<f32> = (0..n_w).map(|i| value(c.seed, i) * 0.2).collect();
@@ -103,7 +105,13 @@ fn compare(c: &Case) -> (f32, f32) {
         res[(ch * ho + y) * wo + x_]
     });
     let mut out = packed.output_for(&input, 1);
-    packed.run(&input, &mut out, c.residual.then_some(&residual), c.relu);
+    packed.run(
+        &workers,
+        &input,
+        &mut out,
+        c.residual.then_some(&residual),
+        c.relu,
+    );
     assert!(
         out.border_is_zero(),
         "the convolution wrote into its output's border"
