@@ -103,6 +103,47 @@ fn bad_weights_and_metadata_are_named() {
         e.contains("the network has width 4, its metadata says 64"),
         "{e}"
     );
+    let out = run(&[&weights, "classifier.engine=\"gpu\""]);
+    let e = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert!(
+        e.contains("engine: expected \"fast\"") && e.contains("got \"gpu\""),
+        "{e}"
+    );
+}
+
+#[test]
+fn both_engines_give_the_same_answers_through_classify() {
+    // The shipped model on the sample pictures: the fast engine (the
+    // default) and candle's stock path, named as a profile names the keys.
+    let answers = |engine: &str| {
+        let out = exohal(&[
+            "classify",
+            "--classifier",
+            "candle",
+            "--set",
+            "classifier.weights=\"models/sim-terrain-resnet18.safetensors\"",
+            "--set",
+            &format!("classifier.engine=\"{engine}\""),
+            "--images",
+            "data/terrain-samples",
+            "--json",
+        ]);
+        let doc: serde_json::Value = serde_json::from_str(succeeded(&out).trim()).unwrap();
+        doc["images"].as_array().unwrap().clone()
+    };
+    let (fast, stock) = (answers("fast"), answers("candle"));
+    assert_eq!(fast.len(), 12);
+    assert_eq!(fast.len(), stock.len());
+    for (f, s) in fast.iter().zip(&stock) {
+        assert_eq!(f["path"], s["path"]);
+        assert_eq!(f["class"], s["class"], "{f} vs {s}");
+        for c in ["IS", "LG", "DS"] {
+            let d = (f["probabilities"][c].as_f64().unwrap()
+                - s["probabilities"][c].as_f64().unwrap())
+            .abs();
+            assert!(d < 1e-4, "{c}: {f} vs {s}");
+        }
+    }
 }
 
 #[test]
