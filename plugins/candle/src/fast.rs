@@ -35,6 +35,7 @@
 //! ([`FastResNet18::forward`]).
 
 use crate::resnet::ResNet18;
+use crate::winograd::WinogradConv;
 use crate::workers::Workers;
 use candle_core::{DType, Device, Tensor};
 
@@ -85,15 +86,15 @@ impl Aligned {
 
 /// An NHWC activation (batch 1) with a zero border of `pad` pixels.
 pub struct Activation {
-    height: usize,
-    width: usize,
-    channels: usize,
-    pad: usize,
+    pub(crate) height: usize,
+    pub(crate) width: usize,
+    pub(crate) channels: usize,
+    pub(crate) pad: usize,
     data: Aligned,
 }
 
 impl Activation {
-    fn new(height: usize, width: usize, channels: usize, pad: usize) -> Self {
+    pub(crate) fn new(height: usize, width: usize, channels: usize, pad: usize) -> Self {
         Self {
             height,
             width,
@@ -105,8 +106,16 @@ impl Activation {
 
     /// Index of channel 0 of pixel (`y`, `x`) in border coordinates (the
     /// first interior pixel is (`pad`, `pad`)).
-    fn index(&self, y: usize, x: usize) -> usize {
+    pub(crate) fn index(&self, y: usize, x: usize) -> usize {
         (y * (self.width + 2 * self.pad) + x) * self.channels
+    }
+
+    pub(crate) fn values(&self) -> &[f32] {
+        self.data.as_slice()
+    }
+
+    pub(crate) fn values_ptr(&mut self) -> *mut f32 {
+        self.data.lanes.as_mut_ptr().cast()
     }
 
     fn row_len(&self) -> usize {
@@ -429,6 +438,39 @@ impl PackedConv {
             }
         } else {
             Tiling::Rows { tiles_per_row }
+        }
+    }
+
+    /// [`Self::run`] on the calling thread alone, for work its caller has
+    /// already split between threads.
+    pub fn run_serial(
+        &self,
+        input: &Activation,
+        out: &mut Activation,
+        residual: Option<&Activation>,
+        relu: bool,
+    ) {
+        let (ho, wo) = self.output_size(input.height, input.width);
+        let fits = input.channels == self.inputs
+            && input.pad >= self.padding
+            && (out.height, out.width, out.channels) == (ho, wo, self.outputs)
+            && residual.is_none_or(|r| (r.height, r.width, r.channels) == (ho, wo, self.outputs));
+        debug_assert!(fits, "a fast convolution got buffers of the wrong shape");
+        if !fits || !FastResNet18::cpu_supported() {
+            return;
+        }
+        let tiling = self.tiling(input, out, residual);
+        let units = match tiling {
+            Tiling::Rows { .. } => ho,
+            Tiling::Flat { pixels, .. } => pixels.div_ceil(max_pixels(self.regs)),
+        };
+        let target = Target {
+            out: SharedMut(out.data.lanes.as_mut_ptr().cast::<f32>()),
+            geometry: Geometry::of(out),
+        };
+        for block in 0..self.blocks {
+            // SAFETY: the shapes were checked above; one thread writes all.
+            unsafe { self.units(input, target, residual, relu, tiling, block, 0..units) };
         }
     }
 
@@ -910,6 +952,29 @@ struct FastBlock {
     conv1: PackedConv,
     conv2: PackedConv,
     downsample: Option<PackedConv>,
+    /// The 3x3/1 convolutions by F(2x2, 3x3), for the stages where it
+    /// pays ([`WinogradConv::pays`]).
+    conv1_winograd: Option<WinogradConv>,
+    conv2_winograd: Option<WinogradConv>,
+}
+
+impl FastBlock {
+    /// conv1 or conv2, whichever way pays at this size.
+    fn conv(
+        direct: &PackedConv,
+        winograd: Option<&WinogradConv>,
+        workers: &Workers,
+        input: &Activation,
+        out: &mut Activation,
+        residual: Option<&Activation>,
+    ) {
+        match winograd {
+            Some(w) if w.pays(out.height, out.width, workers) => {
+                w.run(workers, input, out, residual, true)
+            }
+            _ => direct.run(workers, input, out, residual, true),
+        }
+    }
 }
 
 /// The buffers of one input size.
@@ -956,6 +1021,7 @@ impl FastResNet18 {
         }
         let e = |e: candle_core::Error| e.to_string();
         let (stem, blocks, fc) = net.layers();
+        let workers = Workers::per_core();
         let blocks = blocks
             .iter()
             .map(|(conv1, conv2, downsample)| {
@@ -963,6 +1029,8 @@ impl FastResNet18 {
                     conv1: PackedConv::from_candle(conv1)?,
                     conv2: PackedConv::from_candle(conv2)?,
                     downsample: downsample.map(PackedConv::from_candle).transpose()?,
+                    conv1_winograd: WinogradConv::from_candle(conv1, &workers)?,
+                    conv2_winograd: WinogradConv::from_candle(conv2, &workers)?,
                 })
             })
             .collect::<Result<Vec<_>, String>>()?;
@@ -981,7 +1049,7 @@ impl FastResNet18 {
             fc_weight,
             fc_bias,
             workspace: None,
-            workers: Workers::per_core(),
+            workers,
         })
     }
 
@@ -1056,7 +1124,8 @@ impl FastResNet18 {
             self.blocks.iter().zip(ws.blocks.iter_mut()).enumerate()
         {
             let name = BLOCK_NAMES.get(i).copied().unwrap_or("layer");
-            block.conv1.run(&self.workers, x, mid, None, true);
+            let w = &self.workers;
+            FastBlock::conv(&block.conv1, block.conv1_winograd.as_ref(), w, x, mid, None);
             after(name, block.conv1.macs_per_pixel() * pixels(mid));
             let residual = match (&block.downsample, shortcut.as_mut()) {
                 (Some(d), Some(s)) => {
@@ -1066,9 +1135,14 @@ impl FastResNet18 {
                 }
                 _ => x,
             };
-            block
-                .conv2
-                .run(&self.workers, mid, out, Some(residual), true);
+            FastBlock::conv(
+                &block.conv2,
+                block.conv2_winograd.as_ref(),
+                w,
+                mid,
+                out,
+                Some(residual),
+            );
             after(name, block.conv2.macs_per_pixel() * pixels(out));
             x = out;
         }

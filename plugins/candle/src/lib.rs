@@ -14,6 +14,7 @@ pub mod plugin;
 pub mod resnet;
 pub mod train;
 pub mod weights;
+pub mod winograd;
 pub mod workers;
 
 pub use fast::FastResNet18;

@@ -243,3 +243,84 @@ fn the_fast_network_gives_candles_logits() {
         }
     }
 }
+
+#[test]
+fn winograd_is_candles_convolution() {
+    if skipped() {
+        return;
+    }
+    use exohal_candle::winograd::WinogradConv;
+    let workers = Workers::per_core();
+    let dev = Device::Cpu;
+    for (inputs, outputs, height, width, residual, seed) in [
+        (3usize, 5usize, 1usize, 1usize, false, 1u64),
+        (8, 16, 7, 9, true, 2),
+        (16, 40, 12, 13, true, 3),
+        (64, 64, 56, 56, true, 4),
+        (128, 128, 25, 25, false, 5),
+        (5, 33, 30, 3, true, 6),
+    ] {
+        let weight: Vec<f32> = (0..outputs * inputs * 9)
+            .map(|i| value(seed, i) * 0.2)
+            .collect();
+        let bias: Vec<f32> = (0..outputs).map(|i| value(seed + 1, i)).collect();
+        let x: Vec<f32> = (0..inputs * height * width)
+            .map(|i| value(seed + 2, i))
+            .collect();
+        let res: Vec<f32> = (0..outputs * height * width)
+            .map(|i| value(seed + 3, i))
+            .collect();
+        let conv = Conv2d::new(
+            Tensor::from_vec(weight.clone(), (outputs, inputs, 3, 3), &dev).unwrap(),
+            Some(Tensor::from_vec(bias.clone(), outputs, &dev).unwrap()),
+            Conv2dConfig {
+                padding: 1,
+                stride: 1,
+                dilation: 1,
+                groups: 1,
+                ..Default::default()
+            },
+        );
+        let xt = Tensor::from_vec(x.clone(), (1, inputs, height, width), &dev).unwrap();
+        let mut reference = conv.forward(&xt).unwrap();
+        if residual {
+            reference = (reference
+                + Tensor::from_vec(res.clone(), (1, outputs, height, width), &dev).unwrap())
+            .unwrap();
+        }
+        let reference = reference
+            .relu()
+            .unwrap()
+            .flatten_all()
+            .unwrap()
+            .to_vec1::<f32>()
+            .unwrap();
+        let wino = WinogradConv::new(&weight, &bias, inputs, outputs)
+            .unwrap()
+            .for_workers(&workers);
+        let input = activation(height, width, inputs, 1, |y, x_, c| {
+            x[(c * height + y) * width + x_]
+        });
+        let r = activation(height, width, outputs, 1, |y, x_, c| {
+            res[(c * height + y) * width + x_]
+        });
+        let mut out = activation(height, width, outputs, 1, |_, _, _| 0.0);
+        for _ in 0..2 {
+            wino.run(&workers, &input, &mut out, residual.then_some(&r), true);
+        }
+        assert!(out.border_is_zero(), "Winograd wrote into the border");
+        let mut worst = 0.0f32;
+        for c in 0..outputs {
+            for y in 0..height {
+                for x_ in 0..width {
+                    worst = worst
+                        .max((out.get(y, x_, c) - reference[(c * height + y) * width + x_]).abs());
+                }
+            }
+        }
+        assert!(
+            worst < 1e-4,
+            "{inputs} -> {outputs} at {height}x{width}: off by {worst}"
+        );
+    }
+}

@@ -1,0 +1,68 @@
+//! F(2x2, 3x3) against the direct kernel on ResNet-18's 3x3/1 shapes, in
+//! turn in one process (best of 25 rounds), on every core: effective
+//! GFLOP/s (the direct convolution's multiply-adds over the time).
+//!
+//!     cargo run --release -p exohal-candle --example winograd_vs_direct
+
+use exohal_candle::fast::{PackedConv, activation};
+use exohal_candle::winograd::WinogradConv;
+use exohal_candle::workers::Workers;
+use std::time::Instant;
+
+fn values(n: usize, seed: usize) -> Vec<f32> {
+    (0..n)
+        .map(|i| (((i * 2_654_435_761 + seed * 40_503) % 1000) as f32 / 1000.0 - 0.5) * 0.1)
+        .collect()
+}
+
+fn main() {
+    if !exohal_candle::FastResNet18::cpu_supported() {
+        eprintln!("SKIPPED: this CPU has no AVX-512F");
+        return;
+    }
+    let workers = Workers::per_core();
+    for (side, c) in [
+        (100usize, 64usize),
+        (56, 64),
+        (50, 128),
+        (28, 128),
+        (25, 256),
+        (14, 256),
+        (13, 512),
+        (7, 512),
+    ] {
+        let w = values(c * c * 9, 1);
+        let b = values(c, 2);
+        let direct = PackedConv::pack(&w, &b, (c, c, 3), (1, 1)).unwrap();
+        let wino = WinogradConv::new(&w, &b, c, c)
+            .unwrap()
+            .for_workers(&workers);
+        let x = activation(side, side, c, 1, |y, x, ch| {
+            ((y * 31 + x * 17 + ch) % 13) as f32 * 0.1
+        });
+        let res = activation(side, side, c, 1, |y, x, ch| ((y + x + ch) % 5) as f32 * 0.1);
+        let mut out = direct.output_for(&x, 1);
+        let macs = (side * side * c * c * 9) as f64;
+        let reps = (100_000_000 / (side * side * c * c * 9)).max(1);
+        let mut best = [f64::MAX; 2];
+        for _ in 0..25 {
+            let t = Instant::now();
+            for _ in 0..reps {
+                direct.run(&workers, &x, &mut out, Some(&res), true);
+            }
+            best[0] = best[0].min(t.elapsed().as_secs_f64() / reps as f64);
+            let t = Instant::now();
+            for _ in 0..reps {
+                wino.run(&workers, &x, &mut out, Some(&res), true);
+            }
+            best[1] = best[1].min(t.elapsed().as_secs_f64() / reps as f64);
+        }
+        println!(
+            "{side}x{side} {c}->{c}: direct {:.3} ms ({:.0} GFLOP/s), Winograd {:.3} ms ({:.0} effective)",
+            best[0] * 1e3,
+            2.0 * macs / best[0] / 1e9,
+            best[1] * 1e3,
+            2.0 * macs / best[1] / 1e9
+        );
+    }
+}
