@@ -359,6 +359,7 @@ impl PackedConv {
             // Rows per group: enough tiles that a chunk's weights, loaded
             // into L1 by the first tile, serve several.
             Tiling::Rows { tiles_per_row } => (ho, 8usize.div_ceil(tiles_per_row)),
+            Tiling::Stacked { rows_per_tile } => (ho.div_ceil(rows_per_tile), 8),
             Tiling::Flat { pixels, .. } => (pixels.div_ceil(maxp), 8),
         };
         let target = Target {
@@ -431,7 +432,12 @@ impl PackedConv {
         // two border columns of every row as well.
         let row_fill = wo as f64 / (tiles_per_row * maxp) as f64;
         let flat_fill = wo as f64 / (wo + 2) as f64;
-        if shared_width && flat_fill > row_fill {
+        if 2 * wo <= maxp {
+            // Rows this short: whole rows stacked into each tile.
+            Tiling::Stacked {
+                rows_per_tile: maxp / wo,
+            }
+        } else if shared_width && flat_fill > row_fill {
             Tiling::Flat {
                 padded_width: wo + 2,
                 pixels: (out.height - 1) * (wo + 2) + wo,
@@ -462,6 +468,7 @@ impl PackedConv {
         let tiling = self.tiling(input, out, residual);
         let units = match tiling {
             Tiling::Rows { .. } => ho,
+            Tiling::Stacked { rows_per_tile } => ho.div_ceil(rows_per_tile),
             Tiling::Flat { pixels, .. } => pixels.div_ceil(max_pixels(self.regs)),
         };
         let target = Target {
@@ -512,6 +519,7 @@ impl PackedConv {
     ) {
         let lanes = self.regs * LANES;
         let full_run = self.kernel * self.inputs;
+        let out_height = target.geometry.height;
         let mut masks = [0u16; 4];
         for (r, mask) in masks.iter_mut().enumerate().take(self.regs) {
             let first = block * lanes + r * LANES;
@@ -541,44 +549,57 @@ impl PackedConv {
                     (self.kernel, channels)
                 };
                 for unit in units.clone() {
-                    self.for_each_tile(input, &target.geometry, residual, tiling, unit, |tile| {
-                        let args = TileArgs {
-                            // SAFETY (the `add`s): within the buffers, by
-                            // the shapes `run` checked.
-                            input: unsafe {
-                                input_data.add(tile.input_at + kh0 * input.row_len() + c0)
-                            },
-                            row_stride: input.row_len(),
-                            pixel_stride: self.stride * self.inputs,
-                            kernel_rows,
-                            columns,
-                            column_stride: self.inputs,
-                            run,
-                            weights: unsafe {
-                                weight_data.add(block_weights + (kh0 * full_run + c0) * lanes)
-                            },
-                            weight_row_stride: full_run * lanes,
-                            weight_column_stride: self.inputs * lanes,
-                            bias: unsafe { self.bias.as_slice().as_ptr().add(block * lanes) },
-                            residual: match (residual, tile.residual_at) {
-                                (Some(r), Some(at)) if last => unsafe {
-                                    r.data.as_slice().as_ptr().add(at + block * lanes)
+                    self.for_each_tile(
+                        input,
+                        &target.geometry,
+                        out_height,
+                        residual,
+                        tiling,
+                        unit,
+                        |tile| {
+                            let args = TileArgs {
+                                // SAFETY (the `add`s): within the buffers, by
+                                // the shapes `run` checked.
+                                input: unsafe {
+                                    input_data.add(tile.input_at + kh0 * input.row_len() + c0)
                                 },
-                                _ => std::ptr::null(),
-                            },
-                            residual_stride: residual.map_or(0, |r| r.channels),
-                            out: unsafe { target.out.0.add(tile.out_at + block * lanes) },
-                            out_stride: target.geometry.channels,
-                            masks,
-                            skip: tile.skip,
-                            first,
-                            relu: relu && last,
-                        };
-                        // SAFETY: AVX-512F is present (checked by `run`),
-                        // and the tile's reads and writes lie inside the
-                        // buffers.
-                        unsafe { dispatch(self.regs, tile.pixels, &args) };
-                    });
+                                row_stride: input.row_len(),
+                                pixel_stride: self.stride * self.inputs,
+                                kernel_rows,
+                                columns,
+                                column_stride: self.inputs,
+                                run,
+                                weights: unsafe {
+                                    weight_data.add(block_weights + (kh0 * full_run + c0) * lanes)
+                                },
+                                weight_row_stride: full_run * lanes,
+                                weight_column_stride: self.inputs * lanes,
+                                bias: unsafe { self.bias.as_slice().as_ptr().add(block * lanes) },
+                                residual: match (residual, tile.residual_at) {
+                                    (Some(r), Some(at)) if last => unsafe {
+                                        r.data.as_slice().as_ptr().add(at + block * lanes)
+                                    },
+                                    _ => std::ptr::null(),
+                                },
+                                residual_stride: residual.map_or(0, |r| r.channels),
+                                out: unsafe { target.out.0.add(tile.out_at + block * lanes) },
+                                out_stride: target.geometry.channels,
+                                masks,
+                                skip: tile.skip,
+                                row_pixels: tile.row_pixels,
+                                input_row_step: self.stride * input.row_len(),
+                                out_row_step: target.geometry.padded_width
+                                    * target.geometry.channels,
+                                residual_row_step: residual.map_or(0, |r| r.row_len()),
+                                first,
+                                relu: relu && last,
+                            };
+                            // SAFETY: AVX-512F is present (checked by `run`),
+                            // and the tile's reads and writes lie inside the
+                            // buffers.
+                            unsafe { dispatch(self.regs, tile.pixels, tile.row_pixels > 0, &args) };
+                        },
+                    );
                 }
                 c0 += channels;
             }
@@ -587,10 +608,12 @@ impl PackedConv {
     }
 
     /// Calls `f` for each tile of `unit`: a row's tiles, or one flat tile.
+    #[allow(clippy::too_many_arguments)]
     fn for_each_tile(
         &self,
         input: &Activation,
         out: &Geometry,
+        out_height: usize,
         residual: Option<&Activation>,
         tiling: Tiling,
         unit: usize,
@@ -612,9 +635,23 @@ impl PackedConv {
                         residual_at: residual.map(|r| r.index(y + r.pad, x0 + r.pad)),
                         pixels,
                         skip: 0,
+                        row_pixels: 0,
                     });
                     x0 += pixels;
                 }
+            }
+            Tiling::Stacked { rows_per_tile } => {
+                let y0 = unit * rows_per_tile;
+                let rows = rows_per_tile.min(out_height - y0);
+                let off = input.pad - self.padding;
+                f(TilePlace {
+                    input_at: input.index(y0 * self.stride + off, off),
+                    out_at: out.index(y0, 0),
+                    residual_at: residual.map(|r| r.index(y0 + r.pad, r.pad)),
+                    pixels: rows * out.width,
+                    skip: 0,
+                    row_pixels: out.width,
+                });
             }
             Tiling::Flat {
                 padded_width,
@@ -639,6 +676,7 @@ impl PackedConv {
                     residual_at: residual.map(|r| (q0 + padded_width + 1) * r.channels),
                     pixels: n,
                     skip,
+                    row_pixels: 0,
                 });
             }
         }
@@ -650,6 +688,8 @@ impl PackedConv {
 enum Tiling {
     /// Each output row in near-equal tiles of at most `max_pixels`.
     Rows { tiles_per_row: usize },
+    /// Rows shorter than half a tile, `rows_per_tile` of them per tile.
+    Stacked { rows_per_tile: usize },
     /// Runs of consecutive pixels across rows of the border-padded grid
     /// (`padded_width` wide, `pixels` up to the last real one).
     Flat { padded_width: usize, pixels: usize },
@@ -664,6 +704,8 @@ struct TilePlace {
     pixels: usize,
     /// Pixels not to store (border columns of a flat tile).
     skip: u32,
+    /// Pixels per row of a stacked tile (0: the tile is within one row).
+    row_pixels: usize,
 }
 
 /// Where a convolution writes.
@@ -691,6 +733,7 @@ impl SharedMut {
 /// Where an output activation's interior pixels are.
 #[derive(Clone, Copy)]
 struct Geometry {
+    height: usize,
     width: usize,
     padded_width: usize,
     channels: usize,
@@ -700,6 +743,7 @@ struct Geometry {
 impl Geometry {
     fn of(a: &Activation) -> Self {
         Self {
+            height: a.height,
             width: a.width,
             padded_width: a.width + 2 * a.pad,
             channels: a.channels,
@@ -744,31 +788,41 @@ struct TileArgs {
     masks: [u16; 4],
     /// Pixels of the tile not to store (bit i: pixel i).
     skip: u32,
+    /// Pixels per output row of a stacked tile, 0 for a tile in one row.
+    row_pixels: usize,
+    /// Input, output and residual values between output rows (stacked
+    /// tiles).
+    input_row_step: usize,
+    out_row_step: usize,
+    residual_row_step: usize,
     /// The reduction's first chunk: start from the bias, not from `out`.
     first: bool,
     /// Clamp at zero before storing (the last chunk only).
     relu: bool,
 }
 
-/// Calls the kernel for `regs` registers of channels and `pixels` pixels.
+/// Calls the kernel for `regs` registers of channels and `pixels` pixels
+/// (`stacked`: from several output rows).
 ///
 /// # Safety
 /// AVX-512F is present and `args` points inside its buffers.
-unsafe fn dispatch(regs: usize, pixels: usize, args: &TileArgs) {
+unsafe fn dispatch(regs: usize, pixels: usize, stacked: bool, args: &TileArgs) {
     macro_rules! kernels {
         ($($p:literal)*) => {
-            match (regs, pixels) {
+            match (regs, pixels, stacked) {
                 $(
-                    (1, $p) => unsafe { kernel::tile::<$p, 1>(args) },
-                    (2, $p) => unsafe { kernel::tile::<$p, 2>(args) },
+                    (1, $p, false) => unsafe { kernel::tile::<$p, 1, false>(args) },
+                    (2, $p, false) => unsafe { kernel::tile::<$p, 2, false>(args) },
+                    (1, $p, true) => unsafe { kernel::tile::<$p, 1, true>(args) },
+                    (2, $p, true) => unsafe { kernel::tile::<$p, 2, true>(args) },
                 )*
-                (4, 1) => unsafe { kernel::tile::<1, 4>(args) },
-                (4, 2) => unsafe { kernel::tile::<2, 4>(args) },
-                (4, 3) => unsafe { kernel::tile::<3, 4>(args) },
-                (4, 4) => unsafe { kernel::tile::<4, 4>(args) },
-                (4, 5) => unsafe { kernel::tile::<5, 4>(args) },
-                (4, 6) => unsafe { kernel::tile::<6, 4>(args) },
-                (4, 7) => unsafe { kernel::tile::<7, 4>(args) },
+                (4, 1, _) => unsafe { kernel::tile::<1, 4, false>(args) },
+                (4, 2, _) => unsafe { kernel::tile::<2, 4, false>(args) },
+                (4, 3, _) => unsafe { kernel::tile::<3, 4, false>(args) },
+                (4, 4, _) => unsafe { kernel::tile::<4, 4, false>(args) },
+                (4, 5, _) => unsafe { kernel::tile::<5, 4, false>(args) },
+                (4, 6, _) => unsafe { kernel::tile::<6, 4, false>(args) },
+                (4, 7, _) => unsafe { kernel::tile::<7, 4, false>(args) },
                 _ => debug_assert!(false, "no kernel for {regs} registers and {pixels} pixels"),
             }
         };
@@ -801,7 +855,7 @@ mod kernel {
         acc: &mut [[__m512; R]; P],
         x: *const f32,
         weights: *const f32,
-        pixel_stride: usize,
+        offsets: &[usize; P],
         j: usize,
     ) {
         let lanes = R * LANES;
@@ -812,7 +866,7 @@ mod kernel {
         }
         for (i, px) in acc.iter_mut().enumerate() {
             // SAFETY: pixel i's input run lies in the input.
-            let v = _mm512_set1_ps(unsafe { *x.add(i * pixel_stride + j) });
+            let v = _mm512_set1_ps(unsafe { *x.add(offsets[i] + j) });
             for r in 0..R {
                 px[r] = _mm512_fmadd_ps(v, w[r], px[r]);
             }
@@ -820,7 +874,22 @@ mod kernel {
     }
 
     #[target_feature(enable = "avx512f")]
-    pub unsafe fn tile<const P: usize, const R: usize>(a: &TileArgs) {
+    pub unsafe fn tile<const P: usize, const R: usize, const STACKED: bool>(a: &TileArgs) {
+        // Where pixel i's values are, from the tile's first pixel: along
+        // one row, or row after row of a stacked tile.
+        let place = |i: usize, row_step: usize, pixel_step: usize| {
+            if STACKED {
+                (i / a.row_pixels) * row_step + (i % a.row_pixels) * pixel_step
+            } else {
+                i * pixel_step
+            }
+        };
+        let offsets: [usize; P] =
+            std::array::from_fn(|i| place(i, a.input_row_step, a.pixel_stride));
+        let out_offsets: [usize; P] =
+            std::array::from_fn(|i| place(i, a.out_row_step, a.out_stride));
+        let residual_offsets: [usize; P] =
+            std::array::from_fn(|i| place(i, a.residual_row_step, a.residual_stride));
         let mut acc = [[_mm512_setzero_ps(); R]; P];
         for r in 0..R {
             if a.first {
@@ -833,7 +902,7 @@ mod kernel {
                 for (i, px) in acc.iter_mut().enumerate() {
                     // SAFETY: the partial sums the previous chunk stored.
                     px[r] = unsafe {
-                        _mm512_maskz_loadu_ps(a.masks[r], a.out.add(i * a.out_stride + r * LANES))
+                        _mm512_maskz_loadu_ps(a.masks[r], a.out.add(out_offsets[i] + r * LANES))
                     };
                 }
             }
@@ -853,12 +922,12 @@ mod kernel {
                 for j0 in (0..whole).step_by(UNROLL) {
                     for u in 0..UNROLL {
                         // SAFETY: as below.
-                        unsafe { step::<P, R>(&mut acc, x, weights, a.pixel_stride, j0 + u) };
+                        unsafe { step::<P, R>(&mut acc, x, weights, &offsets, j0 + u) };
                     }
                 }
                 for j in whole..a.run {
                     // SAFETY: within the run, as the loop above.
-                    unsafe { step::<P, R>(&mut acc, x, weights, a.pixel_stride, j) };
+                    unsafe { step::<P, R>(&mut acc, x, weights, &offsets, j) };
                 }
             }
         }
@@ -874,7 +943,7 @@ mod kernel {
                     let res = unsafe {
                         _mm512_maskz_loadu_ps(
                             a.masks[r],
-                            a.residual.add(i * a.residual_stride + r * LANES),
+                            a.residual.add(residual_offsets[i] + r * LANES),
                         )
                     };
                     v = _mm512_add_ps(v, res);
@@ -884,7 +953,7 @@ mod kernel {
                 }
                 // SAFETY: masked to the real channels of this pixel.
                 unsafe {
-                    _mm512_mask_storeu_ps(a.out.add(i * a.out_stride + r * LANES), a.masks[r], v)
+                    _mm512_mask_storeu_ps(a.out.add(out_offsets[i] + r * LANES), a.masks[r], v)
                 };
             }
         }
@@ -896,7 +965,7 @@ mod kernel {
     use super::TileArgs;
 
     /// Never called: [`super::FastResNet18::cpu_supported`] is false here.
-    pub unsafe fn tile<const P: usize, const R: usize>(_: &TileArgs) {}
+    pub unsafe fn tile<const P: usize, const R: usize, const STACKED: bool>(_: &TileArgs) {}
 }
 
 /// 3x3 max pool, stride 2, padding 1, of a ReLU's output (so the zero
