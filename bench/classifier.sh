@@ -10,8 +10,9 @@
 #
 #   bench/classifier.sh [RUNS] [ROUNDS]
 #
-# Prints, per runtime and size: ms, GFLOP/s, percent of the machine's
-# measured FMA peak, the ratio to ONNX Runtime, peak resident memory.
+# Prints, per runtime and size: ms (the median), the fastest run, GFLOP/s
+# and percent of the machine's measured FMA peak (at the median), the
+# ratio to ONNX Runtime (of the medians), peak resident memory.
 # Needs python3 with torch, torchvision, onnx, onnxruntime, safetensors,
 # numpy and pillow (EXOHAL_PYTHON picks the interpreter).
 set -euo pipefail
@@ -58,7 +59,7 @@ for r in load("rows.jsonl"):
 print(f"machine: FMA peak {peak['gflops']:.0f} GFLOP/s on {peak['threads']} threads (measured); "
       f"ResNet-18 is {flops[400] / 1e9:.2f} GFLOP at 400x400, {flops[224] / 1e9:.2f} at 224x224")
 ms = {k: statistics.median(r["ms"] for r in v) for k, v in rows.items()}
-print(f"{'size':<8} {'runtime':<20} {'ms':>8} {'GFLOP/s':>8} {'% peak':>7} {'vs ORT':>7} {'peak MiB':>9} {'logit diff':>10}")
+print(f"{'size':<8} {'runtime':<20} {'ms':>8} {'best ms':>8} {'GFLOP/s':>8} {'% peak':>7} {'vs ORT':>7} {'peak MiB':>9} {'logit diff':>10}")
 for size in (400, 224):
     ort = ms[("onnxruntime", size)]
     for (runtime, s), m in sorted(ms.items(), key=lambda kv: kv[1]):
@@ -66,8 +67,9 @@ for size in (400, 224):
             continue
         gflops = flops[size] / m / 1e6
         mib = max(r["peak_mib"] for r in rows[(runtime, s)])
+        best = min(r["min_ms"] for r in rows[(runtime, s)])
         diff = max(r["max_logit_diff_vs_pytorch"] for r in rows[(runtime, s)])
-        print(f"{size}x{size:<4} {runtime:<20} {m:8.1f} {gflops:8.0f} {100 * gflops / peak['gflops']:6.0f}% "
+        print(f"{size}x{size:<4} {runtime:<20} {m:8.1f} {best:8.1f} {gflops:8.0f} {100 * gflops / peak['gflops']:6.0f}% "
               f"{m / ort:6.2f}x {mib:9.0f} {diff:10.1e}")
 e2e = {}
 for r in load("e2e.jsonl"):

@@ -366,47 +366,32 @@ impl PackedConv {
             out: SharedMut(out.data.lanes.as_mut_ptr().cast::<f32>()),
             geometry: Geometry::of(out),
         };
-        let threads = workers.parts();
+        let groups = units.div_ceil(group);
         // Split the units (rows or tiles) when the input outweighs the
-        // weights (each thread then reads all weights and its share of the
-        // input), else the channel blocks (all the input, its share of the
-        // weights).
-        let split_units = units >= 4 * threads && input.data.len > self.weights.len;
-        let work = |t: usize| {
-            if split_units {
-                let (first, end) = (t * units / threads, (t + 1) * units / threads);
-                for u0 in (first..end).step_by(group) {
-                    for block in 0..self.blocks {
-                        // SAFETY: the shapes were checked above; these
-                        // units belong to this thread alone.
-                        unsafe {
-                            self.units(
-                                input,
-                                target,
-                                residual,
-                                relu,
-                                tiling,
-                                block,
-                                u0..(u0 + group).min(end),
-                            )
-                        };
-                    }
-                }
+        // weights (each part then reads all weights and some of the
+        // input), else the channel blocks too (each part reads all the
+        // input and some blocks' weights). Items go to whichever part is
+        // free.
+        let split_units = groups >= 4 * workers.parts() && input.data.len > self.weights.len;
+        let items = if split_units {
+            groups
+        } else {
+            self.blocks * groups
+        };
+        let work = |_part: usize, item: usize| {
+            let (blocks, g) = if split_units {
+                (0..self.blocks, item)
             } else {
-                let items = self.blocks * units;
-                let (mut item, end) = (t * items / threads, (t + 1) * items / threads);
-                while item < end {
-                    let (block, u0) = (item / units, item % units);
-                    let n = group.min(units - u0).min(end - item);
-                    // SAFETY: the shapes were checked above; these items
-                    // belong to this thread alone, and each writes only its
-                    // own pixels' channels of its block.
-                    unsafe { self.units(input, target, residual, relu, tiling, block, u0..u0 + n) };
-                    item += n;
-                }
+                (item / groups..item / groups + 1, item % groups)
+            };
+            let range = g * group..((g + 1) * group).min(units);
+            for block in blocks {
+                // SAFETY: the shapes were checked above; each item's units
+                // and blocks are its own, written by no other item.
+                unsafe { self.units(input, target, residual, relu, tiling, block, range.clone()) };
             }
         };
-        workers.run(&work);
+        workers.run_items(items, &work);
     }
 
     /// How to cut the output into kernel calls: flat tiles where a
@@ -983,11 +968,11 @@ pub fn max_pool(workers: &Workers, input: &Activation, out: &mut Activation) {
     let src = input.data.as_slice();
     let row_len = out.row_len();
     let (pad, ipad) = (out.pad, input.pad);
-    let parts = workers.parts();
+    const ROWS: usize = 4;
     let target = SharedMut(out.data.lanes.as_mut_ptr().cast::<f32>());
-    workers.run(&|part| {
-        for y in part * ho / parts..(part + 1) * ho / parts {
-            // SAFETY: row y of the interior belongs to this part alone, and
+    workers.run_items(ho.div_ceil(ROWS), &|_, item| {
+        for y in item * ROWS..((item + 1) * ROWS).min(ho) {
+            // SAFETY: row y of the interior belongs to this item alone, and
             // lies inside `out` (its shape was checked above).
             let row = unsafe {
                 std::slice::from_raw_parts_mut(target.get().add((y + pad) * row_len), row_len)

@@ -28,6 +28,8 @@ const BLOCK_TILES: usize = 112;
 
 /// One thread's transformed input and products for a block of tiles.
 struct Scratch {
+    /// Tiles per block it holds.
+    tiles: usize,
     v: Vec<Activation>,
     m: Vec<Activation>,
 }
@@ -168,42 +170,49 @@ impl WinogradConv {
         }
         let (th, tw) = (h.div_ceil(2), w.div_ceil(2));
         let tiles = th * tw;
-        let parts = workers.parts();
+        // Blocks of tiles, small enough for a few per part.
+        let per_block = (tiles / (4 * workers.parts()))
+            .next_multiple_of(14)
+            .clamp(14, BLOCK_TILES);
         let out_ptr = OutPtr(out.values_ptr());
         let out_geometry = (out.width + 2 * out.pad, out.pad);
-        workers.run(&|part| {
+        workers.run_items(tiles.div_ceil(per_block), &|part, item| {
             let Ok(mut slot) = self.scratch[part].lock() else {
                 return;
             };
-            let scratch = slot.get_or_insert_with(|| Scratch {
-                v: (0..16)
-                    .map(|_| Activation::new(1, BLOCK_TILES, self.inputs, 0))
-                    .collect(),
-                m: (0..16)
-                    .map(|_| Activation::new(1, BLOCK_TILES, self.outputs, 0))
-                    .collect(),
-            });
-            let (first, end) = (part * tiles / parts, (part + 1) * tiles / parts);
-            let mut t0 = first;
-            while t0 < end {
-                let n = BLOCK_TILES.min(end - t0);
-                self.block(input, scratch, t0, n, tw);
-                // SAFETY: these tiles' output pixels belong to this part.
-                unsafe {
-                    self.store(
-                        scratch,
-                        out_ptr,
-                        out_geometry,
-                        residual,
-                        relu,
-                        t0,
-                        n,
-                        tw,
-                        (h, w),
-                    )
-                };
-                t0 += n;
+            // Made for this block size on first use (and again only when
+            // an input of another size changes it).
+            if slot.as_ref().is_none_or(|s| s.tiles != per_block) {
+                *slot = Some(Scratch {
+                    tiles: per_block,
+                    v: (0..16)
+                        .map(|_| Activation::new(1, per_block, self.inputs, 0))
+                        .collect(),
+                    m: (0..16)
+                        .map(|_| Activation::new(1, per_block, self.outputs, 0))
+                        .collect(),
+                });
             }
+            let Some(scratch) = slot.as_mut() else {
+                return;
+            };
+            let t0 = item * per_block;
+            let n = per_block.min(tiles - t0);
+            self.block(input, scratch, t0, n, tw);
+            // SAFETY: these tiles' output pixels belong to this item.
+            unsafe {
+                self.store(
+                    scratch,
+                    out_ptr,
+                    out_geometry,
+                    residual,
+                    relu,
+                    t0,
+                    n,
+                    tw,
+                    (h, w),
+                )
+            };
         });
     }
 

@@ -135,6 +135,24 @@ impl Workers {
     }
 }
 
+impl Workers {
+    /// Runs `work(part, item)` for every item of `0..items`, each once,
+    /// the parts taking the next item as they finish the last: a part
+    /// whose thread the machine holds up leaves its items to the others.
+    pub fn run_items(&self, items: usize, work: &(dyn Fn(usize, usize) + Sync)) {
+        let next = std::sync::atomic::AtomicUsize::new(0);
+        self.run(&|part| {
+            loop {
+                let item = next.fetch_add(1, Ordering::Relaxed);
+                if item >= items {
+                    break;
+                }
+                work(part, item);
+            }
+        });
+    }
+}
+
 impl Drop for Workers {
     fn drop(&mut self) {
         self.shared.lock().quit = true;
@@ -204,6 +222,19 @@ mod tests {
             names.sort();
             names.dedup();
             assert_eq!(names.len(), 4, "four parts on four threads");
+        }
+    }
+
+    #[test]
+    fn every_item_runs_once() {
+        let workers = Workers::new(2);
+        for items in [0usize, 1, 7, 100] {
+            let hits: Vec<AtomicUsize> = (0..items).map(|_| AtomicUsize::new(0)).collect();
+            workers.run_items(items, &|part, item| {
+                assert!(part < 3);
+                hits[item].fetch_add(1, Ordering::Relaxed);
+            });
+            assert!(hits.iter().all(|h| h.load(Ordering::Relaxed) == 1));
         }
     }
 
