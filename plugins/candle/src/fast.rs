@@ -47,6 +47,20 @@ const LANES: usize = 16;
 /// keep the 14 pixels.)
 const MAX_PIXELS: usize = 14;
 
+/// The reduction's chunks of a convolution: kernel rows and input
+/// channels whose packed weights (one channel block's) fit in about half of
+/// L1. Whole kernel rows when one fits, else one row and some channels.
+fn chunk_shape(kernel: usize, inputs: usize, regs: usize) -> (usize, usize) {
+    const CHUNK_BYTES: usize = 24 * 1024;
+    let lane_bytes = regs * LANES * 4;
+    let row_bytes = kernel * inputs * lane_bytes;
+    if row_bytes <= CHUNK_BYTES {
+        ((CHUNK_BYTES / row_bytes).clamp(1, kernel), inputs)
+    } else {
+        (1, (CHUNK_BYTES / (kernel * lane_bytes)).clamp(1, inputs))
+    }
+}
+
 /// Output pixels per kernel call at `regs` registers of channels (28
 /// accumulators at most).
 const fn max_pixels(regs: usize) -> usize {
@@ -241,13 +255,18 @@ impl PackedConv {
         let block = regs * LANES;
         let blocks = outputs.div_ceil(block);
         let run = kernel * inputs;
+        let (_, chunk) = chunk_shape(kernel, inputs, regs);
         let mut weights = Aligned::zeros(blocks * kernel * run * block);
         let w = weights.as_mut_slice();
         for b in 0..blocks {
             for kh in 0..kernel {
                 for kw in 0..kernel {
                     for c in 0..inputs {
-                        let j = kw * inputs + c;
+                        // Within kernel row kh, the chunks of input
+                        // channels one after the other, each kernel column
+                        // by column: one contiguous stretch per chunk.
+                        let (c0, size) = ((c / chunk) * chunk, chunk.min(inputs - (c / chunk) * chunk));
+                        let j = c0 * kernel + kw * size + (c - c0);
                         for l in 0..block {
                             let o = b * block + l;
                             if o < outputs {
@@ -466,22 +485,9 @@ impl PackedConv {
         }
     }
 
-    /// The reduction's chunks: kernel rows and input channels whose packed
-    /// weights (one channel block's) fit in about half of L1, with whether
-    /// all input channels are in one chunk.
+    /// The reduction's chunks ([`chunk_shape`]).
     fn chunks(&self) -> (usize, usize) {
-        const CHUNK_BYTES: usize = 24 * 1024;
-        let lane_bytes = self.regs * LANES * 4;
-        let row_bytes = self.kernel * self.inputs * lane_bytes;
-        if row_bytes <= CHUNK_BYTES {
-            // Whole kernel rows: as many as fit.
-            ((CHUNK_BYTES / row_bytes).clamp(1, self.kernel), self.inputs)
-        } else {
-            (
-                1,
-                (CHUNK_BYTES / (self.kernel * lane_bytes)).clamp(1, self.inputs),
-            )
-        }
+        chunk_shape(self.kernel, self.inputs, self.regs)
     }
 
     /// Units `units` (rows or flat tiles) of one channel block, chunk by
@@ -555,10 +561,12 @@ impl PackedConv {
                                 column_stride: self.inputs,
                                 run,
                                 weights: unsafe {
-                                    weight_data.add(block_weights + (kh0 * full_run + c0) * lanes)
+                                    weight_data.add(
+                                        block_weights + (kh0 * full_run + c0 * self.kernel) * lanes,
+                                    )
                                 },
                                 weight_row_stride: full_run * lanes,
-                                weight_column_stride: self.inputs * lanes,
+                                weight_column_stride: channels * lanes,
                                 bias: unsafe { self.bias.as_slice().as_ptr().add(block * lanes) },
                                 residual: match (residual, tile.residual_at) {
                                     (Some(r), Some(at)) if last => unsafe {

@@ -131,17 +131,18 @@ fn compare(c: &Case) -> (f32, f32) {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 48, ..ProptestConfig::default() })]
+    #![proptest_config(ProptestConfig { cases: 64, ..ProptestConfig::default() })]
 
     /// ResNet-18's convolutions: 7x7/2 pad 3 (the stem), 3x3/1 and 3x3/2
     /// pad 1, 1x1/2 pad 0, with any channel counts (partial channel blocks
-    /// included), sizes down to one pixel (row tiles and, for 3x3/1, flat
+    /// included; past 64 inputs a 3x3 kernel row is cut into chunks of
+    /// channels), sizes down to one pixel (row tiles and, for 3x3/1, flat
     /// tiles across rows), residual and ReLU on or off; the output's
     /// border stays zero.
     #[test]
     fn the_fast_convolution_is_candles(
         (kernel, stride, padding) in prop::sample::select(vec![(7, 2, 3), (3, 1, 1), (3, 2, 1), (1, 2, 0), (1, 1, 0), (3, 1, 0)]),
-        inputs in 1usize..40,
+        inputs in 1usize..150,
         outputs in 1usize..70,
         height in 1usize..24,
         width in 1usize..33,
