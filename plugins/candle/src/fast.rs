@@ -3,25 +3,33 @@
 //! convolution beside candle instead of candle's `conv2d`.
 //!
 //! * **Weights are packed once**, when the network is built: per block of
-//!   32 output channels (16 where a layer has no more), kernel row by kernel
-//!   row, `kw * inputs + c` inner, the block's channels contiguous and
-//!   64-byte aligned, so that the inner loop loads one or two AVX-512
-//!   registers of weights per step.
+//!   32 output channels (16 where a layer has no more), 64-byte aligned, in
+//!   the order the kernel reads them: kernel row by kernel row, and within
+//!   a row each chunk of input channels (`chunk_shape`: a chunk's weights
+//!   fill about half of L1) as one contiguous stretch.
 //! * **Activations are NHWC with a zero border** of one pixel (three for
 //!   the stem's input), so a kernel row of one output pixel is a contiguous
 //!   run of `kernel * inputs` values and no convolution pads or copies.
 //! * **The kernel** computes up to 14 output pixels by 32 channels in 28
 //!   accumulator registers: per step it loads the weights once and
 //!   broadcasts each pixel's input, 28 fused multiply-adds for 16 loads
-//!   (direct, or implicit-GEMM, convolution: no im2col). Bias, ReLU and the
-//!   residual add happen on the accumulators before the one store.
+//!   (direct, or implicit-GEMM, convolution: no im2col). A chunk of the
+//!   reduction runs over several tiles while its weights stay in L1,
+//!   partial sums in the output. Bias, ReLU and the residual add happen on
+//!   the accumulators before the last store.
+//! * **Tiles**: along a row in near-equal parts; for a 3x3/1 layer whose
+//!   rows do not fill whole tiles, runs across rows of the padded grid
+//!   (the border columns computed and not stored); for maps narrower than
+//!   half a tile (7x7), whole rows stacked into a tile.
+//! * **Winograd F(2x2, 3x3)** ([`crate::winograd`]) for the 3x3/1 layers of
+//!   stages 1 to 3 where each core gets at least 64 tiles: 2.25 times fewer
+//!   multiply-adds, the products on the same kernel.
 //! * **Every core** ([`Workers`]: the calling thread and a helper per other
-//!   core): a convolution whose input outweighs its weights splits the
-//!   output rows between them (each reads all weights and its rows), else
-//!   the channel blocks (each reads all the input and its blocks' weights);
-//!   the max pool splits rows.
-//! * **No allocation in steady state**: every activation buffer is made on
-//!   the first frame of an input size and reused.
+//!   core, items handed to whichever is free): a convolution whose input
+//!   outweighs its weights is cut by output rows (each item reads all
+//!   weights), else by channel blocks too (each reads its blocks' weights).
+//! * **No allocation in steady state**: every activation and scratch
+//!   buffer is made on the first frame of an input size and reused.
 //!
 //! The kernel needs AVX-512F, detected at run time
 //! ([`FastResNet18::cpu_supported`]); without it the plugin runs candle's
@@ -265,7 +273,8 @@ impl PackedConv {
                         // Within kernel row kh, the chunks of input
                         // channels one after the other, each kernel column
                         // by column: one contiguous stretch per chunk.
-                        let (c0, size) = ((c / chunk) * chunk, chunk.min(inputs - (c / chunk) * chunk));
+                        let (c0, size) =
+                            ((c / chunk) * chunk, chunk.min(inputs - (c / chunk) * chunk));
                         let j = c0 * kernel + kw * size + (c - c0);
                         for l in 0..block {
                             let o = b * block + l;
