@@ -209,7 +209,8 @@ pub struct PackedConv {
     /// layers of 16 or fewer.
     regs: usize,
     blocks: usize,
-    /// `[block][kh][kw * inputs + c][regs * 16]`.
+    /// `[block][kh][chunk of inputs][kw][input in the chunk][regs * 16]`
+    /// (`chunk_shape`): what one reduction chunk reads is contiguous.
     weights: Aligned,
     /// `[block][regs * 16]`, zero past `outputs`.
     bias: Aligned,
@@ -302,8 +303,8 @@ impl PackedConv {
         })
     }
 
-    /// Packs a candle convolution (stride, padding and dilation 1 or as
-    /// ResNet-18 uses them; groups 1).
+    /// Packs a candle convolution (a square kernel, any stride and padding
+    /// below the kernel's size, dilation 1, groups 1).
     pub fn from_candle(conv: &candle_nn::Conv2d) -> Result<Self, String> {
         let e = |e: candle_core::Error| e.to_string();
         let cfg = conv.config();
@@ -818,13 +819,20 @@ unsafe fn dispatch(regs: usize, pixels: usize, stacked: bool, args: &TileArgs) {
                     (1, $p, true) => unsafe { kernel::tile::<$p, 1, true>(args) },
                     (2, $p, true) => unsafe { kernel::tile::<$p, 2, true>(args) },
                 )*
-                (4, 1, _) => unsafe { kernel::tile::<1, 4, false>(args) },
-                (4, 2, _) => unsafe { kernel::tile::<2, 4, false>(args) },
-                (4, 3, _) => unsafe { kernel::tile::<3, 4, false>(args) },
-                (4, 4, _) => unsafe { kernel::tile::<4, 4, false>(args) },
-                (4, 5, _) => unsafe { kernel::tile::<5, 4, false>(args) },
-                (4, 6, _) => unsafe { kernel::tile::<6, 4, false>(args) },
-                (4, 7, _) => unsafe { kernel::tile::<7, 4, false>(args) },
+                (4, 1, false) => unsafe { kernel::tile::<1, 4, false>(args) },
+                (4, 2, false) => unsafe { kernel::tile::<2, 4, false>(args) },
+                (4, 3, false) => unsafe { kernel::tile::<3, 4, false>(args) },
+                (4, 4, false) => unsafe { kernel::tile::<4, 4, false>(args) },
+                (4, 5, false) => unsafe { kernel::tile::<5, 4, false>(args) },
+                (4, 6, false) => unsafe { kernel::tile::<6, 4, false>(args) },
+                (4, 7, false) => unsafe { kernel::tile::<7, 4, false>(args) },
+                (4, 1, true) => unsafe { kernel::tile::<1, 4, true>(args) },
+                (4, 2, true) => unsafe { kernel::tile::<2, 4, true>(args) },
+                (4, 3, true) => unsafe { kernel::tile::<3, 4, true>(args) },
+                (4, 4, true) => unsafe { kernel::tile::<4, 4, true>(args) },
+                (4, 5, true) => unsafe { kernel::tile::<5, 4, true>(args) },
+                (4, 6, true) => unsafe { kernel::tile::<6, 4, true>(args) },
+                (4, 7, true) => unsafe { kernel::tile::<7, 4, true>(args) },
                 _ => debug_assert!(false, "no kernel for {regs} registers and {pixels} pixels"),
             }
         };

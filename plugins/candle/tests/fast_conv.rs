@@ -325,3 +325,58 @@ fn winograd_is_candles_convolution() {
         );
     }
 }
+
+#[test]
+fn every_register_shape_computes_the_same_convolution() {
+    if skipped() {
+        return;
+    }
+    // The shapes examples/kernel_shapes.rs compares: 1, 2 and 4 registers
+    // of channels per call, on maps wide, flat-tiled and stacked.
+    let workers = Workers::per_core();
+    for (inputs, outputs, side) in [
+        (20usize, 70usize, 9usize),
+        (9, 64, 3),
+        (33, 48, 16),
+        (64, 64, 1),
+    ] {
+        let weight: Vec<f32> = (0..outputs * inputs * 9)
+            .map(|i| value(9, i) * 0.2)
+            .collect();
+        let bias: Vec<f32> = (0..outputs).map(|i| value(10, i)).collect();
+        let input = activation(side, side, inputs, 1, |y, x, c| {
+            value(11, (y * side + x) * inputs + c)
+        });
+        let outs: Vec<_> = [1usize, 2, 4]
+            .iter()
+            .map(|&r| {
+                let conv = PackedConv::pack_with_registers(
+                    &weight,
+                    &bias,
+                    (inputs, outputs, 3),
+                    (1, 1),
+                    r,
+                )
+                .unwrap();
+                let mut out = conv.output_for(&input, 1);
+                conv.run(&workers, &input, &mut out, None, true);
+                assert!(out.border_is_zero());
+                out
+            })
+            .collect();
+        for c in 0..outputs {
+            for y in 0..side {
+                for x in 0..side {
+                    let a = outs[0].get(y, x, c);
+                    for o in &outs[1..] {
+                        assert!(
+                            (o.get(y, x, c) - a).abs() < 1e-5,
+                            "{inputs} -> {outputs} at {side}: {a} vs {}",
+                            o.get(y, x, c)
+                        );
+                    }
+                }
+            }
+        }
+    }
+}
