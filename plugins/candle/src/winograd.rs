@@ -165,7 +165,8 @@ impl WinogradConv {
             fits,
             "a Winograd convolution got buffers of the wrong shape"
         );
-        if !fits {
+        // The transforms and the kernel are AVX-512F code.
+        if !fits || !crate::FastResNet18::cpu_supported() {
             return;
         }
         let (th, tw) = (h.div_ceil(2), w.div_ceil(2));
