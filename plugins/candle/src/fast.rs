@@ -373,13 +373,8 @@ impl PackedConv {
         residual: Option<&Activation>,
         relu: bool,
     ) {
-        let (ho, wo) = self.output_size(input.height, input.width);
-        let fits = input.channels == self.inputs
-            && input.pad >= self.padding
-            && (out.height, out.width, out.channels) == (ho, wo, self.outputs)
-            && residual.is_none_or(|r| (r.height, r.width, r.channels) == (ho, wo, self.outputs));
-        debug_assert!(fits, "a fast convolution got buffers of the wrong shape");
-        if !fits || !FastResNet18::cpu_supported() {
+        let (ho, _) = self.output_size(input.height, input.width);
+        if !self.accepts(input, out, residual) {
             return;
         }
         let maxp = max_pixels(self.regs);
@@ -461,6 +456,18 @@ impl PackedConv {
         }
     }
 
+    /// Whether the buffers fit this convolution and the CPU runs the
+    /// kernel (a wrong shape is a bug of the caller: debug builds stop).
+    fn accepts(&self, input: &Activation, out: &Activation, residual: Option<&Activation>) -> bool {
+        let (ho, wo) = self.output_size(input.height, input.width);
+        let fits = input.channels == self.inputs
+            && input.pad >= self.padding
+            && (out.height, out.width, out.channels) == (ho, wo, self.outputs)
+            && residual.is_none_or(|r| (r.height, r.width, r.channels) == (ho, wo, self.outputs));
+        debug_assert!(fits, "a fast convolution got buffers of the wrong shape");
+        fits && FastResNet18::cpu_supported()
+    }
+
     /// [`Self::run`] on the calling thread alone, for work its caller has
     /// already split between threads.
     pub fn run_serial(
@@ -470,13 +477,8 @@ impl PackedConv {
         residual: Option<&Activation>,
         relu: bool,
     ) {
-        let (ho, wo) = self.output_size(input.height, input.width);
-        let fits = input.channels == self.inputs
-            && input.pad >= self.padding
-            && (out.height, out.width, out.channels) == (ho, wo, self.outputs)
-            && residual.is_none_or(|r| (r.height, r.width, r.channels) == (ho, wo, self.outputs));
-        debug_assert!(fits, "a fast convolution got buffers of the wrong shape");
-        if !fits || !FastResNet18::cpu_supported() {
+        let (ho, _) = self.output_size(input.height, input.width);
+        if !self.accepts(input, out, residual) {
             return;
         }
         let tiling = self.tiling(input, out, residual);
@@ -720,15 +722,16 @@ struct Target {
 
 /// A raw pointer to an output buffer that threads write disjoint parts of.
 #[derive(Clone, Copy)]
-struct SharedMut(*mut f32);
-// SAFETY: every thread writes its own (block, row) items only.
+pub(crate) struct SharedMut(pub(crate) *mut f32);
+// SAFETY: every user writes disjoint parts from each thread (its own
+// items: rows, blocks or tiles).
 unsafe impl Send for SharedMut {}
 unsafe impl Sync for SharedMut {}
 
 impl SharedMut {
     /// The pointer (a method, so that closures capture the `Sync` wrapper
     /// rather than its field).
-    fn get(self) -> *mut f32 {
+    pub(crate) fn get(self) -> *mut f32 {
         self.0
     }
 }

@@ -16,7 +16,7 @@
 //! order of f32's epsilon times the sums' magnitude; `tests/fast_conv.rs`
 //! holds the result to candle's `conv2d` as it does the direct path.
 
-use crate::fast::{Activation, PackedConv};
+use crate::fast::{Activation, PackedConv, SharedMut};
 use crate::workers::Workers;
 use std::sync::Mutex;
 
@@ -175,7 +175,7 @@ impl WinogradConv {
         let per_block = (tiles / (4 * workers.parts()))
             .next_multiple_of(14)
             .clamp(14, BLOCK_TILES);
-        let out_ptr = OutPtr(out.values_ptr());
+        let out_ptr = SharedMut(out.values_ptr());
         let out_geometry = (out.width + 2 * out.pad, out.pad);
         workers.run_items(tiles.div_ceil(per_block), &|part, item| {
             let Ok(mut slot) = self.scratch[part].lock() else {
@@ -258,7 +258,7 @@ impl WinogradConv {
     unsafe fn store(
         &self,
         s: &Scratch,
-        out: OutPtr,
+        out: SharedMut,
         (padded_width, pad): (usize, usize),
         residual: Option<&Activation>,
         relu: bool,
@@ -450,18 +450,5 @@ mod kernel {
         _: u16,
         _: bool,
     ) {
-    }
-}
-
-/// The output buffer, written by tiles disjoint between threads.
-#[derive(Clone, Copy)]
-struct OutPtr(*mut f32);
-// SAFETY: each thread writes its own tiles' pixels only.
-unsafe impl Send for OutPtr {}
-unsafe impl Sync for OutPtr {}
-
-impl OutPtr {
-    fn get(self) -> *mut f32 {
-        self.0
     }
 }
