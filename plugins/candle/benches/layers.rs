@@ -1,6 +1,7 @@
 //! Where the fast path's time goes: each convolution of a full-width
 //! ResNet-18 (torchvision's shapes, batch 1, f32) at 400x400 and 224x224,
-//! the max pool, and the whole network, on every core. Criterion
+//! the max pool, the fusions the network runs (stem and pool by bands,
+//! conv1 and the 1x1 shortcut in one pass), on every core. Criterion
 //! reports each layer's time; the multiply-adds are in the names (GFLOP/s
 //! = 2 * MMAC / ms / 1000).
 //!
@@ -58,6 +59,11 @@ fn layers(c: &mut Criterion) {
         group.bench_function("maxpool 3x3/2", |b| {
             b.iter(|| max_pool(&workers, black_box(&out), &mut pooled))
         });
+        // What the network runs: the two fused by bands of rows.
+        let mut bands = stem.pool_bands(&x, &workers);
+        group.bench_function("conv1+maxpool fused", |b| {
+            b.iter(|| stem.run_pooled(&workers, black_box(&x), &mut bands, &mut pooled))
+        });
         let mut side = pooled.shape().0;
         for (name, inputs, outputs, stride) in block_plan(64) {
             let x = input(side, inputs, 1);
@@ -92,6 +98,10 @@ fn layers(c: &mut Criterion) {
                     ),
                     |b| b.iter(|| down.run(&workers, black_box(&x), &mut short, None, false)),
                 );
+                // What the network runs: the two in one pass.
+                group.bench_function(format!("{name}.conv1+downsample in one pass"), |b| {
+                    b.iter(|| conv1.run_with(&down, &workers, black_box(&x), &mut mid, &mut short))
+                });
             }
             side = out.shape().0;
         }

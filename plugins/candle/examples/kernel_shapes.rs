@@ -6,7 +6,7 @@
 //!     cargo run --release -p exohal-candle --example kernel_shapes -- 2 4
 //!
 //! Each argument is a shape: 1, 2 or 4 registers of 16 output channels per
-//! kernel call (14, 14 and 7 pixels). The plugin packs 2 (`PackedConv::pack`).
+//! kernel call (14, 14 and 6 pixels). The plugin packs 2 (`PackedConv::pack`).
 
 use exohal_candle::fast::{PackedConv, activation};
 use exohal_candle::workers::Workers;

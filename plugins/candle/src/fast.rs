@@ -69,10 +69,11 @@ fn chunk_shape(kernel: usize, inputs: usize, regs: usize) -> (usize, usize) {
     }
 }
 
-/// Output pixels per kernel call at `regs` registers of channels (28
-/// accumulators at most).
+/// Output pixels per kernel call at `regs` registers of channels: 28
+/// accumulators at two registers, 24 at four (with the four weight
+/// registers and a broadcast, 29 of the 32; 7 pixels would spill).
 const fn max_pixels(regs: usize) -> usize {
-    if regs > 2 { 28 / regs } else { MAX_PIXELS }
+    if regs > 2 { 24 / regs } else { MAX_PIXELS }
 }
 
 /// One register's worth of f32, 64-byte aligned.
@@ -373,12 +374,61 @@ impl PackedConv {
         residual: Option<&Activation>,
         relu: bool,
     ) {
-        let (ho, _) = self.output_size(input.height, input.width);
         if !self.accepts(input, out, residual) {
             return;
         }
+        let plan = self.plan(workers, input, out, residual);
+        workers.run_items(plan.items, &|_, item| {
+            // SAFETY: the shapes were checked above; each item's units and
+            // blocks are its own.
+            unsafe { self.run_item(&plan, input, residual, relu, item) }
+        });
+    }
+
+    /// [`Self::run`] of this convolution (no residual, ReLU) and of
+    /// `second` (no ReLU) on the same input, item by item in one pass: a
+    /// block's first convolution and its 1x1 shortcut cut their outputs
+    /// alike, so the input rows item `i` of the second reads are the ones
+    /// item `i` of the first has just brought into cache.
+    pub fn run_with(
+        &self,
+        second: &PackedConv,
+        workers: &Workers,
+        input: &Activation,
+        out: &mut Activation,
+        second_out: &mut Activation,
+    ) {
+        if !self.accepts(input, out, None) || !second.accepts(input, second_out, None) {
+            return;
+        }
+        let first_plan = self.plan(workers, input, out, None);
+        let second_plan = second.plan(workers, input, second_out, None);
+        let items = first_plan.items.max(second_plan.items);
+        workers.run_items(items, &|_, item| {
+            // SAFETY: the shapes were checked above; each item of each
+            // convolution is its own, and the two write different buffers.
+            unsafe {
+                if item < first_plan.items {
+                    self.run_item(&first_plan, input, None, true, item);
+                }
+                if item < second_plan.items {
+                    second.run_item(&second_plan, input, None, false, item);
+                }
+            }
+        });
+    }
+
+    /// How [`Self::run`] cuts its work into items.
+    fn plan(
+        &self,
+        workers: &Workers,
+        input: &Activation,
+        out: &mut Activation,
+        residual: Option<&Activation>,
+    ) -> Plan {
+        let (ho, _) = self.output_size(input.height, input.width);
         let maxp = max_pixels(self.regs);
-        let tiling = self.tiling(input, out, residual);
+        let tiling = self.tiling(input, &Geometry::of(out), residual);
         let (units, group) = match tiling {
             // Rows per group: enough tiles that a chunk's weights, loaded
             // into L1 by the first tile, serve several.
@@ -397,36 +447,95 @@ impl PackedConv {
         // input and some blocks' weights). Items go to whichever part is
         // free.
         let split_units = groups >= 4 * workers.parts() && input.data.len > self.weights.len;
+        // Where the blocks alone make items enough, each block's weights
+        // are read once: one group of all the units.
+        let (group, groups) = if !split_units && self.blocks >= 4 * workers.parts() {
+            (units, 1)
+        } else {
+            (group, groups)
+        };
+        // Blocks of all the units make long items; the last part's worth
+        // of blocks go in halves, so that no part idles long at the end
+        // waiting for another's last block.
+        let tail_blocks = if !split_units && groups == 1 && units > 1 {
+            workers.parts().min(self.blocks)
+        } else {
+            0
+        };
         let items = if split_units {
             groups
         } else {
-            self.blocks * groups
+            self.blocks * groups + tail_blocks
         };
-        let work = |_part: usize, item: usize| {
-            let (blocks, g) = if split_units {
-                (0..self.blocks, item)
+        Plan {
+            tiling,
+            target,
+            units,
+            group,
+            groups,
+            split_units,
+            tail_blocks,
+            items,
+        }
+    }
+
+    /// Item `item` of `plan`.
+    ///
+    /// # Safety
+    /// As [`Self::units`]: the buffers have the shapes `accepts` checked,
+    /// and no other thread runs this item.
+    unsafe fn run_item(
+        &self,
+        plan: &Plan,
+        input: &Activation,
+        residual: Option<&Activation>,
+        relu: bool,
+        item: usize,
+    ) {
+        let head = self.blocks - plan.tail_blocks;
+        let (blocks, range) = if plan.split_units {
+            let g = item;
+            (
+                0..self.blocks,
+                g * plan.group..((g + 1) * plan.group).min(plan.units),
+            )
+        } else if item >= head * plan.groups {
+            // A tail block's half (`groups` is 1 here).
+            let (block, half) = (head + (item - head) / 2, (item - head) % 2);
+            let middle = plan.units / 2;
+            let range = if half == 0 {
+                0..middle
             } else {
-                (item / groups..item / groups + 1, item % groups)
+                middle..plan.units
             };
-            let range = g * group..((g + 1) * group).min(units);
-            for block in blocks {
-                // SAFETY: the shapes were checked above; each item's units
-                // and blocks are its own, written by no other item.
-                unsafe { self.units(input, target, residual, relu, tiling, block, range.clone()) };
-            }
+            (block..block + 1, range)
+        } else {
+            let g = item % plan.groups;
+            (
+                item / plan.groups..item / plan.groups + 1,
+                g * plan.group..((g + 1) * plan.group).min(plan.units),
+            )
         };
-        workers.run_items(items, &work);
+        for block in blocks {
+            // SAFETY: by the caller.
+            unsafe {
+                self.units(
+                    input,
+                    plan.target,
+                    residual,
+                    relu,
+                    plan.tiling,
+                    block,
+                    range.clone(),
+                )
+            };
+        }
     }
 
     /// How to cut the output into kernel calls: flat tiles where a
     /// stride-1 3x3 convolution's input, output and residual share one
     /// padded width and a row cannot be cut into full tiles, else rows.
-    fn tiling(
-        &self,
-        input: &Activation,
-        out: &Activation,
-        residual: Option<&Activation>,
-    ) -> Tiling {
+    fn tiling(&self, input: &Activation, out: &Geometry, residual: Option<&Activation>) -> Tiling {
         let maxp = max_pixels(self.regs);
         let wo = out.width;
         let tiles_per_row = wo.div_ceil(maxp);
@@ -481,7 +590,7 @@ impl PackedConv {
         if !self.accepts(input, out, residual) {
             return;
         }
-        let tiling = self.tiling(input, out, residual);
+        let tiling = self.tiling(input, &Geometry::of(out), residual);
         let units = match tiling {
             Tiling::Rows { .. } => ho,
             Tiling::Stacked { rows_per_tile } => ho.div_ceil(rows_per_tile),
@@ -494,6 +603,153 @@ impl PackedConv {
         for block in 0..self.blocks {
             // SAFETY: the shapes were checked above; one thread writes all.
             unsafe { self.units(input, target, residual, relu, tiling, block, 0..units) };
+        }
+    }
+
+    /// `pool = max_pool(relu(conv(input) + bias))`, fused: each item is
+    /// one band of the pool's rows and one channel block, whose
+    /// convolution rows (one more than twice the band's, the row above
+    /// shared with the band before and computed again) go to the part's
+    /// own `bands` buffer, in L2, and are pooled from there. The
+    /// convolution's full output is never written: at 400x400, ResNet-18's
+    /// stem would write 10 MB and the pool read it back from memory.
+    ///
+    /// Returns false, having done nothing, where this convolution's output
+    /// is not cut by rows ([`Self::tiling`]), or `bands` does not fit
+    /// ([`Self::pool_bands`]): the caller then runs the two apart.
+    pub fn run_pooled(
+        &self,
+        workers: &Workers,
+        input: &Activation,
+        bands: &mut PoolBands,
+        pool: &mut Activation,
+    ) -> bool {
+        let (ho, wo) = self.output_size(input.height, input.width);
+        let (ph, pw) = ((ho - 1) / 2 + 1, (wo - 1) / 2 + 1);
+        let lanes = self.regs * LANES;
+        let fits = input.channels == self.inputs
+            && input.pad >= self.padding
+            && (pool.height, pool.width, pool.channels) == (ph, pw, self.outputs)
+            && (bands.rows, bands.band_len) == self.pool_band_shape(input, workers.parts())
+            && bands.data.len >= bands.band_len * workers.parts();
+        if !fits || !FastResNet18::cpu_supported() {
+            return false;
+        }
+        let Some(tiling) = self.pooled_tiling(input) else {
+            return false;
+        };
+        let band_rows = bands.rows;
+        let band_len = bands.band_len;
+        let buffers = SharedMut(bands.data.lanes.as_mut_ptr().cast::<f32>());
+        let pool_out = SharedMut(pool.data.lanes.as_mut_ptr().cast::<f32>());
+        let pool_geometry = Geometry::of(pool);
+        let row_len = (wo + 2) * lanes;
+        let work = |part: usize, item: usize| {
+            let (band, block) = (item / self.blocks, item % self.blocks);
+            let (y0, y1) = (band * band_rows, ((band + 1) * band_rows).min(ph));
+            // SAFETY: part `part`'s own buffer (`PoolBands` holds one per
+            // part, `band_len` values each).
+            let values = unsafe {
+                std::slice::from_raw_parts_mut(buffers.get().add(part * band_len), band_len)
+            };
+            // Convolution rows 2*y0-1 .. 2*y1 (those inside the output)
+            // land on buffer rows 0 ..= 2*(y1-y0); the others are zeroed,
+            // the pool's padding (a ReLU's output is not negative).
+            if y0 == 0 {
+                values[..row_len].fill(0.0);
+            }
+            if 2 * y1 > ho {
+                let at = 2 * (y1 - y0) * row_len;
+                values[at..at + row_len].fill(0.0);
+            }
+            let target = Target {
+                out: SharedMut(values.as_mut_ptr()),
+                geometry: Geometry {
+                    height: ho,
+                    width: wo,
+                    padded_width: wo + 2,
+                    channels: lanes,
+                    pad: 1,
+                    first_row: 2 * y0,
+                    first_channel: block * lanes,
+                },
+            };
+            let rows = (2 * y0).saturating_sub(1)..(2 * y1).min(ho);
+            // SAFETY: the shapes were checked above; the buffer is this
+            // part's alone.
+            unsafe { self.units(input, target, None, true, tiling, block, rows) };
+            let channels = lanes.min(self.outputs - block * lanes);
+            for y in y0..y1 {
+                let top = 2 * (y - y0) * row_len;
+                let out_at = pool_geometry.index(y, 0) + block * lanes;
+                // SAFETY: row y and this block's channels of the pool are
+                // this item's alone; the window's three buffer rows lie in
+                // the buffer; AVX-512F is present (checked above).
+                unsafe {
+                    pool_kernel::pool_row(
+                        values.as_ptr().add(top),
+                        row_len,
+                        pool_out.get().add(out_at),
+                        pool_geometry.channels,
+                        pw,
+                        lanes,
+                        channels,
+                    )
+                };
+            }
+        };
+        workers.run_items(ph.div_ceil(band_rows) * self.blocks, &work);
+        true
+    }
+
+    /// How [`Self::run_pooled`] cuts the convolution's output: by rows,
+    /// or None where this input's output is not cut by rows (too narrow).
+    fn pooled_tiling(&self, input: &Activation) -> Option<Tiling> {
+        let (_, wo) = self.output_size(input.height, input.width);
+        let band = Geometry {
+            height: 2,
+            width: wo,
+            padded_width: wo + 2,
+            channels: self.regs * LANES,
+            pad: 1,
+            first_row: 0,
+            first_channel: 0,
+        };
+        let tiling = self.tiling(input, &band, None);
+        matches!(tiling, Tiling::Rows { .. }).then_some(tiling)
+    }
+
+    /// Whether [`Self::run_pooled`] runs for `input` (else it returns
+    /// false).
+    pub fn pools_fused(&self, input: &Activation) -> bool {
+        self.pooled_tiling(input).is_some() && FastResNet18::cpu_supported()
+    }
+
+    /// Pool rows per band, and values per part's buffer: interior rows
+    /// 1 ..= 2 * rows, a zero row above and below, a zero column either
+    /// side.
+    fn pool_band_shape(&self, input: &Activation, parts: usize) -> (usize, usize) {
+        let (ho, wo) = self.output_size(input.height, input.width);
+        // Three bands per part (six where one block makes each band one
+        // item).
+        let bands = if self.blocks > 1 {
+            3 * parts
+        } else {
+            6 * parts
+        };
+        let rows = ((ho - 1) / 2 + 1).div_ceil(bands).max(1);
+        (rows, (2 * rows + 2) * (wo + 2) * self.regs * LANES)
+    }
+
+    /// The band buffers [`Self::run_pooled`] needs for `input` on
+    /// `workers`: one per part, each a band of about a third of a part's
+    /// share of the pool's rows (each band costs one convolution row more).
+    pub fn pool_bands(&self, input: &Activation, workers: &Workers) -> PoolBands {
+        let (rows, band_len) = self.pool_band_shape(input, workers.parts());
+        PoolBands {
+            rows,
+            band_len,
+            data: Aligned::zeros(band_len * workers.parts()),
         }
     }
 
@@ -537,12 +793,41 @@ impl PackedConv {
         let block_weights = block * self.kernel * full_run * lanes;
         let input_data = input.data.as_slice().as_ptr();
         let weight_data = self.weights.as_slice().as_ptr();
+        let chunk_at =
+            |kh0: usize, c0: usize| block_weights + (kh0 * full_run + c0 * self.kernel) * lanes;
+        let tiles_per_unit = match tiling {
+            Tiling::Rows { tiles_per_row } => tiles_per_row,
+            _ => 1,
+        };
+        let tiles = (units.len() * tiles_per_unit).max(1);
         let mut kh0 = 0;
         while kh0 < self.kernel {
             let kernel_rows = chunk_rows.min(self.kernel - kh0);
             let mut c0 = 0;
             while c0 < self.inputs {
                 let channels = chunk_channels.min(self.inputs - c0);
+                // The next chunk of this block, fetched into L2 a few
+                // lines per kernel step while this chunk's tiles run, so
+                // that the weights stream at the rate they are used
+                // rather than in bursts at each chunk's first tile.
+                let (next_kh, next_c) = if c0 + channels < self.inputs {
+                    (kh0, c0 + channels)
+                } else {
+                    (kh0 + kernel_rows, 0)
+                };
+                let (next_at, next_len) = if next_kh < self.kernel {
+                    let rows = chunk_rows.min(self.kernel - next_kh);
+                    let chans = chunk_channels.min(self.inputs - next_c);
+                    (
+                        chunk_at(next_kh, next_c),
+                        rows * self.kernel * chans * lanes,
+                    )
+                } else {
+                    (0, 0)
+                };
+                let next_lines = (next_len * 4).div_ceil(64);
+                let lines_per_tile = next_lines.div_ceil(tiles);
+                let mut tile_index = 0;
                 let first = kh0 == 0 && c0 == 0;
                 let last = kh0 + kernel_rows == self.kernel && c0 + channels == self.inputs;
                 // All channels at once: a kernel row is one contiguous run.
@@ -572,11 +857,13 @@ impl PackedConv {
                                 columns,
                                 column_stride: self.inputs,
                                 run,
-                                weights: unsafe {
-                                    weight_data.add(
-                                        block_weights + (kh0 * full_run + c0 * self.kernel) * lanes,
-                                    )
-                                },
+                                weights: unsafe { weight_data.add(chunk_at(kh0, c0)) },
+                                prefetch: weight_data
+                                    .wrapping_add(next_at)
+                                    .cast::<i8>()
+                                    .wrapping_add(tile_index * lines_per_tile * 64),
+                                prefetch_lines: lines_per_tile
+                                    .min(next_lines.saturating_sub(tile_index * lines_per_tile)),
                                 weight_row_stride: full_run * lanes,
                                 weight_column_stride: channels * lanes,
                                 bias: unsafe { self.bias.as_slice().as_ptr().add(block * lanes) },
@@ -587,7 +874,11 @@ impl PackedConv {
                                     _ => std::ptr::null(),
                                 },
                                 residual_stride: residual.map_or(0, |r| r.channels),
-                                out: unsafe { target.out.0.add(tile.out_at + block * lanes) },
+                                out: unsafe {
+                                    target.out.0.add(
+                                        tile.out_at + block * lanes - target.geometry.first_channel,
+                                    )
+                                },
                                 out_stride: target.geometry.channels,
                                 masks,
                                 skip: tile.skip,
@@ -603,6 +894,7 @@ impl PackedConv {
                             // and the tile's reads and writes lie inside the
                             // buffers.
                             unsafe { dispatch(self.regs, tile.pixels, tile.row_pixels > 0, &args) };
+                            tile_index += 1;
                         },
                     );
                 }
@@ -688,6 +980,30 @@ impl PackedConv {
     }
 }
 
+/// Per part, a band of a convolution's output rows, for
+/// [`PackedConv::run_pooled`].
+pub struct PoolBands {
+    /// Pool rows per band.
+    rows: usize,
+    /// Values per part.
+    band_len: usize,
+    data: Aligned,
+}
+
+/// How [`PackedConv::run`] cuts one call into work items: by groups of
+/// units (rows or tiles) and, unless `split_units`, by channel block.
+struct Plan {
+    tiling: Tiling,
+    target: Target,
+    units: usize,
+    group: usize,
+    groups: usize,
+    split_units: bool,
+    /// The last blocks, run as two items each (halves of the units).
+    tail_blocks: usize,
+    items: usize,
+}
+
 /// How a convolution's output is cut into kernel calls.
 #[derive(Clone, Copy, Debug)]
 enum Tiling {
@@ -744,6 +1060,12 @@ struct Geometry {
     padded_width: usize,
     channels: usize,
     pad: usize,
+    /// The output row that lands on the buffer's first interior row (0,
+    /// or a band's first row in a band buffer).
+    first_row: usize,
+    /// The first output channel the buffer holds (0, or a channel block's
+    /// first in a buffer of one block).
+    first_channel: usize,
 }
 
 impl Geometry {
@@ -754,11 +1076,15 @@ impl Geometry {
             padded_width: a.width + 2 * a.pad,
             channels: a.channels,
             pad: a.pad,
+            first_row: 0,
+            first_channel: 0,
         }
     }
 
+    /// Output row `y` (`first_row - pad` at least), column `x`, channel
+    /// `first_channel`.
     fn index(&self, y: usize, x: usize) -> usize {
-        ((y + self.pad) * self.padded_width + x + self.pad) * self.channels
+        ((y + self.pad - self.first_row) * self.padded_width + x + self.pad) * self.channels
     }
 }
 
@@ -781,6 +1107,10 @@ struct TileArgs {
     /// Contiguous input values per kernel column.
     run: usize,
     weights: *const f32,
+    /// Cache lines to fetch into L2 during the tile (the next chunk's
+    /// weights; never dereferenced).
+    prefetch: *const i8,
+    prefetch_lines: usize,
     weight_row_stride: usize,
     weight_column_stride: usize,
     bias: *const f32,
@@ -828,14 +1158,12 @@ unsafe fn dispatch(regs: usize, pixels: usize, stacked: bool, args: &TileArgs) {
                 (4, 4, false) => unsafe { kernel::tile::<4, 4, false>(args) },
                 (4, 5, false) => unsafe { kernel::tile::<5, 4, false>(args) },
                 (4, 6, false) => unsafe { kernel::tile::<6, 4, false>(args) },
-                (4, 7, false) => unsafe { kernel::tile::<7, 4, false>(args) },
                 (4, 1, true) => unsafe { kernel::tile::<1, 4, true>(args) },
                 (4, 2, true) => unsafe { kernel::tile::<2, 4, true>(args) },
                 (4, 3, true) => unsafe { kernel::tile::<3, 4, true>(args) },
                 (4, 4, true) => unsafe { kernel::tile::<4, 4, true>(args) },
                 (4, 5, true) => unsafe { kernel::tile::<5, 4, true>(args) },
                 (4, 6, true) => unsafe { kernel::tile::<6, 4, true>(args) },
-                (4, 7, true) => unsafe { kernel::tile::<7, 4, true>(args) },
                 _ => debug_assert!(false, "no kernel for {regs} registers and {pixels} pixels"),
             }
         };
@@ -855,6 +1183,8 @@ mod kernel {
     /// reads and writes the tile makes.
     /// Steps of the reduction per pass of the inner loop.
     const UNROLL: usize = 4;
+    /// Next-chunk cache lines fetched per pass of the inner loop.
+    const PREFETCH_PER_PASS: usize = 2;
 
     /// One step of the reduction: one input value per pixel times one
     /// register row of weights.
@@ -920,6 +1250,7 @@ mod kernel {
                 }
             }
         }
+        let mut prefetched = 0;
         for kh in 0..a.kernel_rows {
             for kw in 0..a.columns {
                 // SAFETY: the chunk's rows and weights, within their buffers.
@@ -933,6 +1264,13 @@ mod kernel {
                 // displacements).
                 let whole = a.run / UNROLL * UNROLL;
                 for j0 in (0..whole).step_by(UNROLL) {
+                    for _ in 0..PREFETCH_PER_PASS {
+                        if prefetched < a.prefetch_lines {
+                            // A hint only: the address is never read.
+                            _mm_prefetch::<_MM_HINT_T1>(a.prefetch.wrapping_add(prefetched * 64));
+                            prefetched += 1;
+                        }
+                    }
                     for u in 0..UNROLL {
                         // SAFETY: as below.
                         unsafe { step::<P, R>(&mut acc, x, weights, &offsets, j0 + u) };
@@ -970,6 +1308,72 @@ mod kernel {
                 };
             }
         }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+mod pool_kernel {
+    use super::LANES;
+    use std::arch::x86_64::*;
+
+    /// One row of a 3x3, stride 2 max pool: output pixel x of `width` is
+    /// the maximum over three rows (`top`, `row_len` values apart) and
+    /// columns 2x .. 2x+2 (border coordinates; `lanes` values per pixel)
+    /// of the first `channels` values; written `out_stride` values apart.
+    ///
+    /// # Safety
+    /// AVX-512F is present; the rows hold columns 0 ..= 2 * width, and
+    /// `out` the row's pixels.
+    #[target_feature(enable = "avx512f")]
+    pub unsafe fn pool_row(
+        top: *const f32,
+        row_len: usize,
+        out: *mut f32,
+        out_stride: usize,
+        width: usize,
+        lanes: usize,
+        channels: usize,
+    ) {
+        for c0 in (0..channels).step_by(LANES) {
+            let n = (channels - c0).min(LANES);
+            let mask = if n == LANES {
+                u16::MAX
+            } else {
+                (1u16 << n) - 1
+            };
+            for x in 0..width {
+                let mut m = _mm512_setzero_ps();
+                for dy in 0..3 {
+                    for dx in 0..3 {
+                        // SAFETY: inside the three rows, by the caller.
+                        let v = unsafe {
+                            _mm512_maskz_loadu_ps(
+                                mask,
+                                top.add(dy * row_len + (2 * x + dx) * lanes + c0),
+                            )
+                        };
+                        m = _mm512_max_ps(m, v);
+                    }
+                }
+                // SAFETY: the row's pixel x, channels c0 .. c0 + n.
+                unsafe { _mm512_mask_storeu_ps(out.add(x * out_stride + c0), mask, m) };
+            }
+        }
+    }
+}
+
+#[cfg(not(target_arch = "x86_64"))]
+mod pool_kernel {
+    /// Never called: [`super::FastResNet18::cpu_supported`] is false here.
+    pub unsafe fn pool_row(
+        _: *const f32,
+        _: usize,
+        _: *mut f32,
+        _: usize,
+        _: usize,
+        _: usize,
+        _: usize,
+    ) {
     }
 }
 
@@ -1064,7 +1468,9 @@ struct Workspace {
     height: usize,
     width: usize,
     input: Activation,
-    stem: Activation,
+    /// The stem's output, where its max pool does not run fused
+    /// ([`PackedConv::run_pooled`]); else the bands that does.
+    stem: Result<PoolBands, Activation>,
     pool: Activation,
     /// Per block: after conv1, the shortcut (when downsampled), the output.
     blocks: Vec<(Activation, Option<Activation>, Activation)>,
@@ -1147,11 +1553,16 @@ impl FastResNet18 {
             .is_some_and(|w| (w.height, w.width) == (height, width));
         if !fits {
             let input = Activation::new(height, width, 3, self.stem.padding);
-            let stem = self.stem.output_for(&input, 1);
-            let (ph, pw) = ((stem.height - 1) / 2 + 1, (stem.width - 1) / 2 + 1);
-            let pool = Activation::new(ph, pw, stem.channels, 1);
+            let (sh, sw) = self.stem.output_size(height, width);
+            let (ph, pw) = ((sh - 1) / 2 + 1, (sw - 1) / 2 + 1);
+            let pool = Activation::new(ph, pw, self.stem.outputs(), 1);
+            let stem = if self.stem.pools_fused(&input) {
+                Ok(self.stem.pool_bands(&input, &self.workers))
+            } else {
+                Err(self.stem.output_for(&input, 1))
+            };
             let mut blocks = Vec::with_capacity(self.blocks.len());
-            let mut previous = (ph, pw, stem.channels);
+            let mut previous = (ph, pw, self.stem.outputs());
             for block in &self.blocks {
                 let x = Activation::new(previous.0, previous.1, previous.2, 1);
                 let mid = block.conv1.output_for(&x, 1);
@@ -1196,10 +1607,23 @@ impl FastResNet18 {
             return &[];
         };
         let pixels = |a: &Activation| a.height * a.width;
-        self.stem
-            .run(&self.workers, &ws.input, &mut ws.stem, None, true);
-        after("conv1", self.stem.macs_per_pixel() * pixels(&ws.stem));
-        max_pool(&self.workers, &ws.stem, &mut ws.pool);
+        let (sh, sw) = self.stem.output_size(ws.input.height, ws.input.width);
+        let stem_macs = self.stem.macs_per_pixel() * sh * sw;
+        match &mut ws.stem {
+            Ok(bands) => {
+                // Fused: the pool's time counts in conv1's.
+                let ran = self
+                    .stem
+                    .run_pooled(&self.workers, &ws.input, bands, &mut ws.pool);
+                debug_assert!(ran, "the stem's bands were made for this input");
+                after("conv1", stem_macs);
+            }
+            Err(stem) => {
+                self.stem.run(&self.workers, &ws.input, stem, None, true);
+                after("conv1", stem_macs);
+                max_pool(&self.workers, stem, &mut ws.pool);
+            }
+        }
         after("maxpool", 0);
         let mut x = &ws.pool;
         for (i, (block, (mid, shortcut, out))) in
@@ -1207,15 +1631,21 @@ impl FastResNet18 {
         {
             let name = BLOCK_NAMES.get(i).copied().unwrap_or("layer");
             let w = &self.workers;
-            FastBlock::conv(&block.conv1, block.conv1_winograd.as_ref(), w, x, mid, None);
-            after(name, block.conv1.macs_per_pixel() * pixels(mid));
             let residual = match (&block.downsample, shortcut.as_mut()) {
                 (Some(d), Some(s)) => {
-                    d.run(&self.workers, x, s, None, false);
+                    // conv1 (strided, so never Winograd) and the 1x1
+                    // shortcut in one pass over the input: the shortcut's
+                    // time counts in conv1's.
+                    block.conv1.run_with(d, w, x, mid, s);
+                    after(name, block.conv1.macs_per_pixel() * pixels(mid));
                     after(name, d.macs_per_pixel() * pixels(s));
                     &*s
                 }
-                _ => x,
+                _ => {
+                    FastBlock::conv(&block.conv1, block.conv1_winograd.as_ref(), w, x, mid, None);
+                    after(name, block.conv1.macs_per_pixel() * pixels(mid));
+                    x
+                }
             };
             FastBlock::conv(
                 &block.conv2,

@@ -8,7 +8,7 @@
 
 use candle_core::{DType, Device, Tensor};
 use candle_nn::{Conv2d, Conv2dConfig, Module};
-use exohal_candle::fast::{PackedConv, activation};
+use exohal_candle::fast::{PackedConv, activation, max_pool};
 use exohal_candle::workers::Workers;
 use exohal_candle::{FastResNet18, ResNet18};
 use proptest::prelude::*;
@@ -211,6 +211,17 @@ fn the_fast_network_gives_candles_logits() {
             dir.join("../../models/sim-terrain-resnet18.safetensors"),
             67,
         ),
+        // The stem's output 33 rows high (an odd height: the fused pool's
+        // last band reads a padding row) and 7 wide (not cut by rows: the
+        // stem and the pool run apart).
+        (
+            dir.join("../../models/sim-terrain-resnet18.safetensors"),
+            65,
+        ),
+        (
+            dir.join("../../models/sim-terrain-resnet18.safetensors"),
+            13,
+        ),
     ] {
         let load = || {
             ResNet18::load(
@@ -242,6 +253,68 @@ fn the_fast_network_gives_candles_logits() {
                 weights.display()
             );
         }
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(24))]
+
+    /// The stem with its max pool fused (`run_pooled`) gives what the two
+    /// give apart, bit for bit: every band and channel block, partial
+    /// blocks, odd and even heights and widths, and inputs whose rows
+    /// cannot be cut into bands (run_pooled then declines).
+    #[test]
+    fn the_fused_pool_is_the_convolution_then_the_pool(
+        inputs in 1usize..8,
+        outputs in 1usize..70,
+        (kernel, stride, padding) in prop_oneof![Just((7usize, 2usize, 3usize)), Just((3, 1, 1)), Just((3, 2, 1))],
+        height in 1usize..60,
+        width in 1usize..60,
+        regs in prop_oneof![Just(1usize), Just(2), Just(4)],
+        seed in 0u64..1000,
+    ) {
+        if skipped() {
+            return Ok(());
+        }
+        let workers = Workers::per_core();
+        let n_w = outputs * inputs * kernel * kernel;
+        let weight: Vec<f32> = (0..n_w).map(|i| value(seed, i) * 0.3).collect();
+        let bias: Vec<f32> = (0..outputs).map(|i| value(seed + 1, i) * 0.5).collect();
+        let conv = PackedConv::pack_with_registers(
+            &weight,
+            &bias,
+            (inputs, outputs, kernel),
+            (stride, padding),
+            regs,
+        )
+        .unwrap();
+        let x = activation(height, width, inputs, padding, |y, x, c| {
+            value(seed + 2, (y * width + x) * inputs + c)
+        });
+        let mut stem = conv.output_for(&x, 1);
+        conv.run(&workers, &x, &mut stem, None, true);
+        let (sh, sw, _) = stem.shape();
+        let mut want = activation((sh - 1) / 2 + 1, (sw - 1) / 2 + 1, outputs, 1, |_, _, _| 0.0);
+        max_pool(&workers, &stem, &mut want);
+        let mut got = activation((sh - 1) / 2 + 1, (sw - 1) / 2 + 1, outputs, 1, |_, _, _| -1.0);
+        let mut bands = conv.pool_bands(&x, &workers);
+        // Twice: a band buffer reused must not carry one frame into the next.
+        for _ in 0..2 {
+            let ran = conv.run_pooled(&workers, &x, &mut bands, &mut got);
+            prop_assert_eq!(ran, conv.pools_fused(&x));
+            if !ran {
+                return Ok(());
+            }
+        }
+        let (ph, pw, _) = want.shape();
+        for y in 0..ph {
+            for xx in 0..pw {
+                for c in 0..outputs {
+                    prop_assert_eq!(got.get(y, xx, c), want.get(y, xx, c), "pool ({}, {}, {})", y, xx, c);
+                }
+            }
+        }
+        prop_assert!(got.border_is_zero());
     }
 }
 
