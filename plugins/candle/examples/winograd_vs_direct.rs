@@ -1,6 +1,8 @@
 //! F(2x2, 3x3) against the direct kernel on ResNet-18's 3x3/1 shapes, in
-//! turn in one process (best of 25 rounds), on every core: effective
-//! GFLOP/s (the direct convolution's multiply-adds over the time).
+//! turn in one process (best of 25 rounds), on every core, Winograd split
+//! by tiles and by blocks of output channels: ms and, in brackets,
+//! effective GFLOP/s (the direct convolution's multiply-adds over the
+//! time).
 //!
 //!     cargo run --release -p exohal-candle --example winograd_vs_direct
 
@@ -44,7 +46,7 @@ fn main() {
         let mut out = direct.output_for(&x, 1);
         let macs = (side * side * c * c * 9) as f64;
         let reps = (100_000_000 / (side * side * c * c * 9)).max(1);
-        let mut best = [f64::MAX; 2];
+        let mut best = [f64::MAX; 3];
         for _ in 0..25 {
             let t = Instant::now();
             for _ in 0..reps {
@@ -53,16 +55,21 @@ fn main() {
             best[0] = best[0].min(t.elapsed().as_secs_f64() / reps as f64);
             let t = Instant::now();
             for _ in 0..reps {
-                wino.run(&workers, &x, &mut out, Some(&res), true);
+                wino.run_by_tiles(&workers, &x, &mut out, Some(&res), true);
             }
             best[1] = best[1].min(t.elapsed().as_secs_f64() / reps as f64);
+            let t = Instant::now();
+            for _ in 0..reps {
+                wino.run_by_blocks(&workers, &x, &mut out, Some(&res), true);
+            }
+            best[2] = best[2].min(t.elapsed().as_secs_f64() / reps as f64);
         }
+        let figure = |t: f64| format!("{:.3} ms ({:.0})", t * 1e3, 2.0 * macs / t / 1e9);
         println!(
-            "{side}x{side} {c}->{c}: direct {:.3} ms ({:.0} GFLOP/s), Winograd {:.3} ms ({:.0} effective)",
-            best[0] * 1e3,
-            2.0 * macs / best[0] / 1e9,
-            best[1] * 1e3,
-            2.0 * macs / best[1] / 1e9
+            "{side}x{side} {c}->{c}: direct {}, Winograd by tiles {}, by channel blocks {}",
+            figure(best[0]),
+            figure(best[1]),
+            figure(best[2])
         );
     }
 }

@@ -753,6 +753,46 @@ impl PackedConv {
         }
     }
 
+    /// Channel blocks of the output, and channels per block.
+    pub(crate) fn block_shape(&self) -> (usize, usize) {
+        (self.blocks, self.regs * LANES)
+    }
+
+    /// Block `block` of the output channels (no residual, no ReLU) over
+    /// all of `input`, on the calling thread, into `out`: a buffer of the
+    /// output's pixels without border, each [`Self::block_shape`]'s
+    /// channels wide, holding this block's alone.
+    ///
+    /// # Safety
+    /// `input` has this convolution's channels and a border of at least
+    /// its padding; `out` holds `(output pixels) * lanes` values; no other
+    /// thread writes them; AVX-512F is present.
+    pub(crate) unsafe fn run_block_serial(&self, input: &Activation, out: *mut f32, block: usize) {
+        let (ho, wo) = self.output_size(input.height, input.width);
+        let lanes = self.regs * LANES;
+        let geometry = Geometry {
+            height: ho,
+            width: wo,
+            padded_width: wo,
+            channels: lanes,
+            pad: 0,
+            first_row: 0,
+            first_channel: block * lanes,
+        };
+        let tiling = self.tiling(input, &geometry, None);
+        let units = match tiling {
+            Tiling::Rows { .. } => ho,
+            Tiling::Stacked { rows_per_tile } => ho.div_ceil(rows_per_tile),
+            Tiling::Flat { pixels, .. } => pixels.div_ceil(max_pixels(self.regs)),
+        };
+        let target = Target {
+            out: SharedMut(out),
+            geometry,
+        };
+        // SAFETY: by the caller.
+        unsafe { self.units(input, target, None, false, tiling, block, 0..units) };
+    }
+
     /// The reduction's chunks ([`chunk_shape`]).
     fn chunks(&self) -> (usize, usize) {
         chunk_shape(self.kernel, self.inputs, self.regs)

@@ -1,7 +1,8 @@
 //! Winograd's minimal filtering F(2x2, 3x3) (Lavin and Gray 2016) for the
-//! 3x3, stride-1, padding-1 convolutions of ResNet-18's early stages: each
-//! 2x2 block of output pixels from a 4x4 block of input in 16 products per
-//! channel pair instead of 36, so 2.25 times fewer multiply-adds.
+//! 3x3, stride-1, padding-1 convolutions of ResNet-18 (on maps of 11x11
+//! and up, [`WinogradConv::pays`]): each 2x2 block of output pixels from a
+//! 4x4 block of input in 16 products per channel pair instead of 36, so
+//! 2.25 times fewer multiply-adds.
 //!
 //! * At load each 3x3 kernel `g` becomes `U = G g Gᵀ` (4x4); the 16
 //!   positions of `U` are 16 matrices `inputs x outputs`, each packed as a
@@ -10,7 +11,13 @@
 //!   transform `V = Bᵀ d B` of each tile's 4x4 input, the 16 products
 //!   `M = V U` (1x1 convolutions over the block's tiles), the output
 //!   transform `Y = Aᵀ M A` with bias, residual and ReLU, stored. A block's
-//!   `V` and `M` stay in the core's L2.
+//!   `V` and `M` stay in the core's L2. This split, by tiles, is for many
+//!   tiles and small weights (stages 1 and 2).
+//! * Few tiles or large weights (stages 3 and 4): the input transform of
+//!   every tile once, shared; then per item one block of 32 output
+//!   channels, its 16 products over every tile and its output transform,
+//!   so each part reads only its share of the transformed weights
+//!   ([`WinogradConv::run_by_blocks`]).
 //!
 //! With these matrices (`G` of halves) the transforms add rounding of the
 //! order of f32's epsilon times the sums' magnitude; `tests/fast_conv.rs`
@@ -34,6 +41,18 @@ struct Scratch {
     m: Vec<Activation>,
 }
 
+/// The transformed input of every tile, for [`WinogradConv::run_by_blocks`].
+struct Transformed {
+    tiles: usize,
+    v: Vec<Activation>,
+}
+
+/// One thread's products for one block of output channels over every tile.
+struct BlockScratch {
+    tiles: usize,
+    m: Vec<Activation>,
+}
+
 /// A 3x3/1 convolution with padding 1, by F(2x2, 3x3).
 pub struct WinogradConv {
     inputs: usize,
@@ -43,6 +62,10 @@ pub struct WinogradConv {
     bias: Vec<f32>,
     /// One per worker part, each locked by its part alone.
     scratch: Vec<Mutex<Option<Scratch>>>,
+    /// Split by output channels: the input transform, shared by the parts.
+    transformed: Mutex<Option<Transformed>>,
+    /// Split by output channels: one per worker part.
+    block_scratch: Vec<Mutex<Option<BlockScratch>>>,
 }
 
 impl WinogradConv {
@@ -98,12 +121,13 @@ impl WinogradConv {
             products,
             bias: bias.to_vec(),
             scratch: Vec::new(),
+            transformed: Mutex::new(None),
+            block_scratch: Vec::new(),
         })
     }
 
-    /// For a candle convolution that is 3x3, stride 1, padding 1 and of at
-    /// most 256 input channels (ResNet-18's stages 1 to 3; the fourth's
-    /// maps are too small for it at any usual input size), else None.
+    /// For a candle convolution that is 3x3, stride 1, padding 1, else
+    /// None.
     pub fn from_candle(
         conv: &candle_nn::Conv2d,
         workers: &Workers,
@@ -111,9 +135,7 @@ impl WinogradConv {
         let cfg = conv.config();
         let e = |e: candle_core::Error| e.to_string();
         let (outputs, inputs, kh, kw) = conv.weight().dims4().map_err(e)?;
-        if (kh, kw, cfg.stride, cfg.padding, cfg.dilation, cfg.groups) != (3, 3, 1, 1, 1, 1)
-            || inputs > 256
-        {
+        if (kh, kw, cfg.stride, cfg.padding, cfg.dilation, cfg.groups) != (3, 3, 1, 1, 1, 1) {
             return Ok(None);
         }
         let weight = conv
@@ -130,23 +152,30 @@ impl WinogradConv {
         ))
     }
 
-    /// Whether an output of `height` x `width` gives each part enough tiles
-    /// for the transforms to pay: 64 (measured with
-    /// `examples/winograd_vs_direct.rs`: it wins from 25x25 up, loses at
-    /// 14x14, where each part's 25 tiles do not amortise reading all 16
-    /// transformed weight matrices).
-    pub fn pays(&self, height: usize, width: usize, workers: &Workers) -> bool {
-        height.div_ceil(2) * width.div_ceil(2) >= 64 * workers.parts()
+    /// Whether F(2x2, 3x3) beats the direct kernel on an output of
+    /// `height` x `width`: where it has 36 tiles or more (11x11 up). In
+    /// the network (the resnet bench's per-layer figures, two cores), the
+    /// 13x13 maps of stage 4 at 400x400 take 2.06-2.16 ms a layer against
+    /// the direct kernel's 2.8-2.9, but the 7x7 maps at 224x224 1.1-1.2
+    /// against 0.95: there each of the 16.8 MB of transformed weights a
+    /// layer serves only 16 tiles, and reading them costs more than the
+    /// multiply-adds saved (alone, with the weights in cache,
+    /// `examples/winograd_vs_direct.rs` has Winograd ahead even at 7x7).
+    pub fn pays(&self, height: usize, width: usize, _workers: &Workers) -> bool {
+        height.div_ceil(2) * width.div_ceil(2) >= 36
     }
 
     /// Gives each of `workers`' parts its scratch (made on first use).
     pub fn for_workers(mut self, workers: &Workers) -> Self {
         self.scratch = (0..workers.parts()).map(|_| Mutex::new(None)).collect();
+        self.block_scratch = (0..workers.parts()).map(|_| Mutex::new(None)).collect();
         self
     }
 
     /// `out = relu?(conv(input) + bias + residual?)`. `input` needs a
     /// border of at least 1; `out` and `residual` its height and width.
+    /// Split by tiles where each part gets 64 or more, else by blocks of
+    /// output channels ([`Self::run_by_blocks`]).
     pub fn run(
         &self,
         workers: &Workers,
@@ -155,20 +184,154 @@ impl WinogradConv {
         residual: Option<&Activation>,
         relu: bool,
     ) {
+        if self.by_tiles(input.height, input.width, workers) {
+            self.run_by_tiles(workers, input, out, residual, relu);
+        } else {
+            self.run_by_blocks(workers, input, out, residual, relu);
+        }
+    }
+
+    /// Split by tiles where each part gets 64 tiles or more and the
+    /// transformed weights are small (128 inputs or fewer: 1 MB), else by
+    /// blocks of output channels. `examples/winograd_vs_direct.rs`, best
+    /// ms on two cores: by tiles wins at 28x28 128 -> 128 (0.47 against
+    /// 0.60) and above; by blocks at 25x25 256 -> 256 (1.59 against 1.84),
+    /// 14x14 256 -> 256 (0.48 against 0.61) and stage 4's 512 channels.
+    fn by_tiles(&self, height: usize, width: usize, workers: &Workers) -> bool {
+        height.div_ceil(2) * width.div_ceil(2) >= 64 * workers.parts() && self.inputs <= 128
+    }
+
+    /// Whether the buffers fit and the CPU runs the transforms.
+    fn accepts(
+        &self,
+        workers: &Workers,
+        input: &Activation,
+        out: &Activation,
+        residual: Option<&Activation>,
+    ) -> bool {
         let (h, w) = (input.height, input.width);
         let fits = input.channels == self.inputs
             && input.pad >= 1
             && (out.height, out.width, out.channels) == (h, w, self.outputs)
             && residual.is_none_or(|r| (r.height, r.width, r.channels) == (h, w, self.outputs))
-            && self.scratch.len() == workers.parts();
+            && self.scratch.len() == workers.parts()
+            && self.block_scratch.len() == workers.parts();
         debug_assert!(
             fits,
             "a Winograd convolution got buffers of the wrong shape"
         );
         // The transforms and the kernel are AVX-512F code.
-        if !fits || !crate::FastResNet18::cpu_supported() {
+        fits && crate::FastResNet18::cpu_supported()
+    }
+
+    /// [`Self::run`] split by output channels, for maps with few tiles
+    /// (14x14): the input transform of every tile once, shared, then per
+    /// item one block of output channels, its 16 products over every tile
+    /// and its output transform. Each part reads only its blocks' share of
+    /// the transformed weights (split by tiles, every part would read all
+    /// of them for a few tiles).
+    #[doc(hidden)]
+    pub fn run_by_blocks(
+        &self,
+        workers: &Workers,
+        input: &Activation,
+        out: &mut Activation,
+        residual: Option<&Activation>,
+        relu: bool,
+    ) {
+        if !self.accepts(workers, input, out, residual) {
             return;
         }
+        let (h, w) = (input.height, input.width);
+        let (th, tw) = (h.div_ceil(2), w.div_ceil(2));
+        let tiles = th * tw;
+        let Ok(mut transformed) = self.transformed.lock() else {
+            return;
+        };
+        if transformed.as_ref().is_none_or(|t| t.tiles != tiles) {
+            *transformed = Some(Transformed {
+                tiles,
+                v: (0..16)
+                    .map(|_| Activation::new(1, tiles, self.inputs, 0))
+                    .collect(),
+            });
+        }
+        let Some(transformed) = transformed.as_mut() else {
+            return;
+        };
+        let v: [SharedMut; 16] = std::array::from_fn(|p| SharedMut(transformed.v[p].values_ptr()));
+        const TRANSFORM_TILES: usize = 8;
+        workers.run_items(tiles.div_ceil(TRANSFORM_TILES), &|_, item| {
+            let t0 = item * TRANSFORM_TILES;
+            let n = TRANSFORM_TILES.min(tiles - t0);
+            let v = v.map(SharedMut::get);
+            // SAFETY: these tiles' slots of the shared transform belong to
+            // this item.
+            unsafe { self.transform(input, &v, t0, n, tw, t0) };
+        });
+        let (blocks, lanes) = self.products[0].block_shape();
+        let out_ptr = SharedMut(out.values_ptr());
+        let out_geometry = (out.width + 2 * out.pad, out.pad);
+        let transformed = &*transformed;
+        workers.run_items(blocks, &|part, block| {
+            let Ok(mut slot) = self.block_scratch[part].lock() else {
+                return;
+            };
+            if slot.as_ref().is_none_or(|s| s.tiles != tiles) {
+                *slot = Some(BlockScratch {
+                    tiles,
+                    m: (0..16)
+                        .map(|_| Activation::new(1, tiles, lanes, 0))
+                        .collect(),
+                });
+            }
+            let Some(scratch) = slot.as_mut() else {
+                return;
+            };
+            for (p, product) in self.products.iter().enumerate() {
+                // SAFETY: the transform holds every tile at the products'
+                // input channels; the part's own scratch holds every tile
+                // at one block's channels; AVX-512F (checked above).
+                unsafe {
+                    product.run_block_serial(&transformed.v[p], scratch.m[p].values_ptr(), block)
+                };
+            }
+            let channels = block * lanes..((block + 1) * lanes).min(self.outputs);
+            let m: [*const f32; 16] = std::array::from_fn(|p| scratch.m[p].values().as_ptr());
+            // SAFETY: this block's channels of every pixel belong to this
+            // item.
+            unsafe {
+                self.store(
+                    &m,
+                    lanes,
+                    channels,
+                    out_ptr,
+                    out_geometry,
+                    residual,
+                    relu,
+                    0,
+                    tiles,
+                    tw,
+                    (h, w),
+                )
+            };
+        });
+    }
+
+    /// [`Self::run`] split by blocks of tiles.
+    #[doc(hidden)]
+    pub fn run_by_tiles(
+        &self,
+        workers: &Workers,
+        input: &Activation,
+        out: &mut Activation,
+        residual: Option<&Activation>,
+        relu: bool,
+    ) {
+        if !self.accepts(workers, input, out, residual) {
+            return;
+        }
+        let (h, w) = (input.height, input.width);
         let (th, tw) = (h.div_ceil(2), w.div_ceil(2));
         let tiles = th * tw;
         // Blocks of tiles, small enough for a few per part.
@@ -200,10 +363,13 @@ impl WinogradConv {
             let t0 = item * per_block;
             let n = per_block.min(tiles - t0);
             self.block(input, scratch, t0, n, tw);
+            let m: [*const f32; 16] = std::array::from_fn(|p| scratch.m[p].values().as_ptr());
             // SAFETY: these tiles' output pixels belong to this item.
             unsafe {
                 self.store(
-                    scratch,
+                    &m,
+                    self.outputs,
+                    0..self.outputs,
                     out_ptr,
                     out_geometry,
                     residual,
@@ -219,10 +385,33 @@ impl WinogradConv {
 
     /// Input transform and products of tiles `t0..t0 + n`.
     fn block(&self, input: &Activation, s: &mut Scratch, t0: usize, n: usize, tw: usize) {
+        let v: [*mut f32; 16] = std::array::from_fn(|p| s.v[p].values_ptr());
+        // SAFETY: the part's own scratch holds `n` tiles.
+        unsafe { self.transform(input, &v, t0, n, tw, 0) };
+        for (p, product) in self.products.iter().enumerate() {
+            // Past `n` the block's last tiles are stale; their products are
+            // never stored.
+            product.run_serial(&s.v[p], &mut s.m[p], None, false);
+        }
+    }
+
+    /// Input transform of tiles `t0..t0 + n` into slots `slot..slot + n`
+    /// of the 16 matrices `v` (`inputs` values a slot).
+    ///
+    /// # Safety
+    /// Each `v[p]` holds those slots, and no other thread writes them.
+    unsafe fn transform(
+        &self,
+        input: &Activation,
+        v: &[*mut f32; 16],
+        t0: usize,
+        n: usize,
+        tw: usize,
+        slot: usize,
+    ) {
         let c = self.inputs;
         let src = input.values().as_ptr();
         let (ih, iw) = (input.height + 2 * input.pad, input.width + 2 * input.pad);
-        let v: [*mut f32; 16] = std::array::from_fn(|p| s.v[p].values_ptr());
         for k in 0..n {
             let (ty, tx) = ((t0 + k) / tw, (t0 + k) % tw);
             // The tile's 4x4 input starts one pixel up and left of its
@@ -239,25 +428,27 @@ impl WinogradConv {
                 // SAFETY: AVX-512F is present (the fast path runs only
                 // then); the 16 reads are inside the input (or skipped),
                 // the 16 writes inside the scratch, at tile k, channel ch0.
-                unsafe { kernel::input_transform(src, &starts, ch0, mask, &v, k * c + ch0) };
+                unsafe {
+                    kernel::input_transform(src, &starts, ch0, mask, v, (slot + k) * c + ch0)
+                };
             }
-        }
-        for (p, product) in self.products.iter().enumerate() {
-            // Past `n` the block's last tiles are stale; their products are
-            // never stored.
-            product.run_serial(&s.v[p], &mut s.m[p], None, false);
         }
     }
 
-    /// Output transform of tiles `t0..t0 + n`, with bias, residual, ReLU.
+    /// Output transform of tiles `t0..t0 + n` at output channels
+    /// `channels`, with bias, residual, ReLU, from the 16 products `m`
+    /// (tile `t0 + k` at `k * m_stride`, channel `channels.start` first).
     ///
     /// # Safety
-    /// `out` points at an activation of `geometry` (padded width, border)
-    /// holding `size`, and no other thread writes these tiles' pixels.
+    /// `m` holds those tiles and channels; `out` points at an activation
+    /// of `geometry` (padded width, border) holding `size`, and no other
+    /// thread writes these tiles' pixels at these channels.
     #[allow(clippy::too_many_arguments)]
     unsafe fn store(
         &self,
-        s: &Scratch,
+        m: &[*const f32; 16],
+        m_stride: usize,
+        channels: std::ops::Range<usize>,
         out: SharedMut,
         (padded_width, pad): (usize, usize),
         residual: Option<&Activation>,
@@ -268,7 +459,6 @@ impl WinogradConv {
         (h, w): (usize, usize),
     ) {
         let co = self.outputs;
-        let m: [*const f32; 16] = std::array::from_fn(|p| s.m[p].values().as_ptr());
         for k in 0..n {
             let (ty, tx) = ((t0 + k) / tw, (t0 + k) % tw);
             // The tile's four pixels, where they exist.
@@ -282,15 +472,15 @@ impl WinogradConv {
                 })
             };
             let places = [place(0, 0), place(0, 1), place(1, 0), place(1, 1)];
-            for ch0 in (0..co).step_by(LANES) {
-                let mask = lane_mask(co - ch0);
+            for ch0 in channels.clone().step_by(LANES) {
+                let mask = lane_mask(channels.end - ch0);
                 // SAFETY: AVX-512F is present; the reads are inside the
                 // scratch and the residual, the writes inside `out` at this
                 // part's pixels.
                 unsafe {
                     kernel::output_transform(
-                        &m,
-                        k * co + ch0,
+                        m,
+                        k * m_stride + ch0 - channels.start,
                         self.bias.as_ptr().add(ch0),
                         residual.map_or(std::ptr::null(), |r| r.values().as_ptr()),
                         out.get(),

@@ -9,7 +9,7 @@
 //! on Linux: no allocation), after a short spin that catches the next step
 //! of the same frame.
 
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 use std::sync::{Arc, Condvar, Mutex, MutexGuard};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
@@ -32,6 +32,9 @@ struct State {
     job: Option<Job>,
     /// Helpers still running the current step.
     running: usize,
+    /// Helpers asleep on `wake` (the caller wakes them only then: a
+    /// notification is a system call).
+    sleeping: usize,
     quit: bool,
 }
 
@@ -39,6 +42,9 @@ struct Shared {
     state: Mutex<State>,
     /// Bumped (under the lock) when a step is published.
     step: AtomicU64,
+    /// Helpers still in the step's work: what the caller spins on before
+    /// it sleeps (`State::running`, under the lock, is what it trusts).
+    busy: AtomicUsize,
     wake: Condvar,
     finished: Condvar,
 }
@@ -70,9 +76,11 @@ impl Workers {
             state: Mutex::new(State {
                 job: None,
                 running: 0,
+                sleeping: 0,
                 quit: false,
             }),
             step: AtomicU64::new(0),
+            busy: AtomicUsize::new(0),
             wake: Condvar::new(),
             finished: Condvar::new(),
         });
@@ -109,16 +117,29 @@ impl Workers {
                 )
             },
         };
-        {
+        let sleeping = {
             let mut state = self.shared.lock();
             state.job = Some(job);
             state.running = self.threads.len();
+            self.shared
+                .busy
+                .store(self.threads.len(), Ordering::Relaxed);
             self.shared.step.fetch_add(1, Ordering::Release);
+            state.sleeping
+        };
+        if sleeping > 0 {
+            self.shared.wake.notify_all();
         }
-        self.shared.wake.notify_all();
         // The caller's part; a panic here must still wait for the helpers
         // before `work` goes out of scope.
         let caller = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| work(0)));
+        // Spin while a helper finishes its last item (waking from the
+        // condition variable costs tens of microseconds on a VM, and a
+        // frame has 21 steps), then sleep.
+        let spin_until = Instant::now() + SPIN;
+        while self.shared.busy.load(Ordering::Acquire) > 0 && Instant::now() < spin_until {
+            std::hint::spin_loop();
+        }
         let mut state = self.shared.lock();
         while state.running > 0 {
             state = self
@@ -175,7 +196,9 @@ fn helper(shared: &Shared, part: usize) {
         let job = {
             let mut state = shared.lock();
             while shared.step.load(Ordering::Acquire) == seen && !state.quit {
+                state.sleeping += 1;
                 state = shared.wake.wait(state).unwrap_or_else(|e| e.into_inner());
+                state.sleeping -= 1;
             }
             if state.quit {
                 return;
@@ -190,6 +213,7 @@ fn helper(shared: &Shared, part: usize) {
             // A panicking part is this part's loss; the step still ends.
             let _ = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| work(part)));
         }
+        shared.busy.fetch_sub(1, Ordering::Release);
         let mut state = shared.lock();
         state.running -= 1;
         if state.running == 0 {

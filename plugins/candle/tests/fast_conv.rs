@@ -333,6 +333,9 @@ fn winograd_is_candles_convolution() {
         (64, 64, 56, 56, true, 4),
         (128, 128, 25, 25, false, 5),
         (5, 33, 30, 3, true, 6),
+        (256, 256, 14, 14, true, 7),
+        (512, 512, 7, 7, true, 8),
+        (40, 70, 13, 11, true, 9),
     ] {
         let weight: Vec<f32> = (0..outputs * inputs * 9)
             .map(|i| value(seed, i) * 0.2)
@@ -378,24 +381,33 @@ fn winograd_is_candles_convolution() {
         let r = activation(height, width, outputs, 1, |y, x_, c| {
             res[(c * height + y) * width + x_]
         });
-        let mut out = activation(height, width, outputs, 1, |_, _, _| 0.0);
-        for _ in 0..2 {
-            wino.run(&workers, &input, &mut out, residual.then_some(&r), true);
-        }
-        assert!(out.border_is_zero(), "Winograd wrote into the border");
-        let mut worst = 0.0f32;
-        for c in 0..outputs {
-            for y in 0..height {
-                for x_ in 0..width {
-                    worst = worst
-                        .max((out.get(y, x_, c) - reference[(c * height + y) * width + x_]).abs());
+        // Both ways of splitting the work, each run twice (scratch reused).
+        for by_blocks in [false, true] {
+            let mut out = activation(height, width, outputs, 1, |_, _, _| -7.0);
+            for _ in 0..2 {
+                let residual = residual.then_some(&r);
+                if by_blocks {
+                    wino.run_by_blocks(&workers, &input, &mut out, residual, true);
+                } else {
+                    wino.run_by_tiles(&workers, &input, &mut out, residual, true);
                 }
             }
+            assert!(out.border_is_zero(), "Winograd wrote into the border");
+            let mut worst = 0.0f32;
+            for c in 0..outputs {
+                for y in 0..height {
+                    for x_ in 0..width {
+                        worst = worst.max(
+                            (out.get(y, x_, c) - reference[(c * height + y) * width + x_]).abs(),
+                        );
+                    }
+                }
+            }
+            assert!(
+                worst < 1e-4,
+                "{inputs} -> {outputs} at {height}x{width} (by blocks: {by_blocks}): off by {worst}"
+            );
         }
-        assert!(
-            worst < 1e-4,
-            "{inputs} -> {outputs} at {height}x{width}: off by {worst}"
-        );
     }
 }
 
