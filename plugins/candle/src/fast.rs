@@ -15,19 +15,29 @@
 //!   broadcasts each pixel's input, 28 fused multiply-adds for 16 loads
 //!   (direct, or implicit-GEMM, convolution: no im2col). A chunk of the
 //!   reduction runs over several tiles while its weights stay in L1,
-//!   partial sums in the output. Bias, ReLU and the residual add happen on
-//!   the accumulators before the last store.
+//!   partial sums in the output; meanwhile the next chunk's weights are
+//!   prefetched into L2, two cache lines per pass of the inner loop, so
+//!   they stream at the rate they are used (stage 4 at 224x224 went from
+//!   about 168 to 205 GFLOP/s a layer). Bias, ReLU and the residual add
+//!   happen on the accumulators before the last store.
 //! * **Tiles**: along a row in near-equal parts; for a 3x3/1 layer whose
 //!   rows do not fill whole tiles, runs across rows of the padded grid
 //!   (the border columns computed and not stored); for maps narrower than
 //!   half a tile (7x7), whole rows stacked into a tile.
-//! * **Winograd F(2x2, 3x3)** ([`crate::winograd`]) for the 3x3/1 layers of
-//!   stages 1 to 3 where each core gets at least 64 tiles: 2.25 times fewer
-//!   multiply-adds, the products on the same kernel.
+//! * **Winograd F(2x2, 3x3)** ([`crate::winograd`]) for the 3x3/1 layers on
+//!   maps of 11x11 and up: 2.25 times fewer multiply-adds, the products on
+//!   the same kernel.
+//! * **Fusions**: the stem's convolution and its max pool run by bands of
+//!   rows into a per-core buffer ([`PackedConv::run_pooled`]: the stem's
+//!   10 MB output at 400x400 is never written), and a downsampling
+//!   block's conv1 and 1x1 shortcut share work items
+//!   ([`PackedConv::run_with`]: the shortcut reads rows conv1 just read).
 //! * **Every core** ([`Workers`]: the calling thread and a helper per other
 //!   core, items handed to whichever is free): a convolution whose input
 //!   outweighs its weights is cut by output rows (each item reads all
-//!   weights), else by channel blocks too (each reads its blocks' weights).
+//!   weights), else by channel blocks too (each reads its blocks' weights;
+//!   with blocks enough, each block is one item over all rows, read once,
+//!   and the last blocks go in halves so no core idles long at the end).
 //! * **No allocation in steady state**: every activation and scratch
 //!   buffer is made on the first frame of an input size and reused.
 //!
@@ -615,8 +625,9 @@ impl PackedConv {
     /// stem would write 10 MB and the pool read it back from memory.
     ///
     /// Returns false, having done nothing, where this convolution's output
-    /// is not cut by rows ([`Self::tiling`]), or `bands` does not fit
-    /// ([`Self::pool_bands`]): the caller then runs the two apart.
+    /// is not cut by rows (a map too narrow, or a 3x3/1 layer's flat
+    /// tiles), or `bands` does not fit ([`Self::pool_bands`]): the caller
+    /// then runs the two apart.
     pub fn run_pooled(
         &self,
         workers: &Workers,
