@@ -197,8 +197,12 @@ impl WinogradConv {
     /// ms on two cores: by tiles wins at 28x28 128 -> 128 (0.47 against
     /// 0.60) and above; by blocks at 25x25 256 -> 256 (1.59 against 1.84),
     /// 14x14 256 -> 256 (0.48 against 0.61) and stage 4's 512 channels.
+    /// A layer of fewer than two blocks per part (a narrow network's) goes
+    /// by tiles too, so that every part has work.
     fn by_tiles(&self, height: usize, width: usize, workers: &Workers) -> bool {
-        height.div_ceil(2) * width.div_ceil(2) >= 64 * workers.parts() && self.inputs <= 128
+        let (blocks, _) = self.products[0].block_shape();
+        let many_tiles = height.div_ceil(2) * width.div_ceil(2) >= 64 * workers.parts();
+        (many_tiles && self.inputs <= 128) || blocks < 2 * workers.parts()
     }
 
     /// Whether the buffers fit and the CPU runs the transforms.
@@ -248,6 +252,7 @@ impl WinogradConv {
         let Ok(mut transformed) = self.transformed.lock() else {
             return;
         };
+        let (blocks, lanes) = self.products[0].block_shape();
         if transformed.as_ref().is_none_or(|t| t.tiles != tiles) {
             *transformed = Some(Transformed {
                 tiles,
@@ -255,6 +260,19 @@ impl WinogradConv {
                     .map(|_| Activation::new(1, tiles, self.inputs, 0))
                     .collect(),
             });
+            // Every part's scratch now, not on its first item: which
+            // part takes which item varies, and a part first used frames
+            // later would allocate then.
+            for slot in &self.block_scratch {
+                if let Ok(mut slot) = slot.lock() {
+                    *slot = Some(BlockScratch {
+                        tiles,
+                        m: (0..16)
+                            .map(|_| Activation::new(1, tiles, lanes, 0))
+                            .collect(),
+                    });
+                }
+            }
         }
         let Some(transformed) = transformed.as_mut() else {
             return;
@@ -269,7 +287,6 @@ impl WinogradConv {
             // this item.
             unsafe { self.transform(input, &v, t0, n, tw, t0) };
         });
-        let (blocks, lanes) = self.products[0].block_shape();
         let out_ptr = SharedMut(out.values_ptr());
         let out_geometry = (out.width + 2 * out.pad, out.pad);
         let transformed = &*transformed;
@@ -277,15 +294,8 @@ impl WinogradConv {
             let Ok(mut slot) = self.block_scratch[part].lock() else {
                 return;
             };
-            if slot.as_ref().is_none_or(|s| s.tiles != tiles) {
-                *slot = Some(BlockScratch {
-                    tiles,
-                    m: (0..16)
-                        .map(|_| Activation::new(1, tiles, lanes, 0))
-                        .collect(),
-                });
-            }
-            let Some(scratch) = slot.as_mut() else {
+            let Some(scratch) = slot.as_mut().filter(|s| s.tiles == tiles) else {
+                debug_assert!(false, "the block scratch was made above");
                 return;
             };
             for (p, product) in self.products.iter().enumerate() {
@@ -338,14 +348,14 @@ impl WinogradConv {
         let per_block = (tiles / (4 * workers.parts()))
             .next_multiple_of(14)
             .clamp(14, BLOCK_TILES);
-        let out_ptr = SharedMut(out.values_ptr());
-        let out_geometry = (out.width + 2 * out.pad, out.pad);
-        workers.run_items(tiles.div_ceil(per_block), &|part, item| {
-            let Ok(mut slot) = self.scratch[part].lock() else {
+        // Every part's scratch, made for this block size before the step
+        // (and again only when an input of another size changes it): which
+        // part takes which item varies, and a part first used frames later
+        // would allocate then.
+        for slot in &self.scratch {
+            let Ok(mut slot) = slot.lock() else {
                 return;
             };
-            // Made for this block size on first use (and again only when
-            // an input of another size changes it).
             if slot.as_ref().is_none_or(|s| s.tiles != per_block) {
                 *slot = Some(Scratch {
                     tiles: per_block,
@@ -357,7 +367,15 @@ impl WinogradConv {
                         .collect(),
                 });
             }
-            let Some(scratch) = slot.as_mut() else {
+        }
+        let out_ptr = SharedMut(out.values_ptr());
+        let out_geometry = (out.width + 2 * out.pad, out.pad);
+        workers.run_items(tiles.div_ceil(per_block), &|part, item| {
+            let Ok(mut slot) = self.scratch[part].lock() else {
+                return;
+            };
+            let Some(scratch) = slot.as_mut().filter(|s| s.tiles == per_block) else {
+                debug_assert!(false, "the scratch was made above");
                 return;
             };
             let t0 = item * per_block;

@@ -79,4 +79,31 @@ fn a_warm_fast_path_allocates_nothing_per_frame() {
         allocations, 0,
         "45 warm frames made {allocations} allocations"
     );
+
+    // Winograd split by blocks of output channels, which this narrow
+    // network's layers do not take (it runs on the full-width stages 3
+    // and 4): warm, it allocates nothing either.
+    use exohal_candle::fast::activation;
+    use exohal_candle::winograd::WinogradConv;
+    use exohal_candle::workers::Workers;
+    let workers = Workers::per_core();
+    let (c, side) = (128usize, 14usize);
+    let weight: Vec<f32> = (0..c * c * 9).map(|i| (i % 17) as f32 * 0.01).collect();
+    let wino = WinogradConv::new(&weight, &vec![0.1; c], c, c)
+        .unwrap()
+        .for_workers(&workers);
+    let x = activation(side, side, c, 1, |y, x, ch| ((y + x + ch) % 7) as f32);
+    let mut out = activation(side, side, c, 1, |_, _, _| 0.0);
+    for _ in 0..2 {
+        wino.run_by_blocks(&workers, &x, &mut out, None, true);
+    }
+    let before = ALLOCATIONS.load(Ordering::Relaxed);
+    for _ in 0..10 {
+        wino.run_by_blocks(&workers, &x, &mut out, None, true);
+    }
+    let allocations = ALLOCATIONS.load(Ordering::Relaxed) - before;
+    assert_eq!(
+        allocations, 0,
+        "10 warm Winograd runs by blocks made {allocations} allocations"
+    );
 }
