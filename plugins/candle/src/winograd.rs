@@ -174,8 +174,9 @@ impl WinogradConv {
 
     /// `out = relu?(conv(input) + bias + residual?)`. `input` needs a
     /// border of at least 1; `out` and `residual` its height and width.
-    /// Split by tiles where each part gets 64 or more, else by blocks of
-    /// output channels ([`Self::run_by_blocks`]).
+    /// Split by tiles where each part gets 64 or more and the layer has
+    /// at most 128 inputs (or too few output blocks to share out), else by
+    /// blocks of output channels ([`Self::run_by_blocks`]).
     pub fn run(
         &self,
         workers: &Workers,
