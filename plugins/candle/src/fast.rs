@@ -714,7 +714,8 @@ impl PackedConv {
     }
 
     /// How [`Self::run_pooled`] cuts the convolution's output: by rows,
-    /// or None where this input's output is not cut by rows (too narrow).
+    /// or None where this input's output is not cut by rows (too narrow a
+    /// map, or a 3x3/1 layer's flat tiles).
     fn pooled_tiling(&self, input: &Activation) -> Option<Tiling> {
         let (_, wo) = self.output_size(input.height, input.width);
         let band = Geometry {
@@ -754,7 +755,8 @@ impl PackedConv {
 
     /// The band buffers [`Self::run_pooled`] needs for `input` on
     /// `workers`: one per part, each a band of about a third of a part's
-    /// share of the pool's rows (each band costs one convolution row more).
+    /// share of the pool's rows, a sixth for a convolution of one channel
+    /// block (each band costs one convolution row more).
     pub fn pool_bands(&self, input: &Activation, workers: &Workers) -> PoolBands {
         let (rows, band_len) = self.pool_band_shape(input, workers.parts());
         PoolBands {
@@ -1371,6 +1373,8 @@ mod pool_kernel {
     /// the maximum over three rows (`top`, `row_len` values apart) and
     /// columns 2x .. 2x+2 (border coordinates; `lanes` values per pixel)
     /// of the first `channels` values; written `out_stride` values apart.
+    /// The maximum starts from zero: the values are a ReLU's, and zero
+    /// pads as torchvision's -inf does.
     ///
     /// # Safety
     /// AVX-512F is present; the rows hold columns 0 ..= 2 * width, and
