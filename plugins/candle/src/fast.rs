@@ -1510,9 +1510,7 @@ impl FastBlock {
         residual: Option<&Activation>,
     ) {
         match winograd {
-            Some(w) if w.pays(out.height, out.width, workers) => {
-                w.run(workers, input, out, residual, true)
-            }
+            Some(w) if w.pays(out.height, out.width) => w.run(workers, input, out, residual, true),
             _ => direct.run(workers, input, out, residual, true),
         }
     }

@@ -161,7 +161,7 @@ impl WinogradConv {
     /// layer serves only 16 tiles, and reading them costs more than the
     /// multiply-adds saved (alone, with the weights in cache,
     /// `examples/winograd_vs_direct.rs` has Winograd ahead even at 7x7).
-    pub fn pays(&self, height: usize, width: usize, _workers: &Workers) -> bool {
+    pub fn pays(&self, height: usize, width: usize) -> bool {
         height.div_ceil(2) * width.div_ceil(2) >= 36
     }
 
