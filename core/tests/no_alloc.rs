@@ -9,18 +9,24 @@ mod support;
 
 use exohal_core::{Classification, Controller, ControllerConfig, Terrain, TickInput};
 use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::cell::Cell;
+use std::sync::atomic::{AtomicUsize, Ordering};
 use support::rig::Rig;
 
 struct Counting;
 
-static COUNTING: AtomicBool = AtomicBool::new(false);
+thread_local! {
+    // Per thread: only the ticking thread's allocations count, not the test
+    // harness's own on its other threads (which, on a loaded machine, it
+    // makes while a tick runs). `const`, so reading it never allocates.
+    static COUNTING: Cell<bool> = const { Cell::new(false) };
+}
 static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
 
 // SAFETY: forwards to the system allocator unchanged, only counting calls.
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        if COUNTING.load(Ordering::Relaxed) {
+        if COUNTING.get() {
             ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
         }
         // SAFETY: same contract as the caller's.
@@ -33,7 +39,7 @@ unsafe impl GlobalAlloc for Counting {
     }
 
     unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        if COUNTING.load(Ordering::Relaxed) {
+        if COUNTING.get() {
             ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
         }
         // SAFETY: same contract as the caller's.
@@ -85,12 +91,12 @@ fn tick_does_not_allocate() {
             motor: [Some(rig.motor(0)), Some(rig.motor(1))],
             classifications,
         };
-        COUNTING.store(k >= 500, Ordering::SeqCst);
+        COUNTING.set(k >= 500);
         let out = controller.tick(&input);
         if k == 50 || k == 2300 {
             controller.arm().expect("arming with every input fresh");
         }
-        COUNTING.store(false, Ordering::SeqCst);
+        COUNTING.set(false);
         if k >= 500 {
             steps += out.legs.iter().filter(|l| l.step_start).count();
             releases += out.commands.iter().filter(|c| c.is_release()).count();
