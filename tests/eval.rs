@@ -84,8 +84,9 @@ fn known_recording_with(name: &str, distance: bool, profile: Option<&str>) -> Pa
         for (leg, offset) in [(0usize, 25u64), (1, 75)] {
             let step_start = k >= offset && (k - offset) % 100 == 0;
             if step_start {
-                decided[leg] = truth_at(t + 0.5);
-                if leg == 0 && k == 925 {
+                // Right when the step ends, where the swing lands.
+                decided[leg] = truth_at(t + 0.9);
+                if leg == 0 && k == 825 {
                     decided[leg] = Terrain::InclineStairs;
                 }
             }
@@ -185,23 +186,24 @@ fn eval_reports_the_known_figures() {
     // Left: starts 0.25 .. 19.25 (20), the last never closed: 19 scored;
     // right: 0.75 .. 19.75, 19 scored.
     assert_eq!(e["steps"], serde_json::json!({"left": 19, "right": 19}));
-    // Truth of a step is the terrain under it for most of it: left steps
-    // from 0.25 to 9.25 are LG (10), 10.25 .. 18.25 IS (9); right steps
-    // 0.75 .. 8.75 LG (9; the one at 9.75 is 0.25 s LG, so IS), 9.75 ..
-    // 18.75 IS (10). One LG step (left, 9.25) was decided IS.
+    // Truth of a step is the terrain under it when it ends (where its
+    // swing landed): left steps from 0.25 to 8.25 are LG (9), 9.25 .. 18.25
+    // IS (10: the one at 9.25 is 0.75 s on LG, then lands on the stairs at
+    // 10.0); right steps 0.75 .. 8.75 LG (9), 9.75 .. 18.75 IS (10). One LG
+    // step (left, 8.25) was decided IS.
     assert_eq!(
         e["confusion"],
-        serde_json::json!([[19, 0, 0], [1, 18, 0], [0, 0, 0]])
+        serde_json::json!([[20, 0, 0], [1, 17, 0], [0, 0, 0]])
     );
     close(
         &e["step_precision"]["IS"],
-        19.0 / 20.0,
+        20.0 / 21.0,
         1e-12,
         "IS precision",
     );
     close(&e["step_precision"]["LG"], 1.0, 1e-12, "LG precision");
     assert!(e["step_precision"]["DS"].is_null());
-    // LG -> IS once per leg: the left's step before (9.25, decided IS) is
+    // LG -> IS once per leg: the left's step before (8.25, decided IS) is
     // wrong, the right's (8.75) right; both steps after are right.
     let t = &e["transition_accuracy"]["LG->IS"];
     assert_eq!(t["count"], 2);

@@ -3,7 +3,14 @@
 //!
 //! A *step* of a leg runs from one of its step starts to the next; the
 //! decision taken at a step start governs that step. Its truth is the
-//! terrain under the leg for most of the step. Per class, precision is
+//! terrain its swing lands on: the terrain under the leg when the step ends.
+//! A step starts at maximum hip extension, about halfway through a
+//! heel-strike-to-heel-strike stride, so it spans the end of one stride (the
+//! swing) and the start of the next (the stance where the swing landed) in
+//! nearly equal parts: "the terrain under the leg for most of the step"
+//! would be a coin toss at every change of terrain. The landing is not, and
+//! it is what the swing's assistance is for: the swing that lifts the foot
+//! onto the first stair is the first stair step. Per class, precision is
 //! `TP / (TP + FP)` over the steps decided as that class; transition accuracy
 //! is the share of correct decisions on the step before and the step after
 //! each change of the true terrain. The time before a leg's first step start
@@ -21,7 +28,7 @@ pub struct ScoredStep {
     pub start_ns: u64,
     /// The class the vote decided for it.
     pub decided: Terrain,
-    /// The terrain under the leg for most of it.
+    /// The terrain its swing landed on (under the leg when it ended).
     pub truth: Terrain,
 }
 
@@ -66,7 +73,8 @@ pub struct RunScore {
 struct OpenStep {
     start_ns: u64,
     decided: Terrain,
-    truth_ticks: [u64; 3],
+    /// The truth under the leg at the latest tick that had one.
+    landed_on: Option<Terrain>,
 }
 
 /// Accumulates the score tick by tick.
@@ -110,25 +118,24 @@ impl StepScorer {
                 self.open[i] = Some(OpenStep {
                     start_ns: out.t_ns,
                     decided: telemetry.decided,
-                    truth_ticks: [0; 3],
+                    landed_on: None,
                 });
             }
             if let (Some(step), Some(t)) = (self.open[i].as_mut(), truth[i]) {
-                step.truth_ticks[t.index()] += 1;
+                step.landed_on = Some(t);
             }
         }
     }
 
     fn close(&mut self, leg: Leg, step: OpenStep) {
-        let best = (0..3).max_by_key(|&k| step.truth_ticks[k]).unwrap_or(1);
-        if step.truth_ticks[best] == 0 {
+        let Some(truth) = step.landed_on else {
             return; // no truth known for this step
-        }
+        };
         self.steps.push(ScoredStep {
             leg,
             start_ns: step.start_ns,
             decided: step.decided,
-            truth: Terrain::ALL[best],
+            truth,
         });
     }
 
@@ -180,5 +187,90 @@ impl StepScorer {
             released_s: self.released_ns.map(seconds),
             scored_steps: self.steps.clone(),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use Terrain::{InclineStairs as IS, LevelGround as LG};
+    use exohal_core::control::safety::{FaultSet, SafetyState, SafetyTelemetry};
+    use exohal_core::{LegTelemetry, MotorCommand};
+
+    fn tick(t_ns: u64, step_start: bool, decided: Terrain) -> TickOutput {
+        let leg = LegTelemetry {
+            step_start,
+            decided,
+            gain_class: decided,
+            ..LegTelemetry::default()
+        };
+        TickOutput {
+            t_ns,
+            commands: [MotorCommand::Velocity {
+                velocity_rad_s: 0.0,
+            }; 2],
+            legs: [leg; 2],
+            safety: SafetyTelemetry {
+                state: SafetyState::Active,
+                scale: 1.0,
+                active: FaultSet::default(),
+                new: FaultSet::default(),
+                latched: FaultSet::default(),
+                trip_ns: None,
+                vision_ok: true,
+            },
+            rejected_classifications: 0,
+        }
+    }
+
+    /// Feeds `steps` of `ticks` each: (decided, truth under the leg at each
+    /// tick), then one more step start that closes the last.
+    fn score(steps: &[(Terrain, Vec<Terrain>)]) -> RunScore {
+        let mut scorer = StepScorer::new();
+        let mut t = 0;
+        for (decided, truths) in steps {
+            for (k, &truth) in truths.iter().enumerate() {
+                scorer.observe(&tick(t, k == 0, *decided), [Some(truth); 2]);
+                t += 10_000_000;
+            }
+        }
+        scorer.observe(&tick(t, true, LG), [Some(LG); 2]);
+        scorer.score()
+    }
+
+    #[test]
+    fn a_step_is_the_terrain_its_swing_lands_on() {
+        // The second step spends 60 % of its ticks on level ground (the
+        // swing, the end of the old stride) and lands on the first stair.
+        let onto_stairs = [vec![LG; 6], vec![IS; 4]].concat();
+        let s = score(&[
+            (LG, vec![LG; 10]),
+            (IS, onto_stairs),
+            (IS, vec![IS; 10]),
+            (LG, vec![IS; 10]),
+        ]);
+        let truths: Vec<Terrain> = s
+            .scored_steps
+            .iter()
+            .filter(|s| s.leg == Leg::Left)
+            .map(|s| s.truth)
+            .collect();
+        assert_eq!(truths, [LG, IS, IS, IS]);
+        assert_eq!(s.steps, [4, 4]);
+        // IS decided twice, right both times; LG decided twice, once on stairs.
+        assert_eq!(s.precision, [Some(1.0), Some(0.5), None]);
+        assert_eq!(s.confusion[IS.index()][LG.index()], 2);
+        let change = s.transitions.iter().find(|t| t.from == LG && t.to == IS);
+        let change = change.expect("an LG->IS change");
+        assert_eq!((change.count, change.before, change.after), (2, 1.0, 1.0));
+    }
+
+    #[test]
+    fn a_step_without_truth_is_not_scored() {
+        let mut scorer = StepScorer::new();
+        scorer.observe(&tick(0, true, LG), [None; 2]);
+        scorer.observe(&tick(10, false, LG), [None; 2]);
+        scorer.observe(&tick(20, true, LG), [Some(LG); 2]);
+        assert_eq!(scorer.score().steps, [0, 0]);
     }
 }

@@ -73,7 +73,8 @@ impl WorldConfig {
 struct CameraParams {
     /// Frames per second.
     fps: f64,
-    /// Nearest ground in view, m ahead of the walker.
+    /// Nearest ground that labels a frame, m ahead of the walker: by default
+    /// where the default mount's picture begins (0.54 m, rounded up).
     view_near_m: f64,
     /// Farthest ground in view, m ahead of the walker.
     view_far_m: f64,
@@ -93,7 +94,7 @@ impl Default for CameraParams {
     fn default() -> Self {
         Self {
             fps: 30.0,
-            view_near_m: 0.3,
+            view_near_m: 0.55,
             view_far_m: 1.4,
             width: 400,
             height: 400,
@@ -281,5 +282,28 @@ impl exohal_hal::World for SimRunWorld {
 
     fn distance_m(&self) -> Option<f64> {
         self.0.lock().ok().map(|w| w.sample().distance_m)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::synth::SynthConfig;
+
+    #[test]
+    fn the_label_window_starts_where_the_default_picture_does() {
+        // A frame's label must be something its picture shows: the window
+        // starts at the bottom of the default mount's picture (0.54 m),
+        // rounded up, for the sim camera and for the training pictures alike.
+        let picture_starts_m = CameraGeometry::default().nearest_ground_m();
+        for near in [
+            CameraParams::default().view_near_m,
+            SynthConfig::default().view_near_m,
+        ] {
+            assert!(
+                (picture_starts_m..picture_starts_m + 0.05).contains(&near),
+                "window from {near} m, picture from {picture_starts_m} m"
+            );
+        }
     }
 }

@@ -18,19 +18,42 @@ pub struct CameraGeometry {
     pub height_m: f64,
     /// Downward pitch of the optical axis, degrees.
     pub pitch_deg: f64,
-    /// Horizontal field of view, degrees (the C920's is about 70).
+    /// Horizontal field of view, degrees.
     pub fov_deg: f64,
+    /// Vertical field of view, degrees. A frame is rendered at any size with
+    /// these two angles, as the controller squashes the C920's 16:9 picture
+    /// to the classifier's square input.
+    pub vertical_fov_deg: f64,
     /// Width of the walkway between the walls, m (the paper's stairs: 1.2).
     pub walkway_m: f64,
 }
 
 impl Default for CameraGeometry {
+    /// A Logitech C920 on the front of the belt, 1 m up, pitched 40° down.
+    /// Its lens sees 78° diagonally, 70.4° × 43.3° over the 16:9 sensor, so
+    /// the bottom of the picture is the ground 0.54 m ahead
+    /// ([`CameraGeometry::nearest_ground_m`]).
     fn default() -> Self {
         Self {
             height_m: 1.0,
             pitch_deg: 40.0,
-            fov_deg: 70.0,
+            fov_deg: 70.4,
+            vertical_fov_deg: 43.3,
             walkway_m: 1.2,
+        }
+    }
+}
+
+impl CameraGeometry {
+    /// How far ahead the bottom edge of the picture meets level ground, m:
+    /// `height / tan(pitch + vertical_fov / 2)`; nearer ground is out of
+    /// view. 0 when the bottom edge looks straight down or behind.
+    pub fn nearest_ground_m(&self) -> f64 {
+        let lowest = (self.pitch_deg + self.vertical_fov_deg / 2.0).to_radians();
+        if lowest >= std::f64::consts::FRAC_PI_2 {
+            0.0
+        } else {
+            self.height_m / lowest.tan()
         }
     }
 }
@@ -148,7 +171,8 @@ impl Scene {
         rgb.resize(width * height * 3, 0);
         let eye_z = self.height_at(at_m) + geometry.height_m;
         let pitch = geometry.pitch_deg.to_radians();
-        let focal = (width as f64 / 2.0) / (geometry.fov_deg.to_radians() / 2.0).tan();
+        let focal_x = (width as f64 / 2.0) / (geometry.fov_deg.to_radians() / 2.0).tan();
+        let focal_y = (height as f64 / 2.0) / (geometry.vertical_fov_deg.to_radians() / 2.0).tan();
         let (sp, cp) = pitch.sin_cos();
         // Lighting of this stretch: a slow change along the path, and flicker.
         let light = 0.75
@@ -170,8 +194,8 @@ impl Scene {
             for (k, row) in rows.enumerate() {
                 for col in 0..width {
                     // Camera frame: x forward, y left, z up; pitched down.
-                    let u = (col as f64 + 0.5 - width as f64 / 2.0) / focal;
-                    let v = (row as f64 + 0.5 - height as f64 / 2.0) / focal;
+                    let u = (col as f64 + 0.5 - width as f64 / 2.0) / focal_x;
+                    let v = (row as f64 + 0.5 - height as f64 / 2.0) / focal_y;
                     let (dx, dy, dz) = (cp - v * sp, -u, -sp - v * cp);
                     let color = self.trace(at_m, eye_z, (dx, dy, dz), first, last, half, frame);
                     let i = (k * width + col) * 3;
@@ -313,6 +337,22 @@ mod tests {
             variation(&level)
         );
         assert!(level.iter().any(|&b| b > 40), "not black");
+    }
+
+    #[test]
+    fn the_default_mount_sees_the_ground_from_0_54_m_ahead() {
+        let g = CameraGeometry::default();
+        // 1 m / tan(40° + 21.65°)
+        assert!(
+            (g.nearest_ground_m() - 0.539).abs() < 0.002,
+            "{}",
+            g.nearest_ground_m()
+        );
+        let steep = CameraGeometry {
+            pitch_deg: 80.0,
+            ..g
+        };
+        assert_eq!(steep.nearest_ground_m(), 0.0);
     }
 
     #[test]

@@ -37,7 +37,7 @@ impl Default for SynthConfig {
     fn default() -> Self {
         Self {
             size: 400,
-            view_near_m: 0.3,
+            view_near_m: 0.55,
             view_far_m: 1.4,
             seed: 0,
         }
@@ -122,9 +122,10 @@ pub fn sample(config: &SynthConfig, terrain: Terrain, index: u64) -> Sample {
         }
     };
     let geometry = CameraGeometry {
-        height_m: rng.random_range(0.85..1.15),
-        pitch_deg: rng.random_range(28.0..55.0),
-        fov_deg: rng.random_range(58.0..78.0),
+        height_m: rng.random_range(0.9..1.1),
+        pitch_deg: rng.random_range(33.0..47.0),
+        fov_deg: rng.random_range(64.0..76.0),
+        vertical_fov_deg: rng.random_range(40.0..47.0),
         walkway_m: rng.random_range(1.0..2.2),
     };
     let scene = Scene::new(&path, rng.random());

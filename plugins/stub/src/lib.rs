@@ -42,14 +42,17 @@ impl Default for ConfusionConfig {
     /// the errors that survive the vote are the steps next to a transition,
     /// where the camera already sees the next terrain.
     ///
-    /// How it was chosen: voted over the steps of the `sim` profile (the
-    /// paper's path, a camera that sees 0.3-1.4 m ahead, where stairs in view
-    /// win), it gives per-step precisions of IS 92.5/91.5/94.6 %, LG
-    /// 98.1/98.9/98.3 % and DS 91.4/88.0/88.4 % for seeds 1, 2 and 3, near
-    /// the paper's 85.6, 97.6 and 91.1 %. The step errors that remain are at
-    /// the transitions, as in the paper; the per-frame errors are outvoted
-    /// (these errors are independent frame to frame; a network's are not,
-    /// which is why IS lands above the paper's figure).
+    /// Voted over the steps of the `sim` profile (the paper's path, a camera
+    /// that labels the ground 0.55-1.4 m ahead, where stairs in view win,
+    /// each step scored by the terrain its swing lands on), it gives
+    /// per-step precisions of IS 97.6/98.8/100.0 %, LG 99.5/99.7/99.7 % and
+    /// DS 97.7/96.4/96.6 % for seeds 1, 2 and 3, above the paper's 85.6,
+    /// 97.6 and 91.1 %: the per-frame errors are outvoted (they are
+    /// independent frame to frame; a network's are not), and the step errors
+    /// that remain are at the transitions, as in the paper. A classifier that
+    /// is never wrong on a frame scores IS 96.6 %, LG 100 %, DS 95.5 % on
+    /// seed 1: what is left is the vote's look-ahead, one step at some
+    /// changes of terrain.
     fn default() -> Self {
         Self {
             matrix: [[0.80, 0.17, 0.03], [0.06, 0.90, 0.04], [0.03, 0.12, 0.85]],
