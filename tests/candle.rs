@@ -212,11 +212,10 @@ fn dataset_synth_writes_a_folder_per_class_reproducibly() {
 #[test]
 fn sim_candle_decides_steps_from_the_rendered_frames() {
     // The whole protocol with the shipped model reading every rendered
-    // frame. The floor here, 85 % per class, is far above what a network
-    // that did not learn gets (the fixture above: about 20 %) and below
-    // what the shipped model measures (IS 89.8 %, LG 96.7 %, DS 89.7 %);
-    // the paper's LG 97.6 % and DS 91.1 % are not reached yet (the candle
-    // issue stays open for that).
+    // frame, held to the paper's per-step precisions (IS 85.6 %, LG 97.6 %,
+    // DS 91.1 %). The shipped model measures IS 95.5 %, LG 99.5 %,
+    // DS 95.3 % on this seed; a network that did not learn gets about 20 %
+    // (the fixture above).
     let json = common::temp("candle", "sim-candle.json");
     let out = exohal(&[
         "run",
@@ -232,8 +231,11 @@ fn sim_candle_decides_steps_from_the_rendered_frames() {
     assert_eq!(counts["frames_dropped"], 0, "{counts}");
     assert!(counts["classified"].as_u64().unwrap() > 9000, "{counts}");
     let precision = &doc["step_precision"];
-    for class in ["IS", "LG", "DS"] {
+    for (class, paper) in [("IS", 0.856), ("LG", 0.976), ("DS", 0.911)] {
         let p = precision[class].as_f64().unwrap();
-        assert!(p >= 0.85, "{class}: per-step precision {p}\n{text}");
+        assert!(
+            p >= paper,
+            "{class}: per-step precision {p}, the paper's {paper}\n{text}"
+        );
     }
 }
