@@ -180,6 +180,17 @@ fn bad_profiles_name_the_file_the_line_and_the_key() {
         err.contains("pid.kp: expected a number in [0, 10000], got -1 (set by --set pid.kp=-1)"),
         "{err}"
     );
+    let err = failing(&[
+        "run",
+        "--profile",
+        "sim",
+        "--set",
+        "camera.mount.vertical_fov_deg=0",
+    ]);
+    assert!(
+        err.contains("[camera]: mount.vertical_fov_deg: expected 1 to 170, got 0"),
+        "{err}"
+    );
     let err = failing(&["run", "--profile", "nonesuch"]);
     assert!(
         err.contains(

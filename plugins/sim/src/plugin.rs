@@ -188,6 +188,9 @@ impl Plugin for SimPlugin {
                 ),
             ));
         }
+        p.mount
+            .check()
+            .map_err(|m| config_error(ctx, format!("mount.{m}")))?;
         let world = world(ctx)?;
         let camera = SimCamera::new(world.clone(), p.fps, p.view_near_m, p.view_far_m)?;
         if !p.render.unwrap_or(ctx.pixels_needed) {

@@ -47,14 +47,34 @@ impl Default for CameraGeometry {
 impl CameraGeometry {
     /// How far ahead the bottom edge of the picture meets level ground, m:
     /// `height / tan(pitch + vertical_fov / 2)`; nearer ground is out of
-    /// view. 0 when the bottom edge looks straight down or behind.
+    /// view. 0 when the bottom edge looks straight down or behind, infinite
+    /// when it looks at or above the horizon.
     pub fn nearest_ground_m(&self) -> f64 {
         let lowest = (self.pitch_deg + self.vertical_fov_deg / 2.0).to_radians();
         if lowest >= std::f64::consts::FRAC_PI_2 {
             0.0
+        } else if lowest <= 0.0 {
+            f64::INFINITY
         } else {
             self.height_m / lowest.tan()
         }
+    }
+
+    /// Checks every value, naming the first key out of range.
+    pub fn check(&self) -> Result<(), String> {
+        let ranges = [
+            ("height_m", self.height_m, 0.1, 3.0),
+            ("pitch_deg", self.pitch_deg, -30.0, 90.0),
+            ("fov_deg", self.fov_deg, 1.0, 170.0),
+            ("vertical_fov_deg", self.vertical_fov_deg, 1.0, 170.0),
+            ("walkway_m", self.walkway_m, 0.3, 20.0),
+        ];
+        for (key, value, low, high) in ranges {
+            if !(low..=high).contains(&value) {
+                return Err(format!("{key}: expected {low} to {high}, got {value}"));
+            }
+        }
+        Ok(())
     }
 }
 
@@ -353,6 +373,20 @@ mod tests {
             ..g
         };
         assert_eq!(steep.nearest_ground_m(), 0.0);
+        let up = CameraGeometry {
+            pitch_deg: -25.0,
+            ..g
+        };
+        assert_eq!(up.nearest_ground_m(), f64::INFINITY);
+        assert_eq!(g.check(), Ok(()));
+        let flat = CameraGeometry {
+            vertical_fov_deg: 0.0,
+            ..g
+        };
+        assert_eq!(
+            flat.check(),
+            Err("vertical_fov_deg: expected 1 to 170, got 0".into())
+        );
     }
 
     #[test]
