@@ -112,9 +112,12 @@ fn bad_weights_and_metadata_are_named() {
 }
 
 #[test]
-fn both_engines_give_the_same_answers_through_classify() {
-    // The shipped model on the sample pictures: the fast engine (the
-    // default) and candle's stock path, named as a profile names the keys.
+fn the_shipped_model_names_each_sample_on_both_engines() {
+    // The shipped model on the sample pictures (README's example): the fast
+    // engine (the default) and candle's stock path, named as a profile
+    // names the keys, agree, and both name each picture's folder (frames
+    // tools/terrain_samples.py picked a second away from any change of
+    // terrain, so each shows one terrain only).
     let answers = |engine: &str| {
         let out = exohal(&[
             "classify",
@@ -137,6 +140,7 @@ fn both_engines_give_the_same_answers_through_classify() {
     for (f, s) in fast.iter().zip(&stock) {
         assert_eq!(f["path"], s["path"]);
         assert_eq!(f["class"], s["class"], "{f} vs {s}");
+        assert_eq!(f["class"], f["truth"], "{f}");
         for c in ["IS", "LG", "DS"] {
             let d = (f["probabilities"][c].as_f64().unwrap()
                 - s["probabilities"][c].as_f64().unwrap())
