@@ -39,7 +39,7 @@ def main() -> None:
     p.add_argument("--model", required=True, type=pathlib.Path)
     p.add_argument("--images", required=True, type=pathlib.Path)
     p.add_argument("--out", required=True, type=pathlib.Path)
-    p.add_argument("--count", type=int, default=8)
+    p.add_argument("--count", type=int, default=12)
     args = p.parse_args()
 
     meta = tomllib.loads(args.model.with_suffix(".toml").read_text())
@@ -53,9 +53,10 @@ def main() -> None:
     model.eval()
 
     files = sorted(f for f in args.images.rglob("*") if f.suffix.lower() in (".png", ".jpg", ".jpeg"))
-    # Spread over the folder (its sub-folders are the classes).
-    step = max(1, len(files) // args.count)
-    files = files[::step][: args.count]
+    # Evenly spread over the folder (its sub-folders are the classes), so
+    # that every class is among them.
+    count = min(args.count, len(files))
+    files = [files[k * len(files) // count] for k in range(count)]
     (args.out / "images").mkdir(parents=True, exist_ok=True)
     outputs = []
     for n, f in enumerate(files):

@@ -69,6 +69,23 @@ fn check_on(dir: &Path, name: &str, engine: Engine) -> f64 {
                 out["image"]
             );
         }
+        // A confident answer (0.999) hides a wrong small probability inside
+        // 1e-4; the log ratios, which are PyTorch's logit differences, do not.
+        let logits: Vec<f64> = out["logits"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|l| l.as_f64().unwrap())
+            .collect();
+        for i in 1..ours.len() {
+            let ours_ratio = f64::from(ours[i]).ln() - f64::from(ours[0]).ln();
+            let theirs_ratio = logits[i] - logits[0];
+            assert!(
+                (ours_ratio - theirs_ratio).abs() < 1e-3,
+                "{name} on {engine:?} {}: log p[{i}]/p[0] {ours_ratio} vs PyTorch's logits {theirs_ratio}",
+                out["image"]
+            );
+        }
     }
     worst
 }
