@@ -936,6 +936,7 @@ fn run(args: &RunArgs) -> Result<()> {
     }
     let mut profile =
         exohal::run::load_profile(&args.profile, &set, &registry, profiles_dir().as_deref())?;
+    warn_about(&profile);
     profile.add_faults(&args.faults, &registry)?;
     // Ctrl-C and SIGTERM end the run cleanly: the runner ramps the motors to
     // zero and releases them, and the summary is still written.
@@ -1054,11 +1055,19 @@ fn profiles(command: &ProfilesCommand) -> Result<()> {
         }
         ProfilesCommand::Show { name, set } => {
             let profile = exohal::run::load_profile(name, set, &registry, dir.as_deref())?;
+            warn_about(&profile);
             println!("# {}", profile.origin);
             print!("{}", toml::to_string_pretty(&profile.resolved)?);
         }
     }
     Ok(())
+}
+
+/// The profile's warnings, on stderr.
+fn warn_about(profile: &exohal_hal::Profile) {
+    for warning in &profile.warnings {
+        eprintln!("warning: {warning}");
+    }
 }
 
 fn origin_spec(name: &str, origin: &str) -> String {

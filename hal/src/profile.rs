@@ -28,6 +28,15 @@
 //! search path (`libexohal_NAME.so`), or `{ path = ... }`, relative to the
 //! profile's folder; the library's declared parameters are checked like a
 //! built-in plugin's.
+//!
+//! Relative paths in a profile file (a plugin library, and the parameters a
+//! plugin declares as paths, [`Plugin::path_parameters`]: weights, image
+//! folders, calibration files) are taken from the file's folder, so a
+//! profile and what it names move together. Where nothing is there but the
+//! path exists from the working directory, as profiles were once read, that
+//! is used and the profile gets a warning ([`Profile::warnings`]). Paths
+//! given by `--set`, and those in the shipped profiles and in a recording's
+//! profile, are taken from the working directory.
 
 use crate::registry::{DeviceKind, Plugin, Registry};
 use exohal_core::assist::{AssistGains, VoteConfig};
@@ -222,8 +231,47 @@ pub struct Profile {
     pub controller: ControllerConfig,
     /// Faults to inject (`[[faults]]`, and `exohal run --fault`).
     pub faults: Vec<crate::inject::FaultSpec>,
-    /// The whole profile after overrides, with every default filled in.
+    /// The whole profile after overrides, with every default filled in
+    /// (and every relative path as the devices open it).
     pub resolved: toml::Table,
+    /// What was accepted but should be changed, for the user (a path found
+    /// only from the working directory).
+    pub warnings: Vec<String>,
+}
+
+/// Where a relative path written in a profile file is found.
+#[derive(Clone, Debug, PartialEq, Eq)]
+enum PathChoice {
+    /// As written: absolute, empty, a `builtin:` name, or the profile is in
+    /// the working directory.
+    AsWritten,
+    /// In the profile's folder: this path.
+    InFolder(PathBuf),
+    /// Not in the profile's folder (that path), but from the working
+    /// directory.
+    FromWorkingDirectory(PathBuf),
+    /// Nowhere: this path in the profile's folder, which errors name.
+    Missing(PathBuf),
+}
+
+/// Where `value`, written in a profile file in `folder`, is found (see the
+/// module's docs).
+fn choose_path(folder: Option<&Path>, value: &str) -> PathChoice {
+    let written = Path::new(value);
+    let Some(folder) = folder.filter(|f| !f.as_os_str().is_empty()) else {
+        return PathChoice::AsWritten;
+    };
+    if value.is_empty() || value.starts_with("builtin:") || written.is_absolute() {
+        return PathChoice::AsWritten;
+    }
+    let in_folder = folder.join(written);
+    if in_folder.exists() {
+        PathChoice::InFolder(in_folder)
+    } else if written.exists() {
+        PathChoice::FromWorkingDirectory(in_folder)
+    } else {
+        PathChoice::Missing(in_folder)
+    }
 }
 
 /// What was wrong with a profile, and where.
@@ -454,15 +502,33 @@ impl Profile {
         dir: Option<&Path>,
     ) -> Result<Profile, ProfileError> {
         let (origin, text) = find(spec, dir)?;
-        Self::parse(&origin, &text, overrides, registry)
+        let folder = (!origin.starts_with("builtin:"))
+            .then(|| Path::new(&origin).parent())
+            .flatten()
+            .map(Path::to_path_buf);
+        Self::parse_in(&origin, &text, overrides, registry, folder.as_deref())
     }
 
-    /// Parses and validates profile `text` from `origin` (see [`Profile::load`]).
+    /// Parses and validates profile `text` from `origin` (see
+    /// [`Profile::load`]), its relative paths taken from the working
+    /// directory: a shipped profile's, or one a recording holds.
     pub fn parse(
         origin: &str,
         text: &str,
         overrides: &[String],
         registry: &Registry,
+    ) -> Result<Profile, ProfileError> {
+        Self::parse_in(origin, text, overrides, registry, None)
+    }
+
+    /// [`Profile::parse`] for a profile file in `folder`: relative paths
+    /// written in it are taken from there (see the module's docs).
+    pub fn parse_in(
+        origin: &str,
+        text: &str,
+        overrides: &[String],
+        registry: &Registry,
+        folder: Option<&Path>,
     ) -> Result<Profile, ProfileError> {
         let error = |line: Option<usize>, key: Option<String>, message: String| ProfileError {
             origin: origin.to_string(),
@@ -499,15 +565,26 @@ impl Profile {
                 ),
             )
         })?;
+        // The --set that gave a key, if one did.
+        let set_by = |key: &str| {
+            overridden
+                .iter()
+                .rev()
+                .find(|(k, _)| {
+                    k == key
+                        || key.starts_with(&format!("{k}."))
+                        || k.starts_with(&format!("{key}."))
+                })
+                .map(|(_, spec)| spec.as_str())
+        };
         // Where a key's error points: the --set that gave it, else its line.
         let locate = |key: &str| -> (Option<usize>, String) {
-            match overridden.iter().rev().find(|(k, _)| {
-                k == key || key.starts_with(&format!("{k}.")) || k.starts_with(&format!("{key}."))
-            }) {
-                Some((_, spec)) => (None, format!(" (set by --set {spec})")),
+            match set_by(key) {
+                Some(spec) => (None, format!(" (set by --set {spec})")),
                 None => (line_of_key(text, key), String::new()),
             }
         };
+        let warnings = std::cell::RefCell::new(Vec::<String>::new());
 
         let mut controller = ControllerConfig {
             mode: doc.run.mode,
@@ -617,11 +694,11 @@ impl Profile {
                             format!("expected the path of a plugin library (a string){note}"),
                         ));
                     };
-                    // Relative to the profile's folder (the current one for
-                    // shipped profiles).
-                    let base = Path::new(origin)
-                        .parent()
-                        .filter(|_| !origin.starts_with("builtin:"))
+                    // Relative to the profile's folder (the working
+                    // directory for shipped and recorded profiles, and for
+                    // --set).
+                    let base = folder
+                        .filter(|_| set_by(&format!("{key}.path")).is_none())
                         .unwrap_or(Path::new(""));
                     let path = base.join(path);
                     match registry.load_library(&path) {
@@ -663,6 +740,40 @@ impl Profile {
             let plugin = p.info().name.to_string();
             let mut params = raw.clone();
             params.remove("plugin");
+            // Paths the plugin names, from the profile's folder.
+            let mut looked_for = Vec::new();
+            for &param in p.path_parameters(kind) {
+                let key = format!("{name}.{param}");
+                let Some(toml::Value::String(value)) = params.get(param) else {
+                    continue;
+                };
+                if set_by(&key).is_some() {
+                    continue;
+                }
+                let value = value.clone();
+                let found = match choose_path(folder, &value) {
+                    PathChoice::AsWritten => continue,
+                    PathChoice::InFolder(path) => path,
+                    PathChoice::FromWorkingDirectory(in_folder) => {
+                        let at = line_of_key(text, &key)
+                            .map(|l| format!(":{l}"))
+                            .unwrap_or_default();
+                        warnings.borrow_mut().push(format!(
+                            "{origin}{at} {key}: {value:?} is not in the profile's folder (no {}); using {value:?} from the working directory, as profiles were once read. Write the path relative to the profile's folder, or absolute",
+                            in_folder.display()
+                        ));
+                        continue;
+                    }
+                    PathChoice::Missing(in_folder) => {
+                        looked_for.push(format!(
+                            "{param} = {value:?} was looked for relative to the profile's folder, as {}, and to the working directory, as {value}",
+                            in_folder.display()
+                        ));
+                        in_folder
+                    }
+                };
+                params.insert(param.into(), found.display().to_string().into());
+            }
             p.validate(kind, &params).map_err(|message| {
                 // serde names the field in backticks: point at it.
                 let field = message
@@ -671,10 +782,15 @@ impl Profile {
                     .filter(|f| params.contains_key(*f))
                     .map(|f| format!("{name}.{f}"));
                 let (line, note) = locate(field.as_deref().unwrap_or(name));
+                let looked = if looked_for.is_empty() {
+                    String::new()
+                } else {
+                    format!(" ({})", looked_for.join("; "))
+                };
                 error(
                     line,
                     Some(field.unwrap_or_else(|| name.to_string())),
-                    format!("{message}{note}"),
+                    format!("{message}{note}{looked}"),
                 )
             })?;
             Ok(DeviceSection {
@@ -743,6 +859,7 @@ impl Profile {
             controller,
             faults: doc.faults,
             resolved,
+            warnings: warnings.into_inner(),
         })
         .and_then(|profile| {
             profile.check_faults(registry)?;
@@ -846,6 +963,43 @@ mod tests {
         assert_eq!(line_of_key(text, "assist.gains.LG"), Some(8));
         assert_eq!(line_of_key(text, "assist.safety.ramp_time_ms"), Some(9));
         assert_eq!(line_of_key(text, "run.rate_hz"), None);
+    }
+
+    #[test]
+    fn paths_in_a_profile_file_are_taken_from_its_folder_first() {
+        let root = std::env::temp_dir().join(format!("exohal-paths-{}", std::process::id()));
+        let folder = root.join("profiles");
+        std::fs::create_dir_all(&folder).unwrap();
+        std::fs::write(folder.join("here.bin"), b"x").unwrap();
+        let in_folder = |v: &str| folder.join(v);
+        assert_eq!(
+            choose_path(Some(&folder), "here.bin"),
+            PathChoice::InFolder(in_folder("here.bin"))
+        );
+        // Not in the folder, but from the working directory (the crate's
+        // root while tests run): an older profile's path.
+        assert_eq!(
+            choose_path(Some(&folder), "Cargo.toml"),
+            PathChoice::FromWorkingDirectory(in_folder("Cargo.toml"))
+        );
+        assert_eq!(
+            choose_path(Some(&folder), "nowhere.bin"),
+            PathChoice::Missing(in_folder("nowhere.bin"))
+        );
+        for as_written in ["", "builtin:sim-terrain", "/abs/olute.bin"] {
+            assert_eq!(
+                choose_path(Some(&folder), as_written),
+                PathChoice::AsWritten,
+                "{as_written:?}"
+            );
+        }
+        // Shipped and recorded profiles, and one in the working directory.
+        assert_eq!(choose_path(None, "here.bin"), PathChoice::AsWritten);
+        assert_eq!(
+            choose_path(Some(Path::new("")), "here.bin"),
+            PathChoice::AsWritten
+        );
+        let _ = std::fs::remove_dir_all(&root);
     }
 
     #[test]

@@ -145,6 +145,15 @@ pub trait Plugin: Send + Sync {
     /// Checks `params` for `kind` without opening anything.
     fn validate(&self, kind: DeviceKind, params: &toml::Table) -> Result<(), String>;
 
+    /// The parameters of `kind` that name a file or a folder. In a profile
+    /// file, a relative path there is taken from the profile's folder (the
+    /// host rewrites it before [`Plugin::validate`] sees it); from `--set`,
+    /// from the working directory.
+    fn path_parameters(&self, kind: DeviceKind) -> &'static [&'static str] {
+        let _ = kind;
+        &[]
+    }
+
     /// For a classifier: whether it reads a frame's pixels (a stub that reads
     /// only the truth does not, and the camera may then skip rendering).
     fn reads_pixels(&self) -> bool {

@@ -9,6 +9,11 @@ use std::process::{Command, Output};
 /// time (the emulated and images profiles, or `--realtime`) takes
 /// [`one_run_at_a_time`] first.
 pub fn exohal(args: &[&str]) -> Output {
+    exohal_in(std::path::Path::new(env!("CARGO_MANIFEST_DIR")), args)
+}
+
+/// [`exohal`] with `cwd` as the working directory.
+pub fn exohal_in(cwd: &std::path::Path, args: &[&str]) -> Output {
     let real_time = args.first() == Some(&"run")
         && args
             .iter()
@@ -16,6 +21,7 @@ pub fn exohal(args: &[&str]) -> Output {
     let _one = real_time.then(one_run_at_a_time);
     Command::new(env!("CARGO_BIN_EXE_exohal"))
         .args(args)
+        .current_dir(cwd)
         .output()
         .expect("run exohal")
 }

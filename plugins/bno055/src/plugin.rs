@@ -246,6 +246,13 @@ impl Plugin for Bno055Plugin {
         }
     }
 
+    fn path_parameters(&self, kind: DeviceKind) -> &'static [&'static str] {
+        match kind {
+            DeviceKind::Imu => &["calibration_file"],
+            _ => &[],
+        }
+    }
+
     fn validate(&self, kind: DeviceKind, params: &toml::Table) -> Result<(), String> {
         match kind {
             DeviceKind::Imu => parse_params::<Bno055Params>(params)?.validate().map(drop),

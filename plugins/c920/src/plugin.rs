@@ -130,7 +130,7 @@ impl C920Params {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ImagesParams {
-    /// The folder (relative paths are from the working directory).
+    /// The folder (in a profile file, relative to its folder).
     pub dir: PathBuf,
     /// A CSV index of `filename,category` rows; absent: sub-folder names
     /// label the images.
@@ -261,6 +261,13 @@ impl Plugin for ImagesPlugin {
         match kind {
             DeviceKind::Camera => parse_params::<ImagesParams>(params)?.check().map(drop),
             other => Err(format!("the images plugin provides no {other}")),
+        }
+    }
+
+    fn path_parameters(&self, kind: DeviceKind) -> &'static [&'static str] {
+        match kind {
+            DeviceKind::Camera => &["dir", "index"],
+            _ => &[],
         }
     }
 

@@ -144,7 +144,7 @@ fn main() {
         return;
     }
     let device = Device::Cpu;
-    let weights = Weights::load(&dir.join("model.safetensors")).unwrap();
+    let weights = Weights::load(dir.join("model.safetensors")).unwrap();
     let net = ResNet18::load(weights, &device).unwrap();
     let mut fast = FastResNet18::cpu_supported().then(|| FastResNet18::from_net(&net).unwrap());
     if fast.is_none() {

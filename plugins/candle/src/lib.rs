@@ -4,10 +4,12 @@
 //! architecture and key names ([`resnet`]), run with candle, loading the
 //! weights PyTorch saved unchanged (`safetensors`, or the zip `.pth` of
 //! `torch.save(model.state_dict())`; [`weights`]), batch norm folded into
-//! the convolutions at load. [`model`] adds the metadata (classes, input
+//! the convolutions at load; [`builtin`] holds the models compiled into
+//! the binary (`builtin:sim-terrain`). [`model`] adds the metadata (classes, input
 //! size, normalisation) and the preprocessing of a camera frame;
 //! [`plugin`] is the `candle` classifier plugin.
 
+pub mod builtin;
 pub mod fast;
 pub mod model;
 pub mod plugin;
@@ -20,3 +22,4 @@ pub mod workers;
 pub use fast::FastResNet18;
 pub use model::{ModelMeta, TerrainModel};
 pub use resnet::ResNet18;
+pub use weights::WeightsSource;

@@ -2,12 +2,13 @@
 //! becomes its input.
 //!
 //! The metadata comes from the profile's keys, else from a TOML file beside
-//! the weights (`model.safetensors` → `model.toml`), else the defaults:
+//! the weights (`model.safetensors` → `model.toml`; a built-in model has
+//! its own), else the defaults:
 //! classes IS, LG, DS in that order, 400x400 input, ImageNet mean and std.
 
 use crate::fast::FastResNet18;
 use crate::resnet::ResNet18;
-use crate::weights::Weights;
+use crate::weights::{Weights, WeightsSource};
 use candle_core::{Device, Tensor};
 use exohal_c920::mjpeg;
 use exohal_c920::resize::Fitter;
@@ -107,17 +108,16 @@ impl ModelMeta {
         weights.with_extension("toml")
     }
 
-    /// `keys` over the file beside `weights` (when there is one) over the
-    /// defaults.
-    pub fn resolve(weights: &Path, keys: &MetaKeys) -> Result<ModelMeta, String> {
-        let file = Self::file_beside(weights);
-        let beside: MetaKeys = if file.is_file() {
-            let text =
-                std::fs::read_to_string(&file).map_err(|e| format!("{}: {e}", file.display()))?;
-            toml::from_str(&text)
-                .map_err(|e| format!("{}: {}", file.display(), e.message().trim()))?
-        } else {
-            MetaKeys::default()
+    /// `keys` over the file beside `weights` (when there is one; a
+    /// built-in model's own metadata) over the defaults.
+    pub fn resolve(
+        weights: impl Into<WeightsSource>,
+        keys: &MetaKeys,
+    ) -> Result<ModelMeta, String> {
+        let beside: MetaKeys = match weights.into().metadata()? {
+            Some((file, text)) => toml::from_str(&text)
+                .map_err(|e| format!("{}: {}", file.display(), e.message().trim()))?,
+            None => MetaKeys::default(),
         };
         let mut meta = ModelMeta::default();
         let classes = keys.classes.as_ref().or(beside.classes.as_ref());
@@ -193,26 +193,32 @@ pub struct TerrainModel {
 }
 
 impl TerrainModel {
-    /// Loads the weights at `path` with `meta` onto `device`, on the fast
-    /// engine where it runs.
-    pub fn load(path: &Path, meta: ModelMeta, device: &Device) -> Result<Self, String> {
-        Self::load_on(path, meta, device, Engine::Fast)
+    /// Loads the weights at `source` with `meta` onto `device`, on the
+    /// fast engine where it runs.
+    pub fn load(
+        source: impl Into<WeightsSource>,
+        meta: ModelMeta,
+        device: &Device,
+    ) -> Result<Self, String> {
+        Self::load_on(source, meta, device, Engine::Fast)
     }
 
-    /// Loads the weights at `path` with `meta` onto `device`, run by
+    /// Loads the weights at `source` with `meta` onto `device`, run by
     /// `engine` (`Fast` falls back to candle's path where it cannot run:
     /// [`Self::engine`] says which runs).
     pub fn load_on(
-        path: &Path,
+        source: impl Into<WeightsSource>,
         meta: ModelMeta,
         device: &Device,
         engine: Engine,
     ) -> Result<Self, String> {
-        let net = ResNet18::load(Weights::load(path)?, device)?;
-        meta.agrees_with(path, net.width(), net.classes())?;
+        let source = source.into();
+        let name = source.name();
+        let net = ResNet18::load(Weights::load(&source)?, device)?;
+        meta.agrees_with(&name, net.width(), net.classes())?;
         let fast = match engine {
             Engine::Fast if FastResNet18::cpu_supported() && device.is_cpu() => {
-                Some(FastResNet18::from_net(&net).map_err(|e| format!("{}: {e}", path.display()))?)
+                Some(FastResNet18::from_net(&net).map_err(|e| format!("{}: {e}", name.display()))?)
             }
             _ => None,
         };

@@ -3,20 +3,20 @@
 //! ```toml
 //! [classifier]
 //! plugin = "candle"
-//! weights = "models/terrain-resnet18.safetensors"   # or a .pth state_dict
+//! weights = "models/terrain-resnet18.safetensors"   # a .pth state_dict, or builtin:sim-terrain
 //! # classes, input_size, width, mean, std: override the file beside the weights
 //! device = "cpu"                                    # or "cuda" (feature cuda)
 //! engine = "fast"                                   # or "candle": candle's own conv2d
 //! ```
 
 use crate::model::{Engine, MetaKeys, ModelMeta, TerrainModel};
+use crate::weights::WeightsSource;
 use candle_core::Device;
 use exohal_core::{Classification, Classifier, DeviceError, ErrorKind, Frame};
 use exohal_hal::registry::{
     BuildContext, DeviceKind, Plugin, PluginInfo, default_params, parse_params,
 };
 use serde::{Deserialize, Serialize};
-use std::path::PathBuf;
 
 /// The weights a profile gets when it names none.
 pub const DEFAULT_WEIGHTS: &str = "models/terrain-resnet18.safetensors";
@@ -25,7 +25,9 @@ pub const DEFAULT_WEIGHTS: &str = "models/terrain-resnet18.safetensors";
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct CandleParams {
-    /// The weights: a safetensors file or a PyTorch `.pth` state_dict.
+    /// The weights: a safetensors file or a PyTorch `.pth` state_dict
+    /// (in a profile file, relative to its folder), or a model built into
+    /// the binary, `builtin:NAME` ([`crate::builtin`]).
     #[serde(default = "default_weights")]
     pub weights: String,
     /// `cpu`, or `cuda` (built with the `cuda` feature).
@@ -79,23 +81,30 @@ impl CandleParams {
         self.engine.parse()
     }
 
-    /// Checks every key, that the weights file is there, and that its
+    /// The weights named.
+    pub fn source(&self) -> Result<WeightsSource, String> {
+        WeightsSource::parse(&self.weights)
+    }
+
+    /// Checks every key, that the weights are there, and that their
     /// network's width and outputs fit the metadata, loading no tensor.
     pub fn check(&self) -> Result<ModelMeta, String> {
         self.device()?;
         self.engine()?;
-        let path = PathBuf::from(&self.weights);
-        if !path.is_file() {
+        let source = self.source()?;
+        if !source.exists() {
             return Err(format!(
-                "{}: no such file (`weights` names a safetensors file or a PyTorch .pth state_dict)",
-                path.display()
+                "{}: no such file (`weights` names a safetensors file, a PyTorch .pth state_dict, or a built-in model: {})",
+                source.name().display(),
+                crate::builtin::names()
             ));
         }
-        let meta = ModelMeta::resolve(&path, &self.meta)?;
+        let meta = ModelMeta::resolve(&source, &self.meta)?;
         // The file's tensor shapes, read without loading the tensors.
-        let shapes = crate::weights::shapes(&path)?;
-        let (width, classes) = crate::resnet::dimensions(&path, |name| shapes.get(name).cloned())?;
-        meta.agrees_with(&path, width, classes)?;
+        let shapes = crate::weights::shapes(&source)?;
+        let name = source.name();
+        let (width, classes) = crate::resnet::dimensions(&name, |n| shapes.get(n).cloned())?;
+        meta.agrees_with(&name, width, classes)?;
         Ok(meta)
     }
 }
@@ -131,13 +140,9 @@ impl Classifier for CandleClassifier {
         let meta = self.params.check().map_err(|m| self.config_error(m))?;
         let device = self.params.device().map_err(|m| self.config_error(m))?;
         let engine = self.params.engine().map_err(|m| self.config_error(m))?;
-        let model = TerrainModel::load_on(
-            std::path::Path::new(&self.params.weights),
-            meta,
-            &device,
-            engine,
-        )
-        .map_err(|m| self.config_error(m))?;
+        let source = self.params.source().map_err(|m| self.config_error(m))?;
+        let model = TerrainModel::load_on(source, meta, &device, engine)
+            .map_err(|m| self.config_error(m))?;
         self.model = Some(model);
         Ok(())
     }
@@ -173,6 +178,10 @@ impl Plugin for CandlePlugin {
 
     fn parameters(&self, _kind: DeviceKind) -> toml::Table {
         default_params(&CandleParams::default())
+    }
+
+    fn path_parameters(&self, _kind: DeviceKind) -> &'static [&'static str] {
+        &["weights"]
     }
 
     fn validate(&self, _kind: DeviceKind, params: &toml::Table) -> Result<(), String> {

@@ -1,62 +1,167 @@
 //! Tensors by name from a PyTorch state_dict: safetensors, or the zip
-//! `.pth` that `torch.save(model.state_dict())` writes. Every tensor is
+//! `.pth` that `torch.save(model.state_dict())` writes, from a file or from
+//! a model built into the binary ([`crate::builtin`]). Every tensor is
 //! taken by name and checked against the shape the network expects; what
 //! is left over is an error too (a file of another network).
 
+use crate::builtin::{self, BuiltinModel};
 use candle_core::{DType, Device, Tensor};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-/// The name and shape of every tensor in the weights file at `path`,
-/// without reading the tensors: a safetensors file's JSON header, or a
-/// `.pth` pickle's tensor records. For checking a profile before anything
-/// loads.
-pub fn shapes(path: &Path) -> Result<BTreeMap<String, Vec<usize>>, String> {
-    let err = |m: String| format!("{}: {m}", path.display());
-    if path.extension().is_some_and(|e| e == "safetensors") {
-        use std::io::Read;
-        let mut file = std::fs::File::open(path).map_err(|e| err(e.to_string()))?;
-        let mut len = [0u8; 8];
-        file.read_exact(&mut len)
-            .map_err(|e| err(format!("not a safetensors file ({e})")))?;
-        let len = u64::from_le_bytes(len);
-        if len > 100_000_000 {
-            return Err(err(format!("not a safetensors file (a {len}-byte header)")));
+/// Where a model's weights come from: a file, or a model inside the
+/// binary (`builtin:NAME`).
+#[derive(Clone, Debug, PartialEq)]
+pub enum WeightsSource {
+    /// A safetensors file or a PyTorch `.pth` state_dict.
+    File(PathBuf),
+    /// A model compiled into the binary.
+    Builtin(&'static BuiltinModel),
+}
+
+impl WeightsSource {
+    /// `builtin:NAME` (an error listing the built-in models when there is
+    /// no such model), or else a path.
+    pub fn parse(spec: &str) -> Result<Self, String> {
+        match spec.strip_prefix(builtin::PREFIX) {
+            Some(name) => builtin::find(name).map(Self::Builtin).ok_or_else(|| {
+                format!(
+                    "{spec}: no such built-in model; built in: {}",
+                    builtin::names()
+                )
+            }),
+            None => Ok(Self::File(PathBuf::from(spec))),
         }
-        let mut header = vec![0u8; len as usize];
-        file.read_exact(&mut header)
-            .map_err(|e| err(format!("not a safetensors file ({e})")))?;
-        let header: serde_json::Map<String, serde_json::Value> = serde_json::from_slice(&header)
-            .map_err(|e| err(format!("not a safetensors file ({e})")))?;
-        Ok(header
-            .iter()
-            .filter(|(k, _)| *k != "__metadata__")
-            .filter_map(|(k, v)| {
-                let shape = v.get("shape")?.as_array()?;
-                let shape = shape
-                    .iter()
-                    .map(|d| d.as_u64().map(|d| d as usize))
-                    .collect::<Option<Vec<_>>>()?;
-                Some((k.strip_prefix("module.").unwrap_or(k).to_string(), shape))
-            })
-            .collect())
-    } else {
-        let infos = candle_core::pickle::read_pth_tensor_info(path, false, None).map_err(|e| {
-            err(format!(
-                "not a PyTorch state_dict file (torch.save(model.state_dict())): {e}"
-            ))
-        })?;
-        Ok(infos
-            .into_iter()
-            .map(|i| {
-                let name = i
-                    .name
-                    .strip_prefix("module.")
-                    .unwrap_or(&i.name)
-                    .to_string();
-                (name, i.layout.dims().to_vec())
-            })
-            .collect())
+    }
+
+    /// How errors name it: the path, or `builtin:NAME`.
+    pub fn name(&self) -> PathBuf {
+        match self {
+            Self::File(path) => path.clone(),
+            Self::Builtin(model) => PathBuf::from(format!("{}{}", builtin::PREFIX, model.name)),
+        }
+    }
+
+    /// The metadata file that goes with the weights, as (where it is, its
+    /// text): the `.toml` beside a file when there is one, a built-in
+    /// model's own.
+    pub fn metadata(&self) -> Result<Option<(PathBuf, String)>, String> {
+        match self {
+            Self::File(path) => {
+                let file = path.with_extension("toml");
+                if !file.is_file() {
+                    return Ok(None);
+                }
+                let text = std::fs::read_to_string(&file)
+                    .map_err(|e| format!("{}: {e}", file.display()))?;
+                Ok(Some((file, text)))
+            }
+            Self::Builtin(model) => Ok(Some((self.name(), model.metadata.to_string()))),
+        }
+    }
+
+    /// Whether the weights are there to load.
+    pub fn exists(&self) -> bool {
+        match self {
+            Self::File(path) => path.is_file(),
+            Self::Builtin(_) => true,
+        }
+    }
+
+    fn is_safetensors(&self) -> bool {
+        match self {
+            Self::File(path) => path.extension().is_some_and(|e| e == "safetensors"),
+            Self::Builtin(_) => true,
+        }
+    }
+}
+
+impl From<&Path> for WeightsSource {
+    fn from(path: &Path) -> Self {
+        Self::File(path.to_path_buf())
+    }
+}
+
+impl From<&PathBuf> for WeightsSource {
+    fn from(path: &PathBuf) -> Self {
+        Self::File(path.clone())
+    }
+}
+
+impl From<PathBuf> for WeightsSource {
+    fn from(path: PathBuf) -> Self {
+        Self::File(path)
+    }
+}
+
+impl From<&WeightsSource> for WeightsSource {
+    fn from(source: &WeightsSource) -> Self {
+        source.clone()
+    }
+}
+
+/// The tensor names and shapes in a safetensors file's JSON header, read
+/// from `read` (the file's first bytes).
+fn safetensors_shapes(
+    mut read: impl std::io::Read,
+) -> Result<BTreeMap<String, Vec<usize>>, String> {
+    let mut len = [0u8; 8];
+    read.read_exact(&mut len)
+        .map_err(|e| format!("not a safetensors file ({e})"))?;
+    let len = u64::from_le_bytes(len);
+    if len > 100_000_000 {
+        return Err(format!("not a safetensors file (a {len}-byte header)"));
+    }
+    let mut header = vec![0u8; len as usize];
+    read.read_exact(&mut header)
+        .map_err(|e| format!("not a safetensors file ({e})"))?;
+    let header: serde_json::Map<String, serde_json::Value> =
+        serde_json::from_slice(&header).map_err(|e| format!("not a safetensors file ({e})"))?;
+    Ok(header
+        .iter()
+        .filter(|(k, _)| *k != "__metadata__")
+        .filter_map(|(k, v)| {
+            let shape = v.get("shape")?.as_array()?;
+            let shape = shape
+                .iter()
+                .map(|d| d.as_u64().map(|d| d as usize))
+                .collect::<Option<Vec<_>>>()?;
+            Some((k.strip_prefix("module.").unwrap_or(k).to_string(), shape))
+        })
+        .collect())
+}
+
+/// The name and shape of every tensor in the weights at `source`, without
+/// reading the tensors: a safetensors file's JSON header, or a `.pth`
+/// pickle's tensor records. For checking a profile before anything loads.
+pub fn shapes(source: impl Into<WeightsSource>) -> Result<BTreeMap<String, Vec<usize>>, String> {
+    let source = source.into();
+    let err = |m: String| format!("{}: {m}", source.name().display());
+    match &source {
+        WeightsSource::Builtin(model) => safetensors_shapes(model.safetensors).map_err(err),
+        WeightsSource::File(path) if source.is_safetensors() => {
+            let file = std::fs::File::open(path).map_err(|e| err(e.to_string()))?;
+            safetensors_shapes(file).map_err(err)
+        }
+        WeightsSource::File(path) => {
+            let infos =
+                candle_core::pickle::read_pth_tensor_info(path, false, None).map_err(|e| {
+                    err(format!(
+                        "not a PyTorch state_dict file (torch.save(model.state_dict())): {e}"
+                    ))
+                })?;
+            Ok(infos
+                .into_iter()
+                .map(|i| {
+                    let name = i
+                        .name
+                        .strip_prefix("module.")
+                        .unwrap_or(&i.name)
+                        .to_string();
+                    (name, i.layout.dims().to_vec())
+                })
+                .collect())
+        }
     }
 }
 
@@ -67,34 +172,42 @@ pub struct Weights {
 }
 
 impl Weights {
-    /// Reads `path`: `.safetensors` by name, anything else as a PyTorch
-    /// pickle (`.pth`, `.pt`, `.bin`). `module.` prefixes (a model saved
-    /// from `nn.DataParallel`) are dropped.
-    pub fn load(path: &Path) -> Result<Weights, String> {
-        let err = |e: candle_core::Error| format!("{}: {e}", path.display());
-        if !path.is_file() {
-            return Err(format!("{}: no such weights file", path.display()));
-        }
-        let safetensors = path.extension().is_some_and(|e| e == "safetensors");
-        let raw: Vec<(String, Tensor)> = if safetensors {
-            candle_core::safetensors::load(path, &Device::Cpu)
-                .map_err(err)?
-                .into_iter()
-                .collect()
-        } else {
-            candle_core::pickle::read_all(path).map_err(|e| {
+    /// Reads `source`: a built-in model, a `.safetensors` file by name,
+    /// anything else as a PyTorch pickle (`.pth`, `.pt`, `.bin`). `module.`
+    /// prefixes (a model saved from `nn.DataParallel`) are dropped.
+    pub fn load(source: impl Into<WeightsSource>) -> Result<Weights, String> {
+        let source = source.into();
+        let name = source.name();
+        let err = |e: candle_core::Error| format!("{}: {e}", name.display());
+        let raw: Vec<(String, Tensor)> = match &source {
+            WeightsSource::Builtin(model) => {
+                candle_core::safetensors::load_buffer(model.safetensors, &Device::Cpu)
+                    .map_err(err)?
+                    .into_iter()
+                    .collect()
+            }
+            WeightsSource::File(path) if !path.is_file() => {
+                return Err(format!("{}: no such weights file", path.display()));
+            }
+            WeightsSource::File(path) if source.is_safetensors() => {
+                candle_core::safetensors::load(path, &Device::Cpu)
+                    .map_err(err)?
+                    .into_iter()
+                    .collect()
+            }
+            WeightsSource::File(path) => candle_core::pickle::read_all(path).map_err(|e| {
                 format!(
                     "{}: not a PyTorch state_dict file (torch.save(model.state_dict())): {e}",
                     path.display()
                 )
-            })?
+            })?,
         };
         let tensors = raw
             .into_iter()
             .map(|(k, v)| (k.strip_prefix("module.").unwrap_or(&k).to_string(), v))
             .collect();
         Ok(Weights {
-            path: path.to_path_buf(),
+            path: name,
             tensors,
         })
     }
@@ -107,7 +220,7 @@ impl Weights {
         }
     }
 
-    /// The file.
+    /// The file (or `builtin:NAME`).
     pub fn path(&self) -> &Path {
         &self.path
     }
@@ -164,5 +277,41 @@ impl Weights {
                 ""
             }
         ))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_source_is_a_builtin_name_or_a_path() {
+        let builtin = WeightsSource::parse("builtin:sim-terrain").unwrap();
+        assert!(matches!(builtin, WeightsSource::Builtin(m) if m.name == "sim-terrain"));
+        assert_eq!(builtin.name(), PathBuf::from("builtin:sim-terrain"));
+        assert!(builtin.exists());
+        let e = WeightsSource::parse("builtin:nope").unwrap_err();
+        assert!(
+            e.contains("builtin:nope: no such built-in model; built in: builtin:sim-terrain"),
+            "{e}"
+        );
+        assert_eq!(
+            WeightsSource::parse("models/x.pth").unwrap(),
+            WeightsSource::File("models/x.pth".into())
+        );
+    }
+
+    #[test]
+    fn the_builtin_model_has_the_files_shapes_and_metadata() {
+        let file = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../../models/sim-terrain-resnet18.safetensors");
+        let builtin = WeightsSource::parse("builtin:sim-terrain").unwrap();
+        assert_eq!(shapes(&builtin).unwrap(), shapes(&file).unwrap());
+        let (_, text) = builtin.metadata().unwrap().unwrap();
+        let (_, beside) = WeightsSource::from(&file).metadata().unwrap().unwrap();
+        assert_eq!(text, beside);
+        let weights = Weights::load(&builtin).unwrap();
+        assert_eq!(weights.path(), Path::new("builtin:sim-terrain"));
+        assert_eq!(weights.shape("conv1.weight"), Some(vec![16, 3, 7, 7]));
     }
 }

@@ -195,6 +195,6 @@ fn a_missing_or_mis_shaped_tensor_names_it_and_both_shapes() {
         e.contains("tensor `fc.weight` has shape [3, 16], expected [classes, 32]"),
         "{e}"
     );
-    let e = Weights::load(&dir.join("golden.json")).err().unwrap();
+    let e = Weights::load(dir.join("golden.json")).err().unwrap();
     assert!(e.contains("not a PyTorch state_dict file"), "{e}");
 }
