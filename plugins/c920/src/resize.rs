@@ -1,9 +1,16 @@
 //! Fitting a frame to the classifier's input: the largest centred crop of
 //! the destination's aspect ratio, resized with a bilinear filter
 //! (fast_image_resize, SIMD), so that nothing is stretched.
+//!
+//! The resize is called for RGB8 pixels only (`resize_typed::<U8x3>`):
+//! the untyped `Resizer::resize` dispatches on the pixel type at run time,
+//! which makes this crate compile the SIMD kernels of all thirteen pixel
+//! types (about 3,200 functions, over a minute of every build of it); the
+//! pixels it computes are the same.
 
-use fast_image_resize::images::{Image, ImageRef};
-use fast_image_resize::{FilterType, PixelType, ResizeAlg, ResizeOptions, Resizer};
+use fast_image_resize::images::{TypedImage, TypedImageRef};
+use fast_image_resize::pixels::U8x3;
+use fast_image_resize::{FilterType, ResizeAlg, ResizeOptions, Resizer};
 
 /// Resizes RGB8 frames, keeping its scratch buffers between calls.
 pub struct Fitter {
@@ -52,11 +59,12 @@ impl Fitter {
             return Ok(());
         }
         out.resize(len, 0);
-        let src = ImageRef::new(width, height, rgb, PixelType::U8x3).map_err(|e| e.to_string())?;
-        let mut dst = Image::from_slice_u8(out_width, out_height, out, PixelType::U8x3)
+        let src =
+            TypedImageRef::<U8x3>::from_buffer(width, height, rgb).map_err(|e| e.to_string())?;
+        let mut dst = TypedImage::<U8x3>::from_buffer(out_width, out_height, out)
             .map_err(|e| e.to_string())?;
         self.resizer
-            .resize(&src, &mut dst, &self.options)
+            .resize_typed(&src, &mut dst, &self.options)
             .map_err(|e| e.to_string())
     }
 }
