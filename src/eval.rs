@@ -30,7 +30,7 @@ use crate::sparc::sparc;
 use exohal_core::{LegTelemetry, MotorCommand, Terrain, TickOutput};
 use exohal_hal::StepScorer;
 use exohal_hal::record::TickMessage;
-use exohal_hal::recording::{Recorded, Recording};
+use exohal_hal::recording::{MessageSource, Recorded};
 use serde::Serialize;
 use std::collections::BTreeMap;
 
@@ -139,21 +139,76 @@ pub struct Evaluation {
     pub truncated: Option<String>,
 }
 
-/// Time series the plots draw.
+/// What the plots draw, bounded whatever the recording's length.
 #[derive(Clone, Debug, Default)]
 pub struct Series {
-    /// Tick times, s.
-    pub t_s: Vec<f64>,
-    /// Class of the gain in force, per leg.
-    pub gain_class: [Vec<Terrain>; 2],
-    /// Truth under each leg.
-    pub truth: [Vec<Option<Terrain>>; 2],
-    /// φ per leg, rad.
-    pub phase: [Vec<f64>; 2],
-    /// θref per leg, rad.
-    pub theta_ref: [Vec<f64>; 2],
+    /// Time of the last tick, s.
+    pub end_s: f64,
+    /// The left leg's truth and gain class at the first tick and at every
+    /// tick where either changed.
+    pub timeline: Vec<Change>,
+    /// Every tick of the 20 s around the first change of the true terrain
+    /// under the left leg (the first 20 s when there is none).
+    pub window: Vec<WindowTick>,
     /// SPARC of each stride, by class.
     pub stride_sparc: [Vec<f64>; 3],
+}
+
+/// One entry of [`Series::timeline`]: from `t_s` on, until the next.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Change {
+    /// Tick time, s.
+    pub t_s: f64,
+    /// The truth under the left leg.
+    pub truth: Option<Terrain>,
+    /// The class whose gain is in force on the left leg.
+    pub gain_class: Terrain,
+}
+
+/// One tick of [`Series::window`].
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct WindowTick {
+    /// Tick time, s.
+    pub t_s: f64,
+    /// φ per leg, rad.
+    pub phase: [f64; 2],
+    /// θref per leg, rad.
+    pub theta_ref: [f64; 2],
+}
+
+/// One scored step, with what eval computes for it: a row of
+/// `steps.parquet`.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct StepRow {
+    /// `left` or `right`.
+    pub leg: &'static str,
+    /// Its index among the leg's scored steps, from 0.
+    pub step: u64,
+    /// Step start (maximum hip extension), s of run time.
+    pub t_start_s: f64,
+    /// The next step start of the leg, where this step ended, s.
+    pub t_end_s: f64,
+    /// The terrain its swing landed on.
+    pub truth: Terrain,
+    /// The class the vote decided for it.
+    pub decided: Terrain,
+    /// The gain applied during it, rad.
+    pub gain_rad: f64,
+    /// The vote's sums that decided it (the previous step's
+    /// classifications), in IS, LG, DS order.
+    pub vote_sums: [f64; 3],
+    /// Whether its start came from the maximum-extension fallback.
+    pub fallback_start: bool,
+    /// The stride from this step's start to the leg's next scored step
+    /// start, s; None for the leg's last scored step.
+    pub stride_s: Option<f64>,
+    /// 120 / stride time: steps per minute, both legs, as the segments'
+    /// cadence.
+    pub cadence_steps_per_min: Option<f64>,
+    /// The largest hip angular velocity of the stride, rad/s.
+    pub peak_swing_velocity_rad_s: Option<f64>,
+    /// SPARC of |hip angular velocity| over the stride.
+    pub sparc: Option<f64>,
 }
 
 fn precision(confusion: &[[u64; 3]; 3]) -> [Option<f64>; 3] {
@@ -167,43 +222,166 @@ fn mean(values: &[f64]) -> Option<f64> {
     (!values.is_empty()).then(|| values.iter().sum::<f64>() / values.len() as f64)
 }
 
-/// Analyses `recording`; `progress` is told the share done now and then.
+/// One leg's strides, by class of the step they start with.
+#[derive(Debug, Default)]
+struct Strides {
+    time: [Vec<f64>; 3],
+    peak: [Vec<f64>; 3],
+    sparc: [Vec<f64>; 3],
+}
+
+/// A step start of one leg, remembered until the scorer scores its step.
+#[derive(Clone, Copy, Debug)]
+struct StepStart {
+    t_ns: u64,
+    gain_rad: f64,
+    vote_sums: [f64; 3],
+    fallback: bool,
+}
+
+/// Per leg: what the strides need, held from the leg's latest scored step
+/// start (at most a stride or two of samples).
+#[derive(Debug, Default)]
+struct LegStrides {
+    /// Hip angular velocity samples (t_ns, rad/s), oldest first.
+    velocity: std::collections::VecDeque<(u64, f64)>,
+    /// Step starts not scored yet, oldest first.
+    starts: std::collections::VecDeque<StepStart>,
+    /// The latest scored step: its row's index in `rows`, start and truth.
+    previous: Option<(usize, u64, Terrain)>,
+    /// Scored steps so far.
+    scored: u64,
+    /// The vote sums at the leg's previous tick.
+    sums: [f64; 3],
+}
+
+/// The 20 s window of the phase plot, gathered as the ticks go by.
+#[derive(Debug, Default)]
+struct WindowBuilder {
+    /// The last 10 s of ticks, until the first change is found; then the
+    /// window itself.
+    recent: std::collections::VecDeque<WindowTick>,
+    /// The first 20 s, for a run without a change.
+    first: Vec<WindowTick>,
+    /// Where the window starts, s, once the first change is found.
+    start_s: Option<f64>,
+    previous_truth: Option<Option<Terrain>>,
+}
+
+impl WindowBuilder {
+    fn push(&mut self, tick: WindowTick, truth: Option<Terrain>) {
+        if tick.t_s < 20.0 {
+            self.first.push(tick);
+        }
+        match self.start_s {
+            None => {
+                // The change between this tick and the one before is at the
+                // one before (as the window is centred on it).
+                if let (Some(Some(before)), Some(now)) = (self.previous_truth, truth) {
+                    if before != now {
+                        let centre = self.recent.back().map_or(tick.t_s, |t| t.t_s);
+                        let start = (centre - 10.0).max(0.0);
+                        self.start_s = Some(start);
+                        self.recent.retain(|t| t.t_s >= start);
+                    }
+                }
+                if self.start_s.is_none() {
+                    while self.recent.front().is_some_and(|t| t.t_s < tick.t_s - 10.5) {
+                        self.recent.pop_front();
+                    }
+                }
+                if self.start_s.is_none_or(|start| tick.t_s < start + 20.0) {
+                    self.recent.push_back(tick);
+                }
+            }
+            Some(start) => {
+                if tick.t_s >= start && tick.t_s < start + 20.0 {
+                    self.recent.push_back(tick);
+                }
+            }
+        }
+        self.previous_truth = Some(truth);
+    }
+
+    fn finish(self) -> Vec<WindowTick> {
+        match self.start_s {
+            Some(_) => self.recent.into(),
+            None => self.first,
+        }
+    }
+}
+
+/// Analyses the recording `source` reads, in one forward pass holding a
+/// bounded window (per leg a stride or two of IMU samples, the frames not
+/// yet classified, the plots' 20 s window): memory does not grow with the
+/// recording's length, but for one row per scored step. `progress` is told
+/// the share done now and then.
 pub fn evaluate(
-    recording: &Recording,
+    source: &mut dyn MessageSource,
     metabolic: Option<&Metabolic>,
     progress: &mut dyn FnMut(f64),
-) -> Result<(Evaluation, Series), String> {
+) -> Result<(Evaluation, Series, Vec<StepRow>), String> {
     let mut scorer = StepScorer::new();
     let mut series = Series::default();
+    let mut window = WindowBuilder::default();
+    let mut rows: Vec<StepRow> = Vec::new();
+    let mut strides: [LegStrides; 2] = Default::default();
+    // Frames not yet classified: their truth by acquisition time.
     let mut frame_truth: BTreeMap<u64, Terrain> = BTreeMap::new();
-    let mut classifications = Vec::new();
-    let mut velocity: [Vec<(u64, f64)>; 2] = [Vec::new(), Vec::new()];
+    let mut frame_confusion = [[0u64; 3]; 3];
     let mut tick: Option<TickMessage> = None;
     let mut legs = [LegTelemetry::default(); 2];
     let mut commands = [MotorCommand::Release; 2];
     let mut ticks = 0u64;
     let mut last_ns = 0u64;
-    // Per class: time and distance walked (truth under the left leg).
+    // Per class: time and distance walked (truth under the left leg), and
+    // the run cut into spans of one class.
     let mut class_time_ns = [0u64; 3];
     let mut class_distance = [0.0f64; 3];
     let mut distance_known = false;
     let mut previous: Option<(u64, Option<f64>)> = None;
     let mut class_intervals: Vec<(f64, f64, usize)> = Vec::new();
+    // Per leg, per class: each stride's time, peak velocity and SPARC
+    // (pooled left leg first, as the means have always summed them).
+    let mut per_leg: [Strides; 2] = Default::default();
 
-    let total = recording.messages.len().max(1);
-    for (i, message) in recording.messages.iter().enumerate() {
-        if i % 100_000 == 0 {
-            progress(i as f64 / total as f64);
+    let read = |e: exohal_hal::recording::ReadError| e.to_string();
+    let mut read_count = 0u64;
+    while let Some(message) = source.next_message().map_err(read)? {
+        read_count += 1;
+        if read_count % 100_000 == 0 {
+            progress(source.progress());
         }
         match &message.recorded {
             Recorded::Tick(t) => {
                 if let Some(done) = &tick {
-                    close_tick(done, &legs, &commands, &mut scorer, &mut series);
+                    let closed = close_tick(
+                        done,
+                        &legs,
+                        &commands,
+                        &mut scorer,
+                        &mut series,
+                        &mut window,
+                        &mut strides,
+                    );
+                    score_new_steps(
+                        &scorer,
+                        closed,
+                        done.t_ns,
+                        &mut strides,
+                        &mut rows,
+                        &mut per_leg,
+                    );
+                    settle(&mut strides, &legs, done.t_ns);
                 }
                 if let (Some((t_prev, d_prev)), Some(class)) = (previous, t.truth[0]) {
                     let k = class.index();
                     class_time_ns[k] += t.t_ns.saturating_sub(t_prev);
-                    class_intervals.push((t_prev as f64 * 1e-9, t.t_ns as f64 * 1e-9, k));
+                    let (a, b) = (t_prev as f64 * 1e-9, t.t_ns as f64 * 1e-9);
+                    match class_intervals.last_mut() {
+                        Some(last) if last.2 == k && last.1 == a => last.1 = b,
+                        _ => class_intervals.push((a, b, k)),
+                    }
                     if let (Some(a), Some(b)) = (d_prev, t.distance_m) {
                         class_distance[k] += (b - a).max(0.0);
                         distance_known = true;
@@ -213,66 +391,79 @@ pub fn evaluate(
                 tick = Some(*t);
                 ticks += 1;
                 last_ns = t.t_ns;
+                // Frames older than this that were never classified (the
+                // newest frame won) will not be.
+                let stale = t.t_ns.saturating_sub(10_000_000_000);
+                while frame_truth
+                    .first_key_value()
+                    .is_some_and(|(&frame, _)| frame < stale)
+                {
+                    frame_truth.pop_first();
+                }
             }
             Recorded::Leg(leg, l) => legs[*leg] = l.telemetry,
             Recorded::Command(leg, c) => commands[*leg] = c.command,
             Recorded::Imu(leg, sample) => {
-                velocity[*leg].push((sample.t_ns, sample.hip_velocity_rad_s));
+                strides[*leg]
+                    .velocity
+                    .push_back((sample.t_ns, sample.hip_velocity_rad_s));
             }
             Recorded::FrameTruth(f) => {
                 frame_truth.insert(f.t_ns, f.terrain);
             }
-            Recorded::Classification(c) => classifications.push(*c),
+            Recorded::Classification(c) => {
+                if let Some(truth) = frame_truth.get(&c.t_ns) {
+                    frame_confusion[truth.index()][c.terrain.index()] += 1;
+                }
+                // Frames are classified in order: older ones are done with.
+                while frame_truth
+                    .first_key_value()
+                    .is_some_and(|(&frame, _)| frame < c.t_ns)
+                {
+                    frame_truth.pop_first();
+                }
+            }
             _ => {}
         }
     }
     if let Some(done) = &tick {
-        close_tick(done, &legs, &commands, &mut scorer, &mut series);
+        let closed = close_tick(
+            done,
+            &legs,
+            &commands,
+            &mut scorer,
+            &mut series,
+            &mut window,
+            &mut strides,
+        );
+        score_new_steps(
+            &scorer,
+            closed,
+            done.t_ns,
+            &mut strides,
+            &mut rows,
+            &mut per_leg,
+        );
     }
     if ticks == 0 {
         return Err("no /tick messages: not a recording of exohal run".into());
     }
     let score = scorer.score();
-
-    let mut frame_confusion = [[0u64; 3]; 3];
-    for c in &classifications {
-        if let Some(truth) = frame_truth.get(&c.t_ns) {
-            frame_confusion[truth.index()][c.terrain.index()] += 1;
+    series.end_s = last_ns as f64 * 1e-9;
+    series.window = window.finish();
+    let mut stride_time: [Vec<f64>; 3] = Default::default();
+    let mut peak: [Vec<f64>; 3] = Default::default();
+    for leg in &per_leg {
+        for k in 0..3 {
+            stride_time[k].extend_from_slice(&leg.time[k]);
+            peak[k].extend_from_slice(&leg.peak[k]);
+            series.stride_sparc[k].extend_from_slice(&leg.sparc[k]);
         }
     }
 
-    // Strides per leg: consecutive scored step starts.
-    let mut stride_time = [Vec::new(), Vec::new(), Vec::new()];
-    let mut peak = [Vec::new(), Vec::new(), Vec::new()];
     let mut steps_per_class = [0u64; 3];
     for step in &score.scored_steps {
         steps_per_class[step.truth.index()] += 1;
-    }
-    for leg in 0..2 {
-        let starts: Vec<_> = score
-            .scored_steps
-            .iter()
-            .filter(|s| s.leg.index() == leg)
-            .collect();
-        let samples = &velocity[leg];
-        for pair in starts.windows(2) {
-            let (a, b) = (pair[0].start_ns, pair[1].start_ns);
-            let k = pair[0].truth.index();
-            let from = samples.partition_point(|s| s.0 < a);
-            let to = samples.partition_point(|s| s.0 < b);
-            let window = &samples[from..to];
-            if window.len() < 4 {
-                continue;
-            }
-            stride_time[k].push((b - a) as f64 * 1e-9);
-            peak[k].push(window.iter().map(|s| s.1).fold(f64::NEG_INFINITY, f64::max));
-            let span_s = (window[window.len() - 1].0 - window[0].0) as f64 * 1e-9;
-            let rate = (window.len() - 1) as f64 / span_s.max(1e-9);
-            let norm: Vec<f64> = window.iter().map(|s| s.1.abs()).collect();
-            if let Some(v) = sparc(&norm, rate) {
-                series.stride_sparc[k].push(v);
-            }
-        }
     }
 
     // Energetics.
@@ -312,7 +503,7 @@ pub fn evaluate(
     let course = if distance_known {
         None
     } else {
-        course_distances(recording)?
+        course_distances(source.profile_toml())?
     };
     let segments = std::array::from_fn(|k| {
         let time_s = class_time_ns[k] as f64 * 1e-9;
@@ -346,15 +537,15 @@ pub fn evaluate(
         frame_confusion,
         segments: by_class(segments),
         rest_metabolic_w: rest_w,
-        truncated: recording.truncated.clone(),
+        truncated: source.truncated().map(str::to_string),
     };
-    Ok((evaluation, series))
+    Ok((evaluation, series, rows))
 }
 
 /// Per class, the length of the recorded profile's `[course]` (or, failing
 /// that, `[world]` path), m; None when the profile describes neither.
-fn course_distances(recording: &Recording) -> Result<Option<[f64; 3]>, String> {
-    let Some(text) = recording.profile_toml() else {
+fn course_distances(profile_toml: Option<&str>) -> Result<Option<[f64; 3]>, String> {
+    let Some(text) = profile_toml else {
         return Ok(None);
     };
     let table: toml::Table = text
@@ -375,14 +566,17 @@ fn course_distances(recording: &Recording) -> Result<Option<[f64; 3]>, String> {
     Ok(Some(lengths))
 }
 
-/// Scores one recorded tick and adds it to the series.
+/// Scores one recorded tick and adds it to the series; returns how many
+/// steps the scorer had scored before it.
 fn close_tick(
     tick: &TickMessage,
     legs: &[LegTelemetry; 2],
     commands: &[MotorCommand; 2],
     scorer: &mut StepScorer,
     series: &mut Series,
-) {
+    window: &mut WindowBuilder,
+    strides: &mut [LegStrides; 2],
+) -> usize {
     let out = TickOutput {
         t_ns: tick.t_ns,
         commands: *commands,
@@ -390,13 +584,130 @@ fn close_tick(
         safety: tick.safety,
         rejected_classifications: tick.rejected_classifications,
     };
+    let before = scorer.scored_steps().len();
     scorer.observe(&out, tick.truth);
-    series.t_s.push(tick.t_ns as f64 * 1e-9);
-    for leg in 0..2 {
-        series.gain_class[leg].push(legs[leg].gain_class);
-        series.truth[leg].push(tick.truth[leg]);
-        series.phase[leg].push(legs[leg].phase_rad);
-        series.theta_ref[leg].push(legs[leg].theta_ref_rad);
+    let t_s = tick.t_ns as f64 * 1e-9;
+    let now = Change {
+        t_s,
+        truth: tick.truth[0],
+        gain_class: legs[0].gain_class,
+    };
+    if series
+        .timeline
+        .last()
+        .is_none_or(|last| (last.truth, last.gain_class) != (now.truth, now.gain_class))
+    {
+        series.timeline.push(now);
+    }
+    window.push(
+        WindowTick {
+            t_s,
+            phase: [legs[0].phase_rad, legs[1].phase_rad],
+            theta_ref: [legs[0].theta_ref_rad, legs[1].theta_ref_rad],
+        },
+        tick.truth[0],
+    );
+    for (leg, s) in strides.iter_mut().enumerate() {
+        let telemetry = &legs[leg];
+        if telemetry.step_start {
+            s.starts.push_back(StepStart {
+                t_ns: tick.t_ns,
+                gain_rad: telemetry.gain_rad,
+                vote_sums: s.sums,
+                fallback: telemetry.fallback_step,
+            });
+        }
+        s.sums = telemetry.vote_sums;
+    }
+    before
+}
+
+/// After the tick at `t_ns` was scored: per leg with a step start then, its
+/// earlier steps are settled (scored, or left unscored for want of a
+/// truth), so their starts go, and without a scored step to measure a
+/// stride from, the samples before the oldest step that may still be.
+fn settle(strides: &mut [LegStrides; 2], legs: &[LegTelemetry; 2], t_ns: u64) {
+    for (s, telemetry) in strides.iter_mut().zip(legs) {
+        if telemetry.step_start {
+            while s.starts.front().is_some_and(|st| st.t_ns < t_ns) {
+                s.starts.pop_front();
+            }
+        }
+        if s.previous.is_none() {
+            let keep_from = s.starts.front().map_or(t_ns, |st| st.t_ns);
+            while s.velocity.front().is_some_and(|v| v.0 < keep_from) {
+                s.velocity.pop_front();
+            }
+        }
+    }
+}
+
+/// The steps the scorer scored at the tick at `t_ns` (those from index
+/// `from` on): their rows, and the stride each closes.
+fn score_new_steps(
+    scorer: &StepScorer,
+    from: usize,
+    t_ns: u64,
+    strides: &mut [LegStrides; 2],
+    rows: &mut Vec<StepRow>,
+    per_leg: &mut [Strides; 2],
+) {
+    for step in &scorer.scored_steps()[from..] {
+        let leg = step.leg.index();
+        let s = &mut strides[leg];
+        while s.starts.front().is_some_and(|st| st.t_ns < step.start_ns) {
+            s.starts.pop_front();
+        }
+        let start = s.starts.pop_front().filter(|st| st.t_ns == step.start_ns);
+        // The stride from the previous scored step's start to this one's.
+        if let Some((row, a, truth)) = s.previous {
+            let b = step.start_ns;
+            let from = s.velocity.partition_point(|v| v.0 < a);
+            let to = s.velocity.partition_point(|v| v.0 < b);
+            let samples: Vec<(u64, f64)> = s.velocity.range(from..to).copied().collect();
+            if samples.len() >= 4 {
+                let k = truth.index();
+                let stride_s = (b - a) as f64 * 1e-9;
+                let top = samples
+                    .iter()
+                    .map(|v| v.1)
+                    .fold(f64::NEG_INFINITY, f64::max);
+                per_leg[leg].time[k].push(stride_s);
+                per_leg[leg].peak[k].push(top);
+                let span_s = (samples[samples.len() - 1].0 - samples[0].0) as f64 * 1e-9;
+                let rate = (samples.len() - 1) as f64 / span_s.max(1e-9);
+                let norm: Vec<f64> = samples.iter().map(|v| v.1.abs()).collect();
+                let value = sparc(&norm, rate);
+                if let Some(v) = value {
+                    per_leg[leg].sparc[k].push(v);
+                }
+                let r = &mut rows[row];
+                r.stride_s = Some(stride_s);
+                r.cadence_steps_per_min = Some(120.0 / stride_s);
+                r.peak_swing_velocity_rad_s = Some(top);
+                r.sparc = value;
+            }
+        }
+        while s.velocity.front().is_some_and(|v| v.0 < step.start_ns) {
+            s.velocity.pop_front();
+        }
+        rows.push(StepRow {
+            leg: ["left", "right"][leg],
+            step: s.scored,
+            t_start_s: step.start_ns as f64 * 1e-9,
+            t_end_s: t_ns as f64 * 1e-9,
+            truth: step.truth,
+            decided: step.decided,
+            gain_rad: start.map_or(f64::NAN, |st| st.gain_rad),
+            vote_sums: start.map_or([f64::NAN; 3], |st| st.vote_sums),
+            fallback_start: start.is_some_and(|st| st.fallback),
+            stride_s: None,
+            cadence_steps_per_min: None,
+            peak_swing_velocity_rad_s: None,
+            sparc: None,
+        });
+        s.previous = Some((rows.len() - 1, step.start_ns, step.truth));
+        s.scored += 1;
     }
 }
 

@@ -35,7 +35,7 @@ pub fn recording(data: &[u8]) {
     let Ok(recording) = exohal_hal::recording::Recording::parse(data) else {
         return;
     };
-    let _ = crate::eval::evaluate(&recording, None, &mut |_| {});
+    let _ = crate::eval::evaluate(&mut recording.cursor(), None, &mut |_| {});
     let registry = crate::run::registry();
     let _ = crate::replay::check_recording(&recording, "fuzz.mcap", &registry);
 }

@@ -15,4 +15,6 @@ pub mod replay;
 pub mod report;
 pub mod run;
 pub mod sparc;
+pub mod study;
+pub mod table;
 pub mod train_cli;

@@ -4,7 +4,7 @@
 //! (DejaVu Sans Mono, `assets/fonts/`), so the plots render on a machine
 //! with no fonts installed.
 
-use crate::eval::{Evaluation, Series};
+use crate::eval::{Change, Evaluation, Series};
 use exohal_core::Terrain;
 use plotters::prelude::*;
 use std::path::{Path, PathBuf};
@@ -62,7 +62,7 @@ pub fn write_plots(
 fn timeline(path: &Path, series: &Series) -> Result<(), String> {
     let root = BitMapBackend::new(path, (1600, 500)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| e.to_string())?;
-    let end = series.t_s.last().copied().unwrap_or(1.0).max(1.0);
+    let end = series.end_s.max(1.0);
     let mut chart = ChartBuilder::on(&root)
         .caption(
             "Terrain: gain in force (left leg) against the truth",
@@ -86,21 +86,32 @@ fn timeline(path: &Path, series: &Series) -> Result<(), String> {
         .label_style(font(16))
         .draw()
         .map_err(|e| e.to_string())?;
-    let truth = series
-        .t_s
-        .iter()
-        .zip(&series.truth[0])
-        .filter_map(|(t, c)| c.map(|c| (*t, level(c) + 0.06)));
+    // Each class held from one change to the next: a step at every change.
+    let steps = |level_at: &dyn Fn(&Change) -> Option<f64>| {
+        let mut points = Vec::new();
+        let mut held: Option<f64> = None;
+        for change in &series.timeline {
+            let now = level_at(change);
+            if let (Some(before), Some(_)) = (held, now) {
+                points.push((change.t_s, before));
+            }
+            if let Some(y) = now {
+                points.push((change.t_s, y));
+            }
+            held = now.or(held);
+        }
+        if let Some(y) = held {
+            points.push((series.end_s, y));
+        }
+        points
+    };
+    let truth = steps(&|c| c.truth.map(|t| level(t) + 0.06));
     chart
         .draw_series(LineSeries::new(truth, BLACK.stroke_width(2)))
         .map_err(|e| e.to_string())?
         .label("truth under the leg")
         .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], BLACK.stroke_width(2)));
-    let gain = series
-        .t_s
-        .iter()
-        .zip(&series.gain_class[0])
-        .map(|(t, c)| (*t, level(*c) - 0.06));
+    let gain = steps(&|c| Some(level(c.gain_class) - 0.06));
     chart
         .draw_series(LineSeries::new(gain, RED.stroke_width(2)))
         .map_err(|e| e.to_string())?
@@ -116,33 +127,19 @@ fn timeline(path: &Path, series: &Series) -> Result<(), String> {
     root.present().map_err(|e| e.to_string())
 }
 
-/// A 20 s window around the first terrain change (the start of the run
-/// when there is none).
-fn window(series: &Series) -> (usize, usize) {
-    let change = series.truth[0]
-        .windows(2)
-        .position(|w| w[0].is_some() && w[1].is_some() && w[0] != w[1]);
-    let centre = change.map_or(0.0, |i| series.t_s[i]);
-    let start_s = (centre - 10.0).max(0.0);
-    let from = series.t_s.partition_point(|&t| t < start_s);
-    let to = series.t_s.partition_point(|&t| t < start_s + 20.0);
-    (from, to.max(from))
-}
-
 fn phase(path: &Path, series: &Series) -> Result<(), String> {
     let root = BitMapBackend::new(path, (1600, 900)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| e.to_string())?;
-    let (from, to) = window(series);
-    if to <= from + 1 {
+    let window = &series.window;
+    if window.len() < 2 {
         return root.present().map_err(|e| e.to_string());
     }
-    let (t0, t1) = (series.t_s[from], series.t_s[to - 1]);
+    let (t0, t1) = (window[0].t_s, window[window.len() - 1].t_s);
     for (leg, area) in root.split_evenly((2, 1)).iter().enumerate() {
         let name = ["left", "right"][leg];
-        let reference = &series.theta_ref[leg][from..to];
-        let amplitude = reference
+        let amplitude = window
             .iter()
-            .fold(0.05f64, |m, v| m.max(v.abs()))
+            .fold(0.05f64, |m, w| m.max(w.theta_ref[leg].abs()))
             .max(1e-3);
         let mut chart = ChartBuilder::on(area)
             .caption(
@@ -167,19 +164,15 @@ fn phase(path: &Path, series: &Series) -> Result<(), String> {
             .label_style(font(15))
             .draw()
             .map_err(|e| e.to_string())?;
-        let times = &series.t_s[from..to];
         chart
             .draw_series(LineSeries::new(
-                times
-                    .iter()
-                    .copied()
-                    .zip(series.phase[leg][from..to].iter().copied()),
+                window.iter().map(|w| (w.t_s, w.phase[leg])),
                 BLUE,
             ))
             .map_err(|e| e.to_string())?;
         chart
             .draw_secondary_series(LineSeries::new(
-                times.iter().copied().zip(reference.iter().copied()),
+                window.iter().map(|w| (w.t_s, w.theta_ref[leg])),
                 RED.stroke_width(2),
             ))
             .map_err(|e| e.to_string())?;

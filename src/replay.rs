@@ -12,7 +12,7 @@ use exohal_core::{
     Classification, Controller, ImuSample, MotorState, Terrain, TickInput, TickOutput,
 };
 use exohal_hal::record::{CommandMessage, LegMessage, TickMessage};
-use exohal_hal::recording::{Recorded, Recording};
+use exohal_hal::recording::{MessageSource, Pixels, Recorded, Recording, RecordingReader};
 use exohal_hal::{Profile, Registry};
 use serde::Serialize;
 use serde_json::Value;
@@ -78,10 +78,11 @@ pub enum CheckError {
     },
 }
 
-/// Re-runs the controller on the recording at `path`.
+/// Re-runs the controller on the recording at `path`, reading it forward
+/// once (memory does not grow with its length).
 pub fn check(path: &Path, registry: &Registry) -> Result<CheckReport, CheckError> {
-    let recording = Recording::read_with(path, exohal_hal::recording::Pixels::Skip)?;
-    check_recording(&recording, &path.display().to_string(), registry)
+    let mut reader = RecordingReader::open(path, Pixels::Skip)?;
+    check_source(&mut reader, &path.display().to_string(), registry)
 }
 
 /// [`check`] on a recording already read; `origin` names it in errors.
@@ -90,15 +91,30 @@ pub fn check_recording(
     origin: &str,
     registry: &Registry,
 ) -> Result<CheckReport, CheckError> {
+    check_source(&mut recording.cursor(), origin, registry)
+}
+
+/// [`check`] on the messages `source` reads; `origin` names it in errors.
+pub fn check_source(
+    source: &mut dyn MessageSource,
+    origin: &str,
+    registry: &Registry,
+) -> Result<CheckReport, CheckError> {
     let problem = |message: String| CheckError::Recording {
         path: origin.to_string(),
         message,
     };
-    let toml = recording
+    let toml = source
         .profile_toml()
-        .ok_or_else(|| problem("no exohal.profile metadata: not recorded by exohal run".into()))?;
-    let profile = Profile::parse(&format!("{origin} (recorded profile)"), toml, &[], registry)
-        .map_err(|e| problem(e.to_string()))?;
+        .ok_or_else(|| problem("no exohal.profile metadata: not recorded by exohal run".into()))?
+        .to_string();
+    let profile = Profile::parse(
+        &format!("{origin} (recorded profile)"),
+        &toml,
+        &[],
+        registry,
+    )
+    .map_err(|e| problem(e.to_string()))?;
     let mut controller = Controller::new(profile.controller).map_err(|e| problem(e.to_string()))?;
 
     let mut imu: [Option<ImuSample>; 2] = [None; 2];
@@ -109,9 +125,9 @@ pub fn check_recording(
         ticks: 0,
         compared: 0,
         divergence: None,
-        truncated: recording.truncated.clone(),
+        truncated: None,
     };
-    for message in &recording.messages {
+    while let Some(message) = source.next_message()? {
         let rerun: Option<Value> = match &message.recorded {
             Recorded::Imu(leg, sample) => {
                 imu[*leg] = Some(*sample);
@@ -194,6 +210,7 @@ pub fn check_recording(
             break;
         }
     }
+    report.truncated = source.truncated().map(str::to_string);
     if report.ticks == 0 && report.divergence.is_none() {
         return Err(problem("no /tick messages: nothing to re-run".into()));
     }
@@ -316,25 +333,26 @@ pub struct Counterfactual {
     pub summary: Option<crate::run::Summary>,
 }
 
-/// Step starts of a recording: (leg, time, class of the gain applied).
-fn step_gains(recording: &Recording) -> Vec<(usize, u64, Terrain)> {
-    recording
-        .messages
-        .iter()
-        .filter_map(|m| match &m.recorded {
-            Recorded::Leg(leg, l) if l.telemetry.step_start => {
-                Some((*leg, l.t_ns, l.telemetry.gain_class))
+/// Step starts of the recording at `path`: (leg, time, class of the gain
+/// applied), read forward once.
+fn step_gains(path: &Path) -> Result<Vec<(usize, u64, Terrain)>, String> {
+    let mut reader = RecordingReader::open(path, Pixels::Skip).map_err(|e| e.to_string())?;
+    let mut steps = Vec::new();
+    while let Some(m) = reader.next_message().map_err(|e| e.to_string())? {
+        if let Recorded::Leg(leg, l) = &m.recorded {
+            if l.telemetry.step_start {
+                steps.push((*leg, l.t_ns, l.telemetry.gain_class));
             }
-            _ => None,
-        })
-        .collect()
+        }
+    }
+    Ok(steps)
 }
 
 /// The profile of a counterfactual replay of `file`: the recorded profile
 /// with every device but the classifier replaced by the recording, the
 /// classifier by `classifier`, recording to `out`, then `overrides`.
 pub fn counterfactual_profile(
-    recording: &Recording,
+    profile_toml: Option<&str>,
     file: &Path,
     classifier: &str,
     overrides: &[String],
@@ -342,7 +360,7 @@ pub fn counterfactual_profile(
     registry: &Registry,
 ) -> Result<Profile, String> {
     let origin = file.display().to_string();
-    let toml_text = recording.profile_toml().ok_or_else(|| {
+    let toml_text = profile_toml.ok_or_else(|| {
         format!("{origin}: no exohal.profile metadata: not recorded by exohal run")
     })?;
     let mut table: toml::Table = toml_text
@@ -407,9 +425,15 @@ pub fn counterfactual(
     stop: &std::sync::atomic::AtomicBool,
     progress: &mut dyn FnMut(f64),
 ) -> Result<Counterfactual, String> {
-    let original = Recording::read_with(file, exohal_hal::recording::Pixels::Skip)
-        .map_err(|e| e.to_string())?;
-    let profile = counterfactual_profile(&original, file, classifier, overrides, out, registry)?;
+    let mut original = RecordingReader::open(file, Pixels::Skip).map_err(|e| e.to_string())?;
+    let profile = counterfactual_profile(
+        original.profile_toml(),
+        file,
+        classifier,
+        overrides,
+        out,
+        registry,
+    )?;
     let rearm = std::sync::atomic::AtomicBool::new(false);
     let summary = crate::run::run_profile(
         &profile,
@@ -420,10 +444,8 @@ pub fn counterfactual(
         progress,
     )
     .map_err(|e| e.to_string())?;
-    let rerun = Recording::read_with(out, exohal_hal::recording::Pixels::Skip)
-        .map_err(|e| e.to_string())?;
-    let before = step_gains(&original);
-    let after: std::collections::BTreeMap<(usize, u64), Terrain> = step_gains(&rerun)
+    let before = step_gains(file)?;
+    let after: std::collections::BTreeMap<(usize, u64), Terrain> = step_gains(out)?
         .into_iter()
         .map(|(leg, t, c)| ((leg, t), c))
         .collect();
@@ -443,7 +465,7 @@ pub fn counterfactual(
             });
         }
     }
-    let (recorded_eval, _) = crate::eval::evaluate(&original, None, &mut |_| {})?;
+    let (recorded_eval, _, _) = crate::eval::evaluate(&mut original, None, &mut |_| {})?;
     Ok(Counterfactual {
         steps,
         changed,

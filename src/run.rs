@@ -392,6 +392,10 @@ pub struct Summary {
     /// that could not be saved, say); the run itself ended normally.
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub stop_errors: Vec<String>,
+    /// Replays only: why the recording played back ended before its end
+    /// (a killed writer's file, a damaged one); what came before played.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub replay_stopped: Option<String>,
     /// Figures that depend on the wall clock (everything else is
     /// reproducible from the seed).
     pub wall: Wall,
@@ -434,6 +438,7 @@ pub fn run_profile(
     // The world: a simulated one, a recording played back, or none (real
     // hardware everywhere).
     let mut body: Option<std::sync::Arc<dyn exohal_hal::BodyMotion>> = None;
+    let mut replay_world: Option<ReplayWorld> = None;
     let (mut world, handle, done): (
         Option<Box<dyn exohal_hal::World>>,
         Option<WorldHandle>,
@@ -462,8 +467,9 @@ pub fn run_profile(
             }
             let tape = ReplayWorld::open(&replay.file).map_err(setup)?;
             let handle = tape.handle();
-            let last_ns = tape.tape().last_tick_ns().max(1);
-            let done = move |t_ns: u64| t_ns as f64 / last_ns as f64;
+            replay_world = Some(tape.clone());
+            let playing = tape.clone();
+            let done = move |t_ns: u64| playing.progress(t_ns);
             (Some(Box::new(tape)), Some(handle), Box::new(done))
         }
         (Some(_), Some(_)) => {
@@ -829,7 +835,7 @@ pub fn run_profile(
     let cpu_s = cpu_time_s() - cpu_before;
     let score = scorer.score();
     let tracking_rms = tracking.map(|(sum, n)| if n > 0 { (sum / n as f64).sqrt() } else { 0.0 });
-    Ok(summarise(
+    let mut summary = summarise(
         profile,
         &score,
         &counts,
@@ -848,7 +854,9 @@ pub fn run_profile(
         started,
         wall_time_s,
         cpu_s,
-    ))
+    );
+    summary.replay_stopped = replay_world.and_then(|w| w.read_error());
+    Ok(summary)
 }
 
 /// Creates the run's recording (refusing an existing file) with the
@@ -966,6 +974,7 @@ fn summarise(
         }),
         recording_error: recording.and_then(|(_, stats)| stats.as_ref().err().cloned()),
         stop_errors: realtime.map(|r| r.stop_errors.clone()).unwrap_or_default(),
+        replay_stopped: None,
         wall: Wall {
             started_at_unix_s: started
                 .duration_since(UNIX_EPOCH)
@@ -1057,6 +1066,9 @@ impl Summary {
         }
         for e in &self.stop_errors {
             let _ = writeln!(s, "at stop, FAILED: {e}");
+        }
+        if let Some(why) = &self.replay_stopped {
+            let _ = writeln!(s, "note: the recording played back ends early ({why})");
         }
         if let Some(r) = &self.recording {
             let _ = writeln!(

@@ -139,6 +139,11 @@ impl StepScorer {
         });
     }
 
+    /// The steps scored so far, in the order they ended.
+    pub fn scored_steps(&self) -> &[ScoredStep] {
+        &self.steps
+    }
+
     /// The score so far.
     pub fn score(&self) -> RunScore {
         let mut confusion = [[0u64; 3]; 3];

@@ -17,16 +17,30 @@
 //! frame (same acquisition time); a frame the recorded run never classified
 //! (the newest frame won while the classifier was busy) gets a retryable
 //! error, as a real classifier that skipped it would.
+//!
+//! The recording is read forward as playback goes, a few seconds ahead of
+//! it (the classifications delivered after their frames), so memory does not
+//! grow with its length; a file cut off or damaged plays up to where it
+//! stops, and [`ReplayWorld::read_error`] says why it stopped.
 
 use exohal_core::{
     Camera, Classification, Classifier, DeviceError, ErrorKind, Frame, Imu, ImuSample, Leg, Motor,
     MotorCommand, MotorState, PixelFormat, Terrain,
 };
-use exohal_hal::recording::{Recorded, Recording};
+use exohal_hal::recording::{Pixels, Recorded, RecordingReader};
 use exohal_hal::{BuildContext, DeviceKind, Plugin, PluginInfo};
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, VecDeque};
 use std::path::Path;
 use std::sync::{Arc, Mutex};
+
+/// How far past the current tick the recording is read, ns: a frame's
+/// recorded classification was delivered after it (by the classifier's
+/// latency, under a second even for a slow one), and must be known when
+/// the re-run's classifier is asked about the frame.
+const LOOKAHEAD_NS: u64 = 3_000_000_000;
+
+/// How long a frame's classification is kept after the frame, ns.
+const CLASSIFICATION_KEPT_NS: u64 = 10_000_000_000;
 
 /// One recorded tick's inputs and truth.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -38,72 +52,84 @@ struct TickData {
     distance_m: Option<f64>,
 }
 
-/// A recording indexed for playback.
-#[derive(Debug, Default)]
-pub struct Tape {
-    ticks: Vec<TickData>,
-    frames: Vec<Frame>,
+/// The recording, read forward as playback goes, a few seconds ahead: its
+/// memory does not grow with the recording's length.
+struct Tape {
+    reader: RecordingReader<std::io::BufReader<std::fs::File>>,
+    origin: String,
+    /// Ticks read and not yet reached, oldest first.
+    ahead: VecDeque<TickData>,
+    /// Inputs read since the last `/tick` (the recorder writes a tick's
+    /// inputs, then its `/tick`).
+    pending: TickData,
+    /// Frames read and not yet delivered, oldest first.
+    frames: VecDeque<Frame>,
+    /// Truth of frames by acquisition time, until their frame is read.
+    truth: BTreeMap<u64, Terrain>,
+    /// Recorded classifications by frame time.
     classifications: BTreeMap<u64, Classification>,
-    /// The profile the recording was made with (TOML), if it says.
-    pub profile_toml: Option<String>,
-    /// Why the file ended early, if it did.
-    pub truncated: Option<String>,
+    /// Time of the newest tick read, ns.
+    read_to_ns: u64,
+    /// The end of the file was reached.
+    eof: bool,
+    /// Why reading stopped early, if it did.
+    error: Option<String>,
 }
 
 impl Tape {
-    /// Indexes `recording`: inputs are grouped under the tick that follows
-    /// them (the recorder writes a tick's inputs, then its `/tick`).
-    pub fn new(recording: &Recording) -> Self {
-        let mut tape = Tape {
-            profile_toml: recording.profile_toml().map(str::to_string),
-            truncated: recording.truncated.clone(),
-            ..Tape::default()
-        };
-        let mut pending = TickData::default();
-        let mut truth: BTreeMap<u64, Terrain> = BTreeMap::new();
-        for message in &recording.messages {
-            match &message.recorded {
-                Recorded::Imu(leg, s) => pending.imu[*leg] = Some(*s),
-                Recorded::MotorState(leg, s) => pending.motor[*leg] = Some(*s),
+    /// Reads until a tick more than [`LOOKAHEAD_NS`] after `t_ns` is
+    /// queued, or the file ends.
+    fn fill_to(&mut self, t_ns: u64) {
+        while !self.eof && self.read_to_ns <= t_ns.saturating_add(LOOKAHEAD_NS) {
+            let message = match self.reader.next_message() {
+                Ok(Some(message)) => message,
+                Ok(None) => {
+                    self.eof = true;
+                    break;
+                }
+                Err(e) => {
+                    self.error = Some(e.to_string());
+                    self.eof = true;
+                    break;
+                }
+            };
+            match message.recorded {
+                Recorded::Imu(leg, s) => self.pending.imu[leg] = Some(s),
+                Recorded::MotorState(leg, s) => self.pending.motor[leg] = Some(s),
                 Recorded::Classification(c) => {
-                    tape.classifications.insert(c.t_ns, *c);
+                    self.classifications.insert(c.t_ns, c);
                 }
                 Recorded::FrameTruth(f) => {
-                    truth.insert(f.t_ns, f.terrain);
+                    match self.frames.iter_mut().rev().find(|fr| fr.t_ns == f.t_ns) {
+                        Some(frame) => frame.truth = Some(f.terrain),
+                        None => {
+                            self.truth.insert(f.t_ns, f.terrain);
+                        }
+                    }
                 }
-                Recorded::Frame { t_ns, jpeg } => tape.frames.push(Frame {
-                    t_ns: *t_ns,
+                Recorded::Frame { t_ns, jpeg } => self.frames.push_back(Frame {
+                    t_ns,
                     width: 0,
                     height: 0,
                     format: PixelFormat::Jpeg,
-                    data: jpeg.clone(),
-                    truth: None,
+                    data: jpeg,
+                    truth: self.truth.remove(&t_ns),
                 }),
                 Recorded::Tick(t) => {
-                    pending.t_ns = t.t_ns;
-                    pending.truth = t.truth;
-                    pending.distance_m = t.distance_m;
-                    tape.ticks.push(pending);
-                    pending = TickData::default();
+                    self.pending.t_ns = t.t_ns;
+                    self.pending.truth = t.truth;
+                    self.pending.distance_m = t.distance_m;
+                    self.ahead.push_back(std::mem::take(&mut self.pending));
+                    self.read_to_ns = t.t_ns;
                 }
                 _ => {}
             }
         }
-        for frame in &mut tape.frames {
-            frame.truth = truth.get(&frame.t_ns).copied();
+        if self.eof {
+            if let Some(why) = self.reader.truncated() {
+                self.error.get_or_insert_with(|| why.to_string());
+            }
         }
-        tape.frames.sort_by_key(|f| f.t_ns);
-        tape
-    }
-
-    /// Ticks on the tape.
-    pub fn ticks(&self) -> usize {
-        self.ticks.len()
-    }
-
-    /// Time of the last tick, ns.
-    pub fn last_tick_ns(&self) -> u64 {
-        self.ticks.last().map_or(0, |t| t.t_ns)
     }
 }
 
@@ -111,50 +137,90 @@ impl Tape {
 #[derive(Debug, Default)]
 struct Cursor {
     now_ns: u64,
-    /// Index of the latest tick at or before `now_ns`.
-    tick: Option<usize>,
-    /// Next frame to deliver.
-    frame: usize,
-    /// Tick whose IMU sample / motor feedback each leg last delivered.
-    imu_given: [Option<usize>; 2],
-    motor_given: [Option<usize>; 2],
+    /// The latest tick at or before `now_ns`, and how many ticks have been
+    /// reached (which one it is).
+    tick: Option<TickData>,
+    reached: u64,
+    /// The tick whose IMU sample / motor feedback each leg last delivered.
+    imu_given: [Option<u64>; 2],
+    motor_given: [Option<u64>; 2],
+}
+
+struct Playback {
+    tape: Tape,
+    cursor: Cursor,
 }
 
 /// The recording as the runner's world; its devices share it.
 #[derive(Clone)]
 pub struct ReplayWorld {
-    tape: Arc<Tape>,
-    cursor: Arc<Mutex<Cursor>>,
+    state: Arc<Mutex<Playback>>,
+    /// When the last tick is, ns, from the file's summary (None for a file
+    /// without one: progress then goes by bytes read).
+    last_tick_ns: Option<u64>,
 }
 
 /// The handle devices downcast from [`BuildContext::world`].
 pub type ReplayHandle = ReplayWorld;
 
 impl ReplayWorld {
-    /// Plays `tape`.
-    pub fn new(tape: Tape) -> Self {
-        Self {
-            tape: Arc::new(tape),
-            cursor: Arc::new(Mutex::new(Cursor::default())),
-        }
-    }
-
-    /// Reads and indexes the recording at `path`.
+    /// Opens the recording at `path`, reading it up to its first ticks.
     pub fn open(path: &Path) -> Result<Self, String> {
-        let recording = Recording::read(path).map_err(|e| e.to_string())?;
-        let tape = Tape::new(&recording);
-        if tape.ticks.is_empty() {
-            return Err(format!(
-                "{}: no /tick messages: not a recording of exohal run",
-                path.display()
-            ));
+        let reader = RecordingReader::open(path, Pixels::Decode).map_err(|e| e.to_string())?;
+        let mut tape = Tape {
+            reader,
+            origin: path.display().to_string(),
+            ahead: VecDeque::new(),
+            pending: TickData::default(),
+            frames: VecDeque::new(),
+            truth: BTreeMap::new(),
+            classifications: BTreeMap::new(),
+            read_to_ns: 0,
+            eof: false,
+            error: None,
+        };
+        tape.fill_to(0);
+        if tape.ahead.is_empty() {
+            return Err(match tape.error {
+                Some(why) => format!("{}: {why}", path.display()),
+                None => format!(
+                    "{}: no /tick messages: not a recording of exohal run",
+                    path.display()
+                ),
+            });
         }
-        Ok(Self::new(tape))
+        Ok(Self {
+            state: Arc::new(Mutex::new(Playback {
+                tape,
+                cursor: Cursor::default(),
+            })),
+            last_tick_ns: exohal_hal::recording::summary_of(path).map(|s| s.end_ns),
+        })
     }
 
-    /// The tape.
-    pub fn tape(&self) -> &Tape {
-        &self.tape
+    /// The resolved profile the recording was made with (TOML), if it says.
+    pub fn profile_toml(&self) -> Option<String> {
+        self.with(|p| p.tape.reader.profile_toml().map(str::to_string))
+    }
+
+    /// How far playback is through the recording, 0 to 1.
+    pub fn progress(&self, t_ns: u64) -> f64 {
+        match self.last_tick_ns {
+            Some(last) if last > 0 => (t_ns as f64 / last as f64).min(1.0),
+            _ => self.with(|p| p.tape.reader.progress()),
+        }
+    }
+
+    /// Why the recording could not be read to its end, once playback has
+    /// reached where it stopped (a damaged or cut-off file): what came
+    /// before it played.
+    pub fn read_error(&self) -> Option<String> {
+        self.with(|p| {
+            p.tape
+                .error
+                .as_ref()
+                .map(|why| format!("{}: {why}", p.tape.origin))
+        })
     }
 
     /// The handle plugins downcast from [`BuildContext::world`].
@@ -162,27 +228,54 @@ impl ReplayWorld {
         Arc::new(self.clone())
     }
 
-    fn with<T>(&self, f: impl FnOnce(&Tape, &mut Cursor) -> T) -> T {
-        let mut cursor = self.cursor.lock().unwrap_or_else(|p| p.into_inner());
-        f(&self.tape, &mut cursor)
+    fn with<T>(&self, f: impl FnOnce(&mut Playback) -> T) -> T {
+        let mut state = self.state.lock().unwrap_or_else(|p| p.into_inner());
+        f(&mut state)
     }
 
     fn current(&self) -> Option<TickData> {
-        self.with(|tape, c| c.tick.map(|i| tape.ticks[i]))
+        self.with(|p| p.cursor.tick)
     }
 }
 
 impl exohal_hal::World for ReplayWorld {
     fn advance_to(&mut self, t_ns: u64) {
-        self.with(|tape, c| {
-            c.now_ns = t_ns;
-            let n = tape.ticks.partition_point(|t| t.t_ns <= t_ns);
-            c.tick = n.checked_sub(1);
+        self.with(|p| {
+            p.tape.fill_to(t_ns);
+            p.cursor.now_ns = t_ns;
+            while p.tape.ahead.front().is_some_and(|t| t.t_ns <= t_ns) {
+                p.cursor.tick = p.tape.ahead.pop_front();
+                p.cursor.reached += 1;
+            }
+            // What playback has left behind: classifications of frames long
+            // past, truths whose frame was never recorded, frames no camera
+            // took within a second.
+            let kept = t_ns.saturating_sub(CLASSIFICATION_KEPT_NS);
+            while p
+                .tape
+                .truth
+                .first_key_value()
+                .is_some_and(|(&frame, _)| frame < kept)
+            {
+                p.tape.truth.pop_first();
+            }
+            while p
+                .tape
+                .classifications
+                .first_key_value()
+                .is_some_and(|(&frame, _)| frame < kept)
+            {
+                p.tape.classifications.pop_first();
+            }
+            let stale = t_ns.saturating_sub(1_000_000_000);
+            while p.tape.frames.front().is_some_and(|f| f.t_ns < stale) {
+                p.tape.frames.pop_front();
+            }
         });
     }
 
     fn finished(&self) -> bool {
-        self.with(|tape, c| tape.ticks.last().is_none_or(|last| c.now_ns >= last.t_ns))
+        self.with(|p| p.tape.eof && p.tape.ahead.is_empty())
     }
 
     fn truth(&self, leg: Leg) -> Option<Terrain> {
@@ -218,14 +311,14 @@ impl Camera for ReplayCamera {
         Ok(())
     }
     fn read(&mut self) -> Result<Option<Frame>, DeviceError> {
-        Ok(self.0.with(|tape, c| {
+        Ok(self.0.with(|p| {
             // The newest frame due, as a camera's driver queue would hand it.
-            let due = tape.frames[c.frame..].partition_point(|f| f.t_ns <= c.now_ns);
-            if due == 0 {
-                return None;
+            let now = p.cursor.now_ns;
+            let mut newest = None;
+            while p.tape.frames.front().is_some_and(|f| f.t_ns <= now) {
+                newest = p.tape.frames.pop_front();
             }
-            c.frame += due;
-            Some(tape.frames[c.frame - 1].clone())
+            newest
         }))
     }
     fn stop(&mut self) -> Result<(), DeviceError> {
@@ -242,10 +335,7 @@ impl Classifier for ReplayClassifier {
     }
     fn classify(&mut self, frame: &Frame) -> Result<Classification, DeviceError> {
         self.0
-            .tape
-            .classifications
-            .get(&frame.t_ns)
-            .copied()
+            .with(|p| p.tape.classifications.get(&frame.t_ns).copied())
             .ok_or_else(|| {
                 DeviceError::new(
                     ErrorKind::Busy,
@@ -267,13 +357,14 @@ impl Imu for ReplayImu {
     }
     fn read(&mut self) -> Result<Option<ImuSample>, DeviceError> {
         let leg = self.1;
-        Ok(self.0.with(|tape, c| {
-            let i = c.tick?;
-            if c.imu_given[leg] == Some(i) {
+        Ok(self.0.with(|p| {
+            let c = &mut p.cursor;
+            let tick = c.tick?;
+            if c.imu_given[leg] == Some(c.reached) {
                 return None;
             }
-            c.imu_given[leg] = Some(i);
-            tape.ticks[i].imu[leg]
+            c.imu_given[leg] = Some(c.reached);
+            tick.imu[leg]
         }))
     }
     fn stop(&mut self) -> Result<(), DeviceError> {
@@ -293,13 +384,14 @@ impl Motor for ReplayMotor {
     }
     fn read(&mut self) -> Result<Option<MotorState>, DeviceError> {
         let leg = self.1;
-        Ok(self.0.with(|tape, c| {
-            let i = c.tick?;
-            if c.motor_given[leg] == Some(i) {
+        Ok(self.0.with(|p| {
+            let c = &mut p.cursor;
+            let tick = c.tick?;
+            if c.motor_given[leg] == Some(c.reached) {
                 return None;
             }
-            c.motor_given[leg] = Some(i);
-            tape.ticks[i].motor[leg]
+            c.motor_given[leg] = Some(c.reached);
+            tick.motor[leg]
         }))
     }
     fn stop(&mut self) -> Result<(), DeviceError> {
