@@ -13,6 +13,11 @@ the same input, at batch 1, f32, on every core.
         RUNTIME is pytorch-eager, pytorch-torchscript or onnxruntime; one
         JSON line per size with the median latency and this process's peak
         resident memory (ru_maxrss), so run each runtime in its own process
+    python3 bench/classifier_peers.py layers DIR SIZE [--runs N]
+        ONNX Runtime's profiler over N runs at SIZE: one JSON line, the mean
+        ms per run of each stage as exohal's fast engine reports them
+        (conv1: the stem and its max pool; layerX.Y: a basic block; head:
+        the average pool and the linear layer)
     python3 bench/classifier_peers.py e2e DIR IMAGES [--runs N]
         ONNX Runtime plus Pillow over every PNG in IMAGES (decode, centre
         crop and resize to 400x400 when needed, normalise, inference): one
@@ -113,6 +118,11 @@ def time_runtime(dir, runtime, runs):
     else:
         model = model_from(dir)
         if runtime == "pytorch-torchscript":
+            if not hasattr(torch.jit, "script"):
+                # PyTorch 2.16 dropped TorchScript from torch.jit.
+                print(f"SKIPPED pytorch-torchscript: torch {torch.__version__} has no torch.jit.script",
+                      file=sys.stderr)
+                return
             with torch.no_grad():
                 model = torch.jit.freeze(torch.jit.script(model))
                 model = torch.jit.optimize_for_inference(model)
@@ -166,9 +176,46 @@ def e2e(dir, images, runs):
                       "peak_mib": peak_mib()}), flush=True)
 
 
+def layers(dir, size, runs):
+    import onnxruntime as ort
+
+    options = ort.SessionOptions()
+    options.intra_op_num_threads = os.cpu_count()
+    options.enable_profiling = True
+    options.profile_file_prefix = str(dir / f"ort-profile-{size}")
+    session = ort.InferenceSession(str(dir / "model.onnx"), options, providers=["CPUExecutionProvider"])
+    x = np.load(dir / f"input-{size}.npy")
+    for _ in range(3):
+        session.run(None, {"x": x})
+    session.end_profiling()
+    session = ort.InferenceSession(str(dir / "model.onnx"), options, providers=["CPUExecutionProvider"])
+    for _ in range(3):
+        session.run(None, {"x": x})
+    for _ in range(runs):
+        session.run(None, {"x": x})
+    trace = json.loads(pathlib.Path(session.end_profiling()).read_text())
+    stages = {}
+    for event in trace:
+        if event.get("cat") != "Node" or not event["name"].endswith("_kernel_time"):
+            continue
+        # Node names follow the module path: /layer1/layer1.0/conv1/Conv,
+        # /conv1/Conv, /maxpool/MaxPool, /fc/Gemm.
+        parts = event["name"].strip("/").split("/")
+        if parts[0].startswith("layer") and len(parts) > 1:
+            stage = parts[1]
+        elif parts[0] in ("conv1", "maxpool", "relu", "bn1") or parts[0].startswith("Conv"):
+            stage = "conv1"
+        else:
+            stage = "head"
+        stages[stage] = stages.get(stage, 0.0) + event["dur"] / 1e3
+    # The warm-up runs of the second session are in the trace too.
+    print(json.dumps({"runtime": "onnxruntime", "size": size,
+                      "ms": {k: v / (runs + 3) for k, v in stages.items()}}), flush=True)
+
+
 def main():
     p = argparse.ArgumentParser()
-    p.add_argument("command", choices=["prepare", "time", "e2e"])
+    p.add_argument("command", choices=["prepare", "time", "e2e", "layers"])
     p.add_argument("dir", type=pathlib.Path)
     p.add_argument("what", nargs="?")
     p.add_argument("--runs", type=int, default=20)
@@ -177,6 +224,8 @@ def main():
         prepare(args.dir)
     elif args.command == "time":
         time_runtime(args.dir, args.what, args.runs)
+    elif args.command == "layers":
+        layers(args.dir, int(args.what), args.runs)
     else:
         e2e(args.dir, pathlib.Path(args.what), args.runs)
 

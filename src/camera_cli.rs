@@ -210,6 +210,7 @@ pub fn classify(registry: &Registry, o: &ClassifyOptions<'_>) -> Result<Value, S
         .classifier(&params, &ctx)
         .map_err(|e| e.to_string())?;
     classifier.start().map_err(|e| e.to_string())?;
+    let engine = classifier.engine();
     let mut fitter = Fitter::new();
     let mut images = Vec::new();
     let mut errors = Vec::new();
@@ -246,6 +247,7 @@ pub fn classify(registry: &Registry, o: &ClassifyOptions<'_>) -> Result<Value, S
     let _ = classifier.stop();
     let done = images.len();
     let mut doc = json!({
+        "engine": engine,
         "images": images,
         "errors": errors,
         "timing": {
@@ -319,6 +321,15 @@ pub fn classify_text(doc: &Value) -> String {
             image["path"].as_str().unwrap_or(""),
             image["class"].as_str().unwrap_or(""),
             image["confidence"].as_f64().unwrap_or(0.0)
+        ));
+    }
+    if let Some(engine) = doc["engine"].as_object() {
+        let isa = engine["isa"]
+            .as_str()
+            .map_or(String::new(), |isa| format!(" ({isa})"));
+        out.push(format!(
+            "engine: {}{isa}",
+            engine["name"].as_str().unwrap_or("")
         ));
     }
     if let Some(counts) = doc["confusion"]["counts"].as_object() {

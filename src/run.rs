@@ -396,6 +396,9 @@ pub struct Summary {
     /// (a killed writer's file, a damaged one); what came before played.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub replay_stopped: Option<String>,
+    /// What computes the classifier's outputs (the candle plugin's engine
+    /// and kernels), null where the classifier does not say.
+    pub classifier_engine: Option<exohal_core::ClassifierEngine>,
     /// Figures that depend on the wall clock (everything else is
     /// reproducible from the seed).
     pub wall: Wall,
@@ -570,6 +573,7 @@ pub fn run_profile(
             slow_by,
         ));
     }
+    let classifier_engine = classifier.engine();
     let mut devices = Devices {
         camera,
         classifier,
@@ -856,6 +860,7 @@ pub fn run_profile(
         cpu_s,
     );
     summary.replay_stopped = replay_world.and_then(|w| w.read_error());
+    summary.classifier_engine = classifier_engine;
     Ok(summary)
 }
 
@@ -975,6 +980,7 @@ fn summarise(
         recording_error: recording.and_then(|(_, stats)| stats.as_ref().err().cloned()),
         stop_errors: realtime.map(|r| r.stop_errors.clone()).unwrap_or_default(),
         replay_stopped: None,
+        classifier_engine: None,
         wall: Wall {
             started_at_unix_s: started
                 .duration_since(UNIX_EPOCH)
@@ -1029,6 +1035,17 @@ impl Summary {
             self.tracking_rms_rad["left"], self.tracking_rms_rad["right"]
         );
         let c = &self.counts;
+        if let Some(engine) = &self.classifier_engine {
+            let _ = writeln!(
+                s,
+                "classifier engine: {}{}",
+                engine.name,
+                engine
+                    .isa
+                    .as_ref()
+                    .map_or(String::new(), |isa| format!(" ({isa})"))
+            );
+        }
         let _ = writeln!(
             s,
             "frames {} (classified {}, dropped {}), rejected classifications {}, ticks {}",

@@ -134,7 +134,7 @@ fn the_shipped_model_names_each_sample_on_both_engines() {
         let doc: serde_json::Value = serde_json::from_str(succeeded(&out).trim()).unwrap();
         doc["images"].as_array().unwrap().clone()
     };
-    let (fast, stock) = (answers("fast"), answers("candle"));
+    let (fast, stock) = (answers("fast"), answers("stock"));
     assert_eq!(fast.len(), 12);
     assert_eq!(fast.len(), stock.len());
     for (f, s) in fast.iter().zip(&stock) {
@@ -148,6 +148,126 @@ fn the_shipped_model_names_each_sample_on_both_engines() {
             assert!(d < 1e-4, "{c}: {f} vs {s}");
         }
     }
+}
+
+/// The fast engine's kernels `isa = "auto"` picks on this CPU, as
+/// /proc/cpuinfo's flags say (None: candle's stock path).
+fn auto_isa() -> Option<&'static str> {
+    let cpuinfo = std::fs::read_to_string("/proc/cpuinfo").unwrap_or_default();
+    let has = |flag: &str| cpuinfo.split_whitespace().any(|w| w == flag);
+    if !cfg!(target_arch = "x86_64") {
+        None
+    } else if has("avx512f") {
+        Some("avx512f")
+    } else if has("avx2") && has("fma") {
+        Some("avx2+fma")
+    } else {
+        None
+    }
+}
+
+#[test]
+fn classify_and_run_name_the_engine_and_its_kernels() {
+    let classify = |sets: &[&str]| {
+        let mut args = vec![
+            "classify",
+            "--classifier",
+            "candle",
+            "--set",
+            "weights=builtin:sim-terrain",
+            "--images",
+            "data/terrain-samples",
+            "--json",
+        ];
+        for s in sets {
+            args.extend_from_slice(&["--set", s]);
+        }
+        exohal(&args)
+    };
+    let engine = |out: &std::process::Output| {
+        let doc: serde_json::Value = serde_json::from_str(succeeded(out).trim()).unwrap();
+        (doc["engine"].clone(), doc["images"].clone())
+    };
+    let (auto, answers) = engine(&classify(&[]));
+    match auto_isa() {
+        Some(isa) => assert_eq!(auto, serde_json::json!({"name": "fast", "isa": isa})),
+        None => assert_eq!(auto, serde_json::json!({"name": "stock", "isa": null})),
+    }
+    let (stock, _) = engine(&classify(&["classifier.engine=stock"]));
+    assert_eq!(stock, serde_json::json!({"name": "stock", "isa": null}));
+    // `candle`, the stock engine's older name, still reads.
+    let (older, _) = engine(&classify(&["classifier.engine=candle"]));
+    assert_eq!(older, stock);
+    let cpuinfo = std::fs::read_to_string("/proc/cpuinfo").unwrap_or_default();
+    let has = |flag: &str| cpuinfo.split_whitespace().any(|w| w == flag);
+    for (key, name, present) in [
+        (
+            "avx512f",
+            "avx512f",
+            cfg!(target_arch = "x86_64") && has("avx512f"),
+        ),
+        (
+            "avx2",
+            "avx2+fma",
+            cfg!(target_arch = "x86_64") && has("avx2") && has("fma"),
+        ),
+        ("portable", "portable", true),
+    ] {
+        let out = classify(&[&format!("classifier.isa={key}")]);
+        if present {
+            let (forced, forced_answers) = engine(&out);
+            assert_eq!(forced, serde_json::json!({"name": "fast", "isa": name}));
+            for (a, b) in answers
+                .as_array()
+                .unwrap()
+                .iter()
+                .zip(forced_answers.as_array().unwrap())
+            {
+                assert_eq!(a["class"], b["class"], "{key}: {a} vs {b}");
+            }
+        } else {
+            let e = String::from_utf8_lossy(&out.stderr).into_owned();
+            assert!(!out.status.success(), "isa={key} ran on a CPU without it");
+            assert!(e.contains("this CPU has"), "{e}");
+        }
+    }
+    let e = classify(&["classifier.isa=neon"]);
+    let e = String::from_utf8_lossy(&e.stderr).into_owned();
+    assert!(
+        e.contains("isa: expected \"auto\", \"avx512f\", \"avx2\" or \"portable\", got \"neon\""),
+        "{e}"
+    );
+    let e = classify(&["classifier.engine=stock", "classifier.isa=portable"]);
+    let e = String::from_utf8_lossy(&e.stderr).into_owned();
+    assert!(e.contains("engine = \"stock\" has none"), "{e}");
+
+    // A run names the engine in its summary and its JSON.
+    let dir = common::temp("candle", "engine");
+    std::fs::create_dir_all(&dir).unwrap();
+    let json = dir.join("run.json");
+    let out = exohal(&[
+        "run",
+        "--profile",
+        "sim-candle",
+        "--duration",
+        "2",
+        "--set",
+        "classifier.isa=portable",
+        "--json",
+        json.to_str().unwrap(),
+    ]);
+    let text = succeeded(&out);
+    assert!(
+        text.contains("classifier engine: fast (portable)"),
+        "{text}"
+    );
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(
+        summary["classifier_engine"],
+        serde_json::json!({"name": "fast", "isa": "portable"})
+    );
+    assert!(summary["counts"]["classified"].as_u64().unwrap() > 0);
 }
 
 #[test]

@@ -137,6 +137,18 @@ pub trait Motor {
     fn stop(&mut self) -> Result<(), DeviceError>;
 }
 
+/// What computes a classifier's outputs, as `exohal classify --json` and
+/// a run's summary name it: the engine (`fast` or `stock` for the candle
+/// plugin) and the instruction set its kernels run on, where that applies
+/// (`avx512f`, `avx2+fma`, `portable`; null otherwise).
+#[derive(Clone, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct ClassifierEngine {
+    /// The engine.
+    pub name: String,
+    /// Its kernels' instruction set, where it has a choice of them.
+    pub isa: Option<String>,
+}
+
 /// A terrain classifier.
 pub trait Classifier {
     /// Loads the model. May block.
@@ -148,6 +160,11 @@ pub trait Classifier {
     /// Releases the model.
     fn stop(&mut self) -> Result<(), DeviceError> {
         Ok(())
+    }
+    /// What computes the outputs, where the classifier says (known from
+    /// its settings, before `start`).
+    fn engine(&self) -> Option<ClassifierEngine> {
+        None
     }
 }
 

@@ -32,7 +32,7 @@ pub mod gait;
 pub mod types;
 
 pub use controller::{Controller, ControllerConfig, LegTelemetry, TickInput, TickOutput};
-pub use device::{Camera, Classifier, DeviceError, ErrorKind, Imu, Motor};
+pub use device::{Camera, Classifier, ClassifierEngine, DeviceError, ErrorKind, Imu, Motor};
 pub use types::{
     CalibrationStatus, Classification, Frame, FrameDefect, ImuSample, Leg, Mode, MotorCommand,
     MotorFault, MotorState, PixelFormat, SentCommand, Terrain, TimeNs,

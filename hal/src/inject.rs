@@ -401,6 +401,10 @@ impl Classifier for FaultyClassifier {
     fn stop(&mut self) -> Result<(), DeviceError> {
         self.inner.stop()
     }
+
+    fn engine(&self) -> Option<exohal_core::ClassifierEngine> {
+        self.inner.engine()
+    }
 }
 
 #[cfg(test)]

@@ -5,13 +5,16 @@
 //! reports each layer's time; the multiply-adds are in the names (GFLOP/s
 //! = 2 * MMAC / ms / 1000).
 //!
-//!     cargo bench -p exohal-candle --bench layers [-- FILTER]
+//!     [EXOHAL_BENCH_ISA=avx2] cargo bench -p exohal-candle --bench layers [-- FILTER]
+//!
+//! `EXOHAL_BENCH_ISA` (`auto`, `avx512f`, `avx2`, `portable`) picks the
+//! kernels; auto, the fastest this CPU has.
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use exohal_candle::FastResNet18;
 use exohal_candle::fast::{Activation, PackedConv, activation, max_pool};
 use exohal_candle::resnet::block_plan;
 use exohal_candle::workers::Workers;
+use exohal_candle::{Isa, IsaName};
 use std::hint::black_box;
 
 /// Deterministic values in [-0.05, 0.05).
@@ -21,13 +24,22 @@ fn values(n: usize, seed: usize) -> Vec<f32> {
         .collect()
 }
 
+/// The kernels `EXOHAL_BENCH_ISA` names, or the fastest this CPU has.
+fn isa() -> Option<Isa> {
+    match std::env::var("EXOHAL_BENCH_ISA").as_deref() {
+        Ok("auto") | Err(_) => Isa::detect(),
+        Ok(name) => IsaName::parse(name).and_then(|n| Isa::require(n).ok()),
+    }
+}
+
 fn conv(inputs: usize, outputs: usize, kernel: usize, stride: usize, padding: usize) -> PackedConv {
     let w = values(
         outputs * inputs * kernel * kernel,
         inputs + outputs + kernel,
     );
     let b = values(outputs, 7);
-    PackedConv::pack(&w, &b, (inputs, outputs, kernel), (stride, padding)).unwrap()
+    let isa = isa().unwrap_or_else(Isa::portable);
+    PackedConv::pack(&w, &b, (inputs, outputs, kernel), (stride, padding), isa).unwrap()
 }
 
 fn input(h: usize, c: usize, pad: usize) -> Activation {
@@ -37,10 +49,14 @@ fn input(h: usize, c: usize, pad: usize) -> Activation {
 }
 
 fn layers(c: &mut Criterion) {
-    if !FastResNet18::cpu_supported() {
-        eprintln!("SKIPPED: this CPU has no AVX-512F, the fast path does not run here");
+    let Some(isa) = isa() else {
+        eprintln!(
+            "SKIPPED: EXOHAL_BENCH_ISA names kernels this CPU lacks, or it has none ({})",
+            exohal_candle::simd::cpu_flags()
+        );
         return;
-    }
+    };
+    eprintln!("kernels: {}", isa.name());
     let workers = Workers::per_core();
     for size in [400usize, 224] {
         let mut group = c.benchmark_group(format!("resnet18-{size}"));

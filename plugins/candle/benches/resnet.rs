@@ -8,7 +8,7 @@
 
 use candle_core::{Device, Tensor};
 use exohal_candle::weights::Weights;
-use exohal_candle::{FastResNet18, ResNet18};
+use exohal_candle::{FastResNet18, Isa, IsaName, ResNet18};
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -61,16 +61,17 @@ fn peak_mib() -> f64 {
         .map_or(0.0, |kib| kib / 1024.0)
 }
 
-/// The machine's f32 fused multiply-add peak on every core (a rayon thread each),
-/// GFLOP/s: 24 independent AVX-512 chains per thread (two FMA ports' worth
-/// at any latency this side of 12 cycles; 0 without AVX-512F), best of five
-/// runs.
-fn fma_peak_gflops() -> f64 {
+/// The machine's f32 fused multiply-add peak on every core (a rayon
+/// thread each) with `isa`'s vectors, GFLOP/s: independent chains per
+/// thread, enough for two FMA ports at any latency this side of 12 cycles
+/// (24 zmm for AVX-512, 12 ymm for AVX2, within their registers), best of
+/// five runs; 0 where the CPU lacks the ISA.
+fn fma_peak_gflops(isa: &str) -> f64 {
     #[cfg(target_arch = "x86_64")]
     {
         use std::arch::x86_64::*;
         #[target_feature(enable = "avx512f")]
-        fn chains(iterations: u64) -> f32 {
+        fn chains512(iterations: u64) -> f32 {
             // Two sets of twelve: LLVM keeps each in registers (one array
             // of 24 it spills).
             let mut even = [_mm512_set1_ps(0.5); 12];
@@ -89,27 +90,58 @@ fn fma_peak_gflops() -> f64 {
                 .map(|x| _mm512_reduce_add_ps(*x))
                 .sum()
         }
-        if !std::arch::is_x86_feature_detected!("avx512f") {
-            return 0.0;
+        #[target_feature(enable = "avx2,fma")]
+        fn chains256(iterations: u64) -> f32 {
+            let mut even = [_mm256_set1_ps(0.5); 6];
+            let mut odd = [_mm256_set1_ps(0.25); 6];
+            let (a, b) = (_mm256_set1_ps(0.999_999), _mm256_set1_ps(1e-7));
+            for _ in 0..iterations {
+                for x in even.iter_mut() {
+                    *x = _mm256_fmadd_ps(*x, a, b);
+                }
+                for x in odd.iter_mut() {
+                    *x = _mm256_fmadd_ps(*x, a, b);
+                }
+            }
+            let mut lanes = [0.0f32; 8];
+            let mut sum = 0.0;
+            for x in even.iter().chain(&odd) {
+                // SAFETY: 8 f32 of room.
+                unsafe { _mm256_storeu_ps(lanes.as_mut_ptr(), *x) };
+                sum += lanes.iter().sum::<f32>();
+            }
+            sum
         }
+        let (chains, flops_per_iteration): (fn(u64) -> f32, f64) = match isa {
+            "avx512f" if std::arch::is_x86_feature_detected!("avx512f") => {
+                // SAFETY: AVX-512F was detected.
+                (|n| unsafe { chains512(n) }, 24.0 * 16.0 * 2.0)
+            }
+            "avx2+fma"
+                if std::arch::is_x86_feature_detected!("avx2")
+                    && std::arch::is_x86_feature_detected!("fma") =>
+            {
+                // SAFETY: AVX2 and FMA were detected.
+                (|n| unsafe { chains256(n) }, 12.0 * 8.0 * 2.0)
+            }
+            _ => return 0.0,
+        };
         let threads = rayon::current_num_threads();
         let iterations = 20_000_000u64;
         let mut best = 0.0f64;
         for _ in 0..5 {
             let t = Instant::now();
             // One run on every thread of the pool at once.
-            // SAFETY: AVX-512F was detected above.
-            let sink: f32 = rayon::broadcast(|_| unsafe { chains(iterations) })
-                .iter()
-                .sum();
+            let sink: f32 = rayon::broadcast(|_| chains(iterations)).iter().sum();
             std::hint::black_box(sink);
-            let flops = threads as f64 * iterations as f64 * 24.0 * 16.0 * 2.0;
+            let flops = threads as f64 * iterations as f64 * flops_per_iteration;
             best = best.max(flops / t.elapsed().as_secs_f64() / 1e9);
         }
         best
     }
     #[cfg(not(target_arch = "x86_64"))]
     {
+        let _ = isa;
         0.0
     }
 }
@@ -136,19 +168,35 @@ fn main() {
     // runs each in its own process, to read its peak memory).
     let only = std::env::var("EXOHAL_BENCH_ONLY").unwrap_or_default();
     if only == "peak" {
-        println!(
-            "{{\"runtime\": \"fma-peak\", \"threads\": {}, \"gflops\": {:.1}}}",
-            rayon::current_num_threads(),
-            fma_peak_gflops()
-        );
+        for isa in ["avx512f", "avx2+fma"] {
+            println!(
+                "{{\"runtime\": \"fma-peak\", \"isa\": \"{isa}\", \"threads\": {}, \"gflops\": {:.1}}}",
+                rayon::current_num_threads(),
+                fma_peak_gflops(isa)
+            );
+        }
         return;
     }
+    // `EXOHAL_BENCH_ISA=auto|avx512f|avx2|portable`: the fast engine's
+    // kernels (auto: the fastest this CPU has).
+    let isa = match std::env::var("EXOHAL_BENCH_ISA").as_deref() {
+        Ok("auto") | Err(_) => Isa::detect(),
+        Ok(name) => {
+            let name = IsaName::parse(name).unwrap_or_else(|| {
+                panic!("EXOHAL_BENCH_ISA={name}: expected auto, avx512f, avx2 or portable")
+            });
+            Some(Isa::require(name).unwrap_or_else(|e| panic!("EXOHAL_BENCH_ISA: {e}")))
+        }
+    };
     let device = Device::Cpu;
     let weights = Weights::load(dir.join("model.safetensors")).unwrap();
     let net = ResNet18::load(weights, &device).unwrap();
-    let mut fast = FastResNet18::cpu_supported().then(|| FastResNet18::from_net(&net).unwrap());
+    let mut fast = isa.map(|isa| FastResNet18::from_net(&net, isa).unwrap());
     if fast.is_none() {
-        eprintln!("SKIPPED candle-fast: this CPU has no AVX-512F");
+        eprintln!(
+            "SKIPPED candle-fast: this CPU has {}, none of the fast engine's ISAs",
+            exohal_candle::simd::cpu_flags()
+        );
     }
     for size in [400usize, 224] {
         let input = npy_f32(&dir.join(format!("input-{size}.npy")));
@@ -209,7 +257,9 @@ fn main() {
                 }
             }
             println!(
-                "{{\"runtime\": \"candle-fast\", \"size\": {size}, \"ms\": {ms:.3}, \"min_ms\": {min_ms:.3}, \"peak_mib\": {:.1}, \"max_logit_diff_vs_pytorch\": {:e}}}",
+                "{{\"runtime\": \"candle-fast ({})\", \"isa\": \"{}\", \"size\": {size}, \"ms\": {ms:.3}, \"min_ms\": {min_ms:.3}, \"peak_mib\": {:.1}, \"max_logit_diff_vs_pytorch\": {:e}}}",
+                fast.isa().name(),
+                fast.isa().name(),
                 peak_mib(),
                 max_diff(&logits, &reference)
             );

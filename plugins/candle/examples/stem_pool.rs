@@ -17,11 +17,24 @@ fn values(n: usize, seed: usize) -> Vec<f32> {
         .collect()
 }
 
-fn main() {
-    if !exohal_candle::FastResNet18::cpu_supported() {
-        eprintln!("SKIPPED: this CPU has no AVX-512F");
-        return;
+/// The kernels `EXOHAL_BENCH_ISA` names (`avx512f`, `avx2`, `portable`),
+/// else the fastest this CPU has.
+fn isa() -> Option<exohal_candle::Isa> {
+    use exohal_candle::{Isa, IsaName};
+    match std::env::var("EXOHAL_BENCH_ISA").as_deref() {
+        Ok("auto") | Err(_) => Isa::detect(),
+        Ok(name) => IsaName::parse(name).and_then(|n| Isa::require(n).ok()),
     }
+}
+
+fn main() {
+    let Some(isa) = isa() else {
+        eprintln!(
+            "SKIPPED: no kernels for this CPU ({}) under EXOHAL_BENCH_ISA",
+            exohal_candle::simd::cpu_flags()
+        );
+        return;
+    };
     let workers = Workers::per_core();
     let side: usize = std::env::args()
         .nth(1)
@@ -33,7 +46,7 @@ fn main() {
         ((y * 31 + x * 17 + c) % 13) as f32 * 0.1
     });
     for regs in [2usize, 4] {
-        let conv = PackedConv::pack_with_registers(&w, &b, (3, 64, 7), (2, 3), regs).unwrap();
+        let conv = PackedConv::pack_with_lines(&w, &b, (3, 64, 7), (2, 3), isa, regs).unwrap();
         let mut out = conv.output_for(&x, 1);
         let (oh, ow) = conv.output_size(side, side);
         let mut pool = activation((oh - 1) / 2 + 1, (ow - 1) / 2 + 1, 64, 1, |_, _, _| 0.0);

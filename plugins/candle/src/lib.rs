@@ -14,12 +14,14 @@ pub mod fast;
 pub mod model;
 pub mod plugin;
 pub mod resnet;
+pub mod simd;
 pub mod train;
 pub mod weights;
 pub mod winograd;
 pub mod workers;
 
 pub use fast::FastResNet18;
-pub use model::{ModelMeta, TerrainModel};
+pub use model::{Engine, EngineChoice, IsaChoice, ModelMeta, TerrainModel};
 pub use resnet::ResNet18;
+pub use simd::{Isa, IsaName};
 pub use weights::WeightsSource;

@@ -8,11 +8,12 @@
 
 use crate::fast::FastResNet18;
 use crate::resnet::ResNet18;
+use crate::simd::{Isa, IsaName};
 use crate::weights::{Weights, WeightsSource};
 use candle_core::{Device, Tensor};
 use exohal_c920::mjpeg;
 use exohal_c920::resize::Fitter;
-use exohal_core::{Classification, Frame, PixelFormat, Terrain};
+use exohal_core::{Classification, ClassifierEngine, Frame, PixelFormat, Terrain};
 use serde::Deserialize;
 use std::path::{Path, PathBuf};
 
@@ -147,23 +148,24 @@ impl ModelMeta {
     }
 }
 
-/// Which code runs the network on the CPU.
+/// Which code runs the network.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum Engine {
-    /// [`crate::fast`]: packed weights, NHWC, AVX-512 (candle's path where
-    /// the CPU lacks AVX-512F or the device is not the CPU).
+    /// [`crate::fast`]: packed weights, NHWC, the kernels of an [`Isa`]
+    /// (candle's stock path where the CPU has no vector ISA the engine
+    /// has kernels for, or the device is not the CPU).
     #[default]
     Fast,
     /// candle's own `conv2d` and ops, NCHW.
-    Candle,
+    Stock,
 }
 
 impl Engine {
-    /// Its name in a profile (`engine = "fast"`).
+    /// Its name in a profile (`engine = "fast"`) and in reports.
     pub fn name(self) -> &'static str {
         match self {
             Engine::Fast => "fast",
-            Engine::Candle => "candle",
+            Engine::Stock => "stock",
         }
     }
 }
@@ -173,11 +175,93 @@ impl std::str::FromStr for Engine {
     fn from_str(s: &str) -> Result<Self, String> {
         match s {
             "fast" => Ok(Engine::Fast),
-            "candle" => Ok(Engine::Candle),
+            // `candle` is what profiles said before `stock`.
+            "stock" | "candle" => Ok(Engine::Stock),
             other => Err(format!(
-                "engine: expected \"fast\" (packed AVX-512 kernels, candle's path without AVX-512) or \"candle\" (candle's conv2d), got {other:?}"
+                "engine: expected \"fast\" (packed kernels for AVX-512F or AVX2+FMA) or \"stock\" (candle's conv2d), got {other:?}"
             )),
         }
+    }
+}
+
+/// Which kernels the fast engine runs.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum IsaChoice {
+    /// The fastest this CPU has ([`Isa::detect`]).
+    #[default]
+    Auto,
+    /// These, or an error where the CPU lacks them.
+    Named(IsaName),
+}
+
+impl std::str::FromStr for IsaChoice {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        if s == "auto" {
+            return Ok(IsaChoice::Auto);
+        }
+        IsaName::parse(s).map(IsaChoice::Named).ok_or_else(|| {
+            format!(
+                "isa: expected \"auto\", \"avx512f\", \"avx2\" or \"portable\", got {s:?} (this CPU has {})",
+                crate::simd::cpu_flags()
+            )
+        })
+    }
+}
+
+/// The engine asked for and, for the fast one, its kernels.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct EngineChoice {
+    pub engine: Engine,
+    pub isa: IsaChoice,
+}
+
+impl From<Engine> for EngineChoice {
+    fn from(engine: Engine) -> Self {
+        Self {
+            engine,
+            isa: IsaChoice::Auto,
+        }
+    }
+}
+
+impl EngineChoice {
+    /// The kernels that run on `device`: Some for the fast engine, None
+    /// for candle's stock path. Err where the choice cannot run here (an
+    /// ISA this CPU lacks, named with the CPU's flags; an ISA with the
+    /// stock engine; the fast engine on a GPU by name).
+    pub fn resolve(self, device: &Device) -> Result<Option<Isa>, String> {
+        match (self.engine, self.isa) {
+            (Engine::Stock, IsaChoice::Auto) => Ok(None),
+            (Engine::Stock, IsaChoice::Named(isa)) => Err(format!(
+                "isa = {:?} picks the fast engine's kernels, and engine = \"stock\" has none",
+                isa.key()
+            )),
+            (Engine::Fast, IsaChoice::Named(isa)) if !device.is_cpu() => Err(format!(
+                "isa = {:?}: the fast engine runs on the CPU, and device is not \"cpu\"",
+                isa.key()
+            )),
+            (Engine::Fast, _) if !device.is_cpu() => Ok(None),
+            (Engine::Fast, IsaChoice::Auto) => Ok(Isa::detect()),
+            (Engine::Fast, IsaChoice::Named(isa)) => Isa::require(isa)
+                .map(Some)
+                .map_err(|e| format!("isa = {:?}: {e}", isa.key())),
+        }
+    }
+}
+
+/// How reports name what runs: the fast engine with its kernels, or
+/// stock.
+pub fn engine_report(isa: Option<Isa>) -> ClassifierEngine {
+    match isa {
+        Some(isa) => ClassifierEngine {
+            name: Engine::Fast.name().into(),
+            isa: Some(isa.name().name().into()),
+        },
+        None => ClassifierEngine {
+            name: Engine::Stock.name().into(),
+            isa: None,
+        },
     }
 }
 
@@ -204,23 +288,26 @@ impl TerrainModel {
     }
 
     /// Loads the weights at `source` with `meta` onto `device`, run by
-    /// `engine` (`Fast` falls back to candle's path where it cannot run:
+    /// `engine` ([`EngineChoice::resolve`]: the fast engine with auto
+    /// kernels runs candle's path where the CPU has none;
     /// [`Self::engine`] says which runs).
     pub fn load_on(
         source: impl Into<WeightsSource>,
         meta: ModelMeta,
         device: &Device,
-        engine: Engine,
+        engine: impl Into<EngineChoice>,
     ) -> Result<Self, String> {
+        let isa = engine.into().resolve(device)?;
         let source = source.into();
         let name = source.name();
         let net = ResNet18::load(Weights::load(&source)?, device)?;
         meta.agrees_with(&name, net.width(), net.classes())?;
-        let fast = match engine {
-            Engine::Fast if FastResNet18::cpu_supported() && device.is_cpu() => {
-                Some(FastResNet18::from_net(&net).map_err(|e| format!("{}: {e}", name.display()))?)
-            }
-            _ => None,
+        let fast = match isa {
+            Some(isa) => Some(
+                FastResNet18::from_net(&net, isa)
+                    .map_err(|e| format!("{}: {e}", name.display()))?,
+            ),
+            None => None,
         };
         Ok(Self {
             net,
@@ -238,8 +325,28 @@ impl TerrainModel {
         if self.fast.is_some() {
             Engine::Fast
         } else {
-            Engine::Candle
+            Engine::Stock
         }
+    }
+
+    /// Runs one grey frame of the input size through the network, so
+    /// that the fast engine's buffers exist before the first real frame:
+    /// a real-time run's first classification then allocates nothing
+    /// (and, under `mlockall`, faults no page in beside the control loop).
+    pub fn warm_up(&mut self) -> Result<(), String> {
+        let side = self.meta.input_size;
+        let grey = vec![128u8; (side * side * 3) as usize];
+        self.probabilities_of(&grey, side, side).map(|_| ())
+    }
+
+    /// The fast engine's kernels (None on the stock path).
+    pub fn isa(&self) -> Option<Isa> {
+        self.fast.as_ref().map(FastResNet18::isa)
+    }
+
+    /// What runs, as reports name it.
+    pub fn engine_report(&self) -> ClassifierEngine {
+        engine_report(self.isa())
     }
 
     /// Its metadata.

@@ -6,13 +6,18 @@
 //! weights = "models/terrain-resnet18.safetensors"   # a .pth state_dict, or builtin:sim-terrain
 //! # classes, input_size, width, mean, std: override the file beside the weights
 //! device = "cpu"                                    # or "cuda" (feature cuda)
-//! engine = "fast"                                   # or "candle": candle's own conv2d
+//! engine = "fast"                                   # or "stock": candle's own conv2d
+//! isa = "auto"                                      # the fast engine's kernels: avx512f, avx2, portable
 //! ```
+//!
+//! `isa = "auto"` picks AVX-512F, else AVX2 with FMA; on a CPU with
+//! neither (an ARM board) the fast engine is candle's stock path. A named
+//! ISA the CPU lacks is an error that says what the CPU has.
 
-use crate::model::{Engine, MetaKeys, ModelMeta, TerrainModel};
+use crate::model::{Engine, EngineChoice, IsaChoice, MetaKeys, ModelMeta, TerrainModel};
 use crate::weights::WeightsSource;
 use candle_core::Device;
-use exohal_core::{Classification, Classifier, DeviceError, ErrorKind, Frame};
+use exohal_core::{Classification, Classifier, ClassifierEngine, DeviceError, ErrorKind, Frame};
 use exohal_hal::registry::{
     BuildContext, DeviceKind, Plugin, PluginInfo, default_params, parse_params,
 };
@@ -33,10 +38,14 @@ pub struct CandleParams {
     /// `cpu`, or `cuda` (built with the `cuda` feature).
     #[serde(default = "default_device")]
     pub device: String,
-    /// `fast` (packed AVX-512 kernels, [`crate::fast`]; candle's path on
-    /// a CPU without AVX-512F) or `candle` (candle's `conv2d`).
+    /// `fast` (packed kernels, [`crate::fast`]; candle's path on a CPU
+    /// with neither AVX-512F nor AVX2) or `stock` (candle's `conv2d`;
+    /// `candle` is its older name).
     #[serde(default = "default_engine")]
     pub engine: String,
+    /// The fast engine's kernels: `auto`, `avx512f`, `avx2`, `portable`.
+    #[serde(default = "default_isa")]
+    pub isa: String,
     /// Metadata over the file beside the weights.
     #[serde(flatten)]
     pub meta: MetaKeys,
@@ -50,6 +59,10 @@ fn default_engine() -> String {
     Engine::Fast.name().into()
 }
 
+fn default_isa() -> String {
+    "auto".into()
+}
+
 fn default_device() -> String {
     "cpu".into()
 }
@@ -60,6 +73,7 @@ impl Default for CandleParams {
             weights: default_weights(),
             device: default_device(),
             engine: default_engine(),
+            isa: default_isa(),
             meta: MetaKeys::default(),
         }
     }
@@ -77,8 +91,11 @@ impl CandleParams {
         }
     }
 
-    fn engine(&self) -> Result<Engine, String> {
-        self.engine.parse()
+    fn engine(&self) -> Result<EngineChoice, String> {
+        Ok(EngineChoice {
+            engine: self.engine.parse::<Engine>()?,
+            isa: self.isa.parse::<IsaChoice>()?,
+        })
     }
 
     /// The weights named.
@@ -89,8 +106,8 @@ impl CandleParams {
     /// Checks every key, that the weights are there, and that their
     /// network's width and outputs fit the metadata, loading no tensor.
     pub fn check(&self) -> Result<ModelMeta, String> {
-        self.device()?;
-        self.engine()?;
+        let device = self.device()?;
+        self.engine()?.resolve(&device)?;
         let source = self.source()?;
         if !source.exists() {
             return Err(format!(
@@ -141,8 +158,10 @@ impl Classifier for CandleClassifier {
         let device = self.params.device().map_err(|m| self.config_error(m))?;
         let engine = self.params.engine().map_err(|m| self.config_error(m))?;
         let source = self.params.source().map_err(|m| self.config_error(m))?;
-        let model = TerrainModel::load_on(source, meta, &device, engine)
+        let mut model = TerrainModel::load_on(source, meta, &device, engine)
             .map_err(|m| self.config_error(m))?;
+        // The first frame's buffers now, not beside the control loop.
+        model.warm_up().map_err(|m| self.config_error(m))?;
         self.model = Some(model);
         Ok(())
     }
@@ -160,6 +179,19 @@ impl Classifier for CandleClassifier {
     fn stop(&mut self) -> Result<(), DeviceError> {
         self.model = None;
         Ok(())
+    }
+
+    fn engine(&self) -> Option<ClassifierEngine> {
+        if let Some(model) = &self.model {
+            return Some(model.engine_report());
+        }
+        // Before `start`: from the settings alone (the fast engine runs on
+        // the CPU only; no GPU context is made to say so).
+        let isa = match self.params.device.as_str() {
+            "cpu" => self.params.engine().ok()?.resolve(&Device::Cpu).ok()?,
+            _ => None,
+        };
+        Some(crate::model::engine_report(isa))
     }
 }
 

@@ -1,36 +1,40 @@
-//! Winograd's minimal filtering F(2x2, 3x3) (Lavin and Gray 2016) for the
-//! 3x3, stride-1, padding-1 convolutions of ResNet-18 (on maps of 11x11
-//! and up, [`WinogradConv::pays`]): each 2x2 block of output pixels from a
-//! 4x4 block of input in 16 products per channel pair instead of 36, so
-//! 2.25 times fewer multiply-adds.
+//! Winograd's minimal filtering (Lavin and Gray 2016) for the 3x3,
+//! stride-1, padding-1 convolutions of ResNet-18 (on maps of 11x11 and up,
+//! [`WinogradConv::pays`]), by either tile ([`WinogradTile`]):
+//! F(2x2, 3x3), each 2x2 block of output pixels from a 4x4 block of input
+//! in 16 products per channel pair instead of 36 (2.25 times fewer
+//! multiply-adds), or F(4x4, 3x3), each 4x4 block from 6x6 in 36 instead
+//! of 144 (4 times fewer; the network's: `examples/winograd_vs_direct.rs`
+//! has it 1.1-1.5 times faster than F(2x2, 3x3) wherever Winograd pays).
 //!
-//! * At load each 3x3 kernel `g` becomes `U = G g Gᵀ` (4x4); the 16
-//!   positions of `U` are 16 matrices `inputs x outputs`, each packed as a
-//!   1x1 [`PackedConv`], so the products run on the fast path's kernel.
-//! * Per block of tiles (2x2 output pixels each) on one thread: the input
-//!   transform `V = Bᵀ d B` of each tile's 4x4 input, the 16 products
+//! * At load each 3x3 kernel `g` becomes `U = G g Gᵀ` (4x4 or 6x6); each
+//!   position of `U` is a matrix `inputs x outputs`, packed as a 1x1
+//!   [`PackedConv`], so the products run on the fast path's kernel.
+//! * Per block of tiles on one thread: the input transform `V = Bᵀ d B`
+//!   of each tile's input ([`crate::fast::kernels`]), the products
 //!   `M = V U` (1x1 convolutions over the block's tiles), the output
 //!   transform `Y = Aᵀ M A` with bias, residual and ReLU, stored. A block's
 //!   `V` and `M` stay in the core's L2. This split, by tiles, is for many
 //!   tiles and small weights (stages 1 and 2).
 //! * Few tiles or large weights (stages 3 and 4): the input transform of
-//!   every tile once, shared; then per item one block of 32 output
-//!   channels, its 16 products over every tile and its output transform,
+//!   every tile once, shared; then per item one block of output
+//!   channels, its products over every tile and its output transform,
 //!   so each part reads only its share of the transformed weights
 //!   ([`WinogradConv::run_by_blocks`]).
 //!
-//! With these matrices (`G` of halves) the transforms add rounding of the
-//! order of f32's epsilon times the sums' magnitude; `tests/fast_conv.rs`
-//! holds the result to candle's `conv2d` as it does the direct path.
+//! F(2x2, 3x3)'s transforms (`G` of halves) add rounding of the order of
+//! f32's epsilon times the sums' magnitude, F(4x4, 3x3)'s (points 0, ±1,
+//! ±2, ∞: factors up to 8 and 1/24) a few times that; `tests/fast_conv.rs`
+//! holds both to candle's `conv2d`, and the golden test the network to
+//! PyTorch (a full-width one at 400x400 within 1.5e-6).
 
+use crate::fast::kernels::{MAX_POSITIONS, WinogradPlace, run_winograd_input, run_winograd_output};
 use crate::fast::{Activation, PackedConv, SharedMut};
+use crate::simd::Isa;
 use crate::workers::Workers;
 use std::sync::Mutex;
 
-/// f32 per AVX-512 register: the transforms work on 16 channels at once.
-const LANES: usize = 16;
-
-/// Tiles per block: 8 calls of the kernel's 14 pixels.
+/// Tiles per block: 8 calls of AVX-512's 14 pixels.
 const BLOCK_TILES: usize = 112;
 
 /// One thread's transformed input and products for a block of tiles.
@@ -53,11 +57,68 @@ struct BlockScratch {
     m: Vec<Activation>,
 }
 
-/// A 3x3/1 convolution with padding 1, by F(2x2, 3x3).
+/// Winograd's output tile: F(2x2, 3x3) or F(4x4, 3x3).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum WinogradTile {
+    /// 2x2 output pixels from 4x4 input, 16 products: 2.25 times fewer
+    /// multiply-adds than direct.
+    F2,
+    /// 4x4 output pixels from 6x6 input, 36 products: 4 times fewer, with
+    /// larger transforms (interpolation points 0, ±1, ±2, ∞) and more
+    /// rounding.
+    F4,
+}
+
+impl WinogradTile {
+    /// Output pixels per tile side.
+    pub fn side(self) -> usize {
+        match self {
+            WinogradTile::F2 => 2,
+            WinogradTile::F4 => 4,
+        }
+    }
+
+    /// Input pixels per tile side.
+    pub fn input_side(self) -> usize {
+        self.side() + 2
+    }
+
+    /// Products per tile (positions of the transformed tile).
+    pub fn positions(self) -> usize {
+        self.input_side() * self.input_side()
+    }
+
+    /// `G`, the kernel transform (input side x 3), in f64.
+    fn g(self) -> Vec<[f64; 3]> {
+        match self {
+            // G = [[1, 0, 0], [½, ½, ½], [½, -½, ½], [0, 0, 1]].
+            WinogradTile::F2 => vec![
+                [1.0, 0.0, 0.0],
+                [0.5, 0.5, 0.5],
+                [0.5, -0.5, 0.5],
+                [0.0, 0.0, 1.0],
+            ],
+            // Lavin and Gray's F(4x4, 3x3).
+            WinogradTile::F4 => vec![
+                [1.0 / 4.0, 0.0, 0.0],
+                [-1.0 / 6.0, -1.0 / 6.0, -1.0 / 6.0],
+                [-1.0 / 6.0, 1.0 / 6.0, -1.0 / 6.0],
+                [1.0 / 24.0, 1.0 / 12.0, 1.0 / 6.0],
+                [1.0 / 24.0, -1.0 / 12.0, 1.0 / 6.0],
+                [0.0, 0.0, 1.0],
+            ],
+        }
+    }
+}
+
+/// A 3x3/1 convolution with padding 1, by F(2x2, 3x3) or F(4x4, 3x3).
 pub struct WinogradConv {
+    /// The kernels of the transforms and the products.
+    isa: Isa,
+    tile: WinogradTile,
     inputs: usize,
     outputs: usize,
-    /// `U` at each of the 16 positions, packed as 1x1 convolutions.
+    /// `U` at each of the tile's positions, packed as 1x1 convolutions.
     products: Vec<PackedConv>,
     bias: Vec<f32>,
     /// One per worker part, each locked by its part alone.
@@ -69,12 +130,24 @@ pub struct WinogradConv {
 }
 
 impl WinogradConv {
-    /// From PyTorch-layout weights `[outputs][inputs][3][3]` and a bias.
+    /// From PyTorch-layout weights `[outputs][inputs][3][3]` and a bias,
+    /// for `isa`'s kernels, by F(2x2, 3x3).
     pub fn new(
         weight: &[f32],
         bias: &[f32],
-        inputs: usize,
-        outputs: usize,
+        shape: (usize, usize),
+        isa: Isa,
+    ) -> Result<Self, String> {
+        Self::with_tile(weight, bias, shape, isa, WinogradTile::F2)
+    }
+
+    /// [`Self::new`] with the output tile `tile`.
+    pub fn with_tile(
+        weight: &[f32],
+        bias: &[f32],
+        (inputs, outputs): (usize, usize),
+        isa: Isa,
+        tile: WinogradTile,
     ) -> Result<Self, String> {
         if weight.len() != outputs * inputs * 9 || bias.len() != outputs {
             return Err(format!(
@@ -83,29 +156,24 @@ impl WinogradConv {
                 bias.len()
             ));
         }
-        // U = G g Gᵀ, G = [[1, 0, 0], [½, ½, ½], [½, -½, ½], [0, 0, 1]],
-        // in f64.
-        const G: [[f64; 3]; 4] = [
-            [1.0, 0.0, 0.0],
-            [0.5, 0.5, 0.5],
-            [0.5, -0.5, 0.5],
-            [0.0, 0.0, 1.0],
-        ];
-        let mut u = vec![vec![0.0f32; outputs * inputs]; 16];
+        // U = G g Gᵀ, in f64.
+        let big_g = tile.g();
+        let n = tile.input_side();
+        let mut u = vec![vec![0.0f32; outputs * inputs]; tile.positions()];
         for o in 0..outputs {
             for c in 0..inputs {
                 let g = |i: usize, j: usize| f64::from(weight[((o * inputs + c) * 3 + i) * 3 + j]);
-                let mut gg = [[0.0f64; 3]; 4];
+                let mut gg = vec![[0.0f64; 3]; n];
                 for (a, row) in gg.iter_mut().enumerate() {
                     for (j, v) in row.iter_mut().enumerate() {
-                        *v = (0..3).map(|i| G[a][i] * g(i, j)).sum();
+                        *v = (0..3).map(|i| big_g[a][i] * g(i, j)).sum();
                     }
                 }
-                for a in 0..4 {
-                    for b in 0..4 {
-                        let v: f64 = (0..3).map(|j| gg[a][j] * G[b][j]).sum();
+                for a in 0..n {
+                    for b in 0..n {
+                        let v: f64 = (0..3).map(|j| gg[a][j] * big_g[b][j]).sum();
                         // As a 1x1 convolution's weight [outputs][inputs].
-                        u[a * 4 + b][o * inputs + c] = v as f32;
+                        u[a * n + b][o * inputs + c] = v as f32;
                     }
                 }
             }
@@ -113,9 +181,11 @@ impl WinogradConv {
         let zeros = vec![0.0f32; outputs];
         let products = u
             .iter()
-            .map(|w| PackedConv::pack(w, &zeros, (inputs, outputs, 1), (1, 0)))
+            .map(|w| PackedConv::pack(w, &zeros, (inputs, outputs, 1), (1, 0), isa))
             .collect::<Result<Vec<_>, _>>()?;
         Ok(Self {
+            isa,
+            tile,
             inputs,
             outputs,
             products,
@@ -131,6 +201,8 @@ impl WinogradConv {
     pub fn from_candle(
         conv: &candle_nn::Conv2d,
         workers: &Workers,
+        isa: Isa,
+        tile: WinogradTile,
     ) -> Result<Option<Self>, String> {
         let cfg = conv.config();
         let e = |e: candle_core::Error| e.to_string();
@@ -148,7 +220,7 @@ impl WinogradConv {
             None => vec![0.0; outputs],
         };
         Ok(Some(
-            Self::new(&weight, &bias, inputs, outputs)?.for_workers(workers),
+            Self::with_tile(&weight, &bias, (inputs, outputs), isa, tile)?.for_workers(workers),
         ))
     }
 
@@ -163,6 +235,17 @@ impl WinogradConv {
     /// `examples/winograd_vs_direct.rs` has Winograd ahead even at 7x7).
     pub fn pays(&self, height: usize, width: usize) -> bool {
         height.div_ceil(2) * width.div_ceil(2) >= 36
+    }
+
+    /// Its output tile.
+    pub fn tile(&self) -> WinogradTile {
+        self.tile
+    }
+
+    /// Tiles down and across an output of `height` x `width`.
+    fn tiles(&self, height: usize, width: usize) -> (usize, usize) {
+        let m = self.tile.side();
+        (height.div_ceil(m), width.div_ceil(m))
     }
 
     /// Gives each of `workers`' parts its scratch (made on first use).
@@ -202,11 +285,17 @@ impl WinogradConv {
     /// by tiles too, so that every part has work.
     fn by_tiles(&self, height: usize, width: usize, workers: &Workers) -> bool {
         let (blocks, _) = self.products[0].block_shape();
-        let many_tiles = height.div_ceil(2) * width.div_ceil(2) >= 64 * workers.parts();
+        let (th, tw) = self.tiles(height, width);
+        // F(4x4, 3x3)'s tiles are four times F(2x2, 3x3)'s work each.
+        let per_part = match self.tile {
+            WinogradTile::F2 => 64,
+            WinogradTile::F4 => 24,
+        };
+        let many_tiles = th * tw >= per_part * workers.parts();
         (many_tiles && self.inputs <= 128) || blocks < 2 * workers.parts()
     }
 
-    /// Whether the buffers fit and the CPU runs the transforms.
+    /// Whether the buffers fit.
     fn accepts(
         &self,
         workers: &Workers,
@@ -225,8 +314,7 @@ impl WinogradConv {
             fits,
             "a Winograd convolution got buffers of the wrong shape"
         );
-        // The transforms and the kernel are AVX-512F code.
-        fits && crate::FastResNet18::cpu_supported()
+        fits
     }
 
     /// [`Self::run`] split by output channels, for maps with few tiles
@@ -248,7 +336,7 @@ impl WinogradConv {
             return;
         }
         let (h, w) = (input.height, input.width);
-        let (th, tw) = (h.div_ceil(2), w.div_ceil(2));
+        let (th, tw) = self.tiles(h, w);
         let tiles = th * tw;
         let Ok(mut transformed) = self.transformed.lock() else {
             return;
@@ -257,7 +345,7 @@ impl WinogradConv {
         if transformed.as_ref().is_none_or(|t| t.tiles != tiles) {
             *transformed = Some(Transformed {
                 tiles,
-                v: (0..16)
+                v: (0..self.tile.positions())
                     .map(|_| Activation::new(1, tiles, self.inputs, 0))
                     .collect(),
             });
@@ -268,7 +356,7 @@ impl WinogradConv {
                 if let Ok(mut slot) = slot.lock() {
                     *slot = Some(BlockScratch {
                         tiles,
-                        m: (0..16)
+                        m: (0..self.tile.positions())
                             .map(|_| Activation::new(1, tiles, lanes, 0))
                             .collect(),
                     });
@@ -278,7 +366,14 @@ impl WinogradConv {
         let Some(transformed) = transformed.as_mut() else {
             return;
         };
-        let v: [SharedMut; 16] = std::array::from_fn(|p| SharedMut(transformed.v[p].values_ptr()));
+        let v: [SharedMut; MAX_POSITIONS] = std::array::from_fn(|p| {
+            SharedMut(
+                transformed
+                    .v
+                    .get_mut(p)
+                    .map_or(std::ptr::null_mut(), Activation::values_ptr),
+            )
+        });
         const TRANSFORM_TILES: usize = 8;
         workers.run_items(tiles.div_ceil(TRANSFORM_TILES), &|_, item| {
             let t0 = item * TRANSFORM_TILES;
@@ -302,13 +397,13 @@ impl WinogradConv {
             for (p, product) in self.products.iter().enumerate() {
                 // SAFETY: the transform holds every tile at the products'
                 // input channels; the part's own scratch holds every tile
-                // at one block's channels; AVX-512F (checked above).
+                // at one block's channels.
                 unsafe {
                     product.run_block_serial(&transformed.v[p], scratch.m[p].values_ptr(), block)
                 };
             }
             let channels = block * lanes..((block + 1) * lanes).min(self.outputs);
-            let m: [*const f32; 16] = std::array::from_fn(|p| scratch.m[p].values().as_ptr());
+            let m = positions_of(&scratch.m);
             // SAFETY: this block's channels of every pixel belong to this
             // item.
             unsafe {
@@ -343,7 +438,7 @@ impl WinogradConv {
             return;
         }
         let (h, w) = (input.height, input.width);
-        let (th, tw) = (h.div_ceil(2), w.div_ceil(2));
+        let (th, tw) = self.tiles(h, w);
         let tiles = th * tw;
         // Blocks of tiles, small enough for a few per part.
         let per_block = (tiles / (4 * workers.parts()))
@@ -360,10 +455,10 @@ impl WinogradConv {
             if slot.as_ref().is_none_or(|s| s.tiles != per_block) {
                 *slot = Some(Scratch {
                     tiles: per_block,
-                    v: (0..16)
+                    v: (0..self.tile.positions())
                         .map(|_| Activation::new(1, per_block, self.inputs, 0))
                         .collect(),
-                    m: (0..16)
+                    m: (0..self.tile.positions())
                         .map(|_| Activation::new(1, per_block, self.outputs, 0))
                         .collect(),
                 });
@@ -382,7 +477,7 @@ impl WinogradConv {
             let t0 = item * per_block;
             let n = per_block.min(tiles - t0);
             self.block(input, scratch, t0, n, tw);
-            let m: [*const f32; 16] = std::array::from_fn(|p| scratch.m[p].values().as_ptr());
+            let m = positions_of(&scratch.m);
             // SAFETY: these tiles' output pixels belong to this item.
             unsafe {
                 self.store(
@@ -404,7 +499,10 @@ impl WinogradConv {
 
     /// Input transform and products of tiles `t0..t0 + n`.
     fn block(&self, input: &Activation, s: &mut Scratch, t0: usize, n: usize, tw: usize) {
-        let v: [*mut f32; 16] = std::array::from_fn(|p| s.v[p].values_ptr());
+        let v: [*mut f32; MAX_POSITIONS] = std::array::from_fn(|p| {
+            s.v.get_mut(p)
+                .map_or(std::ptr::null_mut(), Activation::values_ptr)
+        });
         // SAFETY: the part's own scratch holds `n` tiles.
         unsafe { self.transform(input, &v, t0, n, tw, 0) };
         for (p, product) in self.products.iter().enumerate() {
@@ -415,14 +513,15 @@ impl WinogradConv {
     }
 
     /// Input transform of tiles `t0..t0 + n` into slots `slot..slot + n`
-    /// of the 16 matrices `v` (`inputs` values a slot).
+    /// of the tile's matrices `v` (`inputs` values a slot; the first
+    /// `positions` of `v`).
     ///
     /// # Safety
     /// Each `v[p]` holds those slots, and no other thread writes them.
     unsafe fn transform(
         &self,
         input: &Activation,
-        v: &[*mut f32; 16],
+        v: &[*mut f32; MAX_POSITIONS],
         t0: usize,
         n: usize,
         tw: usize,
@@ -433,29 +532,37 @@ impl WinogradConv {
         let (ih, iw) = (input.height + 2 * input.pad, input.width + 2 * input.pad);
         for k in 0..n {
             let (ty, tx) = ((t0 + k) / tw, (t0 + k) % tw);
-            // The tile's 4x4 input starts one pixel up and left of its
-            // first output pixel, in border coordinates; past the border's
-            // far edge (an odd height or width) it reads zeros.
-            let (y0, x0) = (2 * ty + input.pad - 1, 2 * tx + input.pad - 1);
-            let starts: [[Option<usize>; 4]; 4] = std::array::from_fn(|i| {
-                std::array::from_fn(|j| {
-                    (y0 + i < ih && x0 + j < iw).then(|| input.index(y0 + i, x0 + j))
-                })
-            });
-            for ch0 in (0..c).step_by(LANES) {
-                let mask = lane_mask(c - ch0);
-                // SAFETY: AVX-512F is present (the fast path runs only
-                // then); the 16 reads are inside the input (or skipped),
-                // the 16 writes inside the scratch, at tile k, channel ch0.
-                unsafe {
-                    kernel::input_transform(src, &starts, ch0, mask, v, (slot + k) * c + ch0)
-                };
-            }
+            // The tile's input starts one pixel up and left of its first
+            // output pixel, in border coordinates; past the border's far
+            // edge (a height or width not a multiple of the tile) it reads
+            // zeros.
+            let m = self.tile.side();
+            let (y0, x0) = (m * ty + input.pad - 1, m * tx + input.pad - 1);
+            let start = |i: usize, j: usize| {
+                (y0 + i < ih && x0 + j < iw).then(|| input.index(y0 + i, x0 + j))
+            };
+            let at = (slot + k) * c;
+            // SAFETY: `self.isa` is this CPU's; the reads are inside the
+            // input (or skipped), the writes inside the scratch, at tile k.
+            unsafe {
+                match self.tile {
+                    WinogradTile::F2 => {
+                        let starts: [[Option<usize>; 4]; 4] =
+                            std::array::from_fn(|i| std::array::from_fn(|j| start(i, j)));
+                        run_winograd_input(self.isa, src, &starts, (0, c), v, at)
+                    }
+                    WinogradTile::F4 => {
+                        let starts: [[Option<usize>; 6]; 6] =
+                            std::array::from_fn(|i| std::array::from_fn(|j| start(i, j)));
+                        run_winograd_input(self.isa, src, &starts, (0, c), v, at)
+                    }
+                }
+            };
         }
     }
 
     /// Output transform of tiles `t0..t0 + n` at output channels
-    /// `channels`, with bias, residual, ReLU, from the 16 products `m`
+    /// `channels`, with bias, residual, ReLU, from the products `m`
     /// (tile `t0 + k` at `k * m_stride`, channel `channels.start` first).
     ///
     /// # Safety
@@ -465,7 +572,7 @@ impl WinogradConv {
     #[allow(clippy::too_many_arguments)]
     unsafe fn store(
         &self,
-        m: &[*const f32; 16],
+        m: &[*const f32; MAX_POSITIONS],
         m_stride: usize,
         channels: std::ops::Range<usize>,
         out: SharedMut,
@@ -480,9 +587,10 @@ impl WinogradConv {
         let co = self.outputs;
         for k in 0..n {
             let (ty, tx) = ((t0 + k) / tw, (t0 + k) % tw);
-            // The tile's four pixels, where they exist.
+            // The tile's pixels, where they exist.
+            let side = self.tile.side();
             let place = |dy: usize, dx: usize| {
-                let (y, x) = (2 * ty + dy, 2 * tx + dx);
+                let (y, x) = (side * ty + dy, side * tx + dx);
                 (y < h && x < w).then(|| {
                     (
                         ((y + pad) * padded_width + x + pad) * co,
@@ -490,174 +598,47 @@ impl WinogradConv {
                     )
                 })
             };
-            let places = [place(0, 0), place(0, 1), place(1, 0), place(1, 1)];
-            for ch0 in channels.clone().step_by(LANES) {
-                let mask = lane_mask(channels.end - ch0);
-                // SAFETY: AVX-512F is present; the reads are inside the
-                // scratch and the residual, the writes inside `out` at this
-                // part's pixels.
-                unsafe {
-                    kernel::output_transform(
+            let places: [WinogradPlace; 16] =
+                std::array::from_fn(|i| place(i / side, i % side).filter(|_| i < side * side));
+            let places = &places[..side * side];
+            let (at, bias) = (k * m_stride, self.bias[channels.start..].as_ptr());
+            let residual = residual.map_or(std::ptr::null(), |r| r.values().as_ptr());
+            let lanes = (channels.start, channels.len());
+            // SAFETY: `self.isa` is this CPU's; the reads are inside the
+            // scratch and the residual, the writes inside `out` at this
+            // part's pixels.
+            unsafe {
+                match self.tile {
+                    WinogradTile::F2 => run_winograd_output::<4, 2>(
+                        self.isa,
                         m,
-                        k * m_stride + ch0 - channels.start,
-                        self.bias.as_ptr().add(ch0),
-                        residual.map_or(std::ptr::null(), |r| r.values().as_ptr()),
+                        at,
+                        bias,
+                        residual,
                         out.get(),
-                        &places,
-                        ch0,
-                        mask,
+                        places,
+                        lanes,
                         relu,
-                    )
-                };
-            }
+                    ),
+                    WinogradTile::F4 => run_winograd_output::<6, 4>(
+                        self.isa,
+                        m,
+                        at,
+                        bias,
+                        residual,
+                        out.get(),
+                        places,
+                        lanes,
+                        relu,
+                    ),
+                }
+            };
         }
     }
 }
 
-/// The lanes of a register holding the last `n` (or 16) channels.
-fn lane_mask(n: usize) -> u16 {
-    if n >= LANES {
-        u16::MAX
-    } else {
-        (1u16 << n) - 1
-    }
-}
-
-#[cfg(target_arch = "x86_64")]
-mod kernel {
-    use std::arch::x86_64::*;
-
-    /// `V = Bᵀ d B` of one tile, 16 channels from `ch0`, into the 16
-    /// scratch matrices at `at`.
-    ///
-    /// # Safety
-    /// AVX-512F is present; each `starts` index plus `ch0` and the masked
-    /// lanes lies inside `src`; each `v[p] + at` has the masked lanes.
-    #[target_feature(enable = "avx512f")]
-    pub unsafe fn input_transform(
-        src: *const f32,
-        starts: &[[Option<usize>; 4]; 4],
-        ch0: usize,
-        mask: u16,
-        v: &[*mut f32; 16],
-        at: usize,
-    ) {
-        let mut d = [[_mm512_setzero_ps(); 4]; 4];
-        for i in 0..4 {
-            for j in 0..4 {
-                if let Some(start) = starts[i][j] {
-                    // SAFETY: inside the input, by the caller.
-                    d[i][j] = unsafe { _mm512_maskz_loadu_ps(mask, src.add(start + ch0)) };
-                }
-            }
-        }
-        // Bᵀ = [[1, 0, -1, 0], [0, 1, 1, 0], [0, -1, 1, 0], [0, 1, 0, -1]].
-        let mut t = [[_mm512_setzero_ps(); 4]; 4];
-        for j in 0..4 {
-            t[0][j] = _mm512_sub_ps(d[0][j], d[2][j]);
-            t[1][j] = _mm512_add_ps(d[1][j], d[2][j]);
-            t[2][j] = _mm512_sub_ps(d[2][j], d[1][j]);
-            t[3][j] = _mm512_sub_ps(d[1][j], d[3][j]);
-        }
-        for i in 0..4 {
-            let row = [
-                _mm512_sub_ps(t[i][0], t[i][2]),
-                _mm512_add_ps(t[i][1], t[i][2]),
-                _mm512_sub_ps(t[i][2], t[i][1]),
-                _mm512_sub_ps(t[i][1], t[i][3]),
-            ];
-            for (j, value) in row.into_iter().enumerate() {
-                // SAFETY: inside the scratch, by the caller.
-                unsafe { _mm512_mask_storeu_ps(v[i * 4 + j].add(at), mask, value) };
-            }
-        }
-    }
-
-    /// `Y = Aᵀ M A` of one tile, 16 channels from `ch0`, plus the bias and
-    /// the residual, through the ReLU, into the tile's pixels that exist
-    /// (`places`: output index and residual index).
-    ///
-    /// # Safety
-    /// AVX-512F is present; every index with the masked lanes lies inside
-    /// its buffer.
-    #[allow(clippy::too_many_arguments)]
-    #[target_feature(enable = "avx512f")]
-    pub unsafe fn output_transform(
-        m: &[*const f32; 16],
-        at: usize,
-        bias: *const f32,
-        residual: *const f32,
-        out: *mut f32,
-        places: &[Option<(usize, Option<usize>)>; 4],
-        ch0: usize,
-        mask: u16,
-        relu: bool,
-    ) {
-        // SAFETY (the loads): inside the scratch and the bias.
-        let mv: [__m512; 16] =
-            std::array::from_fn(|p| unsafe { _mm512_maskz_loadu_ps(mask, m[p].add(at)) });
-        let bias = unsafe { _mm512_maskz_loadu_ps(mask, bias) };
-        // Aᵀ = [[1, 1, 1, 0], [0, 1, -1, -1]]: each row's columns, then
-        // the rows.
-        let mut r = [[_mm512_setzero_ps(); 2]; 4];
-        for (i, r) in r.iter_mut().enumerate() {
-            let (a, b, c, d) = (mv[i * 4], mv[i * 4 + 1], mv[i * 4 + 2], mv[i * 4 + 3]);
-            r[0] = _mm512_add_ps(_mm512_add_ps(a, b), c);
-            r[1] = _mm512_sub_ps(_mm512_sub_ps(b, c), d);
-        }
-        let zero = _mm512_setzero_ps();
-        for dy in 0..2 {
-            for dx in 0..2 {
-                let Some((out_at, residual_at)) = places[dy * 2 + dx] else {
-                    continue;
-                };
-                let mut y = if dy == 0 {
-                    _mm512_add_ps(_mm512_add_ps(r[0][dx], r[1][dx]), r[2][dx])
-                } else {
-                    _mm512_sub_ps(_mm512_sub_ps(r[1][dx], r[2][dx]), r[3][dx])
-                };
-                y = _mm512_add_ps(y, bias);
-                if let (false, Some(at)) = (residual.is_null(), residual_at) {
-                    // SAFETY: inside the residual, by the caller.
-                    y = _mm512_add_ps(y, unsafe {
-                        _mm512_maskz_loadu_ps(mask, residual.add(at + ch0))
-                    });
-                }
-                if relu {
-                    y = _mm512_max_ps(y, zero);
-                }
-                // SAFETY: inside `out`, this part's pixel.
-                unsafe { _mm512_mask_storeu_ps(out.add(out_at + ch0), mask, y) };
-            }
-        }
-    }
-}
-
-#[cfg(not(target_arch = "x86_64"))]
-mod kernel {
-    /// Never called: the fast path runs only with AVX-512F.
-    pub unsafe fn input_transform(
-        _: *const f32,
-        _: &[[Option<usize>; 4]; 4],
-        _: usize,
-        _: u16,
-        _: &[*mut f32; 16],
-        _: usize,
-    ) {
-    }
-
-    /// Never called: the fast path runs only with AVX-512F.
-    #[allow(clippy::too_many_arguments)]
-    pub unsafe fn output_transform(
-        _: &[*const f32; 16],
-        _: usize,
-        _: *const f32,
-        _: *const f32,
-        _: *mut f32,
-        _: &[Option<(usize, Option<usize>)>; 4],
-        _: usize,
-        _: u16,
-        _: bool,
-    ) {
-    }
+/// The products' first values, one pointer per position (null past the
+/// tile's).
+fn positions_of(m: &[Activation]) -> [*const f32; MAX_POSITIONS] {
+    std::array::from_fn(|p| m.get(p).map_or(std::ptr::null(), |a| a.values().as_ptr()))
 }

@@ -9,9 +9,10 @@
 //! every call (about 200 small allocations a frame); that is the
 //! preprocessing's, not the network's.
 
+mod isa;
+
 use candle_core::Device;
-use exohal_candle::FastResNet18;
-use exohal_candle::model::{Engine, MetaKeys, ModelMeta, TerrainModel};
+use exohal_candle::model::{Engine, EngineChoice, IsaChoice, MetaKeys, ModelMeta, TerrainModel};
 use exohal_core::{Frame, PixelFormat};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -43,15 +44,23 @@ static GLOBAL: Counting = Counting;
 
 #[test]
 fn a_warm_fast_path_allocates_nothing_per_frame() {
-    if !FastResNet18::cpu_supported() {
-        eprintln!("SKIPPED: this CPU has no AVX-512F, so the fast path is not used here");
-        return;
+    // One variant after the other: the counter is the process's.
+    for isa in isa::variants() {
+        warm_frames_allocate_nothing(isa);
     }
+}
+
+fn warm_frames_allocate_nothing(isa: exohal_candle::Isa) {
     let weights = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("../../models/sim-terrain-resnet18.safetensors");
     let meta = ModelMeta::resolve(&weights, &MetaKeys::default()).unwrap();
-    let mut model = TerrainModel::load_on(&weights, meta, &Device::Cpu, Engine::Fast).unwrap();
+    let choice = EngineChoice {
+        engine: Engine::Fast,
+        isa: IsaChoice::Named(isa.name()),
+    };
+    let mut model = TerrainModel::load_on(&weights, meta, &Device::Cpu, choice).unwrap();
     assert_eq!(model.engine(), Engine::Fast);
+    assert_eq!(model.isa(), Some(isa));
     let (w, h) = (96u32, 96u32);
     let frame = |k: u32| Frame {
         t_ns: u64::from(k),
@@ -76,8 +85,10 @@ fn a_warm_fast_path_allocates_nothing_per_frame() {
     let allocations = ALLOCATIONS.load(Ordering::Relaxed) - before;
     assert_eq!(answers.iter().sum::<u32>(), 45);
     assert_eq!(
-        allocations, 0,
-        "45 warm frames made {allocations} allocations"
+        allocations,
+        0,
+        "45 warm frames on {} made {allocations} allocations",
+        isa.name()
     );
 
     // Winograd split by blocks of output channels, which this narrow
@@ -89,7 +100,7 @@ fn a_warm_fast_path_allocates_nothing_per_frame() {
     let workers = Workers::per_core();
     let (c, side) = (128usize, 14usize);
     let weight: Vec<f32> = (0..c * c * 9).map(|i| (i % 17) as f32 * 0.01).collect();
-    let wino = WinogradConv::new(&weight, &vec![0.1; c], c, c)
+    let wino = WinogradConv::new(&weight, &vec![0.1; c], (c, c), isa)
         .unwrap()
         .for_workers(&workers);
     let x = activation(side, side, c, 1, |y, x, ch| ((y + x + ch) % 7) as f32);
@@ -103,7 +114,9 @@ fn a_warm_fast_path_allocates_nothing_per_frame() {
     }
     let allocations = ALLOCATIONS.load(Ordering::Relaxed) - before;
     assert_eq!(
-        allocations, 0,
-        "10 warm Winograd runs by blocks made {allocations} allocations"
+        allocations,
+        0,
+        "10 warm Winograd runs by blocks on {} made {allocations} allocations",
+        isa.name()
     );
 }

@@ -2,23 +2,36 @@
 //! against `candle_nn::Conv2d` (candle's `conv2d`) on random shapes, and the
 //! whole network against [`ResNet18::forward`].
 //!
-//! The kernel needs AVX-512F; on a CPU without it these tests say they were
-//! skipped (the plugin then runs candle's path, which the golden test
-//! checks).
+//! Every test runs the portable variant and each ISA variant this CPU has
+//! (`isa::variants`: the others say SKIPPED, or fail where
+//! `EXOHAL_REQUIRE_ISA` names them). Each is held to candle within
+//! rounding, and the ISA variants to the portable one bit for bit: the
+//! order of arithmetic is the same in all of them.
+
+mod isa;
 
 use candle_core::{DType, Device, Tensor};
 use candle_nn::{Conv2d, Conv2dConfig, Module};
-use exohal_candle::fast::{PackedConv, activation, max_pool};
+use exohal_candle::fast::{Activation, PackedConv, activation, max_pool};
 use exohal_candle::workers::Workers;
-use exohal_candle::{FastResNet18, ResNet18};
+use exohal_candle::{FastResNet18, Isa, ResNet18};
 use proptest::prelude::*;
 
-fn skipped() -> bool {
-    if FastResNet18::cpu_supported() {
-        return false;
+/// Panics unless `a` and `b` hold the same values, bit for bit.
+fn assert_same_bits(a: &Activation, b: &Activation, what: &str) {
+    let (h, w, c) = a.shape();
+    assert_eq!(b.shape(), (h, w, c), "{what}: shapes");
+    for y in 0..h {
+        for x in 0..w {
+            for ch in 0..c {
+                let (p, q) = (a.get(y, x, ch), b.get(y, x, ch));
+                assert!(
+                    p.to_bits() == q.to_bits(),
+                    "{what}: ({y}, {x}, {ch}) is {p} on one variant and {q} on the other"
+                );
+            }
+        }
     }
-    eprintln!("SKIPPED: this CPU has no AVX-512F, so the fast path is not used here");
-    true
 }
 
 /// A deterministic pseudo-random value in [-1, 1) for index `i` and `seed`.
@@ -43,9 +56,9 @@ struct Case {
     seed: u64,
 }
 
-/// Largest difference between the fast convolution and candle's, and the
-/// largest magnitude of candle's output.
-fn compare(c: &Case) -> (f32, f32) {
+/// Largest difference between the fast convolution on `isa` and candle's,
+/// the largest magnitude of candle's output, and the fast output.
+fn compare(c: &Case, isa: Isa) -> (f32, f32, Activation) {
     let workers = Workers::per_core();
     let dev = Device::Cpu;
     let n_w = c.outputs * c.inputs * c.kernel * c.kernel;
@@ -91,6 +104,7 @@ fn compare(c: &Case) -> (f32, f32) {
         &bias,
         (c.inputs, c.outputs, c.kernel),
         (c.stride, c.padding),
+        isa,
     )
     .unwrap();
     assert_eq!(packed.output_size(c.height, c.width), (ho, wo));
@@ -127,7 +141,27 @@ fn compare(c: &Case) -> (f32, f32) {
             }
         }
     }
-    (worst, largest)
+    (worst, largest, out)
+}
+
+/// [`compare`] on every variant: each within `tolerance(largest)` of
+/// candle, and each ISA variant equal to the portable one.
+fn compare_everywhere(c: &Case, tolerance: impl Fn(f32) -> f32, what: &str) -> Result<(), String> {
+    let mut portable: Option<Activation> = None;
+    for isa in isa::variants() {
+        let (worst, largest, out) = compare(c, isa);
+        if worst > tolerance(largest) {
+            return Err(format!(
+                "{what} on {}: off by {worst} (largest {largest})",
+                isa.name()
+            ));
+        }
+        match &portable {
+            None => portable = Some(out),
+            Some(p) => assert_same_bits(p, &out, &format!("{what}, portable vs {}", isa.name())),
+        }
+    }
+    Ok(())
 }
 
 proptest! {
@@ -151,22 +185,19 @@ proptest! {
         seed in any::<u64>(),
     ) {
         prop_assume!(height + 2 * padding >= kernel && width + 2 * padding >= kernel);
-        if skipped() {
-            return Ok(());
-        }
         let case = Case { inputs, outputs, kernel, stride, padding, height, width, residual, relu, seed };
-        let (worst, largest) = compare(&case);
-        // f32 sums of up to 7 * 7 * 40 terms in another order.
-        prop_assert!(worst <= 1e-5 * (1.0 + largest) * (kernel * kernel * inputs) as f32,
-            "{kernel}x{kernel}/{stride} pad {padding}, {inputs} -> {outputs}, {height}x{width}: off by {worst} (largest {largest})");
+        // f32 sums of up to 7 * 7 * 150 terms in another order.
+        let checked = compare_everywhere(
+            &case,
+            |largest| 1e-5 * (1.0 + largest) * (kernel * kernel * inputs) as f32,
+            &format!("{kernel}x{kernel}/{stride} pad {padding}, {inputs} -> {outputs}, {height}x{width}"),
+        );
+        prop_assert!(checked.is_ok(), "{}", checked.unwrap_err());
     }
 }
 
 #[test]
 fn full_width_layers_agree_with_candle() {
-    if skipped() {
-        return;
-    }
     // The shapes of torchvision's ResNet-18 at 224x224, one conv per stage.
     for (inputs, outputs, kernel, stride, padding, size) in [
         (3, 64, 7, 2, 3, 224),
@@ -187,19 +218,17 @@ fn full_width_layers_agree_with_candle() {
             relu: true,
             seed: 11,
         };
-        let (worst, largest) = compare(&case);
-        assert!(
-            worst <= 1e-4 * (1.0 + largest),
-            "{inputs} -> {outputs} {kernel}x{kernel}/{stride}: off by {worst} (largest {largest})"
-        );
+        compare_everywhere(
+            &case,
+            |largest| 1e-4 * (1.0 + largest),
+            &format!("{inputs} -> {outputs} {kernel}x{kernel}/{stride}"),
+        )
+        .unwrap();
     }
 }
 
 #[test]
 fn the_fast_network_gives_candles_logits() {
-    if skipped() {
-        return;
-    }
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
     for (weights, size) in [
         (dir.join("tests/data/resnet/model.safetensors"), 64usize),
@@ -231,27 +260,45 @@ fn the_fast_network_gives_candles_logits() {
             .unwrap()
         };
         let net = load();
-        let mut fast = FastResNet18::from_net(&net).unwrap();
+        let variants = isa::variants();
+        let mut fast: Vec<FastResNet18> = variants
+            .iter()
+            .map(|&isa| FastResNet18::from_net(&net, isa).unwrap())
+            .collect();
         for seed in 0..3u64 {
             let x: Vec<f32> = (0..3 * size * size).map(|i| value(seed, i) * 2.0).collect();
             let x = Tensor::from_vec(x, (1, 3, size, size), &Device::Cpu).unwrap();
             let want = net.forward(&x).unwrap().flatten_all().unwrap();
-            let got = fast.forward(&x).unwrap().flatten_all().unwrap();
-            let diff = (want - got)
-                .unwrap()
-                .abs()
-                .unwrap()
-                .max(0)
-                .unwrap()
-                .to_dtype(DType::F32)
-                .unwrap()
-                .to_scalar::<f32>()
-                .unwrap();
-            assert!(
-                diff < 1e-4,
-                "{} at {size}: logits off by {diff}",
-                weights.display()
-            );
+            let mut portable: Option<Vec<f32>> = None;
+            for (isa, fast) in variants.iter().zip(&mut fast) {
+                let got = fast.forward(&x).unwrap().flatten_all().unwrap();
+                let diff = (&want - &got)
+                    .unwrap()
+                    .abs()
+                    .unwrap()
+                    .max(0)
+                    .unwrap()
+                    .to_dtype(DType::F32)
+                    .unwrap()
+                    .to_scalar::<f32>()
+                    .unwrap();
+                assert!(
+                    diff < 1e-4,
+                    "{} at {size} on {}: logits off by {diff}",
+                    weights.display(),
+                    isa.name()
+                );
+                let got = got.to_vec1::<f32>().unwrap();
+                match &portable {
+                    None => portable = Some(got),
+                    Some(p) => assert!(
+                        p.iter().zip(&got).all(|(a, b)| a.to_bits() == b.to_bits()),
+                        "{} at {size}: {} gives {got:?}, portable {p:?}",
+                        weights.display(),
+                        isa.name()
+                    ),
+                }
+            }
         }
     }
 }
@@ -270,22 +317,36 @@ proptest! {
         (kernel, stride, padding) in prop_oneof![Just((7usize, 2usize, 3usize)), Just((3, 1, 1)), Just((3, 2, 1))],
         height in 1usize..60,
         width in 1usize..60,
-        regs in prop_oneof![Just(1usize), Just(2), Just(4)],
+        lines in prop_oneof![Just(1usize), Just(2), Just(4)],
         seed in 0u64..1000,
     ) {
-        if skipped() {
-            return Ok(());
+        for isa in isa::variants() {
+            fused_pool_case(isa, (inputs, outputs), (kernel, stride, padding), (height, width), lines, seed);
         }
+    }
+}
+
+/// One case of the fused-pool property on `isa`.
+fn fused_pool_case(
+    isa: Isa,
+    (inputs, outputs): (usize, usize),
+    (kernel, stride, padding): (usize, usize, usize),
+    (height, width): (usize, usize),
+    lines: usize,
+    seed: u64,
+) {
+    {
         let workers = Workers::per_core();
         let n_w = outputs * inputs * kernel * kernel;
         let weight: Vec<f32> = (0..n_w).map(|i| value(seed, i) * 0.3).collect();
         let bias: Vec<f32> = (0..outputs).map(|i| value(seed + 1, i) * 0.5).collect();
-        let conv = PackedConv::pack_with_registers(
+        let conv = PackedConv::pack_with_lines(
             &weight,
             &bias,
             (inputs, outputs, kernel),
             (stride, padding),
-            regs,
+            isa,
+            lines,
         )
         .unwrap();
         let x = activation(height, width, inputs, padding, |y, x, c| {
@@ -294,36 +355,30 @@ proptest! {
         let mut stem = conv.output_for(&x, 1);
         conv.run(&workers, &x, &mut stem, None, true);
         let (sh, sw, _) = stem.shape();
-        let mut want = activation((sh - 1) / 2 + 1, (sw - 1) / 2 + 1, outputs, 1, |_, _, _| 0.0);
+        let mut want = activation((sh - 1) / 2 + 1, (sw - 1) / 2 + 1, outputs, 1, |_, _, _| {
+            0.0
+        });
         max_pool(&workers, &stem, &mut want);
-        let mut got = activation((sh - 1) / 2 + 1, (sw - 1) / 2 + 1, outputs, 1, |_, _, _| -1.0);
+        let mut got = activation((sh - 1) / 2 + 1, (sw - 1) / 2 + 1, outputs, 1, |_, _, _| {
+            -1.0
+        });
         let mut bands = conv.pool_bands(&x, &workers);
         // Twice: a band buffer reused must not carry one frame into the next.
         for _ in 0..2 {
             let ran = conv.run_pooled(&workers, &x, &mut bands, &mut got);
-            prop_assert_eq!(ran, conv.pools_fused(&x));
+            assert_eq!(ran, conv.pools_fused(&x));
             if !ran {
-                return Ok(());
+                return;
             }
         }
-        let (ph, pw, _) = want.shape();
-        for y in 0..ph {
-            for xx in 0..pw {
-                for c in 0..outputs {
-                    prop_assert_eq!(got.get(y, xx, c), want.get(y, xx, c), "pool ({}, {}, {})", y, xx, c);
-                }
-            }
-        }
-        prop_assert!(got.border_is_zero());
+        assert_same_bits(&want, &got, &format!("the fused pool on {}", isa.name()));
+        assert!(got.border_is_zero());
     }
 }
 
 #[test]
 fn winograd_is_candles_convolution() {
-    if skipped() {
-        return;
-    }
-    use exohal_candle::winograd::WinogradConv;
+    use exohal_candle::winograd::{WinogradConv, WinogradTile};
     let workers = Workers::per_core();
     let dev = Device::Cpu;
     for (inputs, outputs, height, width, residual, seed) in [
@@ -372,58 +427,86 @@ fn winograd_is_candles_convolution() {
             .unwrap()
             .to_vec1::<f32>()
             .unwrap();
-        let wino = WinogradConv::new(&weight, &bias, inputs, outputs)
-            .unwrap()
-            .for_workers(&workers);
         let input = activation(height, width, inputs, 1, |y, x_, c| {
             x[(c * height + y) * width + x_]
         });
         let r = activation(height, width, outputs, 1, |y, x_, c| {
             res[(c * height + y) * width + x_]
         });
-        // Both ways of splitting the work, each run twice (scratch reused).
-        for by_blocks in [false, true] {
-            let mut out = activation(height, width, outputs, 1, |_, _, _| -7.0);
-            for _ in 0..2 {
-                let residual = residual.then_some(&r);
-                if by_blocks {
-                    wino.run_by_blocks(&workers, &input, &mut out, residual, true);
-                } else {
-                    wino.run_by_tiles(&workers, &input, &mut out, residual, true);
-                }
-            }
-            assert!(out.border_is_zero(), "Winograd wrote into the border");
-            let mut worst = 0.0f32;
-            for c in 0..outputs {
-                for y in 0..height {
-                    for x_ in 0..width {
-                        worst = worst.max(
-                            (out.get(y, x_, c) - reference[(c * height + y) * width + x_]).abs(),
-                        );
+        // Both tiles, every variant, both ways of splitting the work, each
+        // run twice (scratch reused).
+        for tile in [WinogradTile::F2, WinogradTile::F4] {
+            let mut portable: Option<Activation> = None;
+            for (isa, by_blocks) in isa::variants()
+                .into_iter()
+                .flat_map(|isa| [(isa, false), (isa, true)])
+            {
+                let wino = WinogradConv::with_tile(&weight, &bias, (inputs, outputs), isa, tile)
+                    .unwrap()
+                    .for_workers(&workers);
+                let mut out = activation(height, width, outputs, 1, |_, _, _| -7.0);
+                for _ in 0..2 {
+                    let residual = residual.then_some(&r);
+                    if by_blocks {
+                        wino.run_by_blocks(&workers, &input, &mut out, residual, true);
+                    } else {
+                        wino.run_by_tiles(&workers, &input, &mut out, residual, true);
                     }
                 }
+                assert!(out.border_is_zero(), "Winograd wrote into the border");
+                let mut worst = 0.0f32;
+                for c in 0..outputs {
+                    for y in 0..height {
+                        for x_ in 0..width {
+                            worst = worst.max(
+                                (out.get(y, x_, c) - reference[(c * height + y) * width + x_])
+                                    .abs(),
+                            );
+                        }
+                    }
+                }
+                // F(4x4, 3x3)'s transforms scale by up to 8 and 1/24: its
+                // rounding is a few times F(2x2, 3x3)'s, relative to the
+                // output's magnitude.
+                let largest = reference.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+                let tolerance = match tile {
+                    WinogradTile::F2 => 1e-4,
+                    WinogradTile::F4 => 2e-5 * (1.0 + largest),
+                };
+                assert!(
+                    worst < tolerance,
+                    "{tile:?} {inputs} -> {outputs} at {height}x{width} on {} (by blocks: {by_blocks}): off by {worst} (largest {largest})",
+                    isa.name()
+                );
+                match &portable {
+                    None => portable = Some(out),
+                    Some(p) => assert_same_bits(
+                        p,
+                        &out,
+                        &format!(
+                            "Winograd {tile:?} {inputs} -> {outputs} at {height}x{width}, portable vs {} (by blocks: {by_blocks})",
+                            isa.name()
+                        ),
+                    ),
+                }
             }
-            assert!(
-                worst < 1e-4,
-                "{inputs} -> {outputs} at {height}x{width} (by blocks: {by_blocks}): off by {worst}"
-            );
         }
     }
 }
 
 #[test]
-fn every_register_shape_computes_the_same_convolution() {
-    if skipped() {
-        return;
-    }
-    // The shapes examples/kernel_shapes.rs compares: 1, 2 and 4 registers
-    // of channels per call, on maps wide, flat-tiled and stacked.
+fn every_block_shape_computes_the_same_convolution() {
+    // The shapes examples/kernel_shapes.rs compares: blocks of 16, 32 and
+    // 64 channels per call, on maps wide, flat-tiled and stacked (and
+    // inputs past one chunk of channels), on every variant: all the same,
+    // bit for bit.
     let workers = Workers::per_core();
     for (inputs, outputs, side) in [
         (20usize, 70usize, 9usize),
         (9, 64, 3),
         (33, 48, 16),
         (64, 64, 1),
+        (150, 40, 5),
     ] {
         let weight: Vec<f32> = (0..outputs * inputs * 9)
             .map(|i| value(9, i) * 0.2)
@@ -432,15 +515,20 @@ fn every_register_shape_computes_the_same_convolution() {
         let input = activation(side, side, inputs, 1, |y, x, c| {
             value(11, (y * side + x) * inputs + c)
         });
-        let outs: Vec<_> = [1usize, 2, 4]
+        let shapes: Vec<(Isa, usize)> = isa::variants()
+            .into_iter()
+            .flat_map(|isa| [1usize, 2, 4].map(|lines| (isa, lines)))
+            .collect();
+        let outs: Vec<_> = shapes
             .iter()
-            .map(|&r| {
-                let conv = PackedConv::pack_with_registers(
+            .map(|&(isa, lines)| {
+                let conv = PackedConv::pack_with_lines(
                     &weight,
                     &bias,
                     (inputs, outputs, 3),
                     (1, 1),
-                    r,
+                    isa,
+                    lines,
                 )
                 .unwrap();
                 let mut out = conv.output_for(&input, 1);
@@ -449,19 +537,15 @@ fn every_register_shape_computes_the_same_convolution() {
                 out
             })
             .collect();
-        for c in 0..outputs {
-            for y in 0..side {
-                for x in 0..side {
-                    let a = outs[0].get(y, x, c);
-                    for o in &outs[1..] {
-                        assert!(
-                            (o.get(y, x, c) - a).abs() < 1e-5,
-                            "{inputs} -> {outputs} at {side}: {a} vs {}",
-                            o.get(y, x, c)
-                        );
-                    }
-                }
-            }
+        // Every block width on every variant: the same arithmetic (the
+        // reduction's chunks do not depend on the block), the same bits.
+        for ((isa, lines), out) in shapes.iter().zip(&outs).skip(1) {
+            let what = format!(
+                "{inputs} -> {outputs} at {side}: portable by 16 vs {} by {}",
+                isa.name(),
+                lines * 16
+            );
+            assert_same_bits(&outs[0], out, &what);
         }
     }
 }

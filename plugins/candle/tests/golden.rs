@@ -8,11 +8,13 @@
 //! hand with `EXOHAL_RESNET_FULL=DIR` (the script's `--width 64 --size 400`
 //! output; too large to commit).
 
+mod isa;
+
 use candle_core::Device;
 use exohal_c920::folder::load;
-use exohal_candle::model::{Engine, MetaKeys, ModelMeta, TerrainModel};
+use exohal_candle::ResNet18;
+use exohal_candle::model::{Engine, EngineChoice, IsaChoice, MetaKeys, ModelMeta, TerrainModel};
 use exohal_candle::weights::Weights;
-use exohal_candle::{FastResNet18, ResNet18};
 use std::path::{Path, PathBuf};
 
 fn fixtures() -> PathBuf {
@@ -20,14 +22,21 @@ fn fixtures() -> PathBuf {
 }
 
 /// Checks every golden output of `dir` through the weights file `name`
-/// (relative to `dir`), on both engines.
+/// (relative to `dir`), on the stock engine and the fast one's every
+/// variant this CPU runs.
 fn check(dir: &Path, name: &str) -> f64 {
-    let fast = check_on(dir, name, Engine::Fast);
-    let stock = check_on(dir, name, Engine::Candle);
-    fast.max(stock)
+    let mut worst = check_on(dir, name, Engine::Stock.into());
+    for isa in isa::variants() {
+        let fast = EngineChoice {
+            engine: Engine::Fast,
+            isa: IsaChoice::Named(isa.name()),
+        };
+        worst = worst.max(check_on(dir, name, fast));
+    }
+    worst
 }
 
-fn check_on(dir: &Path, name: &str, engine: Engine) -> f64 {
+fn check_on(dir: &Path, name: &str, engine: EngineChoice) -> f64 {
     let golden: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("golden.json")).unwrap()).unwrap();
     let weights = dir.join(name);
@@ -38,11 +47,8 @@ fn check_on(dir: &Path, name: &str, engine: Engine) -> f64 {
         golden["input_size"].as_u64().unwrap()
     );
     let mut model = TerrainModel::load_on(&weights, meta, &Device::Cpu, engine).unwrap();
-    if engine == Engine::Fast && !FastResNet18::cpu_supported() {
-        eprintln!("SKIPPED the fast engine: this CPU has no AVX-512F (candle's path ran instead)");
-    } else {
-        assert_eq!(model.engine(), engine);
-    }
+    assert_eq!(model.engine(), engine.engine);
+    let engine = model.engine_report();
     assert_eq!(
         model.net().width() as u64,
         golden["width"].as_u64().unwrap()

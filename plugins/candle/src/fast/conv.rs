@@ -1,76 +1,23 @@
-//! The fast CPU path of the ResNet-18: the same network as [`ResNet18`]
-//! (batch norm already folded at its load), run by a small direct
-//! convolution beside candle instead of candle's `conv2d`.
-//!
-//! * **Weights are packed once**, when the network is built: per block of
-//!   32 output channels (16 where a layer has no more), 64-byte aligned, in
-//!   the order the kernel reads them: kernel row by kernel row, and within
-//!   a row each chunk of input channels (`chunk_shape`: a chunk's weights
-//!   fill about half of L1) as one contiguous stretch.
-//! * **Activations are NHWC with a zero border** of one pixel (three for
-//!   the stem's input), so a kernel row of one output pixel is a contiguous
-//!   run of `kernel * inputs` values and no convolution pads or copies.
-//! * **The kernel** computes up to 14 output pixels by 32 channels in 28
-//!   accumulator registers: per step it loads the weights once and
-//!   broadcasts each pixel's input, 28 fused multiply-adds for 16 loads
-//!   (direct, or implicit-GEMM, convolution: no im2col). A chunk of the
-//!   reduction runs over several tiles while its weights stay in L1,
-//!   partial sums in the output; meanwhile the next chunk's weights are
-//!   prefetched into L2, two cache lines per pass of the inner loop, so
-//!   they stream at the rate they are used (stage 4 at 224x224 went from
-//!   about 168 to 205 GFLOP/s a layer). Bias, ReLU and the residual add
-//!   happen on the accumulators before the last store.
-//! * **Tiles**: along a row in near-equal parts; for a 3x3/1 layer whose
-//!   rows do not fill whole tiles, runs across rows of the padded grid
-//!   (the border columns computed and not stored); for maps narrower than
-//!   half a tile (7x7), whole rows stacked into a tile.
-//! * **Winograd F(2x2, 3x3)** ([`crate::winograd`]) for the 3x3/1 layers on
-//!   maps of 11x11 and up: 2.25 times fewer multiply-adds, the products on
-//!   the same kernel.
-//! * **Fusions**: the stem's convolution and its max pool run by bands of
-//!   rows into a per-core buffer ([`PackedConv::run_pooled`]: the stem's
-//!   10 MB output at 400x400 is never written), and a downsampling
-//!   block's conv1 and 1x1 shortcut share work items
-//!   ([`PackedConv::run_with`]: the shortcut reads rows conv1 just read).
-//! * **Every core** ([`Workers`]: the calling thread and a helper per other
-//!   core, items handed to whichever is free): a convolution whose input
-//!   outweighs its weights is cut by output rows (each item reads all
-//!   weights), else by channel blocks too (each reads its blocks' weights;
-//!   with blocks enough, each block is one item over all rows, read once,
-//!   and the last blocks go in halves so no core idles long at the end).
-//! * **No allocation in steady state**: every activation and scratch
-//!   buffer is made on the first frame of an input size and reused.
-//!
-//! The kernel needs AVX-512F, detected at run time
-//! ([`FastResNet18::cpu_supported`]); without it the plugin runs candle's
-//! own path. Summation order differs from candle's and PyTorch's, so
-//! outputs agree to rounding (the golden test holds both within 1e-4;
-//! `tests/fast_conv.rs` checks each convolution against candle's `conv2d`).
-//!
-//! Why not candle's `CustomOp`: an op's `cpu_fwd` returns a fresh storage
-//! per call and sees NCHW tensors, so activations could be neither reused
-//! nor kept NHWC between layers. Tensors stay candle tensors at the edges
-//! ([`FastResNet18::forward`]).
+//! Packed convolutions: weights packed once per channel block for the
+//! kernels, each call planned into work items for the workers and cut
+//! into kernel tiles; the stem's convolution fused with its max pool, and
+//! the unfused max pool.
 
-use crate::resnet::ResNet18;
-use crate::winograd::WinogradConv;
+use super::buffers::{Activation, Aligned, LINE, PoolBands, SharedMut};
+use super::kernels::{TileArgs, run_pool_row, run_tile, tile_shape};
+use crate::simd::Isa;
 use crate::workers::Workers;
-use candle_core::{DType, Device, Tensor};
-
-/// f32 per AVX-512 register.
-const LANES: usize = 16;
-/// Output pixels per kernel call: at two registers of channels, 28 of the
-/// 32 registers hold accumulators, the rest a step's weights and one
-/// broadcast input. (Layers of 16 channels or fewer use one register and
-/// keep the 14 pixels.)
-const MAX_PIXELS: usize = 14;
+use candle_core::DType;
 
 /// The reduction's chunks of a convolution: kernel rows and input
-/// channels whose packed weights (one channel block's) fit in about half of
-/// L1. Whole kernel rows when one fits, else one row and some channels.
-fn chunk_shape(kernel: usize, inputs: usize, regs: usize) -> (usize, usize) {
+/// channels whose packed weights, for a block of 32 channels, fit in about
+/// half of L1. Whole kernel rows when one fits, else one row and some
+/// channels. The same for every block width and ISA, so that every variant
+/// sums in the same order (chunks of channels reorder the sum) and gives
+/// the same bits; a block of 16 channels fills a quarter of L1.
+fn chunk_shape(kernel: usize, inputs: usize) -> (usize, usize) {
     const CHUNK_BYTES: usize = 24 * 1024;
-    let lane_bytes = regs * LANES * 4;
+    let lane_bytes = 2 * LINE * 4;
     let row_bytes = kernel * inputs * lane_bytes;
     if row_bytes <= CHUNK_BYTES {
         ((CHUNK_BYTES / row_bytes).clamp(1, kernel), inputs)
@@ -79,185 +26,74 @@ fn chunk_shape(kernel: usize, inputs: usize, regs: usize) -> (usize, usize) {
     }
 }
 
-/// Output pixels per kernel call at `regs` registers of channels: 28
-/// accumulators at two registers, 24 at four (with the four weight
-/// registers and a broadcast, 29 of the 32; 7 pixels would spill).
-const fn max_pixels(regs: usize) -> usize {
-    if regs > 2 { 24 / regs } else { MAX_PIXELS }
-}
-
-/// One register's worth of f32, 64-byte aligned.
-#[repr(C, align(64))]
-#[derive(Clone, Copy, Default)]
-struct Lane([f32; LANES]);
-
-/// f32 storage aligned to 64 bytes.
-struct Aligned {
-    lanes: Vec<Lane>,
-    len: usize,
-}
-
-impl Aligned {
-    fn zeros(len: usize) -> Self {
-        Self {
-            lanes: vec![Lane::default(); len.div_ceil(LANES)],
-            len,
-        }
-    }
-
-    fn as_slice(&self) -> &[f32] {
-        // SAFETY: `lanes` holds `len.div_ceil(LANES) * LANES >= len`
-        // initialised f32, laid out contiguously (`repr(C)` array).
-        unsafe { std::slice::from_raw_parts(self.lanes.as_ptr().cast(), self.len) }
-    }
-
-    fn as_mut_slice(&mut self) -> &mut [f32] {
-        // SAFETY: as in `as_slice`, borrowed mutably.
-        unsafe { std::slice::from_raw_parts_mut(self.lanes.as_mut_ptr().cast(), self.len) }
-    }
-}
-
-/// An NHWC activation (batch 1) with a zero border of `pad` pixels.
-pub struct Activation {
-    pub(crate) height: usize,
-    pub(crate) width: usize,
-    pub(crate) channels: usize,
-    pub(crate) pad: usize,
-    data: Aligned,
-}
-
-impl Activation {
-    pub(crate) fn new(height: usize, width: usize, channels: usize, pad: usize) -> Self {
-        Self {
-            height,
-            width,
-            channels,
-            pad,
-            data: Aligned::zeros((height + 2 * pad) * (width + 2 * pad) * channels),
-        }
-    }
-
-    /// Index of channel 0 of pixel (`y`, `x`) in border coordinates (the
-    /// first interior pixel is (`pad`, `pad`)).
-    pub(crate) fn index(&self, y: usize, x: usize) -> usize {
-        (y * (self.width + 2 * self.pad) + x) * self.channels
-    }
-
-    pub(crate) fn values(&self) -> &[f32] {
-        self.data.as_slice()
-    }
-
-    pub(crate) fn values_ptr(&mut self) -> *mut f32 {
-        self.data.lanes.as_mut_ptr().cast()
-    }
-
-    fn row_len(&self) -> usize {
-        (self.width + 2 * self.pad) * self.channels
-    }
-
-    /// Height, width, channels.
-    pub fn shape(&self) -> (usize, usize, usize) {
-        (self.height, self.width, self.channels)
-    }
-
-    /// The value at (`y`, `x`, `c`) of the interior.
-    pub fn get(&self, y: usize, x: usize, c: usize) -> f32 {
-        self.data.as_slice()[self.index(y + self.pad, x + self.pad) + c]
-    }
-
-    /// Whether every border value is still zero (the convolutions that read
-    /// this activation count on it).
-    pub fn border_is_zero(&self) -> bool {
-        let (h, w, c, pad) = (self.height, self.width, self.channels, self.pad);
-        let data = self.data.as_slice();
-        (0..h + 2 * pad).all(|y| {
-            (0..w + 2 * pad).all(|x| {
-                let inside = (pad..pad + h).contains(&y) && (pad..pad + w).contains(&x);
-                inside
-                    || data[self.index(y, x)..self.index(y, x) + c]
-                        .iter()
-                        .all(|v| *v == 0.0)
-            })
-        })
-    }
-
-    /// An NCHW tensor of batch 1 as an activation with border `pad`.
-    pub fn from_nchw(x: &Tensor, pad: usize) -> candle_core::Result<Self> {
-        let (n, c, h, w) = x.dims4()?;
-        if n != 1 {
-            candle_core::bail!("the fast path runs batch 1, got a batch of {n}");
-        }
-        let values = x.to_dtype(DType::F32)?.flatten_all()?.to_vec1::<f32>()?;
-        let mut a = Self::new(h, w, c, pad);
-        a.fill(|y, x, ch| values[(ch * h + y) * w + x]);
-        Ok(a)
-    }
-
-    /// Sets every interior value to `value(y, x, c)`.
-    fn fill(&mut self, value: impl Fn(usize, usize, usize) -> f32) {
-        let (h, w, c, pad) = (self.height, self.width, self.channels, self.pad);
-        for y in 0..h {
-            let start = self.index(y + pad, pad);
-            let row = &mut self.data.as_mut_slice()[start..start + w * c];
-            for (x, px) in row.chunks_exact_mut(c).enumerate() {
-                for (ch, v) in px.iter_mut().enumerate() {
-                    *v = value(y, x, ch);
-                }
-            }
-        }
-    }
-}
-
 /// A convolution (batch norm folded) with its weights packed for the
 /// kernel.
 pub struct PackedConv {
     kernel: usize,
     stride: usize,
-    padding: usize,
+    pub(crate) padding: usize,
     inputs: usize,
     outputs: usize,
-    /// Registers of output channels per block: 2 (32 channels), or 1 for
-    /// layers of 16 or fewer.
-    regs: usize,
+    /// The kernels this convolution runs on (proof the CPU has them).
+    isa: Isa,
+    /// Cache lines (16 channels) of output channels per block: 2 (32
+    /// channels), or 1 for layers of 16 or fewer.
+    lines: usize,
+    /// Vectors of the ISA per block, and pixels per tile ([`tile_shape`]).
+    vectors: usize,
+    tile_pixels: usize,
     blocks: usize,
-    /// `[block][kh][chunk of inputs][kw][input in the chunk][regs * 16]`
+    /// `[block][kh][chunk of inputs][kw][input in the chunk][lines * 16]`
     /// (`chunk_shape`): what one reduction chunk reads is contiguous.
     weights: Aligned,
-    /// `[block][regs * 16]`, zero past `outputs`.
+    /// `[block][lines * 16]`, zero past `outputs`.
     bias: Aligned,
 }
 
 impl PackedConv {
     /// Packs PyTorch-layout weights `[outputs][inputs][kernel][kernel]` and
-    /// a bias of `outputs`.
+    /// a bias of `outputs`, for `isa`'s kernels.
     pub fn pack(
         weight: &[f32],
         bias: &[f32],
         (inputs, outputs, kernel): (usize, usize, usize),
         (stride, padding): (usize, usize),
+        isa: Isa,
     ) -> Result<Self, String> {
-        let regs = if outputs > LANES { 2 } else { 1 };
-        Self::pack_with_registers(
+        // Blocks of 32 channels on AVX-512: 14 pixels by 2 zmm. Blocks of
+        // 16 on AVX2 (and the portable variant, its shape): 6 pixels by 2
+        // ymm, the weights in registers, ran 1.5-1.9 times MLAS's 3 pixels
+        // by 4 ymm (examples/kernel_shapes.rs, on a Zen 4 EPYC).
+        let lines = if outputs > LINE && isa.lanes() == LINE {
+            2
+        } else {
+            1
+        };
+        Self::pack_with_lines(
             weight,
             bias,
             (inputs, outputs, kernel),
             (stride, padding),
-            regs,
+            isa,
+            lines,
         )
     }
 
-    /// [`Self::pack`] with `regs` (1, 2 or 4) registers of output channels
-    /// per kernel call, for comparing kernel shapes.
+    /// [`Self::pack`] with blocks of `lines` (1, 2 or 4) times 16 output
+    /// channels per kernel call, for comparing kernel shapes.
     #[doc(hidden)]
-    pub fn pack_with_registers(
+    pub fn pack_with_lines(
         weight: &[f32],
         bias: &[f32],
         (inputs, outputs, kernel): (usize, usize, usize),
         (stride, padding): (usize, usize),
-        regs: usize,
+        isa: Isa,
+        lines: usize,
     ) -> Result<Self, String> {
-        if ![1, 2, 4].contains(&regs) {
-            return Err(format!("{regs} registers per block: expected 1, 2 or 4"));
+        if ![1, 2, 4].contains(&lines) {
+            return Err(format!(
+                "blocks of {lines} x 16 channels: expected 1, 2 or 4"
+            ));
         }
         if weight.len() != outputs * inputs * kernel * kernel || bias.len() != outputs {
             return Err(format!(
@@ -272,10 +108,10 @@ impl PackedConv {
                 "packing a convolution: kernel {kernel}, stride {stride}, padding {padding} is not supported"
             ));
         }
-        let block = regs * LANES;
+        let block = lines * LINE;
         let blocks = outputs.div_ceil(block);
         let run = kernel * inputs;
-        let (_, chunk) = chunk_shape(kernel, inputs, regs);
+        let (_, chunk) = chunk_shape(kernel, inputs);
         let mut weights = Aligned::zeros(blocks * kernel * run * block);
         let w = weights.as_mut_slice();
         for b in 0..blocks {
@@ -299,6 +135,7 @@ impl PackedConv {
                 }
             }
         }
+        let (vectors, tile_pixels) = tile_shape(isa, block);
         let mut packed_bias = Aligned::zeros(blocks * block);
         packed_bias.as_mut_slice()[..outputs].copy_from_slice(bias);
         Ok(Self {
@@ -307,7 +144,10 @@ impl PackedConv {
             padding,
             inputs,
             outputs,
-            regs,
+            isa,
+            lines,
+            vectors,
+            tile_pixels,
             blocks,
             weights,
             bias: packed_bias,
@@ -315,8 +155,8 @@ impl PackedConv {
     }
 
     /// Packs a candle convolution (a square kernel, any stride and padding
-    /// below the kernel's size, dilation 1, groups 1).
-    pub fn from_candle(conv: &candle_nn::Conv2d) -> Result<Self, String> {
+    /// below the kernel's size, dilation 1, groups 1) for `isa`.
+    pub fn from_candle(conv: &candle_nn::Conv2d, isa: Isa) -> Result<Self, String> {
         let e = |e: candle_core::Error| e.to_string();
         let cfg = conv.config();
         if cfg.dilation != 1 || cfg.groups != 1 {
@@ -347,6 +187,7 @@ impl PackedConv {
             &bias,
             (inputs, outputs, kh),
             (cfg.stride, cfg.padding),
+            isa,
         )
     }
 
@@ -437,7 +278,7 @@ impl PackedConv {
         residual: Option<&Activation>,
     ) -> Plan {
         let (ho, _) = self.output_size(input.height, input.width);
-        let maxp = max_pixels(self.regs);
+        let maxp = self.tile_pixels;
         let tiling = self.tiling(input, &Geometry::of(out), residual);
         let (units, group) = match tiling {
             // Rows per group: enough tiles that a chunk's weights, loaded
@@ -546,7 +387,7 @@ impl PackedConv {
     /// stride-1 3x3 convolution's input, output and residual share one
     /// padded width and a row cannot be cut into full tiles, else rows.
     fn tiling(&self, input: &Activation, out: &Geometry, residual: Option<&Activation>) -> Tiling {
-        let maxp = max_pixels(self.regs);
+        let maxp = self.tile_pixels;
         let wo = out.width;
         let tiles_per_row = wo.div_ceil(maxp);
         let shared_width = self.stride == 1
@@ -584,7 +425,7 @@ impl PackedConv {
             && (out.height, out.width, out.channels) == (ho, wo, self.outputs)
             && residual.is_none_or(|r| (r.height, r.width, r.channels) == (ho, wo, self.outputs));
         debug_assert!(fits, "a fast convolution got buffers of the wrong shape");
-        fits && FastResNet18::cpu_supported()
+        fits
     }
 
     /// [`Self::run`] on the calling thread alone, for work its caller has
@@ -604,7 +445,7 @@ impl PackedConv {
         let units = match tiling {
             Tiling::Rows { .. } => ho,
             Tiling::Stacked { rows_per_tile } => ho.div_ceil(rows_per_tile),
-            Tiling::Flat { pixels, .. } => pixels.div_ceil(max_pixels(self.regs)),
+            Tiling::Flat { pixels, .. } => pixels.div_ceil(self.tile_pixels),
         };
         let target = Target {
             out: SharedMut(out.data.lanes.as_mut_ptr().cast::<f32>()),
@@ -637,13 +478,13 @@ impl PackedConv {
     ) -> bool {
         let (ho, wo) = self.output_size(input.height, input.width);
         let (ph, pw) = ((ho - 1) / 2 + 1, (wo - 1) / 2 + 1);
-        let lanes = self.regs * LANES;
+        let lanes = self.lines * LINE;
         let fits = input.channels == self.inputs
             && input.pad >= self.padding
             && (pool.height, pool.width, pool.channels) == (ph, pw, self.outputs)
             && (bands.rows, bands.band_len) == self.pool_band_shape(input, workers.parts())
             && bands.data.len >= bands.band_len * workers.parts();
-        if !fits || !FastResNet18::cpu_supported() {
+        if !fits {
             return false;
         }
         let Some(tiling) = self.pooled_tiling(input) else {
@@ -695,16 +536,15 @@ impl PackedConv {
                 let out_at = pool_geometry.index(y, 0) + block * lanes;
                 // SAFETY: row y and this block's channels of the pool are
                 // this item's alone; the window's three buffer rows lie in
-                // the buffer; AVX-512F is present (checked above).
+                // the buffer; `self.isa` is this CPU's.
                 unsafe {
-                    pool_kernel::pool_row(
+                    run_pool_row(
+                        self.isa,
                         values.as_ptr().add(top),
                         row_len,
                         pool_out.get().add(out_at),
                         pool_geometry.channels,
-                        pw,
-                        lanes,
-                        channels,
+                        (pw, lanes, channels),
                     )
                 };
             }
@@ -722,7 +562,7 @@ impl PackedConv {
             height: 2,
             width: wo,
             padded_width: wo + 2,
-            channels: self.regs * LANES,
+            channels: self.lines * LINE,
             pad: 1,
             first_row: 0,
             first_channel: 0,
@@ -734,7 +574,7 @@ impl PackedConv {
     /// Whether [`Self::run_pooled`] runs for `input` (else it returns
     /// false).
     pub fn pools_fused(&self, input: &Activation) -> bool {
-        self.pooled_tiling(input).is_some() && FastResNet18::cpu_supported()
+        self.pooled_tiling(input).is_some()
     }
 
     /// Pool rows per band, and values per part's buffer: interior rows
@@ -750,7 +590,7 @@ impl PackedConv {
             6 * parts
         };
         let rows = ((ho - 1) / 2 + 1).div_ceil(bands).max(1);
-        (rows, (2 * rows + 2) * (wo + 2) * self.regs * LANES)
+        (rows, (2 * rows + 2) * (wo + 2) * self.lines * LINE)
     }
 
     /// The band buffers [`Self::run_pooled`] needs for `input` on
@@ -768,7 +608,7 @@ impl PackedConv {
 
     /// Channel blocks of the output, and channels per block.
     pub(crate) fn block_shape(&self) -> (usize, usize) {
-        (self.blocks, self.regs * LANES)
+        (self.blocks, self.lines * LINE)
     }
 
     /// Block `block` of the output channels (no residual, no ReLU) over
@@ -779,10 +619,10 @@ impl PackedConv {
     /// # Safety
     /// `input` has this convolution's channels and a border of at least
     /// its padding; `out` holds `(output pixels) * lanes` values; no other
-    /// thread writes them; AVX-512F is present.
+    /// thread writes them.
     pub(crate) unsafe fn run_block_serial(&self, input: &Activation, out: *mut f32, block: usize) {
         let (ho, wo) = self.output_size(input.height, input.width);
-        let lanes = self.regs * LANES;
+        let lanes = self.lines * LINE;
         let geometry = Geometry {
             height: ho,
             width: wo,
@@ -796,7 +636,7 @@ impl PackedConv {
         let units = match tiling {
             Tiling::Rows { .. } => ho,
             Tiling::Stacked { rows_per_tile } => ho.div_ceil(rows_per_tile),
-            Tiling::Flat { pixels, .. } => pixels.div_ceil(max_pixels(self.regs)),
+            Tiling::Flat { pixels, .. } => pixels.div_ceil(self.tile_pixels),
         };
         let target = Target {
             out: SharedMut(out),
@@ -808,7 +648,7 @@ impl PackedConv {
 
     /// The reduction's chunks ([`chunk_shape`]).
     fn chunks(&self) -> (usize, usize) {
-        chunk_shape(self.kernel, self.inputs, self.regs)
+        chunk_shape(self.kernel, self.inputs)
     }
 
     /// Units `units` (rows or flat tiles) of one channel block, chunk by
@@ -816,7 +656,7 @@ impl PackedConv {
     /// units' tiles.
     ///
     /// # Safety
-    /// The buffers have the shapes `run` checked, AVX-512F is present, and
+    /// The buffers have the shapes `run` checked, and
     /// no other thread writes these units and block of `out`.
     #[allow(clippy::too_many_arguments)]
     unsafe fn units(
@@ -829,19 +669,10 @@ impl PackedConv {
         block: usize,
         units: std::ops::Range<usize>,
     ) {
-        let lanes = self.regs * LANES;
+        let lanes = self.lines * LINE;
         let full_run = self.kernel * self.inputs;
         let out_height = target.geometry.height;
-        let mut masks = [0u16; 4];
-        for (r, mask) in masks.iter_mut().enumerate().take(self.regs) {
-            let first = block * lanes + r * LANES;
-            let n = self.outputs.saturating_sub(first).min(LANES);
-            *mask = if n == LANES {
-                u16::MAX
-            } else {
-                (1u16 << n) - 1
-            };
-        }
+        let block_channels = self.outputs.saturating_sub(block * lanes).min(lanes);
         let (chunk_rows, chunk_channels) = self.chunks();
         let block_weights = block * self.kernel * full_run * lanes;
         let input_data = input.data.as_slice().as_ptr();
@@ -933,7 +764,7 @@ impl PackedConv {
                                     )
                                 },
                                 out_stride: target.geometry.channels,
-                                masks,
+                                channels: block_channels,
                                 skip: tile.skip,
                                 row_pixels: tile.row_pixels,
                                 input_row_step: self.stride * input.row_len(),
@@ -943,10 +774,18 @@ impl PackedConv {
                                 first,
                                 relu: relu && last,
                             };
-                            // SAFETY: AVX-512F is present (checked by `run`),
-                            // and the tile's reads and writes lie inside the
-                            // buffers.
-                            unsafe { dispatch(self.regs, tile.pixels, tile.row_pixels > 0, &args) };
+                            // SAFETY: `self.isa` is this CPU's, the tile's
+                            // shape is `tile_shape`'s, and its reads and
+                            // writes lie inside the buffers.
+                            unsafe {
+                                run_tile(
+                                    self.isa,
+                                    self.vectors,
+                                    tile.pixels,
+                                    tile.row_pixels > 0,
+                                    &args,
+                                )
+                            };
                             tile_index += 1;
                         },
                     );
@@ -969,7 +808,7 @@ impl PackedConv {
         unit: usize,
         mut f: impl FnMut(TilePlace),
     ) {
-        let maxp = max_pixels(self.regs);
+        let maxp = self.tile_pixels;
         match tiling {
             Tiling::Rows { tiles_per_row } => {
                 let y = unit;
@@ -1033,16 +872,6 @@ impl PackedConv {
     }
 }
 
-/// Per part, a band of a convolution's output rows, for
-/// [`PackedConv::run_pooled`].
-pub struct PoolBands {
-    /// Pool rows per band.
-    rows: usize,
-    /// Values per part.
-    band_len: usize,
-    data: Aligned,
-}
-
 /// How [`PackedConv::run`] cuts one call into work items: by groups of
 /// units (rows or tiles) and, unless `split_units`, by channel block.
 struct Plan {
@@ -1089,22 +918,6 @@ struct Target {
     geometry: Geometry,
 }
 
-/// A raw pointer to an output buffer that threads write disjoint parts of.
-#[derive(Clone, Copy)]
-pub(crate) struct SharedMut(pub(crate) *mut f32);
-// SAFETY: every user writes disjoint parts from each thread (its own
-// items: rows, blocks or tiles).
-unsafe impl Send for SharedMut {}
-unsafe impl Sync for SharedMut {}
-
-impl SharedMut {
-    /// The pointer (a method, so that closures capture the `Sync` wrapper
-    /// rather than its field).
-    pub(crate) fn get(self) -> *mut f32 {
-        self.0
-    }
-}
-
 /// Where an output activation's interior pixels are.
 #[derive(Clone, Copy)]
 struct Geometry {
@@ -1140,306 +953,6 @@ impl Geometry {
         ((y + self.pad - self.first_row) * self.padded_width + x + self.pad) * self.channels
     }
 }
-
-/// One kernel call: `pixels` output pixels of one row, one channel block,
-/// one chunk of the reduction (kernel rows, and all or some input
-/// channels).
-struct TileArgs {
-    /// The first input value of the chunk (its first kernel row, column 0,
-    /// first channel) for the tile's first pixel.
-    input: *const f32,
-    /// Values between kernel rows.
-    row_stride: usize,
-    /// Values between neighbouring output pixels' inputs.
-    pixel_stride: usize,
-    kernel_rows: usize,
-    /// Kernel columns looped over (1 when `run` spans whole kernel rows).
-    columns: usize,
-    /// Input values between kernel columns.
-    column_stride: usize,
-    /// Contiguous input values per kernel column.
-    run: usize,
-    weights: *const f32,
-    /// Cache lines to fetch into L2 during the tile (the next chunk's
-    /// weights; never dereferenced).
-    prefetch: *const i8,
-    prefetch_lines: usize,
-    weight_row_stride: usize,
-    weight_column_stride: usize,
-    bias: *const f32,
-    /// Null, or the residual at the tile's first pixel and block (on the
-    /// last chunk only).
-    residual: *const f32,
-    residual_stride: usize,
-    out: *mut f32,
-    out_stride: usize,
-    /// Which lanes of each register are real channels.
-    masks: [u16; 4],
-    /// Pixels of the tile not to store (bit i: pixel i).
-    skip: u32,
-    /// Pixels per output row of a stacked tile, 0 for a tile in one row.
-    row_pixels: usize,
-    /// Input, output and residual values between output rows (stacked
-    /// tiles).
-    input_row_step: usize,
-    out_row_step: usize,
-    residual_row_step: usize,
-    /// The reduction's first chunk: start from the bias, not from `out`.
-    first: bool,
-    /// Clamp at zero before storing (the last chunk only).
-    relu: bool,
-}
-
-/// Calls the kernel for `regs` registers of channels and `pixels` pixels
-/// (`stacked`: from several output rows).
-///
-/// # Safety
-/// AVX-512F is present and `args` points inside its buffers.
-unsafe fn dispatch(regs: usize, pixels: usize, stacked: bool, args: &TileArgs) {
-    macro_rules! kernels {
-        ($($p:literal)*) => {
-            match (regs, pixels, stacked) {
-                $(
-                    (1, $p, false) => unsafe { kernel::tile::<$p, 1, false>(args) },
-                    (2, $p, false) => unsafe { kernel::tile::<$p, 2, false>(args) },
-                    (1, $p, true) => unsafe { kernel::tile::<$p, 1, true>(args) },
-                    (2, $p, true) => unsafe { kernel::tile::<$p, 2, true>(args) },
-                )*
-                (4, 1, false) => unsafe { kernel::tile::<1, 4, false>(args) },
-                (4, 2, false) => unsafe { kernel::tile::<2, 4, false>(args) },
-                (4, 3, false) => unsafe { kernel::tile::<3, 4, false>(args) },
-                (4, 4, false) => unsafe { kernel::tile::<4, 4, false>(args) },
-                (4, 5, false) => unsafe { kernel::tile::<5, 4, false>(args) },
-                (4, 6, false) => unsafe { kernel::tile::<6, 4, false>(args) },
-                (4, 1, true) => unsafe { kernel::tile::<1, 4, true>(args) },
-                (4, 2, true) => unsafe { kernel::tile::<2, 4, true>(args) },
-                (4, 3, true) => unsafe { kernel::tile::<3, 4, true>(args) },
-                (4, 4, true) => unsafe { kernel::tile::<4, 4, true>(args) },
-                (4, 5, true) => unsafe { kernel::tile::<5, 4, true>(args) },
-                (4, 6, true) => unsafe { kernel::tile::<6, 4, true>(args) },
-                _ => debug_assert!(false, "no kernel for {regs} registers and {pixels} pixels"),
-            }
-        };
-    }
-    kernels!(1 2 3 4 5 6 7 8 9 10 11 12 13 14);
-}
-
-#[cfg(target_arch = "x86_64")]
-mod kernel {
-    use super::{LANES, TileArgs};
-    use std::arch::x86_64::*;
-
-    /// `P` pixels by `R` registers of output channels.
-    ///
-    /// # Safety
-    /// AVX-512F is present, and every pointer of `a` is valid for the
-    /// reads and writes the tile makes.
-    /// Steps of the reduction per pass of the inner loop.
-    const UNROLL: usize = 4;
-    /// Next-chunk cache lines fetched per pass of the inner loop.
-    const PREFETCH_PER_PASS: usize = 2;
-
-    /// One step of the reduction: one input value per pixel times one
-    /// register row of weights.
-    ///
-    /// # Safety
-    /// AVX-512F is present; `weights` holds step `j` and each pixel's run
-    /// in `x` reaches `j`.
-    #[inline]
-    #[target_feature(enable = "avx512f")]
-    unsafe fn step<const P: usize, const R: usize>(
-        acc: &mut [[__m512; R]; P],
-        x: *const f32,
-        weights: *const f32,
-        offsets: &[usize; P],
-        j: usize,
-    ) {
-        let lanes = R * LANES;
-        let mut w = [_mm512_setzero_ps(); R];
-        for r in 0..R {
-            // SAFETY: packed weights, 64-byte aligned per register.
-            w[r] = unsafe { _mm512_load_ps(weights.add(j * lanes + r * LANES)) };
-        }
-        for (i, px) in acc.iter_mut().enumerate() {
-            // SAFETY: pixel i's input run lies in the input.
-            let v = _mm512_set1_ps(unsafe { *x.add(offsets[i] + j) });
-            for r in 0..R {
-                px[r] = _mm512_fmadd_ps(v, w[r], px[r]);
-            }
-        }
-    }
-
-    #[target_feature(enable = "avx512f")]
-    pub unsafe fn tile<const P: usize, const R: usize, const STACKED: bool>(a: &TileArgs) {
-        // Where pixel i's values are, from the tile's first pixel: along
-        // one row, or row after row of a stacked tile.
-        let place = |i: usize, row_step: usize, pixel_step: usize| {
-            if STACKED {
-                (i / a.row_pixels) * row_step + (i % a.row_pixels) * pixel_step
-            } else {
-                i * pixel_step
-            }
-        };
-        let offsets: [usize; P] =
-            std::array::from_fn(|i| place(i, a.input_row_step, a.pixel_stride));
-        let out_offsets: [usize; P] =
-            std::array::from_fn(|i| place(i, a.out_row_step, a.out_stride));
-        let residual_offsets: [usize; P] =
-            std::array::from_fn(|i| place(i, a.residual_row_step, a.residual_stride));
-        let mut acc = [[_mm512_setzero_ps(); R]; P];
-        for r in 0..R {
-            if a.first {
-                // SAFETY: the bias has `R * 16` values per block, aligned.
-                let b = unsafe { _mm512_load_ps(a.bias.add(r * LANES)) };
-                for px in acc.iter_mut() {
-                    px[r] = b;
-                }
-            } else {
-                for (i, px) in acc.iter_mut().enumerate() {
-                    // SAFETY: the partial sums the previous chunk stored.
-                    px[r] = unsafe {
-                        _mm512_maskz_loadu_ps(a.masks[r], a.out.add(out_offsets[i] + r * LANES))
-                    };
-                }
-            }
-        }
-        let mut prefetched = 0;
-        for kh in 0..a.kernel_rows {
-            for kw in 0..a.columns {
-                // SAFETY: the chunk's rows and weights, within their buffers.
-                let x = unsafe { a.input.add(kh * a.row_stride + kw * a.column_stride) };
-                let weights = unsafe {
-                    a.weights
-                        .add(kh * a.weight_row_stride + kw * a.weight_column_stride)
-                };
-                // Four steps per pass, so that the pixels' addresses are
-                // computed once for four loads (the steps become
-                // displacements).
-                let whole = a.run / UNROLL * UNROLL;
-                for j0 in (0..whole).step_by(UNROLL) {
-                    for _ in 0..PREFETCH_PER_PASS {
-                        if prefetched < a.prefetch_lines {
-                            // A hint only: the address is never read.
-                            _mm_prefetch::<_MM_HINT_T1>(a.prefetch.wrapping_add(prefetched * 64));
-                            prefetched += 1;
-                        }
-                    }
-                    for u in 0..UNROLL {
-                        // SAFETY: as below.
-                        unsafe { step::<P, R>(&mut acc, x, weights, &offsets, j0 + u) };
-                    }
-                }
-                for j in whole..a.run {
-                    // SAFETY: within the run, as the loop above.
-                    unsafe { step::<P, R>(&mut acc, x, weights, &offsets, j) };
-                }
-            }
-        }
-        let zero = _mm512_setzero_ps();
-        for (i, px) in acc.iter().enumerate() {
-            if a.skip & (1 << i) != 0 {
-                continue;
-            }
-            for r in 0..R {
-                let mut v = px[r];
-                if !a.residual.is_null() {
-                    // SAFETY: the residual has the output's shape.
-                    let res = unsafe {
-                        _mm512_maskz_loadu_ps(
-                            a.masks[r],
-                            a.residual.add(residual_offsets[i] + r * LANES),
-                        )
-                    };
-                    v = _mm512_add_ps(v, res);
-                }
-                if a.relu {
-                    v = _mm512_max_ps(v, zero);
-                }
-                // SAFETY: masked to the real channels of this pixel.
-                unsafe {
-                    _mm512_mask_storeu_ps(a.out.add(out_offsets[i] + r * LANES), a.masks[r], v)
-                };
-            }
-        }
-    }
-}
-
-#[cfg(target_arch = "x86_64")]
-mod pool_kernel {
-    use super::LANES;
-    use std::arch::x86_64::*;
-
-    /// One row of a 3x3, stride 2 max pool: output pixel x of `width` is
-    /// the maximum over three rows (`top`, `row_len` values apart) and
-    /// columns 2x .. 2x+2 (border coordinates; `lanes` values per pixel)
-    /// of the first `channels` values; written `out_stride` values apart.
-    /// The maximum starts from zero: the values are a ReLU's, and zero
-    /// pads as torchvision's -inf does.
-    ///
-    /// # Safety
-    /// AVX-512F is present; the rows hold columns 0 ..= 2 * width, and
-    /// `out` the row's pixels.
-    #[target_feature(enable = "avx512f")]
-    pub unsafe fn pool_row(
-        top: *const f32,
-        row_len: usize,
-        out: *mut f32,
-        out_stride: usize,
-        width: usize,
-        lanes: usize,
-        channels: usize,
-    ) {
-        for c0 in (0..channels).step_by(LANES) {
-            let n = (channels - c0).min(LANES);
-            let mask = if n == LANES {
-                u16::MAX
-            } else {
-                (1u16 << n) - 1
-            };
-            for x in 0..width {
-                let mut m = _mm512_setzero_ps();
-                for dy in 0..3 {
-                    for dx in 0..3 {
-                        // SAFETY: inside the three rows, by the caller.
-                        let v = unsafe {
-                            _mm512_maskz_loadu_ps(
-                                mask,
-                                top.add(dy * row_len + (2 * x + dx) * lanes + c0),
-                            )
-                        };
-                        m = _mm512_max_ps(m, v);
-                    }
-                }
-                // SAFETY: the row's pixel x, channels c0 .. c0 + n.
-                unsafe { _mm512_mask_storeu_ps(out.add(x * out_stride + c0), mask, m) };
-            }
-        }
-    }
-}
-
-#[cfg(not(target_arch = "x86_64"))]
-mod pool_kernel {
-    /// Never called: [`super::FastResNet18::cpu_supported`] is false here.
-    pub unsafe fn pool_row(
-        _: *const f32,
-        _: usize,
-        _: *mut f32,
-        _: usize,
-        _: usize,
-        _: usize,
-        _: usize,
-    ) {
-    }
-}
-
-#[cfg(not(target_arch = "x86_64"))]
-mod kernel {
-    use super::TileArgs;
-
-    /// Never called: [`super::FastResNet18::cpu_supported`] is false here.
-    pub unsafe fn tile<const P: usize, const R: usize, const STACKED: bool>(_: &TileArgs) {}
-}
-
 /// 3x3 max pool, stride 2, padding 1, of a ReLU's output (so the zero
 /// border pads as torchvision's -inf does).
 pub fn max_pool(workers: &Workers, input: &Activation, out: &mut Activation) {
@@ -1481,321 +994,4 @@ pub fn max_pool(workers: &Workers, input: &Activation, out: &mut Activation) {
             }
         }
     });
-}
-
-/// torchvision's names of the eight blocks.
-const BLOCK_NAMES: [&str; 8] = [
-    "layer1.0", "layer1.1", "layer2.0", "layer2.1", "layer3.0", "layer3.1", "layer4.0", "layer4.1",
-];
-
-/// A basic block, packed.
-struct FastBlock {
-    conv1: PackedConv,
-    conv2: PackedConv,
-    downsample: Option<PackedConv>,
-    /// The 3x3/1 convolutions by F(2x2, 3x3), for the stages where it
-    /// pays ([`WinogradConv::pays`]).
-    conv1_winograd: Option<WinogradConv>,
-    conv2_winograd: Option<WinogradConv>,
-}
-
-impl FastBlock {
-    /// conv1 or conv2, whichever way pays at this size.
-    fn conv(
-        direct: &PackedConv,
-        winograd: Option<&WinogradConv>,
-        workers: &Workers,
-        input: &Activation,
-        out: &mut Activation,
-        residual: Option<&Activation>,
-    ) {
-        match winograd {
-            Some(w) if w.pays(out.height, out.width) => w.run(workers, input, out, residual, true),
-            _ => direct.run(workers, input, out, residual, true),
-        }
-    }
-}
-
-/// The buffers of one input size.
-struct Workspace {
-    height: usize,
-    width: usize,
-    input: Activation,
-    /// The stem's output, where its max pool does not run fused
-    /// ([`PackedConv::run_pooled`]); else the bands that does.
-    stem: Result<PoolBands, Activation>,
-    pool: Activation,
-    /// Per block: after conv1, the shortcut (when downsampled), the output.
-    blocks: Vec<(Activation, Option<Activation>, Activation)>,
-    pooled: Vec<f32>,
-    logits: Vec<f32>,
-}
-
-/// The ResNet-18 on the fast CPU path.
-pub struct FastResNet18 {
-    stem: PackedConv,
-    blocks: Vec<FastBlock>,
-    /// `[classes][features]`.
-    fc_weight: Vec<f32>,
-    fc_bias: Vec<f32>,
-    workspace: Option<Workspace>,
-    workers: Workers,
-}
-
-impl FastResNet18 {
-    /// Whether this CPU runs the kernel (AVX-512F, detected at run time).
-    pub fn cpu_supported() -> bool {
-        #[cfg(target_arch = "x86_64")]
-        {
-            std::arch::is_x86_feature_detected!("avx512f")
-        }
-        #[cfg(not(target_arch = "x86_64"))]
-        {
-            false
-        }
-    }
-
-    /// Packs `net` (on the CPU). Err names what could not be packed.
-    pub fn from_net(net: &ResNet18) -> Result<Self, String> {
-        if !matches!(net.device(), Device::Cpu) {
-            return Err("the fast path runs on the CPU".into());
-        }
-        let e = |e: candle_core::Error| e.to_string();
-        let (stem, blocks, fc) = net.layers();
-        let workers = Workers::per_core();
-        let blocks = blocks
-            .iter()
-            .map(|(conv1, conv2, downsample)| {
-                Ok(FastBlock {
-                    conv1: PackedConv::from_candle(conv1)?,
-                    conv2: PackedConv::from_candle(conv2)?,
-                    downsample: downsample.map(PackedConv::from_candle).transpose()?,
-                    conv1_winograd: WinogradConv::from_candle(conv1, &workers)?,
-                    conv2_winograd: WinogradConv::from_candle(conv2, &workers)?,
-                })
-            })
-            .collect::<Result<Vec<_>, String>>()?;
-        let fc_weight = fc
-            .weight()
-            .flatten_all()
-            .and_then(|w| w.to_vec1::<f32>())
-            .map_err(e)?;
-        let fc_bias = match fc.bias() {
-            Some(b) => b.to_vec1::<f32>().map_err(e)?,
-            None => vec![0.0; net.classes()],
-        };
-        Ok(Self {
-            stem: PackedConv::from_candle(stem)?,
-            blocks,
-            fc_weight,
-            fc_bias,
-            workspace: None,
-            workers,
-        })
-    }
-
-    /// Number of outputs.
-    pub fn classes(&self) -> usize {
-        self.fc_bias.len()
-    }
-
-    fn workspace(&mut self, height: usize, width: usize) -> &mut Workspace {
-        let fits = self
-            .workspace
-            .as_ref()
-            .is_some_and(|w| (w.height, w.width) == (height, width));
-        if !fits {
-            let input = Activation::new(height, width, 3, self.stem.padding);
-            let (sh, sw) = self.stem.output_size(height, width);
-            let (ph, pw) = ((sh - 1) / 2 + 1, (sw - 1) / 2 + 1);
-            let pool = Activation::new(ph, pw, self.stem.outputs(), 1);
-            let stem = if self.stem.pools_fused(&input) {
-                Ok(self.stem.pool_bands(&input, &self.workers))
-            } else {
-                Err(self.stem.output_for(&input, 1))
-            };
-            let mut blocks = Vec::with_capacity(self.blocks.len());
-            let mut previous = (ph, pw, self.stem.outputs());
-            for block in &self.blocks {
-                let x = Activation::new(previous.0, previous.1, previous.2, 1);
-                let mid = block.conv1.output_for(&x, 1);
-                let shortcut = block.downsample.as_ref().map(|d| d.output_for(&x, 1));
-                let out = block.conv2.output_for(&mid, 1);
-                previous = out.shape();
-                blocks.push((mid, shortcut, out));
-            }
-            self.workspace = Some(Workspace {
-                height,
-                width,
-                input,
-                stem,
-                pool,
-                blocks,
-                pooled: vec![0.0; previous.2],
-                logits: vec![0.0; self.classes()],
-            });
-        }
-        self.workspace
-            .as_mut()
-            .unwrap_or_else(|| unreachable!("the workspace was just made"))
-    }
-
-    /// The input buffer for a `height` x `width` picture, for
-    /// [`Self::logits_of_input`]: NHWC, write the interior.
-    pub fn input_mut(&mut self, height: usize, width: usize) -> InputWriter<'_> {
-        InputWriter(&mut self.workspace(height, width).input)
-    }
-
-    /// The logits of what [`Self::input_mut`] wrote last.
-    pub fn logits_of_input(&mut self) -> &[f32] {
-        self.logits_timed(|_, _| {})
-    }
-
-    /// [`Self::logits_of_input`], calling `after(name, multiply_adds)` as
-    /// each stage ends (the stem's convolution, the max pool, each
-    /// convolution of each block as [`Self::layers`] names it, the head):
-    /// what the per-layer benchmark times.
-    pub fn logits_timed(&mut self, mut after: impl FnMut(&str, usize)) -> &[f32] {
-        let Some(ws) = self.workspace.as_mut() else {
-            return &[];
-        };
-        let pixels = |a: &Activation| a.height * a.width;
-        let (sh, sw) = self.stem.output_size(ws.input.height, ws.input.width);
-        let stem_macs = self.stem.macs_per_pixel() * sh * sw;
-        match &mut ws.stem {
-            Ok(bands) => {
-                // Fused: the pool's time counts in conv1's.
-                let ran = self
-                    .stem
-                    .run_pooled(&self.workers, &ws.input, bands, &mut ws.pool);
-                debug_assert!(ran, "the stem's bands were made for this input");
-                after("conv1", stem_macs);
-            }
-            Err(stem) => {
-                self.stem.run(&self.workers, &ws.input, stem, None, true);
-                after("conv1", stem_macs);
-                max_pool(&self.workers, stem, &mut ws.pool);
-            }
-        }
-        after("maxpool", 0);
-        let mut x = &ws.pool;
-        for (i, (block, (mid, shortcut, out))) in
-            self.blocks.iter().zip(ws.blocks.iter_mut()).enumerate()
-        {
-            let name = BLOCK_NAMES.get(i).copied().unwrap_or("layer");
-            let w = &self.workers;
-            let residual = match (&block.downsample, shortcut.as_mut()) {
-                (Some(d), Some(s)) => {
-                    // conv1 (strided, so never Winograd) and the 1x1
-                    // shortcut in one pass over the input: the shortcut's
-                    // time counts in conv1's.
-                    block.conv1.run_with(d, w, x, mid, s);
-                    after(name, block.conv1.macs_per_pixel() * pixels(mid));
-                    after(name, d.macs_per_pixel() * pixels(s));
-                    &*s
-                }
-                _ => {
-                    FastBlock::conv(&block.conv1, block.conv1_winograd.as_ref(), w, x, mid, None);
-                    after(name, block.conv1.macs_per_pixel() * pixels(mid));
-                    x
-                }
-            };
-            FastBlock::conv(
-                &block.conv2,
-                block.conv2_winograd.as_ref(),
-                w,
-                mid,
-                out,
-                Some(residual),
-            );
-            after(name, block.conv2.macs_per_pixel() * pixels(out));
-            x = out;
-        }
-        // Global average pool, then the head.
-        let (h, w, c) = x.shape();
-        ws.pooled.fill(0.0);
-        let data = x.data.as_slice();
-        for y in 0..h {
-            let start = x.index(y + x.pad, x.pad);
-            for px in data[start..start + w * c].chunks_exact(c) {
-                for (s, v) in ws.pooled.iter_mut().zip(px) {
-                    *s += v;
-                }
-            }
-        }
-        let n = (h * w) as f32;
-        for s in &mut ws.pooled {
-            *s /= n;
-        }
-        for (k, logit) in ws.logits.iter_mut().enumerate() {
-            let row = &self.fc_weight[k * c..(k + 1) * c];
-            *logit = self.fc_bias[k] + row.iter().zip(&ws.pooled).map(|(a, b)| a * b).sum::<f32>();
-        }
-        after("head", self.fc_weight.len());
-        &ws.logits
-    }
-
-    /// Logits for an NCHW batch-1 input tensor, as [`ResNet18::forward`].
-    pub fn forward(&mut self, x: &Tensor) -> candle_core::Result<Tensor> {
-        let (_, _, h, w) = x.dims4()?;
-        let pad = self.stem.padding;
-        let input = Activation::from_nchw(x, pad)?;
-        self.workspace(h, w).input = input;
-        let logits = self.logits_of_input().to_vec();
-        let n = logits.len();
-        Tensor::from_vec(logits, (1, n), &Device::Cpu)
-    }
-
-    /// The packed convolutions in order, named as torchvision names them
-    /// (for tests and the per-layer benchmark).
-    pub fn layers(&self) -> Vec<(String, &PackedConv)> {
-        let mut layers = vec![("conv1".to_string(), &self.stem)];
-        for (i, b) in self.blocks.iter().enumerate() {
-            let name = format!("layer{}.{}", i / 2 + 1, i % 2);
-            layers.push((format!("{name}.conv1"), &b.conv1));
-            layers.push((format!("{name}.conv2"), &b.conv2));
-            if let Some(d) = &b.downsample {
-                layers.push((format!("{name}.downsample"), d));
-            }
-        }
-        layers
-    }
-}
-
-/// Writes a picture into the network's input buffer.
-pub struct InputWriter<'a>(&'a mut Activation);
-
-impl InputWriter<'_> {
-    /// Sets every interior value to `value(y, x, channel)`.
-    pub fn fill(&mut self, value: impl Fn(usize, usize, usize) -> f32) {
-        self.0.fill(value);
-    }
-
-    /// The interior, row by row: row `y` is `width * 3` values, RGB per
-    /// pixel.
-    pub fn rows(&mut self) -> impl Iterator<Item = &mut [f32]> {
-        let (h, w, c, pad) = (self.0.height, self.0.width, self.0.channels, self.0.pad);
-        let row_len = self.0.row_len();
-        self.0
-            .data
-            .as_mut_slice()
-            .chunks_exact_mut(row_len)
-            .skip(pad)
-            .take(h)
-            .map(move |row| &mut row[pad * c..(pad + w) * c])
-    }
-}
-
-/// An activation for tests and benchmarks: `value(y, x, c)` inside a zero
-/// border of `pad`.
-pub fn activation(
-    height: usize,
-    width: usize,
-    channels: usize,
-    pad: usize,
-    value: impl Fn(usize, usize, usize) -> f32,
-) -> Activation {
-    let mut a = Activation::new(height, width, channels, pad);
-    a.fill(value);
-    a
 }
