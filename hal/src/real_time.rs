@@ -138,8 +138,27 @@ pub fn raise_this_thread(priority: i32) -> bool {
     unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) == 0 }
 }
 
-/// Asks for the real-time privileges `config` wants, describing each outcome.
-fn request_privileges(config: &RealTimeConfig) -> Vec<String> {
+/// Locks the process's memory where `config` asks, describing the outcome.
+/// Before the clock starts: `MCL_CURRENT` faults in every page the devices
+/// hold (a full-width classifier's 300 MB took the first 40 ms of a run,
+/// four missed deadlines, when it came after).
+fn lock_memory(config: &RealTimeConfig) -> Option<String> {
+    if !config.lock_memory {
+        return None;
+    }
+    // SAFETY: plain system call without pointers.
+    let r = unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) };
+    Some(if r == 0 {
+        "mlockall: granted".into()
+    } else {
+        format!("mlockall: refused by the OS ({})", os_error())
+    })
+}
+
+/// Asks for the real-time privileges `config` wants for the calling
+/// thread (the memory lock's outcome `locked` among them), describing each
+/// outcome.
+fn request_privileges(config: &RealTimeConfig, locked: Option<String>) -> Vec<String> {
     let mut notes = Vec::new();
     if let Some(priority) = config.fifo_priority {
         let param = libc::sched_param {
@@ -153,15 +172,7 @@ fn request_privileges(config: &RealTimeConfig) -> Vec<String> {
             format!("SCHED_FIFO priority {priority}: refused by the OS ({}); running with the normal scheduler", os_error())
         });
     }
-    if config.lock_memory {
-        // SAFETY: plain system call without pointers.
-        let r = unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) };
-        notes.push(if r == 0 {
-            "mlockall: granted".into()
-        } else {
-            format!("mlockall: refused by the OS ({})", os_error())
-        });
-    }
+    notes.extend(locked);
     if let Some(cpu) = config.cpu {
         // SAFETY: the set is zeroed and then filled with CPU_SET before use.
         let r = unsafe {
@@ -258,6 +269,7 @@ pub fn run_real_time(
     }
     camera.start().map_err(device("camera"))?;
     classifier.start().map_err(device("classifier"))?;
+    let locked = lock_memory(config);
 
     let period_ns = (1e9 / config.rate_hz).round().max(1.0) as u64;
     let start_ns = now_ns();
@@ -334,7 +346,7 @@ pub fn run_real_time(
             })?
     };
 
-    let privileges = request_privileges(config);
+    let privileges = request_privileges(config, locked);
     let limit_ns = config.duration_s.map(|d| (d * 1e9) as u64);
     // A histogram of 1 µs bins up to 100 ms, filled in place: the loop never
     // allocates.
