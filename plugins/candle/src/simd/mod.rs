@@ -66,10 +66,12 @@ pub(crate) trait Simd: Copy {
     unsafe fn max(a: Self::V, b: Self::V) -> Self::V;
     /// A hint to bring the cache line at `p` into L2; `p` is never read.
     unsafe fn prefetch_l2(p: *const i8);
-    /// Keeps the compiler from moving loads across this point (it emits
-    /// nothing): between the steps of a kernel tile, so that LLVM does not
-    /// hoist the next steps' broadcasts ahead and spill them (it did, at
-    /// 9 to 13 pixels by 2 zmm, half the speed).
+    /// Where an implementation says so, keeps the compiler from moving
+    /// loads across this point (emitting nothing): called between the
+    /// steps of a kernel tile. AVX2's is an empty `asm!` (its 6 x 2 tile
+    /// ran no slower with it, within this machine's drift); the default,
+    /// AVX-512's, does nothing (there it slowed the 14 x 2 tile by a
+    /// third).
     #[inline(always)]
     unsafe fn barrier() {}
 }
