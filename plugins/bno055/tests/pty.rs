@@ -410,7 +410,14 @@ fn tolerates_slow_replies_and_times_out_on_slower_ones() {
         "8 ms late replies still stream: {}",
         samples.len()
     );
-    assert_eq!(stats.timeouts, 0, "{stats:?}");
+    // A reply 8 ms late is inside the 20 ms read timeout: a driver that
+    // waited less would time out on every request. The bound leaves room
+    // for the scheduler, not the driver: on a loaded 2-core CI machine
+    // one of 84 requests once saw its reply arrive after 20 ms.
+    assert!(
+        stats.timeouts * 20 <= stats.requests,
+        "more than 5 % of 8 ms late replies timed out: {stats:?}"
+    );
     // Replies later than the 20 ms read timeout time out; the late reply
     // then answers a resend of the same request, so the stream goes on,
     // slower, with every angle still right.
