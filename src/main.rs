@@ -631,8 +631,9 @@ struct EmulateAk60Args {
     /// Firmware: servo, mit (legacy framing) or mit-v3.
     #[arg(long, default_value = "servo")]
     mode: String,
-    /// A fault to inject (repeatable): drop=P, silent=S, overtemperature=S,
-    /// overcurrent=S, busoff=S (P a probability, S seconds from start).
+    /// A fault to inject (repeatable): drop=P, silent=S, over-temperature=S,
+    /// over-current=S, bus-off=S, hot=S, diverge=S (P a probability, S seconds
+    /// from start; `overtemperature`, `overcurrent`, `busoff` still read).
     #[arg(long = "fault", value_name = "FAULT")]
     faults: Vec<String>,
     /// Seed of the drop fault.
@@ -723,8 +724,11 @@ fn emulate_ak60(args: &EmulateAk60Args) -> Result<()> {
         "mit-v3" => Firmware::MitV3,
         other => anyhow::bail!("--mode {other:?}: expected servo, mit or mit-v3"),
     };
-    let faults =
-        exohal_ak60::faults::DriveFaults::parse(&args.faults).map_err(anyhow::Error::msg)?;
+    use exohal_ak60::faults::DriveFaults;
+    let faults = DriveFaults::parse(&args.faults).map_err(anyhow::Error::msg)?;
+    for warning in DriveFaults::old_spellings(&args.faults) {
+        eprintln!("warning: --fault {warning}");
+    }
     if !(1.0..=500.0).contains(&args.feedback_hz) {
         anyhow::bail!(
             "--feedback-hz {}: expected 1-500 (the drive's range)",
@@ -1119,6 +1123,24 @@ fn plugins(command: &PluginsCommand) -> Result<()> {
                     flat.join("; ")
                 }
             );
+        }
+    }
+    println!("faults (exohal run --fault DEVICE:KIND@T_S, or a profile's [[faults]]):");
+    let mut listed: Vec<&[(&str, &str)]> = Vec::new();
+    for target in exohal_hal::inject::FaultTarget::ALL {
+        let kinds = target.kinds();
+        if listed.iter().any(|k| std::ptr::eq(*k, kinds)) {
+            continue;
+        }
+        listed.push(kinds);
+        let devices: Vec<&str> = exohal_hal::inject::FaultTarget::ALL
+            .iter()
+            .filter(|t| std::ptr::eq(t.kinds(), kinds))
+            .map(|t| t.path())
+            .collect();
+        println!("  {}:", devices.join(", "));
+        for (kind, what) in kinds {
+            println!("    {kind}: {what}");
         }
     }
     let dirs: Vec<String> = registry

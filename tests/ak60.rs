@@ -458,8 +458,15 @@ fn the_emulated_profile_drives_both_emulated_motors_through_the_driver() {
 
 #[test]
 fn a_drive_error_code_is_a_safety_event_and_assistance_ends() {
+    // Written with the old spelling of `over-current`: still read, with a
+    // warning that names the new one.
     let (out, summary) = run_emulated("4", &[r#"motor.left.emulator.faults=["overcurrent=2"]"#]);
     succeeded(&out);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("motor.left.emulator.faults") && err.contains("\"over-current=2\""),
+        "{err}"
+    );
     let summary = summary.unwrap();
     let events = summary["safety_events"].as_array().unwrap();
     let event = events
@@ -489,7 +496,7 @@ fn a_silent_drive_or_a_bus_off_stops_assistance_and_fails_the_run_naming_it() {
             "silent=1.5",
             vec!["motor.left", "no feedback for", "feedback_timeout_ms = 100"],
         ),
-        ("busoff=1.5", vec!["bus-off", "emulated-can0"]),
+        ("bus-off=1.5", vec!["bus-off", "emulated-can0"]),
     ] {
         let set = format!("motor.left.emulator.faults=[\"{fault}\"]");
         let (out, _) = run_emulated("4", &[&set]);

@@ -233,6 +233,18 @@ fn profiles_and_plugins_are_listed_and_shown() {
         "{text}"
     );
     assert!(text.contains("noise_deg = 0.5"), "{text}");
+    // Every fault kind, under the devices that take it, one spelling each.
+    let faults = text.split("faults (").nth(1).expect("a faults section");
+    assert!(faults.contains("motor.left, motor.right:"), "{faults}");
+    for kind in [
+        "over-temperature:",
+        "bus-off:",
+        "calibration-lost:",
+        "disk-full:",
+    ] {
+        assert!(faults.contains(kind), "{kind} in {faults}");
+    }
+    assert!(!faults.contains("busoff") && !faults.contains("overtemperature"));
 }
 
 #[test]

@@ -793,6 +793,14 @@ impl Profile {
                     format!("{message}{note}{looked}"),
                 )
             })?;
+            for (param, warning) in p.warnings(kind, &params) {
+                let key = format!("{name}.{param}");
+                let (line, note) = locate(&key);
+                let at = line.map(|l| format!(":{l}")).unwrap_or_default();
+                warnings
+                    .borrow_mut()
+                    .push(format!("{origin}{at} {key}: {warning}{note}"));
+            }
             Ok(DeviceSection {
                 section: name.to_string(),
                 kind,

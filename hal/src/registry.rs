@@ -154,6 +154,15 @@ pub trait Plugin: Send + Sync {
         &[]
     }
 
+    /// Warnings about valid `params` of `kind` written in a way that is on
+    /// its way out (an old spelling still read), each as the parameter's key
+    /// in the section (`emulator.faults`) and what to write instead: the
+    /// host shows them, with file and line, among the profile's warnings.
+    fn warnings(&self, kind: DeviceKind, params: &toml::Table) -> Vec<(String, String)> {
+        let _ = (kind, params);
+        Vec::new()
+    }
+
     /// For a classifier: whether it reads a frame's pixels (a stub that reads
     /// only the truth does not, and the camera may then skip rendering).
     fn reads_pixels(&self) -> bool {

@@ -31,9 +31,91 @@ pub const HOT_C: f64 = 90.0;
 /// The speed error of the `diverge` fault, rad/s at the output.
 pub const DIVERGE_RAD_S: f64 = 8.0;
 
+/// A fault of an emulated drive, by its one spelling: the same name in an
+/// emulator's `faults` list (`over-temperature=3`), in `exohal emulate ak60
+/// --fault` and in a run's `--fault motor.left:over-temperature@3`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum DriveFault {
+    /// Frames from the drive are lost with a probability.
+    Drop,
+    /// The drive sends nothing.
+    Silent,
+    /// Error 1, motor over-temperature; the drive lets go.
+    OverTemperature,
+    /// Error 2, over-current; the drive lets go.
+    OverCurrent,
+    /// The CAN controller goes bus-off.
+    BusOff,
+    /// The winding reads [`HOT_C`], with no error code.
+    Hot,
+    /// The speed loop runs [`DIVERGE_RAD_S`] off every target.
+    Diverge,
+}
+
+impl DriveFault {
+    /// Every fault, in the order help lists them.
+    pub const ALL: [DriveFault; 7] = [
+        DriveFault::Drop,
+        DriveFault::Silent,
+        DriveFault::OverTemperature,
+        DriveFault::OverCurrent,
+        DriveFault::BusOff,
+        DriveFault::Hot,
+        DriveFault::Diverge,
+    ];
+
+    /// The faults a run can inject at a time (`drop` is a rate, not an
+    /// onset).
+    pub const TIMED: [DriveFault; 6] = [
+        DriveFault::Silent,
+        DriveFault::OverTemperature,
+        DriveFault::OverCurrent,
+        DriveFault::Hot,
+        DriveFault::BusOff,
+        DriveFault::Diverge,
+    ];
+
+    /// Its one spelling.
+    pub const fn name(self) -> &'static str {
+        match self {
+            DriveFault::Drop => "drop",
+            DriveFault::Silent => "silent",
+            DriveFault::OverTemperature => "over-temperature",
+            DriveFault::OverCurrent => "over-current",
+            DriveFault::BusOff => "bus-off",
+            DriveFault::Hot => "hot",
+            DriveFault::Diverge => "diverge",
+        }
+    }
+
+    /// The spelling emulator fault lists used before the names were made
+    /// one; still read, with a warning ([`DriveFaults::old_spellings`]).
+    pub const fn old_name(self) -> Option<&'static str> {
+        match self {
+            DriveFault::OverTemperature => Some("overtemperature"),
+            DriveFault::OverCurrent => Some("overcurrent"),
+            DriveFault::BusOff => Some("busoff"),
+            _ => None,
+        }
+    }
+
+    /// The fault named `name` (its spelling or its old one).
+    pub fn from_name(name: &str) -> Option<Self> {
+        Self::ALL
+            .into_iter()
+            .find(|f| f.name() == name || f.old_name() == Some(name))
+    }
+}
+
+impl std::fmt::Display for DriveFault {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
 impl DriveFaults {
     /// The syntax of [`DriveFaults::parse`].
-    pub const SYNTAX: &'static str = "drop=P, silent=S, overtemperature=S, overcurrent=S, busoff=S, hot=S, diverge=S (P a probability, S seconds)";
+    pub const SYNTAX: &'static str = "drop=P, silent=S, over-temperature=S, over-current=S, bus-off=S, hot=S, diverge=S (P a probability, S seconds)";
 
     /// Faults from `name=value` specs, e.g. `["drop=0.01", "silent=5"]`.
     pub fn parse(specs: &[String]) -> Result<Self, String> {
@@ -47,19 +129,53 @@ impl DriveFaults {
                 .ok()
                 .filter(|v: &f64| v.is_finite() && *v >= 0.0)
                 .ok_or_else(|| bad("not a number >= 0"))?;
-            match name.trim() {
-                "drop" if v <= 1.0 => f.drop = v,
-                "drop" => return Err(bad("a probability is at most 1")),
-                "silent" => f.silent_after_s = Some(v),
-                "overtemperature" => f.overtemperature_after_s = Some(v),
-                "overcurrent" => f.overcurrent_after_s = Some(v),
-                "busoff" => f.bus_off_after_s = Some(v),
-                "hot" => f.hot_after_s = Some(v),
-                "diverge" => f.diverge_after_s = Some(v),
-                other => return Err(bad(&format!("unknown fault {other:?}"))),
+            match DriveFault::from_name(name.trim()) {
+                Some(DriveFault::Drop) if v > 1.0 => {
+                    return Err(bad("a probability is at most 1"));
+                }
+                Some(DriveFault::Drop) => f.drop = v,
+                Some(timed) => {
+                    if let Some(onset) = f.onset_mut(timed) {
+                        *onset = Some(v);
+                    }
+                }
+                None => return Err(bad(&format!("unknown fault {:?}", name.trim()))),
             }
         }
         Ok(f)
+    }
+
+    /// A warning for each spec written with a fault's old spelling
+    /// (`overtemperature=3` for `over-temperature=3`).
+    pub fn old_spellings(specs: &[String]) -> Vec<String> {
+        specs
+            .iter()
+            .filter_map(|spec| {
+                let name = spec.split_once('=')?.0.trim();
+                let fault = DriveFault::from_name(name)?;
+                (fault.old_name() == Some(name)).then(|| {
+                    format!(
+                        "fault {spec:?}: {name:?} is the old spelling of {:?}; write {:?}",
+                        fault.name(),
+                        spec.replacen(name, fault.name(), 1)
+                    )
+                })
+            })
+            .collect()
+    }
+
+    /// When a timed fault starts, s (`None` in it: never); `None` for
+    /// [`DriveFault::Drop`], a rate with no onset.
+    pub fn onset_mut(&mut self, fault: DriveFault) -> Option<&mut Option<f64>> {
+        Some(match fault {
+            DriveFault::Drop => return None,
+            DriveFault::Silent => &mut self.silent_after_s,
+            DriveFault::OverTemperature => &mut self.overtemperature_after_s,
+            DriveFault::OverCurrent => &mut self.overcurrent_after_s,
+            DriveFault::BusOff => &mut self.bus_off_after_s,
+            DriveFault::Hot => &mut self.hot_after_s,
+            DriveFault::Diverge => &mut self.diverge_after_s,
+        })
     }
 }
 
@@ -145,11 +261,22 @@ mod tests {
 
     #[test]
     fn faults_parse_and_unknown_ones_are_named() {
-        let f = DriveFaults::parse(&["drop=0.5".into(), "busoff=2".into(), "overcurrent=1".into()])
-            .unwrap();
+        let specs: Vec<String> = vec![
+            "drop=0.5".into(),
+            "bus-off=2".into(),
+            "over-current=1".into(),
+        ];
+        let f = DriveFaults::parse(&specs).unwrap();
         assert_eq!(f.drop, 0.5);
         assert_eq!(f.bus_off_after_s, Some(2.0));
         assert_eq!(f.overcurrent_after_s, Some(1.0));
+        assert!(DriveFaults::old_spellings(&specs).is_empty());
+        // The old spellings still read, with a warning naming the new one.
+        let old: Vec<String> = vec!["busoff=2".into(), "overcurrent=1".into(), "drop=0.5".into()];
+        assert_eq!(DriveFaults::parse(&old).unwrap(), f);
+        let warnings = DriveFaults::old_spellings(&old);
+        assert_eq!(warnings.len(), 2, "{warnings:?}");
+        assert!(warnings[0].contains("\"bus-off=2\""), "{warnings:?}");
         assert!(
             DriveFaults::parse(&["warp=1".into()])
                 .unwrap_err()
@@ -168,10 +295,23 @@ mod tests {
     }
 
     #[test]
+    fn every_fault_has_one_spelling_that_reads_back() {
+        for fault in DriveFault::ALL {
+            assert_eq!(DriveFault::from_name(fault.name()), Some(fault));
+            assert!(
+                DriveFaults::SYNTAX.contains(&format!("{fault}=")),
+                "{fault}"
+            );
+        }
+        let names: std::collections::HashSet<_> = DriveFault::ALL.map(DriveFault::name).into();
+        assert_eq!(names.len(), DriveFault::ALL.len());
+    }
+
+    #[test]
     fn error_codes_are_injected_when_due_and_effects_hold_from_then() {
         let mut drive = Ak60Emulator::new(EmulatorConfig::default());
         let mut t = FaultTimeline::new(
-            DriveFaults::parse(&["overcurrent=1".into(), "silent=2".into()]).unwrap(),
+            DriveFaults::parse(&["over-current=1".into(), "silent=2".into()]).unwrap(),
             1,
         );
         assert_eq!(t.apply(&mut drive, Some(500_000_000)), Effects::default());

@@ -5,7 +5,7 @@
 use crate::driver::{Ak60Motor, DriverConfig, Opener};
 use crate::emulated_bus::{EmulatedDrive, WithEmulatedDrive};
 use crate::emulator::{Ak60Emulator, EmulatorConfig, Firmware};
-use crate::faults::DriveFaults;
+use crate::faults::{DriveFault, DriveFaults};
 use crate::mit::{MitRanges, TemperatureByte};
 use crate::servo::PositionSide;
 use exohal_core::{DeviceError, ErrorKind, Leg, Motor};
@@ -123,7 +123,7 @@ pub struct Ak60Params {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct EmulatorParams {
-    /// Faults to inject, e.g. `["silent=5", "overtemperature=3"]` (seconds
+    /// Faults to inject, e.g. `["silent=5", "over-temperature=3"]` (seconds
     /// of run time).
     pub faults: Vec<String>,
     /// Periodic feedback rate, Hz.
@@ -452,17 +452,39 @@ impl Plugin for Ak60Plugin {
             .and_then(|b| b.as_str())
             .is_some_and(|b| b.trim() == "emulate");
         if kind == DeviceKind::Motor && emulated {
-            &[
-                "silent",
-                "over-temperature",
-                "over-current",
-                "hot",
-                "bus-off",
-                "diverge",
-            ]
+            const NAMES: [&str; 6] = {
+                let mut names = [""; 6];
+                let mut i = 0;
+                while i < names.len() {
+                    names[i] = DriveFault::TIMED[i].name();
+                    i += 1;
+                }
+                names
+            };
+            &NAMES
         } else {
             &[]
         }
+    }
+
+    fn warnings(&self, kind: DeviceKind, params: &toml::Table) -> Vec<(String, String)> {
+        let specs: Vec<String> = params
+            .get("emulator")
+            .and_then(|e| e.get("faults"))
+            .and_then(|f| f.as_array())
+            .map(|a| {
+                a.iter()
+                    .filter_map(|v| v.as_str().map(String::from))
+                    .collect()
+            })
+            .unwrap_or_default();
+        if kind != DeviceKind::Motor {
+            return Vec::new();
+        }
+        DriveFaults::old_spellings(&specs)
+            .into_iter()
+            .map(|w| ("emulator.faults".to_string(), w))
+            .collect()
     }
 
     fn motor(
@@ -486,14 +508,10 @@ impl Plugin for Ak60Plugin {
                     .ok_or_else(|| config_error("the emulated bus is taken".into()))?;
                 let (drive, mut faults) = checked.emulator;
                 for i in &ctx.faults {
-                    let slot = match i.kind {
-                        "silent" => &mut faults.silent_after_s,
-                        "over-temperature" => &mut faults.overtemperature_after_s,
-                        "over-current" => &mut faults.overcurrent_after_s,
-                        "hot" => &mut faults.hot_after_s,
-                        "bus-off" => &mut faults.bus_off_after_s,
-                        "diverge" => &mut faults.diverge_after_s,
-                        _ => continue,
+                    let Some(slot) =
+                        DriveFault::from_name(i.kind).and_then(|fault| faults.onset_mut(fault))
+                    else {
+                        continue;
                     };
                     *slot = exohal_hal::inject::earliest_s(*slot, i);
                 }
@@ -536,6 +554,29 @@ mod tests {
 
     fn params(toml_text: &str) -> Ak60Params {
         toml::from_str(toml_text).unwrap()
+    }
+
+    #[test]
+    fn an_emulated_drive_takes_every_motor_fault_the_host_lists_by_its_one_name() {
+        let emulated: toml::Table = toml::from_str("bus = \"emulate\"").unwrap();
+        let ours = Ak60Plugin.injectable_faults(DeviceKind::Motor, &emulated);
+        let host: Vec<&str> = exohal_hal::inject::MOTOR_FAULTS
+            .iter()
+            .map(|f| f.0)
+            .collect();
+        assert_eq!(ours, host.as_slice());
+        let real: toml::Table = toml::from_str("bus = \"can0\"").unwrap();
+        assert!(
+            Ak60Plugin
+                .injectable_faults(DeviceKind::Motor, &real)
+                .is_empty()
+        );
+        let old: toml::Table =
+            toml::from_str("[emulator]\nfaults = [\"busoff=1\", \"silent=2\"]").unwrap();
+        let warnings = Ak60Plugin.warnings(DeviceKind::Motor, &old);
+        assert_eq!(warnings.len(), 1, "{warnings:?}");
+        assert_eq!(warnings[0].0, "emulator.faults");
+        assert!(warnings[0].1.contains("\"bus-off=1\""), "{warnings:?}");
     }
 
     #[test]

@@ -292,7 +292,7 @@ fn feedback_that_stops_is_an_error_of_read_within_the_timeout() {
 #[test]
 fn a_drive_error_code_is_reported_and_every_command_after_it_is_a_release() {
     let (d, e) = servo(1);
-    let mut b = bench(d, e, &["overcurrent=0.3"]);
+    let mut b = bench(d, e, &["over-current=0.3"]);
     b.motor.start().unwrap();
     let (state, _) = drive(
         &mut b.motor,
@@ -323,7 +323,7 @@ fn a_drive_error_code_is_reported_and_every_command_after_it_is_a_release() {
 #[test]
 fn an_injected_over_temperature_is_reported() {
     let (d, e) = servo(1);
-    let mut b = bench(d, e, &["overtemperature=0.2"]);
+    let mut b = bench(d, e, &["over-temperature=0.2"]);
     b.motor.start().unwrap();
     let (state, _) = drive(&mut b.motor, MotorCommand::Release, 0.4);
     assert_eq!(state.unwrap().fault, MotorFault::OverTemperature);
