@@ -1,0 +1,108 @@
+//! `exohal plugins`: the built-in plugins, the fault kinds, and what a
+//! plugin library provides.
+
+use anyhow::Result;
+use clap::Subcommand;
+use std::path::PathBuf;
+
+#[derive(Subcommand)]
+pub enum PluginsCommand {
+    /// Every built-in plugin (name, device kinds, version and parameters),
+    /// and the plugin search path.
+    List,
+    /// Loads a plugin library and prints what it provides (exit 0), or
+    /// says why it is not a usable plugin (exit 1).
+    Inspect {
+        /// The library (`libexohal_example.so`).
+        file: PathBuf,
+        /// Print JSON instead of text.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+pub fn plugins(command: &PluginsCommand) -> Result<()> {
+    if let PluginsCommand::Inspect { file, json } = command {
+        let plugin = exohal_hal::dynamic::load(file)?;
+        let text = if *json {
+            serde_json::to_string_pretty(&exohal::plugins_cli::manifest_json(&plugin))?
+        } else {
+            exohal::plugins_cli::manifest_text(&plugin)
+        };
+        println!("{text}");
+        return Ok(());
+    }
+    let registry = exohal::run::registry();
+    for p in registry.plugins() {
+        let info = p.info();
+        let kinds: Vec<&str> = info.kinds.iter().map(|k| k.name()).collect();
+        println!(
+            "{} {} [{}]: {}",
+            info.name,
+            info.version,
+            kinds.join(", "),
+            info.summary
+        );
+        for kind in info.kinds {
+            let params = p.parameters(*kind);
+            let text = toml::to_string(&params).unwrap_or_default();
+            let flat: Vec<&str> = text.lines().filter(|l| !l.trim().is_empty()).collect();
+            println!(
+                "  {kind}: {}",
+                if flat.is_empty() {
+                    "(no parameters)".to_string()
+                } else {
+                    flat.join("; ")
+                }
+            );
+        }
+    }
+    println!("faults (exohal run --fault DEVICE:KIND@T_S, or a profile's [[faults]]):");
+    let mut listed: Vec<&[(&str, &str)]> = Vec::new();
+    for target in exohal_hal::inject::FaultTarget::ALL {
+        let kinds = target.kinds();
+        if listed.iter().any(|k| std::ptr::eq(*k, kinds)) {
+            continue;
+        }
+        listed.push(kinds);
+        let devices: Vec<&str> = exohal_hal::inject::FaultTarget::ALL
+            .iter()
+            .filter(|t| std::ptr::eq(t.kinds(), kinds))
+            .map(|t| t.path())
+            .collect();
+        println!("  {}:", devices.join(", "));
+        for (kind, what) in kinds {
+            println!("    {kind}: {what}");
+        }
+    }
+    let dirs: Vec<String> = registry
+        .search_path()
+        .iter()
+        .map(|d| d.display().to_string())
+        .collect();
+    println!(
+        "plugin libraries are looked for in: {} (EXOHAL_PLUGIN_PATH, then the executable's folder)",
+        dirs.join(", ")
+    );
+    // Listed, not loaded: loading runs a library's code (`inspect` does).
+    let prefix = format!("{}exohal_", std::env::consts::DLL_PREFIX);
+    let suffix = std::env::consts::DLL_SUFFIX;
+    for dir in registry.search_path() {
+        let Ok(entries) = std::fs::read_dir(dir) else {
+            continue;
+        };
+        let mut found: Vec<String> = entries
+            .filter_map(|e| e.ok())
+            .map(|e| e.file_name().to_string_lossy().into_owned())
+            .filter(|n| n.starts_with(&prefix) && n.ends_with(suffix))
+            .collect();
+        found.sort();
+        for name in found {
+            println!(
+                "  {} (exohal plugins inspect it to see what it provides)",
+                dir.join(name).display()
+            );
+        }
+    }
+    Ok(())
+}

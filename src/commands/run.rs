@@ -1,0 +1,154 @@
+//! `exohal run`: the controller on a hardware profile.
+
+use super::{profiles_dir, warn_about};
+use anyhow::{Context, Result};
+use clap::Args;
+use indicatif::{ProgressBar, ProgressStyle};
+use std::io;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+
+#[derive(Args)]
+pub struct RunArgs {
+    /// Profile name (shipped, or in ./profiles) or path to a .toml file.
+    #[arg(long, default_value = "sim")]
+    profile: String,
+    /// Overrides a profile key, e.g. --set run.mode=vision-off (repeatable).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    set: Vec<String>,
+    /// Stops after this many seconds of run time.
+    #[arg(long)]
+    duration: Option<f64>,
+    /// Paces the run in real time (the real-time runner: absolute deadlines,
+    /// a vision thread, jitter statistics). After a safety fault, type `arm`
+    /// and Enter to re-arm once the fault has cleared.
+    #[arg(long)]
+    realtime: bool,
+    /// Also writes the summary as JSON to this file.
+    #[arg(long)]
+    json: Option<PathBuf>,
+    /// Records the run to this MCAP file (same as --set run.record=PATH); an
+    /// existing file is never overwritten.
+    #[arg(long, value_name = "PATH")]
+    record: Option<PathBuf>,
+    /// Injects a fault at T_S seconds of run time, e.g.
+    /// imu.left:disconnect@5 (repeatable; see --help for every kind).
+    #[arg(long = "fault", value_name = "DEVICE:KIND@T_S", long_help = exohal_hal::inject::FAULT_HELP)]
+    faults: Vec<exohal_hal::FaultSpec>,
+}
+
+pub fn run(args: &RunArgs) -> Result<()> {
+    let registry = exohal::run::registry();
+    let mut set = args.set.clone();
+    if let Some(d) = args.duration {
+        set.push(format!("run.duration_s={d}"));
+    }
+    if let Some(path) = &args.record {
+        let path = path
+            .to_str()
+            .context("the --record path is not valid UTF-8")?;
+        // A TOML string, so that any path survives the override parser.
+        set.push(format!("run.record={}", toml::Value::String(path.into())));
+    }
+    let mut profile =
+        exohal::run::load_profile(&args.profile, &set, &registry, profiles_dir().as_deref())?;
+    warn_about(&profile);
+    profile.add_faults(&args.faults, &registry)?;
+    // Ctrl-C and SIGTERM end the run cleanly: the runner ramps the motors to
+    // zero and releases them, and the summary is still written.
+    let stop = Arc::new(AtomicBool::new(false));
+    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(signal, stop.clone())
+            .context("cannot install the signal handler")?;
+    }
+    // Real hardware (or its wire-level emulators) runs in real time only.
+    let hardware = exohal::run::hardware_section(&profile, &registry);
+    if let (Some(section), false) = (&hardware, args.realtime) {
+        eprintln!("{section} drives real hardware: running in real time");
+    }
+    let realtime = args.realtime || hardware.is_some();
+    let pacing = if realtime {
+        let r = &profile.run;
+        exohal::run::Pacing::RealTime(exohal_hal::RealTimeConfig {
+            rate_hz: r.rate_hz,
+            duration_s: r.duration_s,
+            spin_us: r.spin_us,
+            fifo_priority: (r.fifo_priority > 0).then_some(r.fifo_priority),
+            lock_memory: r.lock_memory,
+            cpu: r.cpu,
+        })
+    } else {
+        exohal::run::Pacing::Virtual
+    };
+    // The operator re-arms after a fault by typing `arm` (DESIGN §6).
+    let rearm = Arc::new(AtomicBool::new(false));
+    if realtime {
+        let rearm = rearm.clone();
+        std::thread::spawn(move || {
+            for line in io::stdin().lines().map_while(Result::ok) {
+                if line.trim() == "arm" {
+                    rearm.store(true, Ordering::Relaxed);
+                }
+            }
+        });
+    }
+    // The control loop only stores its progress; a thread of its own draws
+    // the bar, so terminal output never runs inside a tick.
+    let bar = ProgressBar::new(1000);
+    bar.set_style(
+        ProgressStyle::with_template("{spinner} [{bar:40}] {percent:>3}% {msg}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar())
+            .progress_chars("=> "),
+    );
+    bar.set_message(profile.origin.clone());
+    let done = Arc::new(AtomicU64::new(0));
+    let drawing = Arc::new(AtomicBool::new(true));
+    let drawer = {
+        let (bar, done, drawing) = (bar.clone(), done.clone(), drawing.clone());
+        std::thread::spawn(move || {
+            while drawing.load(Ordering::Relaxed) {
+                bar.set_position(done.load(Ordering::Relaxed));
+                std::thread::sleep(std::time::Duration::from_millis(100));
+            }
+        })
+    };
+    let summary =
+        exohal::run::run_profile(&profile, &registry, pacing, &stop, &rearm, &mut |share| {
+            done.store((share * 1000.0) as u64, Ordering::Relaxed)
+        });
+    drawing.store(false, Ordering::Relaxed);
+    let _ = drawer.join();
+    bar.finish_and_clear();
+    let summary = summary?;
+    print!("{}", summary.render());
+    if let Some(path) = &args.json {
+        let json = serde_json::to_string_pretty(&summary)?;
+        std::fs::write(path, json + "\n")
+            .with_context(|| format!("cannot write {}", path.display()))?;
+    }
+    if let Some(e) = &summary.recording_error {
+        anyhow::bail!("the recording failed: {e}");
+    }
+    if !summary.stop_errors.is_empty() {
+        anyhow::bail!(
+            "a device failed at stop: {}",
+            summary.stop_errors.join("; ")
+        );
+    }
+    if summary.interrupted {
+        anyhow::bail!("interrupted: motors ramped to zero and released, summary written");
+    }
+    if !summary.device_failures.is_empty() {
+        let failed: Vec<String> = summary
+            .device_failures
+            .iter()
+            .map(|f| format!("{} at {:.2} s: {}", f.device, f.t_s, f.error))
+            .collect();
+        anyhow::bail!(
+            "a device failed during the run (assistance was stopped, the run went on recorded): {}",
+            failed.join("; ")
+        );
+    }
+    Ok(())
+}
