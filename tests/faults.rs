@@ -1,4 +1,4 @@
-//! The fault matrix (DESIGN §6): every injected fault on the `emulated`
+//! The fault matrix (docs/design.md §6): every injected fault on the `emulated`
 //! profile (the real BNO055 and AK60-6 drivers against their wire-level
 //! emulators), each checked from the recording itself, not from the
 //! controller's own report:

@@ -1,4 +1,4 @@
-//! Both legs composed into one control tick (DESIGN §1).
+//! Both legs composed into one control tick (docs/design.md §1).
 //!
 //! [`Controller::tick`] takes the time, the newest IMU sample and motor
 //! feedback of each leg (or their absence) and the classifications that

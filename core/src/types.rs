@@ -294,7 +294,7 @@ impl SentCommand {
     }
 
     /// Whether the motor is released: zero current in servo mode, zero
-    /// torque with zero gains in MIT mode (DESIGN §6).
+    /// torque with zero gains in MIT mode (docs/design.md §6).
     pub fn is_release(&self) -> bool {
         match *self {
             SentCommand::ServoCurrent { current_a } => current_a == 0.0,

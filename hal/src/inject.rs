@@ -1,4 +1,4 @@
-//! Injected faults (DESIGN §6): what `exohal run --fault DEVICE:KIND@T_S`
+//! Injected faults (docs/design.md §6): what `exohal run --fault DEVICE:KIND@T_S`
 //! and a profile's `[[faults]]` put into a run, at `T_S` seconds of run time
 //! (the run's first tick and first recorded message are at 0).
 //!

@@ -1,4 +1,4 @@
-//! The real-time runner (DESIGN §2): the control loop paced by absolute
+//! The real-time runner (docs/design.md §2): the control loop paced by absolute
 //! deadlines on the monotonic clock, a vision thread beside it, and the
 //! statistics a user compares with `cyclictest` on their own machine.
 //!
@@ -235,7 +235,7 @@ impl LatenessHistogram {
 /// Runs `controller` with `devices` in real time. `world`, when the devices
 /// are simulated, is moved to the run time at every tick. See the module doc
 /// for the threads; `stop` behaves as in the virtual-time runner. `rearm` is
-/// the operator's request to re-arm after a fault (DESIGN §6): the runner
+/// the operator's request to re-arm after a fault (docs/design.md §6): the runner
 /// takes it at the next tick, and the supervisor refuses while a fault is
 /// still present. `clock` is the one the devices were built with: its
 /// origin becomes the first deadline.

@@ -1,4 +1,4 @@
-//! The run recorder (DESIGN §5): one MCAP file per run, written by its own
+//! The run recorder (docs/design.md §5): one MCAP file per run, written by its own
 //! thread from a bounded queue, in zstd-compressed chunks.
 //!
 //! # Channels

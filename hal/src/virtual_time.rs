@@ -1,4 +1,4 @@
-//! The virtual-time runner (DESIGN §2): a deterministic discrete-event loop
+//! The virtual-time runner (docs/design.md §2): a deterministic discrete-event loop
 //! for simulated and replayed devices, as fast as the CPU allows.
 //!
 //! Each control period it moves the world to the tick time, takes a camera

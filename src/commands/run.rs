@@ -81,7 +81,7 @@ pub fn run(args: &RunArgs) -> Result<()> {
     } else {
         exohal::run::Pacing::Virtual
     };
-    // The operator re-arms after a fault by typing `arm` (DESIGN §6).
+    // The operator re-arms after a fault by typing `arm` (docs/design.md §6).
     let rearm = Arc::new(AtomicBool::new(false));
     if realtime {
         let rearm = rearm.clone();

@@ -1,4 +1,4 @@
-//! The safety supervisor (DESIGN §6): it checks every tick and takes the
+//! The safety supervisor (docs/design.md §6): it checks every tick and takes the
 //! assistance to zero on any fault.
 //!
 //! * **Checks.** IMU freshness, finite and plausible hip angles (range, and
