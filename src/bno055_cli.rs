@@ -4,7 +4,8 @@
 use exohal_bno055::client::{Bno055Link, LinkPolicy};
 use exohal_bno055::emulator::{Emulator, EmulatorConfig, Faults, Motion, serve};
 use exohal_bno055::mounting::Mounting;
-use exohal_bno055::sensor::{Bno055, ChipInfo, FusionMode, SensorConfig, default_mounting};
+use exohal_bno055::mounting::default_mounting;
+use exohal_bno055::sensor::{Bno055, ChipInfo, FusionMode, SensorConfig};
 use exohal_core::{DeviceError, Leg};
 use exohal_hal::serial::{SerialLink, pty_pair};
 use exohal_sim::{Path, SharedWorld, SimWorld, WalkerConfig};

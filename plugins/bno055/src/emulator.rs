@@ -30,6 +30,7 @@ use crate::registers::{
     CALIBRATION_PROFILE_LEN, CHIP_ID_VALUE, MAX_TRANSFER, OperatingMode, Status, page0, page1,
     scale, sys_trigger, unit_sel,
 };
+use crate::remap::remap_matrix;
 use exohal_core::Leg;
 use exohal_hal::BodyMotion;
 use exohal_hal::serial::{PtyKeepAlive, PtyMaster};
@@ -222,7 +223,7 @@ pub struct EmulatorConfig {
 impl Default for EmulatorConfig {
     fn default() -> Self {
         Self {
-            mounting: crate::sensor::default_mounting(),
+            mounting: crate::mounting::default_mounting(),
             heading_rad: 0.5,
             seed: 1,
             faults: Faults::default(),
@@ -372,29 +373,6 @@ fn page1_writable(reg: u8) -> Option<bool> {
         page1::ACC_CONFIG..=page1::LAST_CONFIG => Some(false),
         _ => None,
     }
-}
-
-/// The axis remap of AXIS_MAP_CONFIG and AXIS_MAP_SIGN as the matrix taking
-/// chip-frame vectors to reported-frame vectors, unless an axis repeats.
-/// The matrix may mirror the frame (determinant −1); see [`remap_rotation`].
-pub fn remap_matrix(config: u8, sign: u8) -> Option<Matrix3<f64>> {
-    let mut m = Matrix3::zeros();
-    let mut used = [false; 3];
-    for i in 0..3 {
-        let axis = ((config >> (2 * i)) & 0x03) as usize;
-        if axis > 2 || used[axis] {
-            return None;
-        }
-        used[axis] = true;
-        let negative = (sign >> (2 - i)) & 1 == 1;
-        m[(i, axis)] = if negative { -1.0 } else { 1.0 };
-    }
-    Some(m)
-}
-
-/// The remap as a rotation, if it is one (each axis once, right-handed).
-pub fn remap_rotation(config: u8, sign: u8) -> Option<Matrix3<f64>> {
-    remap_matrix(config, sign).filter(|m| m.determinant() > 0.0)
 }
 
 impl Emulator {
@@ -1049,29 +1027,7 @@ mod tests {
     }
 
     #[test]
-    fn remaps_that_repeat_an_axis_are_refused() {
-        assert_eq!(remap_matrix(0x24, 0), Some(Matrix3::identity()));
-        assert!(
-            remap_rotation(0x21, 0).is_none(),
-            "x and y swapped alone mirror the frame"
-        );
-        assert!(
-            remap_rotation(0x21, 0x04).is_some(),
-            "the datasheet's placement P0"
-        );
-        assert!(remap_matrix(0x00, 0).is_none(), "every axis from chip x");
-        assert!(
-            remap_rotation(0x24, 0b100).is_none(),
-            "one axis negated mirrors the frame"
-        );
-        assert!(
-            remap_matrix(0x24, 0b100).is_some(),
-            "but is a remap the sensor takes"
-        );
-        assert!(
-            remap_rotation(0x24, 0b110).is_some(),
-            "two negated is a rotation"
-        );
+    fn the_emulator_refuses_a_remap_that_repeats_an_axis() {
         let mut e = emulator();
         assert_eq!(
             ask(&mut e, &[0xAA, 0x00, 0x41, 0x01, 0x00], 0),

@@ -13,6 +13,7 @@ pub mod emulator;
 pub mod mounting;
 pub mod plugin;
 pub mod protocol;
+pub mod remap;
 pub mod registers;
 pub mod sensor;
 

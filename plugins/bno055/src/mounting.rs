@@ -177,6 +177,14 @@ pub fn quaternion_to_euler(q: &UnitQuaternion<f64>) -> (f64, f64, f64) {
     ((-yaw).rem_euclid(std::f64::consts::TAU), roll, pitch)
 }
 
+/// The mounting of the emulated profile and the default of the driver:
+/// sensor −x up the thigh, +z forward (the board flat on the front of the
+/// thigh, its x axis pointing to the knee).
+pub fn default_mounting() -> Mounting {
+    Mounting::new(SignedAxis::new(0, true), SignedAxis::new(2, false), 0.0)
+        .unwrap_or_else(|_| unreachable!("different axes"))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -5,9 +5,8 @@ use crate::client::LinkPolicy;
 use crate::driver::{Bno055Imu, DriverConfig};
 use crate::emulator::{BodyHip, EmulatorConfig, Faults};
 use crate::mounting::{Mounting, SignedAxis};
-use crate::sensor::{
-    AngleUnit, FusionMode, IDENTITY_REMAP, OrientationOutput, SensorConfig, remap_registers,
-};
+use crate::remap::{IDENTITY_REMAP, remap_registers, remap_rotation};
+use crate::sensor::{AngleUnit, FusionMode, OrientationOutput, SensorConfig};
 use exohal_core::{DeviceError, ErrorKind, Imu, Leg};
 use exohal_hal::registry::{
     BuildContext, DeviceKind, Plugin, PluginInfo, default_params, parse_params,
@@ -218,8 +217,7 @@ impl Bno055Params {
 /// an emulator behind a remapping driver must model.
 pub fn chip_mounting(remap: [SignedAxis; 3], reported: &Mounting, tilt_rad: f64) -> Mounting {
     let (config, sign) = remap_registers(remap).unwrap_or((0x24, 0));
-    let matrix =
-        crate::emulator::remap_rotation(config, sign).unwrap_or_else(nalgebra::Matrix3::identity);
+    let matrix = remap_rotation(config, sign).unwrap_or_else(nalgebra::Matrix3::identity);
     // reported = A·chip, so chip_from_thigh = Aᵀ·reported_from_thigh.
     let chip_from_thigh =
         Rotation3::from_matrix_unchecked(matrix.transpose()) * reported.sensor_from_thigh();

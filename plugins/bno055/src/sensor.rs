@@ -1,11 +1,13 @@
 //! One BNO055: bring-up, configuration and sampling over a [`Bno055Link`].
 
 use crate::client::{Bno055Link, LinkPolicy};
+use crate::mounting::default_mounting;
 use crate::mounting::{Mounting, SignedAxis, euler_to_quaternion};
 use crate::registers::{
     CALIBRATION_PROFILE_LEN, CHIP_ID_VALUE, OperatingMode, SystemStatus, page0, scale, sys_trigger,
     system_error_name, timing, unit_sel,
 };
+use crate::remap::{IDENTITY_REMAP, remap_registers};
 use exohal_core::{CalibrationStatus, DeviceError, ErrorKind};
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
@@ -81,14 +83,6 @@ pub struct SensorConfig {
     pub external_crystal: bool,
 }
 
-/// The mounting of the emulated profile and the default of the driver:
-/// sensor −x up the thigh, +z forward (the board flat on the front of the
-/// thigh, its x axis pointing to the knee).
-pub fn default_mounting() -> Mounting {
-    Mounting::new(SignedAxis::new(0, true), SignedAxis::new(2, false), 0.0)
-        .unwrap_or_else(|_| unreachable!("different axes"))
-}
-
 impl Default for SensorConfig {
     fn default() -> Self {
         Self {
@@ -99,33 +93,6 @@ impl Default for SensorConfig {
             mounting: default_mounting(),
             external_crystal: false,
         }
-    }
-}
-
-/// The reset remap: X, Y, Z from chip x, y, z.
-pub const IDENTITY_REMAP: [SignedAxis; 3] = [
-    SignedAxis::new(0, false),
-    SignedAxis::new(1, false),
-    SignedAxis::new(2, false),
-];
-
-/// AXIS_MAP_CONFIG and AXIS_MAP_SIGN of a remap, if it is a rotation (each
-/// chip axis once, right-handed).
-pub fn remap_registers(remap: [SignedAxis; 3]) -> Result<(u8, u8), String> {
-    let mut config = 0u8;
-    let mut sign = 0u8;
-    for (i, a) in remap.iter().enumerate() {
-        config |= (a.axis as u8) << (2 * i);
-        if a.negative {
-            sign |= 1 << (2 - i);
-        }
-    }
-    match crate::emulator::remap_rotation(config, sign) {
-        Some(_) => Ok((config, sign)),
-        None => Err(format!(
-            "[{}, {}, {}] is not a rotation: name each of x, y, z once, with signs that keep the frame right-handed",
-            remap[0], remap[1], remap[2]
-        )),
     }
 }
 
