@@ -7,7 +7,8 @@ pub mod bno055_cli;
 pub mod camera_cli;
 pub mod dataset;
 pub mod eval;
-pub mod fuzz_harness;
+#[cfg(any(test, feature = "fuzzing"))]
+pub mod fuzz;
 pub mod phase_csv;
 pub mod plots;
 pub mod plugins_cli;

@@ -1,48 +1,49 @@
-//! Replays every committed fuzz corpus and crash file through the same
-//! function its fuzz target calls, so CI exercises every target on stable
-//! Rust without libFuzzer. A target without a non-empty corpus fails here.
+//! Every fuzz target in `fuzz/` has a body beside the parser it tests: the
+//! wrapper in `fuzz/fuzz_targets/NAME.rs` calls `CRATE::...::fuzz::NAME`,
+//! and that crate's `fuzz` module defines it and lists it in its `TARGETS`,
+//! which the crate's own tests replay the committed corpus through
+//! (`exohal_testkit::replay_fuzz_corpus`). A target no crate replays
+//! fails here.
 
 use std::path::Path;
 
 #[test]
-fn every_corpus_file_runs_without_panicking() {
-    let fuzz = Path::new(env!("CARGO_MANIFEST_DIR")).join("fuzz");
-    for (target, run) in exohal::fuzz_harness::TARGETS {
-        let mut files = 0;
-        for dir in ["corpus", "artifacts"] {
-            let Ok(entries) = std::fs::read_dir(fuzz.join(dir).join(target)) else {
-                continue;
-            };
-            for entry in entries {
-                let path = entry.unwrap().path();
-                if path.is_file() && path.file_name().is_some_and(|n| n != ".gitkeep") {
-                    run(&std::fs::read(&path).unwrap());
-                    files += 1;
-                }
-            }
-        }
+fn every_fuzz_target_is_replayed_by_the_crate_of_its_parser() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let manifest = std::fs::read_to_string(root.join("fuzz/Cargo.toml")).unwrap();
+    let targets: Vec<&str> = manifest
+        .split("[[bin]]")
+        .skip(1)
+        .filter_map(|bin| bin.split("name = \"").nth(1)?.split('"').next())
+        .collect();
+    assert!(targets.len() >= 8, "{targets:?}");
+    // Where each crate's fuzz module lives, by the name wrappers use.
+    let modules = [
+        ("exohal::fuzz", "src/fuzz.rs"),
+        ("exohal_hal::dynamic::fuzz", "hal/src/dynamic/fuzz.rs"),
+        ("exohal_ak60::fuzz", "plugins/ak60/src/fuzz.rs"),
+        ("exohal_bno055::fuzz", "plugins/bno055/src/fuzz.rs"),
+        ("exohal_c920::fuzz", "plugins/c920/src/fuzz.rs"),
+    ];
+    for target in targets {
+        let wrapper =
+            std::fs::read_to_string(root.join(format!("fuzz/fuzz_targets/{target}.rs"))).unwrap();
+        let (module, file) = modules
+            .iter()
+            .find(|(module, _)| wrapper.contains(&format!("{module}::{target}(")))
+            .unwrap_or_else(|| panic!("fuzz target {target} calls no crate's fuzz module"));
+        let body = std::fs::read_to_string(root.join(file)).unwrap();
         assert!(
-            files > 0,
-            "fuzz target {target} has no corpus in fuzz/corpus/{target}"
-        );
-        println!("{target}: {files} inputs replayed");
-    }
-}
-
-#[test]
-fn every_target_has_a_fuzz_binary() {
-    let manifest =
-        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("fuzz/Cargo.toml"))
-            .unwrap();
-    for (target, _) in exohal::fuzz_harness::TARGETS {
-        assert!(
-            manifest.contains(&format!("name = \"{target}\"")),
-            "fuzz/Cargo.toml lacks target {target}"
+            body.contains(&format!("pub fn {target}(data: &[u8])")),
+            "{module} has no body {target}"
         );
         assert!(
-            Path::new(env!("CARGO_MANIFEST_DIR"))
-                .join(format!("fuzz/fuzz_targets/{target}.rs"))
-                .exists()
+            body.contains(&format!("(\"{target}\", {target})")),
+            "{file} does not list {target} in its TARGETS, so its tests do not replay it"
+        );
+        assert!(
+            body.contains("exohal_testkit::replay_fuzz_corpus(super::TARGETS)"),
+            "{file} does not replay its TARGETS"
         );
     }
 }

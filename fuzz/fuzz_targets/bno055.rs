@@ -1,4 +1,4 @@
 #![no_main]
 use libfuzzer_sys::fuzz_target;
 
-fuzz_target!(|data: &[u8]| exohal::fuzz_harness::bno055(data));
+fuzz_target!(|data: &[u8]| exohal_bno055::fuzz::bno055(data));

@@ -1,4 +1,4 @@
 #![no_main]
 use libfuzzer_sys::fuzz_target;
 
-fuzz_target!(|data: &[u8]| exohal::fuzz_harness::camera_frame(data));
+fuzz_target!(|data: &[u8]| exohal_c920::fuzz::camera_frame(data));

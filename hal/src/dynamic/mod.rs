@@ -19,6 +19,8 @@
 
 mod descriptor;
 mod device;
+#[cfg(any(test, feature = "fuzzing"))]
+pub mod fuzz;
 
 pub use descriptor::{
     DescriptorError, MAX_FLOATS, MAX_NAME_LEN, MAX_PARAMS, MAX_TEXT_LEN, Manifest, ParamSchema,

@@ -10,6 +10,8 @@ pub mod driver;
 pub mod emulated_bus;
 pub mod emulator;
 pub mod faults;
+#[cfg(any(test, feature = "fuzzing"))]
+pub mod fuzz;
 pub mod mit;
 pub mod plugin;
 pub mod servo;

@@ -10,11 +10,13 @@
 pub mod client;
 pub mod driver;
 pub mod emulator;
+#[cfg(any(test, feature = "fuzzing"))]
+pub mod fuzz;
 pub mod mounting;
 pub mod plugin;
 pub mod protocol;
-pub mod remap;
 pub mod registers;
+pub mod remap;
 pub mod sensor;
 
 pub use plugin::Bno055Plugin;

@@ -7,6 +7,8 @@
 pub mod caps;
 pub mod device;
 pub mod folder;
+#[cfg(any(test, feature = "fuzzing"))]
+pub mod fuzz;
 pub mod mjpeg;
 pub mod plugin;
 pub mod resize;

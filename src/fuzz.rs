@@ -1,0 +1,96 @@
+//! Bodies of the fuzz targets whose parsers are this crate's: the
+//! `exohal phase` CSV reader, the candump reader of `exohal ak60 decode`,
+//! and two paths that run through hal's parsers into this crate's code: a
+//! profile through the built-in registry (its sections are checked by the
+//! plugins the registry assembles here), and a recording read back,
+//! evaluated and re-run.
+//!
+//! Each body must return normally for any input: an error is fine, a
+//! panic is a bug. `fuzz/fuzz_targets/NAME.rs` is a one-line wrapper of
+//! one; this crate's tests replay the committed corpus through them
+//! (`exohal_testkit::replay_fuzz_corpus`). Compiled for tests and under the
+//! `fuzzing` feature only, never into the shipped library.
+
+use crate::phase_csv::{PhaseOptions, run_phase};
+use std::io::sink;
+
+/// Target `phase_csv`: the `exohal phase` CSV reader and the estimator
+/// behind it.
+pub fn phase_csv(data: &[u8]) {
+    let _ = run_phase(data, sink(), sink(), &PhaseOptions::default());
+}
+
+/// Target `profile`: the profile loader, TOML plus `--set` overrides. The
+/// input is the profile text, then optionally a line `---` and one override
+/// (`key=value`) per line.
+pub fn profile(data: &[u8]) {
+    let Ok(text) = std::str::from_utf8(data) else {
+        return;
+    };
+    let (toml, overrides) = text.split_once("\n---\n").unwrap_or((text, ""));
+    let overrides: Vec<String> = overrides.lines().map(str::to_string).collect();
+    let mut registry = crate::run::registry();
+    registry.forbid_libraries();
+    let _ = exohal_hal::Profile::parse("fuzz.toml", toml, &overrides, &registry);
+}
+
+/// Target `recording`: the MCAP reading path of `exohal replay` and
+/// `exohal eval`. Truncated and corrupted files are errors, never panics;
+/// whatever reads is then evaluated and re-run.
+pub fn recording(data: &[u8]) {
+    let Ok(recording) = exohal_hal::recording::Recording::parse(data) else {
+        return;
+    };
+    let _ = crate::eval::evaluate(&mut recording.cursor(), None, &mut |_| {});
+    let registry = crate::run::registry();
+    let _ = crate::replay::check_recording(&recording, "fuzz.mcap", &registry);
+}
+
+/// Target `ak60`: the candump line reader and the AK60-6 frame decoders
+/// (servo feedback and commands, MIT legacy and V3, in both modes and both
+/// position sides) behind `exohal ak60 decode`. Every line of the input is
+/// one candump line.
+pub fn ak60(data: &[u8]) {
+    use crate::ak60_cli::{DecodeOptions, Mode, decode};
+    use exohal_ak60::servo::PositionSide;
+    for (mode, position_side) in [
+        (Mode::Servo, PositionSide::Output),
+        (Mode::Mit, PositionSide::Rotor),
+    ] {
+        let options = DecodeOptions {
+            mode,
+            position_side,
+            ..DecodeOptions::default()
+        };
+        let (mut out, mut err) = (Vec::new(), Vec::new());
+        let counts = decode(data, &mut out, &mut err, &options).unwrap_or_default();
+        // One JSON line per frame decoded, one stderr line per one not.
+        assert_eq!(
+            out.iter().filter(|&&b| b == b'\n').count() as u64,
+            counts.decoded
+        );
+        assert_eq!(
+            err.iter().filter(|&&b| b == b'\n').count() as u64,
+            counts.not_understood
+        );
+    }
+}
+
+/// A fuzz target's body.
+pub type Body = fn(&[u8]);
+
+/// The bodies here, by target name.
+pub const TARGETS: &[(&str, Body)] = &[
+    ("phase_csv", phase_csv),
+    ("profile", profile),
+    ("recording", recording),
+    ("ak60", ak60),
+];
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn the_committed_fuzz_corpus_replays() {
+        exohal_testkit::replay_fuzz_corpus(super::TARGETS);
+    }
+}
