@@ -25,12 +25,12 @@
 //!   its profile's `[course]` (`path` or `segments`, as in `[world]`),
 //!   assumed walked whole.
 
-use crate::report::{StepReport, by_class, percent};
 use crate::sparc::sparc;
 use exohal_core::{LegTelemetry, MotorCommand, Terrain, TickOutput};
 use exohal_hal::StepScorer;
 use exohal_hal::record::TickMessage;
 use exohal_hal::recording::{MessageSource, Recorded};
+use exohal_hal::report::{StepReport, by_class, percent};
 use serde::Serialize;
 use std::collections::BTreeMap;
 

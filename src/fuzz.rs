@@ -29,7 +29,7 @@ pub fn profile(data: &[u8]) {
     };
     let (toml, overrides) = text.split_once("\n---\n").unwrap_or((text, ""));
     let overrides: Vec<String> = overrides.lines().map(str::to_string).collect();
-    let mut registry = crate::run::registry();
+    let mut registry = crate::builtin::registry();
     registry.forbid_libraries();
     let _ = exohal_hal::Profile::parse("fuzz.toml", toml, &overrides, &registry);
 }
@@ -42,7 +42,7 @@ pub fn recording(data: &[u8]) {
         return;
     };
     let _ = crate::eval::evaluate(&mut recording.cursor(), None, &mut |_| {});
-    let registry = crate::run::registry();
+    let registry = crate::builtin::registry();
     let _ = crate::replay::check_recording(&recording, "fuzz.mcap", &registry);
 }
 

@@ -4,6 +4,7 @@
 
 pub mod ak60_cli;
 pub mod bno055_cli;
+pub mod builtin;
 pub mod camera_cli;
 pub mod dataset;
 pub mod eval;
@@ -13,8 +14,6 @@ pub mod phase_csv;
 pub mod plots;
 pub mod plugins_cli;
 pub mod replay;
-pub mod report;
-pub mod run;
 pub mod sparc;
 pub mod study;
 pub mod table;

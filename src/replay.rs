@@ -330,7 +330,7 @@ pub struct Counterfactual {
     pub rerun_precision: [Option<f64>; 3],
     /// The re-run's summary.
     #[serde(skip)]
-    pub summary: Option<crate::run::Summary>,
+    pub summary: Option<exohal_hal::RunReport>,
 }
 
 /// Step starts of the recording at `path`: (leg, time, class of the gain
@@ -422,7 +422,7 @@ pub fn counterfactual(
     overrides: &[String],
     out: &Path,
     registry: &Registry,
-    stop: &std::sync::atomic::AtomicBool,
+    operator: &exohal_hal::Operator,
     progress: &mut dyn FnMut(f64),
 ) -> Result<Counterfactual, String> {
     let mut original = RecordingReader::open(file, Pixels::Skip).map_err(|e| e.to_string())?;
@@ -434,13 +434,11 @@ pub fn counterfactual(
         out,
         registry,
     )?;
-    let rearm = std::sync::atomic::AtomicBool::new(false);
-    let summary = crate::run::run_profile(
+    let summary = exohal_hal::run_session(
         &profile,
         registry,
-        crate::run::Pacing::Virtual,
-        stop,
-        &rearm,
+        exohal_hal::Pacing::Virtual,
+        operator,
         progress,
     )
     .map_err(|e| e.to_string())?;
@@ -479,7 +477,7 @@ impl Counterfactual {
     /// The human-readable report.
     pub fn render(&self) -> String {
         use std::fmt::Write;
-        let pct = crate::report::percent;
+        let pct = exohal_hal::report::percent;
         let mut s = String::new();
         let _ = writeln!(
             s,

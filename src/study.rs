@@ -3,9 +3,9 @@
 //! pooled over all of them.
 
 use crate::eval::{Evaluation, Series, StepRow, evaluate};
-use crate::report::{Transition, by_class, percent};
 use exohal_core::Terrain;
 use exohal_hal::recording::{Pixels, RecordingReader};
+use exohal_hal::report::{Transition, by_class, percent};
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};

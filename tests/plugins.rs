@@ -446,7 +446,7 @@ fn the_c_header_lays_out_every_type_as_rust_does() {
 fn a_device_keeps_its_library_loaded() {
     use exohal_core::{Frame, PixelFormat};
     use exohal_hal::{BuildContext, RunClock, SharedResources};
-    let registry = exohal::run::registry();
+    let registry = exohal::builtin::registry();
     let (_, plugin) = registry.load_library(Path::new(&example())).unwrap();
     let ctx = BuildContext {
         section: "classifier".into(),

@@ -67,13 +67,13 @@ fn protocol(mode: Mode, seed: u64) -> Outcome {
     let mut ticks = Vec::new();
     let mut stride_steps: [Vec<(i64, u32)>; 2] = [Vec::new(), Vec::new()];
     let mut sim = Sim(world.clone());
-    let stop = std::sync::atomic::AtomicBool::new(false);
+    let operator = exohal_hal::Operator::new();
     run_virtual(
         &mut controller,
         &mut devices,
         &mut sim,
         &VirtualConfig::default(),
-        &stop,
+        &operator,
         None,
         &mut |view| {
             let (out, truth) = (view.output, view.truth);

@@ -16,13 +16,16 @@ pub mod clock;
 pub mod devices;
 pub mod dynamic;
 pub mod inject;
+pub mod operator;
 pub mod profile;
 pub mod real_time;
 pub mod record;
 pub mod recording;
 pub mod registry;
+pub mod report;
 pub mod score;
 pub mod serial;
+pub mod session;
 pub mod slcan;
 pub mod socketcan;
 pub mod virtual_time;
@@ -30,6 +33,7 @@ pub mod virtual_time;
 pub use clock::RunClock;
 pub use devices::Devices;
 pub use inject::{FaultSpec, FaultTarget, Injection};
+pub use operator::Operator;
 pub use profile::{DeviceSection, Profile, ProfileError};
 pub use real_time::{RealTimeConfig, RealTimeRun, run_real_time};
 pub use record::{RecordMode, RecordSink, RecordStats, Recorder, TickEvents, TickView};
@@ -37,4 +41,7 @@ pub use registry::{
     BodyMotion, BuildContext, DeviceKind, Plugin, PluginInfo, Registry, SharedResources,
 };
 pub use score::{RunScore, StepScorer};
+pub use session::{
+    Pacing, RunFailure, RunReport, RunWorld, WorldPlugin, load_profile, run_session,
+};
 pub use virtual_time::{VirtualConfig, VirtualRun, World, run_virtual};

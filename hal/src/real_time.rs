@@ -24,6 +24,7 @@
 
 use crate::clock::RunClock;
 use crate::devices::{DeviceFailures, Devices, read_legs, write_legs};
+use crate::operator::Operator;
 use crate::record::{RecordSink, TickEvents, TickView};
 use crate::virtual_time::{RunError, World, classify_guarded};
 use exohal_core::{Classification, Controller, DeviceError, Leg, TickInput};
@@ -234,10 +235,9 @@ impl LatenessHistogram {
 
 /// Runs `controller` with `devices` in real time. `world`, when the devices
 /// are simulated, is moved to the run time at every tick. See the module doc
-/// for the threads; `stop` behaves as in the virtual-time runner. `rearm` is
-/// the operator's request to re-arm after a fault (docs/design.md §6): the runner
-/// takes it at the next tick, and the supervisor refuses while a fault is
-/// still present. `clock` is the one the devices were built with: its
+/// for the threads; `operator` is read as in the virtual-time runner: a stop
+/// ends the run, and a re-arm after a fault (docs/design.md §6) is taken at
+/// the next tick, the supervisor refusing while a fault is still present. `clock` is the one the devices were built with: its
 /// origin becomes the first deadline.
 // Every argument is a distinct input of the run; a struct would only move
 // the list elsewhere.
@@ -247,8 +247,7 @@ pub fn run_real_time(
     devices: Devices,
     mut world: Option<&mut dyn World>,
     config: &RealTimeConfig,
-    stop: &AtomicBool,
-    rearm: &AtomicBool,
+    operator: &Operator,
     frames: Option<RecordSink>,
     clock: &RunClock,
     on_tick: &mut dyn FnMut(&TickView<'_>),
@@ -380,7 +379,7 @@ pub fn run_real_time(
         }
         lateness.record(now_ns().saturating_sub(deadline));
         let mut events = TickEvents::default();
-        if stop.load(Ordering::Relaxed) && !run.interrupted {
+        if operator.stop_requested() && !run.interrupted {
             run.interrupted = true;
             controller.report_external_fault();
             events.external_fault = true;
@@ -418,7 +417,7 @@ pub fn run_real_time(
         if !armed {
             armed = controller.arm().is_ok();
             events.arm = true;
-        } else if rearm.swap(false, Ordering::Relaxed) && !run.interrupted {
+        } else if operator.take_rearm() && !run.interrupted {
             let _ = controller.arm();
             events.arm = true;
         }

@@ -245,6 +245,7 @@ pub fn default_params<T: serde::Serialize>(value: &T) -> toml::Table {
 #[derive(Default)]
 pub struct Registry {
     plugins: Vec<Arc<dyn Plugin>>,
+    worlds: Vec<Arc<dyn crate::session::WorldPlugin>>,
     search_path: Vec<PathBuf>,
     libraries: Mutex<Vec<(PathBuf, Arc<DynamicPlugin>)>>,
     no_libraries: bool,
@@ -261,6 +262,17 @@ impl Registry {
         let name = plugin.info().name;
         self.plugins.retain(|p| p.info().name != name);
         self.plugins.push(Arc::from(plugin));
+    }
+
+    /// Adds a maker of worlds (a simulated walk, a recording played back):
+    /// what a run whose profile it serves runs in.
+    pub fn register_world(&mut self, world: Box<dyn crate::session::WorldPlugin>) {
+        self.worlds.push(Arc::from(world));
+    }
+
+    /// The makers of worlds, in the order they were registered.
+    pub fn worlds(&self) -> &[Arc<dyn crate::session::WorldPlugin>] {
+        &self.worlds
     }
 
     /// The built-in plugin called `name`.

@@ -13,10 +13,10 @@
 //! bit for bit.
 
 use crate::devices::{DeviceFailures, Devices, read_legs, write_legs};
+use crate::operator::Operator;
 use crate::record::{RecordSink, TickEvents, TickView};
 use exohal_core::{Classification, Controller, DeviceError, Leg, Terrain, TickInput};
 use std::collections::VecDeque;
-use std::sync::atomic::{AtomicBool, Ordering};
 
 /// What the runner needs of the world besides the devices: to move it in
 /// time, to know when it is over, and the truth for scoring.
@@ -105,7 +105,9 @@ const MOTOR_NAMES: [&str; 2] = ["motor.left", "motor.right"];
 /// sees every tick (input, output, the truth under each leg, what the runner
 /// told the controller); `frames`, when recording, gets every camera frame.
 ///
-/// When `stop` turns true (Ctrl-C, SIGTERM), the runner reports an external
+/// `operator` steers the run. A re-arm request after a fault is taken at
+/// the next tick (the supervisor refuses while a fault is still present).
+/// When a stop is asked for (Ctrl-C, SIGTERM), the runner reports an external
 /// fault to the controller, keeps ticking until the supervisor has ramped
 /// the assistance to zero and released the motors, then stops them and
 /// returns with [`VirtualRun::interrupted`] set.
@@ -120,7 +122,7 @@ pub fn run_virtual(
     devices: &mut Devices,
     world: &mut dyn World,
     config: &VirtualConfig,
-    stop: &AtomicBool,
+    operator: &Operator,
     frames: Option<&RecordSink>,
     on_tick: &mut dyn FnMut(&TickView<'_>),
 ) -> Result<VirtualRun, RunError> {
@@ -154,7 +156,7 @@ pub fn run_virtual(
             break;
         }
         let mut events = TickEvents::default();
-        if stop.load(Ordering::Relaxed) && !run.interrupted {
+        if operator.stop_requested() && !run.interrupted {
             run.interrupted = true;
             controller.report_external_fault();
             events.external_fault = true;
@@ -226,6 +228,9 @@ pub fn run_virtual(
         );
         if !armed {
             armed = controller.arm().is_ok();
+            events.arm = true;
+        } else if operator.take_rearm() && !run.interrupted {
+            let _ = controller.arm();
             events.arm = true;
         }
         on_tick(&TickView {

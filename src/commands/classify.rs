@@ -28,7 +28,7 @@ pub struct ClassifyArgs {
 }
 
 pub fn classify(args: &ClassifyArgs) -> Result<()> {
-    let registry = exohal::run::registry();
+    let registry = exohal::builtin::registry();
     let doc = exohal::camera_cli::classify(
         &registry,
         &exohal::camera_cli::ClassifyOptions {

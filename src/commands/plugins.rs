@@ -32,7 +32,7 @@ pub fn plugins(command: &PluginsCommand) -> Result<()> {
         println!("{text}");
         return Ok(());
     }
-    let registry = exohal::run::registry();
+    let registry = exohal::builtin::registry();
     for p in registry.plugins() {
         let info = p.info();
         let kinds: Vec<&str> = info.kinds.iter().map(|k| k.name()).collect();

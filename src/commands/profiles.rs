@@ -19,12 +19,12 @@ pub enum ProfilesCommand {
 }
 
 pub fn profiles(command: &ProfilesCommand) -> Result<()> {
-    let registry = exohal::run::registry();
+    let registry = exohal::builtin::registry();
     let dir = profiles_dir();
     match command {
         ProfilesCommand::List => {
             for (name, origin) in exohal_hal::profile::available(dir.as_deref()) {
-                let description = exohal::run::load_profile(
+                let description = exohal_hal::load_profile(
                     &origin_spec(&name, &origin),
                     &[],
                     &registry,
@@ -36,7 +36,7 @@ pub fn profiles(command: &ProfilesCommand) -> Result<()> {
             }
         }
         ProfilesCommand::Show { name, set } => {
-            let profile = exohal::run::load_profile(name, set, &registry, dir.as_deref())?;
+            let profile = exohal_hal::load_profile(name, set, &registry, dir.as_deref())?;
             warn_about(&profile);
             println!("# {}", profile.origin);
             print!("{}", toml::to_string_pretty(&profile.resolved)?);

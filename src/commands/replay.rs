@@ -5,8 +5,6 @@ use anyhow::{Context, Result};
 use clap::Args;
 use indicatif::ProgressBar;
 use std::path::PathBuf;
-use std::sync::Arc;
-use std::sync::atomic::AtomicBool;
 
 #[derive(Args)]
 pub struct ReplayArgs {
@@ -31,11 +29,11 @@ pub struct ReplayArgs {
 }
 
 pub fn replay(args: &ReplayArgs) -> Result<()> {
-    let registry = exohal::run::registry();
+    let registry = exohal::builtin::registry();
     if let (Some(classifier), Some(out)) = (&args.classifier, &args.out) {
-        let stop = Arc::new(AtomicBool::new(false));
+        let operator = exohal_hal::Operator::new();
         for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-            signal_hook::flag::register(signal, stop.clone())
+            signal_hook::flag::register(signal, operator.stop_flag())
                 .context("cannot install the signal handler")?;
         }
         let bar = ProgressBar::new(1000);
@@ -49,7 +47,7 @@ pub fn replay(args: &ReplayArgs) -> Result<()> {
             &args.set,
             out,
             &registry,
-            &stop,
+            &operator,
             &mut |share| bar.set_position((share * 1000.0) as u64),
         )
         .map_err(anyhow::Error::msg)?;

@@ -22,7 +22,8 @@ pub struct RunArgs {
     duration: Option<f64>,
     /// Paces the run in real time (the real-time runner: absolute deadlines,
     /// a vision thread, jitter statistics). After a safety fault, type `arm`
-    /// and Enter to re-arm once the fault has cleared.
+    /// and Enter to re-arm once the fault has cleared; `stop` and Enter ends
+    /// the run as Ctrl-C does.
     #[arg(long)]
     realtime: bool,
     /// Also writes the summary as JSON to this file.
@@ -39,7 +40,7 @@ pub struct RunArgs {
 }
 
 pub fn run(args: &RunArgs) -> Result<()> {
-    let registry = exohal::run::registry();
+    let registry = exohal::builtin::registry();
     let mut set = args.set.clone();
     if let Some(d) = args.duration {
         set.push(format!("run.duration_s={d}"));
@@ -52,25 +53,27 @@ pub fn run(args: &RunArgs) -> Result<()> {
         set.push(format!("run.record={}", toml::Value::String(path.into())));
     }
     let mut profile =
-        exohal::run::load_profile(&args.profile, &set, &registry, profiles_dir().as_deref())?;
+        exohal_hal::load_profile(&args.profile, &set, &registry, profiles_dir().as_deref())?;
     warn_about(&profile);
     profile.add_faults(&args.faults, &registry)?;
     // Ctrl-C and SIGTERM end the run cleanly: the runner ramps the motors to
     // zero and releases them, and the summary is still written.
-    let stop = Arc::new(AtomicBool::new(false));
+    // The operator's hand on the run: Ctrl-C and SIGTERM stop it, and in
+    // real time `arm` on stdin re-arms after a fault (docs/design.md §6).
+    let operator = exohal_hal::Operator::new();
     for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-        signal_hook::flag::register(signal, stop.clone())
+        signal_hook::flag::register(signal, operator.stop_flag())
             .context("cannot install the signal handler")?;
     }
     // Real hardware (or its wire-level emulators) runs in real time only.
-    let hardware = exohal::run::hardware_section(&profile, &registry);
+    let hardware = exohal_hal::session::hardware_section(&profile, &registry);
     if let (Some(section), false) = (&hardware, args.realtime) {
         eprintln!("{section} drives real hardware: running in real time");
     }
     let realtime = args.realtime || hardware.is_some();
     let pacing = if realtime {
         let r = &profile.run;
-        exohal::run::Pacing::RealTime(exohal_hal::RealTimeConfig {
+        exohal_hal::Pacing::RealTime(exohal_hal::RealTimeConfig {
             rate_hz: r.rate_hz,
             duration_s: r.duration_s,
             spin_us: r.spin_us,
@@ -79,17 +82,13 @@ pub fn run(args: &RunArgs) -> Result<()> {
             cpu: r.cpu,
         })
     } else {
-        exohal::run::Pacing::Virtual
+        exohal_hal::Pacing::Virtual
     };
-    // The operator re-arms after a fault by typing `arm` (docs/design.md §6).
-    let rearm = Arc::new(AtomicBool::new(false));
     if realtime {
-        let rearm = rearm.clone();
+        let operator = operator.clone();
         std::thread::spawn(move || {
             for line in io::stdin().lines().map_while(Result::ok) {
-                if line.trim() == "arm" {
-                    rearm.store(true, Ordering::Relaxed);
-                }
+                operator.command(&line);
             }
         });
     }
@@ -113,10 +112,9 @@ pub fn run(args: &RunArgs) -> Result<()> {
             }
         })
     };
-    let summary =
-        exohal::run::run_profile(&profile, &registry, pacing, &stop, &rearm, &mut |share| {
-            done.store((share * 1000.0) as u64, Ordering::Relaxed)
-        });
+    let summary = exohal_hal::run_session(&profile, &registry, pacing, &operator, &mut |share| {
+        done.store((share * 1000.0) as u64, Ordering::Relaxed)
+    });
     drawing.store(false, Ordering::Relaxed);
     let _ = drawer.join();
     bar.finish_and_clear();

@@ -111,7 +111,7 @@ pub fn exosuit_section(path: &str, plugin: &str, kind: exohal_hal::DeviceKind) -
         Some(plugin.to_string()),
         "[{path}] plugin"
     );
-    exohal::run::registry()
+    exohal::builtin::registry()
         .get(plugin)
         .unwrap()
         .validate(kind, &section)

@@ -468,3 +468,42 @@ impl Plugin for ReplayPlugin {
         Ok(Box::new(ReplayMotor(world_of(ctx)?, leg)))
     }
 }
+
+/// A recording as a run's world: the profile's `[replay]`.
+pub struct ReplayWorldPlugin;
+
+impl exohal_hal::WorldPlugin for ReplayWorldPlugin {
+    fn table(&self) -> &'static str {
+        "replay"
+    }
+
+    fn serves(&self, profile: &exohal_hal::Profile) -> bool {
+        profile.replay.is_some()
+    }
+
+    fn check(&self, _profile: &exohal_hal::Profile) -> Result<(), (String, String)> {
+        // The file is opened, and its absence reported, when the run starts.
+        Ok(())
+    }
+
+    fn open(&self, profile: &exohal_hal::Profile) -> Result<exohal_hal::RunWorld, String> {
+        let replay = profile
+            .replay
+            .as_ref()
+            .ok_or("the profile has no [replay]")?;
+        if replay.file.as_os_str().is_empty() {
+            return Err(
+                "replay.file is not set: name the recording with --set replay.file=run.mcap".into(),
+            );
+        }
+        let tape = ReplayWorld::open(&replay.file)?;
+        let (playing, ended) = (tape.clone(), tape.clone());
+        Ok(exohal_hal::RunWorld {
+            handle: tape.handle(),
+            world: Box::new(tape),
+            body: None,
+            progress: Box::new(move |t_ns| playing.progress(t_ns)),
+            stopped_early: Box::new(move || ended.read_error()),
+        })
+    }
+}

@@ -288,6 +288,51 @@ impl exohal_hal::World for SimRunWorld {
     }
 }
 
+/// The simulated world as a run's world: the profile's `[world]` (and its
+/// `[course]`, the path eval measures a recording's distance along, checked
+/// alike).
+pub struct SimWorldPlugin;
+
+impl exohal_hal::WorldPlugin for SimWorldPlugin {
+    fn table(&self) -> &'static str {
+        "world"
+    }
+
+    fn serves(&self, profile: &exohal_hal::Profile) -> bool {
+        profile.world.is_some()
+    }
+
+    fn check(&self, profile: &exohal_hal::Profile) -> Result<(), (String, String)> {
+        for (key, table) in [("world", &profile.world), ("course", &profile.course)] {
+            if let Some(table) = table {
+                WorldConfig::parse(table).map_err(|message| (key.to_string(), message))?;
+            }
+        }
+        Ok(())
+    }
+
+    fn open(&self, profile: &exohal_hal::Profile) -> Result<exohal_hal::RunWorld, String> {
+        let table = profile.world.as_ref().ok_or("the profile has no [world]")?;
+        let shared =
+            WorldConfig::build(table, profile.run.seed).map_err(|m| format!("[world] {m}"))?;
+        let sim = SimRunWorld(shared.clone());
+        let handle = sim.handle();
+        let length_m = shared.lock().map_or(1.0, |w| w.path().length_m());
+        let walked = shared.clone();
+        Ok(exohal_hal::RunWorld {
+            world: Box::new(sim),
+            handle,
+            body: Some(Arc::new(SimBody(shared))),
+            progress: Box::new(move |_t_ns| {
+                walked
+                    .lock()
+                    .map_or(0.0, |w| w.sample().distance_m / length_m)
+            }),
+            stopped_early: Box::new(|| None),
+        })
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -2,11 +2,11 @@
 //! exactly as the built-in one: frame by frame for the same seed and
 //! frames, and over a whole simulated run.
 
-use exohal::run::{Pacing, load_profile, registry, run_profile};
+use exohal::builtin::registry;
 use exohal_core::{Frame, PixelFormat, Terrain};
 use exohal_hal::{BuildContext, DeviceKind, Plugin, RunClock, SharedResources};
+use exohal_hal::{Operator, Pacing, load_profile, run_session};
 use std::path::PathBuf;
-use std::sync::atomic::AtomicBool;
 
 /// The library cargo built for this test (this crate's cdylib).
 fn library() -> PathBuf {
@@ -85,10 +85,8 @@ fn a_whole_simulated_run_is_the_same_either_way() {
     let r = registry();
     let run = |sets: &[String]| {
         let profile = load_profile("sim", sets, &r, None).unwrap();
-        let stop = AtomicBool::new(false);
-        let rearm = AtomicBool::new(false);
         let mut summary =
-            run_profile(&profile, &r, Pacing::Virtual, &stop, &rearm, &mut |_| {}).unwrap();
+            run_session(&profile, &r, Pacing::Virtual, &Operator::new(), &mut |_| {}).unwrap();
         summary.wall = Default::default();
         summary.profile.clear();
         summary

@@ -1,8 +1,8 @@
 //! The per-step decisions scored as the paper scores them, in the one shape
 //! `exohal run`, `exohal eval` and the counterfactual replay all report.
 
+use crate::score::RunScore;
 use exohal_core::Terrain;
-use exohal_hal::RunScore;
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::fmt::Write;

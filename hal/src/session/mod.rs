@@ -1,0 +1,554 @@
+//! A run session: from a resolved profile, the world, the devices, fault
+//! injection and the recorder built, driven by either runner
+//! ([`Pacing`]), observed tick by tick by one [`RunObserver`]-like closure
+//! both runners call (so that virtual and real time report alike), and
+//! summarised in one [`RunReport`]. The operator steers it through an
+//! [`Operator`]: re-arm after a fault, stop.
+
+mod report;
+mod world;
+
+pub use report::{
+    DeviceFailureSummary, GainTime, InjectedFaultSummary, RecordingSummary, RunReport,
+    SafetyEventSummary, Wall,
+};
+pub use world::{RunWorld, WorldHandle, WorldPlugin};
+
+use crate::operator::Operator;
+use crate::record::LogLevel;
+use crate::{
+    BuildContext, Devices, Profile, RealTimeConfig, RecordMode, Recorder, Registry, StepScorer,
+    TickView, VirtualConfig, run_real_time, run_virtual,
+};
+use exohal_core::{Controller, Leg};
+use report::{
+    REARMED, REARMED_ACTION, RunCounts, SafetyEvent, VISION_LOST, VISION_LOST_ACTION,
+    VISION_RESTORED, VISION_RESTORED_ACTION, cpu_time_s, note, summarise,
+};
+use std::collections::BTreeMap;
+use std::time::{Instant, SystemTime};
+
+/// Loads profile `spec` with `overrides` and checks everything in it
+/// before anything opens, the tables the world plugins read included.
+pub fn load_profile(
+    spec: &str,
+    overrides: &[String],
+    registry: &Registry,
+    dir: Option<&std::path::Path>,
+) -> Result<Profile, crate::ProfileError> {
+    let profile = Profile::load(spec, overrides, registry, dir)?;
+    for world in registry.worlds() {
+        world
+            .check(&profile)
+            .map_err(|(key, message)| crate::ProfileError {
+                origin: profile.origin.clone(),
+                line: None,
+                key: Some(key),
+                message,
+            })?;
+    }
+    Ok(profile)
+}
+
+/// The first device section of `profile` whose plugin drives real hardware
+/// (or a wire-level emulator of it), as `[imu.left] bno055`: such a profile
+/// runs in real time only.
+pub fn hardware_section(profile: &Profile, registry: &Registry) -> Option<String> {
+    let sections = [&profile.camera, &profile.classifier]
+        .into_iter()
+        .chain(profile.imu.iter())
+        .chain(profile.motor.iter());
+    for s in sections {
+        if registry.for_section(s).is_some_and(|p| p.is_hardware()) {
+            return Some(format!("[{}] {}", s.section, s.plugin));
+        }
+    }
+    None
+}
+
+/// What went wrong setting up or running.
+#[derive(Debug, thiserror::Error)]
+pub enum RunFailure {
+    /// The profile cannot run as it is.
+    #[error("{origin}: {message}")]
+    Setup {
+        /// The profile.
+        origin: String,
+        /// What is wrong.
+        message: String,
+    },
+    /// A device failed during the run.
+    #[error(transparent)]
+    Device(#[from] crate::virtual_time::RunError),
+}
+
+/// How to pace a run.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Pacing {
+    /// Virtual time, as fast as the CPU allows.
+    Virtual,
+    /// The real-time runner.
+    RealTime(RealTimeConfig),
+}
+
+/// The session: builds `profile`'s world, devices, injected faults and
+/// recorder from `registry`, runs them under `pacing`, and reports. The
+/// `operator` stops the run (motors ramped to zero first) or re-arms after
+/// a fault; `progress` is told the share of the run done, now and then,
+/// from the control loop (it must not block).
+pub fn run_session(
+    profile: &Profile,
+    registry: &Registry,
+    pacing: Pacing,
+    operator: &Operator,
+    progress: &mut dyn FnMut(f64),
+) -> Result<RunReport, RunFailure> {
+    let setup = |message: String| RunFailure::Setup {
+        origin: profile.origin.clone(),
+        message,
+    };
+    if let (Pacing::Virtual, Some(section)) = (&pacing, hardware_section(profile, registry)) {
+        return Err(setup(format!(
+            "{section} drives real hardware, which runs in real time only (exohal run switches to real time for such profiles by itself)"
+        )));
+    }
+    // The world: the one a world plugin makes for this profile (a
+    // simulated walk, a recording played back), or none (real hardware
+    // everywhere).
+    let serving: Vec<_> = registry
+        .worlds()
+        .iter()
+        .filter(|w| w.serves(profile))
+        .collect();
+    let run_world = match serving.as_slice() {
+        [] if matches!(pacing, Pacing::Virtual) => {
+            let tables: Vec<String> = registry
+                .worlds()
+                .iter()
+                .map(|w| format!("[{}]", w.table()))
+                .collect();
+            return Err(setup(format!(
+                "this profile has none of {}, and virtual time needs a world",
+                tables.join(", ")
+            )));
+        }
+        [] => None,
+        [one] => Some(one.open(profile).map_err(setup)?),
+        several => {
+            let tables: Vec<String> = several.iter().map(|w| format!("[{}]", w.table())).collect();
+            return Err(setup(format!(
+                "a profile has one world, and this one has {}: keep one",
+                tables.join(" and ")
+            )));
+        }
+    };
+    let (mut world, handle, body, done, stopped_early) = match run_world {
+        Some(w) => (
+            Some(w.world),
+            Some(w.handle),
+            w.body,
+            w.progress,
+            Some(w.stopped_early),
+        ),
+        None => (None, None, None, Box::new(|_t_ns: u64| 0.0) as _, None),
+    };
+    let run_clock = crate::RunClock::for_run();
+    // The recording opens first: an existing file stops the run before any
+    // device opens.
+    let recorder = match &profile.run.record {
+        Some(path) => {
+            Some(open_recording(profile, path, &pacing).map_err(|e| setup(e.to_string()))?)
+        }
+        None => None,
+    };
+    for fault in &profile.faults {
+        match (fault.target, fault.kind, &recorder, &pacing) {
+            (crate::FaultTarget::Recorder, _, None, _) => {
+                return Err(setup(format!(
+                    "cannot inject {fault}: the run is not recorded (add --record PATH)"
+                )));
+            }
+            (crate::FaultTarget::Recorder, _, Some(r), _) => r.inject_disk_full(fault.at_ns()),
+            (crate::FaultTarget::Classifier, "slow", _, Pacing::Virtual) => {
+                return Err(setup(format!(
+                    "cannot inject {fault} in virtual time, where the classifier's latency is run.classifier_latency_ms; run with --realtime, or set run.classifier_latency_ms"
+                )));
+            }
+            _ => {}
+        }
+    }
+    let sink = recorder.as_ref().map(Recorder::sink);
+    // While recording, every frame is rendered so that it can be recorded.
+    let pixels_needed = recorder.is_some()
+        || registry
+            .for_section(&profile.classifier)
+            .is_none_or(|p| p.reads_pixels());
+    let shared = crate::SharedResources::default();
+    let ctx = |section: &str, leg: Option<Leg>| BuildContext {
+        section: section.to_string(),
+        leg,
+        seed: profile.run.seed,
+        world: handle.clone(),
+        pixels_needed,
+        clock: run_clock.clone(),
+        body: body.clone(),
+        shared: shared.clone(),
+        faults: profile.injections_for(section),
+    };
+    let plugin = |s: &crate::DeviceSection| {
+        registry
+            .for_section(s)
+            .ok_or_else(|| setup(format!("[{}]: no plugin {:?}", s.section, s.plugin)))
+    };
+    let e = |e: exohal_core::DeviceError| setup(e.to_string());
+    let (c, k) = (&profile.camera, &profile.classifier);
+    let imu = |leg: Leg| {
+        let s = &profile.imu[leg.index()];
+        plugin(s)?
+            .imu(&s.params, &ctx(&s.section, Some(leg)))
+            .map_err(e)
+    };
+    let motor = |leg: Leg| {
+        let s = &profile.motor[leg.index()];
+        plugin(s)?
+            .motor(&s.params, &ctx(&s.section, Some(leg)))
+            .map_err(e)
+    };
+    let mut camera = plugin(c)?
+        .camera(&c.params, &ctx(&c.section, None))
+        .map_err(e)?;
+    let camera_faults = profile.injections_for("camera");
+    if !camera_faults.is_empty() {
+        camera = Box::new(crate::inject::FaultyCamera::new(camera, &camera_faults));
+    }
+    let mut classifier = plugin(k)?
+        .classifier(&k.params, &ctx(&k.section, None))
+        .map_err(e)?;
+    let classifier_faults = profile.injections_for("classifier");
+    if !classifier_faults.is_empty() {
+        let slow_by =
+            std::time::Duration::from_secs_f64(1.5e-3 * profile.controller.vote.staleness_ms);
+        classifier = Box::new(crate::inject::FaultyClassifier::new(
+            classifier,
+            &classifier_faults,
+            slow_by,
+        ));
+    }
+    let classifier_engine = classifier.engine();
+    let mut devices = Devices {
+        camera,
+        classifier,
+        imu: [imu(Leg::Left)?, imu(Leg::Right)?],
+        motor: [motor(Leg::Left)?, motor(Leg::Right)?],
+    };
+    let mut controller = Controller::new(profile.controller).map_err(|e| setup(e.to_string()))?;
+    let mut scorer = StepScorer::new();
+    // Safety events as they happen, kept compact: the callback runs inside
+    // the control loop, where nothing allocates (room for 4096 events is
+    // made before the run; the strings are made after it).
+    let mut events: Vec<SafetyEvent> = Vec::with_capacity(4096);
+    let mut rejected = 0u64;
+    let started = SystemTime::now();
+    let clock = Instant::now();
+    let cpu_before = cpu_time_s();
+    let duration_ns = profile.run.duration_s.map(|d| d * 1e9);
+    let mut previous_state = None;
+    let mut awaiting_zero: Option<usize> = None;
+    let mut released_since: Option<u64> = None;
+    let mut vision_ok: Option<bool> = None;
+    let mut recording_stopped = false;
+    let mut tracking = [(0.0f64, 0u64); 2];
+    let mut last_tick_ns = 0u64;
+    if let Some(sink) = &sink {
+        sink.log(
+            0,
+            LogLevel::Info,
+            format!(
+                "run started: {} ({}), seed {}",
+                profile.origin, profile.run.mode, profile.run.seed
+            ),
+        );
+    }
+    let mut on_tick = |view: &TickView<'_>| {
+        let (out, truth) = (view.output, view.truth);
+        if let Some(sink) = &sink {
+            sink.tick(view);
+        }
+        scorer.observe(out, truth);
+        if out.t_ns % 1_000_000_000 < 10_000_000 {
+            let share = match duration_ns {
+                Some(d) => out.t_ns as f64 / d,
+                None => done(out.t_ns),
+            };
+            progress(share.clamp(0.0, 1.0));
+        }
+        rejected += u64::from(out.rejected_classifications);
+        for (i, leg) in out.legs.iter().enumerate() {
+            if !out.commands[i].is_release() {
+                let e = leg.theta_ref_rad - leg.motor_position_rad;
+                tracking[i].0 += e * e;
+                tracking[i].1 += 1;
+            }
+        }
+        use exohal_core::control::SafetyState;
+        if previous_state == Some(SafetyState::Released) && out.safety.state == SafetyState::Active
+        {
+            if let Some(sink) = &sink {
+                sink.event(out.t_ns, "operator", REARMED, REARMED_ACTION);
+            }
+            note(&mut events, SafetyEvent::Rearmed(out.t_ns));
+        }
+        if !out.safety.new.is_empty() {
+            if let Some(sink) = &sink {
+                sink.safety(out.t_ns, out.safety.new, out.safety.state, previous_state);
+            }
+            let at = note(
+                &mut events,
+                SafetyEvent::Faults {
+                    t_ns: out.t_ns,
+                    faults: out.safety.new,
+                    state: out.safety.state,
+                    before: previous_state,
+                    zero_ns: None,
+                },
+            );
+            if previous_state == Some(SafetyState::Active) {
+                awaiting_zero = at;
+            }
+        }
+        previous_state = Some(out.safety.state);
+        // Zero assistance: every motor released, or sent nothing.
+        let zero = view.sent.iter().all(|s| s.is_none_or(|c| c.is_release()));
+        if zero {
+            released_since.get_or_insert(out.t_ns);
+            if let Some(SafetyEvent::Faults { zero_ns, .. }) =
+                awaiting_zero.take().and_then(|i| events.get_mut(i))
+            {
+                *zero_ns = Some(out.t_ns);
+            }
+        } else {
+            released_since = None;
+        }
+        // Vision is lost once it had been there, and restored after that.
+        match (vision_ok, out.safety.vision_ok) {
+            (None, true) => vision_ok = Some(true),
+            (Some(was), now) if was != now => {
+                vision_ok = Some(now);
+                let (kind, action, event) = if now {
+                    (
+                        VISION_RESTORED,
+                        VISION_RESTORED_ACTION,
+                        SafetyEvent::VisionRestored(out.t_ns),
+                    )
+                } else {
+                    (
+                        VISION_LOST,
+                        VISION_LOST_ACTION,
+                        SafetyEvent::VisionLost(out.t_ns),
+                    )
+                };
+                if let Some(sink) = &sink {
+                    sink.event(out.t_ns, "vision", kind, action);
+                }
+                note(&mut events, event);
+            }
+            _ => {}
+        }
+        if !recording_stopped && sink.as_ref().is_some_and(|s| s.failed()) {
+            recording_stopped = true;
+            note(&mut events, SafetyEvent::RecordingStopped(out.t_ns));
+        }
+        last_tick_ns = out.t_ns;
+    };
+    let result = match pacing {
+        Pacing::Virtual => {
+            let config = VirtualConfig {
+                rate_hz: profile.run.rate_hz,
+                classifier_latency_ms: profile.run.classifier_latency_ms,
+                duration_s: profile.run.duration_s,
+                ..Default::default()
+            };
+            // Checked above: a virtual-time profile has a world.
+            let run = match world.as_deref_mut() {
+                Some(world) => run_virtual(
+                    &mut controller,
+                    &mut devices,
+                    world,
+                    &config,
+                    operator,
+                    sink.as_ref(),
+                    &mut on_tick,
+                ),
+                None => Err(crate::virtual_time::RunError::Device {
+                    device: "world",
+                    error: exohal_core::DeviceError::new(
+                        exohal_core::ErrorKind::Config,
+                        "virtual time needs a [world] or a [replay]",
+                    ),
+                }),
+            };
+            run.map(|run| {
+                let counts = RunCounts {
+                    ticks: run.ticks,
+                    duration_ns: run.duration_ns,
+                    frames: run.frames,
+                    classified: run.classified,
+                    frames_dropped: run.frames_dropped,
+                    classifier_errors: run.classifier_errors,
+                    defective_frames: run.defective_frames,
+                    interrupted: run.interrupted,
+                    failures: run.failures.list(),
+                };
+                (counts, None)
+            })
+        }
+        Pacing::RealTime(rt) => {
+            let config = RealTimeConfig {
+                rate_hz: profile.run.rate_hz,
+                duration_s: profile.run.duration_s,
+                ..rt
+            };
+            let run = run_real_time(
+                &mut controller,
+                devices,
+                world.as_mut().map(|w| w.as_mut() as &mut dyn crate::World),
+                &config,
+                operator,
+                sink.clone(),
+                &run_clock,
+                &mut on_tick,
+            );
+            run.map(|run| {
+                let counts = RunCounts {
+                    ticks: run.ticks,
+                    duration_ns: run.duration_ns,
+                    frames: run.classified,
+                    classified: run.classified,
+                    frames_dropped: run.classifications_dropped,
+                    classifier_errors: 0,
+                    defective_frames: run.defective_frames,
+                    interrupted: run.interrupted,
+                    failures: run.failures.list(),
+                };
+                (counts, Some(run))
+            })
+        }
+    };
+    // Whatever happened, the recording is closed properly.
+    let recording = match recorder {
+        Some(recorder) => {
+            if let Some(sink) = &sink {
+                // What the OS granted or refused the real-time loop, logged
+                // at the run's start (a refusal is a warning).
+                if let Ok((_, Some(rt))) = &result {
+                    for line in &rt.privileges {
+                        let level = if line.contains("refused") {
+                            LogLevel::Warning
+                        } else {
+                            LogLevel::Info
+                        };
+                        sink.log(0, level, line.clone());
+                    }
+                }
+                let message = match &result {
+                    Ok((c, _)) if c.interrupted => {
+                        "run interrupted; motors ramped to zero and released".to_string()
+                    }
+                    Ok(_) => "run ended".to_string(),
+                    Err(e) => format!("run failed: {e}"),
+                };
+                let level = if result.is_ok() {
+                    LogLevel::Info
+                } else {
+                    LogLevel::Error
+                };
+                sink.log(last_tick_ns, level, message);
+            }
+            drop(sink);
+            let path = recorder.path().display().to_string();
+            // A failed recording does not cost the run its summary.
+            match recorder.finish() {
+                Ok(stats) => Some((path, Ok(stats))),
+                Err(e) => Some((path, Err(e.to_string()))),
+            }
+        }
+        None => None,
+    };
+    let (counts, realtime) = result?;
+    let injected: Vec<InjectedFaultSummary> = profile
+        .faults
+        .iter()
+        .map(|f| {
+            let stops = matches!(
+                f.target,
+                crate::FaultTarget::Imu(_) | crate::FaultTarget::Motor(_)
+            );
+            InjectedFaultSummary {
+                fault: f.to_string(),
+                at_s: f.at_s,
+                time_to_zero_s: released_since
+                    .filter(|_| stops && f.at_ns() <= counts.duration_ns)
+                    .map(|r| r.saturating_sub(f.at_ns()) as f64 * 1e-9),
+                assistance_continued: !stops,
+            }
+        })
+        .collect();
+    let wall_time_s = clock.elapsed().as_secs_f64();
+    let cpu_s = cpu_time_s() - cpu_before;
+    let score = scorer.score();
+    let tracking_rms = tracking.map(|(sum, n)| if n > 0 { (sum / n as f64).sqrt() } else { 0.0 });
+    let mut summary = summarise(
+        profile,
+        &score,
+        &counts,
+        realtime.as_ref(),
+        rejected,
+        tracking_rms,
+        {
+            let mut out = Vec::with_capacity(events.len());
+            for e in events {
+                e.summaries(&mut out);
+            }
+            out
+        },
+        injected,
+        recording.as_ref(),
+        started,
+        wall_time_s,
+        cpu_s,
+    );
+    summary.replay_stopped = stopped_early.and_then(|why| why());
+    summary.classifier_engine = classifier_engine;
+    Ok(summary)
+}
+
+/// Creates the run's recording (refusing an existing file) with the
+/// resolved profile as metadata.
+fn open_recording(
+    profile: &Profile,
+    path: &std::path::Path,
+    pacing: &Pacing,
+) -> Result<Recorder, crate::record::RecordError> {
+    let metadata = BTreeMap::from([
+        (
+            "toml".to_string(),
+            toml::to_string(&profile.resolved).unwrap_or_default(),
+        ),
+        ("origin".to_string(), profile.origin.clone()),
+        (
+            "exohal_version".to_string(),
+            env!("CARGO_PKG_VERSION").to_string(),
+        ),
+    ]);
+    let mode = match pacing {
+        Pacing::Virtual => RecordMode::BackPressure,
+        Pacing::RealTime(_) => RecordMode::DropWhenFull,
+    };
+    // About 4 s of ticks at 100 Hz, or 1 s of frames and ticks at 1 kHz.
+    Recorder::create(
+        path,
+        mode,
+        512,
+        &[(crate::record::PROFILE_METADATA, metadata)],
+    )
+}

@@ -1,0 +1,544 @@
+//! The report of a run ([`RunReport`]) and the safety events as the
+//! control loop notes them, without allocating, and as the report gives them.
+
+use crate::inject::fault_device;
+use crate::profile::Profile;
+use crate::real_time::RealTimeRun;
+use crate::record::RecordStats;
+use crate::report::StepReport;
+use crate::score::RunScore;
+use exohal_core::Leg;
+use serde::Serialize;
+use std::collections::BTreeMap;
+use std::time::{SystemTime, UNIX_EPOCH};
+
+/// A safety event as the summary reports it (`safety_events` in `--json`).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct SafetyEventSummary {
+    /// Run time, s.
+    pub t_s: f64,
+    /// The device concerned: `imu.left`, `motor.right`, `camera`,
+    /// `classifier`, `recorder`, `process` (a signal) or `operator`.
+    pub device: String,
+    /// What happened: a fault's name (`imu-timeout`), `vision-lost`,
+    /// `vision-restored`, `recording-stopped` or `re-armed`.
+    pub kind: String,
+    /// The fault as the supervisor names it, leg included
+    /// (`imu-timeout (left)`); for other events, the kind.
+    pub faults: String,
+    /// What the controller did.
+    pub action: String,
+    /// The supervisor's state after it (`unchanged` for events that do not
+    /// move it: vision lost or restored, the recording stopping).
+    pub state: String,
+    /// From this event to zero assistance (every motor released, or sent
+    /// nothing), s: for the event that tripped the supervisor; 0 when
+    /// assistance was already zero.
+    pub time_to_zero_s: Option<f64>,
+}
+
+/// A safety event as the control loop notes it (no allocation).
+#[derive(Clone, Copy, Debug)]
+pub(super) enum SafetyEvent {
+    /// The operator re-armed the controller at this tick.
+    Rearmed(u64),
+    /// These faults appeared at this tick, leaving the supervisor in this
+    /// state; the state before; when assistance reached zero afterwards.
+    Faults {
+        t_ns: u64,
+        faults: exohal_core::control::FaultSet,
+        state: exohal_core::control::SafetyState,
+        before: Option<exohal_core::control::SafetyState>,
+        zero_ns: Option<u64>,
+    },
+    /// Classifications stopped arriving: Vision Off gains from now on.
+    VisionLost(u64),
+    /// Classifications arrive again.
+    VisionRestored(u64),
+    /// The recording failed (a full disk); the run goes on.
+    RecordingStopped(u64),
+}
+
+pub(super) const VISION_LOST: &str = "vision-lost";
+pub(super) const VISION_LOST_ACTION: &str = "degraded to Vision Off gains; assistance goes on";
+pub(super) const VISION_RESTORED: &str = "vision-restored";
+pub(super) const VISION_RESTORED_ACTION: &str = "Vision On gains again from the next step";
+pub(super) const REARMED: &str = "re-armed";
+pub(super) const REARMED_ACTION: &str = "assistance resumes";
+
+/// Notes `event` if there is room left (the list's room is made before the
+/// run: the control loop never allocates); returns where it went.
+pub(super) fn note(events: &mut Vec<SafetyEvent>, event: SafetyEvent) -> Option<usize> {
+    (events.len() < events.capacity()).then(|| {
+        events.push(event);
+        events.len() - 1
+    })
+}
+
+impl SafetyEvent {
+    pub(super) fn summaries(self, out: &mut Vec<SafetyEventSummary>) {
+        use exohal_core::control::SafetyState;
+        let state_name = |s: SafetyState| format!("{s:?}").to_lowercase();
+        let other =
+            |t_ns: u64, device: &str, kind: &str, action: &str, state: &str| SafetyEventSummary {
+                t_s: t_ns as f64 * 1e-9,
+                device: device.into(),
+                kind: kind.into(),
+                faults: kind.into(),
+                action: action.into(),
+                state: state.into(),
+                time_to_zero_s: None,
+            };
+        match self {
+            SafetyEvent::Rearmed(t_ns) => {
+                out.push(other(t_ns, "operator", REARMED, REARMED_ACTION, "active"))
+            }
+            SafetyEvent::VisionLost(t_ns) => out.push(other(
+                t_ns,
+                "vision",
+                VISION_LOST,
+                VISION_LOST_ACTION,
+                "unchanged",
+            )),
+            SafetyEvent::VisionRestored(t_ns) => out.push(other(
+                t_ns,
+                "vision",
+                VISION_RESTORED,
+                VISION_RESTORED_ACTION,
+                "unchanged",
+            )),
+            SafetyEvent::RecordingStopped(t_ns) => out.push(other(
+                t_ns,
+                "recorder",
+                "recording-stopped",
+                "recording stopped (the file is readable up to its last complete chunk); assistance goes on",
+                "unchanged",
+            )),
+            SafetyEvent::Faults {
+                t_ns,
+                faults,
+                state,
+                before,
+                zero_ns,
+            } => {
+                for (i, fault) in faults.iter().enumerate() {
+                    let action = crate::inject::fault_action(before);
+                    out.push(SafetyEventSummary {
+                        t_s: t_ns as f64 * 1e-9,
+                        device: fault_device(fault).into(),
+                        kind: fault.kind.name().into(),
+                        faults: fault.to_string(),
+                        action: action.into(),
+                        state: state_name(state),
+                        // Once per event: on its first fault.
+                        time_to_zero_s: match before {
+                            _ if i > 0 => None,
+                            Some(SafetyState::Active) => {
+                                zero_ns.map(|z| z.saturating_sub(t_ns) as f64 * 1e-9)
+                            }
+                            Some(SafetyState::Ramping) => None,
+                            _ => Some(0.0),
+                        },
+                    });
+                }
+            }
+        }
+    }
+}
+
+/// An injected fault and what followed, as the summary reports it
+/// (`injected_faults` in `--json`), measured from the fault's onset.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct InjectedFaultSummary {
+    /// `DEVICE:KIND@T_S`.
+    pub fault: String,
+    /// Onset, s of run time.
+    pub at_s: f64,
+    /// From the onset to zero assistance for the rest of the run, s (0 if
+    /// it was zero already); `None` for faults that do not stop assistance
+    /// (camera, classifier, recorder), or if assistance never stopped.
+    pub time_to_zero_s: Option<f64>,
+    /// Whether assistance went on (vision and recorder faults).
+    pub assistance_continued: bool,
+}
+
+/// A device that failed during the run.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct DeviceFailureSummary {
+    /// Run time, s.
+    pub t_s: f64,
+    /// The device (`imu.left`).
+    pub device: String,
+    /// What its driver said.
+    pub error: String,
+}
+
+/// Per-leg time under each gain, s.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct GainTime {
+    /// Assisted with `M_IS`.
+    #[serde(rename = "IS")]
+    pub incline_stairs: f64,
+    /// Assisted with `M_LG`.
+    #[serde(rename = "LG")]
+    pub level_ground: f64,
+    /// Assisted with `M_DS`.
+    #[serde(rename = "DS")]
+    pub decline_stairs: f64,
+    /// Motor released.
+    pub released: f64,
+}
+
+/// Everything that depends on the wall clock.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct Wall {
+    /// Start, seconds since the Unix epoch.
+    pub started_at_unix_s: f64,
+    /// Wall time of the run, s.
+    pub wall_time_s: f64,
+    /// CPU time of the process during the run, s.
+    pub cpu_time_s: f64,
+    /// Run time over wall time.
+    pub speed_vs_real_time: f64,
+    /// Real-time runs: median lateness of a tick's wake-up, µs.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub jitter_p50_us: Option<f64>,
+    /// Real-time runs: 99th percentile lateness, µs.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub jitter_p99_us: Option<f64>,
+    /// Real-time runs: largest lateness, µs.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub jitter_max_us: Option<f64>,
+    /// Real-time runs: ticks whose work ended after the next deadline.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub deadline_misses: Option<u64>,
+    /// Real-time runs: what the OS granted or refused.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub privileges: Vec<String>,
+    /// Recorded runs: time the recorder thread spent JPEG-encoding frames, s.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub recorder_jpeg_s: Option<f64>,
+    /// Recorded runs: time the recorder thread spent serialising and
+    /// writing everything else, s.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub recorder_write_s: Option<f64>,
+}
+
+/// What a recorded run wrote.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct RecordingSummary {
+    /// The MCAP file.
+    pub path: String,
+    /// Messages written, all channels.
+    pub messages: u64,
+    /// Camera frames written.
+    pub frames: u64,
+    /// Messages dropped because the queue was full (real time only; virtual
+    /// time waits for the recorder instead).
+    pub dropped: u64,
+    /// File size, bytes.
+    pub bytes: u64,
+}
+
+pub(super) fn cpu_time_s() -> f64 {
+    // /proc/self/stat fields 14 and 15: user and system time in clock ticks.
+    let ticks_per_s = 100.0;
+    std::fs::read_to_string("/proc/self/stat")
+        .ok()
+        .and_then(|s| {
+            let after = s.rsplit_once(')')?.1;
+            let f: Vec<&str> = after.split_whitespace().collect();
+            Some((f.get(11)?.parse::<f64>().ok()? + f.get(12)?.parse::<f64>().ok()?) / ticks_per_s)
+        })
+        .unwrap_or(0.0)
+}
+
+/// The report of a run: what `exohal run` prints and what its `--json`
+/// writes.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct RunReport {
+    /// The profile's origin.
+    pub profile: String,
+    /// Exo Off, Vision Off or Vision On.
+    pub mode: String,
+    /// The run's seed.
+    pub seed: u64,
+    /// Whether Ctrl-C or SIGTERM ended the run early.
+    pub interrupted: bool,
+    /// Run time, s.
+    pub duration_s: f64,
+    /// Steps, per-step precision, confusion, transition accuracy.
+    #[serde(flatten)]
+    pub decisions: StepReport,
+    /// Time spent under each gain, per leg.
+    pub time_in_gain_s: BTreeMap<&'static str, GainTime>,
+    /// RMS of θref − motor position while assisted, per leg, rad.
+    pub tracking_rms_rad: BTreeMap<&'static str, f64>,
+    /// Counts of the run.
+    pub counts: BTreeMap<&'static str, u64>,
+    /// Safety events, in order.
+    pub safety_events: Vec<SafetyEventSummary>,
+    /// The faults injected (`--fault`, `[[faults]]`), each with the time
+    /// from its onset to zero assistance.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub injected_faults: Vec<InjectedFaultSummary>,
+    /// Devices that failed for good during the run (the run went on without
+    /// them, assistance stopped for an IMU or a motor).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub device_failures: Vec<DeviceFailureSummary>,
+    /// The recording, when the run was recorded.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub recording: Option<RecordingSummary>,
+    /// Why the recording failed, if it did (the run itself went on).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub recording_error: Option<String>,
+    /// What devices reported when they were stopped (a calibration profile
+    /// that could not be saved, say); the run itself ended normally.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub stop_errors: Vec<String>,
+    /// Replays only: why the recording played back ended before its end
+    /// (a killed writer's file, a damaged one); what came before played.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub replay_stopped: Option<String>,
+    /// What computes the classifier's outputs (the candle plugin's engine
+    /// and kernels), null where the classifier does not say.
+    pub classifier_engine: Option<exohal_core::ClassifierEngine>,
+    /// Figures that depend on the wall clock (everything else is
+    /// reproducible from the seed).
+    pub wall: Wall,
+}
+
+/// The counts both runners report.
+pub(super) struct RunCounts {
+    pub(super) ticks: u64,
+    pub(super) duration_ns: u64,
+    pub(super) frames: u64,
+    pub(super) classified: u64,
+    pub(super) frames_dropped: u64,
+    pub(super) classifier_errors: u64,
+    pub(super) defective_frames: u64,
+    pub(super) interrupted: bool,
+    pub(super) failures: Vec<(u64, &'static str, String)>,
+}
+
+#[allow(clippy::too_many_arguments)]
+pub(super) fn summarise(
+    profile: &Profile,
+    score: &RunScore,
+    run: &RunCounts,
+    realtime: Option<&RealTimeRun>,
+    rejected: u64,
+    tracking_rms: [f64; 2],
+    safety_events: Vec<SafetyEventSummary>,
+    injected_faults: Vec<InjectedFaultSummary>,
+    recording: Option<&(String, Result<RecordStats, String>)>,
+    started: SystemTime,
+    wall_time_s: f64,
+    cpu_time_s: f64,
+) -> RunReport {
+    let duration_s = run.duration_ns as f64 * 1e-9;
+    RunReport {
+        profile: profile.origin.clone(),
+        mode: profile.run.mode.to_string(),
+        seed: profile.run.seed,
+        interrupted: run.interrupted,
+        duration_s,
+        decisions: StepReport::from_score(score),
+        time_in_gain_s: Leg::BOTH
+            .iter()
+            .map(|leg| {
+                let a = score.assisted_s[leg.index()];
+                (
+                    leg.name(),
+                    GainTime {
+                        incline_stairs: a[0],
+                        level_ground: a[1],
+                        decline_stairs: a[2],
+                        released: score.released_s[leg.index()],
+                    },
+                )
+            })
+            .collect(),
+        tracking_rms_rad: BTreeMap::from([("left", tracking_rms[0]), ("right", tracking_rms[1])]),
+        counts: BTreeMap::from([
+            ("ticks", run.ticks),
+            ("frames", run.frames),
+            ("classified", run.classified),
+            ("frames_dropped", run.frames_dropped),
+            ("classifier_errors", run.classifier_errors),
+            ("defective_frames", run.defective_frames),
+            ("rejected_classifications", rejected),
+            ("fallback_steps", score.fallback_steps.iter().sum::<u64>()),
+        ]),
+        safety_events,
+        injected_faults,
+        device_failures: run
+            .failures
+            .iter()
+            .map(|(t_ns, device, message)| DeviceFailureSummary {
+                t_s: *t_ns as f64 * 1e-9,
+                device: device.to_string(),
+                error: message.clone(),
+            })
+            .collect(),
+        recording: recording.and_then(|(path, stats)| {
+            stats.as_ref().ok().map(|stats| RecordingSummary {
+                path: path.clone(),
+                messages: stats.messages,
+                frames: stats.frames,
+                dropped: stats.dropped,
+                bytes: stats.bytes,
+            })
+        }),
+        recording_error: recording.and_then(|(_, stats)| stats.as_ref().err().cloned()),
+        stop_errors: realtime.map(|r| r.stop_errors.clone()).unwrap_or_default(),
+        replay_stopped: None,
+        classifier_engine: None,
+        wall: Wall {
+            started_at_unix_s: started
+                .duration_since(UNIX_EPOCH)
+                .map_or(0.0, |d| d.as_secs_f64()),
+            wall_time_s,
+            cpu_time_s,
+            speed_vs_real_time: if wall_time_s > 0.0 {
+                duration_s / wall_time_s
+            } else {
+                f64::INFINITY
+            },
+            jitter_p50_us: realtime.map(|r| r.jitter_p50_us),
+            jitter_p99_us: realtime.map(|r| r.jitter_p99_us),
+            jitter_max_us: realtime.map(|r| r.jitter_max_us),
+            deadline_misses: realtime.map(|r| r.deadline_misses),
+            privileges: realtime.map(|r| r.privileges.clone()).unwrap_or_default(),
+            recorder_jpeg_s: recording.and_then(|(_, s)| s.as_ref().ok().map(|s| s.jpeg_encode_s)),
+            recorder_write_s: recording.and_then(|(_, s)| s.as_ref().ok().map(|s| s.write_s)),
+        },
+    }
+}
+
+impl RunReport {
+    /// The human-readable summary.
+    pub fn render(&self) -> String {
+        use std::fmt::Write;
+        let mut s = String::new();
+        let _ = writeln!(
+            s,
+            "exohal run: {} ({}), seed {}, {:.1} s of walking",
+            self.profile, self.mode, self.seed, self.duration_s
+        );
+        let _ = writeln!(
+            s,
+            "steps: left {}, right {} ({} from the maximum-extension fallback)",
+            self.decisions.steps["left"],
+            self.decisions.steps["right"],
+            self.counts["fallback_steps"]
+        );
+        self.decisions.render_into(&mut s);
+        let _ = writeln!(s, "time in each gain (s):");
+        for (leg, g) in &self.time_in_gain_s {
+            let _ = writeln!(
+                s,
+                "  {leg:<5} IS {:>6.1}  LG {:>6.1}  DS {:>6.1}  released {:>6.1}",
+                g.incline_stairs, g.level_ground, g.decline_stairs, g.released
+            );
+        }
+        let _ = writeln!(
+            s,
+            "motor tracking (RMS of theta_ref - position while assisted): left {:.3} rad, right {:.3} rad",
+            self.tracking_rms_rad["left"], self.tracking_rms_rad["right"]
+        );
+        let c = &self.counts;
+        if let Some(engine) = &self.classifier_engine {
+            let _ = writeln!(
+                s,
+                "classifier engine: {}{}",
+                engine.name,
+                engine
+                    .isa
+                    .as_ref()
+                    .map_or(String::new(), |isa| format!(" ({isa})"))
+            );
+        }
+        let _ = writeln!(
+            s,
+            "frames {} (classified {}, dropped {}), rejected classifications {}, ticks {}",
+            c["frames"],
+            c["classified"],
+            c["frames_dropped"],
+            c["rejected_classifications"],
+            c["ticks"]
+        );
+        let _ = writeln!(s, "safety events: {}", self.safety_events.len());
+        for e in &self.safety_events {
+            let zero = e
+                .time_to_zero_s
+                .map(|z| format!(" (zero assistance after {:.0} ms)", z * 1e3))
+                .unwrap_or_default();
+            let _ = writeln!(
+                s,
+                "  {:>8.2} s  {:<12} {}  -> {}: {}{zero}",
+                e.t_s, e.device, e.faults, e.state, e.action
+            );
+        }
+        for f in &self.injected_faults {
+            let outcome = match (f.time_to_zero_s, f.assistance_continued) {
+                (_, true) => "assistance went on".to_string(),
+                (Some(z), false) => format!("zero assistance {:.0} ms after its onset", z * 1e3),
+                (None, false) => "assistance NEVER reached zero".to_string(),
+            };
+            let _ = writeln!(s, "injected {}: {outcome}", f.fault);
+        }
+        for f in &self.device_failures {
+            let _ = writeln!(s, "  {:>8.2} s  {} FAILED: {}", f.t_s, f.device, f.error);
+        }
+        if let Some(e) = &self.recording_error {
+            let _ = writeln!(s, "recording FAILED: {e}");
+        }
+        for e in &self.stop_errors {
+            let _ = writeln!(s, "at stop, FAILED: {e}");
+        }
+        if let Some(why) = &self.replay_stopped {
+            let _ = writeln!(s, "note: the recording played back ends early ({why})");
+        }
+        if let Some(r) = &self.recording {
+            let _ = writeln!(
+                s,
+                "recorded to {}: {} messages, {} frames, {} dropped, {:.1} MB",
+                r.path,
+                r.messages,
+                r.frames,
+                r.dropped,
+                r.bytes as f64 / 1e6
+            );
+        }
+        match (
+            self.wall.jitter_p50_us,
+            self.wall.jitter_p99_us,
+            self.wall.jitter_max_us,
+        ) {
+            (Some(p50), Some(p99), Some(max)) => {
+                let _ = writeln!(
+                    s,
+                    "real time: {:.1} s; tick jitter p50 {p50:.0} us, p99 {p99:.0} us, max {max:.0} us; deadline misses {}; CPU {:.2} s",
+                    self.duration_s,
+                    self.wall.deadline_misses.unwrap_or(0),
+                    self.wall.cpu_time_s
+                );
+                for p in &self.wall.privileges {
+                    let _ = writeln!(s, "  {p}");
+                }
+            }
+            _ => {
+                let _ = writeln!(
+                    s,
+                    "virtual time: {:.1} s of run in {:.2} s of wall time ({:.0}x real time), CPU {:.2} s",
+                    self.duration_s,
+                    self.wall.wall_time_s,
+                    self.wall.speed_vs_real_time,
+                    self.wall.cpu_time_s
+                );
+            }
+        }
+        s
+    }
+}

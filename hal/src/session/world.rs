@@ -1,0 +1,47 @@
+//! The seam through which a run gets its world: a simulated walk, a
+//! recording played back, or none (real hardware everywhere). The session
+//! names no backend: the plugins that make worlds register a
+//! [`WorldPlugin`] beside their device plugins, and the session asks each
+//! whether the profile is for it.
+
+use crate::profile::Profile;
+use crate::registry::BodyMotion;
+use crate::virtual_time::World;
+use std::any::Any;
+use std::sync::Arc;
+
+/// What device plugins downcast, from [`crate::BuildContext::world`], to
+/// find the world they share.
+pub type WorldHandle = Arc<dyn Any + Send + Sync>;
+
+/// A world the session runs in.
+pub struct RunWorld {
+    /// What the runners advance and ask for the truth.
+    pub world: Box<dyn World>,
+    /// What the devices built for this run share with it.
+    pub handle: WorldHandle,
+    /// The simulated body, for wire-level emulators that follow it.
+    pub body: Option<Arc<dyn BodyMotion>>,
+    /// The share of the run done at a run time, 0-1 (the walk's distance,
+    /// the recording's time).
+    pub progress: Box<dyn Fn(u64) -> f64>,
+    /// Why the world ended before its end, once the run is over (a
+    /// recording cut short); `None` when it did not.
+    pub stopped_early: Box<dyn Fn() -> Option<String>>,
+}
+
+/// A maker of worlds, registered with [`crate::Registry::register_world`].
+pub trait WorldPlugin: Send + Sync {
+    /// The profile's table it reads (`world`, `replay`), for messages.
+    fn table(&self) -> &'static str;
+
+    /// Whether `profile` asks for this plugin's world.
+    fn serves(&self, profile: &Profile) -> bool;
+
+    /// Checks what it reads of `profile` before anything opens: on error,
+    /// the key (`world`, `course`) and what is wrong with it.
+    fn check(&self, profile: &Profile) -> Result<(), (String, String)>;
+
+    /// Opens the world of `profile` (which it serves).
+    fn open(&self, profile: &Profile) -> Result<RunWorld, String>;
+}
