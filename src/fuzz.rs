@@ -41,9 +41,9 @@ pub fn recording(data: &[u8]) {
     let Ok(recording) = exohal_hal::recording::Recording::parse(data) else {
         return;
     };
-    let _ = crate::eval::evaluate(&mut recording.cursor(), None, &mut |_| {});
+    let _ = exohal_analysis::eval::evaluate(&mut recording.cursor(), None, &mut |_| {});
     let registry = crate::builtin::registry();
-    let _ = crate::replay::check_recording(&recording, "fuzz.mcap", &registry);
+    let _ = exohal_analysis::replay::check_recording(&recording, "fuzz.mcap", &registry);
 }
 
 /// Target `ak60`: the candump line reader and the AK60-6 frame decoders

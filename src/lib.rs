@@ -7,14 +7,8 @@ pub mod bno055_cli;
 pub mod builtin;
 pub mod camera_cli;
 pub mod dataset;
-pub mod eval;
 #[cfg(any(test, feature = "fuzzing"))]
 pub mod fuzz;
 pub mod phase_csv;
-pub mod plots;
 pub mod plugins_cli;
-pub mod replay;
-pub mod sparc;
-pub mod study;
-pub mod table;
 pub mod train_cli;

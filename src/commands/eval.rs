@@ -36,7 +36,7 @@ pub struct EvalArgs {
 }
 
 pub fn eval(args: &EvalArgs) -> Result<()> {
-    let inputs = exohal::study::inputs(&args.files);
+    let inputs = exohal_analysis::study::inputs(&args.files);
     let metabolic = match (&args.metabolic, args.mass, &args.rest) {
         (Some(csv), Some(mass_kg), Some(rest)) => {
             anyhow::ensure!(
@@ -46,8 +46,9 @@ pub fn eval(args: &EvalArgs) -> Result<()> {
             );
             let text =
                 std::fs::read_to_string(csv).with_context(|| format!("{}", csv.display()))?;
-            let samples = exohal::eval::parse_metabolic_csv(&text, &csv.display().to_string())
-                .map_err(anyhow::Error::msg)?;
+            let samples =
+                exohal_analysis::eval::parse_metabolic_csv(&text, &csv.display().to_string())
+                    .map_err(anyhow::Error::msg)?;
             let (a, b) = rest
                 .split_once(':')
                 .and_then(|(a, b)| {
@@ -61,7 +62,7 @@ pub fn eval(args: &EvalArgs) -> Result<()> {
                 mass_kg.is_finite() && mass_kg > 0.0,
                 "--mass {mass_kg}: expected a positive mass in kg"
             );
-            Some(exohal::eval::Metabolic {
+            Some(exohal_analysis::eval::Metabolic {
                 samples,
                 mass_kg,
                 rest_s: (a, b),
@@ -75,10 +76,11 @@ pub fn eval(args: &EvalArgs) -> Result<()> {
             anyhow::bail!("{}: {problem}", input.name);
         }
         bar.set_message(format!("analysing {}", input.name));
-        let result = exohal::study::evaluate_file(&input.path, metabolic.as_ref(), &mut |share| {
-            bar.set_position((share * 1000.0) as u64)
-        })
-        .map_err(anyhow::Error::msg)?;
+        let result =
+            exohal_analysis::study::evaluate_file(&input.path, metabolic.as_ref(), &mut |share| {
+                bar.set_position((share * 1000.0) as u64)
+            })
+            .map_err(anyhow::Error::msg)?;
         bar.finish_and_clear();
         print!("{}", result.evaluation.render());
         if let Some(path) = &args.json {
@@ -89,14 +91,17 @@ pub fn eval(args: &EvalArgs) -> Result<()> {
     } else {
         bar.set_message(format!("analysing {} recordings", inputs.len()));
         let threads = std::thread::available_parallelism().map_or(1, usize::from);
-        let results = exohal::study::evaluate_all(&inputs, threads, &|share| {
+        let results = exohal_analysis::study::evaluate_all(&inputs, threads, &|share| {
             bar.set_position((share * 1000.0) as u64)
         });
         bar.finish_and_clear();
-        let ok: Vec<&exohal::eval::Evaluation> =
+        let ok: Vec<&exohal_analysis::eval::Evaluation> =
             results.iter().flatten().map(|r| &r.evaluation).collect();
-        let pooled = exohal::study::pool(&ok);
-        print!("{}", exohal::study::render(&inputs, &results, &pooled));
+        let pooled = exohal_analysis::study::pool(&ok);
+        print!(
+            "{}",
+            exohal_analysis::study::render(&inputs, &results, &pooled)
+        );
         if let Some(path) = &args.json {
             let files: Vec<serde_json::Value> = inputs
                 .iter()
@@ -133,7 +138,7 @@ pub fn eval(args: &EvalArgs) -> Result<()> {
                 let index = inputs.iter().position(|i| i == input).unwrap_or(0);
                 dir.join(format!("{index:03}-{stem}"))
             };
-            let written = exohal::plots::write_plots(&into, &r.evaluation, &r.series)
+            let written = exohal_analysis::plots::write_plots(&into, &r.evaluation, &r.series)
                 .map_err(anyhow::Error::msg)?;
             for p in written {
                 println!("plot: {}", p.display());
@@ -141,12 +146,12 @@ pub fn eval(args: &EvalArgs) -> Result<()> {
         }
     }
     if let Some(dir) = &args.table {
-        let files: Vec<exohal::table::EvaluatedFile<'_>> = inputs
+        let files: Vec<exohal_analysis::table::EvaluatedFile<'_>> = inputs
             .iter()
             .zip(&results)
             .filter_map(|(input, r)| {
                 let r = r.as_ref().ok()?;
-                Some(exohal::table::EvaluatedFile {
+                Some(exohal_analysis::table::EvaluatedFile {
                     file: &input.name,
                     profile: r.info.profile.as_deref(),
                     mode: r.info.mode.as_deref(),
@@ -156,7 +161,7 @@ pub fn eval(args: &EvalArgs) -> Result<()> {
                 })
             })
             .collect();
-        for p in exohal::table::write_tables(dir, &files).map_err(anyhow::Error::msg)? {
+        for p in exohal_analysis::table::write_tables(dir, &files).map_err(anyhow::Error::msg)? {
             println!("table: {}", p.display());
         }
     }

@@ -41,7 +41,7 @@ pub fn replay(args: &ReplayArgs) -> Result<()> {
             "re-running {} with {classifier}",
             args.file.display()
         ));
-        let report = exohal::replay::counterfactual(
+        let report = exohal_analysis::replay::counterfactual(
             &args.file,
             classifier,
             &args.set,
@@ -64,7 +64,7 @@ pub fn replay(args: &ReplayArgs) -> Result<()> {
             args.file.display()
         );
     }
-    let report = exohal::replay::check(&args.file, &registry)?;
+    let report = exohal_analysis::replay::check(&args.file, &registry)?;
     if let Some(why) = &report.truncated {
         eprintln!(
             "exohal: {}: the file ends early ({why}); checked what it holds",

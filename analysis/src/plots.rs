@@ -1,7 +1,7 @@
 //! The plots of `exohal eval --plots DIR`, as PNG: the terrain timeline
 //! against the truth, phase and reference per leg, the confusion matrix and
 //! SPARC per segment. Text is drawn with a font compiled into the binary
-//! (DejaVu Sans Mono, `assets/fonts/`), so the plots render on a machine
+//! (DejaVu Sans Mono, `analysis/assets/fonts/`), so the plots render on a machine
 //! with no fonts installed.
 
 use crate::eval::{Change, Evaluation, Series};

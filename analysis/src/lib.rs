@@ -1,0 +1,19 @@
+//! # exohal-analysis
+//!
+//! What a recording says once the run is over, as the paper measures it:
+//! [`eval`] (per-step precision with the confusion matrix, transition
+//! accuracy, per-frame precision, per segment the steps, cadence, peak
+//! swing velocity and [`sparc`], and with gas-analyser data the net
+//! metabolic power and cost of transport), [`study`] (many recordings, each
+//! on its own core, pooled), [`table`] (tidy Parquet tables of steps and
+//! runs), [`plots`], and [`replay`] (a recording re-run and checked bit for
+//! bit, or re-classified counterfactually). The per-step score itself is
+//! hal's (`exohal_hal::score`, `exohal_hal::report`): a run reports it live.
+//! Everything reads a recording forward once, whatever its length.
+
+pub mod eval;
+pub mod plots;
+pub mod replay;
+pub mod sparc;
+pub mod study;
+pub mod table;
