@@ -306,7 +306,7 @@ fn dataset_synth_writes_a_folder_per_class_reproducibly() {
                 std::fs::read(same).unwrap(),
                 "the same seed, the same picture"
             );
-            let (w, h, _) = exohal_c920::folder::load(f).unwrap();
+            let (w, h, _) = exohal_frames::images::load(f).unwrap();
             assert_eq!((w, h), (48, 48));
         }
     }

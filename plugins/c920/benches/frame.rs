@@ -9,8 +9,8 @@
 use criterion::{Criterion, criterion_group, criterion_main};
 use exohal_c920::caps::{Choice, FourCc};
 use exohal_c920::device::decode_and_fit;
-use exohal_c920::mjpeg::strip_huffman_tables;
-use exohal_c920::resize::Fitter;
+use exohal_frames::mjpeg::strip_huffman_tables;
+use exohal_frames::resize::Fitter;
 use std::hint::black_box;
 
 /// A 640x480 picture with the texture of a real scene: gradients, edges

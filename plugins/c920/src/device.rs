@@ -7,9 +7,9 @@
 //! away (unplugged): never a hang.
 
 use crate::caps::{Capabilities, Choice, FourCc, Mode, Request};
-use crate::mjpeg;
-use crate::resize::Fitter;
-use crate::yuyv;
+use exohal_frames::mjpeg;
+use exohal_frames::resize::Fitter;
+use exohal_frames::yuyv;
 use exohal_core::{Camera, DeviceError, ErrorKind, Frame, PixelFormat};
 use exohal_hal::RunClock;
 use exohal_hal::clock::monotonic_ns;

@@ -14,7 +14,7 @@
 pub fn camera_frame(data: &[u8]) {
     use crate::caps::{Choice, FourCc};
     use crate::device::decode_and_fit;
-    use crate::resize::Fitter;
+    use exohal_frames::resize::Fitter;
     let mut fitter = Fitter::new();
     let (mut scratch, mut out) = (Vec::new(), Vec::new());
     let mjpg = Choice {

@@ -2,7 +2,8 @@
 //! and JPEG files of every common kind, bad files reported and skipped,
 //! frames played at the rate with their labels.
 
-use exohal_c920::folder::{FolderCamera, FolderConfig, ImageSet, load};
+use exohal_c920::folder::{FolderCamera, FolderConfig};
+use exohal_frames::images::{ImageSet, load};
 use exohal_core::{Camera, Terrain};
 use exohal_hal::RunClock;
 use std::path::{Path, PathBuf};
@@ -96,7 +97,7 @@ fn a_csv_index_labels_the_images_and_its_mistakes_are_named_by_line() {
 
 #[test]
 fn exonet_classes_map_to_the_terrain_ahead_and_stairnet_indexes_load() {
-    use exohal_c920::folder::exonet_label;
+    use exohal_frames::images::exonet_label;
     let (is, lg, ds) = (
         Some(Terrain::InclineStairs),
         Some(Terrain::LevelGround),

@@ -11,7 +11,7 @@
 mod isa;
 
 use candle_core::Device;
-use exohal_c920::folder::load;
+use exohal_frames::images::load;
 use exohal_candle::ResNet18;
 use exohal_candle::model::{Engine, EngineChoice, IsaChoice, MetaKeys, ModelMeta, TerrainModel};
 use exohal_candle::weights::Weights;

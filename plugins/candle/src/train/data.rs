@@ -3,8 +3,8 @@
 //! then augmented per batch.
 
 use candle_core::{Device, Tensor};
-use exohal_c920::folder::{ImageSet, load_fitted};
-use exohal_c920::resize::Fitter;
+use exohal_frames::images::{ImageSet, load_fitted};
+use exohal_frames::resize::Fitter;
 use exohal_core::Terrain;
 use rand::rngs::StdRng;
 use rand::seq::SliceRandom;
@@ -295,7 +295,7 @@ pub fn batch(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use exohal_c920::folder::Item;
+    use exohal_frames::images::Item;
 
     fn set(per_class: [usize; 3]) -> ImageSet {
         let mut items = Vec::new();

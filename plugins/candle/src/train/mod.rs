@@ -25,7 +25,7 @@ pub use net::{TrainNet, max_pool_3x3_s2};
 
 use crate::model::{IMAGENET_MEAN, IMAGENET_STD, MetaKeys, ModelMeta, TerrainModel};
 use candle_core::{D, DType, Tensor};
-use exohal_c920::folder::{self, ImageSet};
+use exohal_frames::images::{self, ImageSet};
 use exohal_core::Terrain;
 use rand::rngs::StdRng;
 use rand::seq::SliceRandom;
@@ -642,7 +642,7 @@ pub fn train(
     let mut model = TerrainModel::load(out, meta, device)?;
     let mut test_confusion = [[0u64; 3]; 3];
     for e in &sets.test {
-        let (w, h, rgb) = folder::load(&e.path)?;
+        let (w, h, rgb) = images::load(&e.path)?;
         let p = model.probabilities(&rgb, w, h)?;
         let decided = p
             .iter()

@@ -1,0 +1,251 @@
+//! Folders of JPEG or PNG images, labelled by sub-folder names (`IS/`,
+//! `LG/`, `DS/`, or `incline_stairs/`, `level_ground/`, `decline_stairs/`,
+//! or ExoNet's twelve class names) or by a CSV index
+//! (`filename,category`): what the `images` camera plays, `exohal
+//! classify` scores and `exohal train` learns from.
+//!
+//! [`ImageSet`] finds and labels the images; [`load`] decodes one (the
+//! webcam MJPEG decoder of [`crate::mjpeg`] for JPEG, the `png` crate for
+//! PNG); [`load_fitted`] fits it to a classifier's input.
+
+use crate::mjpeg;
+use crate::resize::Fitter;
+use exohal_core::Terrain;
+use std::path::{Path, PathBuf};
+
+/// One image and its label.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Item {
+    /// The file.
+    pub path: PathBuf,
+    /// Its class, when labelled.
+    pub truth: Option<Terrain>,
+}
+
+/// The images of a folder, in path order.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ImageSet {
+    /// The folder.
+    pub root: PathBuf,
+    /// The images.
+    pub items: Vec<Item>,
+}
+
+/// The class a folder or CSV category names: the abbreviations or the
+/// paper's names, any case, `-`, `_` or space between words; or one of
+/// ExoNet's 12 classes ([`exonet_label`]).
+pub fn parse_label(name: &str) -> Option<Terrain> {
+    if let Some(t) = exonet_label(name) {
+        return Some(t);
+    }
+    let n: String = name
+        .trim()
+        .to_ascii_lowercase()
+        .chars()
+        .map(|c| if c == '-' || c == ' ' { '_' } else { c })
+        .collect();
+    match n.as_str() {
+        "is" | "incline_stairs" | "stairs_up" | "upstairs" => Some(Terrain::InclineStairs),
+        "lg" | "level_ground" | "level" => Some(Terrain::LevelGround),
+        "ds" | "decline_stairs" | "stairs_down" | "downstairs" => Some(Terrain::DeclineStairs),
+        _ => None,
+    }
+}
+
+/// ExoNet's 12 classes (`IS-S`, `LG-T-DS`, ...; StairNet-style CSV
+/// indexes use them) mapped to ours by the terrain the walker is about to
+/// step on, which is what the camera looks at and what the next step's vote
+/// decides: a steady class (`-S`) is its own terrain, a transition (`A-T-B`)
+/// is its destination B, and doors, walls, seats and other obstacles (DW,
+/// SE, O) stand on level ground. So `IS-T-LG` (the top of a flight, the
+/// landing ahead) is LG and `LG-T-IS` (a flight ahead) is IS.
+pub fn exonet_label(name: &str) -> Option<Terrain> {
+    let terrain = |part: &str| match part {
+        "IS" => Some(Terrain::InclineStairs),
+        "DS" => Some(Terrain::DeclineStairs),
+        "LG" | "DW" | "SE" | "O" => Some(Terrain::LevelGround),
+        _ => None,
+    };
+    let upper = name.trim().to_ascii_uppercase();
+    let parts: Vec<&str> = upper.split('-').collect();
+    match parts.as_slice() {
+        [on, "S"] => terrain(on),
+        [from, "T", to] => terrain(from).and(terrain(to)),
+        _ => None,
+    }
+}
+
+fn is_image(path: &Path) -> bool {
+    path.extension()
+        .and_then(|e| e.to_str())
+        .is_some_and(|e| matches!(e.to_ascii_lowercase().as_str(), "jpg" | "jpeg" | "png"))
+}
+
+fn walk(dir: &Path, out: &mut Vec<PathBuf>) -> Result<(), String> {
+    let entries = std::fs::read_dir(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    for entry in entries {
+        let path = entry.map_err(|e| format!("{}: {e}", dir.display()))?.path();
+        if path.is_dir() {
+            walk(&path, out)?;
+        } else if is_image(&path) {
+            out.push(path);
+        }
+    }
+    Ok(())
+}
+
+impl ImageSet {
+    /// The images under `root`, labelled by `index` (a CSV file of
+    /// `filename,category` rows, filenames relative to `root`; a header row
+    /// is skipped) or else by the name of the sub-folder right under
+    /// `root` that holds them (images elsewhere are unlabelled).
+    pub fn open(root: &Path, index: Option<&Path>) -> Result<ImageSet, String> {
+        if !root.is_dir() {
+            return Err(format!("{}: not a folder", root.display()));
+        }
+        let items = match index {
+            Some(csv_path) => Self::indexed(root, csv_path)?,
+            None => {
+                let mut paths = Vec::new();
+                walk(root, &mut paths)?;
+                paths.sort();
+                paths
+                    .into_iter()
+                    .map(|path| {
+                        let truth = path
+                            .strip_prefix(root)
+                            .ok()
+                            .and_then(|rel| {
+                                let mut parts = rel.components();
+                                let first = parts.next()?;
+                                parts.next()?; // a sub-folder, not a file at the root
+                                first.as_os_str().to_str()
+                            })
+                            .and_then(parse_label);
+                        Item { path, truth }
+                    })
+                    .collect()
+            }
+        };
+        if items.is_empty() {
+            return Err(format!(
+                "{}: no JPEG or PNG images (*.jpg, *.jpeg, *.png)",
+                root.display()
+            ));
+        }
+        Ok(ImageSet {
+            root: root.to_path_buf(),
+            items,
+        })
+    }
+
+    fn indexed(root: &Path, csv_path: &Path) -> Result<Vec<Item>, String> {
+        let mut reader = csv::ReaderBuilder::new()
+            .has_headers(false)
+            .flexible(true)
+            .trim(csv::Trim::All)
+            .from_path(csv_path)
+            .map_err(|e| format!("{}: {e}", csv_path.display()))?;
+        let mut items = Vec::new();
+        for (n, record) in reader.records().enumerate() {
+            let line = n + 1;
+            let record = record.map_err(|e| format!("{}: line {line}: {e}", csv_path.display()))?;
+            let (Some(file), Some(category)) = (record.get(0), record.get(1)) else {
+                return Err(format!(
+                    "{}: line {line}: expected filename,category",
+                    csv_path.display()
+                ));
+            };
+            if line == 1 && file.eq_ignore_ascii_case("filename") {
+                continue;
+            }
+            let truth = parse_label(category).ok_or_else(|| {
+                format!(
+                    "{}: line {line}: category {category:?} is not IS, LG or DS (or one of ExoNet's 12 classes, such as LG-T-IS)",
+                    csv_path.display()
+                )
+            })?;
+            // Relative to the root, or, as StairNet lays them out, under a
+            // folder named after the category.
+            let path = [root.join(file), root.join(category).join(file)]
+                .into_iter()
+                .find(|p| p.is_file())
+                .ok_or_else(|| {
+                    format!(
+                        "{}: line {line}: neither {} nor {} exists",
+                        csv_path.display(),
+                        root.join(file).display(),
+                        root.join(category).join(file).display()
+                    )
+                })?;
+            items.push(Item {
+                path,
+                truth: Some(truth),
+            });
+        }
+        Ok(items)
+    }
+
+    /// Whether every image has a label.
+    pub fn labelled(&self) -> bool {
+        self.items.iter().all(|i| i.truth.is_some())
+    }
+}
+
+/// Decodes an image file to (width, height, RGB8); the error names the
+/// file and what is wrong.
+pub fn load(path: &Path) -> Result<mjpeg::Rgb, String> {
+    let bytes = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let is_png = bytes.starts_with(b"\x89PNG\r\n\x1a\n");
+    let decoded = if is_png {
+        decode_png(&bytes)
+    } else {
+        mjpeg::decode_rgb(&bytes).map_err(|e| e.to_string())
+    };
+    decoded.map_err(|e| format!("{}: {e}", path.display()))
+}
+
+/// A PNG of any colour type and depth, as RGB8.
+pub fn decode_png(bytes: &[u8]) -> Result<mjpeg::Rgb, String> {
+    let mut decoder = png::Decoder::new(std::io::Cursor::new(bytes));
+    decoder.set_transformations(png::Transformations::normalize_to_color8());
+    let mut reader = decoder.read_info().map_err(|e| format!("not a PNG: {e}"))?;
+    let mut buffer = vec![
+        0;
+        reader
+            .output_buffer_size()
+            .ok_or("PNG too large to decode")?
+    ];
+    let info = reader
+        .next_frame(&mut buffer)
+        .map_err(|e| format!("PNG does not decode: {e}"))?;
+    let (w, h) = (info.width, info.height);
+    let data = &buffer[..info.buffer_size()];
+    let rgb = match info.color_type {
+        png::ColorType::Rgb => data.to_vec(),
+        png::ColorType::Rgba => data
+            .chunks_exact(4)
+            .flat_map(|p| [p[0], p[1], p[2]])
+            .collect(),
+        png::ColorType::Grayscale => data.iter().flat_map(|&g| [g, g, g]).collect(),
+        png::ColorType::GrayscaleAlpha => data.chunks_exact(2).flat_map(|p| [p[0]; 3]).collect(),
+        png::ColorType::Indexed => return Err("indexed PNG not expanded".into()),
+    };
+    Ok((w, h, rgb))
+}
+
+/// Decodes `path` and fits it to `width` x `height`.
+pub fn load_fitted(
+    path: &Path,
+    fitter: &mut Fitter,
+    width: u32,
+    height: u32,
+) -> Result<Vec<u8>, String> {
+    let (w, h, rgb) = load(path)?;
+    let mut out = Vec::new();
+    fitter
+        .fit(&rgb, w, h, width, height, &mut out)
+        .map_err(|e| format!("{}: {e}", path.display()))?;
+    Ok(out)
+}
+
