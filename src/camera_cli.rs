@@ -2,9 +2,9 @@
 
 use exohal_c920::caps::{Capabilities, FourCc, Request};
 use exohal_c920::device::{V4l2Camera, V4l2Config};
+use exohal_core::{Camera, Classification, DeviceError, Frame, PixelFormat, Terrain};
 use exohal_frames::images::{ImageSet, load_fitted};
 use exohal_frames::resize::Fitter;
-use exohal_core::{Camera, Classification, DeviceError, Frame, PixelFormat, Terrain};
 use exohal_hal::{BuildContext, DeviceKind, Registry, RunClock, SharedResources};
 use serde_json::{Value, json};
 use std::path::Path;

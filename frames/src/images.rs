@@ -248,4 +248,3 @@ pub fn load_fitted(
         .map_err(|e| format!("{}: {e}", path.display()))?;
     Ok(out)
 }
-

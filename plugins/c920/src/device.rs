@@ -7,10 +7,10 @@
 //! away (unplugged): never a hang.
 
 use crate::caps::{Capabilities, Choice, FourCc, Mode, Request};
+use exohal_core::{Camera, DeviceError, ErrorKind, Frame, PixelFormat};
 use exohal_frames::mjpeg;
 use exohal_frames::resize::Fitter;
 use exohal_frames::yuyv;
-use exohal_core::{Camera, DeviceError, ErrorKind, Frame, PixelFormat};
 use exohal_hal::RunClock;
 use exohal_hal::clock::monotonic_ns;
 use std::sync::atomic::{AtomicBool, Ordering};

@@ -4,9 +4,9 @@
 //! truth, so that classifiers and the whole controller run on one's own
 //! photos.
 
+use exohal_core::{Camera, DeviceError, ErrorKind, Frame, PixelFormat};
 use exohal_frames::images::{ImageSet, load_fitted};
 use exohal_frames::resize::Fitter;
-use exohal_core::{Camera, DeviceError, ErrorKind, Frame, PixelFormat};
 use exohal_hal::RunClock;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard};

@@ -4,8 +4,8 @@
 use crate::caps::{FourCc, Request};
 use crate::device::{CONTROLS, V4l2Camera, V4l2Config, control};
 use crate::folder::{FolderCamera, FolderConfig};
-use exohal_frames::images::ImageSet;
 use exohal_core::{Camera, DeviceError, ErrorKind};
+use exohal_frames::images::ImageSet;
 use exohal_hal::registry::{
     BuildContext, DeviceKind, Plugin, PluginInfo, default_params, parse_params,
 };

@@ -3,8 +3,8 @@
 //! frames played at the rate with their labels.
 
 use exohal_c920::folder::{FolderCamera, FolderConfig};
-use exohal_frames::images::{ImageSet, load};
 use exohal_core::{Camera, Terrain};
+use exohal_frames::images::{ImageSet, load};
 use exohal_hal::RunClock;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};

@@ -11,9 +11,9 @@ use crate::resnet::ResNet18;
 use crate::simd::{Isa, IsaName};
 use crate::weights::{Weights, WeightsSource};
 use candle_core::{Device, Tensor};
+use exohal_core::{Classification, ClassifierEngine, Frame, PixelFormat, Terrain};
 use exohal_frames::mjpeg;
 use exohal_frames::resize::Fitter;
-use exohal_core::{Classification, ClassifierEngine, Frame, PixelFormat, Terrain};
 use serde::Deserialize;
 use std::path::{Path, PathBuf};
 

@@ -11,10 +11,10 @@
 mod isa;
 
 use candle_core::Device;
-use exohal_frames::images::load;
 use exohal_candle::ResNet18;
 use exohal_candle::model::{Engine, EngineChoice, IsaChoice, MetaKeys, ModelMeta, TerrainModel};
 use exohal_candle::weights::Weights;
+use exohal_frames::images::load;
 use std::path::{Path, PathBuf};
 
 fn fixtures() -> PathBuf {

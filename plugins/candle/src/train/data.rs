@@ -3,9 +3,9 @@
 //! then augmented per batch.
 
 use candle_core::{Device, Tensor};
+use exohal_core::Terrain;
 use exohal_frames::images::{ImageSet, load_fitted};
 use exohal_frames::resize::Fitter;
-use exohal_core::Terrain;
 use rand::rngs::StdRng;
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};

@@ -25,8 +25,8 @@ pub use net::{TrainNet, max_pool_3x3_s2};
 
 use crate::model::{IMAGENET_MEAN, IMAGENET_STD, MetaKeys, ModelMeta, TerrainModel};
 use candle_core::{D, DType, Tensor};
-use exohal_frames::images::{self, ImageSet};
 use exohal_core::Terrain;
+use exohal_frames::images::{self, ImageSet};
 use rand::rngs::StdRng;
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
