@@ -1,0 +1,235 @@
+//! docs/new-device.md, proved: the built-in IMU plugin it walks through is
+//! this file's code (the page quotes it verbatim, checked below), and it runs
+//! registered beside the built-in plugins, in a session, recorded, replayed
+//! bit for bit, and refused with a clear error when its parameter is bad.
+
+use exohal_core::{CalibrationStatus, DeviceError, ErrorKind, Imu, ImuSample, Leg};
+use exohal_hal::registry::{default_params, parse_params};
+use exohal_hal::{BodyMotion, BuildContext, DeviceKind, Plugin, PluginInfo};
+use serde::{Deserialize, Serialize};
+use std::sync::Arc;
+
+/// Parameters of `plugin = "tilted"`.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TiltedParams {
+    /// How far the sensor sits off the thigh's axis, degrees: it reads the
+    /// hip angle plus this.
+    pub tilt_deg: f64,
+}
+
+impl Default for TiltedParams {
+    fn default() -> Self {
+        Self { tilt_deg: 5.0 }
+    }
+}
+
+impl TiltedParams {
+    fn check(&self) -> Result<(), String> {
+        if !(-30.0..=30.0).contains(&self.tilt_deg) {
+            return Err(format!(
+                "tilt_deg: expected -30 to 30 degrees, got {}",
+                self.tilt_deg
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// A thigh IMU on the simulated body, mounted `tilt_rad` off the thigh.
+pub struct TiltedImu {
+    body: Arc<dyn BodyMotion>,
+    leg: Leg,
+    tilt_rad: f64,
+    last_ns: Option<u64>,
+}
+
+impl Imu for TiltedImu {
+    fn start(&mut self) -> Result<(), DeviceError> {
+        Ok(())
+    }
+
+    fn read(&mut self) -> Result<Option<ImuSample>, DeviceError> {
+        let Some(t_ns) = self.body.t_ns() else {
+            return Err(DeviceError::new(
+                ErrorKind::Config,
+                "the tilted IMU needs a body that keeps time (a [world])",
+            ));
+        };
+        if self.last_ns.is_some_and(|last| t_ns <= last) {
+            return Ok(None);
+        }
+        self.last_ns = Some(t_ns);
+        let (angle, velocity) = self.body.hip(self.leg);
+        Ok(Some(ImuSample {
+            t_ns,
+            hip_flexion_rad: angle + self.tilt_rad,
+            hip_velocity_rad_s: velocity,
+            calibration: CalibrationStatus::FULL,
+        }))
+    }
+
+    fn stop(&mut self) -> Result<(), DeviceError> {
+        Ok(())
+    }
+}
+
+/// `plugin = "tilted"`.
+pub struct TiltedPlugin;
+
+impl Plugin for TiltedPlugin {
+    fn info(&self) -> PluginInfo {
+        PluginInfo {
+            name: "tilted",
+            version: env!("CARGO_PKG_VERSION"),
+            summary: "thigh IMU on the simulated body, mounted off the thigh's axis",
+            kinds: &[DeviceKind::Imu],
+        }
+    }
+
+    fn parameters(&self, _kind: DeviceKind) -> toml::Table {
+        default_params(&TiltedParams::default())
+    }
+
+    fn validate(&self, _kind: DeviceKind, params: &toml::Table) -> Result<(), String> {
+        parse_params::<TiltedParams>(params)?.check()
+    }
+
+    fn imu(
+        &self,
+        params: &toml::Table,
+        ctx: &BuildContext,
+    ) -> Result<Box<dyn Imu + Send>, DeviceError> {
+        let config =
+            |m: String| DeviceError::new(ErrorKind::Config, format!("[{}] {m}", ctx.section));
+        let p: TiltedParams = parse_params(params).map_err(config)?;
+        let body = ctx
+            .body
+            .clone()
+            .ok_or_else(|| config("needs a simulated body: add a [world]".into()))?;
+        Ok(Box::new(TiltedImu {
+            body,
+            leg: ctx.leg.unwrap_or(Leg::Left),
+            tilt_rad: p.tilt_deg.to_radians(),
+            last_ns: None,
+        }))
+    }
+}
+
+// What the page's steps 5 and 6 do, without a crate of its own.
+
+use exohal_hal::{Operator, Pacing, load_profile, run_session};
+use std::path::{Path, PathBuf};
+
+mod common;
+
+const ROOT: &str = env!("CARGO_MANIFEST_DIR");
+
+fn registry() -> exohal_hal::Registry {
+    let mut r = exohal::builtin::registry();
+    r.register(Box::new(TiltedPlugin));
+    r
+}
+
+/// The shipped `sim` profile with both IMU sections changed, as step 6 has it.
+fn profile_file(name: &str, left_tilt: &str) -> PathBuf {
+    let sim = std::fs::read_to_string(Path::new(ROOT).join("profiles/sim.toml")).unwrap();
+    let imus = format!(
+        "[imu.left]\nplugin = \"tilted\"\ntilt_deg = {left_tilt}\n\n[imu.right]\nplugin = \"tilted\"\ntilt_deg = -3.0\n"
+    );
+    let start = sim.find("[imu.left]").unwrap();
+    let end = sim.find("[motor.left]").unwrap();
+    let text = format!("{}{imus}\n{}", &sim[..start], &sim[end..]);
+    let path = common::temp("new_device", name);
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+#[test]
+fn the_page_quotes_this_code_verbatim() {
+    let page = std::fs::read_to_string(Path::new(ROOT).join("docs/new-device.md")).unwrap();
+    let here = std::fs::read_to_string(Path::new(ROOT).join("tests/new_device.rs")).unwrap();
+    let mut quoted = 0;
+    for block in page.split("```rust\n").skip(1) {
+        let code = block.split("```").next().unwrap();
+        if code.starts_with("r.register(") {
+            // Step 5's line, for src/builtin.rs: the shape of its lines there.
+            let builtin = std::fs::read_to_string(Path::new(ROOT).join("src/builtin.rs")).unwrap();
+            assert!(
+                builtin.contains("    r.register(Box::new(exohal_"),
+                "{builtin}"
+            );
+            continue;
+        }
+        assert!(
+            here.contains(code),
+            "docs/new-device.md quotes code this file lacks:\n{code}"
+        );
+        quoted += 1;
+    }
+    assert_eq!(
+        quoted, 4,
+        "the parameters, the device, the plugin and the imports"
+    );
+}
+
+#[test]
+fn the_new_imu_runs_records_and_replays_bit_for_bit() {
+    let registry = registry();
+    let info = registry
+        .get("tilted")
+        .expect("registered")
+        .parameters(DeviceKind::Imu);
+    assert_eq!(info["tilt_deg"].as_float(), Some(5.0));
+    let file = profile_file("tilted.toml", "5.0");
+    let recording = common::temp("new_device", "tilted.mcap");
+    let _ = std::fs::remove_file(&recording);
+    let sets = vec![
+        "run.duration_s=20".to_string(),
+        format!("run.record={}", recording.display()),
+    ];
+    let profile = load_profile(file.to_str().unwrap(), &sets, &registry, None).unwrap();
+    assert_eq!(profile.imu[0].plugin, "tilted");
+    let report = run_session(
+        &profile,
+        &registry,
+        Pacing::Virtual,
+        &Operator::new(),
+        &mut |_| {},
+    )
+    .unwrap();
+    assert!(
+        report.safety_events.is_empty(),
+        "{:?}",
+        report.safety_events
+    );
+    assert!(
+        report.decisions.steps["left"] >= 15,
+        "{:?}",
+        report.decisions.steps
+    );
+    assert!(
+        report.decisions.steps["right"] >= 15,
+        "{:?}",
+        report.decisions.steps
+    );
+    let assisted = &report.time_in_gain_s["left"];
+    assert!(
+        assisted.level_ground > 10.0,
+        "assisted on level ground: {assisted:?}"
+    );
+    let check = exohal_analysis::replay::check(&recording, &registry).unwrap();
+    assert!(check.divergence.is_none(), "{check:?}");
+}
+
+#[test]
+fn a_bad_tilt_is_refused_naming_the_file_section_and_range() {
+    let file = profile_file("too-tilted.toml", "50.0");
+    let e = load_profile(file.to_str().unwrap(), &[], &registry(), None)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("too-tilted.toml") && e.contains("imu.left") && e.contains("expected -30 to 30"),
+        "{e}"
+    );
+}
