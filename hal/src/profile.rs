@@ -372,73 +372,72 @@ fn line_at(text: &str, at: usize) -> usize {
         + 1
 }
 
-/// The line that sets `key` (dotted: `imu.left.noise_deg`), looked up the way
-/// people write profiles: under its `[section]` header, or as a dotted key.
-fn line_of_key(text: &str, key: &str) -> Option<usize> {
-    let parts: Vec<&str> = key.split('.').collect();
-    let mut section: Vec<String> = Vec::new();
-    for (i, raw) in text.lines().enumerate() {
-        let line = raw.trim();
-        if let Some(header) = line.strip_prefix('[').and_then(|l| l.split(']').next()) {
-            section = header
-                .trim_matches(|c| c == '[' || c == ' ')
-                .split('.')
-                .map(|s| s.trim().to_string())
-                .collect();
-            if section.iter().map(String::as_str).eq(parts.iter().copied()) {
-                return Some(i + 1);
-            }
-            continue;
-        }
-        let Some((lhs, _)) = line.split_once('=') else {
-            continue;
-        };
-        let mut full: Vec<String> = section.clone();
-        full.extend(
-            lhs.trim()
-                .split('.')
-                .map(|s| s.trim().trim_matches('"').to_string()),
-        );
-        if full.iter().map(String::as_str).eq(parts.iter().copied()) {
-            return Some(i + 1);
-        }
-        // A key inside an inline table on this line (`gains = { IS = 1.4 }`).
-        if parts.len() > full.len()
-            && full
-                .iter()
-                .map(String::as_str)
-                .eq(parts[..full.len()].iter().copied())
-        {
-            let rest = parts[full.len()..].join(".");
-            if line.contains(&format!("{rest} =")) || line.contains(&format!("{rest}=")) {
-                return Some(i + 1);
-            }
+/// Every key of `text` with where the TOML parser found it: the dotted key
+/// (`imu.left.noise_deg`; array elements by index, `faults.0.kind`), the
+/// span of the key's name and the span of its value, in bytes. As much of
+/// the document as parses: a syntax error ends the walk there, not the list.
+fn key_spans(text: &str) -> Vec<(String, std::ops::Range<usize>, std::ops::Range<usize>)> {
+    use toml::de::{DeTable, DeValue};
+    fn walk(
+        table: &DeTable<'_>,
+        prefix: &str,
+        out: &mut Vec<(String, std::ops::Range<usize>, std::ops::Range<usize>)>,
+    ) {
+        for (key, value) in table {
+            let dotted = if prefix.is_empty() {
+                key.get_ref().to_string()
+            } else {
+                format!("{prefix}.{}", key.get_ref())
+            };
+            out.push((dotted.clone(), key.span(), value.span()));
+            descend(value.get_ref(), &dotted, out);
         }
     }
-    None
+    fn descend(
+        value: &DeValue<'_>,
+        dotted: &str,
+        out: &mut Vec<(String, std::ops::Range<usize>, std::ops::Range<usize>)>,
+    ) {
+        match value {
+            DeValue::Table(t) => walk(t, dotted, out),
+            DeValue::Array(items) => {
+                for (i, item) in items.iter().enumerate() {
+                    let at = format!("{dotted}.{i}");
+                    out.push((at.clone(), item.span(), item.span()));
+                    descend(item.get_ref(), &at, out);
+                }
+            }
+            _ => {}
+        }
+    }
+    let (document, _errors) = DeTable::parse_recoverable(text);
+    let mut out = Vec::new();
+    walk(document.get_ref(), "", &mut out);
+    out
 }
 
-/// The dotted key that line `line` (1-based) sets, if it sets one.
-fn key_at_line(text: &str, line: usize) -> Option<String> {
-    let mut section = String::new();
-    for (i, raw) in text.lines().enumerate() {
-        let l = raw.trim();
-        if let Some(header) = l.strip_prefix('[').and_then(|h| h.split(']').next()) {
-            section = header.trim_matches(|c| c == '[' || c == ' ').to_string();
-        } else if i + 1 == line {
-            let (lhs, _) = l.split_once('=')?;
-            let key = lhs.trim().trim_matches('"');
-            return Some(if section.is_empty() {
-                key.to_string()
-            } else {
-                format!("{section}.{key}")
-            });
-        }
-        if i + 1 == line {
-            return Some(section);
-        }
-    }
-    None
+/// The line that sets `key` (dotted: `imu.left.noise_deg`): where the TOML
+/// parser found its name, whether under a `[section]` header, as a dotted
+/// key or inside an inline table.
+fn line_of_key(text: &str, key: &str) -> Option<usize> {
+    key_spans(text)
+        .into_iter()
+        .find(|(dotted, _, _)| dotted == key)
+        .map(|(_, name, _)| line_at(text, name.start))
+}
+
+/// The dotted key whose name or value holds byte `at` (the innermost one),
+/// or the section whose header is on its line: what a parse or type error
+/// at `at` is about.
+fn key_at(text: &str, at: usize) -> Option<String> {
+    let line = line_at(text, at);
+    key_spans(text)
+        .into_iter()
+        .filter(|(_, name, value)| {
+            (name.start <= at && at < value.end.max(name.end)) || line_at(text, name.start) == line
+        })
+        .max_by_key(|(dotted, name, _)| (line_at(text, name.start) == line, dotted.len()))
+        .map(|(dotted, _, _)| dotted)
 }
 
 /// Applies `key=value` overrides (dotted keys; values parsed as TOML, a
@@ -539,8 +538,9 @@ impl Profile {
         // The file on its own, so every error in it gets its line and key.
         let located = |e: toml::de::Error| {
             let line = e.span().map(|s| line_at(text, s.start));
-            let key = line
-                .and_then(|l| key_at_line(text, l))
+            let key = e
+                .span()
+                .and_then(|s| key_at(text, s.start))
                 .filter(|k| !k.is_empty());
             error(line, key, e.message().trim().to_string())
         };
@@ -971,6 +971,18 @@ mod tests {
         assert_eq!(line_of_key(text, "assist.gains.LG"), Some(8));
         assert_eq!(line_of_key(text, "assist.safety.ramp_time_ms"), Some(9));
         assert_eq!(line_of_key(text, "run.rate_hz"), None);
+        // What an error at a byte is about: the innermost key there.
+        let at = |needle: &str| text.find(needle).unwrap();
+        assert_eq!(
+            key_at(text, at("1\n[assist]")).as_deref(),
+            Some("imu.left.noise_deg")
+        );
+        assert_eq!(
+            key_at(text, at("LG = 1")).as_deref(),
+            Some("assist.gains.LG")
+        );
+        let faults = "[[faults]]\ndevice = \"camera\"\nkind = \"stall\"\n";
+        assert_eq!(line_of_key(faults, "faults.0.kind"), Some(3));
     }
 
     #[test]
