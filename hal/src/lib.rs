@@ -3,7 +3,9 @@
 //! The runtime between the pure control law (`exohal-core`) and the devices:
 //! the runners that drive a [`Controller`](exohal_core::Controller) with a
 //! set of [`Devices`], and the scoring of a run as the paper scores it
-//! ([`score`]): the plugin registry ([`registry`]), the profiles
+//! ([`score`], [`report`]): the run session that builds a profile's world,
+//! devices, faults and recorder and runs them ([`session`]), steered by an
+//! [`Operator`], the plugin registry ([`registry`]), the profiles
 //! ([`profile`]), the virtual-time and real-time runners ([`virtual_time`],
 //! [`real_time`]), the MCAP recorder ([`record`]), the serial transport
 //! ([`serial`]), CAN frames and candump logs ([`can`]), the CAN transport and an

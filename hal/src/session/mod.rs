@@ -1,8 +1,8 @@
 //! A run session: from a resolved profile, the world, the devices, fault
 //! injection and the recorder built, driven by either runner
-//! ([`Pacing`]), observed tick by tick by one [`RunObserver`]-like closure
-//! both runners call (so that virtual and real time report alike), and
-//! summarised in one [`RunReport`]. The operator steers it through an
+//! ([`Pacing`]), observed tick by tick by one closure both runners call
+//! (scoring, safety and operator events, tracking: so that virtual and real
+//! time report alike), and summarised in one [`RunReport`]. The operator steers it through an
 //! [`Operator`]: re-arm after a fault, stop.
 
 mod report;
