@@ -10,7 +10,8 @@
 //! ([`FaultyCamera`], [`FaultyClassifier`]); the recorder's `disk-full` is an
 //! injected write error ([`crate::Recorder::inject_disk_full`]).
 
-use crate::registry::DeviceKind;
+use crate::plugin::DeviceKind;
+pub use crate::plugin::Injection;
 use exohal_core::{Camera, Classification, Classifier, DeviceError, Frame, Leg};
 use serde::{Deserialize, Serialize};
 use std::fmt;
@@ -280,16 +281,6 @@ pub fn fault_action(before: Option<exohal_core::control::SafetyState>) -> &'stat
         Some(SafetyState::Ramping) => "already ramping to zero assistance",
         _ => "none needed: assistance was already zero",
     }
-}
-
-/// A fault as a device's plugin receives it ([`crate::BuildContext::faults`]).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct Injection {
-    /// One of the names the plugin listed in
-    /// [`crate::Plugin::injectable_faults`].
-    pub kind: &'static str,
-    /// Onset, ns of run time.
-    pub at_ns: u64,
 }
 
 /// The earlier of a fault time already set (s, from an emulator's own

@@ -19,6 +19,7 @@ pub mod devices;
 pub mod dynamic;
 pub mod inject;
 pub mod operator;
+pub mod plugin;
 pub mod profile;
 pub mod real_time;
 pub mod record;

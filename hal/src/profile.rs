@@ -38,7 +38,8 @@
 //! given by `--set`, and those in the shipped profiles and in a recording's
 //! profile, are taken from the working directory.
 
-use crate::registry::{DeviceKind, Plugin, Registry};
+use crate::plugin::{DeviceKind, Plugin};
+use crate::registry::Registry;
 use exohal_core::assist::{AssistGains, VoteConfig};
 use exohal_core::config::ConfigError;
 use exohal_core::control::{PidConfig, SafetyConfig};

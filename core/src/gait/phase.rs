@@ -34,7 +34,7 @@
 //! hip motion change within a stride, Eqs. (4)-(5) drag ω far down (to the
 //! clamp, on the simulated protocol) and φ does not come round for one or
 //! two strides. So an independent witness,
-//! [`ExtensionDetector`](super::ExtensionDetector), finds each maximum hip
+//! [`super::ExtensionDetector`], finds each maximum hip
 //! extension on the angle itself (a peak-valley tracker with hysteresis; no
 //! running mean, which lags exactly there), and confirms it once the angle
 //! has risen clear of it, about a quarter cycle later. Its confirmations cut

@@ -2,7 +2,7 @@
 //! ([`read_descriptor`]), and profile parameters checked against the
 //! schema it declares ([`check_params`]).
 
-use crate::registry::DeviceKind;
+use crate::plugin::DeviceKind;
 use exohal_plugin::abi::{self, PluginDescriptor, StrRef};
 
 /// Most parameters a plugin may declare.

@@ -4,7 +4,7 @@
 
 use super::Library;
 use crate::clock::RunClock;
-use crate::registry::BodyMotion;
+use crate::plugin::BodyMotion;
 use exohal_core::{
     CalibrationStatus, Camera, Classification, Classifier, DeviceError, ErrorKind, Frame, Imu,
     ImuSample, Leg, Motor, MotorCommand, MotorFault, MotorState, PixelFormat, Terrain,

@@ -28,7 +28,7 @@ pub use descriptor::{
 };
 pub use device::ERROR_CAPACITY;
 
-use crate::registry::{BuildContext, DeviceKind, Plugin, PluginInfo};
+use crate::plugin::{BuildContext, DeviceKind, Plugin, PluginInfo};
 use descriptor::flat_numbers;
 use device::{
     DynamicDevice, ErrorSlot, HostState, Instance, KindTable, Label, host_body_hip, host_now_ns,

@@ -4,8 +4,8 @@
 //! [`WorldPlugin`] beside their device plugins, and the session asks each
 //! whether the profile is for it.
 
+use crate::plugin::BodyMotion;
 use crate::profile::Profile;
-use crate::registry::BodyMotion;
 use crate::virtual_time::World;
 use std::any::Any;
 use std::sync::Arc;

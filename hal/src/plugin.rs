@@ -1,0 +1,244 @@
+//! What a plugin is: the device kinds, the [`Plugin`] trait (named
+//! factories per kind, their parameters' defaults and checks, the faults
+//! they can inject), and what a factory is given ([`BuildContext`]). A leaf
+//! of hal: the registry, the library loader, fault injection and the
+//! session build on it; it builds on nothing of theirs.
+
+use crate::clock::RunClock;
+use exohal_core::{Camera, Classifier, DeviceError, ErrorKind, Imu, Leg, Motor};
+use std::any::Any;
+use std::collections::HashMap;
+use std::fmt;
+use std::sync::{Arc, Mutex};
+
+/// The kinds of device a plugin can provide.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum DeviceKind {
+    /// A camera.
+    Camera,
+    /// A terrain classifier.
+    Classifier,
+    /// A thigh IMU.
+    Imu,
+    /// An actuator.
+    Motor,
+}
+
+impl DeviceKind {
+    /// Every kind.
+    pub const ALL: [DeviceKind; 4] = [
+        DeviceKind::Camera,
+        DeviceKind::Classifier,
+        DeviceKind::Imu,
+        DeviceKind::Motor,
+    ];
+
+    /// Lowercase name, as in profiles.
+    pub fn name(self) -> &'static str {
+        match self {
+            DeviceKind::Camera => "camera",
+            DeviceKind::Classifier => "classifier",
+            DeviceKind::Imu => "imu",
+            DeviceKind::Motor => "motor",
+        }
+    }
+}
+
+impl fmt::Display for DeviceKind {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// What a plugin says about itself.
+#[derive(Clone, Debug)]
+pub struct PluginInfo {
+    /// The name profiles use.
+    pub name: &'static str,
+    /// Its version.
+    pub version: &'static str,
+    /// One line on what it is.
+    pub summary: &'static str,
+    /// The kinds it provides.
+    pub kinds: &'static [DeviceKind],
+}
+
+/// Everything a factory gets besides its parameters.
+#[derive(Clone)]
+pub struct BuildContext {
+    /// The profile section being built (`imu.left`), for messages.
+    pub section: String,
+    /// The leg, for IMUs and motors.
+    pub leg: Option<Leg>,
+    /// The run's seed.
+    pub seed: u64,
+    /// The simulated world of the run, if the profile has one; plugins that
+    /// need it downcast it to their own type.
+    pub world: Option<Arc<dyn Any + Send + Sync>>,
+    /// Whether anything downstream reads a frame's pixels (a camera may skip
+    /// producing them when not).
+    pub pixels_needed: bool,
+    /// The run's clock: drivers of real devices stamp samples with it.
+    pub clock: RunClock,
+    /// The simulated body, when the profile has one: what wire-level
+    /// emulators of sensors move along.
+    pub body: Option<Arc<dyn BodyMotion>>,
+    /// What the devices of one run share (an emulated CAN bus both motors
+    /// are on), by name.
+    pub shared: SharedResources,
+    /// Faults to inject into this device (only kinds the plugin listed in
+    /// [`Plugin::injectable_faults`] for these parameters).
+    pub faults: Vec<Injection>,
+}
+
+/// Values the devices of one run share, by name; each run has its own.
+#[derive(Clone, Default)]
+pub struct SharedResources(Arc<Mutex<HashMap<String, Arc<dyn Any + Send + Sync>>>>);
+
+impl SharedResources {
+    /// The value under `key`, made by `make` if there is none yet; `None`
+    /// if `key` holds a value of another type.
+    pub fn get_or_insert_with<T: Any + Send + Sync>(
+        &self,
+        key: &str,
+        make: impl FnOnce() -> T,
+    ) -> Option<Arc<T>> {
+        let mut map = self.0.lock().unwrap_or_else(|p| p.into_inner());
+        map.entry(key.to_string())
+            .or_insert_with(|| Arc::new(make()))
+            .clone()
+            .downcast::<T>()
+            .ok()
+    }
+}
+
+/// The motion of the simulated body, for emulators of real sensors: the
+/// thigh's sagittal hip angle as it is now.
+pub trait BodyMotion: Send + Sync {
+    /// Hip flexion angle (rad, flexion positive) and its velocity (rad/s) of
+    /// `leg` now.
+    fn hip(&self, leg: Leg) -> (f64, f64);
+
+    /// The body's time now, ns of run time, when it keeps its own (a
+    /// simulated world in virtual time does).
+    fn t_ns(&self) -> Option<u64> {
+        None
+    }
+}
+
+/// A backend: factories for the device kinds it provides. Each factory
+/// receives the section's parameters without the `plugin` key.
+pub trait Plugin: Send + Sync {
+    /// Name, version, kinds.
+    fn info(&self) -> PluginInfo;
+
+    /// The parameters of `kind` with their defaults, as a TOML table (what
+    /// `exohal plugins list` shows).
+    fn parameters(&self, kind: DeviceKind) -> toml::Table;
+
+    /// Checks `params` for `kind` without opening anything.
+    fn validate(&self, kind: DeviceKind, params: &toml::Table) -> Result<(), String>;
+
+    /// The parameters of `kind` that name a file or a folder. In a profile
+    /// file, a relative path there is taken from the profile's folder (the
+    /// host rewrites it before [`Plugin::validate`] sees it); from `--set`,
+    /// from the working directory.
+    fn path_parameters(&self, kind: DeviceKind) -> &'static [&'static str] {
+        let _ = kind;
+        &[]
+    }
+
+    /// Warnings about valid `params` of `kind` written in a way that is on
+    /// its way out (an old spelling still read), each as the parameter's key
+    /// in the section (`emulator.faults`) and what to write instead: the
+    /// host shows them, with file and line, among the profile's warnings.
+    fn warnings(&self, kind: DeviceKind, params: &toml::Table) -> Vec<(String, String)> {
+        let _ = (kind, params);
+        Vec::new()
+    }
+
+    /// For a classifier: whether it reads a frame's pixels (a stub that reads
+    /// only the truth does not, and the camera may then skip rendering).
+    fn reads_pixels(&self) -> bool {
+        true
+    }
+
+    /// The fault kinds ([`crate::inject`]) this plugin injects into a
+    /// device of `kind` built from `params`, for `exohal run --fault`: a
+    /// wire-level emulator names those it can produce on the wire. Camera and
+    /// classifier faults need nothing from the plugin.
+    fn injectable_faults(&self, kind: DeviceKind, params: &toml::Table) -> &'static [&'static str] {
+        let _ = (kind, params);
+        &[]
+    }
+
+    /// Whether its devices are real hardware (or wire-level emulators of
+    /// it), which only the real-time runner can drive.
+    fn is_hardware(&self) -> bool {
+        false
+    }
+
+    /// A camera.
+    fn camera(
+        &self,
+        _params: &toml::Table,
+        ctx: &BuildContext,
+    ) -> Result<Box<dyn Camera + Send>, DeviceError> {
+        Err(unsupported(self.info().name, DeviceKind::Camera, ctx))
+    }
+    /// A classifier.
+    fn classifier(
+        &self,
+        _params: &toml::Table,
+        ctx: &BuildContext,
+    ) -> Result<Box<dyn Classifier + Send>, DeviceError> {
+        Err(unsupported(self.info().name, DeviceKind::Classifier, ctx))
+    }
+    /// An IMU.
+    fn imu(
+        &self,
+        _params: &toml::Table,
+        ctx: &BuildContext,
+    ) -> Result<Box<dyn Imu + Send>, DeviceError> {
+        Err(unsupported(self.info().name, DeviceKind::Imu, ctx))
+    }
+    /// A motor.
+    fn motor(
+        &self,
+        _params: &toml::Table,
+        ctx: &BuildContext,
+    ) -> Result<Box<dyn Motor + Send>, DeviceError> {
+        Err(unsupported(self.info().name, DeviceKind::Motor, ctx))
+    }
+}
+
+fn unsupported(name: &str, kind: DeviceKind, ctx: &BuildContext) -> DeviceError {
+    DeviceError::new(
+        ErrorKind::Unsupported,
+        format!("[{}]: plugin {name:?} provides no {kind}", ctx.section),
+    )
+}
+
+/// Deserializes a plugin's parameters into its typed configuration; the
+/// error names the offending key as serde reports it.
+pub fn parse_params<T: serde::de::DeserializeOwned>(params: &toml::Table) -> Result<T, String> {
+    params
+        .clone()
+        .try_into::<T>()
+        .map_err(|e| e.message().trim().to_string())
+}
+
+/// Serializes a default configuration into the parameter table.
+pub fn default_params<T: serde::Serialize>(value: &T) -> toml::Table {
+    toml::Table::try_from(value).unwrap_or_default()
+}
+
+/// A fault as a device's plugin receives it ([`crate::BuildContext::faults`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Injection {
+    /// One of the names the plugin listed in
+    /// [`Plugin::injectable_faults`].
+    pub kind: &'static str,
+    /// Onset, ns of run time.
+    pub at_ns: u64,
+}
