@@ -215,11 +215,8 @@ pub fn options_from_profile(
             ));
         }
     }
-    let params: Ak60Params = exohal_hal::registry::parse_params(&section)
-        .map_err(|m| format!("{origin}: [{key}] {m}"))?;
-    let checked = params
-        .check(&key)
-        .map_err(|m| format!("{origin}: [{key}] {m}"))?;
+    let (_, checked) =
+        Ak60Params::read(&key, &section).map_err(|e| format!("{origin}: [{key}] {e}"))?;
     let d = checked.driver;
     let mut o = DecodeOptions {
         mode: if d.firmware == Firmware::MitLegacy {

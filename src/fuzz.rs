@@ -31,7 +31,7 @@ pub fn profile(data: &[u8]) {
     let overrides: Vec<String> = overrides.lines().map(str::to_string).collect();
     let mut registry = crate::builtin::registry();
     registry.forbid_libraries();
-    let _ = exohal_hal::Profile::parse("fuzz.toml", toml, &overrides, &registry);
+    let _ = registry.parse_profile("fuzz.toml", toml, &overrides);
 }
 
 /// Target `recording`: the MCAP reading path of `exohal replay` and

@@ -133,7 +133,10 @@ fn bad_profiles_name_the_file_the_line_and_the_key() {
         err.contains(&format!("{unknown}:{line} imu.left.noise_dgr")),
         "{err}"
     );
-    assert!(err.contains("unknown field `noise_dgr`"), "{err}");
+    assert!(
+        err.contains("expected one of the keys noise_deg, found an unknown key"),
+        "{err}"
+    );
 
     let typed = write(
         "typed.toml",
@@ -165,7 +168,7 @@ fn bad_profiles_name_the_file_the_line_and_the_key() {
     let line = sim.lines().count() + 3;
     assert!(
         err.contains(&format!(
-            "{range}:{line} oscillator.harmonics: expected an integer in 1..=8, got 0"
+            "{range}:{line} oscillator.harmonics: expected an integer in 1..=8, found 0"
         )),
         "{err}"
     );
@@ -177,7 +180,7 @@ fn bad_profiles_name_the_file_the_line_and_the_key() {
     );
     let err = failing(&["run", "--profile", "sim", "--set", "pid.kp=-1"]);
     assert!(
-        err.contains("pid.kp: expected a number in [0, 10000], got -1 (set by --set pid.kp=-1)"),
+        err.contains("pid.kp: expected a number in [0, 10000], found -1 (set by --set pid.kp=-1)"),
         "{err}"
     );
     let err = failing(&[
@@ -188,7 +191,9 @@ fn bad_profiles_name_the_file_the_line_and_the_key() {
         "camera.mount.vertical_fov_deg=0",
     ]);
     assert!(
-        err.contains("[camera]: mount.vertical_fov_deg: expected 1 to 170, got 0"),
+        err.contains(
+            "camera.mount.vertical_fov_deg: expected a number in [1, 170], found 0 (set by --set camera.mount.vertical_fov_deg=0)"
+        ),
         "{err}"
     );
     let err = failing(&["run", "--profile", "nonesuch"]);

@@ -4,7 +4,7 @@
 //! bit for bit, and refused with a clear error when its parameter is bad.
 
 use exohal_core::{CalibrationStatus, DeviceError, ErrorKind, Imu, ImuSample, Leg};
-use exohal_hal::registry::{default_params, parse_params};
+use exohal_hal::registry::{ParamSchema, config_error, default_params, parse_params};
 use exohal_hal::{BodyMotion, BuildContext, DeviceKind, Plugin, PluginInfo};
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
@@ -25,14 +25,12 @@ impl Default for TiltedParams {
 }
 
 impl TiltedParams {
-    fn check(&self) -> Result<(), String> {
-        if !(-30.0..=30.0).contains(&self.tilt_deg) {
-            return Err(format!(
-                "tilt_deg: expected -30 to 30 degrees, got {}",
-                self.tilt_deg
-            ));
-        }
-        Ok(())
+    /// Its parameters, declared once: names, types and defaults from the
+    /// struct, the range here. The host checks a profile against it.
+    fn schema() -> ParamSchema {
+        ParamSchema::from_defaults(&default_params(&Self::default()))
+            .range("tilt_deg", -30.0, 30.0)
+            .doc("tilt_deg", "how far the sensor sits off the thigh, degrees")
     }
 }
 
@@ -87,12 +85,8 @@ impl Plugin for TiltedPlugin {
         }
     }
 
-    fn parameters(&self, _kind: DeviceKind) -> toml::Table {
-        default_params(&TiltedParams::default())
-    }
-
-    fn validate(&self, _kind: DeviceKind, params: &toml::Table) -> Result<(), String> {
-        parse_params::<TiltedParams>(params)?.check()
+    fn schema(&self, _kind: DeviceKind) -> ParamSchema {
+        TiltedParams::schema()
     }
 
     fn imu(
@@ -100,13 +94,13 @@ impl Plugin for TiltedPlugin {
         params: &toml::Table,
         ctx: &BuildContext,
     ) -> Result<Box<dyn Imu + Send>, DeviceError> {
-        let config =
-            |m: String| DeviceError::new(ErrorKind::Config, format!("[{}] {m}", ctx.section));
-        let p: TiltedParams = parse_params(params).map_err(config)?;
-        let body = ctx
-            .body
-            .clone()
-            .ok_or_else(|| config("needs a simulated body: add a [world]".into()))?;
+        let p: TiltedParams = parse_params(params).map_err(|e| config_error(&ctx.section, e))?;
+        let body = ctx.body.clone().ok_or_else(|| {
+            DeviceError::new(
+                ErrorKind::Config,
+                format!("[{}] needs a simulated body: add a [world]", ctx.section),
+            )
+        })?;
         Ok(Box::new(TiltedImu {
             body,
             leg: ctx.leg.unwrap_or(Leg::Left),
@@ -118,7 +112,7 @@ impl Plugin for TiltedPlugin {
 
 // What the page's steps 5 and 6 do, without a crate of its own.
 
-use exohal_hal::{Operator, Pacing, load_profile, run_session};
+use exohal_hal::{Operator, Pacing, run_session};
 use std::path::{Path, PathBuf};
 
 mod common;
@@ -188,7 +182,9 @@ fn the_new_imu_runs_records_and_replays_bit_for_bit() {
         "run.duration_s=20".to_string(),
         format!("run.record={}", recording.display()),
     ];
-    let profile = load_profile(file.to_str().unwrap(), &sets, &registry, None).unwrap();
+    let profile = registry
+        .load_profile(file.to_str().unwrap(), &sets, None)
+        .unwrap();
     assert_eq!(profile.imu[0].plugin, "tilted");
     let report = run_session(
         &profile,
@@ -225,11 +221,14 @@ fn the_new_imu_runs_records_and_replays_bit_for_bit() {
 #[test]
 fn a_bad_tilt_is_refused_naming_the_file_section_and_range() {
     let file = profile_file("too-tilted.toml", "50.0");
-    let e = load_profile(file.to_str().unwrap(), &[], &registry(), None)
+    let e = registry()
+        .load_profile(file.to_str().unwrap(), &[], None)
         .unwrap_err()
         .to_string();
     assert!(
-        e.contains("too-tilted.toml") && e.contains("imu.left") && e.contains("expected -30 to 30"),
+        e.contains("too-tilted.toml:")
+            && e.contains("imu.left.tilt_deg")
+            && e.contains("expected a number in [-30, 30], found 50"),
         "{e}"
     );
 }

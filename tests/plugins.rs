@@ -162,20 +162,26 @@ fn undeclared_and_ill_typed_parameters_name_the_key() {
     };
     let e = failed(&with(&["--set", "classifier.thresold=3"]));
     assert!(
-        e.contains("classifier.thresold")
-            && e.contains("unknown parameter `thresold`")
-            && e.contains("`edge_threshold`"),
+        e.contains("classifier.thresold: expected one of the keys")
+            && e.contains("edge_threshold")
+            && e.contains("found an unknown key"),
         "{e}"
     );
     let e = failed(&with(&["--set", "imu.left.noise_deg=\"loud\""]));
     assert!(
-        e.contains("imu.left.noise_deg") && e.contains("expected a float, got a string"),
+        e.contains("imu.left.noise_deg: expected a number in [0, 10], found a string (\"loud\")"),
         "{e}"
     );
     let e = failed(&with(&["--set", "imu.right.noise_deg=50"]));
-    assert!(e.contains("expected a number in [0, 10], got 50"), "{e}");
+    assert!(e.contains("expected a number in [0, 10], found 50"), "{e}");
     let e = failed(&with(&["--set", "imu.left.edge_threshold=1"]));
-    assert!(e.contains("unknown parameter `edge_threshold`: plugin \"example\" declares for its imu `offset_deg`, `noise_deg`"), "a classifier key on the IMU: {e}");
+    assert!(
+        e.contains("imu.left.edge_threshold: expected one of the keys")
+            && e.contains("offset_deg")
+            && e.contains("noise_deg")
+            && e.contains("found an unknown key"),
+        "a classifier key on the IMU: {e}"
+    );
     let e = failed(&with(&[
         "--set",
         "motor.left.plugin.path=".to_string().as_str(),

@@ -2,7 +2,7 @@
 //! terminal, no signal, only its [`Operator`] and its report.
 
 use exohal::builtin::registry;
-use exohal_hal::{Operator, Pacing, RunReport, load_profile, run_session};
+use exohal_hal::{Operator, Pacing, RunReport, run_session};
 
 /// A simulated run of `seconds` with `sets`, whose operator `steer` is told
 /// the share of the run done about once a second of run time.
@@ -10,7 +10,7 @@ fn session(seconds: f64, sets: &[&str], steer: impl Fn(&Operator, f64)) -> RunRe
     let registry = registry();
     let mut sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
     sets.push(format!("run.duration_s={seconds}"));
-    let profile = load_profile("sim", &sets, &registry, None).unwrap();
+    let profile = registry.load_profile("sim", &sets, None).unwrap();
     let operator = Operator::new();
     let console = operator.clone();
     run_session(
@@ -98,12 +98,7 @@ fn the_operator_stops_a_run_which_ends_released_and_interrupted() {
 #[test]
 fn a_profile_with_two_worlds_is_refused_naming_both() {
     let registry = registry();
-    let profile = load_profile(
-        "sim",
-        &["replay.file=run.mcap".to_string()],
-        &registry,
-        None,
-    );
+    let profile = registry.load_profile("sim", &["replay.file=run.mcap".to_string()], None);
     let profile = match profile {
         Ok(p) => p,
         Err(e) => panic!("{e}"),
@@ -118,4 +113,33 @@ fn a_profile_with_two_worlds_is_refused_naming_both() {
     .unwrap_err()
     .to_string();
     assert!(e.contains("[world] and [replay]"), "{e}");
+}
+
+/// One typed error for every parameter problem: file, line, key, what was
+/// expected and what was found, whichever plugin declared the parameter.
+#[test]
+fn a_bad_parameter_is_one_typed_error_with_its_line() {
+    let sim =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/profiles/sim.toml")).unwrap();
+    let bad = sim.replace(
+        "noise_deg = 0.5\n\n[imu.right]",
+        "noise_deg = 99\n\n[imu.right]",
+    );
+    assert_ne!(bad, sim, "the edit applies");
+    let line = bad
+        .lines()
+        .position(|l| l == "noise_deg = 99")
+        .map(|i| i + 1);
+    let document = exohal_hal::ProfileDocument::parse("bad.toml", &bad, &[], None).unwrap();
+    let e = registry().resolve_profile(document).unwrap_err();
+    assert_eq!(e.origin, "bad.toml");
+    assert_eq!(e.line, line);
+    assert_eq!(e.key.as_deref(), Some("imu.left.noise_deg"));
+    let mismatch = e.mismatch.as_deref().expect("expected and found");
+    assert_eq!(
+        (mismatch.expected.as_str(), mismatch.found.as_str()),
+        ("a number in [0, 90]", "99")
+    );
+    // Parsing alone loads and checks no plugin: the document is fine.
+    assert!(exohal_hal::ProfileDocument::parse("bad.toml", &bad, &[], None).is_ok());
 }

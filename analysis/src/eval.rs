@@ -558,7 +558,7 @@ fn course_distances(profile_toml: Option<&str>) -> Result<Option<[f64; 3]>, Stri
         return Ok(None);
     };
     let (_, path) = exohal_sim::WorldConfig::parse(course)
-        .map_err(|e| format!("the recorded profile's course: {e}"))?;
+        .map_err(|e| format!("the recorded profile's {}", e.under("course")))?;
     let mut lengths = [0.0; 3];
     for segment in path.segments() {
         lengths[segment.terrain().index()] += segment.length_m();

@@ -19,6 +19,7 @@ pub mod devices;
 pub mod dynamic;
 pub mod inject;
 pub mod operator;
+pub mod params;
 pub mod plugin;
 pub mod profile;
 pub mod real_time;
@@ -26,25 +27,26 @@ pub mod record;
 pub mod recording;
 pub mod registry;
 pub mod report;
+pub mod resolve;
 pub mod score;
 pub mod serial;
 pub mod session;
 pub mod slcan;
 pub mod socketcan;
 pub mod virtual_time;
+pub mod world;
 
 pub use clock::RunClock;
 pub use devices::Devices;
 pub use inject::{FaultSpec, FaultTarget, Injection};
 pub use operator::Operator;
-pub use profile::{DeviceSection, Profile, ProfileError};
+pub use params::{ParamError, ParamSchema, ParamSpec, ParamType};
+pub use profile::{DeviceSection, Mismatch, Profile, ProfileDocument, ProfileError};
 pub use real_time::{RealTimeConfig, RealTimeRun, run_real_time};
 pub use record::{RecordMode, RecordSink, RecordStats, Recorder, TickEvents, TickView};
 pub use registry::{
     BodyMotion, BuildContext, DeviceKind, Plugin, PluginInfo, Registry, SharedResources,
 };
 pub use score::{RunScore, StepScorer};
-pub use session::{
-    Pacing, RunFailure, RunReport, RunWorld, WorldPlugin, load_profile, run_session,
-};
+pub use session::{Pacing, RunFailure, RunReport, RunWorld, WorldPlugin, run_session};
 pub use virtual_time::{VirtualConfig, VirtualRun, World, run_virtual};

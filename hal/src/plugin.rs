@@ -5,6 +5,7 @@
 //! session build on it; it builds on nothing of theirs.
 
 use crate::clock::RunClock;
+pub use crate::params::{ParamError, ParamSchema, ParamSpec, ParamType};
 use exohal_core::{Camera, Classifier, DeviceError, ErrorKind, Imu, Leg, Motor};
 use std::any::Any;
 use std::collections::HashMap;
@@ -132,12 +133,24 @@ pub trait Plugin: Send + Sync {
     /// Name, version, kinds.
     fn info(&self) -> PluginInfo;
 
-    /// The parameters of `kind` with their defaults, as a TOML table (what
-    /// `exohal plugins list` shows).
-    fn parameters(&self, kind: DeviceKind) -> toml::Table;
+    /// The parameters of `kind`, declared once ([`ParamSchema`]): keys,
+    /// types, defaults, ranges and choices. The host checks every section
+    /// against it before [`Plugin::validate`] or a factory sees the
+    /// section, so a plugin reads parameters of the declared types only.
+    fn schema(&self, kind: DeviceKind) -> ParamSchema;
 
-    /// Checks `params` for `kind` without opening anything.
-    fn validate(&self, kind: DeviceKind, params: &toml::Table) -> Result<(), String>;
+    /// The parameters of `kind` with their defaults, as a TOML table (what
+    /// `exohal plugins list` shows and a resolved profile is filled with).
+    fn parameters(&self, kind: DeviceKind) -> toml::Table {
+        self.schema(kind).defaults()
+    }
+
+    /// What the schema cannot say (one parameter against another, a string
+    /// that must parse), checked after it and without opening anything.
+    fn validate(&self, kind: DeviceKind, params: &toml::Table) -> Result<(), ParamError> {
+        let _ = (kind, params);
+        Ok(())
+    }
 
     /// The parameters of `kind` that name a file or a folder. In a profile
     /// file, a relative path there is taken from the profile's folder (the
@@ -219,13 +232,38 @@ fn unsupported(name: &str, kind: DeviceKind, ctx: &BuildContext) -> DeviceError 
     )
 }
 
-/// Deserializes a plugin's parameters into its typed configuration; the
-/// error names the offending key as serde reports it.
-pub fn parse_params<T: serde::de::DeserializeOwned>(params: &toml::Table) -> Result<T, String> {
-    params
-        .clone()
-        .try_into::<T>()
-        .map_err(|e| e.message().trim().to_string())
+/// Checks `params` of a `kind` device of `plugin` as the host does before
+/// anything is built: against its schema, then its own checks.
+pub fn check_params(
+    plugin: &dyn Plugin,
+    kind: DeviceKind,
+    params: &toml::Table,
+) -> Result<(), ParamError> {
+    plugin.schema(kind).check(params)?;
+    plugin.validate(kind, params)
+}
+
+/// Deserializes checked parameters into a plugin's typed configuration.
+/// After [`check_params`] this fails only where the schema and the
+/// configuration disagree; the error then says what serde found.
+pub fn parse_params<T: serde::de::DeserializeOwned>(params: &toml::Table) -> Result<T, ParamError> {
+    params.clone().try_into::<T>().map_err(|e| {
+        let message = e.message().trim().to_string();
+        // serde names the field in backticks.
+        let key = message
+            .split('`')
+            .nth(1)
+            .filter(|f| params.contains_key(*f))
+            .unwrap_or_default()
+            .to_string();
+        ParamError::new(key, "parameters the plugin reads", message)
+    })
+}
+
+/// A parameter error as a device error of `section` (`[imu.left] rate_hz:
+/// expected ..., found ...`), for factories.
+pub fn config_error(section: &str, e: ParamError) -> DeviceError {
+    DeviceError::new(ErrorKind::Config, format!("[{section}] {e}"))
 }
 
 /// Serializes a default configuration into the parameter table.

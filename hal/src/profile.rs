@@ -38,8 +38,8 @@
 //! given by `--set`, and those in the shipped profiles and in a recording's
 //! profile, are taken from the working directory.
 
-use crate::plugin::{DeviceKind, Plugin};
-use crate::registry::Registry;
+use crate::params::ParamError;
+use crate::plugin::DeviceKind;
 use exohal_core::assist::{AssistGains, VoteConfig};
 use exohal_core::config::ConfigError;
 use exohal_core::control::{PidConfig, SafetyConfig};
@@ -48,7 +48,6 @@ use exohal_core::{ControllerConfig, Mode};
 use serde::{Deserialize, Serialize};
 use std::fmt;
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
 
 /// The profiles that ship with exohal, embedded: (name, TOML text).
 pub const SHIPPED: &[(&str, &str)] = &[
@@ -242,7 +241,7 @@ pub struct Profile {
 
 /// Where a relative path written in a profile file is found.
 #[derive(Clone, Debug, PartialEq, Eq)]
-enum PathChoice {
+pub(crate) enum PathChoice {
     /// As written: absolute, empty, a `builtin:` name, or the profile is in
     /// the working directory.
     AsWritten,
@@ -257,7 +256,7 @@ enum PathChoice {
 
 /// Where `value`, written in a profile file in `folder`, is found (see the
 /// module's docs).
-fn choose_path(folder: Option<&Path>, value: &str) -> PathChoice {
+pub(crate) fn choose_path(folder: Option<&Path>, value: &str) -> PathChoice {
     let written = Path::new(value);
     let Some(folder) = folder.filter(|f| !f.as_os_str().is_empty()) else {
         return PathChoice::AsWritten;
@@ -284,8 +283,20 @@ pub struct ProfileError {
     pub line: Option<usize>,
     /// The key (`imu.left.noise_deg`), when known.
     pub key: Option<String>,
-    /// What was wrong and what was expected.
+    /// What the key takes and what it held, for a value of the wrong type
+    /// or out of range.
+    pub mismatch: Option<Box<Mismatch>>,
+    /// What was wrong (and what was expected, and found).
     pub message: String,
+}
+
+/// What a key takes, and what it held.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Mismatch {
+    /// What the key takes (`a number in [1, 100]`).
+    pub expected: String,
+    /// What it held (`250`).
+    pub found: String,
 }
 
 impl fmt::Display for ProfileError {
@@ -336,6 +347,7 @@ pub fn find(spec: &str, dir: Option<&Path>) -> Result<(String, String), ProfileE
         origin: spec.to_string(),
         line: None,
         key: None,
+        mismatch: None,
         message,
     };
     let as_path = Path::new(spec);
@@ -492,48 +504,52 @@ fn set_path(table: &mut toml::Table, path: &[String], value: toml::Value) -> Res
     Ok(())
 }
 
-impl Profile {
-    /// Loads and validates profile `spec` (see [`find`]) with `overrides`
-    /// (`key=value`) against the plugins of `registry`.
-    pub fn load(
+/// A profile read and checked on its own: the TOML, the overrides, the run
+/// and the controller settings, with its device sections as written. It
+/// loads nothing and knows no plugin: the registry resolves its device
+/// sections into a [`Profile`] (`Registry::resolve_profile`, in
+/// `crate::resolve`).
+#[derive(Clone, Debug)]
+pub struct ProfileDocument {
+    origin: String,
+    text: String,
+    folder: Option<PathBuf>,
+    overridden: Vec<(String, String)>,
+    doc: Document,
+    controller: ControllerConfig,
+}
+
+impl ProfileDocument {
+    /// Finds profile `spec` ([`find`]) and parses it with `overrides`
+    /// (`key=value`); relative paths in a profile file are taken from its
+    /// folder.
+    pub fn read(
         spec: &str,
         overrides: &[String],
-        registry: &Registry,
         dir: Option<&Path>,
-    ) -> Result<Profile, ProfileError> {
+    ) -> Result<Self, ProfileError> {
         let (origin, text) = find(spec, dir)?;
         let folder = (!origin.starts_with("builtin:"))
             .then(|| Path::new(&origin).parent())
             .flatten()
             .map(Path::to_path_buf);
-        Self::parse_in(&origin, &text, overrides, registry, folder.as_deref())
+        Self::parse(&origin, &text, overrides, folder.as_deref())
     }
 
-    /// Parses and validates profile `text` from `origin` (see
-    /// [`Profile::load`]), its relative paths taken from the working
-    /// directory: a shipped profile's, or one a recording holds.
+    /// Parses profile `text` from `origin` with `overrides`. Relative paths
+    /// written in it are taken from `folder` (none: from the working
+    /// directory, as for a shipped profile or one a recording holds).
     pub fn parse(
         origin: &str,
         text: &str,
         overrides: &[String],
-        registry: &Registry,
-    ) -> Result<Profile, ProfileError> {
-        Self::parse_in(origin, text, overrides, registry, None)
-    }
-
-    /// [`Profile::parse`] for a profile file in `folder`: relative paths
-    /// written in it are taken from there (see the module's docs).
-    pub fn parse_in(
-        origin: &str,
-        text: &str,
-        overrides: &[String],
-        registry: &Registry,
         folder: Option<&Path>,
-    ) -> Result<Profile, ProfileError> {
+    ) -> Result<Self, ProfileError> {
         let error = |line: Option<usize>, key: Option<String>, message: String| ProfileError {
             origin: origin.to_string(),
             line,
             key,
+            mismatch: None,
             message,
         };
         // The file on its own, so every error in it gets its line and key.
@@ -566,296 +582,186 @@ impl Profile {
                 ),
             )
         })?;
-        // The --set that gave a key, if one did.
-        let set_by = |key: &str| {
-            overridden
-                .iter()
-                .rev()
-                .find(|(k, _)| {
-                    k == key
-                        || key.starts_with(&format!("{k}."))
-                        || k.starts_with(&format!("{key}."))
-                })
-                .map(|(_, spec)| spec.as_str())
+        let mut parsed = Self {
+            origin: origin.to_string(),
+            text: text.to_string(),
+            folder: folder.map(Path::to_path_buf),
+            overridden,
+            controller: ControllerConfig {
+                mode: doc.run.mode,
+                oscillator: doc.oscillator,
+                phase: doc.phase,
+                vote: doc.vote,
+                gains: doc.assist.gains,
+                reference_rate_hz: doc.assist.reference_rate_hz,
+                pid: doc.pid,
+                safety: doc.safety,
+            },
+            doc,
         };
-        // Where a key's error points: the --set that gave it, else its line.
-        let locate = |key: &str| -> (Option<usize>, String) {
-            match set_by(key) {
-                Some(spec) => (None, format!(" (set by --set {spec})")),
-                None => (line_of_key(text, key), String::new()),
-            }
-        };
-        let warnings = std::cell::RefCell::new(Vec::<String>::new());
-
-        let mut controller = ControllerConfig {
-            mode: doc.run.mode,
-            oscillator: doc.oscillator,
-            phase: doc.phase,
-            vote: doc.vote,
-            gains: doc.assist.gains,
-            reference_rate_hz: doc.assist.reference_rate_hz,
-            pid: doc.pid,
-            safety: doc.safety,
-        };
-        controller
+        parsed
+            .controller
             .validate()
             .map_err(|ConfigError { key, expected, got }| {
-                let (line, note) = locate(&key);
-                error(
-                    line,
-                    Some(key),
-                    format!("expected {expected}, got {got}{note}"),
-                )
+                parsed.expected_error(&key, &expected, &got)
             })?;
-        controller.mode = doc.run.mode;
+        parsed.controller.mode = parsed.doc.run.mode;
+        let run = &parsed.doc.run;
         for (key, value, lo, hi) in [
-            ("run.rate_hz", doc.run.rate_hz, 1.0, 10_000.0),
+            ("run.rate_hz", run.rate_hz, 1.0, 10_000.0),
             (
                 "run.classifier_latency_ms",
-                doc.run.classifier_latency_ms,
+                run.classifier_latency_ms,
                 0.0,
                 10_000.0,
             ),
             (
                 "run.duration_s",
-                doc.run.duration_s.unwrap_or(1.0),
+                run.duration_s.unwrap_or(1.0),
                 0.001,
                 86_400.0,
             ),
-            ("run.spin_us", doc.run.spin_us as f64, 0.0, 100_000.0),
-            (
-                "run.fifo_priority",
-                f64::from(doc.run.fifo_priority),
-                0.0,
-                99.0,
-            ),
+            ("run.spin_us", run.spin_us as f64, 0.0, 100_000.0),
+            ("run.fifo_priority", f64::from(run.fifo_priority), 0.0, 99.0),
         ] {
             if !(value.is_finite() && (lo..=hi).contains(&value)) {
-                let (line, note) = locate(key);
-                return Err(error(
-                    line,
-                    Some(key.into()),
-                    format!("expected a number in [{lo}, {hi}], got {value}{note}"),
+                return Err(parsed.expected_error(
+                    key,
+                    &format!("a number in [{lo}, {hi}]"),
+                    &value.to_string(),
                 ));
             }
         }
+        Ok(parsed)
+    }
 
-        let section = |name: &str,
-                       kind: DeviceKind,
-                       raw: &toml::Table|
-         -> Result<DeviceSection, ProfileError> {
-            let key = format!("{name}.plugin");
-            let (line, note) = locate(&key);
-            let builtins = registry.names_for(kind).join(", ");
-            let load_error = |key: String, e: crate::dynamic::LoadError| {
-                let (line, note) = locate(&key);
-                error(line, Some(key), format!("{e}{note}"))
-            };
-            let (plugin, library): (Arc<dyn Plugin>, Option<PathBuf>) = match raw.get("plugin") {
-                Some(toml::Value::String(p)) => match registry.get(p) {
-                    Some(builtin) => (builtin, None),
-                    None => match registry.load_by_name(p) {
-                        Ok(Some((path, lib))) => (lib, Some(path)),
-                        Ok(None) => {
-                            let searched: Vec<String> = registry
-                                .candidates(p)
-                                .iter()
-                                .map(|c| c.display().to_string())
-                                .collect();
-                            return Err(error(
-                                line,
-                                Some(key),
-                                format!(
-                                    "no {kind} plugin {p:?}; expected one of {builtins}, or a plugin library ({}){note}",
-                                    if searched.is_empty() {
-                                        "the plugin search path is empty; set EXOHAL_PLUGIN_PATH, or name the library with plugin = { path = \"...\" }".to_string()
-                                    } else {
-                                        format!("none of {} exists", searched.join(", "))
-                                    }
-                                ),
-                            ));
-                        }
-                        Err(e) => return Err(load_error(key, e)),
-                    },
-                },
-                Some(toml::Value::Table(t)) => {
-                    if let Some(other) = t.keys().find(|k| *k != "path") {
-                        return Err(error(
-                            line,
-                            Some(format!("{key}.{other}")),
-                            format!(
-                                "unknown key; a plugin table has only `path` (the library){note}"
-                            ),
-                        ));
-                    }
-                    let Some(toml::Value::String(path)) = t.get("path") else {
-                        return Err(error(
-                            line,
-                            Some(format!("{key}.path")),
-                            format!("expected the path of a plugin library (a string){note}"),
-                        ));
-                    };
-                    // Relative to the profile's folder (the working
-                    // directory for shipped and recorded profiles, and for
-                    // --set).
-                    let base = folder
-                        .filter(|_| set_by(&format!("{key}.path")).is_none())
-                        .unwrap_or(Path::new(""));
-                    let path = base.join(path);
-                    match registry.load_library(&path) {
-                        Ok((path, lib)) => (lib, Some(path)),
-                        Err(e) => return Err(load_error(format!("{key}.path"), e)),
-                    }
-                }
-                Some(other) => {
-                    return Err(error(
-                        line,
-                        Some(key),
-                        format!(
-                            "expected a plugin name (a string) or {{ path = \"...\" }}, got {other}{note}"
-                        ),
-                    ));
-                }
-                None => {
-                    let (line, _) = locate(name);
-                    return Err(error(
-                        line,
-                        Some(key),
-                        format!("missing; expected one of {builtins}"),
-                    ));
-                }
-            };
-            if !plugin.info().kinds.contains(&kind) {
-                let kinds: Vec<&str> = plugin.info().kinds.iter().map(|k| k.name()).collect();
-                return Err(error(
-                    line,
-                    Some(key),
-                    format!(
-                        "plugin {:?} provides {}, not a {kind}; {kind} plugins: {builtins}{note}",
-                        plugin.info().name,
-                        kinds.join(", ")
-                    ),
-                ));
-            }
-            let p = plugin;
-            let plugin = p.info().name.to_string();
-            let mut params = raw.clone();
-            params.remove("plugin");
-            // Paths the plugin names, from the profile's folder.
-            let mut looked_for = Vec::new();
-            for &param in p.path_parameters(kind) {
-                let key = format!("{name}.{param}");
-                let Some(toml::Value::String(value)) = params.get(param) else {
-                    continue;
-                };
-                if set_by(&key).is_some() {
-                    continue;
-                }
-                let value = value.clone();
-                let found = match choose_path(folder, &value) {
-                    PathChoice::AsWritten => continue,
-                    PathChoice::InFolder(path) => path,
-                    PathChoice::FromWorkingDirectory(in_folder) => {
-                        let at = line_of_key(text, &key)
-                            .map(|l| format!(":{l}"))
-                            .unwrap_or_default();
-                        warnings.borrow_mut().push(format!(
-                            "{origin}{at} {key}: {value:?} is not in the profile's folder (no {}); using {value:?} from the working directory, as profiles were once read. Write the path relative to the profile's folder, or absolute",
-                            in_folder.display()
-                        ));
-                        continue;
-                    }
-                    PathChoice::Missing(in_folder) => {
-                        looked_for.push(format!(
-                            "{param} = {value:?} was looked for relative to the profile's folder, as {}, and to the working directory, as {value}",
-                            in_folder.display()
-                        ));
-                        in_folder
-                    }
-                };
-                params.insert(param.into(), found.display().to_string().into());
-            }
-            p.validate(kind, &params).map_err(|message| {
-                // serde names the field in backticks: point at it.
-                let field = message
-                    .split('`')
-                    .nth(1)
-                    .filter(|f| params.contains_key(*f))
-                    .map(|f| format!("{name}.{f}"));
-                let (line, note) = locate(field.as_deref().unwrap_or(name));
-                let looked = if looked_for.is_empty() {
-                    String::new()
-                } else {
-                    format!(" ({})", looked_for.join("; "))
-                };
-                error(
-                    line,
-                    Some(field.unwrap_or_else(|| name.to_string())),
-                    format!("{message}{note}{looked}"),
-                )
-            })?;
-            for (param, warning) in p.warnings(kind, &params) {
-                let key = format!("{name}.{param}");
-                let (line, note) = locate(&key);
-                let at = line.map(|l| format!(":{l}")).unwrap_or_default();
-                warnings
-                    .borrow_mut()
-                    .push(format!("{origin}{at} {key}: {warning}{note}"));
-            }
-            Ok(DeviceSection {
-                section: name.to_string(),
-                kind,
-                plugin,
-                library,
-                params,
+    /// Where it came from (a path, or `builtin:NAME`).
+    pub fn origin(&self) -> &str {
+        &self.origin
+    }
+
+    /// The folder relative paths written in it are taken from.
+    pub fn folder(&self) -> Option<&Path> {
+        self.folder.as_deref()
+    }
+
+    /// The device sections as written (with `plugin`): camera,
+    /// classifier, IMUs left and right, motors left and right.
+    pub fn device_sections(&self) -> [(&'static str, DeviceKind, &toml::Table); 6] {
+        let d = &self.doc;
+        [
+            ("camera", DeviceKind::Camera, &d.camera),
+            ("classifier", DeviceKind::Classifier, &d.classifier),
+            ("imu.left", DeviceKind::Imu, &d.imu.left),
+            ("imu.right", DeviceKind::Imu, &d.imu.right),
+            ("motor.left", DeviceKind::Motor, &d.motor.left),
+            ("motor.right", DeviceKind::Motor, &d.motor.right),
+        ]
+    }
+
+    /// The `--set` that gave `key` (or a table above or below it), if one
+    /// did.
+    pub fn set_by(&self, key: &str) -> Option<&str> {
+        self.overridden
+            .iter()
+            .rev()
+            .find(|(k, _)| {
+                k == key || key.starts_with(&format!("{k}.")) || k.starts_with(&format!("{key}."))
             })
-        };
-        let camera = section("camera", DeviceKind::Camera, &doc.camera)?;
-        let classifier = section("classifier", DeviceKind::Classifier, &doc.classifier)?;
-        let imu = [
-            section("imu.left", DeviceKind::Imu, &doc.imu.left)?,
-            section("imu.right", DeviceKind::Imu, &doc.imu.right)?,
-        ];
-        let motor = [
-            section("motor.left", DeviceKind::Motor, &doc.motor.left)?,
-            section("motor.right", DeviceKind::Motor, &doc.motor.right)?,
-        ];
+            .map(|(_, spec)| spec.as_str())
+    }
 
-        // The resolved profile: every default filled in, plugin defaults too.
-        let mut resolved_doc = doc.clone();
-        let fill = |s: &DeviceSection| {
-            let mut t = registry
-                .for_section(s)
-                .map(|p| p.parameters(s.kind))
-                .unwrap_or_default();
-            for (k, v) in &s.params {
-                t.insert(k.clone(), v.clone());
-            }
-            let plugin = match &s.library {
-                Some(path) => {
-                    let mut lib = toml::Table::new();
-                    lib.insert("path".into(), path.display().to_string().into());
-                    toml::Value::Table(lib)
-                }
-                None => toml::Value::String(s.plugin.clone()),
-            };
-            t.insert("plugin".into(), plugin);
-            t
+    /// The line that sets `key` in the file (none when a `--set` gave it).
+    pub fn line_of(&self, key: &str) -> Option<usize> {
+        match self.set_by(key) {
+            Some(_) => None,
+            None => line_of_key(&self.text, key),
+        }
+    }
+
+    /// An error about `key`, at its line, or naming the `--set` that gave
+    /// it.
+    pub fn error(&self, key: &str, message: &str) -> ProfileError {
+        let note = self
+            .set_by(key)
+            .map(|spec| format!(" (set by --set {spec})"))
+            .unwrap_or_default();
+        ProfileError {
+            origin: self.origin.clone(),
+            line: self.line_of(key),
+            key: (!key.is_empty()).then(|| key.to_string()),
+            mismatch: None,
+            message: format!("{message}{note}"),
+        }
+    }
+
+    /// `key` expected `expected` and found `found`.
+    pub fn expected_error(&self, key: &str, expected: &str, found: &str) -> ProfileError {
+        ProfileError {
+            mismatch: Some(Box::new(Mismatch {
+                expected: expected.to_string(),
+                found: found.to_string(),
+            })),
+            ..self.error(key, &format!("expected {expected}, found {found}"))
+        }
+    }
+
+    /// A plugin's parameter error in device section `section`, at the
+    /// parameter's line (the section's, for the section as a whole).
+    pub fn param_error(&self, section: &str, e: &ParamError) -> ProfileError {
+        let key = match (section.is_empty(), e.key.is_empty()) {
+            (true, _) => e.key.clone(),
+            (false, true) => section.to_string(),
+            (false, false) => format!("{section}.{}", e.key),
         };
+        // An element of an array or a key of a table that is not on a line
+        // of its own: the nearest key above it that is.
+        let mut at = key.as_str();
+        let mut error = self.expected_error(&key, &e.expected, &e.found);
+        while error.line.is_none() && self.set_by(&key).is_none() {
+            match at.rsplit_once('.') {
+                Some((up, _)) => {
+                    at = up;
+                    error.line = self.line_of(at);
+                }
+                None => break,
+            }
+        }
+        error
+    }
+
+    /// The profile with its device sections resolved (by the registry):
+    /// `fill` gives a section's parameters with every default, for the
+    /// resolved table a recording keeps.
+    pub fn to_profile(
+        &self,
+        sections: [DeviceSection; 6],
+        fill: impl Fn(&DeviceSection) -> toml::Table,
+        warnings: Vec<String>,
+    ) -> Profile {
+        let [
+            camera,
+            classifier,
+            imu_left,
+            imu_right,
+            motor_left,
+            motor_right,
+        ] = sections;
+        let mut resolved_doc = self.doc.clone();
         resolved_doc.camera = fill(&camera);
         resolved_doc.classifier = fill(&classifier);
         resolved_doc.imu = Legs {
-            left: fill(&imu[0]),
-            right: fill(&imu[1]),
+            left: fill(&imu_left),
+            right: fill(&imu_right),
         };
         resolved_doc.motor = Legs {
-            left: fill(&motor[0]),
-            right: fill(&motor[1]),
+            left: fill(&motor_left),
+            right: fill(&motor_right),
         };
         let resolved = toml::Table::try_from(&resolved_doc).unwrap_or_default();
-
-        Ok(Profile {
-            origin: origin.to_string(),
+        let doc = self.doc.clone();
+        Profile {
+            origin: self.origin.clone(),
             description: doc.description,
             run: doc.run,
             world: doc.world,
@@ -863,39 +769,17 @@ impl Profile {
             course: doc.course,
             camera,
             classifier,
-            imu,
-            motor,
-            controller,
+            imu: [imu_left, imu_right],
+            motor: [motor_left, motor_right],
+            controller: self.controller,
             faults: doc.faults,
             resolved,
-            warnings: warnings.into_inner(),
-        })
-        .and_then(|profile| {
-            profile.check_faults(registry)?;
-            Ok(profile)
-        })
+            warnings,
+        }
     }
+}
 
-    /// Adds faults to inject (`exohal run --fault`), checked as `[[faults]]`
-    /// entries are, and writes them into the resolved profile (which a
-    /// recording keeps).
-    pub fn add_faults(
-        &mut self,
-        faults: &[crate::inject::FaultSpec],
-        registry: &Registry,
-    ) -> Result<(), ProfileError> {
-        self.faults.extend_from_slice(faults);
-        self.check_faults(registry)?;
-        let list: Vec<toml::Value> = self
-            .faults
-            .iter()
-            .filter_map(|f| toml::Value::try_from(f).ok())
-            .collect();
-        self.resolved
-            .insert("faults".into(), toml::Value::Array(list));
-        Ok(())
-    }
-
+impl Profile {
     /// The device section a fault target names (none for the recorder).
     pub fn section_of(&self, target: crate::inject::FaultTarget) -> Option<&DeviceSection> {
         use crate::inject::FaultTarget;
@@ -918,44 +802,6 @@ impl Profile {
                 at_ns: f.at_ns(),
             })
             .collect()
-    }
-
-    /// Checks that every IMU and motor fault goes to a device whose plugin
-    /// can inject it (camera, classifier and recorder faults work with any).
-    fn check_faults(&self, registry: &Registry) -> Result<(), ProfileError> {
-        for fault in &self.faults {
-            let Some(section) = self.section_of(fault.target) else {
-                continue;
-            };
-            if matches!(section.kind, DeviceKind::Camera | DeviceKind::Classifier) {
-                continue;
-            }
-            let supported = registry
-                .for_section(section)
-                .map(|p| p.injectable_faults(section.kind, &section.params))
-                .unwrap_or(&[]);
-            if !supported.contains(&fault.kind) {
-                let offer = if supported.is_empty() {
-                    format!(
-                        "plugin {:?} injects no faults here; IMU and motor faults go into the wire-level emulators (plugin bno055 with port = \"emulate\", plugin ak60 with bus = \"emulate\", as in profile emulated)",
-                        section.plugin
-                    )
-                } else {
-                    format!(
-                        "plugin {:?} injects {} here",
-                        section.plugin,
-                        supported.join(", ")
-                    )
-                };
-                return Err(ProfileError {
-                    origin: self.origin.clone(),
-                    line: None,
-                    key: Some("faults".into()),
-                    message: format!("cannot inject {fault}: {offer}"),
-                });
-            }
-        }
-        Ok(())
     }
 }
 

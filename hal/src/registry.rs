@@ -4,14 +4,15 @@
 //! A plugin is a value implementing [`Plugin`] (`crate::plugin`); the binary
 //! registers the built-in ones at start-up ([`Registry::register`]). A
 //! profile's device section names a plugin (`plugin = "sim"`) and carries its
-//! parameters, which the plugin deserializes into its own typed
-//! configuration: unknown keys and wrong types are errors, before any device
-//! opens ([`Plugin::validate`]).
+//! parameters, which the host checks against the plugin's declared schema
+//! ([`Plugin::schema`], [`crate::params`]) and the plugin's own checks
+//! ([`Plugin::validate`]) before any device opens; the registry resolves a
+//! parsed profile's sections ([`crate::resolve`]).
 
 use crate::dynamic::{self, DynamicPlugin, LoadError};
 pub use crate::plugin::{
-    BodyMotion, BuildContext, DeviceKind, Plugin, PluginInfo, SharedResources, default_params,
-    parse_params,
+    BodyMotion, BuildContext, DeviceKind, ParamError, ParamSchema, ParamSpec, ParamType, Plugin,
+    PluginInfo, SharedResources, check_params, config_error, default_params, parse_params,
 };
 use crate::profile::DeviceSection;
 use std::path::{Path, PathBuf};
@@ -23,7 +24,7 @@ use std::sync::{Arc, Mutex};
 #[derive(Default)]
 pub struct Registry {
     plugins: Vec<Arc<dyn Plugin>>,
-    worlds: Vec<Arc<dyn crate::session::WorldPlugin>>,
+    worlds: Vec<Arc<dyn crate::world::WorldPlugin>>,
     search_path: Vec<PathBuf>,
     libraries: Mutex<Vec<(PathBuf, Arc<DynamicPlugin>)>>,
     no_libraries: bool,
@@ -44,12 +45,12 @@ impl Registry {
 
     /// Adds a maker of worlds (a simulated walk, a recording played back):
     /// what a run whose profile it serves runs in.
-    pub fn register_world(&mut self, world: Box<dyn crate::session::WorldPlugin>) {
+    pub fn register_world(&mut self, world: Box<dyn crate::world::WorldPlugin>) {
         self.worlds.push(Arc::from(world));
     }
 
     /// The makers of worlds, in the order they were registered.
-    pub fn worlds(&self) -> &[Arc<dyn crate::session::WorldPlugin>] {
+    pub fn worlds(&self) -> &[Arc<dyn crate::world::WorldPlugin>] {
         &self.worlds
     }
 

@@ -354,7 +354,7 @@ fn every_kind_crosses_the_boundary_and_back() {
         .unwrap();
     assert!(
         e.message
-            .contains("[classifier]: parameter `scale`: expected a number in [0, 1], got 3"),
+            .contains("[classifier] scale: expected a number in [0, 1], found 3"),
         "{e}"
     );
 

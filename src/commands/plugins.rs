@@ -44,17 +44,28 @@ pub fn plugins(command: &PluginsCommand) -> Result<()> {
             info.summary
         );
         for kind in info.kinds {
-            let params = p.parameters(*kind);
-            let text = toml::to_string(&params).unwrap_or_default();
-            let flat: Vec<&str> = text.lines().filter(|l| !l.trim().is_empty()).collect();
-            println!(
-                "  {kind}: {}",
-                if flat.is_empty() {
-                    "(no parameters)".to_string()
+            let schema = p.schema(*kind);
+            if schema.specs().is_empty() {
+                println!("  {kind}: (no parameters)");
+                continue;
+            }
+            println!("  {kind}:");
+            // One line a parameter: its default (or that it is optional),
+            // what it takes, and what it is.
+            for spec in schema.specs() {
+                let default = match &spec.default {
+                    Some(toml::Value::Table(t)) if t.is_empty() => "{}".to_string(),
+                    Some(toml::Value::Table(t)) => format!("{{ {} }}", inline(t)),
+                    Some(v) => v.to_string(),
+                    None => "(optional)".to_string(),
+                };
+                let doc = if spec.doc.is_empty() {
+                    String::new()
                 } else {
-                    flat.join("; ")
-                }
-            );
+                    format!(": {}", spec.doc)
+                };
+                println!("    {} = {default}  # {}{doc}", spec.key, spec.expected());
+            }
         }
     }
     println!("faults (exohal run --fault DEVICE:KIND@T_S, or a profile's [[faults]]):");
@@ -105,4 +116,13 @@ pub fn plugins(command: &PluginsCommand) -> Result<()> {
         }
     }
     Ok(())
+}
+
+/// A table's keys on one line, `a = 1, b = "x"`.
+fn inline(table: &toml::Table) -> String {
+    table
+        .iter()
+        .map(|(k, v)| format!("{k} = {v}"))
+        .collect::<Vec<_>>()
+        .join(", ")
 }

@@ -24,19 +24,15 @@ pub fn profiles(command: &ProfilesCommand) -> Result<()> {
     match command {
         ProfilesCommand::List => {
             for (name, origin) in exohal_hal::profile::available(dir.as_deref()) {
-                let description = exohal_hal::load_profile(
-                    &origin_spec(&name, &origin),
-                    &[],
-                    &registry,
-                    dir.as_deref(),
-                )
-                .map(|p| p.description.unwrap_or_default())
-                .unwrap_or_else(|e| format!("invalid: {e}"));
+                let description = registry
+                    .load_profile(&origin_spec(&name, &origin), &[], dir.as_deref())
+                    .map(|p| p.description.unwrap_or_default())
+                    .unwrap_or_else(|e| format!("invalid: {e}"));
                 println!("{name:<16} {origin:<28} {description}");
             }
         }
         ProfilesCommand::Show { name, set } => {
-            let profile = exohal_hal::load_profile(name, set, &registry, dir.as_deref())?;
+            let profile = registry.load_profile(name, set, dir.as_deref())?;
             warn_about(&profile);
             println!("# {}", profile.origin);
             print!("{}", toml::to_string_pretty(&profile.resolved)?);

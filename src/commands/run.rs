@@ -52,10 +52,9 @@ pub fn run(args: &RunArgs) -> Result<()> {
         // A TOML string, so that any path survives the override parser.
         set.push(format!("run.record={}", toml::Value::String(path.into())));
     }
-    let mut profile =
-        exohal_hal::load_profile(&args.profile, &set, &registry, profiles_dir().as_deref())?;
+    let mut profile = registry.load_profile(&args.profile, &set, profiles_dir().as_deref())?;
     warn_about(&profile);
-    profile.add_faults(&args.faults, &registry)?;
+    registry.add_faults(&mut profile, &args.faults)?;
     // Ctrl-C and SIGTERM end the run cleanly: the runner ramps the motors to
     // zero and releases them, and the summary is still written.
     // The operator's hand on the run: Ctrl-C and SIGTERM stop it, and in

@@ -2,6 +2,7 @@
 //! ([`read_descriptor`]), and profile parameters checked against the
 //! schema it declares ([`check_params`]).
 
+use crate::params::{ParamError, ParamSchema, ParamSpec, ParamType};
 use crate::plugin::DeviceKind;
 use exohal_plugin::abi::{self, PluginDescriptor, StrRef};
 
@@ -20,7 +21,7 @@ pub struct DescriptorError(pub String);
 
 /// One parameter a plugin declares, as the host keeps it.
 #[derive(Clone, Debug, PartialEq)]
-pub struct ParamSchema {
+pub struct DeclaredParam {
     /// The profile key.
     pub name: String,
     /// One line on it.
@@ -35,7 +36,7 @@ pub struct ParamSchema {
     pub max: f64,
 }
 
-impl ParamSchema {
+impl DeclaredParam {
     /// "a boolean", "an integer", "a float" or "a string".
     pub fn type_name(&self) -> &'static str {
         type_name(&self.default)
@@ -71,7 +72,7 @@ pub struct Manifest {
     /// Whether its devices are hardware (real time only).
     pub hardware: bool,
     /// Its parameters.
-    pub params: Vec<ParamSchema>,
+    pub params: Vec<DeclaredParam>,
 }
 
 fn kind_bit(kind: DeviceKind) -> u32 {
@@ -218,7 +219,7 @@ pub unsafe fn read_descriptor(ptr: *const PluginDescriptor) -> Result<Manifest, 
     } else {
         unsafe { std::slice::from_raw_parts(d.params, d.param_count) }
     };
-    let mut params: Vec<ParamSchema> = Vec::with_capacity(specs.len());
+    let mut params: Vec<DeclaredParam> = Vec::with_capacity(specs.len());
     for (i, spec) in specs.iter().enumerate() {
         let pname = unsafe { text(&format!("parameter {i}'s name"), spec.name, MAX_NAME_LEN) }?;
         check_name(&format!("parameter {i}'s name"), &pname, &[])?;
@@ -291,7 +292,7 @@ pub unsafe fn read_descriptor(ptr: *const PluginDescriptor) -> Result<Manifest, 
                 )));
             }
         };
-        let schema = ParamSchema {
+        let schema = DeclaredParam {
             name: pname,
             doc,
             kinds: kinds_of(spec.kinds),
@@ -299,8 +300,11 @@ pub unsafe fn read_descriptor(ptr: *const PluginDescriptor) -> Result<Manifest, 
             min: spec.min,
             max: spec.max,
         };
-        if let Err(m) = check_value(&schema, &schema.default) {
-            return Err(DescriptorError(format!("{what}: its default {m}")));
+        if let Err(e) = check_value(&schema, &schema.default) {
+            return Err(DescriptorError(format!(
+                "{what}: its default: expected {}, found {}",
+                e.expected, e.found
+            )));
         }
         params.push(schema);
     }
@@ -338,97 +342,69 @@ pub(super) fn flat_numbers(value: &toml::Value) -> Option<Vec<f64>> {
     Some(out)
 }
 
-/// Checks one value against its schema; the error says what was expected.
-fn check_value(schema: &ParamSchema, value: &toml::Value) -> Result<(), String> {
-    if schema.default.is_array() {
-        let numbers = flat_numbers(value).ok_or_else(|| {
-            format!(
-                "expected an array of numbers (or of rows of numbers), got {} ({value})",
-                type_name(value)
-            )
-        })?;
-        if numbers.len() > MAX_FLOATS {
-            return Err(format!(
-                "expected at most {MAX_FLOATS} numbers, got {}",
-                numbers.len()
-            ));
-        }
-        return match numbers
-            .iter()
-            .find(|x| !(x.is_finite() && (schema.min..=schema.max).contains(*x)))
-        {
-            Some(x) => Err(format!(
-                "expected numbers in [{}, {}], got {x}",
-                schema.min, schema.max
-            )),
-            None => Ok(()),
+impl DeclaredParam {
+    /// The parameter as the host's contract declares it
+    /// ([`crate::params`]): a `floats` parameter takes an array of numbers
+    /// or of rows of numbers.
+    pub fn spec(&self) -> ParamSpec {
+        let ty = match &self.default {
+            toml::Value::Array(_) => ParamType::Numbers,
+            toml::Value::Boolean(_) => ParamType::Bool,
+            toml::Value::Integer(_) => ParamType::Int,
+            toml::Value::Float(_) => ParamType::Float,
+            _ => ParamType::Str,
         };
+        let mut spec = ParamSpec::new(self.name.clone(), ty, Some(self.default.clone()));
+        spec.min = self.min;
+        spec.max = self.max;
+        spec.doc = self.doc.clone();
+        spec
     }
-    let number = match (&schema.default, value) {
-        (toml::Value::Boolean(_), toml::Value::Boolean(_))
-        | (toml::Value::String(_), toml::Value::String(_)) => None,
-        (toml::Value::Integer(_), toml::Value::Integer(i)) => Some(*i as f64),
-        (toml::Value::Float(_), toml::Value::Float(f)) if f.is_finite() => Some(*f),
-        (toml::Value::Float(_), toml::Value::Integer(i)) => Some(*i as f64),
-        (toml::Value::Float(_), toml::Value::Float(f)) => {
-            return Err(format!("expected a finite number, got {f}"));
-        }
-        (expected, got) => {
-            return Err(format!(
-                "expected {}, got {} ({got})",
-                type_name(expected),
-                type_name(got)
-            ));
-        }
-    };
-    match number {
-        Some(x) if !(schema.min..=schema.max).contains(&x) => Err(format!(
-            "expected a number in [{}, {}], got {x}",
-            schema.min, schema.max
-        )),
-        _ => Ok(()),
+}
+
+/// Checks one value against its declaration, and an array's length.
+fn check_value(schema: &DeclaredParam, value: &toml::Value) -> Result<(), ParamError> {
+    schema.spec().check(value)?;
+    if let Some(numbers) = flat_numbers(value).filter(|n| n.len() > MAX_FLOATS) {
+        return Err(ParamError::new(
+            schema.name.clone(),
+            format!("at most {MAX_FLOATS} numbers"),
+            numbers.len(),
+        ));
+    }
+    Ok(())
+}
+
+impl Manifest {
+    /// The parameters of `kind`, as the host checks every plugin's.
+    pub fn schema(&self, kind: DeviceKind) -> ParamSchema {
+        self.params
+            .iter()
+            .filter(|p| p.kinds.contains(&kind))
+            .fold(ParamSchema::new(), |schema, p| schema.with(p.spec()))
     }
 }
 
 /// Checks a profile section's parameters for `kind` against the schema and
-/// returns every declared parameter of the kind, defaults filled in. Errors
-/// name the key in backticks, as serde does, so profiles point at its line.
+/// returns every declared parameter of the kind, defaults filled in (an
+/// integer given for a float arrives as a float).
 pub fn check_params(
     manifest: &Manifest,
     kind: DeviceKind,
     params: &toml::Table,
-) -> Result<Vec<(String, toml::Value)>, String> {
-    let of_kind: Vec<&ParamSchema> = manifest
+) -> Result<Vec<(String, toml::Value)>, ParamError> {
+    manifest.schema(kind).check(params)?;
+    manifest
         .params
         .iter()
         .filter(|p| p.kinds.contains(&kind))
-        .collect();
-    for key in params.keys() {
-        if !of_kind.iter().any(|p| &p.name == key) {
-            let declared: Vec<String> = of_kind.iter().map(|p| format!("`{}`", p.name)).collect();
-            return Err(format!(
-                "unknown parameter `{key}`: plugin {:?} declares for its {kind} {}",
-                manifest.name,
-                if declared.is_empty() {
-                    "no parameters".to_string()
-                } else {
-                    declared.join(", ")
-                }
-            ));
-        }
-    }
-    of_kind
-        .iter()
         .map(|schema| {
             let value = params.get(&schema.name).unwrap_or(&schema.default);
-            // An integer where a float is declared arrives as a float.
             let value = match (&schema.default, value) {
                 (toml::Value::Float(_), toml::Value::Integer(i)) => toml::Value::Float(*i as f64),
                 (_, v) => v.clone(),
             };
-            check_value(schema, &value)
-                .map(|()| (schema.name.clone(), value))
-                .map_err(|m| format!("parameter `{}`: {m}", schema.name))
+            check_value(schema, &value).map(|()| (schema.name.clone(), value))
         })
         .collect()
 }
@@ -595,7 +571,7 @@ mod tests {
         assert!(spec(&|s| s.default.ty = 9).contains("unknown type 9"));
         assert!(
             spec(&|s| s.default.integer = 11)
-                .contains("its default expected a number in [1, 10], got 11")
+                .contains("its default: expected an integer in [1, 10], found 11")
         );
         assert!(
             spec(&|s| {
@@ -627,25 +603,27 @@ mod tests {
             "an integer for a float arrives as a float; defaults fill the rest"
         );
         let e = check_params(&m, k, &table("port = \"x\"")).unwrap_err();
-        assert!(
-            e.contains("unknown parameter `port`") && e.contains("`gain`, `count`"),
-            "a parameter of another kind is unknown here: {e}"
+        assert_eq!(
+            e,
+            ParamError::new("port", "one of the keys gain, count", "an unknown key"),
+            "a parameter of another kind is unknown here"
         );
         let e = check_params(&m, k, &table("count = 0.5")).unwrap_err();
-        assert!(
-            e.contains("parameter `count`: expected an integer, got a float"),
-            "{e}"
+        assert_eq!(
+            e.to_string(),
+            "count: expected an integer in [1, 10], found 0.5"
         );
         let e = check_params(&m, k, &table("gain = 2.0")).unwrap_err();
-        assert!(e.contains("expected a number in [0, 1], got 2"), "{e}");
+        assert_eq!(e.to_string(), "gain: expected a number in [0, 1], found 2");
         let e = check_params(&m, k, &table("gain = nan")).unwrap_err();
-        assert!(e.contains("`gain`"), "{e}");
+        assert_eq!((e.key.as_str(), e.found.as_str()), ("gain", "NaN"));
         let imu = DeviceKind::Imu;
         let ok = check_params(&m, imu, &table("rows = [[0.5, 1], [2, 3]]\nfast = true")).unwrap();
         assert_eq!(flat_numbers(&ok[3].1).unwrap(), vec![0.5, 1.0, 2.0, 3.0]);
         let e = check_params(&m, imu, &table("rows = [\"a\"]")).unwrap_err();
-        assert!(e.contains("expected an array of numbers"), "{e}");
+        assert_eq!(e.key, "rows.0");
+        assert!(e.expected.starts_with("a number"), "{e}");
         let e = check_params(&m, imu, &table("fast = 1")).unwrap_err();
-        assert!(e.contains("expected a boolean, got an integer"), "{e}");
+        assert_eq!(e.to_string(), "fast: expected a boolean, found 1");
     }
 }

@@ -23,11 +23,12 @@ mod device;
 pub mod fuzz;
 
 pub use descriptor::{
-    DescriptorError, MAX_FLOATS, MAX_NAME_LEN, MAX_PARAMS, MAX_TEXT_LEN, Manifest, ParamSchema,
+    DeclaredParam, DescriptorError, MAX_FLOATS, MAX_NAME_LEN, MAX_PARAMS, MAX_TEXT_LEN, Manifest,
     check_params, read_descriptor,
 };
 pub use device::ERROR_CAPACITY;
 
+use crate::params::{ParamError, ParamSchema};
 use crate::plugin::{BuildContext, DeviceKind, Plugin, PluginInfo};
 use descriptor::flat_numbers;
 use device::{
@@ -230,7 +231,7 @@ impl DynamicPlugin {
         ctx: &BuildContext,
     ) -> Result<Instance, DeviceError> {
         let values = check_params(&self.manifest, kind, params)
-            .map_err(|m| DeviceError::new(ErrorKind::Config, format!("[{}]: {m}", ctx.section)))?;
+            .map_err(|e| crate::plugin::config_error(&ctx.section, e))?;
         // The strings the parameters point to live in `values` and
         // `strings` until `create` returns.
         let names: Vec<String> = values.iter().map(|(n, _)| n.clone()).collect();
@@ -336,17 +337,13 @@ impl Plugin for DynamicPlugin {
         self.info.clone()
     }
 
-    fn parameters(&self, kind: DeviceKind) -> toml::Table {
-        self.manifest
-            .params
-            .iter()
-            .filter(|p| p.kinds.contains(&kind))
-            .map(|p| (p.name.clone(), p.default.clone()))
-            .collect()
+    fn schema(&self, kind: DeviceKind) -> ParamSchema {
+        self.manifest.schema(kind)
     }
 
-    fn validate(&self, kind: DeviceKind, params: &toml::Table) -> Result<(), String> {
-        check_params(&self.manifest, kind, params).map(|_| ())
+    /// The lengths of array parameters (at most [`MAX_FLOATS`] numbers).
+    fn validate(&self, kind: DeviceKind, params: &toml::Table) -> Result<(), ParamError> {
+        check_params(&self.manifest, kind, params).map(drop)
     }
 
     fn reads_pixels(&self) -> bool {

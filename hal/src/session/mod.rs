@@ -6,13 +6,12 @@
 //! [`Operator`]: re-arm after a fault, stop.
 
 mod report;
-mod world;
 
+pub use crate::world::{RunWorld, WorldHandle, WorldPlugin};
 pub use report::{
     DeviceFailureSummary, GainTime, InjectedFaultSummary, RecordingSummary, RunReport,
     SafetyEventSummary, Wall,
 };
-pub use world::{RunWorld, WorldHandle, WorldPlugin};
 
 use crate::operator::Operator;
 use crate::record::LogLevel;
@@ -27,28 +26,6 @@ use report::{
 };
 use std::collections::BTreeMap;
 use std::time::{Instant, SystemTime};
-
-/// Loads profile `spec` with `overrides` and checks everything in it
-/// before anything opens, the tables the world plugins read included.
-pub fn load_profile(
-    spec: &str,
-    overrides: &[String],
-    registry: &Registry,
-    dir: Option<&std::path::Path>,
-) -> Result<Profile, crate::ProfileError> {
-    let profile = Profile::load(spec, overrides, registry, dir)?;
-    for world in registry.worlds() {
-        world
-            .check(&profile)
-            .map_err(|(key, message)| crate::ProfileError {
-                origin: profile.origin.clone(),
-                line: None,
-                key: Some(key),
-                message,
-            })?;
-    }
-    Ok(profile)
-}
 
 /// The first device section of `profile` whose plugin drives real hardware
 /// (or a wire-level emulator of it), as `[imu.left] bno055`: such a profile

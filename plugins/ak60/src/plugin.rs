@@ -11,7 +11,8 @@ use crate::servo::PositionSide;
 use exohal_core::{DeviceError, ErrorKind, Leg, Motor};
 use exohal_hal::can_bus::{CanTransport, InProcessBus};
 use exohal_hal::registry::{
-    BuildContext, DeviceKind, Plugin, PluginInfo, default_params, parse_params,
+    BuildContext, DeviceKind, ParamError, ParamSchema, ParamType, Plugin, PluginInfo,
+    default_params, parse_params,
 };
 use exohal_hal::serial::SerialLink;
 use exohal_hal::slcan::SlcanLink;
@@ -268,15 +269,63 @@ pub struct Checked {
 }
 
 impl Ak60Params {
-    /// Checks every key for the motor of `leg` in `section`; the message
-    /// names the key.
-    pub fn check(&self, section: &str) -> Result<Checked, String> {
-        let bus = BusSpec::parse(&self.bus).map_err(|m| format!("bus: {m}"))?;
-        let id = self.id.ok_or(
-            "id: give the drive's CAN id, 1-254 (`exohal ak60 probe BUS --id N` checks one)",
-        )?;
+    /// The parameters, declared once: types and defaults from
+    /// [`Ak60Params::default`], ranges and choices from the driver manual.
+    pub fn schema() -> ParamSchema {
+        ParamSchema::from_defaults(&default_params(&Self::default()))
+            .optional("id", ParamType::Int, "the driver's CAN id, 1-254")
+            .range("id", 1.0, 254.0)
+            .choices("mode", &["servo", "mit"])
+            .choices("mit_framing", &["legacy", "v3"])
+            .optional(
+                "mit_ranges",
+                ParamType::Any,
+                "\"driver-manual-v1.0.18\", \"aka-v3\" or a table of ranges",
+            )
+            .choices("feedback_position", &["output", "rotor"])
+            .choices("temperature_byte", &["celsius", "offset40"])
+            .choices("direction", &["normal", "reversed"])
+            .range("max_velocity_rad_s", 0.0, 50.0)
+            .range("mit_kd", 0.0, 500.0)
+            .range("feedback_timeout_ms", 5.0, 10_000.0)
+            .range("start_timeout_ms", 10.0, 60_000.0)
+            .range("serial_baud", 1.0, 4_000_000.0)
+            .typed("emulator.faults", ParamType::strings())
+            .range("emulator.feedback_hz", 1.0, 500.0)
+            .range("emulator.velocity_time_constant_s", 0.0, 10.0)
+            .optional("emulator.seed", ParamType::Int, "seed of lost frames")
+            .range("emulator.command_timeout_ms", 0.0, 60_000.0)
+    }
+
+    /// Reads and checks section `section`'s parameters as the host does
+    /// (the schema, then [`Ak60Params::check`]).
+    pub fn read(section: &str, params: &toml::Table) -> Result<(Ak60Params, Checked), ParamError> {
+        Self::schema().check(params)?;
+        let p: Ak60Params = parse_params(params)?;
+        let checked = p.check(section)?;
+        Ok((p, checked))
+    }
+
+    /// What the schema cannot check (the bus, a required id, the MIT
+    /// ranges, limits that are exclusive or depend on another key) for the
+    /// motor in `section`, and the driver's and emulator's configurations.
+    pub fn check(&self, section: &str) -> Result<Checked, ParamError> {
+        let bus = BusSpec::parse(&self.bus).map_err(|m| {
+            ParamError::new(
+                "bus",
+                "a CAN interface (\"can0\"), an slcan adapter (\"slcan:/dev/ttyACM0\") or \"emulate\"",
+                format!("{:?}: {m}", self.bus),
+            )
+        })?;
+        let id = self.id.ok_or_else(|| {
+            ParamError::new(
+                "id",
+                "the drive's CAN id, 1-254 (`exohal ak60 probe BUS --id N` checks one)",
+                "nothing",
+            )
+        })?;
         if !(1..=254).contains(&id) {
-            return Err(format!("id: expected 1-254, got {id}"));
+            return Err(ParamError::new("id", "an integer in [1, 254]", id));
         }
         let firmware = match (self.mode, self.mit_framing) {
             (ControlMode::Servo, _) => Firmware::Servo,
@@ -289,8 +338,10 @@ impl Ak60Params {
                 "driver-manual-v1.0.18" => MitRanges::DRIVER_MANUAL_V1_0_18,
                 "aka-v3" => MitRanges::AKA_V3,
                 other => {
-                    return Err(format!(
-                        "mit_ranges: expected \"driver-manual-v1.0.18\", \"aka-v3\" or a table, got {other:?}"
+                    return Err(ParamError::new(
+                        "mit_ranges",
+                        "\"driver-manual-v1.0.18\", \"aka-v3\" or a table",
+                        format!("{other:?}"),
                     ));
                 }
             },
@@ -318,63 +369,59 @@ impl Ak60Params {
                 .iter()
                 .any(|v| !(v.is_finite() && *v > 0.0))
                 {
-                    return Err(format!("mit_ranges: every range must be > 0, got {r:?}"));
+                    return Err(ParamError::new(
+                        "mit_ranges",
+                        "every range more than 0",
+                        format!("{r:?}"),
+                    ));
                 }
                 r
             }
         };
-        let position_side = parse_position_side(&self.feedback_position)
-            .map_err(|m| format!("feedback_position: {m}"))?;
-        let temperature = parse_temperature_byte(&self.temperature_byte)
-            .map_err(|m| format!("temperature_byte: {m}"))?;
-        if !(self.max_velocity_rad_s > 0.0 && self.max_velocity_rad_s <= 50.0) {
-            return Err(format!(
-                "max_velocity_rad_s: expected more than 0 and at most 50 (the AK60-6 tops out near 40), got {}",
-                self.max_velocity_rad_s
+        let position_side = parse_position_side(&self.feedback_position).map_err(|_| {
+            ParamError::new(
+                "feedback_position",
+                "\"output\" or \"rotor\"",
+                format!("{:?}", self.feedback_position),
+            )
+        })?;
+        let temperature = parse_temperature_byte(&self.temperature_byte).map_err(|_| {
+            ParamError::new(
+                "temperature_byte",
+                "\"celsius\" or \"offset40\"",
+                format!("{:?}", self.temperature_byte),
+            )
+        })?;
+        if self.max_velocity_rad_s <= 0.0 {
+            return Err(ParamError::new(
+                "max_velocity_rad_s",
+                "more than 0 and at most 50 (the AK60-6 tops out near 40)",
+                self.max_velocity_rad_s,
             ));
         }
         if !(self.mit_kd > 0.0 && self.mit_kd <= ranges.kd_max) {
-            return Err(format!(
-                "mit_kd: expected more than 0 and at most the range's {}, got {}",
-                ranges.kd_max, self.mit_kd
-            ));
-        }
-        if !(5..=10_000).contains(&self.feedback_timeout_ms) {
-            return Err(format!(
-                "feedback_timeout_ms: expected 5-10000, got {}",
-                self.feedback_timeout_ms
-            ));
-        }
-        if !(10..=60_000).contains(&self.start_timeout_ms) {
-            return Err(format!(
-                "start_timeout_ms: expected 10-60000, got {}",
-                self.start_timeout_ms
+            return Err(ParamError::new(
+                "mit_kd",
+                format!("more than 0 and at most the MIT range's {}", ranges.kd_max),
+                self.mit_kd,
             ));
         }
         if exohal_hal::slcan::bitrate_command(self.bitrate).is_none() {
-            return Err(format!(
-                "bitrate: slcan has 10k, 20k, 50k, 100k, 125k, 250k, 500k, 800k and 1M bit/s (the AK60-6 runs at 1000000), got {}",
-                self.bitrate
+            return Err(ParamError::new(
+                "bitrate",
+                "one of slcan's 10k, 20k, 50k, 100k, 125k, 250k, 500k, 800k and 1M bit/s (the AK60-6 runs at 1000000)",
+                self.bitrate,
             ));
         }
         let e = &self.emulator;
-        let faults = DriveFaults::parse(&e.faults).map_err(|m| format!("emulator.faults: {m}"))?;
-        if !(e.feedback_hz >= 1.0 && e.feedback_hz <= 500.0) {
-            return Err(format!(
-                "emulator.feedback_hz: expected 1-500 (the drive's range), got {}",
-                e.feedback_hz
-            ));
-        }
-        if !(e.velocity_time_constant_s > 0.0 && e.velocity_time_constant_s <= 10.0) {
-            return Err(format!(
-                "emulator.velocity_time_constant_s: expected more than 0 and at most 10, got {}",
-                e.velocity_time_constant_s
-            ));
-        }
-        if !(e.command_timeout_ms.is_finite() && (0.0..=60_000.0).contains(&e.command_timeout_ms)) {
-            return Err(format!(
-                "emulator.command_timeout_ms: expected 0 (none) to 60000, got {}",
-                e.command_timeout_ms
+        let faults = DriveFaults::parse(&e.faults).map_err(|m| {
+            ParamError::new("emulator.faults", "fault specs such as \"silent=5\"", m)
+        })?;
+        if e.velocity_time_constant_s <= 0.0 {
+            return Err(ParamError::new(
+                "emulator.velocity_time_constant_s",
+                "more than 0 and at most 10",
+                e.velocity_time_constant_s,
             ));
         }
         let driver = DriverConfig {
@@ -428,18 +475,15 @@ impl Plugin for Ak60Plugin {
         }
     }
 
-    fn parameters(&self, kind: DeviceKind) -> toml::Table {
+    fn schema(&self, kind: DeviceKind) -> ParamSchema {
         match kind {
-            DeviceKind::Motor => default_params(&Ak60Params::default()),
-            _ => toml::Table::new(),
+            DeviceKind::Motor => Ak60Params::schema(),
+            _ => ParamSchema::new(),
         }
     }
 
-    fn validate(&self, kind: DeviceKind, params: &toml::Table) -> Result<(), String> {
-        match kind {
-            DeviceKind::Motor => parse_params::<Ak60Params>(params)?.check("").map(drop),
-            other => Err(format!("the ak60 plugin provides no {other}")),
-        }
+    fn validate(&self, _kind: DeviceKind, params: &toml::Table) -> Result<(), ParamError> {
+        parse_params::<Ak60Params>(params)?.check("").map(drop)
     }
 
     fn is_hardware(&self) -> bool {
@@ -492,10 +536,10 @@ impl Plugin for Ak60Plugin {
         params: &toml::Table,
         ctx: &BuildContext,
     ) -> Result<Box<dyn Motor + Send>, DeviceError> {
+        let (p, checked) = Ak60Params::read(&ctx.section, params)
+            .map_err(|e| exohal_hal::registry::config_error(&ctx.section, e))?;
         let config_error =
             |m: String| DeviceError::new(ErrorKind::Config, format!("[{}] {m}", ctx.section));
-        let p: Ak60Params = parse_params(params).map_err(config_error)?;
-        let checked = p.check(&ctx.section).map_err(config_error)?;
         let (bitrate, baud) = (p.bitrate, p.serial_baud);
         let opener: Opener = match checked.bus {
             BusSpec::Emulated => {
@@ -636,15 +680,16 @@ mod tests {
                 "emulator.feedback_hz",
             ),
         ] {
-            let e = params(text).check("motor.left").err().unwrap_or_default();
-            assert!(e.starts_with(key), "{text:?}: {e}");
+            let table: toml::Table = toml::from_str(text).unwrap();
+            let e = Ak60Params::read("motor.left", &table).err().unwrap();
+            assert_eq!(e.key, key, "{text:?}: {e}");
         }
         let table: toml::Table = toml::from_str("bus = \"can0\"\nid = 1\nspeed = 3").unwrap();
-        assert!(
-            Ak60Plugin
-                .validate(DeviceKind::Motor, &table)
-                .unwrap_err()
-                .contains("speed")
+        let e =
+            exohal_hal::registry::check_params(&Ak60Plugin, DeviceKind::Motor, &table).unwrap_err();
+        assert_eq!(
+            (e.key.as_str(), e.found.as_str()),
+            ("speed", "an unknown key")
         );
     }
 

@@ -9,7 +9,8 @@ use crate::remap::{IDENTITY_REMAP, remap_registers, remap_rotation};
 use crate::sensor::{AngleUnit, FusionMode, OrientationOutput, SensorConfig};
 use exohal_core::{DeviceError, ErrorKind, Imu, Leg};
 use exohal_hal::registry::{
-    BuildContext, DeviceKind, Plugin, PluginInfo, default_params, parse_params,
+    BuildContext, DeviceKind, ParamError, ParamSchema, ParamType, Plugin, PluginInfo, check_params,
+    config_error, default_params, parse_params,
 };
 use nalgebra::Rotation3;
 use serde::{Deserialize, Serialize};
@@ -141,64 +142,84 @@ impl Default for Bno055Params {
 }
 
 impl Bno055Params {
-    /// Checks every key; the message names it.
-    pub fn validate(&self) -> Result<(SensorConfig, Faults), String> {
+    /// The parameters, declared once: types and defaults from
+    /// [`Bno055Params::default`], ranges from the datasheet and the driver.
+    pub fn schema() -> ParamSchema {
+        ParamSchema::from_defaults(&default_params(&Self::default()))
+            .range("baud", 1.0, 4_000_000.0)
+            .range("rate_hz", 1.0, 100.0)
+            .doc(
+                "rate_hz",
+                "samples per second (the fusion output runs at 100 Hz)",
+            )
+            .choices("fusion", &["imu", "ndof"])
+            .choices("orientation", &["quaternion", "euler"])
+            .choices("units", &["radians", "degrees"])
+            .range("standing_offset_deg", -90.0, 90.0)
+            .optional(
+                "calibration_file",
+                ParamType::Str,
+                "calibration profile file",
+            )
+            .range("retries", 0.0, 20.0)
+            .range("read_timeout_ms", 1.0, 1000.0)
+            .range("stale_after_ms", 10.0, 60_000.0)
+            .typed("emulator.faults", ParamType::strings())
+            .range("emulator.tilt_deg", -90.0, 90.0)
+            .optional(
+                "emulator.seed",
+                ParamType::Int,
+                "seed of faults and calibration offsets",
+            )
+    }
+
+    /// What the schema cannot check (axes that must parse and make a
+    /// rotation, fault specs), and the sensor's configuration they give.
+    pub fn validate(&self) -> Result<(SensorConfig, Faults), ParamError> {
         if self.port.trim().is_empty() {
-            return Err("port: give the serial port (e.g. \"/dev/ttyUSB0\") or \"emulate\"".into());
-        }
-        if self.baud == 0 {
-            return Err("baud: must be > 0 (the BNO055 speaks 115200)".into());
-        }
-        if !(self.rate_hz >= 1.0 && self.rate_hz <= 100.0) {
-            return Err(format!(
-                "rate_hz: expected 1-100 (the fusion output runs at 100 Hz), got {}",
-                self.rate_hz
+            return Err(ParamError::new(
+                "port",
+                "a serial port (e.g. \"/dev/ttyUSB0\") or \"emulate\"",
+                "an empty string",
             ));
         }
-        if !self.standing_offset_deg.is_finite() || self.standing_offset_deg.abs() > 90.0 {
-            return Err(format!(
-                "standing_offset_deg: expected -90 to 90, got {}",
-                self.standing_offset_deg
-            ));
-        }
-        if !(1..=1000).contains(&self.read_timeout_ms) {
-            return Err(format!(
-                "read_timeout_ms: expected 1-1000, got {}",
-                self.read_timeout_ms
-            ));
-        }
-        if !(10..=60_000).contains(&self.stale_after_ms) {
-            return Err(format!(
-                "stale_after_ms: expected 10-60000, got {}",
-                self.stale_after_ms
-            ));
-        }
-        if self.retries > 20 {
-            return Err(format!("retries: expected 0-20, got {}", self.retries));
-        }
-        let axis = |key: &str, value: &str| -> Result<SignedAxis, String> {
-            value.parse().map_err(|m| format!("{key}: {m}"))
+        const AXES: &str = "one of +x -x +y -y +z -z";
+        let axis = |key: &str, value: &str| -> Result<SignedAxis, ParamError> {
+            value
+                .parse()
+                .map_err(|_| ParamError::new(key, AXES, format!("{value:?}")))
         };
         let axis_remap = [
-            axis("axis_remap[0]", &self.axis_remap[0])?,
-            axis("axis_remap[1]", &self.axis_remap[1])?,
-            axis("axis_remap[2]", &self.axis_remap[2])?,
+            axis("axis_remap.0", &self.axis_remap[0])?,
+            axis("axis_remap.1", &self.axis_remap[1])?,
+            axis("axis_remap.2", &self.axis_remap[2])?,
         ];
-        remap_registers(axis_remap).map_err(|m| format!("axis_remap: {m}"))?;
+        remap_registers(axis_remap).map_err(|m| {
+            ParamError::new(
+                "axis_remap",
+                "three different chip axes",
+                format!("{:?} ({m})", self.axis_remap),
+            )
+        })?;
         let mounting = Mounting::new(
             axis("up_axis", &self.up_axis)?,
             axis("forward_axis", &self.forward_axis)?,
             self.standing_offset_deg.to_radians(),
         )
-        .map_err(|m| format!("up_axis, forward_axis: {m}"))?;
-        let faults =
-            Faults::parse(&self.emulator.faults).map_err(|m| format!("emulator.faults: {m}"))?;
-        if !self.emulator.tilt_deg.is_finite() || self.emulator.tilt_deg.abs() > 90.0 {
-            return Err(format!(
-                "emulator.tilt_deg: expected -90 to 90, got {}",
-                self.emulator.tilt_deg
-            ));
-        }
+        .map_err(|m| {
+            ParamError::new(
+                "forward_axis",
+                "an axis at right angles to up_axis",
+                format!("{:?} ({m})", self.forward_axis),
+            )
+        })?;
+        let faults = Faults::parse(&self.emulator.faults).map_err(|m| {
+            ParamError::new(
+                "emulator.faults",
+                "fault specs such as \"overrun=0.02:3\"",
+                m,
+            )
+        })?;
         Ok((
             SensorConfig {
                 fusion: self.fusion,
@@ -237,10 +258,10 @@ impl Plugin for Bno055Plugin {
         }
     }
 
-    fn parameters(&self, kind: DeviceKind) -> toml::Table {
+    fn schema(&self, kind: DeviceKind) -> ParamSchema {
         match kind {
-            DeviceKind::Imu => default_params(&Bno055Params::default()),
-            _ => toml::Table::new(),
+            DeviceKind::Imu => Bno055Params::schema(),
+            _ => ParamSchema::new(),
         }
     }
 
@@ -251,11 +272,8 @@ impl Plugin for Bno055Plugin {
         }
     }
 
-    fn validate(&self, kind: DeviceKind, params: &toml::Table) -> Result<(), String> {
-        match kind {
-            DeviceKind::Imu => parse_params::<Bno055Params>(params)?.validate().map(drop),
-            other => Err(format!("the bno055 plugin provides no {other}")),
-        }
+    fn validate(&self, _kind: DeviceKind, params: &toml::Table) -> Result<(), ParamError> {
+        parse_params::<Bno055Params>(params)?.validate().map(drop)
     }
 
     fn is_hardware(&self) -> bool {
@@ -279,10 +297,12 @@ impl Plugin for Bno055Plugin {
         params: &toml::Table,
         ctx: &BuildContext,
     ) -> Result<Box<dyn Imu + Send>, DeviceError> {
+        let param_error = |e: ParamError| config_error(&ctx.section, e);
+        check_params(self, DeviceKind::Imu, params).map_err(param_error)?;
+        let p: Bno055Params = parse_params(params).map_err(param_error)?;
+        let (sensor, faults) = p.validate().map_err(param_error)?;
         let config_error =
             |m: String| DeviceError::new(ErrorKind::Config, format!("[{}] {m}", ctx.section));
-        let p: Bno055Params = parse_params(params).map_err(config_error)?;
-        let (sensor, faults) = p.validate().map_err(config_error)?;
         let leg = ctx.leg.unwrap_or(Leg::Left);
         let emulate = p.port.trim() == EMULATE;
         let emulator = if emulate {

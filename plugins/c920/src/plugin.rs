@@ -4,10 +4,11 @@
 use crate::caps::{FourCc, Request};
 use crate::device::{CONTROLS, V4l2Camera, V4l2Config, control};
 use crate::folder::{FolderCamera, FolderConfig};
-use exohal_core::{Camera, DeviceError, ErrorKind};
+use exohal_core::{Camera, DeviceError};
 use exohal_frames::images::ImageSet;
 use exohal_hal::registry::{
-    BuildContext, DeviceKind, Plugin, PluginInfo, default_params, parse_params,
+    BuildContext, DeviceKind, ParamError, ParamSchema, ParamType, Plugin, PluginInfo, check_params,
+    default_params, parse_params,
 };
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -60,52 +61,56 @@ impl Default for C920Params {
     }
 }
 
-fn check_output(width: u32, height: u32) -> Result<(), String> {
-    if !(16..=4096).contains(&width) || !(16..=4096).contains(&height) {
-        return Err(format!(
-            "output_width, output_height: expected 16-4096 each, got {width}x{height}"
-        ));
-    }
-    Ok(())
+/// The frame size the classifier gets, either plugin.
+fn output_ranges(schema: ParamSchema) -> ParamSchema {
+    schema
+        .range("output_width", 16.0, 4096.0)
+        .range("output_height", 16.0, 4096.0)
 }
 
 impl C920Params {
-    /// Checks every key; the message names it.
-    pub fn check(&self) -> Result<V4l2Config, String> {
+    /// The parameters, declared once: types and defaults from
+    /// [`C920Params::default`], ranges from V4L2 and the C920.
+    pub fn schema() -> ParamSchema {
+        output_ranges(ParamSchema::from_defaults(
+            &default_params(&Self::default()),
+        ))
+        .range("width", 16.0, 4096.0)
+        .range("height", 16.0, 4096.0)
+        .range("fps", 1.0, 120.0)
+        .range("buffers", 2.0, 32.0)
+        .range("stall_timeout_ms", 50.0, 60_000.0)
+        .table("controls")
+        .doc("controls", "V4L2 controls by name, set at start")
+    }
+
+    /// What the schema cannot check (the device, the pixel format, the
+    /// control names), and the driver's configuration.
+    pub fn check(&self) -> Result<V4l2Config, ParamError> {
         if self.device.trim().is_empty() {
-            return Err("device: give the V4L2 device, e.g. \"/dev/video0\"".into());
+            return Err(ParamError::new(
+                "device",
+                "a V4L2 device, e.g. \"/dev/video0\"",
+                "an empty string",
+            ));
         }
         let fourcc = FourCc::from_name(&self.format).ok_or_else(|| {
-            format!(
-                "format: expected \"mjpg\" or \"yuyv\", got {:?}",
-                self.format
+            ParamError::new(
+                "format",
+                "\"mjpg\" or \"yuyv\"",
+                format!("{:?}", self.format),
             )
         })?;
-        if !(16..=4096).contains(&self.width) || !(16..=4096).contains(&self.height) {
-            return Err(format!(
-                "width, height: expected 16-4096 each, got {}x{}",
-                self.width, self.height
-            ));
-        }
-        if !(self.fps >= 1.0 && self.fps <= 120.0) {
-            return Err(format!("fps: expected 1-120, got {}", self.fps));
-        }
-        if !(2..=32).contains(&self.buffers) {
-            return Err(format!("buffers: expected 2-32, got {}", self.buffers));
-        }
-        if !(50..=60_000).contains(&self.stall_timeout_ms) {
-            return Err(format!(
-                "stall_timeout_ms: expected 50-60000, got {}",
-                self.stall_timeout_ms
-            ));
-        }
-        check_output(self.output_width, self.output_height)?;
         let mut controls = Vec::new();
         for (name, &value) in &self.controls {
             let c = control(name).ok_or_else(|| {
-                format!(
-                    "controls.{name}: unknown control; known: {}",
-                    CONTROLS.map(|c| c.name).join(", ")
+                ParamError::new(
+                    format!("controls.{name}"),
+                    format!(
+                        "one of the controls {}",
+                        CONTROLS.map(|c| c.name).join(", ")
+                    ),
+                    "an unknown control",
                 )
             })?;
             controls.push((c, value));
@@ -161,24 +166,46 @@ impl Default for ImagesParams {
 }
 
 impl ImagesParams {
+    /// The parameters, declared once: types and defaults from
+    /// [`ImagesParams::default`].
+    pub fn schema() -> ParamSchema {
+        output_ranges(ParamSchema::from_defaults(
+            &default_params(&Self::default()),
+        ))
+        .range("fps", 0.0, 1000.0)
+        .optional(
+            "index",
+            ParamType::Str,
+            "a CSV index of the images and their classes",
+        )
+    }
+
     /// Checks every key and finds the images.
-    pub fn check(&self) -> Result<(ImageSet, FolderConfig), String> {
+    pub fn check(&self) -> Result<(ImageSet, FolderConfig), ParamError> {
         if self.dir.as_os_str().is_empty() {
-            return Err("dir: give the folder of images".into());
-        }
-        if !(self.fps > 0.0 && self.fps <= 1000.0) {
-            return Err(format!(
-                "fps: expected more than 0 and at most 1000, got {}",
-                self.fps
+            return Err(ParamError::new(
+                "dir",
+                "the folder of images",
+                "an empty string",
             ));
         }
-        check_output(self.output_width, self.output_height)?;
+        if self.fps <= 0.0 {
+            return Err(ParamError::new(
+                "fps",
+                "more than 0 and at most 1000",
+                self.fps,
+            ));
+        }
         let set = ImageSet::open(&self.dir, self.index.as_deref()).map_err(|m| {
-            if self.index.is_some() {
-                format!("index: {m}")
-            } else {
-                format!("dir: {m}")
-            }
+            let (key, path) = match &self.index {
+                Some(index) => ("index", index),
+                None => ("dir", &self.dir),
+            };
+            ParamError::new(
+                key,
+                "a folder of labelled images (IS/, LG/, DS/) or a CSV index",
+                format!("{:?}: {m}", path.display()),
+            )
         })?;
         Ok((
             set,
@@ -192,8 +219,8 @@ impl ImagesParams {
     }
 }
 
-fn config_error(ctx: &BuildContext) -> impl Fn(String) -> DeviceError + '_ {
-    move |m| DeviceError::new(ErrorKind::Config, format!("[{}] {m}", ctx.section))
+fn config_error(ctx: &BuildContext) -> impl Fn(ParamError) -> DeviceError + '_ {
+    move |e| exohal_hal::registry::config_error(&ctx.section, e)
 }
 
 /// The `c920` plugin.
@@ -209,18 +236,15 @@ impl Plugin for C920Plugin {
         }
     }
 
-    fn parameters(&self, kind: DeviceKind) -> toml::Table {
+    fn schema(&self, kind: DeviceKind) -> ParamSchema {
         match kind {
-            DeviceKind::Camera => default_params(&C920Params::default()),
-            _ => toml::Table::new(),
+            DeviceKind::Camera => C920Params::schema(),
+            _ => ParamSchema::new(),
         }
     }
 
-    fn validate(&self, kind: DeviceKind, params: &toml::Table) -> Result<(), String> {
-        match kind {
-            DeviceKind::Camera => parse_params::<C920Params>(params)?.check().map(drop),
-            other => Err(format!("the c920 plugin provides no {other}")),
-        }
+    fn validate(&self, _kind: DeviceKind, params: &toml::Table) -> Result<(), ParamError> {
+        parse_params::<C920Params>(params)?.check().map(drop)
     }
 
     fn is_hardware(&self) -> bool {
@@ -232,6 +256,7 @@ impl Plugin for C920Plugin {
         params: &toml::Table,
         ctx: &BuildContext,
     ) -> Result<Box<dyn Camera + Send>, DeviceError> {
+        check_params(self, DeviceKind::Camera, params).map_err(config_error(ctx))?;
         let p: C920Params = parse_params(params).map_err(config_error(ctx))?;
         let config = p.check().map_err(config_error(ctx))?;
         Ok(Box::new(V4l2Camera::new(config, ctx.clock.clone())))
@@ -251,18 +276,15 @@ impl Plugin for ImagesPlugin {
         }
     }
 
-    fn parameters(&self, kind: DeviceKind) -> toml::Table {
+    fn schema(&self, kind: DeviceKind) -> ParamSchema {
         match kind {
-            DeviceKind::Camera => default_params(&ImagesParams::default()),
-            _ => toml::Table::new(),
+            DeviceKind::Camera => ImagesParams::schema(),
+            _ => ParamSchema::new(),
         }
     }
 
-    fn validate(&self, kind: DeviceKind, params: &toml::Table) -> Result<(), String> {
-        match kind {
-            DeviceKind::Camera => parse_params::<ImagesParams>(params)?.check().map(drop),
-            other => Err(format!("the images plugin provides no {other}")),
-        }
+    fn validate(&self, _kind: DeviceKind, params: &toml::Table) -> Result<(), ParamError> {
+        parse_params::<ImagesParams>(params)?.check().map(drop)
     }
 
     fn path_parameters(&self, kind: DeviceKind) -> &'static [&'static str] {
@@ -282,6 +304,7 @@ impl Plugin for ImagesPlugin {
         params: &toml::Table,
         ctx: &BuildContext,
     ) -> Result<Box<dyn Camera + Send>, DeviceError> {
+        check_params(self, DeviceKind::Camera, params).map_err(config_error(ctx))?;
         let p: ImagesParams = parse_params(params).map_err(config_error(ctx))?;
         let (set, config) = p.check().map_err(config_error(ctx))?;
         Ok(Box::new(FolderCamera::new(set, config, ctx.clock.clone())))

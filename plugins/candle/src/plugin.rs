@@ -19,7 +19,8 @@ use crate::weights::WeightsSource;
 use candle_core::Device;
 use exohal_core::{Classification, Classifier, ClassifierEngine, DeviceError, ErrorKind, Frame};
 use exohal_hal::registry::{
-    BuildContext, DeviceKind, Plugin, PluginInfo, default_params, parse_params,
+    BuildContext, DeviceKind, ParamError, ParamSchema, ParamType, Plugin, PluginInfo,
+    default_params, parse_params,
 };
 use serde::{Deserialize, Serialize};
 
@@ -101,6 +102,45 @@ impl CandleParams {
     /// The weights named.
     pub fn source(&self) -> Result<WeightsSource, String> {
         WeightsSource::parse(&self.weights)
+    }
+
+    /// The parameters, declared once: types and defaults from
+    /// [`CandleParams::default`], the metadata keys optional.
+    pub fn schema() -> ParamSchema {
+        ParamSchema::from_defaults(&default_params(&Self::default()))
+            .choices("device", &["cpu", "cuda"])
+            .optional(
+                "classes",
+                ParamType::strings(),
+                "output names in order: a terrain (\"IS\") or \"NAME=TERRAIN\"",
+            )
+            .optional("input_size", ParamType::Int, "input size, pixels (square)")
+            .range("input_size", 1.0, 4096.0)
+            .optional(
+                "width",
+                ParamType::Int,
+                "the network's width (64 for torchvision's)",
+            )
+            .range("width", 1.0, 4096.0)
+            .optional("mean", ParamType::floats(), "per-channel mean")
+            .optional("std", ParamType::floats(), "per-channel standard deviation")
+    }
+
+    /// [`CandleParams::check`] as a parameter error: the key a problem is
+    /// with, and what it was.
+    pub fn check_params(&self) -> Result<ModelMeta, ParamError> {
+        self.check().map_err(|message| {
+            let key = if message.starts_with("device") {
+                "device"
+            } else if message.contains("engine") {
+                "engine"
+            } else if message.contains("isa") {
+                "isa"
+            } else {
+                "weights"
+            };
+            ParamError::new(key, "a model that loads and fits its metadata", message)
+        })
     }
 
     /// Checks every key, that the weights are there, and that their
@@ -208,17 +248,17 @@ impl Plugin for CandlePlugin {
         }
     }
 
-    fn parameters(&self, _kind: DeviceKind) -> toml::Table {
-        default_params(&CandleParams::default())
+    fn schema(&self, _kind: DeviceKind) -> ParamSchema {
+        CandleParams::schema()
     }
 
     fn path_parameters(&self, _kind: DeviceKind) -> &'static [&'static str] {
         &["weights"]
     }
 
-    fn validate(&self, _kind: DeviceKind, params: &toml::Table) -> Result<(), String> {
+    fn validate(&self, _kind: DeviceKind, params: &toml::Table) -> Result<(), ParamError> {
         let p: CandleParams = parse_params(params)?;
-        p.check().map(|_| ())
+        p.check_params().map(drop)
     }
 
     fn classifier(
@@ -226,8 +266,8 @@ impl Plugin for CandlePlugin {
         params: &toml::Table,
         ctx: &BuildContext,
     ) -> Result<Box<dyn Classifier + Send>, DeviceError> {
-        let p: CandleParams =
-            parse_params(params).map_err(|m| DeviceError::new(ErrorKind::Config, m))?;
+        let p: CandleParams = parse_params(params)
+            .map_err(|e| exohal_hal::registry::config_error(&ctx.section, e))?;
         Ok(Box::new(CandleClassifier::new(p, &ctx.section)))
     }
 }

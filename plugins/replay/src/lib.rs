@@ -417,17 +417,10 @@ impl Plugin for ReplayPlugin {
         }
     }
 
-    fn parameters(&self, _kind: DeviceKind) -> toml::Table {
-        toml::Table::new()
-    }
-
-    fn validate(&self, _kind: DeviceKind, params: &toml::Table) -> Result<(), String> {
-        match params.keys().next() {
-            Some(key) => Err(format!(
-                "unknown key {key:?}: replay devices take no parameters (the file is replay.file)"
-            )),
-            None => Ok(()),
-        }
+    /// None: what a replayed device gives is in the recording
+    /// (`replay.file`).
+    fn schema(&self, _kind: DeviceKind) -> exohal_hal::ParamSchema {
+        exohal_hal::ParamSchema::new()
     }
 
     fn reads_pixels(&self) -> bool {
@@ -481,7 +474,7 @@ impl exohal_hal::WorldPlugin for ReplayWorldPlugin {
         profile.replay.is_some()
     }
 
-    fn check(&self, _profile: &exohal_hal::Profile) -> Result<(), (String, String)> {
+    fn check(&self, _profile: &exohal_hal::Profile) -> Result<(), exohal_hal::ParamError> {
         // The file is opened, and its absence reported, when the run starts.
         Ok(())
     }

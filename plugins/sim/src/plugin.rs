@@ -9,7 +9,8 @@ use crate::render::{CameraGeometry, Scene};
 use crate::walker::{PaceChange, Stop, WalkerConfig};
 use exohal_core::{Camera, DeviceError, ErrorKind, Imu, Leg, Motor, Terrain};
 use exohal_hal::registry::{
-    BuildContext, DeviceKind, Plugin, PluginInfo, default_params, parse_params,
+    BuildContext, DeviceKind, ParamError, ParamSchema, ParamType, Plugin, PluginInfo, config_error,
+    default_params, parse_params,
 };
 use serde::{Deserialize, Serialize};
 use std::sync::{Arc, Mutex};
@@ -37,26 +38,33 @@ pub struct WorldConfig {
 
 impl WorldConfig {
     /// Parses a `[world]` table and builds its path.
-    pub fn parse(table: &toml::Table) -> Result<(WorldConfig, Path), String> {
+    pub fn parse(table: &toml::Table) -> Result<(WorldConfig, Path), ParamError> {
         let config: WorldConfig = parse_params(table)?;
         let path = match (&config.path, &config.segments) {
             (Some(p), None) if p == "paper" => Path::paper_protocol(),
             (Some(p), None) => {
-                return Err(format!(
-                    "path: unknown path {p:?}, expected \"paper\" or a segments list"
+                return Err(ParamError::new(
+                    "path",
+                    "\"paper\" (or a segments list instead)",
+                    format!("{p:?}"),
                 ));
             }
-            (None, Some(segments)) => {
-                Path::new(segments.clone()).map_err(|e| format!("segments: {e}"))?
-            }
+            (None, Some(segments)) => Path::new(segments.clone())
+                .map_err(|e| ParamError::new("segments", "a walkable list of segments", e))?,
             (None, None) => Path::paper_protocol(),
-            (Some(_), Some(_)) => return Err("give either path or segments, not both".into()),
+            (Some(_), Some(_)) => {
+                return Err(ParamError::new(
+                    "segments",
+                    "either path or segments, not both",
+                    "both",
+                ));
+            }
         };
         Ok((config, path))
     }
 
     /// The shared world this section describes, walked from `seed`.
-    pub fn build(table: &toml::Table, seed: u64) -> Result<SharedWorld, String> {
+    pub fn build(table: &toml::Table, seed: u64) -> Result<SharedWorld, ParamError> {
         let (config, path) = Self::parse(table)?;
         // Stops and pace changes may be given at [world] or [world.walker].
         let mut walker = config.walker.clone();
@@ -141,10 +149,6 @@ fn lock_path(world: &SharedWorld) -> Result<std::sync::MutexGuard<'_, SimWorld>,
         .map_err(|_| DeviceError::new(ErrorKind::Other, "sim world: poisoned"))
 }
 
-fn config_error(ctx: &BuildContext, message: String) -> DeviceError {
-    DeviceError::new(ErrorKind::Config, format!("[{}]: {message}", ctx.section))
-}
-
 impl Plugin for SimPlugin {
     fn info(&self) -> PluginInfo {
         PluginInfo {
@@ -155,22 +159,55 @@ impl Plugin for SimPlugin {
         }
     }
 
-    fn parameters(&self, kind: DeviceKind) -> toml::Table {
+    fn schema(&self, kind: DeviceKind) -> ParamSchema {
         match kind {
-            DeviceKind::Camera => default_params(&CameraParams::default()),
-            DeviceKind::Imu => default_params(&ImuParams::default()),
-            DeviceKind::Motor => default_params(&SimMotorConfig::default()),
-            DeviceKind::Classifier => toml::Table::new(),
+            DeviceKind::Camera => {
+                let schema = ParamSchema::from_defaults(&default_params(&CameraParams::default()))
+                    .range("fps", 1.0, 240.0)
+                    .range("view_near_m", 0.0, 10.0)
+                    .range("view_far_m", 0.0, 20.0)
+                    .range("width", 1.0, 4096.0)
+                    .range("height", 1.0, 4096.0)
+                    .optional(
+                        "render",
+                        ParamType::Bool,
+                        "render pixels (absent: when the classifier reads them)",
+                    );
+                CameraGeometry::RANGES
+                    .iter()
+                    .fold(schema, |schema, (key, low, high)| {
+                        schema.range(&format!("mount.{key}"), *low, *high)
+                    })
+            }
+            DeviceKind::Imu => ParamSchema::from_defaults(&default_params(&ImuParams::default()))
+                .range("noise_deg", 0.0, 90.0),
+            DeviceKind::Motor => {
+                let schema =
+                    ParamSchema::from_defaults(&default_params(&SimMotorConfig::default()));
+                let keys: Vec<String> = schema.specs().iter().map(|s| s.key.clone()).collect();
+                // Every dynamic quantity is finite and not negative; the
+                // slack may be (a tendon pre-tensioned at 0).
+                keys.iter().fold(schema, |schema, key| match key.as_str() {
+                    "tendon_slack_m" => schema.range(key, -1.0, 1.0),
+                    _ => schema.range(key, 0.0, 1e9),
+                })
+            }
+            DeviceKind::Classifier => ParamSchema::new(),
         }
     }
 
-    fn validate(&self, kind: DeviceKind, params: &toml::Table) -> Result<(), String> {
-        match kind {
-            DeviceKind::Camera => parse_params::<CameraParams>(params).map(drop),
-            DeviceKind::Imu => parse_params::<ImuParams>(params).map(drop),
-            DeviceKind::Motor => parse_params::<SimMotorConfig>(params).map(drop),
-            DeviceKind::Classifier => Err("the sim plugin provides no classifier".into()),
+    fn validate(&self, kind: DeviceKind, params: &toml::Table) -> Result<(), ParamError> {
+        if kind == DeviceKind::Camera {
+            let p: CameraParams = parse_params(params)?;
+            if p.view_far_m < p.view_near_m {
+                return Err(ParamError::new(
+                    "view_far_m",
+                    format!("at least view_near_m ({} m)", p.view_near_m),
+                    p.view_far_m,
+                ));
+            }
         }
+        Ok(())
     }
 
     fn camera(
@@ -178,19 +215,7 @@ impl Plugin for SimPlugin {
         params: &toml::Table,
         ctx: &BuildContext,
     ) -> Result<Box<dyn Camera + Send>, DeviceError> {
-        let p: CameraParams = parse_params(params).map_err(|m| config_error(ctx, m))?;
-        if !(1..=4096).contains(&p.width) || !(1..=4096).contains(&p.height) {
-            return Err(config_error(
-                ctx,
-                format!(
-                    "width and height: expected 1-4096 pixels, got {} x {}",
-                    p.width, p.height
-                ),
-            ));
-        }
-        p.mount
-            .check()
-            .map_err(|m| config_error(ctx, format!("mount.{m}")))?;
+        let p: CameraParams = parse_params(params).map_err(|e| config_error(&ctx.section, e))?;
         let world = world(ctx)?;
         let camera = SimCamera::new(world.clone(), p.fps, p.view_near_m, p.view_far_m)?;
         if !p.render.unwrap_or(ctx.pixels_needed) {
@@ -211,7 +236,7 @@ impl Plugin for SimPlugin {
         params: &toml::Table,
         ctx: &BuildContext,
     ) -> Result<Box<dyn Imu + Send>, DeviceError> {
-        let p: ImuParams = parse_params(params).map_err(|m| config_error(ctx, m))?;
+        let p: ImuParams = parse_params(params).map_err(|e| config_error(&ctx.section, e))?;
         let leg = ctx.leg.unwrap_or(Leg::Left);
         Ok(Box::new(SimImu::new(
             world(ctx)?,
@@ -226,7 +251,7 @@ impl Plugin for SimPlugin {
         params: &toml::Table,
         ctx: &BuildContext,
     ) -> Result<Box<dyn Motor + Send>, DeviceError> {
-        let p: SimMotorConfig = parse_params(params).map_err(|m| config_error(ctx, m))?;
+        let p: SimMotorConfig = parse_params(params).map_err(|e| config_error(&ctx.section, e))?;
         Ok(Box::new(SimMotor::new(
             world(ctx)?,
             ctx.leg.unwrap_or(Leg::Left),
@@ -302,10 +327,10 @@ impl exohal_hal::WorldPlugin for SimWorldPlugin {
         profile.world.is_some()
     }
 
-    fn check(&self, profile: &exohal_hal::Profile) -> Result<(), (String, String)> {
+    fn check(&self, profile: &exohal_hal::Profile) -> Result<(), ParamError> {
         for (key, table) in [("world", &profile.world), ("course", &profile.course)] {
             if let Some(table) = table {
-                WorldConfig::parse(table).map_err(|message| (key.to_string(), message))?;
+                WorldConfig::parse(table).map_err(|e| e.under(key))?;
             }
         }
         Ok(())
@@ -313,8 +338,8 @@ impl exohal_hal::WorldPlugin for SimWorldPlugin {
 
     fn open(&self, profile: &exohal_hal::Profile) -> Result<exohal_hal::RunWorld, String> {
         let table = profile.world.as_ref().ok_or("the profile has no [world]")?;
-        let shared =
-            WorldConfig::build(table, profile.run.seed).map_err(|m| format!("[world] {m}"))?;
+        let shared = WorldConfig::build(table, profile.run.seed)
+            .map_err(|e| format!("{}", e.under("world")))?;
         let sim = SimRunWorld(shared.clone());
         let handle = sim.handle();
         let length_m = shared.lock().map_or(1.0, |w| w.path().length_m());

@@ -8,6 +8,7 @@
 //! planes and riser planes in front of the camera, nearest first.
 
 use crate::path::{Path, Segment};
+use exohal_hal::ParamError;
 use serde::{Deserialize, Serialize};
 
 /// Where the camera sits and how it sees.
@@ -61,21 +62,35 @@ impl CameraGeometry {
     }
 
     /// Checks every value, naming the first key out of range.
-    pub fn check(&self) -> Result<(), String> {
-        let ranges = [
-            ("height_m", self.height_m, 0.1, 3.0),
-            ("pitch_deg", self.pitch_deg, -30.0, 90.0),
-            ("fov_deg", self.fov_deg, 1.0, 170.0),
-            ("vertical_fov_deg", self.vertical_fov_deg, 1.0, 170.0),
-            ("walkway_m", self.walkway_m, 0.3, 20.0),
+    pub fn check(&self) -> Result<(), ParamError> {
+        let values = [
+            self.height_m,
+            self.pitch_deg,
+            self.fov_deg,
+            self.vertical_fov_deg,
+            self.walkway_m,
         ];
-        for (key, value, low, high) in ranges {
-            if !(low..=high).contains(&value) {
-                return Err(format!("{key}: expected {low} to {high}, got {value}"));
+        for ((key, low, high), value) in Self::RANGES.iter().zip(values) {
+            if !(*low..=*high).contains(&value) {
+                return Err(ParamError::new(
+                    *key,
+                    format!("a number in [{low}, {high}]"),
+                    value,
+                ));
             }
         }
         Ok(())
     }
+
+    /// Each field's range: (key, least, greatest), as the plugin's schema
+    /// declares them.
+    pub const RANGES: [(&'static str, f64, f64); 5] = [
+        ("height_m", 0.1, 3.0),
+        ("pitch_deg", -30.0, 90.0),
+        ("fov_deg", 1.0, 170.0),
+        ("vertical_fov_deg", 1.0, 170.0),
+        ("walkway_m", 0.3, 20.0),
+    ];
 }
 
 /// A horizontal tread or floor piece `[x0, x1)` at height `z`.
@@ -385,7 +400,11 @@ mod tests {
         };
         assert_eq!(
             flat.check(),
-            Err("vertical_fov_deg: expected 1 to 170, got 0".into())
+            Err(ParamError::new(
+                "vertical_fov_deg",
+                "a number in [1, 170]",
+                0
+            ))
         );
     }
 

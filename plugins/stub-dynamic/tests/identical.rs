@@ -5,7 +5,7 @@
 use exohal::builtin::registry;
 use exohal_core::{Frame, PixelFormat, Terrain};
 use exohal_hal::{BuildContext, DeviceKind, Plugin, RunClock, SharedResources};
-use exohal_hal::{Operator, Pacing, load_profile, run_session};
+use exohal_hal::{Operator, Pacing, run_session};
 use std::path::PathBuf;
 
 /// The library cargo built for this test (this crate's cdylib).
@@ -84,7 +84,7 @@ fn frame_by_frame_the_answers_are_the_built_in_ones() {
 fn a_whole_simulated_run_is_the_same_either_way() {
     let r = registry();
     let run = |sets: &[String]| {
-        let profile = load_profile("sim", sets, &r, None).unwrap();
+        let profile = r.load_profile("sim", sets, None).unwrap();
         let mut summary =
             run_session(&profile, &r, Pacing::Virtual, &Operator::new(), &mut |_| {}).unwrap();
         summary.wall = Default::default();

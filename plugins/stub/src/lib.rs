@@ -322,9 +322,10 @@ mod tests {
 /// plugin, for profiles.
 pub mod plugin {
     use super::{ConfusionClassifier, ConfusionConfig, ConstantClassifier};
-    use exohal_core::{Classifier, DeviceError, ErrorKind};
+    use exohal_core::{Classifier, DeviceError};
     use exohal_hal::registry::{
-        BuildContext, DeviceKind, Plugin, PluginInfo, default_params, parse_params,
+        BuildContext, DeviceKind, ParamError, ParamSchema, Plugin, PluginInfo, config_error,
+        default_params, parse_params,
     };
 
     /// `plugin = "stub"`: [`ConfusionClassifier`]. Its `seed` defaults to the
@@ -341,17 +342,39 @@ pub mod plugin {
             }
         }
 
-        fn parameters(&self, _kind: DeviceKind) -> toml::Table {
-            default_params(&ConfusionConfig::default())
+        fn schema(&self, _kind: DeviceKind) -> ParamSchema {
+            ParamSchema::from_defaults(&default_params(&ConfusionConfig::default()))
+                .range("matrix", 0.0, 1.0)
+                .doc(
+                    "matrix",
+                    "matrix[truth][predicted], rows IS, LG, DS, each summing to 1",
+                )
+                .range("confidence_correct", 1.0 / 3.0, 1.0)
+                .range("confidence_wrong", 1.0 / 3.0, 1.0)
+                .range("confidence_spread", 0.0, 0.5)
         }
 
         fn reads_pixels(&self) -> bool {
             false
         }
 
-        fn validate(&self, _kind: DeviceKind, params: &toml::Table) -> Result<(), String> {
+        /// Each row of the matrix sums to 1.
+        fn validate(&self, _kind: DeviceKind, params: &toml::Table) -> Result<(), ParamError> {
             let config: ConfusionConfig = parse_params(params)?;
-            config.validate("classifier").map_err(|e| e.message)
+            for (i, row) in config.matrix.iter().enumerate() {
+                let sum: f64 = row.iter().sum();
+                if (sum - 1.0).abs() > 1e-6 {
+                    return Err(ParamError::new(
+                        format!("matrix.{i}"),
+                        format!(
+                            "probabilities summing to 1 (the {} row)",
+                            exohal_core::Terrain::ALL[i]
+                        ),
+                        format!("{row:?}, summing to {sum}"),
+                    ));
+                }
+            }
+            Ok(())
         }
 
         fn classifier(
@@ -360,7 +383,7 @@ pub mod plugin {
             ctx: &BuildContext,
         ) -> Result<Box<dyn Classifier + Send>, DeviceError> {
             let mut config: ConfusionConfig =
-                parse_params(params).map_err(|m| DeviceError::new(ErrorKind::Config, m))?;
+                parse_params(params).map_err(|e| config_error(&ctx.section, e))?;
             if !params.contains_key("seed") {
                 config.seed = ctx.seed;
             }
@@ -381,26 +404,23 @@ pub mod plugin {
             }
         }
 
-        fn parameters(&self, _kind: DeviceKind) -> toml::Table {
-            default_params(&ConstantClassifier::default())
+        fn schema(&self, _kind: DeviceKind) -> ParamSchema {
+            ParamSchema::from_defaults(&default_params(&ConstantClassifier::default()))
+                .choices("terrain", &["IS", "LG", "DS"])
+                .range("confidence", 0.0, 1.0)
         }
 
         fn reads_pixels(&self) -> bool {
             false
         }
 
-        fn validate(&self, _kind: DeviceKind, params: &toml::Table) -> Result<(), String> {
-            let mut c: ConstantClassifier = parse_params(params)?;
-            c.start().map_err(|e| e.message)
-        }
-
         fn classifier(
             &self,
             params: &toml::Table,
-            _ctx: &BuildContext,
+            ctx: &BuildContext,
         ) -> Result<Box<dyn Classifier + Send>, DeviceError> {
             let c: ConstantClassifier =
-                parse_params(params).map_err(|m| DeviceError::new(ErrorKind::Config, m))?;
+                parse_params(params).map_err(|e| config_error(&ctx.section, e))?;
             Ok(Box::new(c))
         }
     }

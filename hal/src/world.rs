@@ -4,6 +4,7 @@
 //! [`WorldPlugin`] beside their device plugins, and the session asks each
 //! whether the profile is for it.
 
+use crate::params::ParamError;
 use crate::plugin::BodyMotion;
 use crate::profile::Profile;
 use crate::virtual_time::World;
@@ -38,9 +39,10 @@ pub trait WorldPlugin: Send + Sync {
     /// Whether `profile` asks for this plugin's world.
     fn serves(&self, profile: &Profile) -> bool;
 
-    /// Checks what it reads of `profile` before anything opens: on error,
-    /// the key (`world`, `course`) and what is wrong with it.
-    fn check(&self, profile: &Profile) -> Result<(), (String, String)>;
+    /// Checks what it reads of `profile` before anything opens; an error's
+    /// key is the profile's (`world.segments`, `course.path`), which the
+    /// registry points at in the file.
+    fn check(&self, profile: &Profile) -> Result<(), ParamError>;
 
     /// Opens the world of `profile` (which it serves).
     fn open(&self, profile: &Profile) -> Result<RunWorld, String>;
