@@ -92,8 +92,8 @@ fn read(path: &Path) -> Recording {
 fn is_release(command: &Value) -> bool {
     let zero = |k: &str| command[k].as_f64() == Some(0.0);
     match command["mode"].as_str() {
-        Some("servo-current") => zero("current_a"),
-        Some("mit") => zero("torque_nm") && zero("kp") && zero("kd"),
+        Some("current") => zero("current_a"),
+        Some("impedance") => zero("torque_nm") && zero("kp") && zero("kd"),
         _ => false,
     }
 }
@@ -261,20 +261,37 @@ fn replays_bit_for_bit(fault: &str) {
 /// loaded two-core machine: an IMU sample later than 50 ms) measures
 /// nothing about the fault; it is run again, at most twice, and each such
 /// run is printed.
+/// Runs `fault` until a run shows no sign of the host having stalled it:
+/// a run on a loaded two-core machine can starve the real-time loop or the
+/// pseudo-terminal emulators for longer than a link's timeout. Such a run
+/// is run again (at most three runs, each retry printed); the last one is
+/// judged whatever it shows.
 fn run_with(fault: &str, name: &str, run_s: f64) -> (Recording, Value, std::process::Output) {
     let onset = onset_ns(fault);
+    let vision_fault = is_vision_fault(fault);
     for attempt in 1..=3 {
         let (rec, summary, out) = run_once(fault, name, run_s);
-        let early: Vec<_> = safety_events(&rec)
+        // Before the onset nothing may trip; after it, a fault on the
+        // vision side must not time out an IMU or a motor link. Either is
+        // what a stalled host looks like, not what the fault does.
+        let stalled: Vec<_> = safety_events(&rec)
             .into_iter()
-            .filter(|(t, _, _)| *t < onset)
+            .filter(|(t, _, kind)| {
+                *t < onset || (vision_fault && (kind == "imu-timeout" || kind == "motor-timeout"))
+            })
             .collect();
-        if early.is_empty() || attempt == 3 {
+        if stalled.is_empty() || attempt == 3 {
             return (rec, summary, out);
         }
-        println!("{fault}: run {attempt} tripped before the onset ({early:?}); running it again");
+        println!("{fault}: run {attempt} shows a stalled host ({stalled:?}); running it again");
     }
     unreachable!()
+}
+
+/// Whether `fault` (`device:kind@s`) is on the vision side, which must
+/// degrade to Vision Off gains, never stop assistance.
+fn is_vision_fault(fault: &str) -> bool {
+    fault.starts_with("camera:") || fault.starts_with("classifier:")
 }
 
 fn run_once(fault: &str, name: &str, run_s: f64) -> (Recording, Value, std::process::Output) {

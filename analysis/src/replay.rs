@@ -108,13 +108,9 @@ pub fn check_source(
         .profile_toml()
         .ok_or_else(|| problem("no exohal.profile metadata: not recorded by exohal run".into()))?
         .to_string();
-    let profile = Profile::parse(
-        &format!("{origin} (recorded profile)"),
-        &toml,
-        &[],
-        registry,
-    )
-    .map_err(|e| problem(e.to_string()))?;
+    let profile = registry
+        .parse_profile(&format!("{origin} (recorded profile)"), &toml, &[])
+        .map_err(|e| problem(e.to_string()))?;
     let mut controller = Controller::new(profile.controller).map_err(|e| problem(e.to_string()))?;
 
     let mut imu: [Option<ImuSample>; 2] = [None; 2];
@@ -196,8 +192,16 @@ pub fn check_source(
             _ => None,
         };
         let Some(rerun) = rerun else { continue };
-        let recorded: Value = serde_json::from_slice(&message.json)
+        let mut recorded: Value = serde_json::from_slice(&message.json)
             .map_err(|e| problem(format!("{} at {} ns: {e}", message.topic, message.log_ns)))?;
+        // What went on the wire is the recording's on both sides, its mode
+        // as read: a recording older than the device-neutral mode names
+        // says `servo-current` where the re-run says `current`.
+        if let (Recorded::Command(..), Some(mode)) = (&message.recorded, rerun.get("mode")) {
+            if let Some(slot) = recorded.get_mut("mode") {
+                *slot = mode.clone();
+            }
+        }
         report.compared += 1;
         if let Some((field, a, b)) = first_difference(&recorded, &rerun, String::new()) {
             report.divergence = Some(Divergence {
@@ -404,13 +408,13 @@ pub fn counterfactual_profile(
         );
     }
     let text = toml::to_string(&table).map_err(|e| e.to_string())?;
-    Profile::parse(
-        &format!("{origin} (recorded profile, classifier {classifier})"),
-        &text,
-        overrides,
-        registry,
-    )
-    .map_err(|e| e.to_string())
+    registry
+        .parse_profile(
+            &format!("{origin} (recorded profile, classifier {classifier})"),
+            &text,
+            overrides,
+        )
+        .map_err(|e| e.to_string())
 }
 
 /// Re-classifies the recorded frames of `file` with `classifier`, re-runs

@@ -189,13 +189,15 @@ pub struct Classification {
     pub probabilities: [f32; Terrain::COUNT],
 }
 
-/// BNO055-style calibration status: each field 0 (uncalibrated) to 3 (fully
-/// calibrated). Sources without calibration report 3 everywhere.
+/// A fusion IMU's calibration: the orientation estimate's and each inertial
+/// sensor's, 0 (uncalibrated) to 3 (fully calibrated), the scale fusion chips
+/// report on (the BNO055's CALIB_STAT, the BNO08x's accuracy per report).
+/// Sources without calibration report 3 everywhere.
 #[derive(
     Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema,
 )]
 pub struct CalibrationStatus {
-    /// Fusion system calibration, 0-3.
+    /// The fused orientation's calibration, 0-3.
     pub system: u8,
     /// Gyroscope calibration, 0-3.
     pub gyro: u8,
@@ -252,22 +254,30 @@ impl MotorCommand {
 
 /// A command as a motor's driver put it on the wire, in SI units named in
 /// each field (what `/motor/*/command` records beside the controller's
-/// [`MotorCommand`]).
+/// [`MotorCommand`]), by the control loop it addresses in the drive: a
+/// current loop, a velocity loop, or an impedance law. (An AK-series drive
+/// takes the first two in its servo mode and the third in its MIT mode;
+/// recordings made before these names read them under the old ones,
+/// `servo-current`, `servo-velocity` and `mit`.)
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(tag = "mode", rename_all = "kebab-case")]
 pub enum SentCommand {
-    /// Servo mode, current loop; zero current releases the motor.
-    ServoCurrent {
+    /// Current loop; zero current releases the motor.
+    #[serde(alias = "servo-current")]
+    Current {
         /// Phase current, A.
         current_a: f64,
     },
-    /// Servo mode, speed loop.
-    ServoVelocity {
+    /// Velocity loop.
+    #[serde(alias = "servo-velocity")]
+    Velocity {
         /// Output-shaft velocity, rad/s.
         velocity_rad_s: f64,
     },
-    /// MIT mode: torque = kp·(position − θ) + kd·(velocity − ω) + torque.
-    Mit {
+    /// Impedance law: torque = kp·(position − θ) + kd·(velocity − ω) +
+    /// torque.
+    #[serde(alias = "mit")]
+    Impedance {
         /// Position set point, rad at the output.
         position_rad: f64,
         /// Velocity set point, rad/s at the output.
@@ -286,20 +296,18 @@ impl SentCommand {
     /// speed-controlled) receives it: a release is zero current.
     pub fn as_given(command: MotorCommand) -> Self {
         match command {
-            MotorCommand::Release => SentCommand::ServoCurrent { current_a: 0.0 },
-            MotorCommand::Velocity { velocity_rad_s } => {
-                SentCommand::ServoVelocity { velocity_rad_s }
-            }
+            MotorCommand::Release => SentCommand::Current { current_a: 0.0 },
+            MotorCommand::Velocity { velocity_rad_s } => SentCommand::Velocity { velocity_rad_s },
         }
     }
 
-    /// Whether the motor is released: zero current in servo mode, zero
-    /// torque with zero gains in MIT mode (docs/design.md §6).
+    /// Whether the motor is released: zero current, or zero torque with
+    /// zero gains (docs/design.md §6).
     pub fn is_release(&self) -> bool {
         match *self {
-            SentCommand::ServoCurrent { current_a } => current_a == 0.0,
-            SentCommand::ServoVelocity { .. } => false,
-            SentCommand::Mit {
+            SentCommand::Current { current_a } => current_a == 0.0,
+            SentCommand::Velocity { .. } => false,
+            SentCommand::Impedance {
                 kp, kd, torque_nm, ..
             } => kp == 0.0 && kd == 0.0 && torque_nm == 0.0,
         }
@@ -499,7 +507,7 @@ mod tests {
             !SentCommand::as_given(v).is_release(),
             "a speed of 0 holds the motor"
         );
-        let mit = |kd: f64| SentCommand::Mit {
+        let mit = |kd: f64| SentCommand::Impedance {
             position_rad: 0.0,
             velocity_rad_s: 0.0,
             kp: 0.0,

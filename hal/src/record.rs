@@ -175,9 +175,10 @@ pub struct CommandMessage {
     /// What the controller asked for.
     pub command: MotorCommand,
     /// What the driver put on the wire, in SI units named in each field
-    /// (`mode` says which: `servo-current` with `current_a`,
-    /// `servo-velocity` with `velocity_rad_s`, or `mit` with
-    /// `position_rad`, `velocity_rad_s`, `kp`, `kd`, `torque_nm`).
+    /// (`mode` says which: `current` with `current_a`, `velocity` with
+    /// `velocity_rad_s`, or `impedance` with `position_rad`,
+    /// `velocity_rad_s`, `kp`, `kd`, `torque_nm`; recordings made before
+    /// these names say `servo-current`, `servo-velocity` and `mit`).
     #[serde(flatten, default, skip_serializing_if = "Option::is_none")]
     pub sent: Option<SentCommand>,
 }

@@ -231,12 +231,12 @@ pub fn command_frame(command: MotorCommand, config: &DriverConfig) -> Option<Can
 /// the recording.
 pub fn sent_command(command: MotorCommand, config: &DriverConfig) -> SentCommand {
     match drive_command(command, config) {
-        DriveCommand::Servo(ServoCommand::Speed { rad_s }) => SentCommand::ServoVelocity {
+        DriveCommand::Servo(ServoCommand::Speed { rad_s }) => SentCommand::Velocity {
             velocity_rad_s: rad_s,
         },
         // The only other servo command the driver sends is the release.
-        DriveCommand::Servo(_) => SentCommand::ServoCurrent { current_a: 0.0 },
-        DriveCommand::Mit(c) => SentCommand::Mit {
+        DriveCommand::Servo(_) => SentCommand::Current { current_a: 0.0 },
+        DriveCommand::Mit(c) => SentCommand::Impedance {
             position_rad: c.position_rad,
             velocity_rad_s: c.velocity_rad_s,
             kp: c.kp,
@@ -749,20 +749,20 @@ mod tests {
         };
         assert_eq!(
             sent,
-            SentCommand::ServoVelocity {
+            SentCommand::Velocity {
                 velocity_rad_s: -servo.max_velocity_rad_s
             }
         );
         assert!((rad_s + servo.max_velocity_rad_s).abs() < 0.01, "{rad_s}");
         let release = sent_command(MotorCommand::Release, &servo);
-        assert_eq!(release, SentCommand::ServoCurrent { current_a: 0.0 });
+        assert_eq!(release, SentCommand::Current { current_a: 0.0 });
         assert!(release.is_release());
         // MIT: a release is zero torque and zero gains.
         for firmware in [Firmware::MitLegacy, Firmware::MitV3] {
             let mit = config(firmware, false);
             let release = sent_command(MotorCommand::Release, &mit);
             assert!(release.is_release(), "{release:?}");
-            let SentCommand::Mit { kd, .. } = sent_command(v, &mit) else {
+            let SentCommand::Impedance { kd, .. } = sent_command(v, &mit) else {
                 panic!("MIT sends MIT");
             };
             assert_eq!(kd, mit.mit_kd);
