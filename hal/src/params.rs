@@ -216,12 +216,28 @@ impl ParamSpec {
     /// What it expects, for errors: its type and range.
     pub fn expected(&self) -> String {
         let ty = self.ty.describe();
+        let (min, max) = (number(self.min), number(self.max));
         match (self.min.is_finite(), self.max.is_finite()) {
-            (true, true) => format!("{ty} in [{}, {}]", self.min, self.max),
-            (true, false) => format!("{ty} >= {}", self.min),
-            (false, true) => format!("{ty} <= {}", self.max),
+            (true, true) => format!("{ty} in [{min}, {max}]"),
+            (true, false) => format!("{ty} >= {min}"),
+            (false, true) => format!("{ty} <= {max}"),
             (false, false) => ty,
         }
+    }
+}
+
+/// A range's bound as people write it: `90`, `0.1`, `0.333333` (not
+/// `0.3333333333333333`).
+fn number(x: f64) -> String {
+    let full = x.to_string();
+    let rounded = format!("{x:.6}");
+    let short = rounded.trim_end_matches('0').trim_end_matches('.');
+    // Shorter, and not a small bound rounded to nothing.
+    let keeps_it = short.parse::<f64>().is_ok_and(|s| s != 0.0 || x == 0.0);
+    if short.len() < full.len() && keeps_it {
+        short.to_string()
+    } else {
+        full
     }
 }
 
@@ -565,6 +581,18 @@ mod tests {
         assert_eq!(err("rows = [1.0, \"x\"]").key, "rows.1");
         assert_eq!(err("render = 1").expected, "a boolean");
         assert_eq!(err("rate_hz = nan").found, "NaN");
+    }
+
+    #[test]
+    fn ranges_read_as_written() {
+        let s = ParamSchema::from_defaults(&table("a = 0.5\nb = 1.0"))
+            .range("a", 1.0 / 3.0, 1.0)
+            .range("b", 0.0, f64::INFINITY);
+        assert_eq!(s.get("a").unwrap().expected(), "a number in [0.333333, 1]");
+        assert_eq!(s.get("b").unwrap().expected(), "a number >= 0");
+        assert_eq!(number(0.1), "0.1");
+        assert_eq!(number(-90.0), "-90");
+        assert_eq!(number(4_000_000.0), "4000000");
     }
 
     #[test]

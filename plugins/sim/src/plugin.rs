@@ -189,7 +189,7 @@ impl Plugin for SimPlugin {
                 // slack may be (a tendon pre-tensioned at 0).
                 keys.iter().fold(schema, |schema, key| match key.as_str() {
                     "tendon_slack_m" => schema.range(key, -1.0, 1.0),
-                    _ => schema.range(key, 0.0, 1e9),
+                    _ => schema.range(key, 0.0, f64::INFINITY),
                 })
             }
             DeviceKind::Classifier => ParamSchema::new(),
