@@ -256,7 +256,9 @@ fn profiles_and_plugins_are_listed_and_shown() {
 fn sigterm_ramps_to_zero_writes_the_summary_and_exits_non_zero() {
     let sim =
         std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/profiles/sim.toml")).unwrap();
-    // A walk long enough to still be running when the signal comes.
+    // A walk long enough to still be running when the signal comes: in real
+    // time (a virtual-time run of it ends at its one-hour cap within about
+    // a second and a half, which a loaded machine can let it reach first).
     let long = sim.replace(
         "path = \"paper\"",
         "segments = [{ kind = \"level\", length_m = 400000.0 }]",
@@ -264,11 +266,12 @@ fn sigterm_ramps_to_zero_writes_the_summary_and_exits_non_zero() {
     let profile = temp("long.toml");
     std::fs::write(&profile, long).unwrap();
     let json = temp("term.json");
-    let child = Command::new(env!("CARGO_BIN_EXE_exohal"))
+    let mut child = Command::new(env!("CARGO_BIN_EXE_exohal"))
         .args([
             "run",
             "--profile",
             profile.to_str().unwrap(),
+            "--realtime",
             "--json",
             json.to_str().unwrap(),
         ])
@@ -276,15 +279,33 @@ fn sigterm_ramps_to_zero_writes_the_summary_and_exits_non_zero() {
         .stderr(std::process::Stdio::piped())
         .spawn()
         .unwrap();
-    std::thread::sleep(std::time::Duration::from_millis(700));
+    // The signal once the run catches SIGTERM (Linux: bit 15 of the
+    // process's caught-signals mask), and some ticks later.
+    let started = std::time::Instant::now();
+    while !catches_sigterm(child.id()) {
+        assert!(
+            child.try_wait().unwrap().is_none(),
+            "the run ended before it caught SIGTERM"
+        );
+        assert!(
+            started.elapsed() < std::time::Duration::from_secs(30),
+            "the run never installed its signal handler"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    std::thread::sleep(std::time::Duration::from_millis(500));
     let status = Command::new("kill")
         .args(["-TERM", &child.id().to_string()])
         .status()
         .unwrap();
     assert!(status.success());
     let out = child.wait_with_output().unwrap();
-    assert!(!out.status.success(), "an interrupted run exits non-zero");
     let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success(),
+        "an interrupted run exits non-zero: {:?}\n{stderr}",
+        out.status
+    );
     assert!(
         stderr.contains("interrupted: motors ramped to zero and released"),
         "{stderr}"
@@ -439,4 +460,16 @@ fn after_a_fault_assistance_stays_off_until_the_operator_re_arms() {
         .find(|(_, f)| f == "re-armed")
         .expect("re-armed on request");
     assert!(first_fault.0 < 2.0 && rearmed.0 > 2.0, "{events:?}");
+}
+
+/// Whether process `pid` catches SIGTERM, from `SigCgt` in
+/// `/proc/PID/status`.
+fn catches_sigterm(pid: u32) -> bool {
+    std::fs::read_to_string(format!("/proc/{pid}/status"))
+        .ok()
+        .and_then(|status| {
+            let mask = status.lines().find_map(|l| l.strip_prefix("SigCgt:"))?;
+            u64::from_str_radix(mask.trim(), 16).ok()
+        })
+        .is_some_and(|mask| mask & (1 << (libc::SIGTERM - 1)) != 0)
 }
