@@ -245,18 +245,15 @@ pub fn check_params(
 
 /// Deserializes checked parameters into a plugin's typed configuration.
 /// After [`check_params`] this fails only where the schema and the
-/// configuration disagree; the error then says what serde found.
+/// configuration disagree (a plugin's bug, not the profile's): the error is
+/// the section's, with what serde found.
 pub fn parse_params<T: serde::de::DeserializeOwned>(params: &toml::Table) -> Result<T, ParamError> {
     params.clone().try_into::<T>().map_err(|e| {
-        let message = e.message().trim().to_string();
-        // serde names the field in backticks.
-        let key = message
-            .split('`')
-            .nth(1)
-            .filter(|f| params.contains_key(*f))
-            .unwrap_or_default()
-            .to_string();
-        ParamError::new(key, "parameters the plugin reads", message)
+        ParamError::new(
+            "",
+            "parameters as the plugin reads them",
+            e.message().trim(),
+        )
     })
 }
 

@@ -251,7 +251,8 @@ pub fn decode_v3(frame: &CanFrame, r: &MitRanges) -> Result<(u8, MitCommand), Co
 
 /// How legacy firmware encodes the reply's temperature byte (sources
 /// disagree; a profile parameter).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
 pub enum TemperatureByte {
     /// The byte is °C.
     Celsius,

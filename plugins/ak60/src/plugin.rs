@@ -97,9 +97,9 @@ pub struct Ak60Params {
     pub mit_ranges: Option<RangesParam>,
     /// Which shaft the `0x29xx` feedback's position is of: `"output"` or
     /// `"rotor"` (firmware-dependent; check on the bench).
-    pub feedback_position: String,
+    pub feedback_position: PositionSide,
     /// Legacy MIT replies' temperature byte: `"celsius"` or `"offset40"`.
-    pub temperature_byte: String,
+    pub temperature_byte: TemperatureByte,
     /// `"normal"` or `"reversed"`.
     pub direction: Direction,
     /// Velocity commands are clamped to this, rad/s (output).
@@ -168,8 +168,8 @@ impl Default for Ak60Params {
             mode: ControlMode::Servo,
             mit_framing: MitFraming::Legacy,
             mit_ranges: None,
-            feedback_position: "output".into(),
-            temperature_byte: "celsius".into(),
+            feedback_position: PositionSide::Output,
+            temperature_byte: TemperatureByte::Celsius,
             direction: Direction::Normal,
             max_velocity_rad_s: d.max_velocity_rad_s,
             mit_kd: d.mit_kd,
@@ -378,20 +378,7 @@ impl Ak60Params {
                 r
             }
         };
-        let position_side = parse_position_side(&self.feedback_position).map_err(|_| {
-            ParamError::new(
-                "feedback_position",
-                "\"output\" or \"rotor\"",
-                format!("{:?}", self.feedback_position),
-            )
-        })?;
-        let temperature = parse_temperature_byte(&self.temperature_byte).map_err(|_| {
-            ParamError::new(
-                "temperature_byte",
-                "\"celsius\" or \"offset40\"",
-                format!("{:?}", self.temperature_byte),
-            )
-        })?;
+        let (position_side, temperature) = (self.feedback_position, self.temperature_byte);
         if self.max_velocity_rad_s <= 0.0 {
             return Err(ParamError::new(
                 "max_velocity_rad_s",

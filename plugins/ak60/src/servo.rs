@@ -317,7 +317,8 @@ impl MotorErrorCode {
 /// Which shaft the feedback's position is of: firmware differs (an open
 /// question in the reference, to settle on the bench), so it is a profile
 /// parameter.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
 pub enum PositionSide {
     /// 0.1° of the output shaft (the default).
     Output,
