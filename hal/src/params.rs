@@ -124,6 +124,21 @@ impl ParamType {
         }
     }
 
+    /// Its values, as an array's elements are named: "numbers".
+    fn plural(&self) -> String {
+        match self {
+            ParamType::Bool => "booleans".into(),
+            ParamType::Int => "integers".into(),
+            ParamType::Float => "numbers".into(),
+            ParamType::Str => "strings".into(),
+            ParamType::Choice(_) => format!("strings, each {}", self.describe()),
+            ParamType::Array(e) => format!("arrays of {}", e.plural()),
+            ParamType::Numbers => "arrays of numbers".into(),
+            ParamType::Table => "tables".into(),
+            ParamType::Any => "values".into(),
+        }
+    }
+
     /// How an error names it: "a boolean", "an array of numbers".
     pub fn describe(&self) -> String {
         match self {
@@ -140,25 +155,12 @@ impl ParamType {
             ),
             ParamType::Array(e) => match e.as_ref() {
                 ParamType::Any => "an array".into(),
-                e => format!("an array of {}", plural(&e.describe())),
+                e => format!("an array of {}", e.plural()),
             },
             ParamType::Numbers => "an array of numbers (or of rows of numbers)".into(),
             ParamType::Table => "a table".into(),
             ParamType::Any => "a value".into(),
         }
-    }
-}
-
-fn plural(one: &str) -> String {
-    let bare = one
-        .strip_prefix("an ")
-        .or_else(|| one.strip_prefix("a "))
-        .unwrap_or(one);
-    match bare.split_once(' ') {
-        // "array of numbers" -> "arrays of numbers"
-        Some((head, tail)) if !head.starts_with("of") => format!("{head}s {tail}"),
-        _ if bare.starts_with("one of") => format!("strings, each {bare}"),
-        _ => format!("{bare}s"),
     }
 }
 
@@ -215,7 +217,13 @@ impl ParamSpec {
 
     /// What it expects, for errors: its type and range.
     pub fn expected(&self) -> String {
-        let ty = self.ty.describe();
+        self.expected_of(&self.ty)
+    }
+
+    /// What it expects of a value of type `ty` (its own, or its elements'),
+    /// with its range.
+    fn expected_of(&self, ty: &ParamType) -> String {
+        let ty = ty.describe();
         let (min, max) = (number(self.min), number(self.max));
         match (self.min.is_finite(), self.max.is_finite()) {
             (true, true) => format!("{ty} in [{min}, {max}]"),
@@ -450,12 +458,12 @@ fn check_value(
     key: &str,
     value: &toml::Value,
 ) -> Result<(), ParamError> {
-    let wrong = || ParamError::new(key, spec_expected(spec, ty), describe_value(value));
+    let wrong = || ParamError::new(key, spec.expected_of(ty), describe_value(value));
     let number = |x: f64| {
         if x.is_finite() && (spec.min..=spec.max).contains(&x) {
             Ok(())
         } else {
-            Err(ParamError::new(key, spec_expected(spec, ty), x))
+            Err(ParamError::new(key, spec.expected_of(ty), x))
         }
     };
     match (ty, value) {
@@ -494,18 +502,6 @@ fn check_value(
             Ok(())
         }
         _ => Err(wrong()),
-    }
-}
-
-fn spec_expected(spec: &ParamSpec, ty: &ParamType) -> String {
-    if *ty == spec.ty {
-        spec.expected()
-    } else {
-        ParamSpec {
-            ty: ty.clone(),
-            ..spec.clone()
-        }
-        .expected()
     }
 }
 
@@ -581,6 +577,19 @@ mod tests {
         assert_eq!(err("rows = [1.0, \"x\"]").key, "rows.1");
         assert_eq!(err("render = 1").expected, "a boolean");
         assert_eq!(err("rate_hz = nan").found, "NaN");
+    }
+
+    #[test]
+    fn types_read_as_written() {
+        assert_eq!(ParamType::strings().describe(), "an array of strings");
+        assert_eq!(
+            ParamType::Array(Box::new(ParamType::floats())).describe(),
+            "an array of arrays of numbers"
+        );
+        assert_eq!(
+            ParamType::Array(Box::new(ParamType::choice(&["a", "b"]))).describe(),
+            "an array of strings, each one of \"a\", \"b\""
+        );
     }
 
     #[test]
