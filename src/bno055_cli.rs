@@ -68,7 +68,7 @@ pub fn emulate(
     out: &mut dyn Write,
     stop: Arc<AtomicBool>,
 ) -> Result<(), String> {
-    let faults = Faults::parse(&options.faults)?;
+    let faults = Faults::parse(&options.faults).map_err(|e| e.to_string())?;
     let (master, keep) = pty_pair().map_err(|e| format!("cannot open a pseudo-terminal: {e}"))?;
     let path = master.slave_path().to_string();
     writeln!(out, "{path}")

@@ -44,7 +44,7 @@ pub fn list(json_out: bool) -> String {
                         "format": m.fourcc.to_string(), "width": m.width, "height": m.height, "fps": m.fps,
                     })).collect::<Vec<_>>(),
                 }),
-                Err(e) => json!({"device": path, "card": card, "error": e}),
+                Err(e) => json!({"device": path, "card": card, "error": e.to_string()}),
             })
             .collect();
         return serde_json::to_string(&json!({ "devices": list })).unwrap_or_default();
@@ -190,11 +190,11 @@ pub fn classify(registry: &Registry, o: &ClassifyOptions<'_>) -> Result<Value, S
         .iter()
         .map(|s| s.strip_prefix("classifier.").unwrap_or(s).to_string())
         .collect();
-    exohal_hal::profile::apply_overrides(&mut params, &sets)?;
+    exohal_hal::profile::apply_overrides(&mut params, &sets).map_err(|e| e.to_string())?;
     plugin
         .validate(DeviceKind::Classifier, &params)
         .map_err(|m| format!("--set for {}: {m}", o.plugin))?;
-    let set = ImageSet::open(o.images, o.index)?;
+    let set = ImageSet::open(o.images, o.index).map_err(|e| e.to_string())?;
     let ctx = BuildContext {
         section: "classifier".into(),
         leg: None,
@@ -229,7 +229,7 @@ pub fn classify(registry: &Registry, o: &ClassifyOptions<'_>) -> Result<Value, S
                 truth: item.truth,
             },
             Err(why) => {
-                errors.push(json!({"path": path, "error": why}));
+                errors.push(json!({"path": path, "error": why.to_string()}));
                 continue;
             }
         };

@@ -88,7 +88,8 @@ pub fn train(
         config,
         &device,
         &mut terminal,
-    )?;
+    )
+    .map_err(|e| e.to_string())?;
     print!("{}", render(&report));
     Ok(report)
 }

@@ -141,7 +141,7 @@ fn classify_runs_the_builtin_model_from_anywhere() {
     assert!(!out.status.success());
     assert!(
         stderr(&out).contains(
-            "builtin:no-such-model: no such built-in model; built in: builtin:sim-terrain"
+            "weights: expected a built-in model (builtin:sim-terrain) or a path, found \"builtin:no-such-model\", no such built-in model"
         ),
         "{}",
         stderr(&out)

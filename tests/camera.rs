@@ -116,7 +116,7 @@ fn a_constant_classifier_gives_the_precision_that_follows() {
     let out = exohal(&["classify", "--classifier", "sim", "--images", SAMPLES]);
     assert!(String::from_utf8_lossy(&out.stderr).contains("plugin \"sim\" provides no classifier"));
     let out = exohal(&["classify", "--classifier", "nosuch", "--images", SAMPLES]);
-    assert!(String::from_utf8_lossy(&out.stderr).contains("no plugin \"nosuch\": not built in"));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("nosuch: not built in, and none of"));
 }
 
 #[test]

@@ -96,7 +96,10 @@ fn bad_weights_and_metadata_are_named() {
     );
     let out = run(&[&weights, "classifier.classes=[\"IS\", \"XX\", \"DS\"]"]);
     let e = String::from_utf8_lossy(&out.stderr).into_owned();
-    assert!(e.contains("class \"XX\": unknown terrain"), "{e}");
+    assert!(
+        e.contains("classifier.classes: expected a terrain (IS) or name=terrain (IS-S=IS) for each class, found \"XX\": unknown terrain"),
+        "{e}"
+    );
     let out = run(&[&weights, "classifier.width=64"]);
     let e = String::from_utf8_lossy(&out.stderr).into_owned();
     assert!(
@@ -106,7 +109,7 @@ fn bad_weights_and_metadata_are_named() {
     let out = run(&[&weights, "classifier.engine=\"gpu\""]);
     let e = String::from_utf8_lossy(&out.stderr).into_owned();
     assert!(
-        e.contains("engine: expected \"fast\"") && e.contains("got \"gpu\""),
+        e.contains("classifier.engine: expected \"fast\"") && e.contains("found \"gpu\""),
         "{e}"
     );
 }
@@ -234,7 +237,8 @@ fn classify_and_run_name_the_engine_and_its_kernels() {
     let e = classify(&["classifier.isa=neon"]);
     let e = String::from_utf8_lossy(&e.stderr).into_owned();
     assert!(
-        e.contains("isa: expected \"auto\", \"avx512f\", \"avx2\" or \"portable\", got \"neon\""),
+        e.contains("isa: expected \"auto\", \"avx512f\", \"avx2\" or \"portable\"")
+            && e.contains("found \"neon\""),
         "{e}"
     );
     let e = classify(&["classifier.engine=stock", "classifier.isa=portable"]);

@@ -25,6 +25,7 @@
 //!   its profile's `[course]` (`path` or `segments`, as in `[world]`),
 //!   assumed walked whole.
 
+use crate::error::AnalysisError;
 use crate::sparc::sparc;
 use exohal_core::{LegTelemetry, MotorCommand, Terrain, TickOutput};
 use exohal_hal::StepScorer;
@@ -51,21 +52,30 @@ pub struct Metabolic {
 /// Parses a breath-by-breath CSV: a header with columns `t_s`, `VO2` and
 /// `VCO2` (any order, case-insensitive, other columns ignored; VO2 and VCO2
 /// in mL/min). Errors name the line and the column.
-pub fn parse_metabolic_csv(text: &str, origin: &str) -> Result<Vec<(f64, f64, f64)>, String> {
+pub fn parse_metabolic_csv(
+    text: &str,
+    origin: &str,
+) -> Result<Vec<(f64, f64, f64)>, AnalysisError> {
+    let bad = |line: Option<usize>, why: String| AnalysisError::Metabolic {
+        origin: origin.to_string(),
+        line,
+        why,
+    };
     let mut reader = csv::ReaderBuilder::new()
         .trim(csv::Trim::All)
         .from_reader(text.as_bytes());
     let headers = reader
         .headers()
-        .map_err(|e| format!("{origin}: header: {e}"))?
+        .map_err(|e| bad(Some(1), format!("header: {e}")))?
         .clone();
     let column = |name: &str| {
         headers
             .iter()
             .position(|h| h.eq_ignore_ascii_case(name))
             .ok_or_else(|| {
-                format!(
-                    "{origin}: no column {name:?} in the header (need t_s, VO2, VCO2 in mL/min)"
+                bad(
+                    None,
+                    format!("no column {name:?} in the header (need t_s, VO2, VCO2 in mL/min)"),
                 )
             })
     };
@@ -73,19 +83,24 @@ pub fn parse_metabolic_csv(text: &str, origin: &str) -> Result<Vec<(f64, f64, f6
     let mut samples = Vec::new();
     for (i, row) in reader.records().enumerate() {
         let line = i + 2;
-        let row = row.map_err(|e| format!("{origin}:{line}: {e}"))?;
-        let value = |index: usize, name: &str| -> Result<f64, String> {
+        let row = row.map_err(|e| bad(Some(line), e.to_string()))?;
+        let value = |index: usize, name: &str| -> Result<f64, AnalysisError> {
             let field = row.get(index).unwrap_or("");
             field
                 .parse::<f64>()
                 .ok()
                 .filter(|v| v.is_finite())
-                .ok_or_else(|| format!("{origin}:{line}: column {name}: {field:?} is not a number"))
+                .ok_or_else(|| {
+                    bad(
+                        Some(line),
+                        format!("column {name}: {field:?} is not a number"),
+                    )
+                })
         };
         samples.push((value(t, "t_s")?, value(vo2, "VO2")?, value(vco2, "VCO2")?));
     }
     if samples.is_empty() {
-        return Err(format!("{origin}: no samples"));
+        return Err(bad(None, "no samples".into()));
     }
     Ok(samples)
 }
@@ -320,7 +335,7 @@ pub fn evaluate(
     source: &mut dyn MessageSource,
     metabolic: Option<&Metabolic>,
     progress: &mut dyn FnMut(f64),
-) -> Result<(Evaluation, Series, Vec<StepRow>), String> {
+) -> Result<(Evaluation, Series, Vec<StepRow>), AnalysisError> {
     let mut scorer = StepScorer::new();
     let mut series = Series::default();
     let mut window = WindowBuilder::default();
@@ -345,9 +360,8 @@ pub fn evaluate(
     // (pooled left leg first, as the means have always summed them).
     let mut per_leg: [Strides; 2] = Default::default();
 
-    let read = |e: exohal_hal::recording::ReadError| e.to_string();
     let mut read_count = 0u64;
-    while let Some(message) = source.next_message().map_err(read)? {
+    while let Some(message) = source.next_message()? {
         read_count += 1;
         if read_count % 100_000 == 0 {
             progress(source.progress());
@@ -446,7 +460,7 @@ pub fn evaluate(
         );
     }
     if ticks == 0 {
-        return Err("no /tick messages: not a recording of exohal run".into());
+        return Err(AnalysisError::NoTicks);
     }
     let score = scorer.score();
     series.end_s = last_ns as f64 * 1e-9;
@@ -477,11 +491,9 @@ pub fn evaluate(
             .filter(|s| s.0 >= m.rest_s.0 && s.0 <= m.rest_s.1)
             .map(|s| power(s.1, s.2))
             .collect();
-        let rest = mean(&rest).ok_or_else(|| {
-            format!(
-                "--rest {}:{}: no gas-analyser sample in the standing-rest window",
-                m.rest_s.0, m.rest_s.1
-            )
+        let rest = mean(&rest).ok_or(AnalysisError::NoRest {
+            from: m.rest_s.0,
+            to: m.rest_s.1,
         })?;
         rest_w = Some(rest);
         let mut per_class: [Vec<f64>; 3] = [Vec::new(), Vec::new(), Vec::new()];
@@ -544,13 +556,13 @@ pub fn evaluate(
 
 /// Per class, the length of the recorded profile's `[course]` (or, failing
 /// that, `[world]` path), m; None when the profile describes neither.
-fn course_distances(profile_toml: Option<&str>) -> Result<Option<[f64; 3]>, String> {
+fn course_distances(profile_toml: Option<&str>) -> Result<Option<[f64; 3]>, AnalysisError> {
     let Some(text) = profile_toml else {
         return Ok(None);
     };
     let table: toml::Table = text
         .parse()
-        .map_err(|e| format!("the recorded profile: {e}"))?;
+        .map_err(|e: toml::de::Error| AnalysisError::RecordedProfile(e.to_string()))?;
     let Some(course) = ["course", "world"]
         .iter()
         .find_map(|key| table.get(*key).and_then(toml::Value::as_table))
@@ -558,7 +570,7 @@ fn course_distances(profile_toml: Option<&str>) -> Result<Option<[f64; 3]>, Stri
         return Ok(None);
     };
     let (_, path) = exohal_sim::WorldConfig::parse(course)
-        .map_err(|e| format!("the recorded profile's {}", e.under("course")))?;
+        .map_err(|e| AnalysisError::RecordedProfile(e.under("course").to_string()))?;
     let mut lengths = [0.0; 3];
     for segment in path.segments() {
         lengths[segment.terrain().index()] += segment.length_m();

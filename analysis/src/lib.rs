@@ -9,11 +9,15 @@
 //! runs), [`plots`], and [`replay`] (a recording re-run and checked bit for
 //! bit, or re-classified counterfactually). The per-step score itself is
 //! hal's (`exohal_hal::score`, `exohal_hal::report`): a run reports it live.
-//! Everything reads a recording forward once, whatever its length.
+//! Everything reads a recording forward once, whatever its length;
+//! [`error::AnalysisError`] says why something could not be analysed.
 
+pub mod error;
 pub mod eval;
 pub mod plots;
 pub mod replay;
 pub mod sparc;
 pub mod study;
 pub mod table;
+
+pub use error::AnalysisError;

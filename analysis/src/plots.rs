@@ -13,12 +13,47 @@ use std::sync::OnceLock;
 const FONT: &[u8] = include_bytes!("../assets/fonts/DejaVuSansMono.ttf");
 const FAMILY: &str = "exohal-mono";
 
-fn register_font() -> Result<(), String> {
+/// Why the plots were not written.
+#[derive(Debug, thiserror::Error)]
+pub enum PlotError {
+    /// The font compiled into the binary does not load.
+    #[error("the embedded font does not load")]
+    Font,
+    /// The folder could not be created.
+    #[error("{}: {source}", .path.display())]
+    Io {
+        /// The folder.
+        path: PathBuf,
+        /// The system's reason.
+        #[source]
+        source: std::io::Error,
+    },
+    /// A plot could not be drawn or written.
+    #[error("{}: {why}", .path.display())]
+    Draw {
+        /// The plot's file.
+        path: PathBuf,
+        /// plotters' reason.
+        why: DrawError,
+    },
+}
+
+/// plotters' error for one plot, whatever its backend's error type.
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+pub struct DrawError(String);
+
+impl<E: std::error::Error + Send + Sync> From<DrawingAreaErrorKind<E>> for DrawError {
+    fn from(e: DrawingAreaErrorKind<E>) -> Self {
+        Self(e.to_string())
+    }
+}
+
+fn register_font() -> Result<(), PlotError> {
     static REGISTERED: OnceLock<bool> = OnceLock::new();
     let ok = *REGISTERED
         .get_or_init(|| plotters::style::register_font(FAMILY, FontStyle::Normal, FONT).is_ok());
-    ok.then_some(())
-        .ok_or_else(|| "the embedded font does not load".to_string())
+    ok.then_some(()).ok_or(PlotError::Font)
 }
 
 fn font(size: u32) -> TextStyle<'static> {
@@ -34,8 +69,11 @@ fn level(t: Terrain) -> f64 {
     }
 }
 
-fn drawing_error(path: &Path) -> impl Fn(String) -> String + '_ {
-    move |e| format!("{}: {e}", path.display())
+fn drawing_error(path: &Path) -> impl Fn(DrawError) -> PlotError + '_ {
+    move |why| PlotError::Draw {
+        path: path.to_path_buf(),
+        why,
+    }
 }
 
 /// Writes the four plots into `dir` (created if needed); returns their paths.
@@ -43,9 +81,12 @@ pub fn write_plots(
     dir: &Path,
     evaluation: &Evaluation,
     series: &Series,
-) -> Result<Vec<PathBuf>, String> {
+) -> Result<Vec<PathBuf>, PlotError> {
     register_font()?;
-    std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    std::fs::create_dir_all(dir).map_err(|source| PlotError::Io {
+        path: dir.to_path_buf(),
+        source,
+    })?;
     let paths = [
         dir.join("terrain.png"),
         dir.join("phase.png"),
@@ -59,9 +100,9 @@ pub fn write_plots(
     Ok(paths.to_vec())
 }
 
-fn timeline(path: &Path, series: &Series) -> Result<(), String> {
+fn timeline(path: &Path, series: &Series) -> Result<(), DrawError> {
     let root = BitMapBackend::new(path, (1600, 500)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| e.to_string())?;
+    root.fill(&WHITE)?;
     let end = series.end_s.max(1.0);
     let mut chart = ChartBuilder::on(&root)
         .caption(
@@ -71,8 +112,7 @@ fn timeline(path: &Path, series: &Series) -> Result<(), String> {
         .margin(15)
         .x_label_area_size(40)
         .y_label_area_size(60)
-        .build_cartesian_2d(0.0..end, -0.5..2.5)
-        .map_err(|e| e.to_string())?;
+        .build_cartesian_2d(0.0..end, -0.5..2.5)?;
     chart
         .configure_mesh()
         .x_desc("time, s")
@@ -84,8 +124,7 @@ fn timeline(path: &Path, series: &Series) -> Result<(), String> {
             _ => String::new(),
         })
         .label_style(font(16))
-        .draw()
-        .map_err(|e| e.to_string())?;
+        .draw()?;
     // Each class held from one change to the next: a step at every change.
     let steps = |level_at: &dyn Fn(&Change) -> Option<f64>| {
         let mut points = Vec::new();
@@ -107,14 +146,12 @@ fn timeline(path: &Path, series: &Series) -> Result<(), String> {
     };
     let truth = steps(&|c| c.truth.map(|t| level(t) + 0.06));
     chart
-        .draw_series(LineSeries::new(truth, BLACK.stroke_width(2)))
-        .map_err(|e| e.to_string())?
+        .draw_series(LineSeries::new(truth, BLACK.stroke_width(2)))?
         .label("truth under the leg")
         .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], BLACK.stroke_width(2)));
     let gain = steps(&|c| Some(level(c.gain_class) - 0.06));
     chart
-        .draw_series(LineSeries::new(gain, RED.stroke_width(2)))
-        .map_err(|e| e.to_string())?
+        .draw_series(LineSeries::new(gain, RED.stroke_width(2)))?
         .label("gain in force")
         .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], RED.stroke_width(2)));
     chart
@@ -122,17 +159,16 @@ fn timeline(path: &Path, series: &Series) -> Result<(), String> {
         .label_font(font(16))
         .background_style(WHITE.mix(0.8))
         .border_style(BLACK)
-        .draw()
-        .map_err(|e| e.to_string())?;
-    root.present().map_err(|e| e.to_string())
+        .draw()?;
+    Ok(root.present()?)
 }
 
-fn phase(path: &Path, series: &Series) -> Result<(), String> {
+fn phase(path: &Path, series: &Series) -> Result<(), DrawError> {
     let root = BitMapBackend::new(path, (1600, 900)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| e.to_string())?;
+    root.fill(&WHITE)?;
     let window = &series.window;
     if window.len() < 2 {
-        return root.present().map_err(|e| e.to_string());
+        return Ok(root.present()?);
     }
     let (t0, t1) = (window[0].t_s, window[window.len() - 1].t_s);
     for (leg, area) in root.split_evenly((2, 1)).iter().enumerate() {
@@ -150,46 +186,38 @@ fn phase(path: &Path, series: &Series) -> Result<(), String> {
             .x_label_area_size(35)
             .y_label_area_size(60)
             .right_y_label_area_size(70)
-            .build_cartesian_2d(t0..t1, 0.0..std::f64::consts::TAU)
-            .map_err(|e| e.to_string())?
+            .build_cartesian_2d(t0..t1, 0.0..std::f64::consts::TAU)?
             .set_secondary_coord(t0..t1, -1.1 * amplitude..1.1 * amplitude);
         chart
             .configure_mesh()
             .x_desc("time, s")
             .label_style(font(15))
-            .draw()
-            .map_err(|e| e.to_string())?;
+            .draw()?;
         chart
             .configure_secondary_axes()
             .label_style(font(15))
-            .draw()
-            .map_err(|e| e.to_string())?;
-        chart
-            .draw_series(LineSeries::new(
-                window.iter().map(|w| (w.t_s, w.phase[leg])),
-                BLUE,
-            ))
-            .map_err(|e| e.to_string())?;
-        chart
-            .draw_secondary_series(LineSeries::new(
-                window.iter().map(|w| (w.t_s, w.theta_ref[leg])),
-                RED.stroke_width(2),
-            ))
-            .map_err(|e| e.to_string())?;
+            .draw()?;
+        chart.draw_series(LineSeries::new(
+            window.iter().map(|w| (w.t_s, w.phase[leg])),
+            BLUE,
+        ))?;
+        chart.draw_secondary_series(LineSeries::new(
+            window.iter().map(|w| (w.t_s, w.theta_ref[leg])),
+            RED.stroke_width(2),
+        ))?;
     }
-    root.present().map_err(|e| e.to_string())
+    Ok(root.present()?)
 }
 
-fn confusion(path: &Path, evaluation: &Evaluation) -> Result<(), String> {
+fn confusion(path: &Path, evaluation: &Evaluation) -> Result<(), DrawError> {
     let root = BitMapBackend::new(path, (700, 650)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| e.to_string())?;
+    root.fill(&WHITE)?;
     let mut chart = ChartBuilder::on(&root)
         .caption("Per-step decisions: rows truth, columns decided", font(20))
         .margin(20)
         .margin_left(70)
         .margin_bottom(50)
-        .build_cartesian_2d(0.0..3.0, 0.0..3.0)
-        .map_err(|e| e.to_string())?;
+        .build_cartesian_2d(0.0..3.0, 0.0..3.0)?;
     let names = ["IS", "LG", "DS"];
     let m = &evaluation.decisions.confusion;
     for truth in 0..3 {
@@ -202,42 +230,34 @@ fn confusion(path: &Path, evaluation: &Evaluation) -> Result<(), String> {
                 (255.0 * (1.0 - 0.6 * share)) as u8,
                 255,
             );
-            chart
-                .draw_series([
-                    Rectangle::new([(x, y), (x + 1.0, y + 1.0)], shade.filled()),
-                    Rectangle::new([(x, y), (x + 1.0, y + 1.0)], BLACK.stroke_width(1)),
-                ])
-                .map_err(|e| e.to_string())?;
-            chart
-                .draw_series([Text::new(
-                    format!("{} ({:.0} %)", m[truth][decided], 100.0 * share),
-                    (x + 0.2, y + 0.55),
-                    font(20),
-                )])
-                .map_err(|e| e.to_string())?;
+            chart.draw_series([
+                Rectangle::new([(x, y), (x + 1.0, y + 1.0)], shade.filled()),
+                Rectangle::new([(x, y), (x + 1.0, y + 1.0)], BLACK.stroke_width(1)),
+            ])?;
+            chart.draw_series([Text::new(
+                format!("{} ({:.0} %)", m[truth][decided], 100.0 * share),
+                (x + 0.2, y + 0.55),
+                font(20),
+            )])?;
         }
     }
     // Class names beside the rows and under the columns.
     for (k, name) in names.iter().enumerate() {
         let (col_x, col_y) = chart.backend_coord(&(k as f64 + 0.45, 0.0));
         let (row_x, row_y) = chart.backend_coord(&(0.0, 2.55 - k as f64));
-        root.draw(&Text::new(name.to_string(), (col_x, col_y + 8), font(20)))
-            .map_err(|e| e.to_string())?;
-        root.draw(&Text::new(name.to_string(), (row_x - 40, row_y), font(20)))
-            .map_err(|e| e.to_string())?;
+        root.draw(&Text::new(name.to_string(), (col_x, col_y + 8), font(20)))?;
+        root.draw(&Text::new(name.to_string(), (row_x - 40, row_y), font(20)))?;
     }
     let (x, y) = chart.backend_coord(&(1.3, 0.0));
-    root.draw(&Text::new("decided", (x, y + 32), font(18)))
-        .map_err(|e| e.to_string())?;
+    root.draw(&Text::new("decided", (x, y + 32), font(18)))?;
     let (x, y) = chart.backend_coord(&(0.0, 3.0));
-    root.draw(&Text::new("truth", (x - 60, y - 22), font(18)))
-        .map_err(|e| e.to_string())?;
-    root.present().map_err(|e| e.to_string())
+    root.draw(&Text::new("truth", (x - 60, y - 22), font(18)))?;
+    Ok(root.present()?)
 }
 
-fn sparc_bars(path: &Path, series: &Series) -> Result<(), String> {
+fn sparc_bars(path: &Path, series: &Series) -> Result<(), DrawError> {
     let root = BitMapBackend::new(path, (800, 600)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| e.to_string())?;
+    root.fill(&WHITE)?;
     let lowest = series
         .stride_sparc
         .iter()
@@ -251,41 +271,33 @@ fn sparc_bars(path: &Path, series: &Series) -> Result<(), String> {
         .margin(20)
         .x_label_area_size(40)
         .y_label_area_size(60)
-        .build_cartesian_2d(0.0..3.0, (1.1 * lowest)..0.0)
-        .map_err(|e| e.to_string())?;
+        .build_cartesian_2d(0.0..3.0, (1.1 * lowest)..0.0)?;
     chart
         .configure_mesh()
         .x_labels(0)
         .y_desc("SPARC")
         .label_style(font(16))
-        .draw()
-        .map_err(|e| e.to_string())?;
+        .draw()?;
     for (k, terrain) in Terrain::ALL.iter().enumerate() {
         let values = &series.stride_sparc[terrain.index()];
         let x = k as f64;
         if let Some(mean) =
             (!values.is_empty()).then(|| values.iter().sum::<f64>() / values.len() as f64)
         {
-            chart
-                .draw_series([Rectangle::new(
-                    [(x + 0.2, mean), (x + 0.8, 0.0)],
-                    BLUE.mix(0.4).filled(),
-                )])
-                .map_err(|e| e.to_string())?;
+            chart.draw_series([Rectangle::new(
+                [(x + 0.2, mean), (x + 0.8, 0.0)],
+                BLUE.mix(0.4).filled(),
+            )])?;
         }
-        chart
-            .draw_series(values.iter().enumerate().map(|(i, v)| {
-                let jitter = 0.3 * ((i * 37 % 100) as f64 / 100.0 - 0.5);
-                Circle::new((x + 0.5 + jitter, *v), 2, BLACK.filled())
-            }))
-            .map_err(|e| e.to_string())?;
-        chart
-            .draw_series([Text::new(
-                format!("{} ({} strides)", terrain.abbreviation(), values.len()),
-                (x + 0.25, 0.03 * lowest),
-                font(16),
-            )])
-            .map_err(|e| e.to_string())?;
+        chart.draw_series(values.iter().enumerate().map(|(i, v)| {
+            let jitter = 0.3 * ((i * 37 % 100) as f64 / 100.0 - 0.5);
+            Circle::new((x + 0.5 + jitter, *v), 2, BLACK.filled())
+        }))?;
+        chart.draw_series([Text::new(
+            format!("{} ({} strides)", terrain.abbreviation(), values.len()),
+            (x + 0.25, 0.03 * lowest),
+            font(16),
+        )])?;
     }
-    root.present().map_err(|e| e.to_string())
+    Ok(root.present()?)
 }

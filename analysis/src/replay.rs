@@ -8,6 +8,7 @@
 //! by field, floats bit for bit. The first difference is reported with its
 //! time, channel, field and both values.
 
+use crate::error::AnalysisError;
 use exohal_core::{
     Classification, Controller, ImuSample, MotorState, Terrain, TickInput, TickOutput,
 };
@@ -339,10 +340,10 @@ pub struct Counterfactual {
 
 /// Step starts of the recording at `path`: (leg, time, class of the gain
 /// applied), read forward once.
-fn step_gains(path: &Path) -> Result<Vec<(usize, u64, Terrain)>, String> {
-    let mut reader = RecordingReader::open(path, Pixels::Skip).map_err(|e| e.to_string())?;
+fn step_gains(path: &Path) -> Result<Vec<(usize, u64, Terrain)>, AnalysisError> {
+    let mut reader = RecordingReader::open(path, Pixels::Skip)?;
     let mut steps = Vec::new();
-    while let Some(m) = reader.next_message().map_err(|e| e.to_string())? {
+    while let Some(m) = reader.next_message()? {
         if let Recorded::Leg(leg, l) = &m.recorded {
             if l.telemetry.step_start {
                 steps.push((*leg, l.t_ns, l.telemetry.gain_class));
@@ -362,14 +363,12 @@ pub fn counterfactual_profile(
     overrides: &[String],
     out: &Path,
     registry: &Registry,
-) -> Result<Profile, String> {
+) -> Result<Profile, AnalysisError> {
     let origin = file.display().to_string();
-    let toml_text = profile_toml.ok_or_else(|| {
-        format!("{origin}: no exohal.profile metadata: not recorded by exohal run")
+    let toml_text = profile_toml.ok_or_else(|| AnalysisError::NoProfile.in_file(file))?;
+    let mut table: toml::Table = toml_text.parse().map_err(|e: toml::de::Error| {
+        AnalysisError::RecordedProfile(e.to_string()).in_file(file)
     })?;
-    let mut table: toml::Table = toml_text
-        .parse()
-        .map_err(|e| format!("{origin}: the recorded profile: {e}"))?;
     let device = |plugin: &str| {
         let mut t = toml::Table::new();
         t.insert("plugin".into(), toml::Value::String(plugin.into()));
@@ -384,7 +383,7 @@ pub fn counterfactual_profile(
         "file".into(),
         toml::Value::String(
             file.to_str()
-                .ok_or_else(|| format!("{origin}: the path is not valid UTF-8"))?
+                .ok_or_else(|| AnalysisError::Path(file.to_path_buf()))?
                 .into(),
         ),
     );
@@ -402,19 +401,19 @@ pub fn counterfactual_profile(
             "record".into(),
             toml::Value::String(
                 out.to_str()
-                    .ok_or_else(|| format!("{}: the path is not valid UTF-8", out.display()))?
+                    .ok_or_else(|| AnalysisError::Path(out.to_path_buf()))?
                     .into(),
             ),
         );
     }
-    let text = toml::to_string(&table).map_err(|e| e.to_string())?;
-    registry
-        .parse_profile(
-            &format!("{origin} (recorded profile, classifier {classifier})"),
-            &text,
-            overrides,
-        )
-        .map_err(|e| e.to_string())
+    // A table parsed from TOML, with strings and tables added: it writes.
+    let text = toml::to_string(&table)
+        .map_err(|e| AnalysisError::RecordedProfile(e.to_string()).in_file(file))?;
+    Ok(registry.parse_profile(
+        &format!("{origin} (recorded profile, classifier {classifier})"),
+        &text,
+        overrides,
+    )?)
 }
 
 /// Re-classifies the recorded frames of `file` with `classifier`, re-runs
@@ -428,8 +427,8 @@ pub fn counterfactual(
     registry: &Registry,
     operator: &exohal_hal::Operator,
     progress: &mut dyn FnMut(f64),
-) -> Result<Counterfactual, String> {
-    let mut original = RecordingReader::open(file, Pixels::Skip).map_err(|e| e.to_string())?;
+) -> Result<Counterfactual, AnalysisError> {
+    let mut original = RecordingReader::open(file, Pixels::Skip)?;
     let profile = counterfactual_profile(
         original.profile_toml(),
         file,
@@ -444,8 +443,7 @@ pub fn counterfactual(
         exohal_hal::Pacing::Virtual,
         operator,
         progress,
-    )
-    .map_err(|e| e.to_string())?;
+    )?;
     let before = step_gains(file)?;
     let after: std::collections::BTreeMap<(usize, u64), Terrain> = step_gains(out)?
         .into_iter()

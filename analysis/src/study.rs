@@ -2,6 +2,7 @@
 //! (each read forward once, at bounded memory), reported per file and
 //! pooled over all of them.
 
+use crate::error::AnalysisError;
 use crate::eval::{Evaluation, Series, StepRow, evaluate};
 use exohal_core::Terrain;
 use exohal_hal::recording::{Pixels, RecordingReader};
@@ -101,11 +102,11 @@ pub fn evaluate_file(
     path: &Path,
     metabolic: Option<&crate::eval::Metabolic>,
     progress: &mut dyn FnMut(f64),
-) -> Result<Evaluated, String> {
-    let mut reader = RecordingReader::open(path, Pixels::Skip).map_err(|e| e.to_string())?;
+) -> Result<Evaluated, AnalysisError> {
+    let mut reader = RecordingReader::open(path, Pixels::Skip)?;
     let info = run_info(reader.metadata().get(exohal_hal::record::PROFILE_METADATA));
-    let (evaluation, series, steps) = evaluate(&mut reader, metabolic, progress)
-        .map_err(|e| format!("{}: {e}", path.display()))?;
+    let (evaluation, series, steps) =
+        evaluate(&mut reader, metabolic, progress).map_err(|e| e.in_file(path))?;
     Ok(Evaluated {
         info,
         evaluation,
@@ -143,10 +144,10 @@ pub fn evaluate_all(
     inputs: &[Input],
     threads: usize,
     progress: &(dyn Fn(f64) + Sync),
-) -> Vec<Result<Evaluated, String>> {
+) -> Vec<Result<Evaluated, AnalysisError>> {
     let next = AtomicUsize::new(0);
     let shares: Mutex<Vec<f64>> = Mutex::new(vec![0.0; inputs.len()]);
-    let results: Mutex<Vec<Option<Result<Evaluated, String>>>> =
+    let results: Mutex<Vec<Option<Result<Evaluated, AnalysisError>>>> =
         Mutex::new((0..inputs.len()).map(|_| None).collect());
     let report = |i: usize, share: f64| {
         let total = {
@@ -163,7 +164,10 @@ pub fn evaluate_all(
                     let i = next.fetch_add(1, Ordering::Relaxed);
                     let Some(input) = inputs.get(i) else { break };
                     let result = match &input.problem {
-                        Some(problem) => Err(format!("{}: {problem}", input.name)),
+                        Some(problem) => Err(AnalysisError::Input {
+                            name: input.name.clone(),
+                            why: problem.clone(),
+                        }),
                         None => evaluate_file(&input.path, None, &mut |share| report(i, share)),
                     };
                     report(i, 1.0);
@@ -176,7 +180,7 @@ pub fn evaluate_all(
         .into_inner()
         .unwrap_or_else(|p| p.into_inner())
         .into_iter()
-        .map(|r| r.unwrap_or_else(|| Err("not evaluated".into())))
+        .map(|r| r.unwrap_or(Err(AnalysisError::NotEvaluated)))
         .collect()
 }
 
@@ -257,7 +261,11 @@ pub fn pool(evaluations: &[&Evaluation]) -> Pooled {
 
 /// The combined report: a line per file (or its error), then the pooled
 /// figures.
-pub fn render(inputs: &[Input], results: &[Result<Evaluated, String>], pooled: &Pooled) -> String {
+pub fn render(
+    inputs: &[Input],
+    results: &[Result<Evaluated, AnalysisError>],
+    pooled: &Pooled,
+) -> String {
     use std::fmt::Write;
     let mut s = String::new();
     let width = inputs

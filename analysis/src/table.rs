@@ -5,6 +5,7 @@
 //! `LG`, `DS`; `file` is the path as the command line gave it (a file
 //! found in a folder: the folder joined with its path inside).
 
+use crate::error::AnalysisError;
 use crate::eval::{Evaluation, StepRow};
 use arrow_array::builder::{BooleanBuilder, Float64Builder, StringBuilder, UInt64Builder};
 use arrow_array::{ArrayRef, RecordBatch};
@@ -104,22 +105,28 @@ impl Table {
     }
 
     /// Writes the table to `path` as Parquet (zstd).
-    fn write(mut self, path: &Path) -> Result<(), String> {
+    fn write(mut self, path: &Path) -> Result<(), AnalysisError> {
+        let table = |e: &dyn std::fmt::Display| AnalysisError::Table {
+            path: path.to_path_buf(),
+            why: e.to_string(),
+        };
         let schema = Arc::new(Schema::new(self.fields.clone()));
         let arrays: Vec<ArrayRef> = self.columns.iter_mut().map(Column::finish).collect();
-        let batch = RecordBatch::try_new(schema.clone(), arrays)
-            .map_err(|e| format!("{}: {e}", path.display()))?;
-        let file = std::fs::File::create(path).map_err(|e| format!("{}: {e}", path.display()))?;
+        let batch = RecordBatch::try_new(schema.clone(), arrays).map_err(|e| table(&e))?;
+        let file = std::fs::File::create(path).map_err(|source| AnalysisError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
         let properties = WriterProperties::builder()
             .set_compression(Compression::ZSTD(ZstdLevel::default()))
             .set_created_by(format!("exohal {}", env!("CARGO_PKG_VERSION")))
             .build();
-        let mut writer = ArrowWriter::try_new(file, schema, Some(properties))
-            .map_err(|e| format!("{}: {e}", path.display()))?;
+        let mut writer =
+            ArrowWriter::try_new(file, schema, Some(properties)).map_err(|e| table(&e))?;
         writer
             .write(&batch)
             .and_then(|_| writer.close().map(drop))
-            .map_err(|e| format!("{}: {e}", path.display()))
+            .map_err(|e| table(&e))
     }
 }
 
@@ -129,8 +136,14 @@ fn class(t: Terrain) -> &'static str {
 
 /// Writes `dir/steps.parquet` and `dir/runs.parquet` (the folder is
 /// created if needed); returns their paths.
-pub fn write_tables(dir: &Path, files: &[EvaluatedFile<'_>]) -> Result<Vec<PathBuf>, String> {
-    std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+pub fn write_tables(
+    dir: &Path,
+    files: &[EvaluatedFile<'_>],
+) -> Result<Vec<PathBuf>, AnalysisError> {
+    std::fs::create_dir_all(dir).map_err(|source| AnalysisError::Io {
+        path: dir.to_path_buf(),
+        source,
+    })?;
     let steps_path = dir.join("steps.parquet");
     let runs_path = dir.join("runs.parquet");
 

@@ -35,5 +35,5 @@ pub use controller::{Controller, ControllerConfig, LegTelemetry, TickInput, Tick
 pub use device::{Camera, Classifier, ClassifierEngine, DeviceError, ErrorKind, Imu, Motor};
 pub use types::{
     CalibrationStatus, Classification, Frame, FrameDefect, ImuSample, Leg, Mode, MotorCommand,
-    MotorFault, MotorState, PixelFormat, SentCommand, Terrain, TimeNs,
+    MotorFault, MotorState, PixelFormat, SentCommand, Terrain, TimeNs, UnknownName,
 };

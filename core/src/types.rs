@@ -82,14 +82,37 @@ impl fmt::Display for Terrain {
     }
 }
 
+/// A name that is none of its kind's: a terrain, a mode, a ψ variant.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("unknown {kind} {found:?}, expected {expected}")]
+pub struct UnknownName {
+    /// What the name was to be (`terrain`).
+    pub kind: &'static str,
+    /// The name given.
+    pub found: String,
+    /// The names there are (`IS, LG or DS`).
+    pub expected: &'static str,
+}
+
+impl UnknownName {
+    /// `found` is not a `kind`; `expected` lists the names.
+    pub fn new(kind: &'static str, found: &str, expected: &'static str) -> Self {
+        Self {
+            kind,
+            found: found.to_string(),
+            expected,
+        }
+    }
+}
+
 impl FromStr for Terrain {
-    type Err = String;
+    type Err = UnknownName;
     fn from_str(s: &str) -> Result<Self, Self::Err> {
         match s {
             "IS" => Ok(Terrain::InclineStairs),
             "LG" => Ok(Terrain::LevelGround),
             "DS" => Ok(Terrain::DeclineStairs),
-            other => Err(format!("unknown terrain {other:?}, expected IS, LG or DS")),
+            other => Err(UnknownName::new("terrain", other, "IS, LG or DS")),
         }
     }
 }
@@ -162,14 +185,16 @@ impl fmt::Display for Mode {
 }
 
 impl FromStr for Mode {
-    type Err = String;
+    type Err = UnknownName;
     fn from_str(s: &str) -> Result<Self, Self::Err> {
         match s {
             "exo-off" => Ok(Mode::ExoOff),
             "vision-off" => Ok(Mode::VisionOff),
             "vision-on" => Ok(Mode::VisionOn),
-            other => Err(format!(
-                "unknown mode {other:?}, expected exo-off, vision-off or vision-on"
+            other => Err(UnknownName::new(
+                "mode",
+                other,
+                "exo-off, vision-off or vision-on",
             )),
         }
     }

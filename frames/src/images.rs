@@ -8,10 +8,58 @@
 //! webcam MJPEG decoder of [`crate::mjpeg`] for JPEG, the `png` crate for
 //! PNG); [`load_fitted`] fits it to a classifier's input.
 
-use crate::mjpeg;
+use crate::mjpeg::{self, FrameError};
 use crate::resize::Fitter;
 use exohal_core::Terrain;
 use std::path::{Path, PathBuf};
+
+/// Why a folder of images, its index or one of its images did not load;
+/// each names the file (and the index's line).
+#[derive(Debug, thiserror::Error)]
+pub enum ImageError {
+    /// A file or folder that could not be read.
+    #[error("{}: {source}", path.display())]
+    Io {
+        /// What was read.
+        path: PathBuf,
+        /// The system's reason.
+        #[source]
+        source: std::io::Error,
+    },
+    /// The root is not a folder.
+    #[error("{}: not a folder", .0.display())]
+    NotAFolder(PathBuf),
+    /// A folder with no image in it.
+    #[error("{}: no JPEG or PNG images (*.jpg, *.jpeg, *.png)", .0.display())]
+    NoImages(PathBuf),
+    /// A line of the CSV index that does not say which image is of which
+    /// class.
+    #[error("{}: line {line}: {why}", index.display())]
+    Index {
+        /// The index.
+        index: PathBuf,
+        /// Its line, from 1.
+        line: usize,
+        /// What is wrong with it.
+        why: String,
+    },
+    /// An image that does not decode or fit.
+    #[error("{}: {source}", path.display())]
+    Image {
+        /// The image.
+        path: PathBuf,
+        /// Why.
+        #[source]
+        source: FrameError,
+    },
+}
+
+fn io(path: &Path) -> impl FnOnce(std::io::Error) -> ImageError + '_ {
+    move |source| ImageError::Io {
+        path: path.to_path_buf(),
+        source,
+    }
+}
 
 /// One image and its label.
 #[derive(Clone, Debug, PartialEq)]
@@ -81,10 +129,10 @@ fn is_image(path: &Path) -> bool {
         .is_some_and(|e| matches!(e.to_ascii_lowercase().as_str(), "jpg" | "jpeg" | "png"))
 }
 
-fn walk(dir: &Path, out: &mut Vec<PathBuf>) -> Result<(), String> {
-    let entries = std::fs::read_dir(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+fn walk(dir: &Path, out: &mut Vec<PathBuf>) -> Result<(), ImageError> {
+    let entries = std::fs::read_dir(dir).map_err(io(dir))?;
     for entry in entries {
-        let path = entry.map_err(|e| format!("{}: {e}", dir.display()))?.path();
+        let path = entry.map_err(io(dir))?.path();
         if path.is_dir() {
             walk(&path, out)?;
         } else if is_image(&path) {
@@ -99,9 +147,9 @@ impl ImageSet {
     /// `filename,category` rows, filenames relative to `root`; a header row
     /// is skipped) or else by the name of the sub-folder right under
     /// `root` that holds them (images elsewhere are unlabelled).
-    pub fn open(root: &Path, index: Option<&Path>) -> Result<ImageSet, String> {
+    pub fn open(root: &Path, index: Option<&Path>) -> Result<ImageSet, ImageError> {
         if !root.is_dir() {
-            return Err(format!("{}: not a folder", root.display()));
+            return Err(ImageError::NotAFolder(root.to_path_buf()));
         }
         let items = match index {
             Some(csv_path) => Self::indexed(root, csv_path)?,
@@ -128,10 +176,7 @@ impl ImageSet {
             }
         };
         if items.is_empty() {
-            return Err(format!(
-                "{}: no JPEG or PNG images (*.jpg, *.jpeg, *.png)",
-                root.display()
-            ));
+            return Err(ImageError::NoImages(root.to_path_buf()));
         }
         Ok(ImageSet {
             root: root.to_path_buf(),
@@ -139,31 +184,32 @@ impl ImageSet {
         })
     }
 
-    fn indexed(root: &Path, csv_path: &Path) -> Result<Vec<Item>, String> {
+    fn indexed(root: &Path, csv_path: &Path) -> Result<Vec<Item>, ImageError> {
+        let file = std::fs::File::open(csv_path).map_err(io(csv_path))?;
         let mut reader = csv::ReaderBuilder::new()
             .has_headers(false)
             .flexible(true)
             .trim(csv::Trim::All)
-            .from_path(csv_path)
-            .map_err(|e| format!("{}: {e}", csv_path.display()))?;
+            .from_reader(file);
         let mut items = Vec::new();
         for (n, record) in reader.records().enumerate() {
             let line = n + 1;
-            let record = record.map_err(|e| format!("{}: line {line}: {e}", csv_path.display()))?;
+            let at_line = |why: String| ImageError::Index {
+                index: csv_path.to_path_buf(),
+                line,
+                why,
+            };
+            let record = record.map_err(|e| at_line(e.to_string()))?;
             let (Some(file), Some(category)) = (record.get(0), record.get(1)) else {
-                return Err(format!(
-                    "{}: line {line}: expected filename,category",
-                    csv_path.display()
-                ));
+                return Err(at_line("expected filename,category".into()));
             };
             if line == 1 && file.eq_ignore_ascii_case("filename") {
                 continue;
             }
             let truth = parse_label(category).ok_or_else(|| {
-                format!(
-                    "{}: line {line}: category {category:?} is not IS, LG or DS (or one of ExoNet's 12 classes, such as LG-T-IS)",
-                    csv_path.display()
-                )
+                at_line(format!(
+                    "category {category:?} is not IS, LG or DS (or one of ExoNet's 12 classes, such as LG-T-IS)"
+                ))
             })?;
             // Relative to the root, or, as StairNet lays them out, under a
             // folder named after the category.
@@ -171,12 +217,11 @@ impl ImageSet {
                 .into_iter()
                 .find(|p| p.is_file())
                 .ok_or_else(|| {
-                    format!(
-                        "{}: line {line}: neither {} nor {} exists",
-                        csv_path.display(),
+                    at_line(format!(
+                        "neither {} nor {} exists",
                         root.join(file).display(),
                         root.join(category).join(file).display()
-                    )
+                    ))
                 })?;
             items.push(Item {
                 path,
@@ -194,31 +239,37 @@ impl ImageSet {
 
 /// Decodes an image file to (width, height, RGB8); the error names the
 /// file and what is wrong.
-pub fn load(path: &Path) -> Result<mjpeg::Rgb, String> {
-    let bytes = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
+pub fn load(path: &Path) -> Result<mjpeg::Rgb, ImageError> {
+    let bytes = std::fs::read(path).map_err(io(path))?;
     let is_png = bytes.starts_with(b"\x89PNG\r\n\x1a\n");
     let decoded = if is_png {
         decode_png(&bytes)
     } else {
-        mjpeg::decode_rgb(&bytes).map_err(|e| e.to_string())
+        mjpeg::decode_rgb(&bytes)
     };
-    decoded.map_err(|e| format!("{}: {e}", path.display()))
+    decoded.map_err(|source| ImageError::Image {
+        path: path.to_path_buf(),
+        source,
+    })
 }
 
 /// A PNG of any colour type and depth, as RGB8.
-pub fn decode_png(bytes: &[u8]) -> Result<mjpeg::Rgb, String> {
+pub fn decode_png(bytes: &[u8]) -> Result<mjpeg::Rgb, FrameError> {
+    let png = |why: String| FrameError::Png(why);
     let mut decoder = png::Decoder::new(std::io::Cursor::new(bytes));
     decoder.set_transformations(png::Transformations::normalize_to_color8());
-    let mut reader = decoder.read_info().map_err(|e| format!("not a PNG: {e}"))?;
+    let mut reader = decoder
+        .read_info()
+        .map_err(|e| png(format!("not a PNG: {e}")))?;
     let mut buffer = vec![
         0;
         reader
             .output_buffer_size()
-            .ok_or("PNG too large to decode")?
+            .ok_or_else(|| png("PNG too large to decode".into()))?
     ];
     let info = reader
         .next_frame(&mut buffer)
-        .map_err(|e| format!("PNG does not decode: {e}"))?;
+        .map_err(|e| png(format!("PNG does not decode: {e}")))?;
     let (w, h) = (info.width, info.height);
     let data = &buffer[..info.buffer_size()];
     let rgb = match info.color_type {
@@ -229,7 +280,7 @@ pub fn decode_png(bytes: &[u8]) -> Result<mjpeg::Rgb, String> {
             .collect(),
         png::ColorType::Grayscale => data.iter().flat_map(|&g| [g, g, g]).collect(),
         png::ColorType::GrayscaleAlpha => data.chunks_exact(2).flat_map(|p| [p[0]; 3]).collect(),
-        png::ColorType::Indexed => return Err("indexed PNG not expanded".into()),
+        png::ColorType::Indexed => return Err(png("indexed PNG not expanded".into())),
     };
     Ok((w, h, rgb))
 }
@@ -240,11 +291,14 @@ pub fn load_fitted(
     fitter: &mut Fitter,
     width: u32,
     height: u32,
-) -> Result<Vec<u8>, String> {
+) -> Result<Vec<u8>, ImageError> {
     let (w, h, rgb) = load(path)?;
     let mut out = Vec::new();
     fitter
         .fit(&rgb, w, h, width, height, &mut out)
-        .map_err(|e| format!("{}: {e}", path.display()))?;
+        .map_err(|source| ImageError::Image {
+            path: path.to_path_buf(),
+            source,
+        })?;
     Ok(out)
 }

@@ -25,6 +25,22 @@ pub enum FrameError {
         /// The decoder's reason.
         why: String,
     },
+    /// A pixel format no decoder here reads (its four-character code).
+    #[error("no decoder for {0}")]
+    NoDecoder(String),
+    /// Not a PNG, or a PNG that does not decode.
+    #[error("{0}")]
+    Png(String),
+    /// The resizer refused the sizes (a side of zero).
+    #[error("resizing {}x{} to {}x{}: {why}", from.0, from.1, to.0, to.1)]
+    Resize {
+        /// The frame's width and height.
+        from: (u32, u32),
+        /// The size asked for.
+        to: (u32, u32),
+        /// The resizer's reason.
+        why: String,
+    },
     /// A raw frame of the wrong size for its format.
     #[error("{format} frame of {len} bytes, expected {expected} for {width}x{height}")]
     Size {

@@ -8,6 +8,7 @@
 //! types (about 3,200 functions, over a minute of every build of it); the
 //! pixels it computes are the same.
 
+use crate::mjpeg::FrameError;
 use fast_image_resize::images::{TypedImage, TypedImageRef};
 use fast_image_resize::pixels::U8x3;
 use fast_image_resize::{FilterType, ResizeAlg, ResizeOptions, Resizer};
@@ -45,13 +46,17 @@ impl Fitter {
         out_width: u32,
         out_height: u32,
         out: &mut Vec<u8>,
-    ) -> Result<(), String> {
+    ) -> Result<(), FrameError> {
         let len = out_width as usize * out_height as usize * 3;
-        if rgb.len() != width as usize * height as usize * 3 {
-            return Err(format!(
-                "{} bytes is not a {width}x{height} RGB frame",
-                rgb.len()
-            ));
+        let expected = width as usize * height as usize * 3;
+        if rgb.len() != expected {
+            return Err(FrameError::Size {
+                format: "RGB8",
+                len: rgb.len(),
+                expected,
+                width,
+                height,
+            });
         }
         out.clear();
         if (width, height) == (out_width, out_height) {
@@ -59,13 +64,17 @@ impl Fitter {
             return Ok(());
         }
         out.resize(len, 0);
-        let src =
-            TypedImageRef::<U8x3>::from_buffer(width, height, rgb).map_err(|e| e.to_string())?;
-        let mut dst = TypedImage::<U8x3>::from_buffer(out_width, out_height, out)
-            .map_err(|e| e.to_string())?;
+        let resize = |e: &dyn std::fmt::Display| FrameError::Resize {
+            from: (width, height),
+            to: (out_width, out_height),
+            why: e.to_string(),
+        };
+        let src = TypedImageRef::<U8x3>::from_buffer(width, height, rgb).map_err(|e| resize(&e))?;
+        let mut dst =
+            TypedImage::<U8x3>::from_buffer(out_width, out_height, out).map_err(|e| resize(&e))?;
         self.resizer
             .resize_typed(&src, &mut dst, &self.options)
-            .map_err(|e| e.to_string())
+            .map_err(|e| resize(&e))
     }
 }
 

@@ -148,17 +148,62 @@ impl FaultTarget {
 }
 
 impl FromStr for FaultTarget {
-    type Err = String;
+    type Err = FaultError;
 
-    fn from_str(s: &str) -> Result<Self, String> {
+    fn from_str(s: &str) -> Result<Self, FaultError> {
         FaultTarget::ALL
             .into_iter()
             .find(|t| t.path() == s.trim())
-            .ok_or_else(|| {
-                let all: Vec<&str> = FaultTarget::ALL.iter().map(|t| t.path()).collect();
-                format!("unknown device {s:?}; expected one of {}", all.join(", "))
-            })
+            .ok_or_else(|| FaultError::UnknownDevice(s.to_string()))
     }
+}
+
+/// Why a fault (`--fault DEVICE:KIND@T_S` or a profile's `[[faults]]`)
+/// was refused.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum FaultError {
+    /// No device of that name takes faults.
+    #[error("unknown device {0:?}; expected one of {all}", all = target_list())]
+    UnknownDevice(String),
+    /// The device takes no fault of that kind.
+    #[error("{} has no fault {kind:?}; expected one of {}", .target.path(), kind_list(*.target))]
+    UnknownKind {
+        /// The device.
+        target: FaultTarget,
+        /// The kind asked for.
+        kind: String,
+    },
+    /// An onset that is not seconds of run time in [0, 86400].
+    #[error(
+        "the time of {}:{kind} is {at_s}; expected seconds of run time in [0, 86400]",
+        .target.path()
+    )]
+    Onset {
+        /// The device.
+        target: FaultTarget,
+        /// The kind.
+        kind: &'static str,
+        /// The time given, s.
+        at_s: f64,
+    },
+    /// A `DEVICE:KIND@T_S` that does not read.
+    #[error("--fault {spec:?}: {why}; expected DEVICE:KIND@T_S, e.g. imu.left:disconnect@5")]
+    Spec {
+        /// As written.
+        spec: String,
+        /// Which part is wrong.
+        why: String,
+    },
+}
+
+fn target_list() -> String {
+    let all: Vec<&str> = FaultTarget::ALL.iter().map(|t| t.path()).collect();
+    all.join(", ")
+}
+
+fn kind_list(target: FaultTarget) -> String {
+    let kinds: Vec<&str> = target.kinds().iter().map(|(k, _)| *k).collect();
+    kinds.join(", ")
 }
 
 /// One injected fault.
@@ -183,24 +228,19 @@ struct RawFault {
 
 impl FaultSpec {
     /// A fault from its parts, checked.
-    pub fn new(device: &str, kind: &str, at_s: f64) -> Result<Self, String> {
+    pub fn new(device: &str, kind: &str, at_s: f64) -> Result<Self, FaultError> {
         let target: FaultTarget = device.parse()?;
         let kind = target
             .kinds()
             .iter()
             .find(|(k, _)| *k == kind.trim())
             .map(|(k, _)| *k)
-            .ok_or_else(|| {
-                let kinds: Vec<&str> = target.kinds().iter().map(|(k, _)| *k).collect();
-                format!(
-                    "{device} has no fault {kind:?}; expected one of {}",
-                    kinds.join(", ")
-                )
+            .ok_or_else(|| FaultError::UnknownKind {
+                target,
+                kind: kind.to_string(),
             })?;
         if !(at_s.is_finite() && (0.0..=86_400.0).contains(&at_s)) {
-            return Err(format!(
-                "the time of {device}:{kind} is {at_s}; expected seconds of run time in [0, 86400]"
-            ));
+            return Err(FaultError::Onset { target, kind, at_s });
         }
         Ok(Self { target, kind, at_s })
     }
@@ -230,12 +270,13 @@ impl Serialize for FaultSpec {
 }
 
 impl FromStr for FaultSpec {
-    type Err = String;
+    type Err = FaultError;
 
     /// `DEVICE:KIND@T_S`, e.g. `imu.left:disconnect@5`.
-    fn from_str(s: &str) -> Result<Self, String> {
-        let bad = |why: String| {
-            format!("--fault {s:?}: {why}; expected DEVICE:KIND@T_S, e.g. imu.left:disconnect@5")
+    fn from_str(s: &str) -> Result<Self, FaultError> {
+        let bad = |why: String| FaultError::Spec {
+            spec: s.to_string(),
+            why,
         };
         let (device, rest) = s
             .split_once(':')
@@ -248,7 +289,7 @@ impl FromStr for FaultSpec {
             .trim_end_matches('s')
             .parse()
             .map_err(|_| bad(format!("{at:?} is not a number of seconds")))?;
-        FaultSpec::new(device, kind, at_s).map_err(bad)
+        FaultSpec::new(device, kind, at_s).map_err(|e| bad(e.to_string()))
     }
 }
 
@@ -419,8 +460,22 @@ mod tests {
             ("camera:stall@-1", "expected seconds of run time"),
         ] {
             let e = bad.parse::<FaultSpec>().unwrap_err();
-            assert!(e.contains(names), "{bad}: {e}");
+            assert!(
+                matches!(&e, FaultError::Spec { spec, why } if spec == bad && why.contains(names)),
+                "{bad}: {e}"
+            );
         }
+        assert_eq!(
+            FaultSpec::new("motor.right", "explode", 1.0),
+            Err(FaultError::UnknownKind {
+                target: FaultTarget::Motor(Leg::Right),
+                kind: "explode".into()
+            })
+        );
+        assert!(matches!(
+            FaultSpec::new("camera", "stall", f64::NAN),
+            Err(FaultError::Onset { kind: "stall", .. })
+        ));
     }
 
     #[test]

@@ -38,7 +38,7 @@ pub mod world;
 
 pub use clock::RunClock;
 pub use devices::Devices;
-pub use inject::{FaultSpec, FaultTarget, Injection};
+pub use inject::{FaultError, FaultSpec, FaultTarget, Injection};
 pub use operator::Operator;
 pub use params::{ParamError, ParamSchema, ParamSpec, ParamType};
 pub use profile::{DeviceSection, Mismatch, Profile, ProfileDocument, ProfileError};
@@ -50,3 +50,4 @@ pub use registry::{
 pub use score::{RunScore, StepScorer};
 pub use session::{Pacing, RunFailure, RunReport, RunWorld, WorldPlugin, run_session};
 pub use virtual_time::{VirtualConfig, VirtualRun, World, run_virtual};
+pub use world::WorldError;

@@ -453,9 +453,24 @@ fn key_at(text: &str, at: usize) -> Option<String> {
         .map(|(dotted, _, _)| dotted)
 }
 
+/// Why a `--set key=value` could not be applied.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum OverrideError {
+    /// No `=` in it.
+    #[error("--set {0:?}: expected key=value")]
+    NoValue(String),
+    /// An empty key or an empty part of a dotted key (`a..b`).
+    #[error("--set {0:?}: expected a dotted key such as run.mode")]
+    Key(String),
+    /// A key that goes through a value as if it were a table
+    /// (`run.mode.x` where `run.mode` is a string).
+    #[error("{0} is a value, not a table")]
+    NotATable(String),
+}
+
 /// Applies `key=value` overrides (dotted keys; values parsed as TOML, a
 /// bare word being a string) to `table`, as `--set` does to a profile.
-pub fn apply_overrides(table: &mut toml::Table, overrides: &[String]) -> Result<(), String> {
+pub fn apply_overrides(table: &mut toml::Table, overrides: &[String]) -> Result<(), OverrideError> {
     for spec in overrides {
         let (path, value) = parse_override(spec)?;
         set_path(table, &path, value)?;
@@ -464,16 +479,14 @@ pub fn apply_overrides(table: &mut toml::Table, overrides: &[String]) -> Result<
 }
 
 /// Splits `key=value` and parses the value as TOML (a bare word is a string).
-fn parse_override(spec: &str) -> Result<(Vec<String>, toml::Value), String> {
+fn parse_override(spec: &str) -> Result<(Vec<String>, toml::Value), OverrideError> {
     let (key, value) = spec
         .split_once('=')
-        .ok_or_else(|| format!("--set {spec:?}: expected key=value"))?;
+        .ok_or_else(|| OverrideError::NoValue(spec.to_string()))?;
     let key = key.trim();
     let path: Vec<String> = key.split('.').map(|s| s.trim().to_string()).collect();
     if key.is_empty() || path.iter().any(|p| p.is_empty()) {
-        return Err(format!(
-            "--set {spec:?}: expected a dotted key such as run.mode"
-        ));
+        return Err(OverrideError::Key(spec.to_string()));
     }
     let value = value.trim();
     let parsed = format!("v = {value}")
@@ -484,8 +497,14 @@ fn parse_override(spec: &str) -> Result<(Vec<String>, toml::Value), String> {
     Ok((path, parsed))
 }
 
-fn set_path(table: &mut toml::Table, path: &[String], value: toml::Value) -> Result<(), String> {
-    let (last, parents) = path.split_last().ok_or("empty key")?;
+fn set_path(
+    table: &mut toml::Table,
+    path: &[String],
+    value: toml::Value,
+) -> Result<(), OverrideError> {
+    let (last, parents) = path
+        .split_last()
+        .ok_or_else(|| OverrideError::Key(String::new()))?;
     let mut at = table;
     for (i, part) in parents.iter().enumerate() {
         let entry = at
@@ -498,7 +517,7 @@ fn set_path(table: &mut toml::Table, path: &[String], value: toml::Value) -> Res
         }
         at = entry
             .as_table_mut()
-            .ok_or_else(|| format!("{} is a value, not a table", path[..=i].join(".")))?;
+            .ok_or_else(|| OverrideError::NotATable(path[..=i].join(".")))?;
     }
     at.insert(last.clone(), value);
     Ok(())
@@ -565,7 +584,8 @@ impl ProfileDocument {
         toml::from_str::<Document>(text).map_err(located)?;
         let mut overridden: Vec<(String, String)> = Vec::new();
         for spec in overrides {
-            let (path, value) = parse_override(spec).map_err(|m| error(None, None, m))?;
+            let (path, value) =
+                parse_override(spec).map_err(|e| error(None, None, e.to_string()))?;
             set_path(&mut table, &path, value)
                 .map_err(|m| error(None, Some(path.join(".")), format!("--set {spec}: {m}")))?;
             overridden.push((path.join("."), spec.clone()));
@@ -882,7 +902,18 @@ mod tests {
             parse_override("run.mode = vision-off").unwrap().1,
             toml::Value::String("vision-off".into())
         );
-        assert!(parse_override("no-equals").is_err());
-        assert!(parse_override("a..b=1").is_err());
+        assert_eq!(
+            parse_override("no-equals"),
+            Err(OverrideError::NoValue("no-equals".into()))
+        );
+        assert_eq!(
+            parse_override("a..b=1"),
+            Err(OverrideError::Key("a..b=1".into()))
+        );
+        let mut table: toml::Table = "[run]\nmode = \"vision-on\"".parse().unwrap();
+        assert_eq!(
+            apply_overrides(&mut table, &["run.mode.x=1".into()]),
+            Err(OverrideError::NotATable("run.mode".into()))
+        );
     }
 }

@@ -101,7 +101,7 @@ pub enum ReadError {
         /// What the OS said.
         source: std::io::Error,
     },
-    /// Not an MCAP file, or a message that does not decode.
+    /// Not an MCAP file, or records that do not hold together.
     #[error("{path}: {message}")]
     Format {
         /// The file.
@@ -109,6 +109,36 @@ pub enum ReadError {
         /// What is wrong, and where.
         message: String,
     },
+    /// A message whose payload is not what its topic carries.
+    #[error("{path}: {topic} message at log time {log_ns} ns: {source}")]
+    Message {
+        /// The file.
+        path: String,
+        /// The topic.
+        topic: String,
+        /// Its log time, ns.
+        log_ns: u64,
+        /// Why it does not decode.
+        #[source]
+        source: MessageError,
+    },
+}
+
+/// Why one message's payload does not decode.
+#[derive(Debug, thiserror::Error)]
+pub enum MessageError {
+    /// Not the JSON of the topic's schema.
+    #[error(transparent)]
+    Json(#[from] serde_json::Error),
+    /// A camera image in another format than JPEG.
+    #[error("format {0:?}, expected \"jpeg\"")]
+    ImageFormat(String),
+    /// A camera image whose data is not base64.
+    #[error("data: {0}")]
+    Base64(#[from] base64::DecodeError),
+    /// A topic exohal does not record.
+    #[error("unknown topic {0:?}")]
+    UnknownTopic(String),
 }
 
 impl Recording {
@@ -126,18 +156,15 @@ impl Recording {
     }
 
     /// Parses a recording held in memory, frames' JPEG included.
-    pub fn parse(bytes: &[u8]) -> Result<Self, String> {
+    pub fn parse(bytes: &[u8]) -> Result<Self, ReadError> {
         Self::parse_with(bytes, Pixels::Decode)
     }
 
-    /// Parses a recording held in memory (see [`Recording::read_with`]).
-    pub fn parse_with(bytes: &[u8], pixels: Pixels) -> Result<Self, String> {
+    /// Parses a recording held in memory (see [`Recording::read_with`]);
+    /// errors name it `(memory)`.
+    pub fn parse_with(bytes: &[u8], pixels: Pixels) -> Result<Self, ReadError> {
         RecordingReader::new(bytes, Some(bytes.len() as u64), pixels, "(memory)")
             .and_then(RecordingReader::collect_all)
-            .map_err(|e| match e {
-                ReadError::Format { message, .. } => message,
-                other => other.to_string(),
-            })
     }
 
     /// The resolved profile the run was recorded with (TOML), if recorded.
@@ -388,11 +415,13 @@ impl<R: Read> RecordingReader<R> {
                             ),
                         ));
                     };
-                    let recorded = decode(&topic, &data, self.pixels).map_err(|e| {
-                        format(
-                            &self.origin,
-                            format!("{topic} message at log time {log_ns} ns: {e}"),
-                        )
+                    let recorded = decode(&topic, &data, self.pixels).map_err(|source| {
+                        ReadError::Message {
+                            path: self.origin.clone(),
+                            topic: topic.clone(),
+                            log_ns,
+                            source,
+                        }
                     })?;
                     // A frame's JSON is its base64 JPEG again: kept once, decoded.
                     let json = if topic == topic::CAMERA {
@@ -547,9 +576,9 @@ fn leg_of(topics: [&str; 2], topic: &str) -> Option<usize> {
     topics.iter().position(|t| *t == topic)
 }
 
-fn decode(topic_name: &str, data: &[u8], pixels: Pixels) -> Result<Recorded, String> {
-    fn json<T: serde::de::DeserializeOwned>(data: &[u8]) -> Result<T, String> {
-        serde_json::from_slice(data).map_err(|e| e.to_string())
+fn decode(topic_name: &str, data: &[u8], pixels: Pixels) -> Result<Recorded, MessageError> {
+    fn json<T: serde::de::DeserializeOwned>(data: &[u8]) -> Result<T, MessageError> {
+        Ok(serde_json::from_slice(data)?)
     }
     if let Some(leg) = leg_of(topic::IMU, topic_name) {
         return Ok(Recorded::Imu(leg, json(data)?));
@@ -582,16 +611,14 @@ fn decode(topic_name: &str, data: &[u8], pixels: Pixels) -> Result<Recorded, Str
                 #[serde(borrow)]
                 format: std::borrow::Cow<'a, str>,
             }
-            let image: Image = serde_json::from_slice(data).map_err(|e| e.to_string())?;
+            let image: Image = serde_json::from_slice(data)?;
             if image.format != "jpeg" {
-                return Err(format!("format {:?}, expected \"jpeg\"", image.format));
+                return Err(MessageError::ImageFormat(image.format.into_owned()));
             }
             let jpeg = match pixels {
                 Pixels::Decode => {
                     use base64::Engine;
-                    base64::engine::general_purpose::STANDARD
-                        .decode(image.data.as_bytes())
-                        .map_err(|e| format!("data: {e}"))?
+                    base64::engine::general_purpose::STANDARD.decode(image.data.as_bytes())?
                 }
                 Pixels::Skip => Vec::new(),
             };
@@ -613,6 +640,6 @@ fn decode(topic_name: &str, data: &[u8], pixels: Pixels) -> Result<Recorded, Str
             let log: Log = json(data)?;
             Ok(Recorded::Log(log.level, log.message))
         }
-        other => Err(format!("unknown topic {other:?}")),
+        other => Err(MessageError::UnknownTopic(other.to_string())),
     }
 }

@@ -76,27 +76,29 @@ impl Registry {
     /// The plugin `spec` names on a command line: a built-in name, a
     /// library path (with a `/` or ending in the platform's library suffix),
     /// or a name found on the search path.
-    pub fn resolve(&self, spec: &str) -> Result<Arc<dyn Plugin>, String> {
+    pub fn resolve(&self, spec: &str) -> Result<Arc<dyn Plugin>, LoadError> {
         if let Some(p) = self.get(spec) {
             return Ok(p);
         }
         if spec.contains('/') || spec.ends_with(std::env::consts::DLL_SUFFIX) {
             return self
                 .load_library(Path::new(spec))
-                .map(|(_, p)| p as Arc<dyn Plugin>)
-                .map_err(|e| e.to_string());
+                .map(|(_, p)| p as Arc<dyn Plugin>);
         }
         match self.load_by_name(spec) {
             Ok(Some((_, p))) => Ok(p),
-            Ok(None) => Err(format!(
-                "no plugin {spec:?}: not built in, and none of {} exists",
-                self.candidates(spec)
-                    .iter()
-                    .map(|c| c.display().to_string())
-                    .collect::<Vec<_>>()
-                    .join(", ")
-            )),
-            Err(e) => Err(e.to_string()),
+            Ok(None) => Err(LoadError {
+                path: spec.to_string(),
+                message: format!(
+                    "not built in, and none of {} exists",
+                    self.candidates(spec)
+                        .iter()
+                        .map(|c| c.display().to_string())
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                ),
+            }),
+            Err(e) => Err(e),
         }
     }
 

@@ -83,9 +83,51 @@ pub enum SlcanLine {
     Other(String),
 }
 
+/// A frame line (`t`/`T`) that does not read.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("slcan line {line:?}: {fault}")]
+pub struct SlcanLineError {
+    /// The line, without its terminator.
+    pub line: String,
+    /// What is wrong with it.
+    pub fault: LineFault,
+}
+
+/// What is wrong with a frame line.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum LineFault {
+    /// Fewer characters than the identifier and length need.
+    #[error("too short for a frame")]
+    TooShort,
+    /// The identifier's digits are not hex.
+    #[error("identifier is not hex")]
+    IdentifierNotHex,
+    /// The length digit is not 0-8.
+    #[error("length is not 0-8")]
+    Length,
+    /// The data digits are not twice the length (or that and a 4-digit
+    /// timestamp).
+    #[error("{announced} data bytes announced, {digits} hex digits follow")]
+    DataLength {
+        /// Bytes the length digit says.
+        announced: usize,
+        /// Hex digits after it.
+        digits: usize,
+    },
+    /// The data digits are not hex.
+    #[error("data is not hex")]
+    DataNotHex,
+    /// An identifier beyond 11 (`t`) or 29 (`T`) bits.
+    #[error("identifier out of range")]
+    IdentifierRange,
+}
+
 /// Parses one line (without its terminator); `Err` names what is wrong.
-pub fn parse_line(line: &str) -> Result<SlcanLine, String> {
-    let bad = |why: &str| format!("slcan line {line:?}: {why}");
+pub fn parse_line(line: &str) -> Result<SlcanLine, SlcanLineError> {
+    let bad = |fault| SlcanLineError {
+        line: line.to_string(),
+        fault,
+    };
     let Some(kind) = line.chars().next() else {
         return Ok(SlcanLine::Ok);
     };
@@ -96,30 +138,31 @@ pub fn parse_line(line: &str) -> Result<SlcanLine, String> {
         _ => return Ok(SlcanLine::Other(line.to_string())),
     };
     if !line.is_ascii() || line.len() < 1 + id_digits + 1 {
-        return Err(bad("too short for a frame"));
+        return Err(bad(LineFault::TooShort));
     }
     let id = u32::from_str_radix(&line[1..1 + id_digits], 16)
-        .map_err(|_| bad("identifier is not hex"))?;
+        .map_err(|_| bad(LineFault::IdentifierNotHex))?;
     let len = line[1 + id_digits..2 + id_digits]
         .parse::<usize>()
         .ok()
         .filter(|l| *l <= 8)
-        .ok_or_else(|| bad("length is not 0-8"))?;
+        .ok_or_else(|| bad(LineFault::Length))?;
     let data = &line[2 + id_digits..];
     // Some adapters append a 4-digit timestamp (`Z1`): accept and ignore it.
     if data.len() != 2 * len && data.len() != 2 * len + 4 {
-        return Err(bad(&format!(
-            "{len} data bytes announced, {} hex digits follow",
-            data.len()
-        )));
+        return Err(bad(LineFault::DataLength {
+            announced: len,
+            digits: data.len(),
+        }));
     }
     let mut bytes = [0u8; 8];
     for (i, b) in bytes.iter_mut().enumerate().take(len) {
-        *b = u8::from_str_radix(&data[2 * i..2 * i + 2], 16).map_err(|_| bad("data is not hex"))?;
+        *b = u8::from_str_radix(&data[2 * i..2 * i + 2], 16)
+            .map_err(|_| bad(LineFault::DataNotHex))?;
     }
     CanFrame::new(id, id_digits == 8, &bytes[..len])
         .map(SlcanLine::Frame)
-        .ok_or_else(|| bad("identifier out of range"))
+        .ok_or_else(|| bad(LineFault::IdentifierRange))
 }
 
 /// A CAN bus behind an slcan adapter.
@@ -315,8 +358,29 @@ mod tests {
         );
         assert_eq!(parse_line("z"), Ok(SlcanLine::Sent));
         assert_eq!(parse_line("V1013"), Ok(SlcanLine::Other("V1013".into())));
-        for bad in ["t12", "t1239", "t1232AA", "T1FFFFFFFF0", "tXYZ0"] {
-            assert!(parse_line(bad).is_err(), "{bad}");
+        for (bad, fault) in [
+            ("t12", LineFault::TooShort),
+            ("t1239", LineFault::Length),
+            (
+                "t1232AA",
+                LineFault::DataLength {
+                    announced: 2,
+                    digits: 2,
+                },
+            ),
+            ("T1FFFFFFFF0", LineFault::Length),
+            ("T3FFFFFFF0", LineFault::IdentifierRange),
+            ("tXYZ0", LineFault::IdentifierNotHex),
+            ("t1231GG", LineFault::DataNotHex),
+        ] {
+            assert_eq!(
+                parse_line(bad),
+                Err(SlcanLineError {
+                    line: bad.into(),
+                    fault
+                }),
+                "{bad}"
+            );
         }
     }
 

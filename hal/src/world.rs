@@ -9,7 +9,31 @@ use crate::plugin::BodyMotion;
 use crate::profile::Profile;
 use crate::virtual_time::World;
 use std::any::Any;
+use std::path::PathBuf;
 use std::sync::Arc;
+
+/// Why a world did not open.
+#[derive(Debug, thiserror::Error)]
+pub enum WorldError {
+    /// The profile has no table of this world (`world`, `replay`).
+    #[error("the profile has no [{0}]")]
+    NoTable(&'static str),
+    /// A key of the world's tables whose value cannot work; the key is
+    /// the profile's (`world.segments`, `replay.file`).
+    #[error(transparent)]
+    Param(#[from] ParamError),
+    /// A recording to play back that cannot be read.
+    #[error(transparent)]
+    Recording(#[from] crate::recording::ReadError),
+    /// A file that reads but holds no run to play back.
+    #[error("{}: {why}", .path.display())]
+    NoRun {
+        /// The file.
+        path: PathBuf,
+        /// What it lacks.
+        why: String,
+    },
+}
 
 /// What device plugins downcast, from [`crate::BuildContext::world`], to
 /// find the world they share.
@@ -45,5 +69,5 @@ pub trait WorldPlugin: Send + Sync {
     fn check(&self, profile: &Profile) -> Result<(), ParamError>;
 
     /// Opens the world of `profile` (which it serves).
-    fn open(&self, profile: &Profile) -> Result<RunWorld, String>;
+    fn open(&self, profile: &Profile) -> Result<RunWorld, WorldError>;
 }

@@ -83,7 +83,7 @@ pub fn emulate_ak60(args: &EmulateAk60Args) -> Result<()> {
         other => anyhow::bail!("--mode {other:?}: expected servo, mit or mit-v3"),
     };
     use exohal_ak60::faults::DriveFaults;
-    let faults = DriveFaults::parse(&args.faults).map_err(anyhow::Error::msg)?;
+    let faults = DriveFaults::parse(&args.faults)?;
     for warning in DriveFaults::old_spellings(&args.faults) {
         eprintln!("warning: --fault {warning}");
     }

@@ -114,7 +114,7 @@ pub fn eval(args: &EvalArgs) -> Result<()> {
                         "seed": r.info.seed,
                         "evaluation": r.evaluation,
                     }),
-                    Err(e) => serde_json::json!({"file": input.name, "error": e}),
+                    Err(e) => serde_json::json!({"file": input.name, "error": e.to_string()}),
                 })
                 .collect();
             let doc = serde_json::json!({"files": files, "pooled": pooled});

@@ -127,13 +127,15 @@ pub enum PsiMode {
 }
 
 impl FromStr for PsiMode {
-    type Err = String;
+    type Err = crate::types::UnknownName;
     fn from_str(s: &str) -> Result<Self, Self::Err> {
         match s {
             "paper" => Ok(PsiMode::Paper),
             "smoothed" => Ok(PsiMode::Smoothed),
-            other => Err(format!(
-                "unknown psi variant {other:?}, expected paper or smoothed"
+            other => Err(crate::types::UnknownName::new(
+                "psi variant",
+                other,
+                "paper or smoothed",
             )),
         }
     }

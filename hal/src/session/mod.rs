@@ -110,7 +110,7 @@ pub fn run_session(
             )));
         }
         [] => None,
-        [one] => Some(one.open(profile).map_err(setup)?),
+        [one] => Some(one.open(profile).map_err(|e| setup(e.to_string()))?),
         several => {
             let tables: Vec<String> = several.iter().map(|w| format!("[{}]", w.table())).collect();
             return Err(setup(format!(
@@ -444,10 +444,7 @@ pub fn run_session(
             drop(sink);
             let path = recorder.path().display().to_string();
             // A failed recording does not cost the run its summary.
-            match recorder.finish() {
-                Ok(stats) => Some((path, Ok(stats))),
-                Err(e) => Some((path, Err(e.to_string()))),
-            }
+            Some((path, recorder.finish()))
         }
         None => None,
     };

@@ -4,7 +4,7 @@
 use crate::inject::fault_device;
 use crate::profile::Profile;
 use crate::real_time::RealTimeRun;
-use crate::record::RecordStats;
+use crate::record::{RecordError, RecordStats};
 use crate::report::StepReport;
 use crate::score::RunScore;
 use exohal_core::Leg;
@@ -331,7 +331,7 @@ pub(super) fn summarise(
     tracking_rms: [f64; 2],
     safety_events: Vec<SafetyEventSummary>,
     injected_faults: Vec<InjectedFaultSummary>,
-    recording: Option<&(String, Result<RecordStats, String>)>,
+    recording: Option<&(String, Result<RecordStats, RecordError>)>,
     started: SystemTime,
     wall_time_s: f64,
     cpu_time_s: f64,
@@ -390,7 +390,8 @@ pub(super) fn summarise(
                 bytes: stats.bytes,
             })
         }),
-        recording_error: recording.and_then(|(_, stats)| stats.as_ref().err().cloned()),
+        recording_error: recording
+            .and_then(|(_, stats)| stats.as_ref().err().map(|e| e.to_string())),
         stop_errors: realtime.map(|r| r.stop_errors.clone()).unwrap_or_default(),
         replay_stopped: None,
         classifier_engine: None,

@@ -113,25 +113,57 @@ impl std::fmt::Display for DriveFault {
     }
 }
 
+/// An emulated drive's fault spec that does not read.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[error("fault {spec:?}: {why}; expected {}", DriveFaults::SYNTAX)]
+pub struct DriveFaultError {
+    /// The spec as written.
+    pub spec: String,
+    /// What is wrong with it.
+    pub why: DriveSpecFault,
+}
+
+/// What is wrong with a drive fault spec.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum DriveSpecFault {
+    /// No `name=value`.
+    #[error("no '='")]
+    NoValue,
+    /// A value that is not a finite number at or above zero.
+    #[error("not a number >= 0")]
+    NotANumber,
+    /// A `drop` probability above one.
+    #[error("a probability is at most 1")]
+    NotAProbability,
+    /// A fault the emulator does not know.
+    #[error("unknown fault {0:?}")]
+    Unknown(String),
+}
+
 impl DriveFaults {
     /// The syntax of [`DriveFaults::parse`].
     pub const SYNTAX: &'static str = "drop=P, silent=S, over-temperature=S, over-current=S, bus-off=S, hot=S, diverge=S (P a probability, S seconds)";
 
     /// Faults from `name=value` specs, e.g. `["drop=0.01", "silent=5"]`.
-    pub fn parse(specs: &[String]) -> Result<Self, String> {
+    pub fn parse(specs: &[String]) -> Result<Self, DriveFaultError> {
         let mut f = DriveFaults::default();
         for spec in specs {
-            let bad = |why: &str| format!("fault {spec:?}: {why}; expected {}", Self::SYNTAX);
-            let (name, value) = spec.split_once('=').ok_or_else(|| bad("no '='"))?;
+            let bad = |why| DriveFaultError {
+                spec: spec.clone(),
+                why,
+            };
+            let (name, value) = spec
+                .split_once('=')
+                .ok_or_else(|| bad(DriveSpecFault::NoValue))?;
             let v: f64 = value
                 .trim()
                 .parse()
                 .ok()
                 .filter(|v: &f64| v.is_finite() && *v >= 0.0)
-                .ok_or_else(|| bad("not a number >= 0"))?;
+                .ok_or_else(|| bad(DriveSpecFault::NotANumber))?;
             match DriveFault::from_name(name.trim()) {
                 Some(DriveFault::Drop) if v > 1.0 => {
-                    return Err(bad("a probability is at most 1"));
+                    return Err(bad(DriveSpecFault::NotAProbability));
                 }
                 Some(DriveFault::Drop) => f.drop = v,
                 Some(timed) => {
@@ -139,7 +171,7 @@ impl DriveFaults {
                         *onset = Some(v);
                     }
                 }
-                None => return Err(bad(&format!("unknown fault {:?}", name.trim()))),
+                None => return Err(bad(DriveSpecFault::Unknown(name.trim().to_string()))),
             }
         }
         Ok(f)
@@ -277,20 +309,16 @@ mod tests {
         let warnings = DriveFaults::old_spellings(&old);
         assert_eq!(warnings.len(), 2, "{warnings:?}");
         assert!(warnings[0].contains("\"bus-off=2\""), "{warnings:?}");
+        let why = |spec: &str| DriveFaults::parse(&[spec.into()]).unwrap_err().why;
+        assert_eq!(why("warp=1"), DriveSpecFault::Unknown("warp".into()));
+        assert_eq!(why("drop=2"), DriveSpecFault::NotAProbability);
+        assert_eq!(why("silent"), DriveSpecFault::NoValue);
+        assert_eq!(why("silent=soon"), DriveSpecFault::NotANumber);
+        let e = DriveFaults::parse(&["drop=2".into()]).unwrap_err();
         assert!(
-            DriveFaults::parse(&["warp=1".into()])
-                .unwrap_err()
-                .contains("warp")
-        );
-        assert!(
-            DriveFaults::parse(&["drop=2".into()])
-                .unwrap_err()
-                .contains("at most 1")
-        );
-        assert!(
-            DriveFaults::parse(&["silent".into()])
-                .unwrap_err()
-                .contains("no '='")
+            e.to_string()
+                .contains("\"drop=2\": a probability is at most 1"),
+            "{e}"
         );
     }
 

@@ -194,26 +194,52 @@ pub enum BusSpec {
     Emulated,
 }
 
+/// Why a `bus` does not name a bus.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum BusError {
+    /// Nothing given.
+    #[error(
+        "give the CAN interface (\"can0\"), an slcan adapter (\"slcan:/dev/ttyACM0\") or \"emulate\""
+    )]
+    Empty,
+    /// `slcan:` without a port.
+    #[error("slcan: give the adapter's port, e.g. \"slcan:/dev/ttyACM0\"")]
+    NoPort,
+    /// Not a network interface's name (a path, perhaps: an slcan port).
+    #[error(
+        "{0:?} is not a network interface name (at most 15 characters, no '/'); an slcan adapter is \"slcan:{0}\""
+    )]
+    NotAnInterface(String),
+}
+
+/// A word that is not one of its choices.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("expected {expected}, found {found:?}")]
+pub struct ChoiceError {
+    /// The choices.
+    pub expected: &'static str,
+    /// What was given.
+    pub found: String,
+}
+
 impl BusSpec {
     /// Reads `bus` (`can0`, `slcan:/dev/ttyACM0`, `emulate`).
-    pub fn parse(bus: &str) -> Result<BusSpec, String> {
+    pub fn parse(bus: &str) -> Result<BusSpec, BusError> {
         let bus = bus.trim();
         if bus.is_empty() {
-            return Err("give the CAN interface (\"can0\"), an slcan adapter (\"slcan:/dev/ttyACM0\") or \"emulate\"".into());
+            return Err(BusError::Empty);
         }
         if bus == EMULATE {
             return Ok(BusSpec::Emulated);
         }
         if let Some(port) = bus.strip_prefix(SLCAN_PREFIX) {
             if port.is_empty() {
-                return Err("slcan: give the adapter's port, e.g. \"slcan:/dev/ttyACM0\"".into());
+                return Err(BusError::NoPort);
             }
             return Ok(BusSpec::Slcan(port.to_string()));
         }
         if bus.len() > 15 || bus.contains('/') || bus.contains(char::is_whitespace) {
-            return Err(format!(
-                "{bus:?} is not a network interface name (at most 15 characters, no '/'); an slcan adapter is \"slcan:{bus}\""
-            ));
+            return Err(BusError::NotAnInterface(bus.to_string()));
         }
         Ok(BusSpec::SocketCan(bus.to_string()))
     }
@@ -239,22 +265,26 @@ impl BusSpec {
 }
 
 /// Parses `"output"` / `"rotor"`.
-pub fn parse_position_side(s: &str) -> Result<PositionSide, String> {
+pub fn parse_position_side(s: &str) -> Result<PositionSide, ChoiceError> {
     match s {
         "output" => Ok(PositionSide::Output),
         "rotor" => Ok(PositionSide::Rotor),
-        other => Err(format!("expected \"output\" or \"rotor\", got {other:?}")),
+        other => Err(ChoiceError {
+            expected: "\"output\" or \"rotor\"",
+            found: other.to_string(),
+        }),
     }
 }
 
 /// Parses `"celsius"` / `"offset40"`.
-pub fn parse_temperature_byte(s: &str) -> Result<TemperatureByte, String> {
+pub fn parse_temperature_byte(s: &str) -> Result<TemperatureByte, ChoiceError> {
     match s {
         "celsius" => Ok(TemperatureByte::Celsius),
         "offset40" => Ok(TemperatureByte::Offset40),
-        other => Err(format!(
-            "expected \"celsius\" or \"offset40\", got {other:?}"
-        )),
+        other => Err(ChoiceError {
+            expected: "\"celsius\" or \"offset40\"",
+            found: other.to_string(),
+        }),
     }
 }
 
@@ -621,13 +651,18 @@ mod tests {
             Ok(BusSpec::Slcan("/dev/ttyACM0".into()))
         );
         assert_eq!(BusSpec::parse("emulate"), Ok(BusSpec::Emulated));
-        assert!(
-            BusSpec::parse("/dev/ttyACM0")
-                .unwrap_err()
-                .contains("slcan:/dev/ttyACM0")
+        let e = BusSpec::parse("/dev/ttyACM0").unwrap_err();
+        assert_eq!(e, BusError::NotAnInterface("/dev/ttyACM0".into()));
+        assert!(e.to_string().contains("\"slcan:/dev/ttyACM0\""), "{e}");
+        assert_eq!(BusSpec::parse(""), Err(BusError::Empty));
+        assert_eq!(BusSpec::parse("slcan:"), Err(BusError::NoPort));
+        assert_eq!(
+            parse_position_side("stator"),
+            Err(ChoiceError {
+                expected: "\"output\" or \"rotor\"",
+                found: "stator".into()
+            })
         );
-        assert!(BusSpec::parse("").is_err());
-        assert!(BusSpec::parse("slcan:").is_err());
     }
 
     #[test]

@@ -129,6 +129,36 @@ pub struct Faults {
 /// The step of the `jump` fault, rad.
 pub const JUMP_RAD: f64 = 1.2;
 
+/// An emulator fault spec that does not read.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[error("fault {spec:?}: {why}; expected {}", Faults::SYNTAX)]
+pub struct FaultSpecError {
+    /// The spec as written.
+    pub spec: String,
+    /// What is wrong with it.
+    pub why: SpecFault,
+}
+
+/// What is wrong with an emulator fault spec.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum SpecFault {
+    /// No `name=value`.
+    #[error("no '='")]
+    NoValue,
+    /// A value that is not a finite number at or above zero.
+    #[error("{0:?} is not a number >= 0")]
+    NotANumber(String),
+    /// A probability above one.
+    #[error("{0} is not a probability")]
+    NotAProbability(f64),
+    /// An `overrun` burst that is not a whole number of at least one.
+    #[error("the burst is a whole number >= 1")]
+    Burst,
+    /// A fault the emulator does not know.
+    #[error("unknown fault {0:?}")]
+    Unknown(String),
+}
+
 impl Faults {
     /// The syntax [`Faults::add`] accepts, for help texts.
     pub const SYNTAX: &'static str = "drop=P, garbage=P, overrun=P[:BURST], slow=MS[:P], disconnect=S, silent=S, noise=S, overrun-from=S, jump=S, calibration-lost=S (P a probability 0-1, S seconds from the start: of the run when a profile serves the emulator, else of the emulator)";
@@ -137,24 +167,29 @@ impl Faults {
     /// `overrun=0.02:5` (probability, burst length), `slow=30:0.5` (ms,
     /// probability; alone, every reply), `disconnect=10` (seconds), `silent=5`
     /// (seconds).
-    pub fn add(&mut self, spec: &str) -> Result<(), String> {
-        let bad = |why: &str| format!("fault {spec:?}: {why}; expected {}", Faults::SYNTAX);
-        let (name, value) = spec.split_once('=').ok_or_else(|| bad("no '='"))?;
+    pub fn add(&mut self, spec: &str) -> Result<(), FaultSpecError> {
+        let bad = |why| FaultSpecError {
+            spec: spec.to_string(),
+            why,
+        };
+        let (name, value) = spec
+            .split_once('=')
+            .ok_or_else(|| bad(SpecFault::NoValue))?;
         let (first, second) = match value.split_once(':') {
             Some((a, b)) => (a, Some(b)),
             None => (value, None),
         };
-        let number = |s: &str| -> Result<f64, String> {
+        let number = |s: &str| -> Result<f64, FaultSpecError> {
             s.trim()
                 .parse::<f64>()
                 .ok()
                 .filter(|v| v.is_finite() && *v >= 0.0)
-                .ok_or_else(|| bad(&format!("{s:?} is not a number >= 0")))
+                .ok_or_else(|| bad(SpecFault::NotANumber(s.to_string())))
         };
-        let probability = |s: &str| -> Result<f64, String> {
+        let probability = |s: &str| -> Result<f64, FaultSpecError> {
             let p = number(s)?;
             if p > 1.0 {
-                return Err(bad(&format!("{p} is not a probability")));
+                return Err(bad(SpecFault::NotAProbability(p)));
             }
             Ok(p)
         };
@@ -169,7 +204,7 @@ impl Faults {
                         .parse::<u32>()
                         .ok()
                         .filter(|b| *b >= 1)
-                        .ok_or_else(|| bad("the burst is a whole number >= 1"))?,
+                        .ok_or_else(|| bad(SpecFault::Burst))?,
                     None => 3,
                 };
             }
@@ -186,13 +221,13 @@ impl Faults {
             "overrun-from" => self.overrun_after_s = Some(number(first)?),
             "jump" => self.jump_after_s = Some(number(first)?),
             "calibration-lost" => self.calibration_lost_after_s = Some(number(first)?),
-            other => return Err(bad(&format!("unknown fault {other:?}"))),
+            other => return Err(bad(SpecFault::Unknown(other.to_string()))),
         }
         Ok(())
     }
 
     /// The faults of `specs`.
-    pub fn parse(specs: &[String]) -> Result<Faults, String> {
+    pub fn parse(specs: &[String]) -> Result<Faults, FaultSpecError> {
         let mut f = Faults::default();
         for s in specs {
             f.add(s)?;
@@ -891,9 +926,9 @@ pub fn serve(
 }
 
 impl FromStr for Faults {
-    type Err = String;
+    type Err = FaultSpecError;
     /// Comma-separated fault specs, as [`Faults::add`] takes them.
-    fn from_str(s: &str) -> Result<Self, String> {
+    fn from_str(s: &str) -> Result<Self, FaultSpecError> {
         let mut f = Faults::default();
         for spec in s.split(',').filter(|p| !p.trim().is_empty()) {
             f.add(spec.trim())?;
@@ -1100,9 +1135,22 @@ mod tests {
         assert_eq!(f.overrun_burst, 5);
         assert_eq!((f.slow, f.slow_ms), (1.0, 30.0));
         assert_eq!(f.disconnect_after_s, Some(2.0));
-        for bad in ["drop", "drop=2", "overrun=0.1:0", "warp=1", "slow=-3"] {
+        for (bad, why) in [
+            ("drop", SpecFault::NoValue),
+            ("drop=2", SpecFault::NotAProbability(2.0)),
+            ("overrun=0.1:0", SpecFault::Burst),
+            ("warp=1", SpecFault::Unknown("warp".into())),
+            ("slow=-3", SpecFault::NotANumber("-3".into())),
+        ] {
             let e = bad.parse::<Faults>().unwrap_err();
-            assert!(e.contains(bad.split(':').next().unwrap()), "{e}");
+            assert_eq!(
+                e,
+                FaultSpecError {
+                    spec: bad.into(),
+                    why
+                }
+            );
+            assert!(e.to_string().contains(bad), "{e}");
         }
     }
 }

@@ -46,28 +46,43 @@ impl SignedAxis {
     }
 }
 
+/// Why axes do not describe how a sensor sits.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum AxisError {
+    /// Not one of `+x -x +y -y +z -z`.
+    #[error("{0:?} is not an axis: expected one of +x -x +y -y +z -z")]
+    NotAnAxis(String),
+    /// The up and forward axes are the same sensor axis.
+    #[error("up axis {up} and forward axis {forward} must be different sensor axes")]
+    SameAxis {
+        /// Up the thigh.
+        up: SignedAxis,
+        /// Forward.
+        forward: SignedAxis,
+    },
+    /// An axis remap that repeats an axis or mirrors the frame.
+    #[error(
+        "[{}, {}, {}] is not a rotation: name each of x, y, z once, with signs that keep the frame right-handed",
+        .0[0], .0[1], .0[2]
+    )]
+    NotARotation([SignedAxis; 3]),
+}
+
 impl FromStr for SignedAxis {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
+    type Err = AxisError;
+    fn from_str(s: &str) -> Result<Self, AxisError> {
+        let not_an_axis = || AxisError::NotAnAxis(s.to_string());
         let (negative, name) = match s.trim().as_bytes() {
             [b'+', n] => (false, *n),
             [b'-', n] => (true, *n),
             [n] => (false, *n),
-            _ => {
-                return Err(format!(
-                    "{s:?} is not an axis: expected one of +x -x +y -y +z -z"
-                ));
-            }
+            _ => return Err(not_an_axis()),
         };
         let axis = match name.to_ascii_lowercase() {
             b'x' => 0,
             b'y' => 1,
             b'z' => 2,
-            _ => {
-                return Err(format!(
-                    "{s:?} is not an axis: expected one of +x -x +y -y +z -z"
-                ));
-            }
+            _ => return Err(not_an_axis()),
         };
         Ok(Self { axis, negative })
     }
@@ -97,11 +112,9 @@ impl Mounting {
         up: SignedAxis,
         forward: SignedAxis,
         standing_offset_rad: f64,
-    ) -> Result<Self, String> {
+    ) -> Result<Self, AxisError> {
         if up.axis == forward.axis {
-            return Err(format!(
-                "up axis {up} and forward axis {forward} must be different sensor axes"
-            ));
+            return Err(AxisError::SameAxis { up, forward });
         }
         let (up, forward) = (up.vector(), forward.vector());
         let right = forward.cross(&up);
@@ -204,8 +217,14 @@ mod tests {
             assert_eq!(a.to_string().parse::<SignedAxis>(), Ok(a));
         }
         assert_eq!("y".parse::<SignedAxis>(), Ok(SignedAxis::new(1, false)));
-        assert!("+w".parse::<SignedAxis>().unwrap_err().contains("+w"));
-        assert!(Mounting::new(SignedAxis::new(0, false), SignedAxis::new(0, true), 0.0).is_err());
+        assert_eq!(
+            "+w".parse::<SignedAxis>(),
+            Err(AxisError::NotAnAxis("+w".into()))
+        );
+        assert!(matches!(
+            Mounting::new(SignedAxis::new(0, false), SignedAxis::new(0, true), 0.0),
+            Err(AxisError::SameAxis { .. })
+        ));
     }
 
     #[test]

@@ -3,7 +3,7 @@
 //! matrix they stand for meet. The sensor's bring-up writes them, the
 //! emulator applies them, the plugin checks a profile's remap with them.
 
-use crate::mounting::SignedAxis;
+use crate::mounting::{AxisError, SignedAxis};
 use nalgebra::Matrix3;
 
 /// The reset remap: X, Y, Z from chip x, y, z.
@@ -15,7 +15,7 @@ pub const IDENTITY_REMAP: [SignedAxis; 3] = [
 
 /// AXIS_MAP_CONFIG and AXIS_MAP_SIGN of a remap, if it is a rotation (each
 /// chip axis once, right-handed).
-pub fn remap_registers(remap: [SignedAxis; 3]) -> Result<(u8, u8), String> {
+pub fn remap_registers(remap: [SignedAxis; 3]) -> Result<(u8, u8), AxisError> {
     let mut config = 0u8;
     let mut sign = 0u8;
     for (i, a) in remap.iter().enumerate() {
@@ -26,10 +26,7 @@ pub fn remap_registers(remap: [SignedAxis; 3]) -> Result<(u8, u8), String> {
     }
     match remap_rotation(config, sign) {
         Some(_) => Ok((config, sign)),
-        None => Err(format!(
-            "[{}, {}, {}] is not a rotation: name each of x, y, z once, with signs that keep the frame right-handed",
-            remap[0], remap[1], remap[2]
-        )),
+        None => Err(AxisError::NotARotation(remap)),
     }
 }
 
@@ -98,6 +95,9 @@ mod tests {
         let m = remap_rotation(config, sign).unwrap();
         assert_eq!(m[(0, 1)], 1.0);
         assert_eq!(m[(2, 2)], -1.0);
-        assert!(remap_registers([SignedAxis::new(0, false); 3]).is_err());
+        assert_eq!(
+            remap_registers([SignedAxis::new(0, false); 3]),
+            Err(AxisError::NotARotation([SignedAxis::new(0, false); 3]))
+        );
     }
 }

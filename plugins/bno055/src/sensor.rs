@@ -205,47 +205,69 @@ impl CalibrationProfile {
     }
 
     /// Reads a profile saved by [`CalibrationProfile::save`].
-    pub fn load(path: &Path) -> Result<Self, String> {
-        let text = std::fs::read_to_string(path).map_err(|e| {
-            format!(
-                "{}: cannot read the calibration profile: {e}",
-                path.display()
-            )
+    pub fn load(path: &Path) -> Result<Self, CalibrationFileError> {
+        let text = std::fs::read_to_string(path).map_err(|source| CalibrationFileError::Io {
+            path: path.to_path_buf(),
+            doing: "cannot read the calibration profile",
+            source,
         })?;
-        toml::from_str(&text).map_err(|e| {
-            format!(
-                "{}: not a BNO055 calibration profile: {}",
-                path.display(),
-                e.message()
-            )
+        toml::from_str(&text).map_err(|e| CalibrationFileError::Format {
+            path: path.to_path_buf(),
+            why: e.message().to_string(),
         })
     }
 
     /// Writes the profile to `path` (through a temporary file, so that a
     /// crash never leaves half a profile).
-    pub fn save(&self, path: &Path, note: &str) -> Result<(), String> {
-        let body = toml::to_string(self).map_err(|e| e.to_string())?;
+    pub fn save(&self, path: &Path, note: &str) -> Result<(), CalibrationFileError> {
+        // Eleven integers: TOML writes them whatever their values.
+        let body = toml::to_string(self).map_err(|e| CalibrationFileError::Format {
+            path: path.to_path_buf(),
+            why: e.to_string(),
+        })?;
         let text = format!(
             "# BNO055 calibration profile (registers 0x55-0x6A), {note}.\n# Restored at start-up in CONFIG mode; delete it to calibrate afresh.\n{body}"
         );
         if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-            std::fs::create_dir_all(dir).map_err(|e| {
-                format!(
-                    "{}: cannot create the folder for the calibration profile: {e}",
-                    dir.display()
-                )
+            std::fs::create_dir_all(dir).map_err(|source| CalibrationFileError::Io {
+                path: dir.to_path_buf(),
+                doing: "cannot create the folder for the calibration profile",
+                source,
             })?;
         }
         let tmp = path.with_extension("tmp");
         std::fs::write(&tmp, text)
             .and_then(|()| std::fs::rename(&tmp, path))
-            .map_err(|e| {
-                format!(
-                    "{}: cannot save the calibration profile: {e}",
-                    path.display()
-                )
+            .map_err(|source| CalibrationFileError::Io {
+                path: path.to_path_buf(),
+                doing: "cannot save the calibration profile",
+                source,
             })
     }
+}
+
+/// Why a calibration profile file could not be read or written.
+#[derive(Debug, thiserror::Error)]
+pub enum CalibrationFileError {
+    /// The file (or its folder) could not be read or written.
+    #[error("{}: {doing}: {source}", .path.display())]
+    Io {
+        /// The file or folder.
+        path: std::path::PathBuf,
+        /// What was being done.
+        doing: &'static str,
+        /// The system's reason.
+        #[source]
+        source: std::io::Error,
+    },
+    /// A file that is not a calibration profile.
+    #[error("{}: not a BNO055 calibration profile: {why}", .path.display())]
+    Format {
+        /// The file.
+        path: std::path::PathBuf,
+        /// The TOML reader's reason.
+        why: String,
+    },
 }
 
 /// Block of registers one sample reads: GYR (0x14) to CALIB_STAT (0x35).

@@ -84,6 +84,61 @@ pub struct Choice {
     pub fps: f64,
 }
 
+/// Why a listing did not parse, or why no mode fits a request.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum CapsError {
+    /// A line of a `v4l2-ctl --list-formats-ext` listing that does not
+    /// read.
+    #[error("line {line}: {why}: {text:?}")]
+    Listing {
+        /// Its number, from 1.
+        line: usize,
+        /// What it lacks.
+        why: &'static str,
+        /// The line, trimmed.
+        text: String,
+    },
+    /// The camera does not offer the format at all.
+    #[error("the camera has no {fourcc} format; it offers {}", list(.offered))]
+    NoFormat {
+        /// The format asked for.
+        fourcc: FourCc,
+        /// The formats it has.
+        offered: Vec<FourCc>,
+    },
+    /// The format, but no size of it at the rate.
+    #[error(
+        "the camera offers no {} mode of at least {}x{} at {} fps; it offers {}",
+        .want.fourcc, .want.width, .want.height, .want.fps, modes(.offered)
+    )]
+    NoMode {
+        /// What was asked for.
+        want: Request,
+        /// The format's modes.
+        offered: Vec<Mode>,
+    },
+}
+
+fn list(formats: &[FourCc]) -> String {
+    formats
+        .iter()
+        .map(FourCc::to_string)
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+/// `WxH@FPS`, each with its highest rate.
+fn modes(modes: &[Mode]) -> String {
+    modes
+        .iter()
+        .map(|m| {
+            let top = m.fps.iter().copied().fold(0.0, f64::max);
+            format!("{}x{}@{top}", m.width, m.height)
+        })
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
 impl Capabilities {
     /// The formats offered, in the driver's order.
     pub fn formats(&self) -> Vec<FourCc> {
@@ -98,12 +153,16 @@ impl Capabilities {
 
     /// Reads a `v4l2-ctl --list-formats-ext` listing (discrete sizes and
     /// intervals, as UVC webcams report them).
-    pub fn parse_listing(text: &str) -> Result<Capabilities, String> {
+    pub fn parse_listing(text: &str) -> Result<Capabilities, CapsError> {
         let mut caps = Capabilities::default();
         let mut fourcc = None;
         for (n, line) in text.lines().enumerate() {
             let line = line.trim();
-            let bad = |why: &str| format!("line {}: {why}: {line:?}", n + 1);
+            let bad = |why: &'static str| CapsError::Listing {
+                line: n + 1,
+                why,
+                text: line.to_string(),
+            };
             if line.starts_with('[') {
                 let code = line
                     .split('\'')
@@ -146,7 +205,7 @@ impl Capabilities {
     /// that does (the frame is cropped and resized anyway). The rate is the
     /// lowest offered at or above the wanted one. An error lists what the
     /// camera offers.
-    pub fn negotiate(&self, want: &Request) -> Result<Choice, String> {
+    pub fn negotiate(&self, want: &Request) -> Result<Choice, CapsError> {
         let rate_for = |m: &Mode| {
             m.fps
                 .iter()
@@ -171,33 +230,20 @@ impl Capabilities {
         }
         let formats = self.formats();
         if !formats.contains(&want.fourcc) {
-            return Err(format!(
-                "the camera has no {} format; it offers {}",
-                want.fourcc,
-                formats
-                    .iter()
-                    .map(|f| f.to_string())
-                    .collect::<Vec<_>>()
-                    .join(", ")
-            ));
+            return Err(CapsError::NoFormat {
+                fourcc: want.fourcc,
+                offered: formats,
+            });
         }
-        let offered: Vec<String> = self
-            .modes
-            .iter()
-            .filter(|m| m.fourcc == want.fourcc)
-            .map(|m| {
-                let top = m.fps.iter().copied().fold(0.0, f64::max);
-                format!("{}x{}@{top}", m.width, m.height)
-            })
-            .collect();
-        Err(format!(
-            "the camera offers no {} mode of at least {}x{} at {} fps; it offers {}",
-            want.fourcc,
-            want.width,
-            want.height,
-            want.fps,
-            offered.join(", ")
-        ))
+        Err(CapsError::NoMode {
+            want: *want,
+            offered: self
+                .modes
+                .iter()
+                .filter(|m| m.fourcc == want.fourcc)
+                .cloned()
+                .collect(),
+        })
     }
 }
 
@@ -249,7 +295,9 @@ mod tests {
             .negotiate(&want(FourCc::YUYV, 1280, 720, 30.0))
             .unwrap_err();
         assert!(
-            e.contains("1280x720@10") && e.contains("no YUYV mode"),
+            matches!(&e, CapsError::NoMode { offered, .. } if offered.iter().any(|m| (m.width, m.height) == (1280, 720)))
+                && e.to_string().contains("1280x720@10")
+                && e.to_string().contains("no YUYV mode"),
             "{e}"
         );
         // At 30 fps YUYV is 640x480 at most... or 800x448, the smallest
@@ -273,7 +321,7 @@ mod tests {
             .negotiate(&want(FourCc(*b"H264"), 640, 480, 30.0))
             .unwrap_err();
         assert!(
-            e.contains("no H264 format") && e.contains("YUYV, MJPG"),
+            e.to_string().contains("no H264 format") && e.to_string().contains("YUYV, MJPG"),
             "{e}"
         );
     }
@@ -282,6 +330,17 @@ mod tests {
     fn a_listing_that_does_not_parse_names_its_line() {
         let e = Capabilities::parse_listing("\t[0]: 'MJPG'\n\t\tSize: Discrete 640by480\n")
             .unwrap_err();
-        assert!(e.starts_with("line 2"), "{e}");
+        assert!(
+            matches!(
+                &e,
+                CapsError::Listing {
+                    line: 2,
+                    why: "a size that is not WxH",
+                    ..
+                }
+            ),
+            "{e}"
+        );
+        assert!(e.to_string().starts_with("line 2"), "{e}");
     }
 }

@@ -8,7 +8,7 @@
 
 use crate::caps::{Capabilities, Choice, FourCc, Mode, Request};
 use exohal_core::{Camera, DeviceError, ErrorKind, Frame, PixelFormat};
-use exohal_frames::mjpeg;
+use exohal_frames::mjpeg::{self, FrameError};
 use exohal_frames::resize::Fitter;
 use exohal_frames::yuyv;
 use exohal_hal::RunClock;
@@ -201,15 +201,15 @@ pub fn decode_and_fit(
     height: u32,
     scratch: &mut Vec<u8>,
     out: &mut Vec<u8>,
-) -> Result<(), String> {
+) -> Result<(), FrameError> {
     if choice.fourcc == FourCc::MJPG {
-        let (w, h, rgb) = mjpeg::decode_rgb(data).map_err(|e| e.to_string())?;
+        let (w, h, rgb) = mjpeg::decode_rgb(data)?;
         fitter.fit(&rgb, w, h, width, height, out)
     } else if choice.fourcc == FourCc::YUYV {
-        yuyv::to_rgb(data, choice.width, choice.height, scratch).map_err(|e| e.to_string())?;
+        yuyv::to_rgb(data, choice.width, choice.height, scratch)?;
         fitter.fit(scratch, choice.width, choice.height, width, height, out)
     } else {
-        Err(format!("no decoder for {}", choice.fourcc))
+        Err(FrameError::NoDecoder(choice.fourcc.to_string()))
     }
 }
 
@@ -464,7 +464,7 @@ impl Drop for V4l2Camera {
 
 /// The V4L2 capture devices (`/dev/video*` that can capture), with their
 /// driver names and what they offer.
-pub fn list_devices() -> Vec<(String, String, Result<Capabilities, String>)> {
+pub fn list_devices() -> Vec<(String, String, std::io::Result<Capabilities>)> {
     let mut out = Vec::new();
     for node in v4l::context::enum_devices() {
         let path = node.path().display().to_string();
@@ -480,11 +480,7 @@ pub fn list_devices() -> Vec<(String, String, Result<Capabilities, String>)> {
         {
             continue;
         }
-        out.push((
-            path,
-            caps.card,
-            enumerate(&device).map_err(|e| e.to_string()),
-        ));
+        out.push((path, caps.card, enumerate(&device)));
     }
     out.sort_by(|a, b| a.0.cmp(&b.0));
     out

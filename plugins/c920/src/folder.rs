@@ -115,6 +115,7 @@ impl Camera for FolderCamera {
                             });
                         }
                         Err(why) => {
+                            let why = why.to_string();
                             skipped_in_a_row += 1;
                             let mut s = lock(&slot);
                             if !s.bad.contains(&why) {

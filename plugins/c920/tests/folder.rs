@@ -4,7 +4,8 @@
 
 use exohal_c920::folder::{FolderCamera, FolderConfig};
 use exohal_core::{Camera, Terrain};
-use exohal_frames::images::{ImageSet, load};
+use exohal_frames::images::{ImageError, ImageSet, load};
+use exohal_frames::mjpeg::FrameError;
 use exohal_hal::RunClock;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
@@ -87,12 +88,19 @@ fn a_csv_index_labels_the_images_and_its_mistakes_are_named_by_line() {
     assert!(set.labelled());
     std::fs::write(dir.join("bad.csv"), "x.jpg,DS\ny.jpg,ramp\n").unwrap();
     let e = ImageSet::open(&dir, Some(&dir.join("bad.csv"))).unwrap_err();
-    assert!(e.contains("line 2") && e.contains("\"ramp\""), "{e}");
+    assert!(
+        matches!(&e, ImageError::Index { line: 2, why, .. } if why.contains("\"ramp\"")),
+        "{e}"
+    );
     std::fs::write(dir.join("missing.csv"), "z.jpg,LG\n").unwrap();
     let e = ImageSet::open(&dir, Some(&dir.join("missing.csv"))).unwrap_err();
-    assert!(e.contains("line 1") && e.contains("z.jpg"), "{e}");
+    assert!(
+        matches!(&e, ImageError::Index { line: 1, why, .. } if why.contains("z.jpg")),
+        "{e}"
+    );
     let e = ImageSet::open(&fresh("empty"), None).unwrap_err();
-    assert!(e.contains("no JPEG or PNG images"), "{e}");
+    assert!(matches!(e, ImageError::NoImages(_)), "{e}");
+    assert!(e.to_string().contains("no JPEG or PNG images"), "{e}");
 }
 
 #[test]
@@ -197,7 +205,10 @@ fn pngs_of_every_colour_type_and_depth_decode_to_rgb() {
     );
     std::fs::write(dir.join("broken.png"), b"\x89PNG\r\n\x1a\nnot really").unwrap();
     let e = load(&dir.join("broken.png")).unwrap_err();
-    assert!(e.contains("broken.png"), "{e}");
+    assert!(
+        matches!(&e, ImageError::Image { path, source: FrameError::Png(_) } if path.ends_with("broken.png")),
+        "{e}"
+    );
     jpeg(&dir.join("ok.jpg"), 24, 8, [250, 250, 250]);
     let (w, h, rgb) = load(&dir.join("ok.jpg")).unwrap();
     assert_eq!((w, h), (24, 8));

@@ -7,9 +7,11 @@
 //! the convolutions at load; [`builtin`] holds the models compiled into
 //! the binary (`builtin:sim-terrain`). [`model`] adds the metadata (classes, input
 //! size, normalisation) and the preprocessing of a camera frame;
-//! [`plugin`] is the `candle` classifier plugin.
+//! [`plugin`] is the `candle` classifier plugin; [`error`] says why a
+//! model did not load or run.
 
 pub mod builtin;
+pub mod error;
 pub mod fast;
 pub mod model;
 pub mod plugin;
@@ -20,6 +22,7 @@ pub mod weights;
 pub mod winograd;
 pub mod workers;
 
+pub use error::{ModelError, PackError};
 pub use fast::FastResNet18;
 pub use model::{Engine, EngineChoice, IsaChoice, ModelMeta, TerrainModel};
 pub use resnet::ResNet18;

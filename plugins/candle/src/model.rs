@@ -6,6 +6,7 @@
 //! its own), else the defaults:
 //! classes IS, LG, DS in that order, 400x400 input, ImageNet mean and std.
 
+use crate::error::ModelError;
 use crate::fast::FastResNet18;
 use crate::resnet::ResNet18;
 use crate::simd::{Isa, IsaName};
@@ -71,10 +72,14 @@ pub struct MetaKeys {
 }
 
 /// `"IS"` or `"name=IS"`.
-fn class(spec: &str) -> Result<(String, Terrain), String> {
+fn class(spec: &str) -> Result<(String, Terrain), ModelError> {
     let (name, terrain) = spec.split_once('=').unwrap_or((spec, spec));
     let terrain: Terrain = terrain.trim().parse().map_err(|e| {
-        format!("class {spec:?}: {e} (write a class as a terrain, IS, or as name=terrain, IS-S=IS)")
+        ModelError::param(
+            "classes",
+            "a terrain (IS) or name=terrain (IS-S=IS) for each class",
+            format!("{spec:?}: {e}"),
+        )
     })?;
     Ok((name.trim().to_string(), terrain))
 }
@@ -82,24 +87,28 @@ fn class(spec: &str) -> Result<(String, Terrain), String> {
 impl ModelMeta {
     /// Checks that a network of `width` and `classes` outputs fits this
     /// metadata.
-    pub fn agrees_with(&self, path: &Path, width: usize, classes: usize) -> Result<(), String> {
+    pub fn agrees_with(&self, path: &Path, width: usize, classes: usize) -> Result<(), ModelError> {
         if let Some(w) = self.width.filter(|w| *w != width) {
-            return Err(format!(
-                "{}: the network has width {width}, its metadata says {w}",
-                path.display()
-            ));
+            return Err(ModelError::Metadata {
+                path: path.to_path_buf(),
+                network: format!("width {width}"),
+                meta: format!("says {w}"),
+            });
         }
         if classes != self.classes.len() {
-            return Err(format!(
-                "{}: the network has {classes} outputs, its metadata names {} classes ({})",
-                path.display(),
-                self.classes.len(),
-                self.classes
-                    .iter()
-                    .map(|(n, _)| n.as_str())
-                    .collect::<Vec<_>>()
-                    .join(", ")
-            ));
+            return Err(ModelError::Metadata {
+                path: path.to_path_buf(),
+                network: format!("{classes} outputs"),
+                meta: format!(
+                    "names {} classes ({})",
+                    self.classes.len(),
+                    self.classes
+                        .iter()
+                        .map(|(n, _)| n.as_str())
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                ),
+            });
         }
         Ok(())
     }
@@ -114,34 +123,42 @@ impl ModelMeta {
     pub fn resolve(
         weights: impl Into<WeightsSource>,
         keys: &MetaKeys,
-    ) -> Result<ModelMeta, String> {
+    ) -> Result<ModelMeta, ModelError> {
         let beside: MetaKeys = match weights.into().metadata()? {
-            Some((file, text)) => toml::from_str(&text)
-                .map_err(|e| format!("{}: {}", file.display(), e.message().trim()))?,
+            Some((file, text)) => toml::from_str(&text).map_err(|e| ModelError::Format {
+                path: file,
+                why: e.message().trim().to_string(),
+            })?,
             None => MetaKeys::default(),
         };
         let mut meta = ModelMeta::default();
         let classes = keys.classes.as_ref().or(beside.classes.as_ref());
         if let Some(classes) = classes {
             if classes.is_empty() {
-                return Err("classes: expected at least one class".into());
+                return Err(ModelError::param(
+                    "classes",
+                    "at least one class",
+                    "an empty array",
+                ));
             }
             meta.classes = classes.iter().map(|c| class(c)).collect::<Result<_, _>>()?;
         }
         meta.input_size = keys.input_size.or(beside.input_size).unwrap_or(400);
         if !(32..=4096).contains(&meta.input_size) {
-            return Err(format!(
-                "input_size: expected 32 to 4096 pixels, got {}",
-                meta.input_size
+            return Err(ModelError::param(
+                "input_size",
+                "32 to 4096 pixels",
+                meta.input_size,
             ));
         }
         meta.width = keys.width.or(beside.width);
         meta.mean = keys.mean.or(beside.mean).unwrap_or(IMAGENET_MEAN);
         meta.std = keys.std.or(beside.std).unwrap_or(IMAGENET_STD);
         if meta.std.iter().any(|s| !(s.is_finite() && *s > 0.0)) {
-            return Err(format!(
-                "std: expected positive numbers, got {:?}",
-                meta.std
+            return Err(ModelError::param(
+                "std",
+                "positive numbers",
+                format!("{:?}", meta.std),
             ));
         }
         Ok(meta)
@@ -171,14 +188,16 @@ impl Engine {
 }
 
 impl std::str::FromStr for Engine {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
+    type Err = ModelError;
+    fn from_str(s: &str) -> Result<Self, ModelError> {
         match s {
             "fast" => Ok(Engine::Fast),
             // `candle` is what profiles said before `stock`.
             "stock" | "candle" => Ok(Engine::Stock),
-            other => Err(format!(
-                "engine: expected \"fast\" (packed kernels for AVX-512F or AVX2+FMA) or \"stock\" (candle's conv2d), got {other:?}"
+            other => Err(ModelError::param(
+                "engine",
+                "\"fast\" (packed kernels for AVX-512F or AVX2+FMA) or \"stock\" (candle's conv2d)",
+                format!("{other:?}"),
             )),
         }
     }
@@ -195,15 +214,19 @@ pub enum IsaChoice {
 }
 
 impl std::str::FromStr for IsaChoice {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
+    type Err = ModelError;
+    fn from_str(s: &str) -> Result<Self, ModelError> {
         if s == "auto" {
             return Ok(IsaChoice::Auto);
         }
         IsaName::parse(s).map(IsaChoice::Named).ok_or_else(|| {
-            format!(
-                "isa: expected \"auto\", \"avx512f\", \"avx2\" or \"portable\", got {s:?} (this CPU has {})",
-                crate::simd::cpu_flags()
+            ModelError::param(
+                "isa",
+                format!(
+                    "\"auto\", \"avx512f\", \"avx2\" or \"portable\" (this CPU has {})",
+                    crate::simd::cpu_flags()
+                ),
+                format!("{s:?}"),
             )
         })
     }
@@ -230,22 +253,28 @@ impl EngineChoice {
     /// for candle's stock path. Err where the choice cannot run here (an
     /// ISA this CPU lacks, named with the CPU's flags; an ISA with the
     /// stock engine; the fast engine on a GPU by name).
-    pub fn resolve(self, device: &Device) -> Result<Option<Isa>, String> {
+    pub fn resolve(self, device: &Device) -> Result<Option<Isa>, ModelError> {
         match (self.engine, self.isa) {
             (Engine::Stock, IsaChoice::Auto) => Ok(None),
-            (Engine::Stock, IsaChoice::Named(isa)) => Err(format!(
-                "isa = {:?} picks the fast engine's kernels, and engine = \"stock\" has none",
-                isa.key()
+            (Engine::Stock, IsaChoice::Named(isa)) => Err(ModelError::param(
+                "isa",
+                "\"auto\" with engine = \"stock\" (a named ISA picks the fast engine's kernels, and engine = \"stock\" has none)",
+                format!("{:?}", isa.key()),
             )),
-            (Engine::Fast, IsaChoice::Named(isa)) if !device.is_cpu() => Err(format!(
-                "isa = {:?}: the fast engine runs on the CPU, and device is not \"cpu\"",
-                isa.key()
+            (Engine::Fast, IsaChoice::Named(isa)) if !device.is_cpu() => Err(ModelError::param(
+                "isa",
+                "\"auto\" off the CPU (the fast engine runs on the CPU, and device is not \"cpu\")",
+                format!("{:?}", isa.key()),
             )),
             (Engine::Fast, _) if !device.is_cpu() => Ok(None),
             (Engine::Fast, IsaChoice::Auto) => Ok(Isa::detect()),
-            (Engine::Fast, IsaChoice::Named(isa)) => Isa::require(isa)
-                .map(Some)
-                .map_err(|e| format!("isa = {:?}: {e}", isa.key())),
+            (Engine::Fast, IsaChoice::Named(isa)) => Isa::require(isa).map(Some).map_err(|e| {
+                ModelError::param(
+                    "isa",
+                    "kernels this CPU runs (or \"auto\")",
+                    format!("{:?}: {e}", isa.key()),
+                )
+            }),
         }
     }
 }
@@ -283,7 +312,7 @@ impl TerrainModel {
         source: impl Into<WeightsSource>,
         meta: ModelMeta,
         device: &Device,
-    ) -> Result<Self, String> {
+    ) -> Result<Self, ModelError> {
         Self::load_on(source, meta, device, Engine::Fast)
     }
 
@@ -296,17 +325,21 @@ impl TerrainModel {
         meta: ModelMeta,
         device: &Device,
         engine: impl Into<EngineChoice>,
-    ) -> Result<Self, String> {
+    ) -> Result<Self, ModelError> {
         let isa = engine.into().resolve(device)?;
         let source = source.into();
         let name = source.name();
         let net = ResNet18::load(Weights::load(&source)?, device)?;
         meta.agrees_with(&name, net.width(), net.classes())?;
         let fast = match isa {
-            Some(isa) => Some(
-                FastResNet18::from_net(&net, isa)
-                    .map_err(|e| format!("{}: {e}", name.display()))?,
-            ),
+            Some(isa) => {
+                Some(
+                    FastResNet18::from_net(&net, isa).map_err(|source| ModelError::Pack {
+                        path: name.clone(),
+                        source,
+                    })?,
+                )
+            }
             None => None,
         };
         Ok(Self {
@@ -333,7 +366,7 @@ impl TerrainModel {
     /// that the fast engine's buffers exist before the first real frame:
     /// a real-time run's first classification then allocates nothing
     /// (and, under `mlockall`, faults no page in beside the control loop).
-    pub fn warm_up(&mut self) -> Result<(), String> {
+    pub fn warm_up(&mut self) -> Result<(), ModelError> {
         let side = self.meta.input_size;
         let grey = vec![128u8; (side * side * 3) as usize];
         self.probabilities_of(&grey, side, side).map(|_| ())
@@ -361,7 +394,7 @@ impl TerrainModel {
 
     /// The network's input for an RGB8 image: fitted to the input size
     /// (centred crop, bilinear), scaled to [0, 1], normalised, NCHW.
-    pub fn input(&mut self, rgb: &[u8], width: u32, height: u32) -> Result<Tensor, String> {
+    pub fn input(&mut self, rgb: &[u8], width: u32, height: u32) -> Result<Tensor, ModelError> {
         let size = self.meta.input_size;
         self.fitter
             .fit(rgb, width, height, size, size, &mut self.fitted)?;
@@ -374,12 +407,11 @@ impl TerrainModel {
                     (f32::from(px[ch]) / 255.0 - self.meta.mean[ch]) / self.meta.std[ch];
             }
         }
-        Tensor::from_slice(
+        Ok(Tensor::from_slice(
             &self.input,
             (1, 3, size as usize, size as usize),
             self.net.device(),
-        )
-        .map_err(|e| e.to_string())
+        )?)
     }
 
     /// The network's probabilities, one per class of the metadata.
@@ -388,7 +420,7 @@ impl TerrainModel {
         rgb: &[u8],
         width: u32,
         height: u32,
-    ) -> Result<Vec<f32>, String> {
+    ) -> Result<Vec<f32>, ModelError> {
         self.probabilities_of(rgb, width, height)
             .map(<[f32]>::to_vec)
     }
@@ -400,15 +432,14 @@ impl TerrainModel {
         rgb: &[u8],
         width: u32,
         height: u32,
-    ) -> Result<&[f32], String> {
+    ) -> Result<&[f32], ModelError> {
         let Some(fast) = self.fast.as_mut() else {
             let x = self.input(rgb, width, height)?;
             let p = self
                 .net
                 .probabilities(&x)
                 .and_then(|p| p.flatten_all())
-                .and_then(|p| p.to_vec1::<f32>())
-                .map_err(|e| e.to_string())?;
+                .and_then(|p| p.to_vec1::<f32>())?;
             self.probabilities.clear();
             self.probabilities.extend_from_slice(&p);
             return Ok(&self.probabilities);
@@ -441,13 +472,13 @@ impl TerrainModel {
 
     /// A frame classified: probabilities summed per terrain, the top one
     /// with its confidence.
-    pub fn classify(&mut self, frame: &Frame) -> Result<Classification, String> {
+    pub fn classify(&mut self, frame: &Frame) -> Result<Classification, ModelError> {
         match frame.format {
             PixelFormat::Rgb8 => {
                 self.probabilities_of(&frame.data, frame.width, frame.height)?;
             }
             PixelFormat::Jpeg => {
-                let (w, h, rgb) = mjpeg::decode_rgb(&frame.data).map_err(|e| e.to_string())?;
+                let (w, h, rgb) = mjpeg::decode_rgb(&frame.data)?;
                 self.probabilities_of(&rgb, w, h)?;
             }
         }

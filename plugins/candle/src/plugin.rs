@@ -14,6 +14,7 @@
 //! neither (an ARM board) the fast engine is candle's stock path. A named
 //! ISA the CPU lacks is an error that says what the CPU has.
 
+use crate::error::ModelError;
 use crate::model::{Engine, EngineChoice, IsaChoice, MetaKeys, ModelMeta, TerrainModel};
 use crate::weights::WeightsSource;
 use candle_core::Device;
@@ -81,18 +82,21 @@ impl Default for CandleParams {
 }
 
 impl CandleParams {
-    fn device(&self) -> Result<Device, String> {
+    fn device(&self) -> Result<Device, ModelError> {
+        let device = |expected: &str, found: String| ModelError::param("device", expected, found);
         match self.device.as_str() {
             "cpu" => Ok(Device::Cpu),
-            "cuda" if cfg!(feature = "cuda") => {
-                Device::new_cuda(0).map_err(|e| format!("device = \"cuda\": {e}"))
-            }
-            "cuda" => Err("device = \"cuda\": this exohal was built without the cuda feature (cargo build --features exohal-candle/cuda)".into()),
-            other => Err(format!("device: expected \"cpu\" or \"cuda\", got {other:?}")),
+            "cuda" if cfg!(feature = "cuda") => Device::new_cuda(0)
+                .map_err(|e| device("a device that opens", format!("\"cuda\": {e}"))),
+            "cuda" => Err(device(
+                "\"cpu\": this exohal was built without the cuda feature (cargo build --features exohal-candle/cuda)",
+                "\"cuda\"".into(),
+            )),
+            other => Err(device("\"cpu\" or \"cuda\"", format!("{other:?}"))),
         }
     }
 
-    fn engine(&self) -> Result<EngineChoice, String> {
+    fn engine(&self) -> Result<EngineChoice, ModelError> {
         Ok(EngineChoice {
             engine: self.engine.parse::<Engine>()?,
             isa: self.isa.parse::<IsaChoice>()?,
@@ -100,7 +104,7 @@ impl CandleParams {
     }
 
     /// The weights named.
-    pub fn source(&self) -> Result<WeightsSource, String> {
+    pub fn source(&self) -> Result<WeightsSource, ModelError> {
         WeightsSource::parse(&self.weights)
     }
 
@@ -127,35 +131,18 @@ impl CandleParams {
     }
 
     /// [`CandleParams::check`] as a parameter error: the key a problem is
-    /// with, and what it was.
+    /// with, and what it was ([`ModelError::into_param_error`]).
     pub fn check_params(&self) -> Result<ModelMeta, ParamError> {
-        self.check().map_err(|message| {
-            let key = if message.starts_with("device") {
-                "device"
-            } else if message.contains("engine") {
-                "engine"
-            } else if message.contains("isa") {
-                "isa"
-            } else {
-                "weights"
-            };
-            ParamError::new(key, "a model that loads and fits its metadata", message)
-        })
+        self.check().map_err(ModelError::into_param_error)
     }
 
     /// Checks every key, that the weights are there, and that their
     /// network's width and outputs fit the metadata, loading no tensor.
-    pub fn check(&self) -> Result<ModelMeta, String> {
+    pub fn check(&self) -> Result<ModelMeta, ModelError> {
         let device = self.device()?;
         self.engine()?.resolve(&device)?;
         let source = self.source()?;
-        if !source.exists() {
-            return Err(format!(
-                "{}: no such file (`weights` names a safetensors file, a PyTorch .pth state_dict, or a built-in model: {})",
-                source.name().display(),
-                crate::builtin::names()
-            ));
-        }
+        source.must_exist()?;
         let meta = ModelMeta::resolve(&source, &self.meta)?;
         // The file's tensor shapes, read without loading the tensors.
         let shapes = crate::weights::shapes(&source)?;
@@ -183,7 +170,7 @@ impl CandleClassifier {
         }
     }
 
-    fn config_error(&self, message: String) -> DeviceError {
+    fn config_error(&self, message: ModelError) -> DeviceError {
         DeviceError::new(
             ErrorKind::Config,
             format!("[{}] candle: {message}", self.section),

@@ -10,16 +10,13 @@
 //! the bias becomes `beta - mean gamma / sqrt(var + eps)` (computed in f64,
 //! stored in f32), so inference runs convolutions only.
 
+use crate::error::ModelError;
 use crate::weights::Weights;
 use candle_core::{D, DType, Device, Tensor};
 use candle_nn::{Conv2d, Conv2dConfig, Linear, Module};
 
 /// torchvision's `BatchNorm2d` epsilon.
 pub const BATCH_NORM_EPS: f64 = 1e-5;
-
-fn c(e: candle_core::Error) -> String {
-    e.to_string()
-}
 
 /// A convolution with its batch norm folded in.
 fn conv_bn(
@@ -29,7 +26,7 @@ fn conv_bn(
     (inputs, outputs, kernel): (usize, usize, usize),
     (stride, padding): (usize, usize),
     device: &Device,
-) -> Result<Conv2d, String> {
+) -> Result<Conv2d, ModelError> {
     let weight = w.take(
         &format!("{conv}.weight"),
         &[outputs, inputs, kernel, kernel],
@@ -48,7 +45,11 @@ fn conv_bn(
             bias.to_dtype(DType::F32)?.to_device(device)?,
         ))
     };
-    let (weight, bias) = fold().map_err(|e| format!("folding `{bn}` into `{conv}`: {e}"))?;
+    let (weight, bias) = fold().map_err(|source| ModelError::Tensor {
+        path: w.path().to_path_buf(),
+        what: format!("folding `{bn}` into `{conv}`"),
+        source: Box::new(source),
+    })?;
     Ok(Conv2d::new(
         weight,
         Some(bias),
@@ -77,7 +78,7 @@ impl BasicBlock {
         outputs: usize,
         stride: usize,
         device: &Device,
-    ) -> Result<Self, String> {
+    ) -> Result<Self, ModelError> {
         let conv1 = conv_bn(
             w,
             &format!("{name}.conv1"),
@@ -128,32 +129,44 @@ impl BasicBlock {
 pub fn dimensions(
     path: &std::path::Path,
     shape: impl Fn(&str) -> Option<Vec<usize>>,
-) -> Result<(usize, usize), String> {
+) -> Result<(usize, usize), ModelError> {
+    let shape_error = |tensor: &str, found: Vec<usize>, expected: String| ModelError::Shape {
+        path: path.to_path_buf(),
+        tensor: tensor.into(),
+        found,
+        expected,
+    };
+    let missing = |tensor: &str, context: &str| ModelError::MissingTensor {
+        path: path.to_path_buf(),
+        tensor: tensor.into(),
+        context: context.into(),
+    };
     let width = match shape("conv1.weight") {
         Some(s) if s.len() == 4 && s[1] == 3 && s[2] == 7 && s[3] == 7 && s[0] > 0 => s[0],
         Some(s) => {
-            return Err(format!(
-                "{}: tensor `conv1.weight` has shape {s:?}, expected [width, 3, 7, 7] (torchvision's ResNet-18 stem)",
-                path.display()
+            return Err(shape_error(
+                "conv1.weight",
+                s,
+                "[width, 3, 7, 7] (torchvision's ResNet-18 stem)".into(),
             ));
         }
         None => {
-            return Err(format!(
-                "{}: tensor `conv1.weight` is missing: not a torchvision ResNet state_dict",
-                path.display()
+            return Err(missing(
+                "conv1.weight",
+                ": not a torchvision ResNet state_dict",
             ));
         }
     };
     let classes = match shape("fc.weight") {
         Some(s) if s.len() == 2 && s[1] == 8 * width && s[0] > 0 => s[0],
         Some(s) => {
-            return Err(format!(
-                "{}: tensor `fc.weight` has shape {s:?}, expected [classes, {}]",
-                path.display(),
-                8 * width
+            return Err(shape_error(
+                "fc.weight",
+                s,
+                format!("[classes, {}]", 8 * width),
             ));
         }
-        None => return Err(format!("{}: tensor `fc.weight` is missing", path.display())),
+        None => return Err(missing("fc.weight", "")),
     };
     Ok((width, classes))
 }
@@ -190,7 +203,7 @@ impl ResNet18 {
     /// output channels) and class count (`fc.weight`'s rows) it reads. Every
     /// tensor must be there with torchvision's name and shape, and nothing
     /// else may be.
-    pub fn load(mut weights: Weights, device: &Device) -> Result<Self, String> {
+    pub fn load(mut weights: Weights, device: &Device) -> Result<Self, ModelError> {
         let (width, classes) = dimensions(weights.path(), |name| weights.shape(name))?;
         let stem = conv_bn(&mut weights, "conv1", "bn1", (3, width, 7), (2, 3), device)?;
         let mut blocks = Vec::with_capacity(8);
@@ -207,7 +220,18 @@ impl ResNet18 {
         let fc_weight = weights.take("fc.weight", &[classes, 8 * width])?;
         let fc_bias = weights.take("fc.bias", &[classes])?;
         let to = |t: Tensor| t.to_dtype(DType::F32).and_then(|t| t.to_device(device));
-        let fc = Linear::new(to(fc_weight).map_err(c)?, Some(to(fc_bias).map_err(c)?));
+        let tensor = |what: &'static str| {
+            let path = weights.path().to_path_buf();
+            move |source| ModelError::Tensor {
+                path,
+                what: what.into(),
+                source: Box::new(source),
+            }
+        };
+        let fc = Linear::new(
+            to(fc_weight).map_err(tensor("tensor `fc.weight`"))?,
+            Some(to(fc_bias).map_err(tensor("tensor `fc.bias`"))?),
+        );
         weights.finish()?;
         Ok(Self {
             width,

@@ -5,6 +5,7 @@
 //! is left over is an error too (a file of another network).
 
 use crate::builtin::{self, BuiltinModel};
+use crate::error::ModelError;
 use candle_core::{DType, Device, Tensor};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -22,12 +23,13 @@ pub enum WeightsSource {
 impl WeightsSource {
     /// `builtin:NAME` (an error listing the built-in models when there is
     /// no such model), or else a path.
-    pub fn parse(spec: &str) -> Result<Self, String> {
+    pub fn parse(spec: &str) -> Result<Self, ModelError> {
         match spec.strip_prefix(builtin::PREFIX) {
             Some(name) => builtin::find(name).map(Self::Builtin).ok_or_else(|| {
-                format!(
-                    "{spec}: no such built-in model; built in: {}",
-                    builtin::names()
+                ModelError::param(
+                    "weights",
+                    format!("a built-in model ({}) or a path", builtin::names()),
+                    format!("{spec:?}, no such built-in model"),
                 )
             }),
             None => Ok(Self::File(PathBuf::from(spec))),
@@ -45,19 +47,33 @@ impl WeightsSource {
     /// The metadata file that goes with the weights, as (where it is, its
     /// text): the `.toml` beside a file when there is one, a built-in
     /// model's own.
-    pub fn metadata(&self) -> Result<Option<(PathBuf, String)>, String> {
+    pub fn metadata(&self) -> Result<Option<(PathBuf, String)>, ModelError> {
         match self {
             Self::File(path) => {
                 let file = path.with_extension("toml");
                 if !file.is_file() {
                     return Ok(None);
                 }
-                let text = std::fs::read_to_string(&file)
-                    .map_err(|e| format!("{}: {e}", file.display()))?;
+                let text = std::fs::read_to_string(&file).map_err(|source| ModelError::Io {
+                    path: file.clone(),
+                    source,
+                })?;
                 Ok(Some((file, text)))
             }
             Self::Builtin(model) => Ok(Some((self.name(), model.metadata.to_string()))),
         }
+    }
+
+    /// Err naming the path (and the built-in models) where there are no
+    /// weights to load.
+    pub fn must_exist(&self) -> Result<(), ModelError> {
+        if self.exists() {
+            return Ok(());
+        }
+        Err(ModelError::NoWeights {
+            path: self.name(),
+            builtin: builtin::names(),
+        })
     }
 
     /// Whether the weights are there to load.
@@ -101,22 +117,25 @@ impl From<&WeightsSource> for WeightsSource {
 }
 
 /// The tensor names and shapes in a safetensors file's JSON header, read
-/// from `read` (the file's first bytes).
+/// from `read` (the first bytes of `path`).
 fn safetensors_shapes(
     mut read: impl std::io::Read,
-) -> Result<BTreeMap<String, Vec<usize>>, String> {
+    path: PathBuf,
+) -> Result<BTreeMap<String, Vec<usize>>, ModelError> {
+    let not = |e: &dyn std::fmt::Display| ModelError::Format {
+        path: path.clone(),
+        why: format!("not a safetensors file ({e})"),
+    };
     let mut len = [0u8; 8];
-    read.read_exact(&mut len)
-        .map_err(|e| format!("not a safetensors file ({e})"))?;
+    read.read_exact(&mut len).map_err(|e| not(&e))?;
     let len = u64::from_le_bytes(len);
     if len > 100_000_000 {
-        return Err(format!("not a safetensors file (a {len}-byte header)"));
+        return Err(not(&format_args!("a {len}-byte header")));
     }
     let mut header = vec![0u8; len as usize];
-    read.read_exact(&mut header)
-        .map_err(|e| format!("not a safetensors file ({e})"))?;
+    read.read_exact(&mut header).map_err(|e| not(&e))?;
     let header: serde_json::Map<String, serde_json::Value> =
-        serde_json::from_slice(&header).map_err(|e| format!("not a safetensors file ({e})"))?;
+        serde_json::from_slice(&header).map_err(|e| not(&e))?;
     Ok(header
         .iter()
         .filter(|(k, _)| *k != "__metadata__")
@@ -134,22 +153,26 @@ fn safetensors_shapes(
 /// The name and shape of every tensor in the weights at `source`, without
 /// reading the tensors: a safetensors file's JSON header, or a `.pth`
 /// pickle's tensor records. For checking a profile before anything loads.
-pub fn shapes(source: impl Into<WeightsSource>) -> Result<BTreeMap<String, Vec<usize>>, String> {
+pub fn shapes(
+    source: impl Into<WeightsSource>,
+) -> Result<BTreeMap<String, Vec<usize>>, ModelError> {
     let source = source.into();
-    let err = |m: String| format!("{}: {m}", source.name().display());
+    let format = |why: String| ModelError::Format {
+        path: source.name(),
+        why,
+    };
     match &source {
-        WeightsSource::Builtin(model) => safetensors_shapes(model.safetensors).map_err(err),
+        WeightsSource::Builtin(model) => safetensors_shapes(model.safetensors, source.name()),
         WeightsSource::File(path) if source.is_safetensors() => {
-            let file = std::fs::File::open(path).map_err(|e| err(e.to_string()))?;
-            safetensors_shapes(file).map_err(err)
+            let file = std::fs::File::open(path).map_err(|source| ModelError::Io {
+                path: path.clone(),
+                source,
+            })?;
+            safetensors_shapes(file, path.clone())
         }
         WeightsSource::File(path) => {
-            let infos =
-                candle_core::pickle::read_pth_tensor_info(path, false, None).map_err(|e| {
-                    err(format!(
-                        "not a PyTorch state_dict file (torch.save(model.state_dict())): {e}"
-                    ))
-                })?;
+            let infos = candle_core::pickle::read_pth_tensor_info(path, false, None)
+                .map_err(|e| format(not_a_state_dict(&e)))?;
             Ok(infos
                 .into_iter()
                 .map(|i| {
@@ -165,6 +188,11 @@ pub fn shapes(source: impl Into<WeightsSource>) -> Result<BTreeMap<String, Vec<u
     }
 }
 
+/// Why a file candle could not read as a pickle is not a state_dict.
+fn not_a_state_dict(e: &candle_core::Error) -> String {
+    format!("not a PyTorch state_dict file (torch.save(model.state_dict())): {e}")
+}
+
 /// The tensors of one weights file, consumed as the network takes them.
 pub struct Weights {
     path: PathBuf,
@@ -175,10 +203,13 @@ impl Weights {
     /// Reads `source`: a built-in model, a `.safetensors` file by name,
     /// anything else as a PyTorch pickle (`.pth`, `.pt`, `.bin`). `module.`
     /// prefixes (a model saved from `nn.DataParallel`) are dropped.
-    pub fn load(source: impl Into<WeightsSource>) -> Result<Weights, String> {
+    pub fn load(source: impl Into<WeightsSource>) -> Result<Weights, ModelError> {
         let source = source.into();
         let name = source.name();
-        let err = |e: candle_core::Error| format!("{}: {e}", name.display());
+        let err = |e: candle_core::Error| ModelError::Format {
+            path: name.clone(),
+            why: format!("not a safetensors file: {e}"),
+        };
         let raw: Vec<(String, Tensor)> = match &source {
             WeightsSource::Builtin(model) => {
                 candle_core::safetensors::load_buffer(model.safetensors, &Device::Cpu)
@@ -187,7 +218,10 @@ impl Weights {
                     .collect()
             }
             WeightsSource::File(path) if !path.is_file() => {
-                return Err(format!("{}: no such weights file", path.display()));
+                return Err(ModelError::NoWeights {
+                    path: path.clone(),
+                    builtin: builtin::names(),
+                });
             }
             WeightsSource::File(path) if source.is_safetensors() => {
                 candle_core::safetensors::load(path, &Device::Cpu)
@@ -195,12 +229,12 @@ impl Weights {
                     .into_iter()
                     .collect()
             }
-            WeightsSource::File(path) => candle_core::pickle::read_all(path).map_err(|e| {
-                format!(
-                    "{}: not a PyTorch state_dict file (torch.save(model.state_dict())): {e}",
-                    path.display()
-                )
-            })?,
+            WeightsSource::File(path) => {
+                candle_core::pickle::read_all(path).map_err(|e| ModelError::Format {
+                    path: path.clone(),
+                    why: not_a_state_dict(&e),
+                })?
+            }
         };
         let tensors = raw
             .into_iter()
@@ -231,28 +265,36 @@ impl Weights {
     }
 
     /// Takes tensor `name` as f64, checking its shape.
-    pub fn take(&mut self, name: &str, shape: &[usize]) -> Result<Tensor, String> {
-        let t = self.tensors.remove(name).ok_or_else(|| {
-            format!(
-                "{}: tensor `{name}` is missing (expected shape {shape:?}); the file has {} tensors{}",
-                self.path.display(),
-                self.tensors.len(),
-                self.tensors
-                    .keys()
-                    .next()
-                    .map(|k| format!(", such as `{k}`"))
-                    .unwrap_or_default()
-            )
-        })?;
+    pub fn take(&mut self, name: &str, shape: &[usize]) -> Result<Tensor, ModelError> {
+        let t = self
+            .tensors
+            .remove(name)
+            .ok_or_else(|| ModelError::MissingTensor {
+                path: self.path.clone(),
+                tensor: name.to_string(),
+                context: format!(
+                    " (expected shape {shape:?}); the file has {} tensors{}",
+                    self.tensors.len(),
+                    self.tensors
+                        .keys()
+                        .next()
+                        .map(|k| format!(", such as `{k}`"))
+                        .unwrap_or_default()
+                ),
+            })?;
         if t.dims() != shape {
-            return Err(format!(
-                "{}: tensor `{name}` has shape {:?}, expected {shape:?}",
-                self.path.display(),
-                t.dims()
-            ));
+            return Err(ModelError::Shape {
+                path: self.path.clone(),
+                tensor: name.to_string(),
+                found: t.dims().to_vec(),
+                expected: format!("{shape:?}"),
+            });
         }
-        t.to_dtype(DType::F64)
-            .map_err(|e| format!("{}: tensor `{name}`: {e}", self.path.display()))
+        t.to_dtype(DType::F64).map_err(|source| ModelError::Tensor {
+            path: self.path.clone(),
+            what: format!("tensor `{name}`"),
+            source: Box::new(source),
+        })
     }
 
     /// Drops `name` if present (batch norm's `num_batches_tracked`).
@@ -261,22 +303,15 @@ impl Weights {
     }
 
     /// Fails if any tensor was not taken.
-    pub fn finish(self) -> Result<(), String> {
+    pub fn finish(self) -> Result<(), ModelError> {
         if self.tensors.is_empty() {
             return Ok(());
         }
-        let names: Vec<&str> = self.tensors.keys().take(5).map(String::as_str).collect();
-        Err(format!(
-            "{}: {} tensors are not part of a ResNet-18 ({}{}): is this a state_dict of another network?",
-            self.path.display(),
-            self.tensors.len(),
-            names.join(", "),
-            if self.tensors.len() > names.len() {
-                ", ..."
-            } else {
-                ""
-            }
-        ))
+        Err(ModelError::Leftover {
+            count: self.tensors.len(),
+            names: self.tensors.into_keys().take(5).collect(),
+            path: self.path,
+        })
     }
 }
 
@@ -291,8 +326,11 @@ mod tests {
         assert_eq!(builtin.name(), PathBuf::from("builtin:sim-terrain"));
         assert!(builtin.exists());
         let e = WeightsSource::parse("builtin:nope").unwrap_err();
+        assert_eq!(e.key(), "weights");
         assert!(
-            e.contains("builtin:nope: no such built-in model; built in: builtin:sim-terrain"),
+            e.to_string().contains(
+                "weights: expected a built-in model (builtin:sim-terrain) or a path, found \"builtin:nope\", no such built-in model"
+            ),
             "{e}"
         );
         assert_eq!(

@@ -28,6 +28,7 @@
 //! holds both to candle's `conv2d`, and the golden test the network to
 //! PyTorch (a full-width one at 400x400 within 1.5e-6).
 
+use crate::error::PackError;
 use crate::fast::kernels::{MAX_POSITIONS, WinogradPlace, run_winograd_input, run_winograd_output};
 use crate::fast::{Activation, PackedConv, SharedMut};
 use crate::simd::Isa;
@@ -137,7 +138,7 @@ impl WinogradConv {
         bias: &[f32],
         shape: (usize, usize),
         isa: Isa,
-    ) -> Result<Self, String> {
+    ) -> Result<Self, PackError> {
         Self::with_tile(weight, bias, shape, isa, WinogradTile::F2)
     }
 
@@ -148,13 +149,16 @@ impl WinogradConv {
         (inputs, outputs): (usize, usize),
         isa: Isa,
         tile: WinogradTile,
-    ) -> Result<Self, String> {
+    ) -> Result<Self, PackError> {
         if weight.len() != outputs * inputs * 9 || bias.len() != outputs {
-            return Err(format!(
-                "Winograd 3x3 convolution {inputs} -> {outputs}: {} weights and {} biases",
-                weight.len(),
-                bias.len()
-            ));
+            return Err(PackError::Length {
+                layer: "Winograd 3x3 convolution".into(),
+                inputs,
+                outputs,
+                weights: weight.len(),
+                biases: bias.len(),
+                expected_weights: outputs * inputs * 9,
+            });
         }
         // U = G g Gᵀ, in f64.
         let big_g = tile.g();
@@ -203,20 +207,18 @@ impl WinogradConv {
         workers: &Workers,
         isa: Isa,
         tile: WinogradTile,
-    ) -> Result<Option<Self>, String> {
+    ) -> Result<Option<Self>, PackError> {
         let cfg = conv.config();
-        let e = |e: candle_core::Error| e.to_string();
-        let (outputs, inputs, kh, kw) = conv.weight().dims4().map_err(e)?;
+        let (outputs, inputs, kh, kw) = conv.weight().dims4()?;
         if (kh, kw, cfg.stride, cfg.padding, cfg.dilation, cfg.groups) != (3, 3, 1, 1, 1, 1) {
             return Ok(None);
         }
         let weight = conv
             .weight()
             .flatten_all()
-            .and_then(|w| w.to_vec1::<f32>())
-            .map_err(e)?;
+            .and_then(|w| w.to_vec1::<f32>())?;
         let bias = match conv.bias() {
-            Some(b) => b.to_vec1::<f32>().map_err(e)?,
+            Some(b) => b.to_vec1::<f32>()?,
             None => vec![0.0; outputs],
         };
         Ok(Some(

@@ -11,9 +11,9 @@
 mod isa;
 
 use candle_core::Device;
-use exohal_candle::ResNet18;
 use exohal_candle::model::{Engine, EngineChoice, IsaChoice, MetaKeys, ModelMeta, TerrainModel};
 use exohal_candle::weights::Weights;
+use exohal_candle::{ModelError, ResNet18};
 use exohal_frames::images::load;
 use std::path::{Path, PathBuf};
 
@@ -171,7 +171,13 @@ fn a_missing_or_mis_shaped_tensor_names_it_and_both_shapes() {
         t.remove("layer3.1.bn2.running_var");
     });
     assert!(
-        e.contains("tensor `layer3.1.bn2.running_var` is missing (expected shape [16])"),
+        matches!(&e, ModelError::MissingTensor { path, tensor, .. }
+            if path.ends_with("edited.safetensors") && tensor == "layer3.1.bn2.running_var"),
+        "{e}"
+    );
+    assert!(
+        e.to_string()
+            .contains("tensor `layer3.1.bn2.running_var` is missing (expected shape [16])"),
         "{e}"
     );
     let e = load(&|t| {
@@ -180,9 +186,8 @@ fn a_missing_or_mis_shaped_tensor_names_it_and_both_shapes() {
         t.insert("layer3.0.conv1.weight".into(), x);
     });
     assert!(
-        e.contains(
-            "tensor `layer3.0.conv1.weight` has shape [16, 4, 3, 3], expected [16, 8, 3, 3]"
-        ),
+        matches!(&e, ModelError::Shape { tensor, found, expected, .. }
+            if tensor == "layer3.0.conv1.weight" && found == &[16, 4, 3, 3] && expected == "[16, 8, 3, 3]"),
         "{e}"
     );
     let e = load(&|t| {
@@ -190,7 +195,12 @@ fn a_missing_or_mis_shaped_tensor_names_it_and_both_shapes() {
         t.insert("head.extra".into(), x);
     });
     assert!(
-        e.contains("1 tensors are not part of a ResNet-18 (head.extra)"),
+        matches!(&e, ModelError::Leftover { count: 1, names, .. } if names == &["head.extra"]),
+        "{e}"
+    );
+    assert!(
+        e.to_string()
+            .contains("1 tensors are not part of a ResNet-18 (head.extra)"),
         "{e}"
     );
     let e = load(&|t| {
@@ -198,9 +208,13 @@ fn a_missing_or_mis_shaped_tensor_names_it_and_both_shapes() {
         t.insert("fc.weight".into(), x);
     });
     assert!(
-        e.contains("tensor `fc.weight` has shape [3, 16], expected [classes, 32]"),
+        e.to_string()
+            .contains("tensor `fc.weight` has shape [3, 16], expected [classes, 32]"),
         "{e}"
     );
     let e = Weights::load(dir.join("golden.json")).err().unwrap();
-    assert!(e.contains("not a PyTorch state_dict file"), "{e}");
+    assert!(
+        matches!(&e, ModelError::Format { why, .. } if why.starts_with("not a PyTorch state_dict file")),
+        "{e}"
+    );
 }

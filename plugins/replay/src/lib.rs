@@ -28,7 +28,7 @@ use exohal_core::{
     MotorCommand, MotorState, PixelFormat, Terrain,
 };
 use exohal_hal::recording::{Pixels, Recorded, RecordingReader};
-use exohal_hal::{BuildContext, DeviceKind, Plugin, PluginInfo};
+use exohal_hal::{BuildContext, DeviceKind, Plugin, PluginInfo, WorldError};
 use std::collections::{BTreeMap, VecDeque};
 use std::path::Path;
 use std::sync::{Arc, Mutex};
@@ -165,8 +165,8 @@ pub type ReplayHandle = ReplayWorld;
 
 impl ReplayWorld {
     /// Opens the recording at `path`, reading it up to its first ticks.
-    pub fn open(path: &Path) -> Result<Self, String> {
-        let reader = RecordingReader::open(path, Pixels::Decode).map_err(|e| e.to_string())?;
+    pub fn open(path: &Path) -> Result<Self, WorldError> {
+        let reader = RecordingReader::open(path, Pixels::Decode)?;
         let mut tape = Tape {
             reader,
             origin: path.display().to_string(),
@@ -181,12 +181,11 @@ impl ReplayWorld {
         };
         tape.fill_to(0);
         if tape.ahead.is_empty() {
-            return Err(match tape.error {
-                Some(why) => format!("{}: {why}", path.display()),
-                None => format!(
-                    "{}: no /tick messages: not a recording of exohal run",
-                    path.display()
-                ),
+            return Err(WorldError::NoRun {
+                path: path.to_path_buf(),
+                why: tape
+                    .error
+                    .unwrap_or_else(|| "no /tick messages: not a recording of exohal run".into()),
             });
         }
         Ok(Self {
@@ -479,15 +478,18 @@ impl exohal_hal::WorldPlugin for ReplayWorldPlugin {
         Ok(())
     }
 
-    fn open(&self, profile: &exohal_hal::Profile) -> Result<exohal_hal::RunWorld, String> {
+    fn open(&self, profile: &exohal_hal::Profile) -> Result<exohal_hal::RunWorld, WorldError> {
         let replay = profile
             .replay
             .as_ref()
-            .ok_or("the profile has no [replay]")?;
+            .ok_or(WorldError::NoTable("replay"))?;
         if replay.file.as_os_str().is_empty() {
-            return Err(
-                "replay.file is not set: name the recording with --set replay.file=run.mcap".into(),
-            );
+            return Err(exohal_hal::ParamError::new(
+                "replay.file",
+                "the recording to play (--set replay.file=run.mcap)",
+                "nothing: replay.file is not set",
+            )
+            .into());
         }
         let tape = ReplayWorld::open(&replay.file)?;
         let (playing, ended) = (tape.clone(), tape.clone());

@@ -336,10 +336,15 @@ impl exohal_hal::WorldPlugin for SimWorldPlugin {
         Ok(())
     }
 
-    fn open(&self, profile: &exohal_hal::Profile) -> Result<exohal_hal::RunWorld, String> {
-        let table = profile.world.as_ref().ok_or("the profile has no [world]")?;
-        let shared = WorldConfig::build(table, profile.run.seed)
-            .map_err(|e| format!("{}", e.under("world")))?;
+    fn open(
+        &self,
+        profile: &exohal_hal::Profile,
+    ) -> Result<exohal_hal::RunWorld, exohal_hal::WorldError> {
+        let table = profile
+            .world
+            .as_ref()
+            .ok_or(exohal_hal::WorldError::NoTable("world"))?;
+        let shared = WorldConfig::build(table, profile.run.seed).map_err(|e| e.under("world"))?;
         let sim = SimRunWorld(shared.clone());
         let handle = sim.handle();
         let length_m = shared.lock().map_or(1.0, |w| w.path().length_m());

@@ -5,6 +5,7 @@
 
 use super::buffers::{Activation, Aligned, LINE, PoolBands, SharedMut};
 use super::kernels::{TileArgs, run_pool_row, run_tile, tile_shape};
+use crate::error::PackError;
 use crate::simd::Isa;
 use crate::workers::Workers;
 use candle_core::DType;
@@ -59,7 +60,7 @@ impl PackedConv {
         (inputs, outputs, kernel): (usize, usize, usize),
         (stride, padding): (usize, usize),
         isa: Isa,
-    ) -> Result<Self, String> {
+    ) -> Result<Self, PackError> {
         // Blocks of 32 channels on AVX-512: 14 pixels by 2 zmm. Blocks of
         // 16 on AVX2 (and the portable variant, its shape): 6 pixels by 2
         // ymm, the weights in registers, ran 1.5-1.9 times MLAS's 3 pixels
@@ -89,24 +90,26 @@ impl PackedConv {
         (stride, padding): (usize, usize),
         isa: Isa,
         lines: usize,
-    ) -> Result<Self, String> {
+    ) -> Result<Self, PackError> {
         if ![1, 2, 4].contains(&lines) {
-            return Err(format!(
+            return Err(PackError::Unsupported(format!(
                 "blocks of {lines} x 16 channels: expected 1, 2 or 4"
-            ));
+            )));
         }
         if weight.len() != outputs * inputs * kernel * kernel || bias.len() != outputs {
-            return Err(format!(
-                "packing a {kernel}x{kernel} convolution {inputs} -> {outputs}: {} weights and {} biases, expected {} and {outputs}",
-                weight.len(),
-                bias.len(),
-                outputs * inputs * kernel * kernel
-            ));
+            return Err(PackError::Length {
+                layer: format!("packing a {kernel}x{kernel} convolution"),
+                inputs,
+                outputs,
+                weights: weight.len(),
+                biases: bias.len(),
+                expected_weights: outputs * inputs * kernel * kernel,
+            });
         }
         if kernel == 0 || stride == 0 || padding >= kernel.max(2) {
-            return Err(format!(
+            return Err(PackError::Unsupported(format!(
                 "packing a convolution: kernel {kernel}, stride {stride}, padding {padding} is not supported"
-            ));
+            )));
         }
         let block = lines * LINE;
         let blocks = outputs.div_ceil(block);
@@ -156,30 +159,27 @@ impl PackedConv {
 
     /// Packs a candle convolution (a square kernel, any stride and padding
     /// below the kernel's size, dilation 1, groups 1) for `isa`.
-    pub fn from_candle(conv: &candle_nn::Conv2d, isa: Isa) -> Result<Self, String> {
-        let e = |e: candle_core::Error| e.to_string();
+    pub fn from_candle(conv: &candle_nn::Conv2d, isa: Isa) -> Result<Self, PackError> {
         let cfg = conv.config();
         if cfg.dilation != 1 || cfg.groups != 1 {
-            return Err(format!(
-                "the fast path packs convolutions of dilation 1 and groups 1, got {} and {}",
+            return Err(PackError::Unsupported(format!(
+                "the fast path packs convolutions of dilation 1 and groups 1, found {} and {}",
                 cfg.dilation, cfg.groups
-            ));
+            )));
         }
-        let (outputs, inputs, kh, kw) = conv.weight().dims4().map_err(e)?;
+        let (outputs, inputs, kh, kw) = conv.weight().dims4()?;
         if kh != kw {
-            return Err(format!("the fast path packs square kernels, got {kh}x{kw}"));
+            return Err(PackError::Unsupported(format!(
+                "the fast path packs square kernels, found {kh}x{kw}"
+            )));
         }
         let weight = conv
             .weight()
             .to_dtype(DType::F32)
             .and_then(|w| w.flatten_all())
-            .and_then(|w| w.to_vec1::<f32>())
-            .map_err(e)?;
+            .and_then(|w| w.to_vec1::<f32>())?;
         let bias = match conv.bias() {
-            Some(b) => b
-                .to_dtype(DType::F32)
-                .and_then(|b| b.to_vec1::<f32>())
-                .map_err(e)?,
+            Some(b) => b.to_dtype(DType::F32).and_then(|b| b.to_vec1::<f32>())?,
             None => vec![0.0; outputs],
         };
         Self::pack(

@@ -71,6 +71,7 @@ pub(crate) use buffers::SharedMut;
 pub use buffers::{Activation, PoolBands};
 pub use conv::{PackedConv, max_pool};
 
+use crate::error::PackError;
 use crate::resnet::ResNet18;
 use crate::simd::Isa;
 use crate::winograd::{WinogradConv, WinogradTile};
@@ -140,11 +141,12 @@ pub struct FastResNet18 {
 impl FastResNet18 {
     /// Packs `net` (on the CPU) for `isa`'s kernels. Err names what could
     /// not be packed.
-    pub fn from_net(net: &ResNet18, isa: Isa) -> Result<Self, String> {
+    pub fn from_net(net: &ResNet18, isa: Isa) -> Result<Self, PackError> {
         if !matches!(net.device(), Device::Cpu) {
-            return Err("the fast path runs on the CPU".into());
+            return Err(PackError::Unsupported(
+                "the fast path runs on the CPU".into(),
+            ));
         }
-        let e = |e: candle_core::Error| e.to_string();
         let (stem, blocks, fc) = net.layers();
         let workers = Workers::per_core();
         let blocks = blocks
@@ -172,14 +174,10 @@ impl FastResNet18 {
                     )?,
                 })
             })
-            .collect::<Result<Vec<_>, String>>()?;
-        let fc_weight = fc
-            .weight()
-            .flatten_all()
-            .and_then(|w| w.to_vec1::<f32>())
-            .map_err(e)?;
+            .collect::<Result<Vec<_>, PackError>>()?;
+        let fc_weight = fc.weight().flatten_all().and_then(|w| w.to_vec1::<f32>())?;
         let fc_bias = match fc.bias() {
-            Some(b) => b.to_vec1::<f32>().map_err(e)?,
+            Some(b) => b.to_vec1::<f32>()?,
             None => vec![0.0; net.classes()],
         };
         Ok(Self {

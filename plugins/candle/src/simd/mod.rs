@@ -158,20 +158,19 @@ impl Isa {
     }
 
     /// `name`'s kernels, or an error naming what this CPU has.
-    pub fn require(name: IsaName) -> Result<Isa, String> {
+    pub fn require(name: IsaName) -> Result<Isa, crate::error::PackError> {
         if name.on_this_cpu() {
             Ok(Isa(name))
         } else {
-            Err(format!(
-                "the {} kernels need {} and this CPU has {}",
-                name.name(),
-                match name {
+            Err(crate::error::PackError::Isa {
+                isa: name.name(),
+                needs: match name {
                     IsaName::Avx512f => "AVX-512F",
                     IsaName::Avx2Fma => "AVX2 and FMA",
                     IsaName::Portable => "nothing",
                 },
-                cpu_flags()
-            ))
+                cpu: cpu_flags(),
+            })
         }
     }
 
@@ -264,7 +263,10 @@ mod tests {
         for isa in [IsaName::Avx512f, IsaName::Avx2Fma] {
             match Isa::require(isa) {
                 Ok(token) => assert!(isa.on_this_cpu() && token.name() == isa),
-                Err(e) => assert!(e.contains("this CPU has") && !isa.on_this_cpu(), "{e}"),
+                Err(e) => assert!(
+                    matches!(e, crate::error::PackError::Isa { .. }) && !isa.on_this_cpu(),
+                    "{e}"
+                ),
             }
         }
         let all = Isa::all_on_this_cpu();

@@ -3,6 +3,7 @@
 //! (candle-nn's `AdamW` keeps its moments private, so a resumed run would
 //! restart them from zero and train differently from one never stopped.)
 
+use super::error::StateError;
 use candle_core::{Tensor, Var, backprop::GradStore};
 use std::collections::HashMap;
 
@@ -116,15 +117,19 @@ impl Adam {
     }
 
     /// Restores what [`Adam::state`] saved, naming a missing moment.
-    pub fn restore(&mut self, tensors: &HashMap<String, Tensor>, steps: u64) -> Result<(), String> {
+    pub fn restore(
+        &mut self,
+        tensors: &HashMap<String, Tensor>,
+        steps: u64,
+    ) -> Result<(), StateError> {
         for slot in &self.slots {
             for (kind, var) in [("m", &slot.m), ("v", &slot.v)] {
                 let key = format!("adam.{kind}.{}", slot.name);
                 let t = tensors
                     .get(&key)
-                    .ok_or_else(|| format!("checkpoint: tensor `{key}` is missing"))?;
+                    .ok_or_else(|| StateError::new(&key, "is missing"))?;
                 var.set(t)
-                    .map_err(|e| format!("checkpoint: tensor `{key}`: {e}"))?;
+                    .map_err(|e| StateError::new(&key, format!("does not load: {e}")))?;
             }
         }
         self.steps = steps;
@@ -187,6 +192,7 @@ mod tests {
         );
         let mut third = Adam::new(vec![("q".into(), b)], AdamConfig::default()).unwrap();
         let err = third.restore(&state, steps).unwrap_err();
-        assert!(err.contains("adam.m.q"), "{err}");
+        assert_eq!(err.tensor, "adam.m.q", "{err}");
+        assert_eq!(err.why, "is missing");
     }
 }

@@ -2,6 +2,7 @@
 //! test sets, each picture decoded and fitted to the network's input once,
 //! then augmented per batch.
 
+use super::error::TrainError;
 use candle_core::{Device, Tensor};
 use exohal_core::Terrain;
 use exohal_frames::images::{ImageSet, load_fitted};
@@ -29,24 +30,24 @@ impl Split {
 
     /// `"0.8,0.1,0.1"` (or percentages, `"80,10,10"`); the parts are
     /// scaled to sum to one.
-    pub fn parse(text: &str) -> Result<Split, String> {
+    pub fn parse(text: &str) -> Result<Split, TrainError> {
+        let wrong = |expected| TrainError::Setting {
+            setting: "split",
+            expected,
+            found: format!("{text:?}"),
+        };
+        let three = "three numbers, train,validation,test";
         let parts: Vec<f64> = text
             .split(',')
             .map(|p| p.trim().parse::<f64>())
             .collect::<Result<_, _>>()
-            .map_err(|_| {
-                format!("split {text:?}: expected three numbers, train,validation,test")
-            })?;
+            .map_err(|_| wrong(three))?;
         let [train, validation, test] = parts[..] else {
-            return Err(format!(
-                "split {text:?}: expected three numbers, train,validation,test"
-            ));
+            return Err(wrong(three));
         };
         let sum = train + validation + test;
         if parts.iter().any(|p| !(p.is_finite() && *p >= 0.0)) || train <= 0.0 || sum <= 0.0 {
-            return Err(format!(
-                "split {text:?}: expected non-negative parts with a positive training part"
-            ));
+            return Err(wrong("non-negative parts with a positive training part"));
         }
         Ok(Split {
             train: train / sum,
@@ -74,14 +75,12 @@ pub struct Sets {
 /// Splits `set` per class (stratified) after a shuffle drawn from `seed`:
 /// the same files and seed give the same sets. Every image must be
 /// labelled.
-pub fn split(set: &ImageSet, split: Split, seed: u64) -> Result<Sets, String> {
+pub fn split(set: &ImageSet, split: Split, seed: u64) -> Result<Sets, TrainError> {
     let mut per_class: [Vec<Example>; 3] = Default::default();
     for item in &set.items {
-        let terrain = item.truth.ok_or_else(|| {
-            format!(
-                "{}: no label (put it in a folder named after its class, IS, LG or DS, or list it in a CSV index)",
-                item.path.display()
-            )
+        let terrain = item.truth.ok_or_else(|| TrainError::Data {
+            path: item.path.clone(),
+            why: "no label (put it in a folder named after its class, IS, LG or DS, or list it in a CSV index)".into(),
         })?;
         per_class[terrain.index()].push(Example {
             path: item.path.clone(),
@@ -92,11 +91,13 @@ pub fn split(set: &ImageSet, split: Split, seed: u64) -> Result<Sets, String> {
     let mut sets = Sets::default();
     for (class, mut examples) in per_class.into_iter().enumerate() {
         if examples.is_empty() {
-            return Err(format!(
-                "{}: no images of class {} (every class needs examples to train on)",
-                set.root.display(),
-                Terrain::ALL[class].abbreviation()
-            ));
+            return Err(TrainError::Data {
+                path: set.root.clone(),
+                why: format!(
+                    "no images of class {} (every class needs examples to train on)",
+                    Terrain::ALL[class].abbreviation()
+                ),
+            });
         }
         examples.shuffle(&mut rng);
         let n = examples.len();
@@ -105,11 +106,13 @@ pub fn split(set: &ImageSet, split: Split, seed: u64) -> Result<Sets, String> {
         let validation = validation.min(n - test);
         let train = n - validation - test;
         if train == 0 {
-            return Err(format!(
-                "{}: class {} has {n} images, none left for training after the split",
-                set.root.display(),
-                Terrain::ALL[class].abbreviation()
-            ));
+            return Err(TrainError::Data {
+                path: set.root.clone(),
+                why: format!(
+                    "class {} has {n} images, none left for training after the split",
+                    Terrain::ALL[class].abbreviation()
+                ),
+            });
         }
         let mut rest = examples.split_off(train);
         let test_part = rest.split_off(validation);
@@ -174,7 +177,7 @@ impl Images {
 
     /// Picture `slot` (the file `path`), RGB8 at the input size, as the
     /// classifier plugin fits a frame (centred crop, bilinear).
-    pub fn get(&mut self, slot: usize, path: &std::path::Path) -> Result<&[u8], String> {
+    pub fn get(&mut self, slot: usize, path: &std::path::Path) -> Result<&[u8], TrainError> {
         if self.fitted[slot].is_none() {
             let fitted = load_fitted(path, &mut self.fitter, self.size, self.size)?;
             self.fitted[slot] = Some(fitted);
@@ -194,7 +197,7 @@ impl Images {
         mean: [f32; 3],
         std: [f32; 3],
         out: &mut [f32],
-    ) -> Result<(), String> {
+    ) -> Result<(), TrainError> {
         let size = self.size as usize;
         self.get(slot, path)?;
         let mut scratch = std::mem::take(&mut self.scratch);
@@ -269,7 +272,7 @@ pub fn batch(
     std: [f32; 3],
     buffer: &mut Vec<f32>,
     device: &Device,
-) -> Result<(Tensor, Tensor), String> {
+) -> Result<(Tensor, Tensor), TrainError> {
     let size = images.size as usize;
     let per = 3 * size * size;
     buffer.clear();
@@ -286,9 +289,8 @@ pub fn batch(
         )?;
     }
     let labels: Vec<u32> = examples.iter().map(|(_, e)| e.label as u32).collect();
-    let x = Tensor::from_slice(buffer, (examples.len(), 3, size, size), device)
-        .map_err(|e| e.to_string())?;
-    let y = Tensor::new(labels.as_slice(), device).map_err(|e| e.to_string())?;
+    let x = Tensor::from_slice(buffer, (examples.len(), 3, size, size), device)?;
+    let y = Tensor::new(labels.as_slice(), device)?;
     Ok((x, y))
 }
 
@@ -338,20 +340,25 @@ mod tests {
     #[test]
     fn a_split_names_what_is_wrong() {
         let err = split(&set([5, 0, 5]), Split::PAPER, 0).unwrap_err();
-        assert!(err.contains("no images of class LG"), "{err}");
+        assert!(err.to_string().contains("no images of class LG"), "{err}");
         let mut unlabelled = set([3, 3, 3]);
         unlabelled.items[4].truth = None;
         let err = split(&unlabelled, Split::PAPER, 0).unwrap_err();
-        assert!(err.contains("LG/1.png: no label"), "{err}");
         assert!(
-            Split::parse("0.8,0.1")
-                .unwrap_err()
-                .contains("three numbers")
+            matches!(&err, TrainError::Data { path, why }
+                if path.ends_with("LG/1.png") && why.starts_with("no label")),
+            "{err}"
         );
-        assert!(
-            Split::parse("0,1,1")
-                .unwrap_err()
-                .contains("positive training part")
+        let setting = |text| match Split::parse(text) {
+            Err(TrainError::Setting {
+                setting, expected, ..
+            }) => (setting, expected),
+            other => panic!("{text}: {other:?}"),
+        };
+        assert_eq!(setting("0.8,0.1").1, "three numbers, train,validation,test");
+        assert_eq!(
+            setting("0,1,1"),
+            ("split", "non-negative parts with a positive training part")
         );
         assert_eq!(Split::parse("80,10,10").unwrap(), Split::PAPER);
     }

@@ -16,11 +16,13 @@
 
 mod adam;
 mod data;
+mod error;
 mod net;
 
 pub use adam::{Adam, AdamConfig};
 pub use candle_core::Device;
 pub use data::{Augment, Example, Images, Sets, Split, split};
+pub use error::{StateError, TrainError};
 pub use net::{TrainNet, max_pool_3x3_s2};
 
 use crate::model::{IMAGENET_MEAN, IMAGENET_STD, MetaKeys, ModelMeta, TerrainModel};
@@ -116,33 +118,32 @@ impl TrainConfig {
         self.adam.lr * self.lr_gamma.powi(drops as i32)
     }
 
-    fn check(&self) -> Result<(), String> {
+    fn check(&self) -> Result<(), TrainError> {
+        let out_of_range = |setting, expected, found: &dyn std::fmt::Display| {
+            Err(TrainError::Setting {
+                setting,
+                expected,
+                found: found.to_string(),
+            })
+        };
         if self.width == 0 || self.width > 512 {
-            return Err(format!("width: expected 1 to 512, got {}", self.width));
+            return out_of_range("width", "1 to 512", &self.width);
         }
         if !(32..=1024).contains(&self.input_size) {
-            return Err(format!(
-                "input size: expected 32 to 1024 pixels, got {}",
-                self.input_size
-            ));
+            return out_of_range("input size", "32 to 1024 pixels", &self.input_size);
         }
         if self.batch < 2 {
-            return Err(format!(
-                "batch: expected at least 2 (batch norm needs two pictures), got {}",
-                self.batch
-            ));
+            return out_of_range(
+                "batch",
+                "at least 2 (batch norm needs two pictures)",
+                &self.batch,
+            );
         }
         if !(self.adam.lr.is_finite() && self.adam.lr > 0.0) {
-            return Err(format!(
-                "learning rate: expected a positive number, got {}",
-                self.adam.lr
-            ));
+            return out_of_range("learning rate", "a positive number", &self.adam.lr);
         }
         if !(self.lr_gamma.is_finite() && self.lr_gamma > 0.0) {
-            return Err(format!(
-                "learning-rate factor: expected a positive number, got {}",
-                self.lr_gamma
-            ));
+            return out_of_range("learning-rate factor", "a positive number", &self.lr_gamma);
         }
         Ok(())
     }
@@ -265,18 +266,14 @@ fn fingerprint(sets: &Sets) -> String {
     format!("{hash:016x}")
 }
 
-fn ce(e: candle_core::Error) -> String {
-    e.to_string()
-}
-
 /// Draws every weight as torchvision initialises a ResNet: convolutions
 /// Kaiming-normal with fan-out (`N(0, 2 / fan_out)`), batch norm at
 /// identity, the linear head uniform in `±1/sqrt(fan_in)`; from `seed`, so
 /// that a run starts the same every time (candle's CPU generator cannot be
 /// seeded).
-fn initialise(net: &TrainNet, seed: u64, device: &Device) -> Result<(), String> {
+fn initialise(net: &TrainNet, seed: u64, device: &Device) -> Result<(), TrainError> {
     let mut rng = StdRng::seed_from_u64(seed ^ 0x1417_1A15_E000_0001);
-    let mut state = net.state_dict(0).map_err(ce)?;
+    let mut state = net.state_dict(0)?;
     let mut names: Vec<String> = state.keys().cloned().collect();
     names.sort();
     for name in names {
@@ -285,8 +282,8 @@ fn initialise(net: &TrainNet, seed: u64, device: &Device) -> Result<(), String> 
         // Batch norm starts at identity as candle-nn builds it.
         let values: Vec<f32> = if shape.len() == 4 {
             let fan_out = shape[0] * shape[2] * shape[3];
-            let normal =
-                Normal::new(0.0, (2.0 / fan_out as f64).sqrt()).map_err(|e| e.to_string())?;
+            let normal = Normal::new(0.0, (2.0 / fan_out.max(1) as f64).sqrt())
+                .map_err(|e| TrainError::Init(StateError::new(&name, e.to_string())))?;
             (0..n).map(|_| normal.sample(&mut rng) as f32).collect()
         } else if name.starts_with("fc.") {
             let bound = 1.0 / ((net.width() * 8) as f64).sqrt();
@@ -296,30 +293,42 @@ fn initialise(net: &TrainNet, seed: u64, device: &Device) -> Result<(), String> 
         } else {
             continue;
         };
-        let t = Tensor::from_vec(values, shape, device).map_err(ce)?;
+        let t = Tensor::from_vec(values, shape, device)?;
         state.insert(name, t);
     }
-    net.load_state(&state)
+    net.load_state(&state).map_err(TrainError::Init)
 }
 
 /// Loads a checkpoint's tensors.
-fn read_tensors(path: &Path, device: &Device) -> Result<HashMap<String, Tensor>, String> {
-    candle_core::safetensors::load(path, device).map_err(|e| format!("{}: {e}", path.display()))
+fn read_tensors(path: &Path, device: &Device) -> Result<HashMap<String, Tensor>, TrainError> {
+    candle_core::safetensors::load(path, device).map_err(|source| TrainError::Tensors {
+        path: path.to_path_buf(),
+        source: Box::new(source),
+    })
 }
 
-fn write_tensors(tensors: &HashMap<String, Tensor>, path: &Path) -> Result<(), String> {
+fn io(path: &Path) -> impl FnOnce(std::io::Error) -> TrainError + '_ {
+    move |source| TrainError::Io {
+        path: path.to_path_buf(),
+        source,
+    }
+}
+
+fn write_tensors(tensors: &HashMap<String, Tensor>, path: &Path) -> Result<(), TrainError> {
     // Write beside, then rename: a run killed mid-write keeps the last
     // good checkpoint.
     let partial = path.with_extension("partial");
-    candle_core::safetensors::save(tensors, &partial)
-        .map_err(|e| format!("{}: {e}", partial.display()))?;
-    std::fs::rename(&partial, path).map_err(|e| format!("{}: {e}", path.display()))
+    candle_core::safetensors::save(tensors, &partial).map_err(|source| TrainError::Tensors {
+        path: partial.clone(),
+        source: Box::new(source),
+    })?;
+    std::fs::rename(&partial, path).map_err(io(path))
 }
 
-fn write_text(text: &str, path: &Path) -> Result<(), String> {
+fn write_text(text: &str, path: &Path) -> Result<(), TrainError> {
     let partial = path.with_extension("partial");
-    std::fs::write(&partial, text).map_err(|e| format!("{}: {e}", partial.display()))?;
-    std::fs::rename(&partial, path).map_err(|e| format!("{}: {e}", path.display()))
+    std::fs::write(&partial, text).map_err(io(&partial))?;
+    std::fs::rename(&partial, path).map_err(io(path))
 }
 
 /// The network's state dict without `num_batches_tracked`, for
@@ -337,7 +346,7 @@ fn evaluate(
     examples: &[(usize, &Example)],
     config: &TrainConfig,
     device: &Device,
-) -> Result<([[u64; 3]; 3], f64), String> {
+) -> Result<([[u64; 3]; 3], f64), TrainError> {
     let mut confusion = [[0u64; 3]; 3];
     let mut loss_sum = 0.0;
     let mut rng = StdRng::seed_from_u64(0);
@@ -353,15 +362,11 @@ fn evaluate(
             &mut buffer,
             device,
         )?;
-        let logits = net.forward_t(&x, false).map_err(ce)?;
-        let loss = candle_nn::loss::cross_entropy(&logits, &y)
-            .and_then(|l| l.to_scalar::<f32>())
-            .map_err(ce)?;
+        let logits = net.forward_t(&x, false)?;
+        let loss =
+            candle_nn::loss::cross_entropy(&logits, &y).and_then(|l| l.to_scalar::<f32>())?;
         loss_sum += f64::from(loss) * chunk.len() as f64;
-        let decided: Vec<u32> = logits
-            .argmax(D::Minus1)
-            .and_then(|t| t.to_vec1())
-            .map_err(ce)?;
+        let decided: Vec<u32> = logits.argmax(D::Minus1).and_then(|t| t.to_vec1())?;
         for ((_, e), d) in chunk.iter().zip(decided) {
             confusion[e.label][d as usize] += 1;
         }
@@ -404,13 +409,10 @@ pub fn train(
     config: &TrainConfig,
     device: &Device,
     observer: &mut dyn Observer,
-) -> Result<TrainReport, String> {
+) -> Result<TrainReport, TrainError> {
     config.check()?;
     if out.extension().and_then(|e| e.to_str()) != Some("safetensors") {
-        return Err(format!(
-            "{}: the model is written as safetensors; name it MODEL.safetensors",
-            out.display()
-        ));
+        return Err(TrainError::OutputName(out.to_path_buf()));
     }
     let set = ImageSet::open(data, index)?;
     let sets = split(&set, config.split, config.seed)?;
@@ -424,9 +426,9 @@ pub fn train(
         Terrain::ALL.map(|t| set.items.iter().filter(|i| i.truth == Some(t)).count()),
     ));
 
-    let net = TrainNet::new(config.width, Terrain::ALL.len(), device).map_err(ce)?;
-    let mut adam = Adam::new(net.trainable(), config.adam).map_err(ce)?;
-    std::fs::create_dir_all(checkpoints).map_err(|e| format!("{}: {e}", checkpoints.display()))?;
+    let net = TrainNet::new(config.width, Terrain::ALL.len(), device)?;
+    let mut adam = Adam::new(net.trainable(), config.adam)?;
+    std::fs::create_dir_all(checkpoints).map_err(io(checkpoints))?;
     let state_path = checkpoints.join("state.json");
     let last_path = checkpoints.join("last.safetensors");
     let best_path = checkpoints.join("best.safetensors");
@@ -445,15 +447,21 @@ pub fn train(
         best_validation_accuracy: None,
     };
     if resume {
-        let text = std::fs::read_to_string(&state_path)
-            .map_err(|e| format!("--resume: {}: {e}", state_path.display()))?;
-        let saved: CheckpointState =
-            serde_json::from_str(&text).map_err(|e| format!("{}: {e}", state_path.display()))?;
-        let differs = |what: &str, a: String, b: String| {
-            Err(format!(
-                "{}: the checkpoint was trained with {what} {a}, this run asks for {b}",
-                state_path.display()
+        let checkpoint = |why: String| TrainError::Checkpoint {
+            path: state_path.clone(),
+            why,
+        };
+        let text = std::fs::read_to_string(&state_path).map_err(|e| {
+            checkpoint(format!(
+                "no checkpoint here for --resume to carry on from ({e})"
             ))
+        })?;
+        let saved: CheckpointState = serde_json::from_str(&text)
+            .map_err(|e| checkpoint(format!("not a checkpoint's state: {e}")))?;
+        let differs = |what: &str, a: String, b: String| {
+            Err(checkpoint(format!(
+                "the checkpoint was trained with {what} {a}, this run asks for {b}"
+            )))
         };
         if saved.format != CHECKPOINT_FORMAT {
             return differs(
@@ -486,9 +494,14 @@ pub fn train(
             );
         }
         let tensors = read_tensors(&last_path, device)?;
-        adam.restore(&tensors, saved.adam_steps)?;
+        let in_checkpoint = |source| TrainError::State {
+            path: last_path.clone(),
+            source,
+        };
+        adam.restore(&tensors, saved.adam_steps)
+            .map_err(in_checkpoint)?;
         net.load_state(&state_only(tensors))
-            .map_err(|e| format!("{}: {e}", last_path.display()))?;
+            .map_err(in_checkpoint)?;
         observer.note(&format!(
             "resuming after epoch {} of {}",
             saved.epochs_done, config.epochs
@@ -496,16 +509,19 @@ pub fn train(
         state = saved;
     } else {
         if state_path.exists() {
-            return Err(format!(
-                "{}: a checkpoint is there; pass --resume to carry on from it, or another checkpoint folder",
-                state_path.display()
-            ));
+            return Err(TrainError::Checkpoint {
+                path: state_path,
+                why: "a checkpoint is there; pass --resume to carry on from it, or another checkpoint folder".into(),
+            });
         }
         match &config.init {
             Some(path) => {
-                let tensors = read_tensors(path, device).map_err(|e| format!("--init: {e}"))?;
+                let tensors = read_tensors(path, device)?;
                 net.load_state(&tensors)
-                    .map_err(|e| format!("--init: {}: {e}", path.display()))?;
+                    .map_err(|source| TrainError::State {
+                        path: path.clone(),
+                        source,
+                    })?;
                 observer.note(&format!("starting from {}", path.display()));
             }
             None => initialise(&net, config.seed, device)?,
@@ -553,25 +569,25 @@ pub fn train(
                 &mut buffer,
                 device,
             )?;
-            let logits = net.forward_t(&x, true).map_err(ce)?;
-            let loss = candle_nn::loss::cross_entropy(&logits, &y).map_err(ce)?;
-            let grads = loss.backward().map_err(ce)?;
-            adam.step(&grads).map_err(ce)?;
+            let logits = net.forward_t(&x, true)?;
+            let loss = candle_nn::loss::cross_entropy(&logits, &y)?;
+            let grads = loss.backward()?;
+            adam.step(&grads)?;
             state.batches_seen += 1;
-            let loss = f64::from(loss.to_scalar::<f32>().map_err(ce)?);
+            let loss = f64::from(loss.to_scalar::<f32>()?);
             if !loss.is_finite() {
-                return Err(format!(
-                    "epoch {}: the loss is {loss} (diverged: lower the learning rate, now {lr})",
-                    epoch + 1
-                ));
+                return Err(TrainError::Diverged {
+                    epoch: epoch + 1,
+                    loss,
+                    lr,
+                });
             }
             let hits = logits
                 .argmax(D::Minus1)
                 .and_then(|d| d.eq(&y))
                 .and_then(|h| h.to_dtype(DType::U32))
                 .and_then(|h| h.sum_all())
-                .and_then(|h| h.to_scalar::<u32>())
-                .map_err(ce)?;
+                .and_then(|h| h.to_scalar::<u32>())?;
             loss_sum += loss * chunk.len() as f64;
             right += u64::from(hits);
             seen += chunk.len();
@@ -598,33 +614,37 @@ pub fn train(
             (Some(_), None) => true,
             (Some(a), Some(b)) => a >= b,
         };
-        let weights = net.state_dict(state.batches_seen).map_err(ce)?;
+        let weights = net.state_dict(state.batches_seen)?;
         if improved {
             state.best_epoch = epoch + 1;
             state.best_validation_accuracy = validation_accuracy;
             write_tensors(&weights, &best_path)?;
         }
-        let (moments, steps) = adam.state().map_err(ce)?;
+        let (moments, steps) = adam.state()?;
         let mut all = weights;
         all.extend(moments);
         write_tensors(&all, &last_path)?;
         state.epochs_done = epoch + 1;
         state.adam_steps = steps;
         state.history.push(record);
-        let json = serde_json::to_string_pretty(&state).map_err(|e| e.to_string())?;
+        let json = serde_json::to_string_pretty(&state).map_err(|e| TrainError::Serialise {
+            path: state_path.clone(),
+            why: e.to_string(),
+        })?;
         write_text(&json, &state_path)?;
     }
     if state.best_epoch == 0 {
-        return Err(format!(
-            "{}: no epoch trained (the checkpoint has {} of {} already)",
-            checkpoints.display(),
-            state.epochs_done,
-            config.epochs
-        ));
+        return Err(TrainError::Checkpoint {
+            path: checkpoints.to_path_buf(),
+            why: format!(
+                "no epoch trained (the checkpoint has {} of {} already)",
+                state.epochs_done, config.epochs
+            ),
+        });
     }
 
     // The kept weights and their metadata.
-    std::fs::copy(&best_path, out).map_err(|e| format!("{}: {e}", out.display()))?;
+    std::fs::copy(&best_path, out).map_err(io(out))?;
     let metadata = ModelMeta::file_beside(out);
     let keys = config.meta_keys();
     let mut text = format!(
@@ -634,7 +654,11 @@ pub fn train(
         state.best_epoch,
         state.epochs_done
     );
-    text.push_str(&toml::to_string(&keys).map_err(|e| e.to_string())?);
+    let keys = toml::to_string(&keys).map_err(|e| TrainError::Serialise {
+        path: metadata.clone(),
+        why: e.to_string(),
+    })?;
+    text.push_str(&keys);
     write_text(&text, &metadata)?;
 
     // The test set, through the classifier plugin's own path.

@@ -8,6 +8,7 @@ use candle_nn::{
 };
 use std::collections::HashMap;
 
+use super::error::StateError;
 use crate::resnet::{BATCH_NORM_EPS, block_plan};
 
 /// torchvision's `BatchNorm2d` momentum.
@@ -207,24 +208,22 @@ impl TrainNet {
 
     /// Sets every tensor from `tensors` (a state dict this network's shape),
     /// naming the first that is missing or mis-shaped.
-    pub fn load_state(&self, tensors: &HashMap<String, Tensor>) -> Result<(), String> {
+    pub fn load_state(&self, tensors: &HashMap<String, Tensor>) -> Result<(), StateError> {
         let data = self.vars.data().lock().unwrap_or_else(|e| e.into_inner());
         for (name, var) in data.iter() {
             let t = tensors
                 .get(name)
-                .ok_or_else(|| format!("tensor `{name}` is missing"))?;
+                .ok_or_else(|| StateError::new(name, "is missing"))?;
             if t.dims() != var.dims() {
-                return Err(format!(
-                    "tensor `{name}` has shape {:?}, expected {:?}",
-                    t.dims(),
-                    var.dims()
+                return Err(StateError::new(
+                    name,
+                    format!("has shape {:?}, expected {:?}", t.dims(), var.dims()),
                 ));
             }
-            let t = t
-                .to_dtype(DType::F32)
+            t.to_dtype(DType::F32)
                 .and_then(|t| t.to_device(var.device()))
-                .map_err(|e| format!("tensor `{name}`: {e}"))?;
-            var.set(&t).map_err(|e| format!("tensor `{name}`: {e}"))?;
+                .and_then(|t| var.set(&t))
+                .map_err(|e| StateError::new(name, format!("does not load: {e}")))?;
         }
         Ok(())
     }

@@ -31,7 +31,7 @@ pub fn variants() -> Vec<Isa> {
                     "EXOHAL_REQUIRE_ISA requires the {} variant, and {why}",
                     name.name()
                 );
-                announce(name, &why);
+                announce(name, &why.to_string());
             }
         }
     }
