@@ -74,7 +74,7 @@ fn protocol(mode: Mode, seed: u64) -> Outcome {
         &mut sim,
         &VirtualConfig::default(),
         &operator,
-        None,
+        &exohal_hal::record::Sinks::default(),
         &mut |view| {
             let (out, truth) = (view.output, view.truth);
             scorer.observe(out, truth);

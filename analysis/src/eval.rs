@@ -149,9 +149,24 @@ pub struct Evaluation {
     /// Standing-rest metabolic power subtracted, W (with `--metabolic`).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub rest_metabolic_w: Option<f64>,
+    /// The operator's marks (`/mark` from a live client), in time order.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub marks: Vec<Mark>,
     /// Why the file ended early, if it did.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub truncated: Option<String>,
+}
+
+/// A moment an operator marked during the run (a trial's start, an event).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Mark {
+    /// Run time, s.
+    pub t_s: f64,
+    /// The label.
+    pub label: String,
+    /// Who marked it (`client 3`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub client: Option<String>,
 }
 
 /// What the plots draw, bounded whatever the recording's length.
@@ -359,6 +374,7 @@ pub fn evaluate(
     // Per leg, per class: each stride's time, peak velocity and SPARC
     // (pooled left leg first, as the means have always summed them).
     let mut per_leg: [Strides; 2] = Default::default();
+    let mut marks: Vec<Mark> = Vec::new();
 
     let mut read_count = 0u64;
     while let Some(message) = source.next_message()? {
@@ -437,6 +453,11 @@ pub fn evaluate(
                     frame_truth.pop_first();
                 }
             }
+            Recorded::Safety(e) if e.device == "operator" && e.kind == "mark" => marks.push(Mark {
+                t_s: e.t_ns as f64 * 1e-9,
+                label: e.action.clone(),
+                client: e.client.clone(),
+            }),
             _ => {}
         }
     }
@@ -549,6 +570,7 @@ pub fn evaluate(
         frame_confusion,
         segments: by_class(segments),
         rest_metabolic_w: rest_w,
+        marks,
         truncated: source.truncated().map(str::to_string),
     };
     Ok((evaluation, series, rows))
@@ -769,6 +791,9 @@ impl Evaluation {
         }
         if let Some(r) = self.rest_metabolic_w {
             let _ = writeln!(s, "standing rest subtracted: {r:.1} W");
+        }
+        for m in &self.marks {
+            let _ = writeln!(s, "mark at {:.2} s: {}", m.t_s, m.label);
         }
         if let Some(why) = &self.truncated {
             let _ = writeln!(s, "note: the file ends early ({why})");

@@ -142,6 +142,10 @@ pub fn check_source(
                 if tick.events.external_fault {
                     controller.report_external_fault();
                 }
+                // An operator's change of mode and gains, made at this tick.
+                if let Some(settings) = tick.events.assist {
+                    let _ = controller.set_assist(settings);
+                }
                 for leg in exohal_core::Leg::BOTH {
                     let bits = exohal_hal::devices::device_error_bit::IMU[leg.index()];
                     if tick.events.device_errors & bits != 0 {

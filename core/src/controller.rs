@@ -168,6 +168,27 @@ pub struct TickOutput {
     pub rejected_classifications: u32,
 }
 
+/// What an operator may change while a run goes on: the mode and the
+/// gains. The controller takes a change at once ([`Controller::set_assist`])
+/// and each leg applies it at its next step start, never mid-step
+/// (docs/design.md §6).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
+pub struct AssistSettings {
+    /// Exo Off, Vision Off or Vision On.
+    pub mode: Mode,
+    /// `M_IS`, `M_LG`, `M_DS`, rad.
+    pub gains: AssistGains,
+}
+
+/// A change of [`AssistSettings`] the controller refused: a gain out of
+/// `[0, MAX_GAIN_RAD]` or not a number.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
+#[error(
+    "assist.gains: expected gains in [0, {}] rad",
+    crate::assist::MAX_GAIN_RAD
+)]
+pub struct AssistRejected;
+
 #[derive(Clone, Debug)]
 struct LegController {
     oscillator: AdaptiveOscillator,
@@ -177,6 +198,9 @@ struct LegController {
     pid: Pid,
     gain: f64,
     gain_class: Terrain,
+    /// The mode in force on this leg: the configuration's, taken at each
+    /// step start (Exo Off releases the motor from then).
+    mode: Mode,
     last_sample: Option<ImuSample>,
     theta_hat: f64,
     omega: f64,
@@ -206,6 +230,7 @@ impl Controller {
             pid: Pid::new(config.pid)?,
             gain: config.gains.for_mode(config.mode, config.vote.initial),
             gain_class: gain_class(config.mode, config.vote.initial),
+            mode: config.mode,
             last_sample: None,
             theta_hat: 0.0,
             omega: config.oscillator.omega_init_rad_s,
@@ -224,6 +249,26 @@ impl Controller {
     /// The configuration.
     pub fn config(&self) -> &ControllerConfig {
         &self.config
+    }
+
+    /// The mode and gains the legs take at their next step starts.
+    pub fn assist(&self) -> AssistSettings {
+        AssistSettings {
+            mode: self.config.mode,
+            gains: self.config.gains,
+        }
+    }
+
+    /// Changes the mode and gains: each leg applies them at its next step
+    /// start, never mid-step. Refused, changing nothing, where a gain is out
+    /// of range. Allocates nothing, so a runner may call it between ticks.
+    pub fn set_assist(&mut self, settings: AssistSettings) -> Result<(), AssistRejected> {
+        if !settings.gains.in_range() {
+            return Err(AssistRejected);
+        }
+        self.config.mode = settings.mode;
+        self.config.gains = settings.gains;
+        Ok(())
     }
 
     /// The supervisor's state.
@@ -293,11 +338,11 @@ impl Controller {
             self.next_knot_ns = Some(next.saturating_add(self.reference_period_ns));
         }
 
-        let assisting = self.config.mode != Mode::ExoOff && safety.scale > 0.0;
         let mut commands = [MotorCommand::Release; 2];
         let mut legs = [LegTelemetry::default(); 2];
         for i in 0..2 {
             let leg = &mut self.legs[i];
+            let assisting = leg.mode != Mode::ExoOff && safety.scale > 0.0;
             let phase = leg.phase_at(t);
             let theta_r = reference_angle(leg.gain, phase);
             if knot_due {
@@ -381,6 +426,7 @@ impl LegController {
         self.omega = update.omega;
         if phase.step_start {
             let decision = self.vote.decide();
+            self.mode = config.mode;
             let mode = match config.mode {
                 Mode::VisionOn if !vision_ok => Mode::VisionOff,
                 mode => mode,

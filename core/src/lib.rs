@@ -31,7 +31,10 @@ pub mod device;
 pub mod gait;
 pub mod types;
 
-pub use controller::{Controller, ControllerConfig, LegTelemetry, TickInput, TickOutput};
+pub use controller::{
+    AssistRejected, AssistSettings, Controller, ControllerConfig, LegTelemetry, TickInput,
+    TickOutput,
+};
 pub use device::{Camera, Classifier, ClassifierEngine, DeviceError, ErrorKind, Imu, Motor};
 pub use types::{
     CalibrationStatus, Classification, Frame, FrameDefect, ImuSample, Leg, Mode, MotorCommand,

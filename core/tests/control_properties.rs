@@ -100,6 +100,73 @@ proptest! {
         prop_assert!(changes > 0 || !lasting_change, "no gain change happened");
     }
 
+    /// An operator's change of gains and mode, made between any two ticks,
+    /// reaches each leg at its next step start and never mid-step: the gain
+    /// moves only at step starts, and Exo Off releases a leg's motor only
+    /// from its next step start on.
+    #[test]
+    fn an_operators_change_waits_for_each_legs_step_start(
+        changes in prop::collection::vec((200..1500u64, 0.0..2.0f64, 0..3usize), 1..6),
+        gait_hz in 0.7..1.3f64,
+    ) {
+        use exohal_core::{AssistSettings, Mode};
+        let mut controller = Controller::new(ControllerConfig::default()).unwrap();
+        let mut rig = Rig::new(100.0, gait_hz);
+        let mut previous_gain = [None::<f64>; 2];
+        let mut mode_in_force = [Mode::VisionOn; 2];
+        let mut pending_mode = Mode::VisionOn;
+        let mut armed = false;
+        let mut tick = 0u64;
+        let mut next = 0;
+        let mut at = 800 + changes[0].0;
+        while tick < at + 1500 {
+            if tick == at && next < changes.len() {
+                let (_, gain, mode) = changes[next];
+                let mode = [Mode::VisionOn, Mode::VisionOff, Mode::ExoOff][mode];
+                let mut gains = controller.assist().gains;
+                gains.level_ground = gain;
+                let settings = AssistSettings { mode, gains };
+                controller.set_assist(settings).unwrap();
+                prop_assert_eq!(controller.assist().mode, mode, "reads back at once");
+                pending_mode = mode;
+                next += 1;
+                if next < changes.len() {
+                    at += changes[next].0;
+                }
+            }
+            let input = TickInput {
+                t_ns: rig.t_ns,
+                imu: [Some(rig.imu(0)), Some(rig.imu(1))],
+                motor: [Some(rig.motor(0)), Some(rig.motor(1))],
+                classifications: &[],
+            };
+            let out = controller.tick(&input);
+            if !armed {
+                armed = controller.arm().is_ok();
+            }
+            for leg in 0..2 {
+                let l = &out.legs[leg];
+                if l.step_start {
+                    mode_in_force[leg] = pending_mode;
+                }
+                if let Some(g) = previous_gain[leg] {
+                    prop_assert!(g == l.gain_rad || l.step_start, "gain {g} -> {} mid-step", l.gain_rad);
+                }
+                previous_gain[leg] = Some(l.gain_rad);
+                if armed && mode_in_force[leg] == Mode::ExoOff {
+                    prop_assert_eq!(out.commands[leg], MotorCommand::Release);
+                }
+            }
+            rig.step(&out.commands);
+            tick += 1;
+        }
+        let mut gains = controller.assist().gains;
+        gains.level_ground = f64::NAN;
+        let mode = controller.assist().mode;
+        let refused = controller.set_assist(AssistSettings { mode, gains });
+        prop_assert!(refused.is_err(), "a NaN gain is refused");
+    }
+
     /// θref has no jump at all: after the first knot (which sets the start),
     /// at every knot its value and slope continue exactly, whatever the knots
     /// (value steps included) and their timing.

@@ -41,7 +41,7 @@ pub use devices::Devices;
 pub use inject::{FaultError, FaultSpec, FaultTarget, Injection};
 pub use operator::Operator;
 pub use params::{ParamError, ParamSchema, ParamSpec, ParamType};
-pub use profile::{DeviceSection, Mismatch, Profile, ProfileDocument, ProfileError};
+pub use profile::{DeviceSection, LiveSection, Mismatch, Profile, ProfileDocument, ProfileError};
 pub use real_time::{RealTimeConfig, RealTimeRun, run_real_time};
 pub use record::{RecordMode, RecordSink, RecordStats, Recorder, TickEvents, TickView};
 pub use registry::{

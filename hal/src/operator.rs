@@ -1,16 +1,63 @@
-//! The operator's hand on a running session: stop it, re-arm the controller
-//! after a fault (docs/design.md §6). Both runners read it once per tick,
-//! without blocking: whatever talks to the operator (a terminal, a signal
-//! handler, a live console, a test) only sets its flags, from any thread.
+//! The operator's hand on a running session (docs/design.md §6): stop it,
+//! re-arm the controller after a fault, change the mode and gains, mark a
+//! moment, and watch it (taps: queues that see every message the recorder
+//! sees). Both runners read it once per tick without blocking: whatever
+//! talks to the operator (a terminal, a signal handler, a live server, a
+//! test) sets its flags and queues from any thread, and the control loop
+//! takes them with atomics and `try_lock` only, never waiting and never
+//! allocating.
 
-use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
+pub use crate::record::OperatorNote;
+use crate::record::RecordSink;
+use exohal_core::AssistSettings;
+use exohal_core::control::FaultSet;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Mutex, MutexGuard};
+use std::time::{Duration, Instant};
+
+/// Most operator notes queued between two ticks; more are refused (a
+/// client flooding requests changes nothing in the control loop).
+pub const MAX_PENDING_NOTES: usize = 256;
 
 /// Requests to a run, shared between the run and whoever makes them.
 #[derive(Clone, Debug, Default)]
 pub struct Operator {
     stop: Arc<AtomicBool>,
     rearm: Arc<AtomicBool>,
+    shared: Arc<Shared>,
+}
+
+#[derive(Debug, Default)]
+struct Shared {
+    /// A change of mode and gains waiting for the next tick.
+    assist: Mutex<Option<AssistSettings>>,
+    assist_pending: AtomicBool,
+    /// Notes waiting for the next tick (shared, so that handing one to
+    /// several queues allocates nothing in the control loop).
+    notes: Mutex<Vec<Arc<OperatorNote>>>,
+    notes_pending: AtomicBool,
+    /// Re-arm requests made and answered, and the faults that refused the
+    /// last one answered (0: it was accepted).
+    rearms_asked: AtomicU64,
+    rearms_answered: AtomicU64,
+    rearm_refused_by: AtomicU64,
+    /// Queues that see every message.
+    taps: Mutex<Vec<RecordSink>>,
+}
+
+fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+/// How a re-arm request came out.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum RearmOutcome {
+    /// The controller is armed.
+    Armed,
+    /// Refused: these faults are still present.
+    Refused(FaultSet),
+    /// The run did not answer in time (it has ended, or is stopping).
+    NoAnswer,
 }
 
 impl Operator {
@@ -42,12 +89,104 @@ impl Operator {
     /// still present, and the request is then spent (ask again once the
     /// fault has cleared).
     pub fn rearm(&self) {
+        self.shared.rearms_asked.fetch_add(1, Ordering::Relaxed);
         self.rearm.store(true, Ordering::Relaxed);
+    }
+
+    /// [`Operator::rearm`], then waits up to `timeout` for the run to
+    /// answer.
+    pub fn rearm_and_wait(&self, timeout: Duration) -> RearmOutcome {
+        self.rearm();
+        let asked = self.shared.rearms_asked.load(Ordering::Relaxed);
+        let deadline = Instant::now() + timeout;
+        while Instant::now() < deadline {
+            if self.shared.rearms_answered.load(Ordering::Acquire) >= asked {
+                let refused = self.shared.rearm_refused_by.load(Ordering::Relaxed);
+                return match refused {
+                    0 => RearmOutcome::Armed,
+                    bits => RearmOutcome::Refused(FaultSet(bits as u32)),
+                };
+            }
+            std::thread::sleep(Duration::from_millis(2));
+        }
+        RearmOutcome::NoAnswer
     }
 
     /// Takes a pending re-arm request (the runners' side).
     pub fn take_rearm(&self) -> bool {
         self.rearm.swap(false, Ordering::Relaxed)
+    }
+
+    /// Says how the re-arm request taken last came out (the runners' side):
+    /// `Err` with the faults that refused it.
+    pub fn answer_rearm(&self, result: Result<(), FaultSet>) {
+        let refused = match result {
+            Ok(()) => 0,
+            Err(faults) => u64::from(faults.0.max(1)),
+        };
+        self.shared
+            .rearm_refused_by
+            .store(refused, Ordering::Relaxed);
+        let asked = self.shared.rearms_asked.load(Ordering::Relaxed);
+        self.shared.rearms_answered.store(asked, Ordering::Release);
+    }
+
+    /// Asks for `settings` (mode and gains) from the next tick on; each leg
+    /// applies them at its next step start. A later request replaces one
+    /// not yet taken.
+    pub fn set_assist(&self, settings: AssistSettings) {
+        *lock(&self.shared.assist) = Some(settings);
+        self.shared.assist_pending.store(true, Ordering::Release);
+    }
+
+    /// Takes a pending change of mode and gains (the runners' side): one
+    /// atomic load when there is none; never waits (a request being written
+    /// is taken at the next tick).
+    pub fn take_assist(&self) -> Option<AssistSettings> {
+        if !self.shared.assist_pending.load(Ordering::Acquire) {
+            return None;
+        }
+        let mut pending = self.shared.assist.try_lock().ok()?;
+        self.shared.assist_pending.store(false, Ordering::Relaxed);
+        pending.take()
+    }
+
+    /// Queues `note` for the run to record at its next tick. Refused (false)
+    /// when [`MAX_PENDING_NOTES`] are already waiting.
+    pub fn note(&self, note: OperatorNote) -> bool {
+        let mut notes = lock(&self.shared.notes);
+        if notes.len() >= MAX_PENDING_NOTES {
+            return false;
+        }
+        notes.push(Arc::new(note));
+        self.shared.notes_pending.store(true, Ordering::Release);
+        true
+    }
+
+    /// Hands every queued note to `each` (the runners' side): one atomic
+    /// load when there is none; never waits, never allocates.
+    pub fn drain_notes(&self, each: &mut dyn FnMut(Arc<OperatorNote>)) {
+        if !self.shared.notes_pending.load(Ordering::Acquire) {
+            return;
+        }
+        let Ok(mut notes) = self.shared.notes.try_lock() else {
+            return;
+        };
+        self.shared.notes_pending.store(false, Ordering::Relaxed);
+        for note in notes.drain(..) {
+            each(note);
+        }
+    }
+
+    /// Adds a queue that sees every message the run records (whether or not
+    /// it records): a live server's. Taken when the run starts.
+    pub fn add_tap(&self, sink: RecordSink) {
+        lock(&self.shared.taps).push(sink);
+    }
+
+    /// The taps added so far (the session's side, once, before the run).
+    pub fn taps(&self) -> Vec<RecordSink> {
+        lock(&self.shared.taps).clone()
     }
 
     /// Handles one line an operator typed: `arm` re-arms, `stop` stops.
@@ -62,9 +201,54 @@ impl Operator {
     }
 }
 
+/// Before a tick (both runners): a pending change of mode and gains goes to
+/// the controller and into the tick's events, so that the recording holds it
+/// at the tick it was made and a re-run makes it at the same one.
+pub(crate) fn apply_assist(
+    operator: &Operator,
+    controller: &mut exohal_core::Controller,
+    events: &mut crate::record::TickEvents,
+) {
+    if let Some(settings) = operator.take_assist() {
+        if controller.set_assist(settings).is_ok() {
+            events.assist = Some(settings);
+        }
+    }
+}
+
+/// After a tick (both runners): arms until the first arming succeeds, then
+/// takes an operator's re-arm request and answers it; a stopped run answers
+/// with the external fault that stopped it.
+pub(crate) fn arm_after_tick(
+    operator: &Operator,
+    controller: &mut exohal_core::Controller,
+    armed: &mut bool,
+    interrupted: bool,
+    events: &mut crate::record::TickEvents,
+) {
+    if !*armed {
+        *armed = controller.arm().is_ok();
+        events.arm = true;
+    } else if operator.take_rearm() {
+        if interrupted {
+            let mut stopped = FaultSet::EMPTY;
+            stopped.insert(exohal_core::control::Fault {
+                kind: exohal_core::control::FaultKind::External,
+                leg: None,
+            });
+            operator.answer_rearm(Err(stopped));
+        } else {
+            operator.answer_rearm(controller.arm());
+            events.arm = true;
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+    use exohal_core::Mode;
+    use exohal_core::assist::AssistGains;
 
     #[test]
     fn commands_set_the_flags_a_clone_shares_and_a_rearm_is_taken_once() {
@@ -78,5 +262,65 @@ mod tests {
         assert!(!runner.stop_requested());
         assert!(operator.command("stop"));
         assert!(runner.stop_requested());
+    }
+
+    #[test]
+    fn a_change_is_taken_once_and_the_latest_wins() {
+        let operator = Operator::new();
+        let runner = operator.clone();
+        assert_eq!(runner.take_assist(), None);
+        let mut settings = AssistSettings {
+            mode: Mode::VisionOn,
+            gains: AssistGains::default(),
+        };
+        operator.set_assist(settings);
+        settings.mode = Mode::ExoOff;
+        operator.set_assist(settings);
+        assert_eq!(runner.take_assist(), Some(settings));
+        assert_eq!(runner.take_assist(), None);
+    }
+
+    #[test]
+    fn notes_drain_in_order_and_a_flood_is_bounded() {
+        let operator = Operator::new();
+        let note = |i: usize| OperatorNote {
+            kind: "mark",
+            action: format!("{i}"),
+            client: None,
+            log: None,
+        };
+        for i in 0..MAX_PENDING_NOTES {
+            assert!(operator.note(note(i)));
+        }
+        assert!(!operator.note(note(999)), "the queue is bounded");
+        let mut seen = Vec::new();
+        operator.drain_notes(&mut |n| seen.push(n.action.clone()));
+        assert_eq!(seen.len(), MAX_PENDING_NOTES);
+        assert_eq!(seen[0], "0");
+        let mut again = 0;
+        operator.drain_notes(&mut |_| again += 1);
+        assert_eq!(again, 0);
+    }
+
+    #[test]
+    fn a_rearm_waits_for_the_runs_answer() {
+        let operator = Operator::new();
+        let runner = operator.clone();
+        let answering = std::thread::spawn(move || {
+            while !runner.take_rearm() {
+                std::thread::sleep(Duration::from_millis(1));
+            }
+            runner.answer_rearm(Err(FaultSet(4)));
+        });
+        assert_eq!(
+            operator.rearm_and_wait(Duration::from_secs(10)),
+            RearmOutcome::Refused(FaultSet(4))
+        );
+        answering.join().unwrap();
+        assert_eq!(
+            operator.rearm_and_wait(Duration::from_millis(20)),
+            RearmOutcome::NoAnswer,
+            "nobody takes this one"
+        );
     }
 }

@@ -116,6 +116,39 @@ impl Default for RunSection {
     }
 }
 
+/// `[live]`: a live view of the run for Foxglove (`exohal run --live`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LiveSection {
+    /// Where the WebSocket server listens (`127.0.0.1:8765`); absent: no
+    /// server unless `exohal run --live ADDR:PORT` asks for one.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub address: Option<String>,
+    /// Camera frames sent per second.
+    pub camera_fps: f64,
+    /// The gains an operator may set, rad: `[lowest, highest]`.
+    pub gain_range_rad: [f64; 2],
+    /// Whether clients on a non-loopback address may set parameters and
+    /// call services (the protocol has no authentication): off, such a
+    /// server is read-only.
+    pub remote_control: bool,
+    /// Messages the publisher thread's queue holds; what does not fit is
+    /// dropped and counted.
+    pub queue_len: usize,
+}
+
+impl Default for LiveSection {
+    fn default() -> Self {
+        Self {
+            address: None,
+            camera_fps: 5.0,
+            gain_range_rad: [0.0, 2.0],
+            remote_control: false,
+            queue_len: 4096,
+        }
+    }
+}
+
 /// `[replay]`: the recording a replay profile plays back.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -163,6 +196,8 @@ struct Document {
     replay: Option<ReplaySection>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     course: Option<toml::Table>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    live: Option<LiveSection>,
     camera: toml::Table,
     classifier: toml::Table,
     imu: Legs<toml::Table>,
@@ -219,6 +254,8 @@ pub struct Profile {
     /// takes each segment class's distance from it for the cost of
     /// transport.
     pub course: Option<toml::Table>,
+    /// The live view, when the profile asks for one.
+    pub live: Option<LiveSection>,
     /// The camera.
     pub camera: DeviceSection,
     /// The classifier.
@@ -652,6 +689,42 @@ impl ProfileDocument {
                 ));
             }
         }
+        if let Some(live) = &parsed.doc.live {
+            if let Some(address) = &live.address {
+                if address.parse::<std::net::SocketAddr>().is_err() {
+                    return Err(parsed.expected_error(
+                        "live.address",
+                        "an IP address and a port, such as 127.0.0.1:8765",
+                        &format!("{address:?}"),
+                    ));
+                }
+            }
+            let [low, high] = live.gain_range_rad;
+            for (key, value, lo, hi) in [
+                ("live.camera_fps", live.camera_fps, 0.0, 1000.0),
+                (
+                    "live.gain_range_rad",
+                    low,
+                    0.0,
+                    exohal_core::assist::MAX_GAIN_RAD,
+                ),
+                (
+                    "live.gain_range_rad",
+                    high,
+                    low.max(0.0),
+                    exohal_core::assist::MAX_GAIN_RAD,
+                ),
+                ("live.queue_len", live.queue_len as f64, 1.0, 1_000_000.0),
+            ] {
+                if !(value.is_finite() && (lo..=hi).contains(&value)) {
+                    return Err(parsed.expected_error(
+                        key,
+                        &format!("a number in [{lo}, {hi}]"),
+                        &value.to_string(),
+                    ));
+                }
+            }
+        }
         Ok(parsed)
     }
 
@@ -787,6 +860,7 @@ impl ProfileDocument {
             world: doc.world,
             replay: doc.replay,
             course: doc.course,
+            live: doc.live,
             camera,
             classifier,
             imu: [imu_left, imu_right],

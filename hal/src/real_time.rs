@@ -25,7 +25,7 @@
 use crate::clock::RunClock;
 use crate::devices::{DeviceFailures, Devices, read_legs, write_legs};
 use crate::operator::Operator;
-use crate::record::{RecordSink, TickEvents, TickView};
+use crate::record::{Sinks, TickEvents, TickView};
 use crate::virtual_time::{RunError, World, classify_guarded};
 use exohal_core::{Classification, Controller, DeviceError, Leg, TickInput};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -248,7 +248,7 @@ pub fn run_real_time(
     mut world: Option<&mut dyn World>,
     config: &RealTimeConfig,
     operator: &Operator,
-    frames: Option<RecordSink>,
+    frames: Sinks,
     clock: &RunClock,
     on_tick: &mut dyn FnMut(&TickView<'_>),
 ) -> Result<RealTimeRun, RunError> {
@@ -302,8 +302,8 @@ pub fn run_real_time(
                 let mut classifier_gone = false;
                 while !vision_stop.load(Ordering::Relaxed) {
                     let read = camera.read();
-                    if let (Ok(Some(frame)), Some(sink)) = (&read, &frames) {
-                        sink.frame(frame);
+                    if let Ok(Some(frame)) = &read {
+                        frames.frame(frame);
                     }
                     match read {
                         Ok(Some(frame)) if frame.check().is_err() => {
@@ -384,6 +384,7 @@ pub fn run_real_time(
             controller.report_external_fault();
             events.external_fault = true;
         }
+        crate::operator::apply_assist(operator, controller, &mut events);
         if let Some(w) = world.as_mut() {
             w.advance_to(t_ns);
         }
@@ -414,13 +415,13 @@ pub fn run_real_time(
             controller,
             &mut next_events,
         );
-        if !armed {
-            armed = controller.arm().is_ok();
-            events.arm = true;
-        } else if operator.take_rearm() && !run.interrupted {
-            let _ = controller.arm();
-            events.arm = true;
-        }
+        crate::operator::arm_after_tick(
+            operator,
+            controller,
+            &mut armed,
+            run.interrupted,
+            &mut events,
+        );
         let truth = world
             .as_ref()
             .map_or([None, None], |w| [w.truth(Leg::Left), w.truth(Leg::Right)]);

@@ -86,6 +86,117 @@ pub mod topic {
     pub const SAFETY: &str = "/safety";
 }
 
+/// One channel of the recording (and of the live server, which advertises
+/// the same): its topic, its schema's name and its JSON Schema.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Channel {
+    /// `/camera`.
+    Camera,
+    /// `/camera/truth`.
+    CameraTruth,
+    /// `/classification`.
+    Classification,
+    /// `/imu/left`, `/imu/right` (0, 1).
+    Imu(usize),
+    /// `/motor/left/state`, `/motor/right/state`.
+    MotorState(usize),
+    /// `/tick`.
+    Tick,
+    /// `/controller/left`, `/controller/right`.
+    Controller(usize),
+    /// `/motor/left/command`, `/motor/right/command`.
+    MotorCommand(usize),
+    /// `/log`.
+    Log,
+    /// `/safety`.
+    Safety,
+}
+
+impl Channel {
+    /// Every channel, in the order the recording declares them.
+    pub const ALL: [Channel; 14] = [
+        Channel::Camera,
+        Channel::CameraTruth,
+        Channel::Classification,
+        Channel::Imu(0),
+        Channel::Imu(1),
+        Channel::MotorState(0),
+        Channel::MotorState(1),
+        Channel::Tick,
+        Channel::Controller(0),
+        Channel::Controller(1),
+        Channel::MotorCommand(0),
+        Channel::MotorCommand(1),
+        Channel::Log,
+        Channel::Safety,
+    ];
+
+    /// Its place in [`Channel::ALL`].
+    pub fn index(self) -> usize {
+        let leg = |i: usize| i.min(1);
+        match self {
+            Channel::Camera => 0,
+            Channel::CameraTruth => 1,
+            Channel::Classification => 2,
+            Channel::Imu(i) => 3 + leg(i),
+            Channel::MotorState(i) => 5 + leg(i),
+            Channel::Tick => 7,
+            Channel::Controller(i) => 8 + leg(i),
+            Channel::MotorCommand(i) => 10 + leg(i),
+            Channel::Log => 12,
+            Channel::Safety => 13,
+        }
+    }
+
+    /// Its topic.
+    pub fn topic(self) -> &'static str {
+        match self {
+            Channel::Camera => topic::CAMERA,
+            Channel::CameraTruth => topic::CAMERA_TRUTH,
+            Channel::Classification => topic::CLASSIFICATION,
+            Channel::Imu(i) => topic::IMU[i.min(1)],
+            Channel::MotorState(i) => topic::MOTOR_STATE[i.min(1)],
+            Channel::Tick => topic::TICK,
+            Channel::Controller(i) => topic::CONTROLLER[i.min(1)],
+            Channel::MotorCommand(i) => topic::MOTOR_COMMAND[i.min(1)],
+            Channel::Log => topic::LOG,
+            Channel::Safety => topic::SAFETY,
+        }
+    }
+
+    /// Its schema's name.
+    pub fn schema_name(self) -> &'static str {
+        match self {
+            Channel::Camera => "foxglove.CompressedImage",
+            Channel::CameraTruth => "exohal.FrameTruth",
+            Channel::Classification => "exohal.Classification",
+            Channel::Imu(_) => "exohal.ImuSample",
+            Channel::MotorState(_) => "exohal.MotorState",
+            Channel::Tick => "exohal.Tick",
+            Channel::Controller(_) => "exohal.LegTelemetry",
+            Channel::MotorCommand(_) => "exohal.MotorCommand",
+            Channel::Log => "foxglove.Log",
+            Channel::Safety => "exohal.SafetyEvent",
+        }
+    }
+
+    /// Its JSON Schema.
+    pub fn schema(self) -> Vec<u8> {
+        match self {
+            Channel::Camera => COMPRESSED_IMAGE_SCHEMA.as_bytes().to_vec(),
+            Channel::CameraTruth => schema_json::<FrameTruth>(),
+            Channel::Classification => schema_json::<Classification>(),
+            Channel::Imu(_) => schema_json::<ImuSample>(),
+            Channel::MotorState(_) => schema_json::<MotorState>(),
+            Channel::Tick => schema_json::<TickMessage>(),
+            Channel::Controller(_) => schema_json::<LegMessage>(),
+            Channel::MotorCommand(_) => schema_json::<CommandMessage>(),
+            Channel::Log => LOG_SCHEMA.as_bytes().to_vec(),
+            Channel::Safety => schema_json::<SafetyEventMessage>(),
+        }
+    }
+}
+
 /// Name of the metadata record that holds the resolved profile.
 pub const PROFILE_METADATA: &str = "exohal.profile";
 
@@ -102,9 +213,7 @@ pub const JPEG_QUALITY: u8 = 85;
 
 /// What the runner told the controller around one tick, so that a re-run
 /// can tell it the same.
-#[derive(
-    Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema,
-)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct TickEvents {
     /// An external fault (Ctrl-C, SIGTERM) was reported before the tick.
     pub external_fault: bool,
@@ -116,6 +225,11 @@ pub struct TickEvents {
     /// [`crate::devices::device_error_bit`]s.
     #[serde(default, skip_serializing_if = "is_zero")]
     pub device_errors: u8,
+    /// A change of mode and gains the operator made, handed to the
+    /// controller before the tick (`Controller::set_assist`; each leg takes
+    /// it at its next step start).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub assist: Option<exohal_core::AssistSettings>,
 }
 
 fn is_zero(bits: &u8) -> bool {
@@ -194,10 +308,30 @@ pub struct SafetyEventMessage {
     /// A fault's name (`imu-timeout`), `vision-lost`, `vision-restored` or
     /// `re-armed`.
     pub kind: String,
-    /// What the controller did.
+    /// What the controller did (for an operator's event, what was asked
+    /// and what came of it).
     pub action: String,
     /// The supervisor's state after it.
     pub state: String,
+    /// The live client that asked, for an operator's event (`client 3`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub client: Option<String>,
+}
+
+/// Something an operator did, for `/safety` (device `operator`) and the
+/// summary's safety events, at the tick the run took it
+/// (`crate::operator::Operator::note`).
+#[derive(Clone, Debug, PartialEq)]
+pub struct OperatorNote {
+    /// What (`parameter-set`, `parameter-refused`, `arm`, `arm-refused`,
+    /// `stop`, `mark`).
+    pub kind: &'static str,
+    /// What was asked, and what came of it.
+    pub action: String,
+    /// Who asked (`client 3`), when a live client did.
+    pub client: Option<String>,
+    /// The `/log` line, when it is not made of the rest (a mark's label).
+    pub log: Option<String>,
 }
 
 /// `/camera/truth`.
@@ -294,9 +428,10 @@ impl Entry {
         match self {
             Entry::Frame(frame) => frame.t_ns,
             Entry::Tick(tick) => tick.message.t_ns,
-            Entry::Log { t_ns, .. } | Entry::Safety { t_ns, .. } | Entry::Event { t_ns, .. } => {
-                *t_ns
-            }
+            Entry::Log { t_ns, .. }
+            | Entry::Safety { t_ns, .. }
+            | Entry::Event { t_ns, .. }
+            | Entry::Operator { t_ns, .. } => *t_ns,
         }
     }
 }
@@ -323,16 +458,147 @@ enum Entry {
         kind: &'static str,
         action: &'static str,
     },
+    Operator {
+        t_ns: u64,
+        note: Arc<OperatorNote>,
+    },
 }
 
 /// The sending side of a recording: cheap to clone, one per thread that
 /// records (the control loop, the vision thread).
-#[derive(Clone)]
+#[derive(Clone, Debug)]
 pub struct RecordSink {
     sender: SyncSender<Entry>,
     mode: RecordMode,
     dropped: Arc<AtomicU64>,
     failed: Arc<AtomicBool>,
+    /// Frames closer than this to the last one queued are not queued (a
+    /// live view's camera rate); 0 queues every frame.
+    frame_interval_ns: u64,
+    last_frame_ns: Arc<AtomicU64>,
+}
+
+/// Every queue a run feeds: the recorder's, when it records, and the
+/// operator's taps (a live server). Each method hands the message to each;
+/// none allocates but [`Sinks::log`] (the run's first and last lines).
+#[derive(Clone, Debug, Default)]
+pub struct Sinks {
+    recorder: Option<RecordSink>,
+    taps: Vec<RecordSink>,
+}
+
+impl Sinks {
+    /// The recorder's sink (if any) and the taps.
+    pub fn new(recorder: Option<RecordSink>, taps: Vec<RecordSink>) -> Self {
+        Self { recorder, taps }
+    }
+
+    fn each(&self) -> impl Iterator<Item = &RecordSink> {
+        self.recorder.iter().chain(&self.taps)
+    }
+
+    /// Whether any queue is fed (whether frames must be kept at all).
+    pub fn any(&self) -> bool {
+        self.recorder.is_some() || !self.taps.is_empty()
+    }
+
+    /// [`RecordSink::frame`] to each.
+    pub fn frame(&self, frame: &Frame) {
+        self.each().for_each(|s| s.frame(frame));
+    }
+
+    /// [`RecordSink::tick`] to each.
+    pub fn tick(&self, view: &TickView<'_>) {
+        self.each().for_each(|s| s.tick(view));
+    }
+
+    /// [`RecordSink::safety`] to each.
+    pub fn safety(
+        &self,
+        t_ns: u64,
+        faults: FaultSet,
+        state: SafetyState,
+        before: Option<SafetyState>,
+    ) {
+        self.each()
+            .for_each(|s| s.safety(t_ns, faults, state, before));
+    }
+
+    /// [`RecordSink::event`] to each.
+    pub fn event(&self, t_ns: u64, device: &'static str, kind: &'static str, action: &'static str) {
+        self.each()
+            .for_each(|s| s.event(t_ns, device, kind, action));
+    }
+
+    /// [`RecordSink::operator`] to each.
+    pub fn operator(&self, t_ns: u64, note: &Arc<OperatorNote>) {
+        self.each().for_each(|s| s.operator(t_ns, note.clone()));
+    }
+
+    /// [`RecordSink::log`] to each (a copy of the line for each).
+    pub fn log(&self, t_ns: u64, level: LogLevel, message: impl Into<String>) {
+        let message = message.into();
+        self.each()
+            .for_each(|s| s.log(t_ns, level, message.clone()));
+    }
+
+    /// Whether the recording has failed ([`RecordSink::failed`]).
+    pub fn recording_failed(&self) -> bool {
+        self.recorder.as_ref().is_some_and(RecordSink::failed)
+    }
+}
+
+/// A message queued by a [`RecordSink`], for an [`Encoder`].
+pub struct Message(Entry);
+
+impl Message {
+    /// Its log time, ns.
+    pub fn log_time(&self) -> u64 {
+        self.0.log_time()
+    }
+}
+
+/// The receiving side of a [`message_queue`].
+pub struct MessageReceiver(Receiver<Entry>);
+
+impl MessageReceiver {
+    /// The next message, waiting at most `timeout`; `None` when none came
+    /// (or every sink is gone: see [`MessageReceiver::closed`]).
+    pub fn recv_timeout(&self, timeout: std::time::Duration) -> Result<Message, QueueClosed> {
+        match self.0.recv_timeout(timeout) {
+            Ok(entry) => Ok(Message(entry)),
+            Err(std::sync::mpsc::RecvTimeoutError::Timeout) => Err(QueueClosed::Empty),
+            Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => Err(QueueClosed::Closed),
+        }
+    }
+}
+
+/// Why [`MessageReceiver::recv_timeout`] returned no message.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum QueueClosed {
+    /// Nothing arrived in time.
+    Empty,
+    /// Every sink was dropped: nothing more will come.
+    Closed,
+}
+
+/// A bounded queue of `queue_len` messages that drops what does not fit
+/// (counted by the sink): a second consumer of everything the recorder
+/// records, such as a live server. Camera frames closer than
+/// `frame_interval_ns` to the last one queued are left out.
+pub fn message_queue(queue_len: usize, frame_interval_ns: u64) -> (RecordSink, MessageReceiver) {
+    let (sender, receiver) = sync_channel(queue_len.max(1));
+    (
+        RecordSink {
+            sender,
+            mode: RecordMode::DropWhenFull,
+            dropped: Arc::new(AtomicU64::new(0)),
+            failed: Arc::new(AtomicBool::new(false)),
+            frame_interval_ns,
+            last_frame_ns: Arc::new(AtomicU64::new(u64::MAX)),
+        },
+        MessageReceiver(receiver),
+    )
 }
 
 impl RecordSink {
@@ -352,6 +618,13 @@ impl RecordSink {
     /// Records a camera frame (its pixels are copied; the recorder thread
     /// JPEG-encodes raw ones).
     pub fn frame(&self, frame: &Frame) {
+        if self.frame_interval_ns > 0 {
+            let last = self.last_frame_ns.load(Ordering::Relaxed);
+            if last != u64::MAX && frame.t_ns < last.saturating_add(self.frame_interval_ns) {
+                return;
+            }
+            self.last_frame_ns.store(frame.t_ns, Ordering::Relaxed);
+        }
         self.send(Entry::Frame(frame.clone()));
     }
 
@@ -420,6 +693,13 @@ impl RecordSink {
             kind,
             action,
         });
+    }
+
+    /// Records an operator's event (a parameter set or refused, a service
+    /// called) on `/safety`, naming its client, and its `/log` line. Never
+    /// allocates (the note is shared).
+    pub fn operator(&self, t_ns: u64, note: Arc<OperatorNote>) {
+        self.send(Entry::Operator { t_ns, note });
     }
 
     /// Records a log line.
@@ -525,6 +805,8 @@ impl Recorder {
                 mode,
                 dropped,
                 failed,
+                frame_interval_ns: 0,
+                last_frame_ns: Arc::new(AtomicU64::new(u64::MAX)),
             },
             thread,
             path: path.to_path_buf(),
@@ -568,30 +850,16 @@ impl Recorder {
     }
 }
 
-/// Channel ids of the recording.
-struct Channels {
-    camera: u16,
-    camera_truth: u16,
-    classification: u16,
-    imu: [u16; 2],
-    motor_state: [u16; 2],
-    tick: u16,
-    controller: [u16; 2],
-    motor_command: [u16; 2],
-    log: u16,
-    safety: u16,
-}
-
 /// The writer thread's state.
 struct ChannelWriter {
     mcap: mcap::Writer<RecordFile>,
     path: PathBuf,
-    channels: Channels,
-    sequence: BTreeMap<u16, u32>,
+    /// Channel ids, by [`Channel::index`].
+    channels: [u16; Channel::ALL.len()],
+    sequence: [u32; Channel::ALL.len()],
     last_flush_ns: u64,
     stats: RecordStats,
-    jpeg: Vec<u8>,
-    json: Vec<u8>,
+    encoder: Encoder,
 }
 
 fn schema_json<T: schemars::JsonSchema>() -> Vec<u8> {
@@ -635,61 +903,33 @@ impl ChannelWriter {
             .disable_seeking(true)
             .create(file)
             .map_err(mcap_error)?;
-        let mut schema = |name: &str, data: &[u8]| mcap.add_schema(name, "jsonschema", data);
-        let camera_schema = schema(
-            "foxglove.CompressedImage",
-            COMPRESSED_IMAGE_SCHEMA.as_bytes(),
-        )
-        .map_err(mcap_error)?;
-        let log_schema = schema("foxglove.Log", LOG_SCHEMA.as_bytes()).map_err(mcap_error)?;
-        let truth_schema =
-            schema("exohal.FrameTruth", &schema_json::<FrameTruth>()).map_err(mcap_error)?;
-        let classification_schema =
-            schema("exohal.Classification", &schema_json::<Classification>())
-                .map_err(mcap_error)?;
-        let imu_schema =
-            schema("exohal.ImuSample", &schema_json::<ImuSample>()).map_err(mcap_error)?;
-        let motor_state_schema =
-            schema("exohal.MotorState", &schema_json::<MotorState>()).map_err(mcap_error)?;
-        let tick_schema =
-            schema("exohal.Tick", &schema_json::<TickMessage>()).map_err(mcap_error)?;
-        let leg_schema =
-            schema("exohal.LegTelemetry", &schema_json::<LegMessage>()).map_err(mcap_error)?;
-        let command_schema =
-            schema("exohal.MotorCommand", &schema_json::<CommandMessage>()).map_err(mcap_error)?;
-        let safety_schema = schema("exohal.SafetyEvent", &schema_json::<SafetyEventMessage>())
-            .map_err(mcap_error)?;
+        let mut schemas: BTreeMap<&str, u16> = BTreeMap::new();
+        let mut channels = [0u16; Channel::ALL.len()];
         let none = BTreeMap::new();
-        let mut channel = |schema: u16, topic: &str| mcap.add_channel(schema, topic, "json", &none);
-        let pair = |channel: &mut dyn FnMut(u16, &str) -> mcap::McapResult<u16>,
-                    schema: u16,
-                    topics: [&str; 2]| {
-            Ok::<_, mcap::McapError>([channel(schema, topics[0])?, channel(schema, topics[1])?])
-        };
-        let channels = Channels {
-            camera: channel(camera_schema, topic::CAMERA).map_err(mcap_error)?,
-            camera_truth: channel(truth_schema, topic::CAMERA_TRUTH).map_err(mcap_error)?,
-            classification: channel(classification_schema, topic::CLASSIFICATION)
-                .map_err(mcap_error)?,
-            imu: pair(&mut channel, imu_schema, topic::IMU).map_err(mcap_error)?,
-            motor_state: pair(&mut channel, motor_state_schema, topic::MOTOR_STATE)
-                .map_err(mcap_error)?,
-            tick: channel(tick_schema, topic::TICK).map_err(mcap_error)?,
-            controller: pair(&mut channel, leg_schema, topic::CONTROLLER).map_err(mcap_error)?,
-            motor_command: pair(&mut channel, command_schema, topic::MOTOR_COMMAND)
-                .map_err(mcap_error)?,
-            log: channel(log_schema, topic::LOG).map_err(mcap_error)?,
-            safety: channel(safety_schema, topic::SAFETY).map_err(mcap_error)?,
-        };
+        for channel in Channel::ALL {
+            let name = channel.schema_name();
+            let schema = match schemas.get(name) {
+                Some(id) => *id,
+                None => {
+                    let id = mcap
+                        .add_schema(name, "jsonschema", &channel.schema())
+                        .map_err(mcap_error)?;
+                    schemas.insert(name, id);
+                    id
+                }
+            };
+            channels[channel.index()] = mcap
+                .add_channel(schema, channel.topic(), "json", &none)
+                .map_err(mcap_error)?;
+        }
         Ok(Self {
             mcap,
             path: path.to_path_buf(),
             channels,
-            sequence: BTreeMap::new(),
+            sequence: [0; Channel::ALL.len()],
             last_flush_ns: 0,
             stats: RecordStats::default(),
-            jpeg: Vec::new(),
-            json: Vec::new(),
+            encoder: Encoder::default(),
         })
     }
 
@@ -713,38 +953,6 @@ impl ChannelWriter {
             .map_err(|e| self.mcap_error(e))
     }
 
-    /// Writes `self.json` on `channel`.
-    fn write(&mut self, channel: u16, log_time: u64, publish_time: u64) -> Result<(), RecordError> {
-        let sequence = self.sequence.entry(channel).or_insert(0);
-        *sequence = sequence.wrapping_add(1);
-        let header = mcap::records::MessageHeader {
-            channel_id: channel,
-            sequence: *sequence,
-            log_time,
-            publish_time,
-        };
-        self.mcap
-            .write_to_known_channel(&header, &self.json)
-            .map_err(|e| RecordError::Mcap {
-                path: self.path.clone(),
-                message: with_causes(&e),
-            })?;
-        self.stats.messages += 1;
-        Ok(())
-    }
-
-    fn write_value<T: Serialize>(
-        &mut self,
-        channel: u16,
-        log_time: u64,
-        publish_time: u64,
-        value: &T,
-    ) -> Result<(), RecordError> {
-        self.json.clear();
-        serde_json::to_writer(&mut self.json, value).map_err(|e| self.mcap_error(e))?;
-        self.write(channel, log_time, publish_time)
-    }
-
     fn run(
         mut self,
         receiver: Receiver<Entry>,
@@ -762,7 +970,7 @@ impl ChannelWriter {
             if entry.log_time() >= disk_full_at_ns.load(Ordering::Relaxed) {
                 full.store(true, Ordering::Relaxed);
             }
-            if let Err(e) = self.entry(entry) {
+            if let Err(e) = self.entry(&Message(entry)) {
                 failed.store(true, Ordering::Relaxed);
                 result = Err(e);
             }
@@ -783,39 +991,120 @@ impl ChannelWriter {
         Ok(self.stats)
     }
 
-    fn entry(&mut self, entry: Entry) -> Result<(), RecordError> {
+    fn entry(&mut self, message: &Message) -> Result<(), RecordError> {
         let started = Instant::now();
-        let mut encode_s = 0.0;
-        let log_time = match entry {
-            Entry::Frame(frame) => {
-                let t = frame.t_ns;
-                encode_s = self.frame(&frame)?;
-                t
-            }
-            Entry::Tick(tick) => {
-                self.tick(&tick)?;
-                tick.message.t_ns
-            }
+        let Self {
+            mcap,
+            path,
+            channels,
+            sequence,
+            stats,
+            encoder,
+            ..
+        } = self;
+        let encoded = encoder
+            .encode(message, &mut |m| {
+                let i = m.channel.index();
+                sequence[i] = sequence[i].wrapping_add(1);
+                let header = mcap::records::MessageHeader {
+                    channel_id: channels[i],
+                    sequence: sequence[i],
+                    log_time: m.log_ns,
+                    publish_time: m.publish_ns,
+                };
+                mcap.write_to_known_channel(&header, m.data)
+                    .map_err(|e| with_causes(&e))?;
+                stats.messages += 1;
+                Ok(())
+            })
+            .map_err(|message| RecordError::Mcap {
+                path: path.clone(),
+                message,
+            })?;
+        stats.frames += encoded.frames;
+        stats.defective_frames += encoded.defective_frames;
+        let log_time = message.log_time();
+        if log_time >= self.last_flush_ns.saturating_add(FLUSH_INTERVAL_NS) {
+            self.last_flush_ns = log_time;
+            self.mcap
+                .flush()
+                .map_err(|e| self.mcap_error(with_causes(&e)))?;
+        }
+        self.stats.jpeg_encode_s += encoded.jpeg_encode_s;
+        self.stats.write_s += started.elapsed().as_secs_f64() - encoded.jpeg_encode_s;
+        Ok(())
+    }
+}
+
+/// One message as it goes on a channel: JSON of the channel's schema.
+#[derive(Clone, Copy, Debug)]
+pub struct Encoded<'a> {
+    /// The channel.
+    pub channel: Channel,
+    /// Log time, ns: the tick it entered or left the controller.
+    pub log_ns: u64,
+    /// Publish time, ns: when the data was acquired.
+    pub publish_ns: u64,
+    /// The JSON.
+    pub data: &'a [u8],
+}
+
+/// What encoding one queued message did besides its messages.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct EncodeStats {
+    /// Camera frames encoded.
+    pub frames: u64,
+    /// Camera frames left out because their buffer was not what their
+    /// header said (each a warning on `/log`).
+    pub defective_frames: u64,
+    /// Time spent JPEG-encoding raw frames, s.
+    pub jpeg_encode_s: f64,
+}
+
+/// Turns queued messages into the channels' JSON: the recorder writes what
+/// it makes to the file, a live server sends the same to its clients. Its
+/// buffers are reused from message to message.
+#[derive(Default)]
+pub struct Encoder {
+    jpeg: Vec<u8>,
+    json: Vec<u8>,
+}
+
+impl Encoder {
+    /// Encodes `message` into its channels' messages (a tick makes up to
+    /// 18, in the order of the module doc), each handed to `out`; stops at
+    /// the first error `out` returns. Err names what could not be encoded
+    /// or what `out` said.
+    pub fn encode(
+        &mut self,
+        message: &Message,
+        out: &mut dyn FnMut(Encoded<'_>) -> Result<(), String>,
+    ) -> Result<EncodeStats, String> {
+        let mut stats = EncodeStats::default();
+        match &message.0 {
+            Entry::Frame(frame) => self.frame(frame, &mut stats, out)?,
+            Entry::Tick(tick) => self.tick(tick, out)?,
             Entry::Safety {
                 t_ns,
                 faults,
                 state,
                 before,
             } => {
+                let t_ns = *t_ns;
                 let state = format!("{state:?}").to_lowercase();
                 let message = format!("safety: {faults} ({state})");
-                self.log_line(t_ns, LogLevel::Warning, &message)?;
+                self.log_line(t_ns, LogLevel::Warning, &message, out)?;
                 for fault in faults.iter() {
                     let event = SafetyEventMessage {
                         t_ns,
                         device: crate::inject::fault_device(fault).into(),
                         kind: fault.kind.name().into(),
-                        action: crate::inject::fault_action(before).into(),
+                        action: crate::inject::fault_action(*before).into(),
                         state: state.clone(),
+                        client: None,
                     };
-                    self.write_value(self.channels.safety, t_ns, t_ns, &event)?;
+                    self.value(Channel::Safety, t_ns, t_ns, &event, out)?;
                 }
-                t_ns
             }
             Entry::Event {
                 t_ns,
@@ -824,43 +1113,75 @@ impl ChannelWriter {
                 action,
             } => {
                 let message = format!("safety: {device}: {kind}: {action}");
-                self.log_line(t_ns, LogLevel::Warning, &message)?;
+                self.log_line(*t_ns, LogLevel::Warning, &message, out)?;
                 let event = SafetyEventMessage {
-                    t_ns,
-                    device: device.into(),
-                    kind: kind.into(),
-                    action: action.into(),
-                    state: if kind == "re-armed" {
+                    t_ns: *t_ns,
+                    device: (*device).into(),
+                    kind: (*kind).into(),
+                    action: (*action).into(),
+                    state: if *kind == "re-armed" {
                         "active"
                     } else {
                         "unchanged"
                     }
                     .into(),
+                    client: None,
                 };
-                self.write_value(self.channels.safety, t_ns, t_ns, &event)?;
-                t_ns
+                self.value(Channel::Safety, *t_ns, *t_ns, &event, out)?;
+            }
+            Entry::Operator { t_ns, note } => {
+                let (kind, action) = (note.kind, &note.action);
+                let line = match (&note.log, &note.client) {
+                    (Some(line), _) => line.clone(),
+                    (None, Some(client)) => format!("operator ({client}): {kind}: {action}"),
+                    (None, None) => format!("operator: {kind}: {action}"),
+                };
+                self.log_line(*t_ns, LogLevel::Info, &line, out)?;
+                let event = SafetyEventMessage {
+                    t_ns: *t_ns,
+                    device: "operator".into(),
+                    kind: kind.into(),
+                    action: action.clone(),
+                    state: "unchanged".into(),
+                    client: note.client.clone(),
+                };
+                self.value(Channel::Safety, *t_ns, *t_ns, &event, out)?;
             }
             Entry::Log {
                 t_ns,
                 level,
                 message,
-            } => {
-                self.log_line(t_ns, level, &message)?;
-                t_ns
-            }
-        };
-        if log_time >= self.last_flush_ns.saturating_add(FLUSH_INTERVAL_NS) {
-            self.last_flush_ns = log_time;
-            self.mcap
-                .flush()
-                .map_err(|e| self.mcap_error(with_causes(&e)))?;
+            } => self.log_line(*t_ns, *level, message, out)?,
         }
-        self.stats.jpeg_encode_s += encode_s;
-        self.stats.write_s += started.elapsed().as_secs_f64() - encode_s;
-        Ok(())
+        Ok(stats)
     }
 
-    fn log_line(&mut self, t_ns: u64, level: LogLevel, message: &str) -> Result<(), RecordError> {
+    fn value<T: Serialize>(
+        &mut self,
+        channel: Channel,
+        log_ns: u64,
+        publish_ns: u64,
+        value: &T,
+        out: &mut dyn FnMut(Encoded<'_>) -> Result<(), String>,
+    ) -> Result<(), String> {
+        self.json.clear();
+        serde_json::to_writer(&mut self.json, value)
+            .map_err(|e| format!("{}: {e}", channel.topic()))?;
+        out(Encoded {
+            channel,
+            log_ns,
+            publish_ns,
+            data: &self.json,
+        })
+    }
+
+    fn log_line(
+        &mut self,
+        t_ns: u64,
+        level: LogLevel,
+        message: &str,
+        out: &mut dyn FnMut(Encoded<'_>) -> Result<(), String>,
+    ) -> Result<(), String> {
         let value = serde_json::json!({
             "timestamp": foxglove_time(t_ns),
             "level": level as u8,
@@ -869,19 +1190,22 @@ impl ChannelWriter {
             "file": "",
             "line": 0,
         });
-        self.write_value(self.channels.log, t_ns, t_ns, &value)
+        self.value(Channel::Log, t_ns, t_ns, &value, out)
     }
 
-    /// Writes one frame, JPEG-encoding raw pixels; returns the encoding time, s.
-    fn frame(&mut self, frame: &Frame) -> Result<f64, RecordError> {
-        let mut encode_s = 0.0;
+    /// One frame, JPEG-encoding raw pixels.
+    fn frame(
+        &mut self,
+        frame: &Frame,
+        stats: &mut EncodeStats,
+        out: &mut dyn FnMut(Encoded<'_>) -> Result<(), String>,
+    ) -> Result<(), String> {
         if let Err(defect) = frame.check() {
             // A broken frame is no reason to stop recording everything else:
             // it is noted where it would have been.
-            self.stats.defective_frames += 1;
+            stats.defective_frames += 1;
             let message = format!("camera frame at {} ns not recorded: {defect}", frame.t_ns);
-            self.log_line(frame.t_ns, LogLevel::Warning, &message)?;
-            return Ok(0.0);
+            return self.log_line(frame.t_ns, LogLevel::Warning, &message, out);
         }
         let jpeg: &[u8] = match frame.format {
             PixelFormat::Jpeg => &frame.data,
@@ -890,20 +1214,15 @@ impl ChannelWriter {
                 self.jpeg.clear();
                 let (Ok(w), Ok(h)) = (u16::try_from(frame.width), u16::try_from(frame.height))
                 else {
-                    return Err(self.mcap_error(format!(
+                    return Err(format!(
                         "frame at {} ns is {}x{}, too large for JPEG",
                         frame.t_ns, frame.width, frame.height
-                    )));
+                    ));
                 };
                 jpeg_encoder::Encoder::new(&mut self.jpeg, JPEG_QUALITY)
                     .encode(&frame.data, w, h, jpeg_encoder::ColorType::Rgb)
-                    .map_err(|e| {
-                        self.mcap_error(format!(
-                            "JPEG-encoding the frame at {} ns: {e}",
-                            frame.t_ns
-                        ))
-                    })?;
-                encode_s = started.elapsed().as_secs_f64();
+                    .map_err(|e| format!("JPEG-encoding the frame at {} ns: {e}", frame.t_ns))?;
+                stats.jpeg_encode_s += started.elapsed().as_secs_f64();
                 &self.jpeg
             }
         };
@@ -913,45 +1232,49 @@ impl ChannelWriter {
             "data": base64::engine::general_purpose::STANDARD.encode(jpeg),
             "format": "jpeg",
         });
-        self.write_value(self.channels.camera, frame.t_ns, frame.t_ns, &value)?;
-        self.stats.frames += 1;
+        self.value(Channel::Camera, frame.t_ns, frame.t_ns, &value, out)?;
+        stats.frames += 1;
         if let Some(terrain) = frame.truth {
             let truth = FrameTruth {
                 t_ns: frame.t_ns,
                 terrain,
             };
-            self.write_value(self.channels.camera_truth, frame.t_ns, frame.t_ns, &truth)?;
+            self.value(Channel::CameraTruth, frame.t_ns, frame.t_ns, &truth, out)?;
         }
-        Ok(encode_s)
+        Ok(())
     }
 
-    fn tick(&mut self, tick: &TickEntry) -> Result<(), RecordError> {
+    fn tick(
+        &mut self,
+        tick: &TickEntry,
+        out: &mut dyn FnMut(Encoded<'_>) -> Result<(), String>,
+    ) -> Result<(), String> {
         let t = tick.message.t_ns;
         for leg in 0..2 {
             if let Some(sample) = tick.imu[leg] {
-                self.write_value(self.channels.imu[leg], t, sample.t_ns, &sample)?;
+                self.value(Channel::Imu(leg), t, sample.t_ns, &sample, out)?;
             }
             if let Some(state) = tick.motor[leg] {
-                self.write_value(self.channels.motor_state[leg], t, state.t_ns, &state)?;
+                self.value(Channel::MotorState(leg), t, state.t_ns, &state, out)?;
             }
         }
         for c in tick.classifications.iter().flatten() {
-            self.write_value(self.channels.classification, t, c.t_ns, c)?;
+            self.value(Channel::Classification, t, c.t_ns, c, out)?;
         }
-        self.write_value(self.channels.tick, t, t, &tick.message)?;
+        self.value(Channel::Tick, t, t, &tick.message, out)?;
         for leg in 0..2 {
             let telemetry = LegMessage {
                 t_ns: t,
                 telemetry: tick.legs[leg],
             };
-            self.write_value(self.channels.controller[leg], t, t, &telemetry)?;
+            self.value(Channel::Controller(leg), t, t, &telemetry, out)?;
             if let Some(sent) = tick.sent[leg] {
                 let command = CommandMessage {
                     t_ns: t,
                     command: tick.commands[leg],
                     sent: Some(sent),
                 };
-                self.write_value(self.channels.motor_command[leg], t, t, &command)?;
+                self.value(Channel::MotorCommand(leg), t, t, &command, out)?;
             }
         }
         Ok(())

@@ -14,7 +14,7 @@
 
 use crate::devices::{DeviceFailures, Devices, read_legs, write_legs};
 use crate::operator::Operator;
-use crate::record::{RecordSink, TickEvents, TickView};
+use crate::record::{Sinks, TickEvents, TickView};
 use exohal_core::{Classification, Controller, DeviceError, Leg, Terrain, TickInput};
 use std::collections::VecDeque;
 
@@ -123,7 +123,7 @@ pub fn run_virtual(
     world: &mut dyn World,
     config: &VirtualConfig,
     operator: &Operator,
-    frames: Option<&RecordSink>,
+    frames: &Sinks,
     on_tick: &mut dyn FnMut(&TickView<'_>),
 ) -> Result<VirtualRun, RunError> {
     let period_ns = (1e9 / config.rate_hz).round().max(1.0) as u64;
@@ -161,6 +161,7 @@ pub fn run_virtual(
             controller.report_external_fault();
             events.external_fault = true;
         }
+        crate::operator::apply_assist(operator, controller, &mut events);
         world.advance_to(t_ns);
 
         let camera_read = match run.failures.camera {
@@ -170,9 +171,7 @@ pub fn run_virtual(
         match camera_read {
             Ok(Some(frame)) => {
                 run.frames += 1;
-                if let Some(sink) = frames {
-                    sink.frame(&frame);
-                }
+                frames.frame(&frame);
                 if frame.check().is_err() {
                     run.defective_frames += 1;
                 } else if waiting.replace(frame).is_some() {
@@ -226,13 +225,13 @@ pub fn run_virtual(
             controller,
             &mut next_events,
         );
-        if !armed {
-            armed = controller.arm().is_ok();
-            events.arm = true;
-        } else if operator.take_rearm() && !run.interrupted {
-            let _ = controller.arm();
-            events.arm = true;
-        }
+        crate::operator::arm_after_tick(
+            operator,
+            controller,
+            &mut armed,
+            run.interrupted,
+            &mut events,
+        );
         on_tick(&TickView {
             input: &input,
             output: &out,

@@ -37,6 +37,12 @@ pub struct RunArgs {
     /// imu.left:disconnect@5 (repeatable; see --help for every kind).
     #[arg(long = "fault", value_name = "DEVICE:KIND@T_S", long_help = exohal_hal::inject::FAULT_HELP)]
     faults: Vec<exohal_hal::FaultSpec>,
+    /// Serves the run live to Foxglove on ADDR:PORT (default
+    /// 127.0.0.1:8765; same as --set live.address=ADDR:PORT): every channel
+    /// of the recording, and on loopback the operator's parameters
+    /// (assist.gains.IS/LG/DS, run.mode) and services (/arm, /stop, /mark).
+    #[arg(long, value_name = "ADDR:PORT", num_args = 0..=1, default_missing_value = exohal_live::DEFAULT_ADDRESS)]
+    live: Option<String>,
 }
 
 pub fn run(args: &RunArgs) -> Result<()> {
@@ -51,6 +57,12 @@ pub fn run(args: &RunArgs) -> Result<()> {
             .context("the --record path is not valid UTF-8")?;
         // A TOML string, so that any path survives the override parser.
         set.push(format!("run.record={}", toml::Value::String(path.into())));
+    }
+    if let Some(address) = &args.live {
+        set.push(format!(
+            "live.address={}",
+            toml::Value::String(address.clone())
+        ));
     }
     let mut profile = registry.load_profile(&args.profile, &set, profiles_dir().as_deref())?;
     warn_about(&profile);
@@ -82,6 +94,27 @@ pub fn run(args: &RunArgs) -> Result<()> {
         })
     } else {
         exohal_hal::Pacing::Virtual
+    };
+    // The live view starts before the run, so that a client sees it from
+    // its first tick.
+    let live = match profile
+        .live
+        .as_ref()
+        .and_then(|l| Some((l, l.address.as_deref()?)))
+    {
+        Some((settings, address)) => {
+            let address = address
+                .parse()
+                .with_context(|| format!("live.address {address:?} is not IP:PORT"))?;
+            let initial = exohal_core::AssistSettings {
+                mode: profile.controller.mode,
+                gains: profile.controller.gains,
+            };
+            let server = exohal_live::LiveServer::start(settings, address, &operator, initial)?;
+            eprintln!("{}", server.startup_line());
+            Some(server)
+        }
+        None => None,
     };
     if realtime {
         let operator = operator.clone();
@@ -117,7 +150,8 @@ pub fn run(args: &RunArgs) -> Result<()> {
     drawing.store(false, Ordering::Relaxed);
     let _ = drawer.join();
     bar.finish_and_clear();
-    let summary = summary?;
+    let mut summary = summary?;
+    summary.live = live.map(exohal_live::LiveServer::finish);
     print!("{}", summary.render());
     if let Some(path) = &args.json {
         let json = serde_json::to_string_pretty(&summary)?;

@@ -5,6 +5,6 @@ pub mod reference;
 pub mod spline;
 pub mod vote;
 
-pub use reference::{AssistGains, reference_angle};
+pub use reference::{AssistGains, MAX_GAIN_RAD, reference_angle};
 pub use spline::CausalSpline;
 pub use vote::{Decision, RankedVote, VoteConfig, VoteCounters, VoteRejection};

@@ -13,9 +13,12 @@ use crate::types::{Mode, Terrain};
 use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;
 
+/// The largest gain a configuration takes, rad.
+pub const MAX_GAIN_RAD: f64 = 20.0;
+
 /// The gains of Eq. (9): amplitudes of the motor reference, rad at the motor's
 /// output shaft.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct AssistGains {
     /// `M_IS`, rad.
@@ -62,9 +65,32 @@ impl AssistGains {
 
     /// Checks every gain; keys are reported under `prefix` (e.g. `assist.gains`).
     pub fn validate(&self, prefix: &str) -> Result<(), ConfigError> {
-        check_range(&format!("{prefix}.IS"), self.incline_stairs, 0.0, 20.0)?;
-        check_range(&format!("{prefix}.LG"), self.level_ground, 0.0, 20.0)?;
-        check_range(&format!("{prefix}.DS"), self.decline_stairs, 0.0, 20.0)
+        check_range(
+            &format!("{prefix}.IS"),
+            self.incline_stairs,
+            0.0,
+            MAX_GAIN_RAD,
+        )?;
+        check_range(
+            &format!("{prefix}.LG"),
+            self.level_ground,
+            0.0,
+            MAX_GAIN_RAD,
+        )?;
+        check_range(
+            &format!("{prefix}.DS"),
+            self.decline_stairs,
+            0.0,
+            MAX_GAIN_RAD,
+        )
+    }
+
+    /// Whether every gain is in `[0, MAX_GAIN_RAD]` ([`Self::validate`]
+    /// without the message, so that it allocates nothing).
+    pub fn in_range(&self) -> bool {
+        [self.incline_stairs, self.level_ground, self.decline_stairs]
+            .iter()
+            .all(|g| (0.0..=MAX_GAIN_RAD).contains(g))
     }
 }
 

@@ -9,12 +9,12 @@ mod report;
 
 pub use crate::world::{RunWorld, WorldHandle, WorldPlugin};
 pub use report::{
-    DeviceFailureSummary, GainTime, InjectedFaultSummary, RecordingSummary, RunReport,
+    DeviceFailureSummary, GainTime, InjectedFaultSummary, LiveSummary, RecordingSummary, RunReport,
     SafetyEventSummary, Wall,
 };
 
 use crate::operator::Operator;
-use crate::record::LogLevel;
+use crate::record::{LogLevel, Sinks};
 use crate::{
     BuildContext, Devices, Profile, RealTimeConfig, RecordMode, Recorder, Registry, StepScorer,
     TickView, VirtualConfig, run_real_time, run_virtual,
@@ -154,9 +154,12 @@ pub fn run_session(
             _ => {}
         }
     }
-    let sink = recorder.as_ref().map(Recorder::sink);
-    // While recording, every frame is rendered so that it can be recorded.
-    let pixels_needed = recorder.is_some()
+    // The recorder and the operator's taps (a live server) see every
+    // message.
+    let sinks = Sinks::new(recorder.as_ref().map(Recorder::sink), operator.taps());
+    // While recording (or watched), every frame is rendered so that it can
+    // be recorded.
+    let pixels_needed = sinks.any()
         || registry
             .for_section(&profile.classifier)
             .is_none_or(|p| p.reads_pixels());
@@ -236,21 +239,28 @@ pub fn run_session(
     let mut recording_stopped = false;
     let mut tracking = [(0.0f64, 0u64); 2];
     let mut last_tick_ns = 0u64;
-    if let Some(sink) = &sink {
-        sink.log(
-            0,
-            LogLevel::Info,
-            format!(
-                "run started: {} ({}), seed {}",
-                profile.origin, profile.run.mode, profile.run.seed
-            ),
-        );
-    }
+    sinks.log(
+        0,
+        LogLevel::Info,
+        format!(
+            "run started: {} ({}), seed {}",
+            profile.origin, profile.run.mode, profile.run.seed
+        ),
+    );
     let mut on_tick = |view: &TickView<'_>| {
         let (out, truth) = (view.output, view.truth);
-        if let Some(sink) = &sink {
-            sink.tick(view);
-        }
+        sinks.tick(view);
+        // What the operator did since the last tick, recorded at this one.
+        operator.drain_notes(&mut |n| {
+            sinks.operator(out.t_ns, &n);
+            note(
+                &mut events,
+                SafetyEvent::Operator {
+                    t_ns: out.t_ns,
+                    note: n,
+                },
+            );
+        });
         scorer.observe(out, truth);
         if out.t_ns % 1_000_000_000 < 10_000_000 {
             let share = match duration_ns {
@@ -270,15 +280,11 @@ pub fn run_session(
         use exohal_core::control::SafetyState;
         if previous_state == Some(SafetyState::Released) && out.safety.state == SafetyState::Active
         {
-            if let Some(sink) = &sink {
-                sink.event(out.t_ns, "operator", REARMED, REARMED_ACTION);
-            }
+            sinks.event(out.t_ns, "operator", REARMED, REARMED_ACTION);
             note(&mut events, SafetyEvent::Rearmed(out.t_ns));
         }
         if !out.safety.new.is_empty() {
-            if let Some(sink) = &sink {
-                sink.safety(out.t_ns, out.safety.new, out.safety.state, previous_state);
-            }
+            sinks.safety(out.t_ns, out.safety.new, out.safety.state, previous_state);
             let at = note(
                 &mut events,
                 SafetyEvent::Faults {
@@ -324,14 +330,12 @@ pub fn run_session(
                         SafetyEvent::VisionLost(out.t_ns),
                     )
                 };
-                if let Some(sink) = &sink {
-                    sink.event(out.t_ns, "vision", kind, action);
-                }
+                sinks.event(out.t_ns, "vision", kind, action);
                 note(&mut events, event);
             }
             _ => {}
         }
-        if !recording_stopped && sink.as_ref().is_some_and(|s| s.failed()) {
+        if !recording_stopped && sinks.recording_failed() {
             recording_stopped = true;
             note(&mut events, SafetyEvent::RecordingStopped(out.t_ns));
         }
@@ -353,7 +357,7 @@ pub fn run_session(
                     world,
                     &config,
                     operator,
-                    sink.as_ref(),
+                    &sinks,
                     &mut on_tick,
                 ),
                 None => Err(crate::virtual_time::RunError::Device {
@@ -391,7 +395,7 @@ pub fn run_session(
                 world.as_mut().map(|w| w.as_mut() as &mut dyn crate::World),
                 &config,
                 operator,
-                sink.clone(),
+                sinks.clone(),
                 &run_clock,
                 &mut on_tick,
             );
@@ -411,37 +415,38 @@ pub fn run_session(
             })
         }
     };
+    // The run's last lines, for the recording and the taps.
+    if sinks.any() {
+        // What the OS granted or refused the real-time loop, logged
+        // at the run's start (a refusal is a warning).
+        if let Ok((_, Some(rt))) = &result {
+            for line in &rt.privileges {
+                let level = if line.contains("refused") {
+                    LogLevel::Warning
+                } else {
+                    LogLevel::Info
+                };
+                sinks.log(0, level, line.clone());
+            }
+        }
+        let message = match &result {
+            Ok((c, _)) if c.interrupted => {
+                "run interrupted; motors ramped to zero and released".to_string()
+            }
+            Ok(_) => "run ended".to_string(),
+            Err(e) => format!("run failed: {e}"),
+        };
+        let level = if result.is_ok() {
+            LogLevel::Info
+        } else {
+            LogLevel::Error
+        };
+        sinks.log(last_tick_ns, level, message);
+    }
+    drop(sinks);
     // Whatever happened, the recording is closed properly.
     let recording = match recorder {
         Some(recorder) => {
-            if let Some(sink) = &sink {
-                // What the OS granted or refused the real-time loop, logged
-                // at the run's start (a refusal is a warning).
-                if let Ok((_, Some(rt))) = &result {
-                    for line in &rt.privileges {
-                        let level = if line.contains("refused") {
-                            LogLevel::Warning
-                        } else {
-                            LogLevel::Info
-                        };
-                        sink.log(0, level, line.clone());
-                    }
-                }
-                let message = match &result {
-                    Ok((c, _)) if c.interrupted => {
-                        "run interrupted; motors ramped to zero and released".to_string()
-                    }
-                    Ok(_) => "run ended".to_string(),
-                    Err(e) => format!("run failed: {e}"),
-                };
-                let level = if result.is_ok() {
-                    LogLevel::Info
-                } else {
-                    LogLevel::Error
-                };
-                sink.log(last_tick_ns, level, message);
-            }
-            drop(sink);
             let path = recorder.path().display().to_string();
             // A failed recording does not cost the run its summary.
             Some((path, recorder.finish()))

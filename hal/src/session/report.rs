@@ -12,6 +12,22 @@ use serde::Serialize;
 use std::collections::BTreeMap;
 use std::time::{SystemTime, UNIX_EPOCH};
 
+/// What a live server did (`live` in `--json`), filled in by whoever served
+/// the run (`exohal-live`).
+#[derive(Clone, Debug, PartialEq, Eq, Serialize)]
+pub struct LiveSummary {
+    /// Where it listened (`ws://127.0.0.1:8765`).
+    pub address: String,
+    /// Clients that connected.
+    pub clients: u64,
+    /// Messages handed to the server for at least one subscribed client.
+    pub messages: u64,
+    /// Messages the run queued for it that did not fit and were dropped.
+    pub dropped: u64,
+    /// Whether clients could set parameters and call services.
+    pub control: bool,
+}
+
 /// A safety event as the summary reports it (`safety_events` in `--json`).
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct SafetyEventSummary {
@@ -35,11 +51,20 @@ pub struct SafetyEventSummary {
     /// nothing), s: for the event that tripped the supervisor; 0 when
     /// assistance was already zero.
     pub time_to_zero_s: Option<f64>,
+    /// The live client that asked, for an operator's event (`client 3`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub client: Option<String>,
 }
 
 /// A safety event as the control loop notes it (no allocation).
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Debug)]
 pub(super) enum SafetyEvent {
+    /// The operator did something (set a parameter, called a service),
+    /// taken at this tick.
+    Operator {
+        t_ns: u64,
+        note: std::sync::Arc<crate::operator::OperatorNote>,
+    },
     /// The operator re-armed the controller at this tick.
     Rearmed(u64),
     /// These faults appeared at this tick, leaving the supervisor in this
@@ -88,8 +113,19 @@ impl SafetyEvent {
                 action: action.into(),
                 state: state.into(),
                 time_to_zero_s: None,
+                client: None,
             };
         match self {
+            SafetyEvent::Operator { t_ns, note } => out.push(SafetyEventSummary {
+                t_s: t_ns as f64 * 1e-9,
+                device: "operator".into(),
+                kind: note.kind.into(),
+                faults: note.kind.into(),
+                action: note.action.clone(),
+                state: "unchanged".into(),
+                time_to_zero_s: None,
+                client: note.client.clone(),
+            }),
             SafetyEvent::Rearmed(t_ns) => {
                 out.push(other(t_ns, "operator", REARMED, REARMED_ACTION, "active"))
             }
@@ -139,6 +175,7 @@ impl SafetyEvent {
                             Some(SafetyState::Ramping) => None,
                             _ => Some(0.0),
                         },
+                        client: None,
                     });
                 }
             }
@@ -303,6 +340,9 @@ pub struct RunReport {
     /// What computes the classifier's outputs (the candle plugin's engine
     /// and kernels), null where the classifier does not say.
     pub classifier_engine: Option<exohal_core::ClassifierEngine>,
+    /// The live view, when the run was served live (`exohal run --live`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub live: Option<LiveSummary>,
     /// Figures that depend on the wall clock (everything else is
     /// reproducible from the seed).
     pub wall: Wall,
@@ -395,6 +435,7 @@ pub(super) fn summarise(
         stop_errors: realtime.map(|r| r.stop_errors.clone()).unwrap_or_default(),
         replay_stopped: None,
         classifier_engine: None,
+        live: None,
         wall: Wall {
             started_at_unix_s: started
                 .duration_since(UNIX_EPOCH)
@@ -500,6 +541,17 @@ impl RunReport {
         }
         if let Some(why) = &self.replay_stopped {
             let _ = writeln!(s, "note: the recording played back ends early ({why})");
+        }
+        if let Some(l) = &self.live {
+            let _ = writeln!(
+                s,
+                "served live on {}: {} clients, {} messages, {} dropped{}",
+                l.address,
+                l.clients,
+                l.messages,
+                l.dropped,
+                if l.control { "" } else { " (read-only)" }
+            );
         }
         if let Some(r) = &self.recording {
             let _ = writeln!(

@@ -1,0 +1,400 @@
+//! A real-time run watched and steered live with the clients users have:
+//! Foxglove's JavaScript client `@foxglove/ws-protocol` in Node (and in a
+//! page in headless Chromium). The client subscribes to every channel,
+//! checks each message against its advertised schema and the rates, sets
+//! gains within and outside the range and reads them back, marks a trial,
+//! calls `/arm` and `/stop`; then the run's summary, its recording, the
+//! replay check and `exohal eval` must all hold what it did.
+//!
+//! Needs Node.js and the packages of `tests/live/package.json` (`npm ci` in
+//! `tests/live`); without them each test says it was skipped, and with
+//! `EXOHAL_REQUIRE_NODE=1` (CI sets it) it fails instead.
+
+mod common;
+
+use common::{exohal, read_json, succeeded, temp};
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+fn live_dir() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/live")
+}
+
+/// Whether Node.js and the client's packages are here.
+fn node_ready() -> bool {
+    let node = Command::new("node").arg("--version").output();
+    let packages = live_dir()
+        .join("node_modules/@foxglove/ws-protocol")
+        .is_dir();
+    if node.is_ok_and(|o| o.status.success()) && packages {
+        return true;
+    }
+    assert!(
+        std::env::var_os("EXOHAL_REQUIRE_NODE").is_none(),
+        "EXOHAL_REQUIRE_NODE is set but node or tests/live/node_modules is missing (npm ci in tests/live)"
+    );
+    eprintln!(
+        "SKIPPED: node or tests/live/node_modules is missing (install Node.js, then npm ci in tests/live)"
+    );
+    false
+}
+
+/// Whether Debian's Chromium is here (`EXOHAL_CHROMIUM` names another).
+fn chromium_ready() -> bool {
+    let chromium = std::env::var("EXOHAL_CHROMIUM").unwrap_or_else(|_| "chromium".into());
+    let probe = Command::new(&chromium).arg("--version").output();
+    if probe.is_ok_and(|o| o.status.success()) {
+        return true;
+    }
+    assert!(
+        std::env::var_os("EXOHAL_REQUIRE_CHROMIUM").is_none(),
+        "EXOHAL_REQUIRE_CHROMIUM is set but {chromium} does not run"
+    );
+    eprintln!("SKIPPED: {chromium} does not run (apt-get install chromium)");
+    false
+}
+
+/// A real-time `exohal run` serving live on a free loopback port, and the
+/// URL its startup line gives.
+fn start_live_run(args: &[&str]) -> (Child, String, std::thread::JoinHandle<String>) {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_exohal"))
+        .args(["run", "--realtime", "--live", "127.0.0.1:0"])
+        .args(args)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("start exohal run");
+    let stderr = child.stderr.take().unwrap();
+    let (url_tx, url_rx) = std::sync::mpsc::channel();
+    let reader = std::thread::spawn(move || {
+        let mut all = String::new();
+        for line in BufReader::new(stderr).lines().map_while(Result::ok) {
+            if let Some(rest) = line.strip_prefix("live: Foxglove WebSocket server on ") {
+                let url = rest
+                    .split_whitespace()
+                    .next()
+                    .unwrap_or_default()
+                    .to_string();
+                let _ = url_tx.send(url);
+            }
+            all.push_str(&line);
+            all.push('\n');
+        }
+        all
+    });
+    let url = url_rx
+        .recv_timeout(Duration::from_secs(60))
+        .expect("the startup line names the server's address");
+    (child, url, reader)
+}
+
+fn wait(child: &mut Child, limit: Duration) -> std::process::ExitStatus {
+    let started = Instant::now();
+    loop {
+        if let Some(status) = child.try_wait().unwrap() {
+            return status;
+        }
+        if started.elapsed() > limit {
+            let _ = child.kill();
+            panic!("exohal run did not end within {limit:?}");
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+#[test]
+fn a_real_time_run_is_watched_and_steered_by_foxglove_s_client() {
+    if !node_ready() {
+        return;
+    }
+    let _one = common::one_run_at_a_time();
+    let recording = temp("live", "steered.mcap");
+    let json = temp("live", "steered.json");
+    let (mut run, url, stderr) = start_live_run(&[
+        "--profile",
+        "sim",
+        "--duration",
+        "60",
+        "--record",
+        recording.to_str().unwrap(),
+        "--json",
+        json.to_str().unwrap(),
+    ]);
+    assert!(url.starts_with("ws://127.0.0.1:"), "{url}");
+    let client = Command::new("node")
+        .arg("node.mjs")
+        .arg(&url)
+        .arg("100")
+        .current_dir(live_dir())
+        .output()
+        .expect("run node");
+    let status = wait(&mut run, Duration::from_secs(60));
+    let stderr = stderr.join().unwrap();
+    assert!(
+        client.status.success(),
+        "the client: {}\n{}\nexohal: {stderr}",
+        String::from_utf8_lossy(&client.stderr),
+        String::from_utf8_lossy(&client.stdout)
+    );
+    // /stop ends the run as Ctrl-C does: zero assistance, summary written.
+    assert!(!status.success(), "a stopped run says it was interrupted");
+    assert!(stderr.contains("interrupted"), "{stderr}");
+
+    let summary = read_json(&json);
+    let live = &summary["live"];
+    assert!(live["clients"].as_u64() >= Some(1), "{live}");
+    assert!(live["messages"].as_u64() > Some(1000), "{live}");
+    assert_eq!(live["control"], true);
+    let operator: Vec<&serde_json::Value> = summary["safety_events"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|e| e["device"] == "operator")
+        .collect();
+    for kind in [
+        "parameter-set",
+        "parameter-refused",
+        "mark",
+        "arm",
+        "stop",
+        "arm-refused",
+    ] {
+        let event = operator.iter().find(|e| e["kind"] == kind);
+        let event = event.unwrap_or_else(|| panic!("no operator event {kind}: {operator:?}"));
+        assert!(
+            event["client"]
+                .as_str()
+                .is_some_and(|c| c.starts_with("client ")),
+            "{event}"
+        );
+    }
+    assert_eq!(
+        operator
+            .iter()
+            .filter(|e| e["kind"] == "parameter-refused")
+            .count(),
+        3,
+        "out of range, a bad mode and an unknown name: {operator:?}"
+    );
+
+    // The recording holds every change at its tick: the re-run reproduces
+    // the steered run bit for bit.
+    let check = succeeded(&exohal(&["replay", recording.to_str().unwrap(), "--check"]));
+    assert!(check.contains("reproduced bit for bit"), "{check}");
+    let eval_json = temp("live", "eval.json");
+    let text = succeeded(&exohal(&[
+        "eval",
+        recording.to_str().unwrap(),
+        "--json",
+        eval_json.to_str().unwrap(),
+    ]));
+    assert!(text.contains("mark at "), "{text}");
+    let eval = read_json(&eval_json);
+    assert_eq!(eval["marks"][0]["label"], "trial 1", "{}", eval["marks"]);
+
+    // A change is made between ticks and applied at each leg's next step
+    // start, never mid-step.
+    let read = exohal_hal::recording::Recording::read(&recording).unwrap();
+    let mut changes = Vec::new();
+    let mut gain = [None::<f64>; 2];
+    let mut steered_at = None;
+    let mut applied = false;
+    for m in &read.messages {
+        match &m.recorded {
+            exohal_hal::recording::Recorded::Tick(t) => {
+                if let Some(settings) = t.events.assist {
+                    changes.push(settings);
+                    steered_at.get_or_insert(t.t_ns);
+                }
+            }
+            exohal_hal::recording::Recorded::Leg(leg, l) => {
+                let g = l.telemetry.gain_rad;
+                if let Some(before) = gain[*leg] {
+                    assert!(
+                        before == g || l.telemetry.step_start,
+                        "the gain changed mid-step at {} ns: {before} -> {g}",
+                        l.t_ns
+                    );
+                }
+                gain[*leg] = Some(g);
+                applied |= g == 2.0 && l.telemetry.step_start;
+            }
+            _ => {}
+        }
+    }
+    assert_eq!(changes.len(), 2, "1.5 on IS, then 2 on LG: {changes:?}");
+    assert_eq!(changes[0].gains.incline_stairs, 1.5);
+    assert_eq!(changes[1].gains.level_ground, 2.0);
+    assert!(steered_at.is_some());
+    assert!(
+        applied,
+        "the level-ground gain of 2 rad took effect at a step start"
+    );
+}
+
+#[test]
+fn the_same_client_runs_in_a_page_in_headless_chromium() {
+    if !node_ready() || !chromium_ready() {
+        return;
+    }
+    let _one = common::one_run_at_a_time();
+    let json = temp("live", "browser.json");
+    let (mut run, url, stderr) = start_live_run(&[
+        "--profile",
+        "sim",
+        "--duration",
+        "90",
+        "--json",
+        json.to_str().unwrap(),
+    ]);
+    let page = Command::new("node")
+        .arg("browser.mjs")
+        .arg(&url)
+        .current_dir(live_dir())
+        .output()
+        .expect("run node");
+    let status = wait(&mut run, Duration::from_secs(90));
+    let stderr = stderr.join().unwrap();
+    assert!(
+        page.status.success(),
+        "the page: {}\n{}\nexohal: {stderr}",
+        String::from_utf8_lossy(&page.stderr),
+        String::from_utf8_lossy(&page.stdout)
+    );
+    assert!(
+        !status.success() && stderr.contains("interrupted"),
+        "{stderr}"
+    );
+    let summary = read_json(&json);
+    assert!(
+        summary["live"]["clients"].as_u64() >= Some(1),
+        "{}",
+        summary["live"]
+    );
+    let stops = summary["safety_events"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|e| e["device"] == "operator" && e["kind"] == "stop")
+        .count();
+    assert_eq!(stops, 1, "the page's /stop is the run's operator event");
+}
+
+#[test]
+fn a_bad_live_address_is_named_before_anything_opens() {
+    let out = exohal(&[
+        "run",
+        "--profile",
+        "sim",
+        "--duration",
+        "1",
+        "--set",
+        "live.address=\"localhost\"",
+    ]);
+    assert!(!out.status.success());
+    let e = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        e.contains("live.address: expected an IP address and a port, such as 127.0.0.1:8765, found \"localhost\""),
+        "{e}"
+    );
+}
+
+/// The value at `path` (`telemetry.gain_rad`, `truth[0]`) in `json`.
+fn field<'a>(json: &'a serde_json::Value, path: &str) -> Option<&'a serde_json::Value> {
+    let mut at = json;
+    for part in path.split('.') {
+        let (name, index) = match part.split_once('[') {
+            Some((name, rest)) => (name, rest.trim_end_matches(']').parse::<usize>().ok()),
+            None => (part, None),
+        };
+        at = at.get(name)?;
+        if let Some(i) = index {
+            at = at.get(i)?;
+        }
+    }
+    Some(at)
+}
+
+#[test]
+fn the_foxglove_layout_names_what_a_recording_has() {
+    // The layout of docs/foxglove/ opens a recording as it opens a live
+    // run: every topic, field and service it names is one exohal has.
+    let layout_path = Path::new(env!("CARGO_MANIFEST_DIR")).join("docs/foxglove/exohal.json");
+    let layout: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&layout_path).unwrap()).unwrap();
+    let recording = temp("live", "layout.mcap");
+    succeeded(&exohal(&[
+        "run",
+        "--profile",
+        "sim",
+        "--duration",
+        "3",
+        "--record",
+        recording.to_str().unwrap(),
+    ]));
+    let read = exohal_hal::recording::Recording::read(&recording).unwrap();
+    let first = |topic: &str| -> Option<serde_json::Value> {
+        read.messages
+            .iter()
+            .find(|m| m.topic == topic && !m.json.is_empty())
+            .map(|m| serde_json::from_slice(&m.json).unwrap())
+    };
+    let topics: std::collections::BTreeSet<&str> =
+        read.messages.iter().map(|m| m.topic.as_str()).collect();
+    let mut checked = 0;
+    for (id, config) in layout["configById"].as_object().unwrap() {
+        let kind = id.split('!').next().unwrap();
+        let mut paths: Vec<&str> = Vec::new();
+        for key in ["paths"] {
+            if let Some(list) = config[key].as_array() {
+                paths.extend(list.iter().filter_map(|p| p["value"].as_str()));
+            }
+        }
+        match kind {
+            "Plot" | "StateTransitions" => {}
+            "Image" => {
+                let topic = config["imageMode"]["imageTopic"].as_str().unwrap();
+                assert!(topics.contains(topic), "{id}: no topic {topic}");
+                checked += 1;
+            }
+            "RawMessages" => {
+                let topic = config["topicPath"].as_str().unwrap();
+                assert!(
+                    exohal_hal::record::Channel::ALL
+                        .iter()
+                        .any(|c| c.topic() == topic),
+                    "{id}: {topic}"
+                );
+                checked += 1;
+            }
+            "RosOut" => {
+                assert_eq!(config["topicToRender"], "/log", "{id}");
+                assert!(topics.contains("/log"));
+                checked += 1;
+            }
+            "CallService" => {
+                let service = config["serviceName"].as_str().unwrap();
+                assert!(
+                    ["/arm", "/stop", "/mark"].contains(&service),
+                    "{id}: {service}"
+                );
+                checked += 1;
+            }
+            "Parameters" => checked += 1,
+            other => panic!("{id}: a panel the test does not know ({other})"),
+        }
+        for path in paths {
+            let (topic, fields) = path.split_once('.').unwrap();
+            let message = first(topic).unwrap_or_else(|| panic!("{id}: no message on {topic}"));
+            assert!(
+                field(&message, fields).is_some(),
+                "{id}: {path} is not in {message}"
+            );
+            checked += 1;
+        }
+    }
+    assert!(checked >= 15, "{checked} checks");
+}
