@@ -284,6 +284,65 @@ fn the_same_client_runs_in_a_page_in_headless_chromium() {
 }
 
 #[test]
+fn garbage_floods_and_a_client_gone_mid_call_change_nothing_in_the_run() {
+    if !node_ready() {
+        return;
+    }
+    let _one = common::one_run_at_a_time();
+    let json = temp("live", "abused.json");
+    let (mut run, url, stderr) = start_live_run(&[
+        "--profile",
+        "sim",
+        "--duration",
+        "12",
+        "--json",
+        json.to_str().unwrap(),
+    ]);
+    let abuse = Command::new("node")
+        .arg("abuse.mjs")
+        .arg(&url)
+        .current_dir(live_dir())
+        .output()
+        .expect("run node");
+    let status = wait(&mut run, Duration::from_secs(60));
+    let stderr = stderr.join().unwrap();
+    assert!(
+        abuse.status.success(),
+        "{}\n{}",
+        String::from_utf8_lossy(&abuse.stderr),
+        String::from_utf8_lossy(&abuse.stdout)
+    );
+    // The run went on to its end, assisting, steered by nobody.
+    assert!(status.success(), "{stderr}");
+    let summary = read_json(&json);
+    assert_eq!(summary["interrupted"], false);
+    assert!(
+        summary["duration_s"].as_f64() > Some(11.9),
+        "{}",
+        summary["duration_s"]
+    );
+    let events = summary["safety_events"].as_array().unwrap();
+    assert!(
+        events.iter().all(|e| e["device"] == "operator"
+            || e["kind"] == "vision-lost"
+            || e["kind"] == "vision-restored"),
+        "no fault: {events:?}"
+    );
+    assert!(
+        !events.iter().any(|e| e["kind"] == "parameter-set"),
+        "nothing was set: {events:?}"
+    );
+    assert!(
+        events
+            .iter()
+            .filter(|e| e["kind"] == "parameter-refused")
+            .count()
+            > 10,
+        "the refusals are recorded"
+    );
+}
+
+#[test]
 fn a_bad_live_address_is_named_before_anything_opens() {
     let out = exohal(&[
         "run",

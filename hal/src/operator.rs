@@ -15,9 +15,13 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
-/// Most operator notes queued between two ticks; more are refused (a
-/// client flooding requests changes nothing in the control loop).
+/// Most operator notes waiting to be recorded; more are refused (a client
+/// flooding requests changes nothing in the control loop).
 pub const MAX_PENDING_NOTES: usize = 256;
+
+/// Most notes one tick records (two messages each), so that a flood never
+/// fills the recorder's queue, which would drop ticks.
+pub const NOTES_PER_TICK: usize = 4;
 
 /// Requests to a run, shared between the run and whoever makes them.
 #[derive(Clone, Debug, Default)]
@@ -163,8 +167,9 @@ impl Operator {
         true
     }
 
-    /// Hands every queued note to `each` (the runners' side): one atomic
-    /// load when there is none; never waits, never allocates.
+    /// Hands the oldest queued notes, at most [`NOTES_PER_TICK`], to `each`
+    /// (the runners' side, once a tick): one atomic load when there is
+    /// none; never waits, never allocates.
     pub fn drain_notes(&self, each: &mut dyn FnMut(Arc<OperatorNote>)) {
         if !self.shared.notes_pending.load(Ordering::Acquire) {
             return;
@@ -172,9 +177,12 @@ impl Operator {
         let Ok(mut notes) = self.shared.notes.try_lock() else {
             return;
         };
-        self.shared.notes_pending.store(false, Ordering::Relaxed);
-        for note in notes.drain(..) {
+        let taken = notes.len().min(NOTES_PER_TICK);
+        for note in notes.drain(..taken) {
             each(note);
+        }
+        if notes.is_empty() {
+            self.shared.notes_pending.store(false, Ordering::Relaxed);
         }
     }
 
@@ -295,8 +303,12 @@ mod tests {
         assert!(!operator.note(note(999)), "the queue is bounded");
         let mut seen = Vec::new();
         operator.drain_notes(&mut |n| seen.push(n.action.clone()));
+        assert_eq!(seen, ["0", "1", "2", "3"], "a few per tick, oldest first");
+        for _ in 0..MAX_PENDING_NOTES {
+            operator.drain_notes(&mut |n| seen.push(n.action.clone()));
+        }
         assert_eq!(seen.len(), MAX_PENDING_NOTES);
-        assert_eq!(seen[0], "0");
+        assert_eq!(seen.last().map(String::as_str), Some("255"));
         let mut again = 0;
         operator.drain_notes(&mut |_| again += 1);
         assert_eq!(again, 0);

@@ -32,6 +32,8 @@
 //! true`. Client publishing is never offered.
 
 pub mod controls;
+#[cfg(any(test, feature = "fuzzing"))]
+pub mod fuzz;
 pub mod requests;
 
 use controls::Controls;

@@ -136,35 +136,6 @@ pub mod schema {
     pub const RESPONSE: &str = r#"{"type":"object","properties":{"accepted":{"type":"boolean"},"reason":{"type":"string"}},"required":["accepted","reason"]}"#;
 }
 
-/// The fuzz body: whatever a client sends to a service is parsed without
-/// a panic, and a label taken is one `/log` can hold.
-#[cfg(any(test, feature = "fuzzing"))]
-pub fn fuzz_requests(data: &[u8]) {
-    let _ = empty("/arm", "json", data);
-    if let Ok(label) = mark("json", data) {
-        assert!(!label.is_empty() && label.chars().count() <= MAX_LABEL_CHARS);
-        assert!(!label.chars().any(char::is_control));
-    }
-    if let Some((name, rest)) = data.split_first() {
-        let value: Option<foxglove::websocket::ParameterValue> = serde_json::from_slice(rest).ok();
-        let names = crate::controls::GAIN_PARAMETERS;
-        let name = match name % 5 {
-            4 => crate::controls::MODE_PARAMETER,
-            i => names.get(i as usize).copied().unwrap_or("x"),
-        };
-        let mut controls = crate::controls::Controls::new(
-            exohal_core::AssistSettings {
-                mode: exohal_core::Mode::VisionOn,
-                gains: exohal_core::assist::AssistGains::default(),
-            },
-            [0.0, 2.0],
-        );
-        if let Ok(settings) = controls.set(name, value.as_ref()) {
-            assert!(settings.gains.in_range(), "{settings:?}");
-        }
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -204,19 +175,5 @@ mod tests {
         }
         let r: Response = serde_json::from_slice(&Response::refused("no").to_json()).unwrap();
         assert_eq!(r, Response::refused("no"));
-    }
-
-    #[test]
-    fn the_fuzz_body_survives_odd_input() {
-        for data in [
-            &b""[..],
-            b"\x00",
-            b"\x04\"vision-on\"",
-            b"\x01 1e400",
-            b"\x02 -3",
-            b"{\"label\":\"\\u0000\"}",
-        ] {
-            fuzz_requests(data);
-        }
     }
 }
