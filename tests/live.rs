@@ -143,6 +143,29 @@ fn a_real_time_run_is_watched_and_steered_by_foxglove_s_client() {
     assert!(!status.success(), "a stopped run says it was interrupted");
     assert!(stderr.contains("interrupted"), "{stderr}");
 
+    // Every channel of the recording, advertised as the recording declares
+    // it: topic, schema name, JSON Schema.
+    let seen: serde_json::Value = serde_json::from_slice(&client.stdout).unwrap();
+    let advertised = seen["channels"].as_object().unwrap();
+    assert_eq!(advertised.len(), exohal_hal::record::Channel::ALL.len());
+    for channel in exohal_hal::record::Channel::ALL {
+        let live = &advertised[channel.topic()];
+        assert_eq!(
+            live["schemaName"],
+            channel.schema_name(),
+            "{}",
+            channel.topic()
+        );
+        assert_eq!(live["schemaEncoding"], "jsonschema");
+        assert_eq!(live["encoding"], "json");
+        assert_eq!(
+            live["schema"].as_str().unwrap().as_bytes(),
+            channel.schema(),
+            "{}",
+            channel.topic()
+        );
+    }
+
     let summary = read_json(&json);
     let live = &summary["live"];
     assert!(live["clients"].as_u64() >= Some(1), "{live}");

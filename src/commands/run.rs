@@ -38,9 +38,10 @@ pub struct RunArgs {
     #[arg(long = "fault", value_name = "DEVICE:KIND@T_S", long_help = exohal_hal::inject::FAULT_HELP)]
     faults: Vec<exohal_hal::FaultSpec>,
     /// Serves the run live to Foxglove on ADDR:PORT (default
-    /// 127.0.0.1:8765; same as --set live.address=ADDR:PORT): every channel
-    /// of the recording, and on loopback the operator's parameters
-    /// (assist.gains.IS/LG/DS, run.mode) and services (/arm, /stop, /mark).
+    /// 127.0.0.1:8765; same as --set live.address=ADDR:PORT), in real time:
+    /// every channel of the recording, and on loopback the operator's
+    /// parameters (assist.gains.IS/LG/DS, run.mode) and services (/arm,
+    /// /stop, /mark).
     #[arg(long, value_name = "ADDR:PORT", num_args = 0..=1, default_missing_value = exohal_live::DEFAULT_ADDRESS)]
     live: Option<String>,
 }
@@ -81,7 +82,12 @@ pub fn run(args: &RunArgs) -> Result<()> {
     if let (Some(section), false) = (&hardware, args.realtime) {
         eprintln!("{section} drives real hardware: running in real time");
     }
-    let realtime = args.realtime || hardware.is_some();
+    // A live view is for watching a walk as it happens: real time.
+    let live_address = profile.live.as_ref().and_then(|l| l.address.clone());
+    if let (Some(address), None, false) = (&live_address, &hardware, args.realtime) {
+        eprintln!("served live on {address}: running in real time");
+    }
+    let realtime = args.realtime || hardware.is_some() || live_address.is_some();
     let pacing = if realtime {
         let r = &profile.run;
         exohal_hal::Pacing::RealTime(exohal_hal::RealTimeConfig {

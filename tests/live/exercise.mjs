@@ -62,7 +62,12 @@ export async function exercise(options) {
   client.on("advertise", (channels) => {
     for (const c of channels) {
       channelsById.set(c.id, c);
-      report.channels[c.topic] = { schemaName: c.schemaName, encoding: c.encoding };
+      report.channels[c.topic] = {
+        schemaName: c.schemaName,
+        schemaEncoding: c.schemaEncoding,
+        schema: c.schema,
+        encoding: c.encoding,
+      };
       channelsBySubscription.set(client.subscribe(c.id), c);
     }
   });
