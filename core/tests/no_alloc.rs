@@ -92,6 +92,12 @@ fn tick_does_not_allocate() {
             classifications,
         };
         COUNTING.set(k >= 500);
+        if k % 700 == 600 {
+            // An operator's change between two ticks, as a runner hands it.
+            let mut settings = controller.assist();
+            settings.gains.level_ground = 0.8 + (k % 3) as f64 * 0.1;
+            controller.set_assist(settings).expect("gains in range");
+        }
         let out = controller.tick(&input);
         if k == 50 || k == 2300 {
             controller.arm().expect("arming with every input fresh");

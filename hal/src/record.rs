@@ -20,13 +20,18 @@
 //! | `/controller/left`, `/controller/right` | `exohal.LegTelemetry` | control tick: every stage of that leg |
 //! | `/motor/left/command`, `/motor/right/command` | `exohal.MotorCommand` | control tick |
 //! | `/log` | `foxglove.Log` | log line (run start and end, every warning) |
-//! | `/safety` | `exohal.SafetyEvent` | safety event: a fault (one per fault), vision lost or restored, a re-arm |
+//! | `/safety` | `exohal.SafetyEvent` | safety event: a fault (one per fault), vision lost or restored, a re-arm, an operator's change or call (with its client) |
 //!
 //! Log time is the control tick at which a message entered or left the
 //! controller (for a frame, its acquisition time); publish time is when the
 //! data was acquired. Within one tick the inputs come first, then `/tick`,
 //! then the outputs. The resolved profile is the metadata record
 //! `exohal.profile` (`toml`, `origin`, `exohal_version`).
+//!
+//! [`Channel`] is the one table of these channels and [`Encoder`] the one
+//! encoding of what a run queues: the live server (`exohal-live`) serves
+//! the same channels from a second queue ([`message_queue`]) that the
+//! operator's taps feed ([`Sinks`]).
 //!
 //! # Losing nothing, and saying so
 //!
@@ -562,8 +567,8 @@ impl Message {
 pub struct MessageReceiver(Receiver<Entry>);
 
 impl MessageReceiver {
-    /// The next message, waiting at most `timeout`; `None` when none came
-    /// (or every sink is gone: see [`MessageReceiver::closed`]).
+    /// The next message, waiting at most `timeout`; why none came
+    /// otherwise (nothing in time, or every sink gone).
     pub fn recv_timeout(&self, timeout: std::time::Duration) -> Result<Message, QueueClosed> {
         match self.0.recv_timeout(timeout) {
             Ok(entry) => Ok(Message(entry)),
