@@ -22,7 +22,9 @@ pub struct LiveSummary {
     pub clients: u64,
     /// Messages handed to the server for at least one subscribed client.
     pub messages: u64,
-    /// Messages the run queued for it that did not fit and were dropped.
+    /// Messages the run queued for it that did not fit and were dropped
+    /// (not what a slow client loses in the SDK's own outbox, which the
+    /// SDK does not report).
     pub dropped: u64,
     /// Whether clients could set parameters and call services.
     pub control: bool,
