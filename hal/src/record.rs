@@ -329,7 +329,7 @@ pub struct SafetyEventMessage {
 #[derive(Clone, Debug, PartialEq)]
 pub struct OperatorNote {
     /// What (`parameter-set`, `parameter-refused`, `arm`, `arm-refused`,
-    /// `stop`, `mark`).
+    /// `stop`, `stop-refused`, `mark`, `bad-request`).
     pub kind: &'static str,
     /// What was asked, and what came of it.
     pub action: String,

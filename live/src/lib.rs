@@ -204,13 +204,25 @@ fn service_schema(name: &str, request: &'static str) -> ServiceSchema {
         )
 }
 
+/// A request that does not parse: recorded as the operator's event, and
+/// answered as a failed call.
+fn refused_request(
+    operator: &Operator,
+    e: requests::BadRequest,
+    client: &str,
+) -> requests::BadRequest {
+    operator.note(note("bad-request", e.to_string(), client.to_string()));
+    e
+}
+
 fn services(operator: &Operator) -> Vec<Service> {
     let arm = {
         let operator = operator.clone();
         Service::builder("/arm", service_schema("/arm", requests::schema::EMPTY))
             .blocking_handler_fn(move |request: Request| {
                 let client = format!("client {}", request.client_id());
-                requests::empty("/arm", request.encoding(), request.payload())?;
+                requests::empty("/arm", request.encoding(), request.payload())
+                    .map_err(|e| refused_request(&operator, e, &client))?;
                 let response = match operator.rearm_and_wait(ARM_TIMEOUT) {
                     RearmOutcome::Armed => Response::accepted("armed: assistance resumes"),
                     RearmOutcome::Refused(faults) => {
@@ -234,14 +246,15 @@ fn services(operator: &Operator) -> Vec<Service> {
         Service::builder("/stop", service_schema("/stop", requests::schema::EMPTY)).handler_fn(
             move |request: Request| {
                 let client = format!("client {}", request.client_id());
-                requests::empty("/stop", request.encoding(), request.payload())?;
-                let response = if operator.stop_requested() {
-                    Response::refused("already stopping")
+                requests::empty("/stop", request.encoding(), request.payload())
+                    .map_err(|e| refused_request(&operator, e, &client))?;
+                let (kind, response) = if operator.stop_requested() {
+                    ("stop-refused", Response::refused("already stopping"))
                 } else {
                     operator.stop();
-                    Response::accepted("ramping to zero assistance; latched, the run ends once the motors are released")
+                    ("stop", Response::accepted("ramping to zero assistance; latched, the run ends once the motors are released"))
                 };
-                operator.note(note("stop", response.reason.clone(), client));
+                operator.note(note(kind, response.reason.clone(), client));
                 Ok::<_, requests::BadRequest>(response.to_json())
             },
         )
@@ -251,7 +264,8 @@ fn services(operator: &Operator) -> Vec<Service> {
         Service::builder("/mark", service_schema("/mark", requests::schema::MARK)).handler_fn(
             move |request: Request| {
                 let client = format!("client {}", request.client_id());
-                let label = requests::mark(request.encoding(), request.payload())?;
+                let label = requests::mark(request.encoding(), request.payload())
+                    .map_err(|e| refused_request(&operator, e, &client))?;
                 let queued = operator.note(OperatorNote {
                     kind: "mark",
                     action: label.clone(),

@@ -36,6 +36,9 @@ for (let i = 0; i < 2000; i++) {
   client.setParameters([{ name: "assist.gains.IS", value: 100 + i }, { name: "run.mode", value: i }]);
   report.flood += 1;
 }
+// The flood's refusals fill the operator's queue (the run records a few a
+// tick); let it drain so that the garbage calls below are recorded too.
+await sleep(1500);
 for (const [i, name] of ["/arm", "/stop", "/mark", "/mark"].entries()) {
   client.sendServiceCallRequest({
     serviceId: byName.get(name).id,
