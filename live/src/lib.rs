@@ -229,7 +229,7 @@ fn services(operator: &Operator) -> Vec<Service> {
                         Response::refused(format!("a fault is present: {faults}"))
                     }
                     RearmOutcome::NoAnswer => {
-                        Response::refused("the run did not answer (it is ending)")
+                        Response::refused("the run did not take it within 2 s (it has not armed a first time yet, or it is ending)")
                     }
                 };
                 let kind = if response.accepted {
