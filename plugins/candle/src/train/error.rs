@@ -61,6 +61,10 @@ pub enum TrainError {
         #[source]
         source: StateError,
     },
+    /// The weights to start from (`TrainConfig::init`, `--init`) do not
+    /// load into this network.
+    #[error("--init: {0}")]
+    StartingWeights(#[source] Box<TrainError>),
     /// The network's first weights could not be drawn or set.
     #[error("initial weights: {0}")]
     Init(#[source] StateError),

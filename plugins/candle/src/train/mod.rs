@@ -516,12 +516,14 @@ pub fn train(
         }
         match &config.init {
             Some(path) => {
-                let tensors = read_tensors(path, device)?;
-                net.load_state(&tensors)
-                    .map_err(|source| TrainError::State {
+                let starting = |e: TrainError| TrainError::StartingWeights(Box::new(e));
+                let tensors = read_tensors(path, device).map_err(starting)?;
+                net.load_state(&tensors).map_err(|source| {
+                    starting(TrainError::State {
                         path: path.clone(),
                         source,
-                    })?;
+                    })
+                })?;
                 observer.note(&format!("starting from {}", path.display()));
             }
             None => initialise(&net, config.seed, device)?,
