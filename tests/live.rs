@@ -105,6 +105,33 @@ fn wait(child: &mut Child, limit: Duration) -> std::process::ExitStatus {
     }
 }
 
+/// Runs `node SCRIPT URL ARGS...` in tests/live against a live run, then
+/// waits for the run: the script's output, the run's status and stderr.
+fn drive(
+    script: &str,
+    args: &[&str],
+    run: (Child, String, std::thread::JoinHandle<String>),
+    limit: Duration,
+) -> (std::process::Output, std::process::ExitStatus, String) {
+    let (mut child, url, stderr) = run;
+    let client = Command::new("node")
+        .arg(script)
+        .arg(&url)
+        .args(args)
+        .current_dir(live_dir())
+        .output()
+        .expect("run node");
+    let status = wait(&mut child, limit);
+    let stderr = stderr.join().unwrap();
+    assert!(
+        client.status.success(),
+        "{script}: {}\n{}\nexohal: {stderr}",
+        String::from_utf8_lossy(&client.stderr),
+        String::from_utf8_lossy(&client.stdout)
+    );
+    (client, status, stderr)
+}
+
 #[test]
 fn a_real_time_run_is_watched_and_steered_by_foxglove_s_client() {
     if !node_ready() {
@@ -113,7 +140,7 @@ fn a_real_time_run_is_watched_and_steered_by_foxglove_s_client() {
     let _one = common::one_run_at_a_time();
     let recording = temp("live", "steered.mcap");
     let json = temp("live", "steered.json");
-    let (mut run, url, stderr) = start_live_run(&[
+    let run = start_live_run(&[
         "--profile",
         "sim",
         "--duration",
@@ -123,22 +150,8 @@ fn a_real_time_run_is_watched_and_steered_by_foxglove_s_client() {
         "--json",
         json.to_str().unwrap(),
     ]);
-    assert!(url.starts_with("ws://127.0.0.1:"), "{url}");
-    let client = Command::new("node")
-        .arg("node.mjs")
-        .arg(&url)
-        .arg("100")
-        .current_dir(live_dir())
-        .output()
-        .expect("run node");
-    let status = wait(&mut run, Duration::from_secs(60));
-    let stderr = stderr.join().unwrap();
-    assert!(
-        client.status.success(),
-        "the client: {}\n{}\nexohal: {stderr}",
-        String::from_utf8_lossy(&client.stderr),
-        String::from_utf8_lossy(&client.stdout)
-    );
+    assert!(run.1.starts_with("ws://127.0.0.1:"), "{}", run.1);
+    let (client, status, stderr) = drive("node.mjs", &["100"], run, Duration::from_secs(60));
     // /stop ends the run as Ctrl-C does: zero assistance, summary written.
     assert!(!status.success(), "a stopped run says it was interrupted");
     assert!(stderr.contains("interrupted"), "{stderr}");
@@ -265,7 +278,7 @@ fn the_same_client_runs_in_a_page_in_headless_chromium() {
     }
     let _one = common::one_run_at_a_time();
     let json = temp("live", "browser.json");
-    let (mut run, url, stderr) = start_live_run(&[
+    let run = start_live_run(&[
         "--profile",
         "sim",
         "--duration",
@@ -273,20 +286,7 @@ fn the_same_client_runs_in_a_page_in_headless_chromium() {
         "--json",
         json.to_str().unwrap(),
     ]);
-    let page = Command::new("node")
-        .arg("browser.mjs")
-        .arg(&url)
-        .current_dir(live_dir())
-        .output()
-        .expect("run node");
-    let status = wait(&mut run, Duration::from_secs(90));
-    let stderr = stderr.join().unwrap();
-    assert!(
-        page.status.success(),
-        "the page: {}\n{}\nexohal: {stderr}",
-        String::from_utf8_lossy(&page.stderr),
-        String::from_utf8_lossy(&page.stdout)
-    );
+    let (_, status, stderr) = drive("browser.mjs", &[], run, Duration::from_secs(90));
     assert!(
         !status.success() && stderr.contains("interrupted"),
         "{stderr}"
@@ -313,7 +313,7 @@ fn garbage_floods_and_a_client_gone_mid_call_change_nothing_in_the_run() {
     }
     let _one = common::one_run_at_a_time();
     let json = temp("live", "abused.json");
-    let (mut run, url, stderr) = start_live_run(&[
+    let run = start_live_run(&[
         "--profile",
         "sim",
         "--duration",
@@ -321,20 +321,7 @@ fn garbage_floods_and_a_client_gone_mid_call_change_nothing_in_the_run() {
         "--json",
         json.to_str().unwrap(),
     ]);
-    let abuse = Command::new("node")
-        .arg("abuse.mjs")
-        .arg(&url)
-        .current_dir(live_dir())
-        .output()
-        .expect("run node");
-    let status = wait(&mut run, Duration::from_secs(60));
-    let stderr = stderr.join().unwrap();
-    assert!(
-        abuse.status.success(),
-        "{}\n{}",
-        String::from_utf8_lossy(&abuse.stderr),
-        String::from_utf8_lossy(&abuse.stdout)
-    );
+    let (_, status, stderr) = drive("abuse.mjs", &[], run, Duration::from_secs(60));
     // The run went on to its end, assisting, steered by nobody.
     assert!(status.success(), "{stderr}");
     let summary = read_json(&json);

@@ -664,7 +664,8 @@ impl ProfileDocument {
             })?;
         parsed.controller.mode = parsed.doc.run.mode;
         let run = &parsed.doc.run;
-        for (key, value, lo, hi) in [
+        // Every number of [run] and [live] with its range, checked alike.
+        let mut ranges = vec![
             ("run.rate_hz", run.rate_hz, 1.0, 10_000.0),
             (
                 "run.classifier_latency_ms",
@@ -680,15 +681,7 @@ impl ProfileDocument {
             ),
             ("run.spin_us", run.spin_us as f64, 0.0, 100_000.0),
             ("run.fifo_priority", f64::from(run.fifo_priority), 0.0, 99.0),
-        ] {
-            if !(value.is_finite() && (lo..=hi).contains(&value)) {
-                return Err(parsed.expected_error(
-                    key,
-                    &format!("a number in [{lo}, {hi}]"),
-                    &value.to_string(),
-                ));
-            }
-        }
+        ];
         if let Some(live) = &parsed.doc.live {
             if let Some(address) = &live.address {
                 if address.parse::<std::net::SocketAddr>().is_err() {
@@ -700,29 +693,21 @@ impl ProfileDocument {
                 }
             }
             let [low, high] = live.gain_range_rad;
-            for (key, value, lo, hi) in [
+            let max_gain = exohal_core::assist::MAX_GAIN_RAD;
+            ranges.extend([
                 ("live.camera_fps", live.camera_fps, 0.0, 1000.0),
-                (
-                    "live.gain_range_rad",
-                    low,
-                    0.0,
-                    exohal_core::assist::MAX_GAIN_RAD,
-                ),
-                (
-                    "live.gain_range_rad",
-                    high,
-                    low.max(0.0),
-                    exohal_core::assist::MAX_GAIN_RAD,
-                ),
+                ("live.gain_range_rad", low, 0.0, max_gain),
+                ("live.gain_range_rad", high, low.max(0.0), max_gain),
                 ("live.queue_len", live.queue_len as f64, 1.0, 1_000_000.0),
-            ] {
-                if !(value.is_finite() && (lo..=hi).contains(&value)) {
-                    return Err(parsed.expected_error(
-                        key,
-                        &format!("a number in [{lo}, {hi}]"),
-                        &value.to_string(),
-                    ));
-                }
+            ]);
+        }
+        for (key, value, lo, hi) in ranges {
+            if !(value.is_finite() && (lo..=hi).contains(&value)) {
+                return Err(parsed.expected_error(
+                    key,
+                    &format!("a number in [{lo}, {hi}]"),
+                    &value.to_string(),
+                ));
             }
         }
         Ok(parsed)

@@ -594,19 +594,24 @@ pub enum QueueClosed {
 pub fn message_queue(queue_len: usize, frame_interval_ns: u64) -> (RecordSink, MessageReceiver) {
     let (sender, receiver) = sync_channel(queue_len.max(1));
     (
-        RecordSink {
-            sender,
-            mode: RecordMode::DropWhenFull,
-            dropped: Arc::new(AtomicU64::new(0)),
-            failed: Arc::new(AtomicBool::new(false)),
-            frame_interval_ns,
-            last_frame_ns: Arc::new(AtomicU64::new(u64::MAX)),
-        },
+        RecordSink::new(sender, RecordMode::DropWhenFull, frame_interval_ns),
         MessageReceiver(receiver),
     )
 }
 
 impl RecordSink {
+    /// A sink into `sender`, counting from nothing.
+    fn new(sender: SyncSender<Entry>, mode: RecordMode, frame_interval_ns: u64) -> Self {
+        Self {
+            sender,
+            mode,
+            dropped: Arc::new(AtomicU64::new(0)),
+            failed: Arc::new(AtomicBool::new(false)),
+            frame_interval_ns,
+            last_frame_ns: Arc::new(AtomicU64::new(u64::MAX)),
+        }
+    }
+
     fn send(&self, entry: Entry) {
         let sent = match self.mode {
             RecordMode::BackPressure => self.sender.send(entry).is_ok(),
@@ -794,25 +799,17 @@ impl Recorder {
             writer.metadata(name, entries)?;
         }
         let (sender, receiver) = sync_channel(queue_len.max(1));
-        let dropped = Arc::new(AtomicU64::new(0));
-        let failed = Arc::new(AtomicBool::new(false));
+        let sink = RecordSink::new(sender, mode, 0);
         let disk_full_at_ns = Arc::new(AtomicU64::new(u64::MAX));
         let thread = {
-            let (failed, disk_full_at_ns) = (failed.clone(), disk_full_at_ns.clone());
+            let (failed, disk_full_at_ns) = (sink.failed.clone(), disk_full_at_ns.clone());
             std::thread::Builder::new()
                 .name("exohal-recorder".into())
                 .spawn(move || writer.run(receiver, &failed, &full, &disk_full_at_ns))
                 .map_err(io)?
         };
         Ok(Self {
-            sink: RecordSink {
-                sender,
-                mode,
-                dropped,
-                failed,
-                frame_interval_ns: 0,
-                last_frame_ns: Arc::new(AtomicU64::new(u64::MAX)),
-            },
+            sink,
             thread,
             path: path.to_path_buf(),
             disk_full_at_ns,

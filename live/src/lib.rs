@@ -112,8 +112,9 @@ pub struct LiveServer {
     control: bool,
 }
 
-fn who(client: &AnyClient) -> String {
-    format!("client {}", client.id())
+/// How operator events name a client (the SDK gives no address).
+fn who(id: impl std::fmt::Display) -> String {
+    format!("client {id}")
 }
 
 fn note(kind: &'static str, action: String, client: String) -> OperatorNote {
@@ -172,14 +173,17 @@ impl ParameterHandler for ParameterControl {
                     self.operator.note(note(
                         "parameter-set",
                         format!("{} = {value}, from each leg's next step start", p.name),
-                        who(&client),
+                        who(client.id()),
                     ));
                     changed = true;
                 }
                 Err(why) => {
                     client.send_error(why.to_string());
-                    self.operator
-                        .note(note("parameter-refused", why.to_string(), who(&client)));
+                    self.operator.note(note(
+                        "parameter-refused",
+                        why.to_string(),
+                        who(client.id()),
+                    ));
                 }
             }
         }
@@ -220,7 +224,7 @@ fn services(operator: &Operator) -> Vec<Service> {
         let operator = operator.clone();
         Service::builder("/arm", service_schema("/arm", requests::schema::EMPTY))
             .blocking_handler_fn(move |request: Request| {
-                let client = format!("client {}", request.client_id());
+                let client = who(request.client_id());
                 requests::empty("/arm", request.encoding(), request.payload())
                     .map_err(|e| refused_request(&operator, e, &client))?;
                 let response = match operator.rearm_and_wait(ARM_TIMEOUT) {
@@ -245,7 +249,7 @@ fn services(operator: &Operator) -> Vec<Service> {
         let operator = operator.clone();
         Service::builder("/stop", service_schema("/stop", requests::schema::EMPTY)).handler_fn(
             move |request: Request| {
-                let client = format!("client {}", request.client_id());
+                let client = who(request.client_id());
                 requests::empty("/stop", request.encoding(), request.payload())
                     .map_err(|e| refused_request(&operator, e, &client))?;
                 let (kind, response) = if operator.stop_requested() {
@@ -263,7 +267,7 @@ fn services(operator: &Operator) -> Vec<Service> {
         let operator = operator.clone();
         Service::builder("/mark", service_schema("/mark", requests::schema::MARK)).handler_fn(
             move |request: Request| {
-                let client = format!("client {}", request.client_id());
+                let client = who(request.client_id());
                 let label = requests::mark(request.encoding(), request.payload())
                     .map_err(|e| refused_request(&operator, e, &client))?;
                 let queued = operator.note(OperatorNote {
