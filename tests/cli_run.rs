@@ -196,6 +196,28 @@ fn bad_profiles_name_the_file_the_line_and_the_key() {
         ),
         "{err}"
     );
+    // Each [live] key is checked, named, before a server opens.
+    for (set, expected) in [
+        (
+            "live.camera_fps=-1",
+            "live.camera_fps: expected a number in [0, 1000], found -1",
+        ),
+        (
+            "live.gain_range_rad=[1.5, 1.0]",
+            "live.gain_range_rad: expected a number in [1.5, 20], found 1",
+        ),
+        (
+            "live.queue_len=0",
+            "live.queue_len: expected a number in [1, 1000000], found 0",
+        ),
+        (
+            "live.client_backlog=4",
+            "live.client_backlog: expected a number in [16, 1000000], found 4",
+        ),
+    ] {
+        let err = failing(&["run", "--profile", "sim", "--set", set]);
+        assert!(err.contains(expected), "{set}: {err}");
+    }
     let err = failing(&["run", "--profile", "nonesuch"]);
     assert!(
         err.contains(

@@ -184,6 +184,9 @@ fn a_real_time_run_is_watched_and_steered_by_foxglove_s_client() {
     assert!(live["clients"].as_u64() >= Some(1), "{live}");
     assert!(live["messages"].as_u64() > Some(1000), "{live}");
     assert_eq!(live["control"], true);
+    // A client that keeps up misses nothing.
+    assert_eq!(live["dropped"], 0, "{live}");
+    assert_eq!(live["behind"], serde_json::json!([]), "{live}");
     let operator: Vec<&serde_json::Value> = summary["safety_events"]
         .as_array()
         .unwrap()
@@ -349,6 +352,111 @@ fn garbage_floods_and_a_client_gone_mid_call_change_nothing_in_the_run() {
             .count()
             > 10,
         "the refusals are recorded"
+    );
+}
+
+#[test]
+fn what_a_client_that_falls_behind_misses_is_counted_and_a_stalled_one_holds_nothing_up() {
+    if !node_ready() {
+        return;
+    }
+    let _one = common::one_run_at_a_time();
+    let json = temp("live", "behind.json");
+    const BACKLOG: u64 = 256;
+    let (mut run, url, stderr) = start_live_run(&[
+        "--profile",
+        "sim",
+        "--duration",
+        "20",
+        "--set",
+        &format!("live.client_backlog={BACKLOG}"),
+        // Every frame: more bytes a second, so that the socket's buffers
+        // fill within the pause.
+        "--set",
+        "live.camera_fps=30",
+        "--json",
+        json.to_str().unwrap(),
+    ]);
+    let started = Instant::now();
+    // The first client stops reading from 1 s to 13 s; the second from 1 s
+    // on, still stalled when the run ends.
+    let mut clients = Command::new("node")
+        .args(["slow.mjs", &url, "13"])
+        .current_dir(live_dir())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("run node");
+    let status = wait(&mut run, Duration::from_secs(60));
+    let took = started.elapsed();
+    let stalled_throughout = clients.try_wait().unwrap().is_none();
+    let _ = clients.kill();
+    let clients = clients.wait_with_output().unwrap();
+    let stderr = stderr.join().unwrap();
+    assert!(status.success(), "{stderr}");
+    assert!(
+        stalled_throughout,
+        "the stalled client was there until the run ended: {}",
+        String::from_utf8_lossy(&clients.stderr)
+    );
+    // The run ended on time: the server's stop gives a client that reads
+    // nothing 1 s for its last message, not forever.
+    assert!(took < Duration::from_secs(20 + 10), "the run took {took:?}");
+
+    let report: serde_json::Value = serde_json::from_slice(
+        clients
+            .stdout
+            .split(|&b| b == b'\n')
+            .next()
+            .expect("the first client's report"),
+    )
+    .unwrap_or_else(|e| panic!("{e}: {}", String::from_utf8_lossy(&clients.stdout)));
+    let summary = read_json(&json);
+    let live = &summary["live"];
+    assert_eq!(live["clients"], 2, "{live}");
+    assert_eq!(live["queue_dropped"], 0, "{live}");
+    let behind = live["behind"].as_array().unwrap();
+    assert_eq!(behind.len(), 2, "both fell behind: {live}");
+    let lost: Vec<u64> = behind
+        .iter()
+        .map(|b| b["dropped"].as_u64().unwrap())
+        .collect();
+    assert_eq!(live["dropped"].as_u64(), Some(lost[0] + lost[1]), "{live}");
+    // The first client connected first: the lower id. What it can prove it
+    // missed (the gaps in three channels' tick times) is at most what the
+    // server says it lost, and what it received and lost together is
+    // everything handed to the server while it was subscribed, but for
+    // what its outbox still held at the stop.
+    let first = &behind[0];
+    let missed: u64 = report["missed"]
+        .as_object()
+        .unwrap()
+        .values()
+        .map(|n| n.as_u64().unwrap())
+        .sum();
+    let received = report["total"].as_u64().unwrap();
+    let messages = live["messages"].as_u64().unwrap();
+    assert!(missed > 0, "the first client missed nothing: {report}");
+    assert!(lost[0] >= missed, "{first} but the client missed {missed}");
+    assert!(
+        received + lost[0] <= messages && received + lost[0] + BACKLOG >= messages,
+        "received {received} + lost {} against {messages} handed to the server",
+        lost[0]
+    );
+    assert_eq!(first["disconnected"], false, "{first}");
+    assert!(
+        report["statuses"].as_array().unwrap().is_empty(),
+        "{report}"
+    );
+    // The summary says who fell behind, and by how much.
+    let mut printed = String::new();
+    std::io::Read::read_to_string(&mut run.stdout.take().unwrap(), &mut printed).unwrap();
+    assert!(
+        printed.contains(&format!(
+            "client {} fell behind: {} messages dropped from its outbox ([live] client_backlog)",
+            first["client"], lost[0]
+        )),
+        "{printed}"
     );
 }
 

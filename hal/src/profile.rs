@@ -135,6 +135,11 @@ pub struct LiveSection {
     /// Messages the publisher thread's queue holds; what does not fit is
     /// dropped and counted.
     pub queue_len: usize,
+    /// Messages the server holds for each client (the SDK's message
+    /// backlog): a client that falls behind loses the oldest, counted per
+    /// client; one whose control messages (time, parameter updates, service
+    /// answers) fill as many is disconnected.
+    pub client_backlog: usize,
 }
 
 impl Default for LiveSection {
@@ -145,6 +150,7 @@ impl Default for LiveSection {
             gain_range_rad: [0.0, 2.0],
             remote_control: false,
             queue_len: 4096,
+            client_backlog: 1024,
         }
     }
 }
@@ -699,6 +705,12 @@ impl ProfileDocument {
                 ("live.gain_range_rad", low, 0.0, max_gain),
                 ("live.gain_range_rad", high, low.max(0.0), max_gain),
                 ("live.queue_len", live.queue_len as f64, 1.0, 1_000_000.0),
+                (
+                    "live.client_backlog",
+                    live.client_backlog as f64,
+                    16.0,
+                    1_000_000.0,
+                ),
             ]);
         }
         for (key, value, lo, hi) in ranges {

@@ -42,17 +42,18 @@ use exohal_hal::operator::{OperatorNote, RearmOutcome};
 use exohal_hal::record::{
     Channel, Encoder, MessageReceiver, QueueClosed, RecordSink, message_queue,
 };
-use exohal_hal::session::LiveSummary;
+use exohal_hal::session::{ClientBehind, LiveSummary};
 use exohal_hal::{LiveSection, Operator};
 use foxglove::websocket::service::{Request, Service, ServiceSchema};
 use foxglove::websocket::{
-    AnyClient, Capability, GetParametersResponder, Parameter, ParameterHandler, ServerListener,
-    SetParametersResponder,
+    AnyClient, Capability, Client, GetParametersResponder, Parameter, ParameterHandler,
+    ServerListener, SetParametersResponder,
 };
 use foxglove::{
     ChannelBuilder, Context, PartialMetadata, RawChannel, Schema, WebSocketServerHandle,
 };
 use requests::Response;
+use std::collections::BTreeMap;
 use std::net::SocketAddr;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard};
@@ -107,6 +108,7 @@ pub struct LiveServer {
     stop: Arc<AtomicBool>,
     tap: RecordSink,
     clients: Arc<AtomicU64>,
+    behind: Arc<Mutex<BTreeMap<u32, ClientBehind>>>,
     messages: Arc<AtomicU64>,
     address: SocketAddr,
     control: bool,
@@ -126,14 +128,36 @@ fn note(kind: &'static str, action: String, client: String) -> OperatorNote {
     }
 }
 
-/// Counts clients as they connect.
+/// Counts clients as they connect, and what each one that falls behind
+/// misses (the SDK's callbacks, on the publisher thread as it logs: quick).
 struct Listener {
     clients: Arc<AtomicU64>,
+    behind: Arc<Mutex<BTreeMap<u32, ClientBehind>>>,
+}
+
+impl Listener {
+    fn behind(&self, client: &Client, change: impl FnOnce(&mut ClientBehind)) {
+        let id = u32::from(client.id());
+        let mut behind = lock(&self.behind);
+        change(behind.entry(id).or_insert(ClientBehind {
+            client: id,
+            dropped: 0,
+            disconnected: false,
+        }));
+    }
 }
 
 impl ServerListener for Listener {
     fn on_client_connect(&self) {
         self.clients.fetch_add(1, Ordering::Relaxed);
+    }
+
+    fn on_messages_dropped(&self, client: Client, count: usize) {
+        self.behind(&client, |b| b.dropped += count as u64);
+    }
+
+    fn on_client_overflowed(&self, client: Client) {
+        self.behind(&client, |b| b.disconnected = true);
     }
 }
 
@@ -318,6 +342,7 @@ impl LiveServer {
         }
         let control = address.ip().is_loopback() || settings.remote_control;
         let clients = Arc::new(AtomicU64::new(0));
+        let behind = Arc::new(Mutex::new(BTreeMap::new()));
         let handle: SharedHandle = Arc::new(Mutex::new(None));
         let mut capabilities = vec![Capability::Time];
         if control {
@@ -329,8 +354,10 @@ impl LiveServer {
             .bind(address.ip().to_string(), address.port())
             .capabilities(capabilities)
             .supported_encodings(["json"])
+            .message_backlog_size(settings.client_backlog)
             .listener(Arc::new(Listener {
                 clients: clients.clone(),
+                behind: behind.clone(),
             }));
         if control {
             server = server
@@ -370,6 +397,7 @@ impl LiveServer {
             stop,
             tap,
             clients,
+            behind,
             messages,
             address: bound,
             control,
@@ -410,11 +438,15 @@ impl LiveServer {
     /// Stops the publisher (after what is queued) and the server; what it did.
     pub fn finish(mut self) -> LiveSummary {
         self.shut_down();
+        let behind: Vec<ClientBehind> = lock(&self.behind).values().cloned().collect();
+        let queue_dropped = self.tap.dropped();
         LiveSummary {
             address: format!("ws://{}", self.address),
             clients: self.clients.load(Ordering::Relaxed),
             messages: self.messages.load(Ordering::Relaxed),
-            dropped: self.tap.dropped(),
+            dropped: queue_dropped + behind.iter().map(|b| b.dropped).sum::<u64>(),
+            queue_dropped,
+            behind,
             control: self.control,
         }
     }

@@ -9,8 +9,8 @@ mod report;
 
 pub use crate::world::{RunWorld, WorldHandle, WorldPlugin};
 pub use report::{
-    DeviceFailureSummary, GainTime, InjectedFaultSummary, LiveSummary, RecordingSummary, RunReport,
-    SafetyEventSummary, Wall,
+    ClientBehind, DeviceFailureSummary, GainTime, InjectedFaultSummary, LiveSummary,
+    RecordingSummary, RunReport, SafetyEventSummary, Wall,
 };
 
 use crate::operator::Operator;

@@ -22,12 +22,30 @@ pub struct LiveSummary {
     pub clients: u64,
     /// Messages handed to the server for at least one subscribed client.
     pub messages: u64,
-    /// Messages the run queued for it that did not fit and were dropped
-    /// (not what a slow client loses in the SDK's own outbox, which the
-    /// SDK does not report).
+    /// Everything a client missed: `queue_dropped` and the messages each
+    /// client lost in `behind`.
     pub dropped: u64,
+    /// Messages the run queued for the server that did not fit its queue
+    /// (`[live] queue_len`): no client had them.
+    pub queue_dropped: u64,
+    /// Each client that fell behind, by id: what it lost from its own
+    /// outbox (`[live] client_backlog`), and whether it was disconnected
+    /// for it.
+    pub behind: Vec<ClientBehind>,
     /// Whether clients could set parameters and call services.
     pub control: bool,
+}
+
+/// A live client that fell behind the run.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize)]
+pub struct ClientBehind {
+    /// Its id, as the operator's events name it (`client 3`).
+    pub client: u32,
+    /// Messages dropped from its outbox, never sent to it.
+    pub dropped: u64,
+    /// Whether it was disconnected because even its control messages
+    /// (time, parameter updates, service answers) filled the backlog.
+    pub disconnected: bool,
 }
 
 /// A safety event as the summary reports it (`safety_events` in `--json`).
@@ -554,6 +572,26 @@ impl RunReport {
                 l.dropped,
                 if l.control { "" } else { " (read-only)" }
             );
+            if l.queue_dropped > 0 {
+                let _ = writeln!(
+                    s,
+                    "  {} did not fit the server's queue ([live] queue_len)",
+                    l.queue_dropped
+                );
+            }
+            for b in &l.behind {
+                let _ = writeln!(
+                    s,
+                    "  client {} fell behind: {} messages dropped from its outbox ([live] client_backlog){}",
+                    b.client,
+                    b.dropped,
+                    if b.disconnected {
+                        "; disconnected when its control messages filled it too"
+                    } else {
+                        ""
+                    }
+                );
+            }
         }
         if let Some(r) = &self.recording {
             let _ = writeln!(
