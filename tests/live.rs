@@ -203,12 +203,15 @@ fn a_real_time_run_is_watched_and_steered_by_foxglove_s_client() {
     ] {
         let event = operator.iter().find(|e| e["kind"] == kind);
         let event = event.unwrap_or_else(|| panic!("no operator event {kind}: {operator:?}"));
-        assert!(
-            event["client"]
-                .as_str()
-                .is_some_and(|c| c.starts_with("client ")),
-            "{event}"
-        );
+        // Named by its id and the address it connected from.
+        let client = event["client"].as_str().unwrap_or_default();
+        let (id, from) = client
+            .strip_prefix("client ")
+            .and_then(|rest| rest.split_once(" from "))
+            .unwrap_or_else(|| panic!("{event}"));
+        assert!(id.parse::<u32>().is_ok(), "{event}");
+        let from: std::net::SocketAddr = from.parse().unwrap_or_else(|e| panic!("{e}: {event}"));
+        assert!(from.ip().is_loopback() && from.port() != 0, "{event}");
     }
     assert_eq!(
         operator

@@ -164,7 +164,7 @@ pub struct Mark {
     pub t_s: f64,
     /// The label.
     pub label: String,
-    /// Who marked it (`client 3`).
+    /// Who marked it (`client 3 from 127.0.0.1:51234`).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub client: Option<String>,
 }

@@ -318,7 +318,7 @@ pub struct SafetyEventMessage {
     pub action: String,
     /// The supervisor's state after it.
     pub state: String,
-    /// The live client that asked, for an operator's event (`client 3`).
+    /// The live client that asked, for an operator's event (`client 3 from 127.0.0.1:51234`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub client: Option<String>,
 }
@@ -333,7 +333,7 @@ pub struct OperatorNote {
     pub kind: &'static str,
     /// What was asked, and what came of it.
     pub action: String,
-    /// Who asked (`client 3`), when a live client did.
+    /// Who asked (`client 3 from 127.0.0.1:51234`), when a live client did.
     pub client: Option<String>,
     /// The `/log` line, when it is not made of the rest (a mark's label).
     pub log: Option<String>,

@@ -16,6 +16,12 @@
 //! encodes it, takes a mutex and allocates per subscribed client: never on
 //! the control thread). Camera frames are queued at `[live] camera_fps`.
 //!
+//! A client that falls behind loses the oldest messages of its outbox in
+//! the server (`[live] client_backlog`), counted per client
+//! ([`exohal_hal::session::ClientBehind`]); one that stops reading is
+//! disconnected once its control messages fill as many, and the server's
+//! stop gives it 1 s, so that nothing a client does holds the run up.
+//!
 //! # The operator's controls
 //!
 //! Parameters named by their profile keys ([`controls`]): `assist.gains.IS`,
@@ -107,16 +113,10 @@ pub struct LiveServer {
     publisher: Option<JoinHandle<()>>,
     stop: Arc<AtomicBool>,
     tap: RecordSink,
-    clients: Arc<AtomicU64>,
-    behind: Arc<Mutex<BTreeMap<u32, ClientBehind>>>,
+    clients: Arc<ClientBook>,
     messages: Arc<AtomicU64>,
     address: SocketAddr,
     control: bool,
-}
-
-/// How operator events name a client (the SDK gives no address).
-fn who(id: impl std::fmt::Display) -> String {
-    format!("client {id}")
 }
 
 fn note(kind: &'static str, action: String, client: String) -> OperatorNote {
@@ -128,14 +128,25 @@ fn note(kind: &'static str, action: String, client: String) -> OperatorNote {
     }
 }
 
-/// Counts clients as they connect, and what each one that falls behind
-/// misses (the SDK's callbacks, on the publisher thread as it logs: quick).
-struct Listener {
-    clients: Arc<AtomicU64>,
-    behind: Arc<Mutex<BTreeMap<u32, ClientBehind>>>,
+/// The clients that connected: their addresses, to name them in the
+/// operator's events, and what each one that fell behind missed.
+#[derive(Default)]
+struct ClientBook {
+    connected: AtomicU64,
+    addresses: Mutex<BTreeMap<u32, SocketAddr>>,
+    behind: Mutex<BTreeMap<u32, ClientBehind>>,
 }
 
-impl Listener {
+impl ClientBook {
+    /// How operator events name a client: `client 3 from 127.0.0.1:51234`.
+    fn who(&self, id: impl Into<u32>) -> String {
+        let id = id.into();
+        match lock(&self.addresses).get(&id) {
+            Some(address) => format!("client {id} from {address}"),
+            None => format!("client {id}"),
+        }
+    }
+
     fn behind(&self, client: &Client, change: impl FnOnce(&mut ClientBehind)) {
         let id = u32::from(client.id());
         let mut behind = lock(&self.behind);
@@ -147,17 +158,23 @@ impl Listener {
     }
 }
 
+/// Fills the [`ClientBook`] from the SDK's callbacks (patched in,
+/// `vendor/foxglove/EXOHAL.md`), on the publisher thread as it logs or on a
+/// client's task: quick.
+struct Listener(Arc<ClientBook>);
+
 impl ServerListener for Listener {
-    fn on_client_connect(&self) {
-        self.clients.fetch_add(1, Ordering::Relaxed);
+    fn on_client_connected(&self, client: Client) {
+        self.0.connected.fetch_add(1, Ordering::Relaxed);
+        lock(&self.0.addresses).insert(client.id().into(), client.addr());
     }
 
     fn on_messages_dropped(&self, client: Client, count: usize) {
-        self.behind(&client, |b| b.dropped += count as u64);
+        self.0.behind(&client, |b| b.dropped += count as u64);
     }
 
     fn on_client_overflowed(&self, client: Client) {
-        self.behind(&client, |b| b.disconnected = true);
+        self.0.behind(&client, |b| b.disconnected = true);
     }
 }
 
@@ -165,6 +182,7 @@ impl ServerListener for Listener {
 struct ParameterControl {
     controls: Mutex<Controls>,
     operator: Operator,
+    clients: Arc<ClientBook>,
     server: SharedHandle,
 }
 
@@ -197,7 +215,7 @@ impl ParameterHandler for ParameterControl {
                     self.operator.note(note(
                         "parameter-set",
                         format!("{} = {value}, from each leg's next step start", p.name),
-                        who(client.id()),
+                        self.clients.who(client.id()),
                     ));
                     changed = true;
                 }
@@ -206,7 +224,7 @@ impl ParameterHandler for ParameterControl {
                     self.operator.note(note(
                         "parameter-refused",
                         why.to_string(),
-                        who(client.id()),
+                        self.clients.who(client.id()),
                     ));
                 }
             }
@@ -243,12 +261,12 @@ fn refused_request(
     e
 }
 
-fn services(operator: &Operator) -> Vec<Service> {
+fn services(operator: &Operator, clients: &Arc<ClientBook>) -> Vec<Service> {
     let arm = {
-        let operator = operator.clone();
+        let (operator, clients) = (operator.clone(), clients.clone());
         Service::builder("/arm", service_schema("/arm", requests::schema::EMPTY))
             .blocking_handler_fn(move |request: Request| {
-                let client = who(request.client_id());
+                let client = clients.who(request.client_id());
                 requests::empty("/arm", request.encoding(), request.payload())
                     .map_err(|e| refused_request(&operator, e, &client))?;
                 let response = match operator.rearm_and_wait(ARM_TIMEOUT) {
@@ -270,10 +288,10 @@ fn services(operator: &Operator) -> Vec<Service> {
             })
     };
     let stop = {
-        let operator = operator.clone();
+        let (operator, clients) = (operator.clone(), clients.clone());
         Service::builder("/stop", service_schema("/stop", requests::schema::EMPTY)).handler_fn(
             move |request: Request| {
-                let client = who(request.client_id());
+                let client = clients.who(request.client_id());
                 requests::empty("/stop", request.encoding(), request.payload())
                     .map_err(|e| refused_request(&operator, e, &client))?;
                 let (kind, response) = if operator.stop_requested() {
@@ -288,10 +306,10 @@ fn services(operator: &Operator) -> Vec<Service> {
         )
     };
     let mark = {
-        let operator = operator.clone();
+        let (operator, clients) = (operator.clone(), clients.clone());
         Service::builder("/mark", service_schema("/mark", requests::schema::MARK)).handler_fn(
             move |request: Request| {
-                let client = who(request.client_id());
+                let client = clients.who(request.client_id());
                 let label = requests::mark(request.encoding(), request.payload())
                     .map_err(|e| refused_request(&operator, e, &client))?;
                 let queued = operator.note(OperatorNote {
@@ -341,8 +359,7 @@ impl LiveServer {
             channels.push(raw);
         }
         let control = address.ip().is_loopback() || settings.remote_control;
-        let clients = Arc::new(AtomicU64::new(0));
-        let behind = Arc::new(Mutex::new(BTreeMap::new()));
+        let clients = Arc::new(ClientBook::default());
         let handle: SharedHandle = Arc::new(Mutex::new(None));
         let mut capabilities = vec![Capability::Time];
         if control {
@@ -355,18 +372,16 @@ impl LiveServer {
             .capabilities(capabilities)
             .supported_encodings(["json"])
             .message_backlog_size(settings.client_backlog)
-            .listener(Arc::new(Listener {
-                clients: clients.clone(),
-                behind: behind.clone(),
-            }));
+            .listener(Arc::new(Listener(clients.clone())));
         if control {
             server = server
                 .parameter_handler(Arc::new(ParameterControl {
                     controls: Mutex::new(Controls::new(initial, settings.gain_range_rad)),
                     operator: operator.clone(),
+                    clients: clients.clone(),
                     server: handle.clone(),
                 }))
-                .services(services(operator));
+                .services(services(operator, &clients));
         }
         let started = server
             .start_blocking()
@@ -397,7 +412,6 @@ impl LiveServer {
             stop,
             tap,
             clients,
-            behind,
             messages,
             address: bound,
             control,
@@ -438,11 +452,11 @@ impl LiveServer {
     /// Stops the publisher (after what is queued) and the server; what it did.
     pub fn finish(mut self) -> LiveSummary {
         self.shut_down();
-        let behind: Vec<ClientBehind> = lock(&self.behind).values().cloned().collect();
+        let behind: Vec<ClientBehind> = lock(&self.clients.behind).values().cloned().collect();
         let queue_dropped = self.tap.dropped();
         LiveSummary {
             address: format!("ws://{}", self.address),
-            clients: self.clients.load(Ordering::Relaxed),
+            clients: self.clients.connected.load(Ordering::Relaxed),
             messages: self.messages.load(Ordering::Relaxed),
             dropped: queue_dropped + behind.iter().map(|b| b.dropped).sum::<u64>(),
             queue_dropped,

@@ -39,7 +39,7 @@ pub struct LiveSummary {
 /// A live client that fell behind the run.
 #[derive(Clone, Debug, PartialEq, Eq, Serialize)]
 pub struct ClientBehind {
-    /// Its id, as the operator's events name it (`client 3`).
+    /// Its id, as the operator's events name it (`client 3 from ...`).
     pub client: u32,
     /// Messages dropped from its outbox, never sent to it.
     pub dropped: u64,
@@ -71,7 +71,7 @@ pub struct SafetyEventSummary {
     /// nothing), s: for the event that tripped the supervisor; 0 when
     /// assistance was already zero.
     pub time_to_zero_s: Option<f64>,
-    /// The live client that asked, for an operator's event (`client 3`).
+    /// The live client that asked, for an operator's event (`client 3 from 127.0.0.1:51234`).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub client: Option<String>,
 }
