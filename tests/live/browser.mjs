@@ -61,7 +61,8 @@ const browser = spawn(
     `--user-data-dir=${profile}`,
     page,
   ],
-  { stdio: ["ignore", "ignore", "pipe"] },
+  // Its own process group, so that its helpers go with it.
+  { stdio: ["ignore", "ignore", "pipe"], detached: true },
 );
 let browserLog = "";
 browser.stderr.on("data", (d) => (browserLog += d));
@@ -69,11 +70,21 @@ const timeout = setTimeout(() => resolveResult({ ok: false, error: `no result wi
 const outcome = await result;
 clearTimeout(timeout);
 const exited = new Promise((resolve) => browser.on("exit", resolve));
-browser.kill();
+try {
+  process.kill(-browser.pid, "SIGTERM");
+} catch {}
 await Promise.race([exited, new Promise((resolve) => setTimeout(resolve, 5000))]);
+try {
+  process.kill(-browser.pid, "SIGKILL");
+} catch {}
 server.close();
-// Chromium's helpers may still be writing its profile a moment after it exits.
-rmSync(profile, { recursive: true, force: true, maxRetries: 10, retryDelay: 200 });
+// A helper may still be writing the profile a moment after the group is
+// told to go: cleaning up is not what this test checks.
+try {
+  rmSync(profile, { recursive: true, force: true, maxRetries: 10, retryDelay: 200 });
+} catch (e) {
+  console.error(`note: left ${profile}: ${e.message}`);
+}
 
 const failures = [];
 if (!outcome.ok) failures.push(outcome.error);
