@@ -199,6 +199,10 @@ fn bad_profiles_name_the_file_the_line_and_the_key() {
     // Each [live] key is checked, named, before a server opens.
     for (set, expected) in [
         (
+            "live.address=\"localhost\"",
+            "live.address: expected an IP address and a port, such as 127.0.0.1:8765, found \"localhost\"",
+        ),
+        (
             "live.camera_fps=-1",
             "live.camera_fps: expected a number in [0, 1000], found -1",
         ),

@@ -463,25 +463,6 @@ fn what_a_client_that_falls_behind_misses_is_counted_and_a_stalled_one_holds_not
     );
 }
 
-#[test]
-fn a_bad_live_address_is_named_before_anything_opens() {
-    let out = exohal(&[
-        "run",
-        "--profile",
-        "sim",
-        "--duration",
-        "1",
-        "--set",
-        "live.address=\"localhost\"",
-    ]);
-    assert!(!out.status.success());
-    let e = String::from_utf8_lossy(&out.stderr);
-    assert!(
-        e.contains("live.address: expected an IP address and a port, such as 127.0.0.1:8765, found \"localhost\""),
-        "{e}"
-    );
-}
-
 /// The value at `path` (`telemetry.gain_rad`, `truth[0]`) in `json`.
 fn field<'a>(json: &'a serde_json::Value, path: &str) -> Option<&'a serde_json::Value> {
     let mut at = json;
