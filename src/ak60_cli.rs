@@ -152,6 +152,8 @@ pub fn decode(
         let number = i + 1;
         let line = match line {
             Ok(l) => l,
+            // A line past the reader's cap ends the input (`/dev/zero`).
+            Err(e) if e.kind() == std::io::ErrorKind::FileTooLarge => return Err(e),
             Err(e) => {
                 writeln!(err, "line {number}: not text: {e}")?;
                 counts.not_understood += 1;

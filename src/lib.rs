@@ -9,6 +9,7 @@ pub mod camera_cli;
 pub mod dataset;
 #[cfg(any(test, feature = "fuzzing"))]
 pub mod fuzz;
+pub mod input;
 pub mod phase_csv;
 pub mod plugins_cli;
 pub mod train_cli;

@@ -97,6 +97,8 @@ enum Command {
     Train(train::TrainArgs),
 }
 
+use std::io::Write;
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match &cli.command {
@@ -117,7 +119,9 @@ fn main() -> ExitCode {
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("exohal: {e:#}");
+            // A closed terminal (SIGHUP) must not turn the exit status
+            // into a panic's.
+            let _ = writeln!(std::io::stderr(), "exohal: {e:#}");
             ExitCode::FAILURE
         }
     }

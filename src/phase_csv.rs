@@ -105,6 +105,16 @@ fn is_missing(text: &str) -> bool {
 
 /// Runs the estimator over `input`, writing the CSV to `output` and one line
 /// per skipped row to `warnings`.
+/// The largest hip angle a row may hold, degrees: a hip flexes about
+/// 120° and extends about 30°; beyond a half turn the number is no angle
+/// of a hip (a unit mix-up, a corrupt value) and would throw the
+/// oscillators off for many cycles.
+pub const MAX_HIP_DEG: f64 = 180.0;
+
+/// The longest time a file may span from its first row, s: 1.8·10^10 s,
+/// as nanoseconds in a `u64` with room to spare (570 years).
+pub const MAX_SPAN_S: f64 = 1.8e10;
+
 pub fn run_phase(
     input: impl Read,
     output: impl Write,
@@ -173,9 +183,25 @@ pub fn run_phase(
             summary.skipped += 1;
             continue;
         }
+        if hip_deg.abs() > MAX_HIP_DEG {
+            writeln!(
+                warnings,
+                "line {line}: hip_deg is {hip_text:?}, beyond ±{MAX_HIP_DEG}°: not a hip angle; row skipped"
+            )?;
+            summary.skipped += 1;
+            continue;
+        }
         let origin = *origin_s.get_or_insert(t_s);
         let since_s = t_s - origin;
-        let t_ns = if (0.0..1.8e10).contains(&since_s) {
+        if since_s >= MAX_SPAN_S {
+            writeln!(
+                warnings,
+                "line {line}: t_s {t_text:?} is {since_s:e} s after the first row, beyond {MAX_SPAN_S:e} s; row skipped"
+            )?;
+            summary.skipped += 1;
+            continue;
+        }
+        let t_ns = if since_s >= 0.0 {
             (since_s * 1e9).round() as u64
         } else {
             0
@@ -281,5 +307,34 @@ mod tests {
         let (r, _, err) = run("t_s,hip_deg\n1.0,1\n0.5,2\n1.0,3\n1.01,4\n");
         assert_eq!(r.unwrap().rows, 2);
         assert_eq!(err.lines().count(), 2, "{err}");
+    }
+
+    #[test]
+    fn an_impossible_angle_or_time_is_skipped_saying_why() {
+        let (r, out, err) = run("t_s,hip_deg\n0,1\n0.01,1e20\n1e300,2\n0.02,3\n");
+        let s = r.unwrap();
+        assert_eq!((s.rows, s.skipped), (2, 2), "{out}");
+        assert!(
+            err.contains("line 3: hip_deg is \"1e20\", beyond ±180°"),
+            "{err}"
+        );
+        assert!(
+            err.contains("line 4: t_s \"1e300\" is 1e300 s after the first row"),
+            "{err}"
+        );
+        assert!(!err.contains("not after the previous row"), "{err}");
+    }
+
+    #[test]
+    fn an_endless_line_is_an_error_naming_it() {
+        use crate::input::LineCapped;
+        use std::io::Read;
+        let input = LineCapped::new(b"t_s,hip_deg\n0,1\n".chain(std::io::repeat(b'1')), 4096);
+        let mut out = Vec::new();
+        let e = run_phase(input, &mut out, Vec::new(), &PhaseOptions::default()).unwrap_err();
+        assert!(
+            e.to_string().contains("line 3 is longer than 4096 bytes"),
+            "{e}"
+        );
     }
 }

@@ -280,6 +280,22 @@ fn profiles_and_plugins_are_listed_and_shown() {
 
 #[test]
 fn sigterm_ramps_to_zero_writes_the_summary_and_exits_non_zero() {
+    a_signal_ramps_to_zero_writes_the_summary_and_exits_non_zero("TERM", libc::SIGTERM, false);
+}
+
+/// A closed terminal or ssh session (SIGHUP, its output gone with it) and
+/// SIGQUIT end a run as SIGTERM does: they once killed it at once.
+#[test]
+fn sighup_and_sigquit_end_a_run_as_sigterm_does() {
+    a_signal_ramps_to_zero_writes_the_summary_and_exits_non_zero("HUP", libc::SIGHUP, true);
+    a_signal_ramps_to_zero_writes_the_summary_and_exits_non_zero("QUIT", libc::SIGQUIT, false);
+}
+
+fn a_signal_ramps_to_zero_writes_the_summary_and_exits_non_zero(
+    name: &str,
+    number: i32,
+    terminal_gone: bool,
+) {
     let sim =
         std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/profiles/sim.toml")).unwrap();
     // A walk long enough to still be running when the signal comes: in real
@@ -289,9 +305,11 @@ fn sigterm_ramps_to_zero_writes_the_summary_and_exits_non_zero() {
         "path = \"paper\"",
         "segments = [{ kind = \"level\", length_m = 400000.0 }]",
     );
-    let profile = temp("long.toml");
+    let profile = temp(&format!("long-{name}.toml"));
     std::fs::write(&profile, long).unwrap();
-    let json = temp("term.json");
+    let json = temp(&format!("{name}.json"));
+    let recording = temp(&format!("{name}.mcap"));
+    let _ = std::fs::remove_file(&recording);
     let mut child = Command::new(env!("CARGO_BIN_EXE_exohal"))
         .args([
             "run",
@@ -300,15 +318,17 @@ fn sigterm_ramps_to_zero_writes_the_summary_and_exits_non_zero() {
             "--realtime",
             "--json",
             json.to_str().unwrap(),
+            "--record",
+            recording.to_str().unwrap(),
         ])
         .stdout(std::process::Stdio::piped())
         .stderr(std::process::Stdio::piped())
         .spawn()
         .unwrap();
-    // The signal once the run catches SIGTERM (Linux: bit 15 of the
-    // process's caught-signals mask), and some ticks later.
+    // The signal once the run catches it (Linux: its bit in the process's
+    // caught-signals mask), and some ticks later.
     let started = std::time::Instant::now();
-    while !catches_sigterm(child.id()) {
+    while !catches(child.id(), number) {
         assert!(
             child.try_wait().unwrap().is_none(),
             "the run ended before it caught SIGTERM"
@@ -320,21 +340,39 @@ fn sigterm_ramps_to_zero_writes_the_summary_and_exits_non_zero() {
         std::thread::sleep(std::time::Duration::from_millis(20));
     }
     std::thread::sleep(std::time::Duration::from_millis(500));
+    if terminal_gone {
+        // What the run prints from now on goes nowhere (EPIPE), as to a
+        // terminal that closed.
+        drop(child.stdout.take());
+        drop(child.stderr.take());
+    }
     let status = Command::new("kill")
-        .args(["-TERM", &child.id().to_string()])
+        .args([&format!("-{name}"), &child.id().to_string()])
         .status()
         .unwrap();
     assert!(status.success());
     let out = child.wait_with_output().unwrap();
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(
-        !out.status.success(),
-        "an interrupted run exits non-zero: {:?}\n{stderr}",
-        out.status
+    assert_eq!(
+        out.status.code(),
+        Some(1),
+        "SIG{name}: an interrupted run exits 1, neither killed nor panicking\n{stderr}"
     );
+    if !terminal_gone {
+        assert!(
+            stderr.contains("interrupted: motors ramped to zero and released"),
+            "{stderr}"
+        );
+    }
+    // The recording is whole: it reads to its end.
+    let check = Command::new(env!("CARGO_BIN_EXE_exohal"))
+        .args(["replay", recording.to_str().unwrap(), "--check"])
+        .output()
+        .unwrap();
     assert!(
-        stderr.contains("interrupted: motors ramped to zero and released"),
-        "{stderr}"
+        check.status.success(),
+        "SIG{name}: {}",
+        String::from_utf8_lossy(&check.stderr)
     );
     let summary = common::read_json(&json);
     assert_eq!(summary["interrupted"], true);
@@ -488,14 +526,120 @@ fn after_a_fault_assistance_stays_off_until_the_operator_re_arms() {
     assert!(first_fault.0 < 2.0 && rearmed.0 > 2.0, "{events:?}");
 }
 
-/// Whether process `pid` catches SIGTERM, from `SigCgt` in
+/// Whether process `pid` catches `signal`, from `SigCgt` in
 /// `/proc/PID/status`.
-fn catches_sigterm(pid: u32) -> bool {
+fn catches(pid: u32, signal: i32) -> bool {
     std::fs::read_to_string(format!("/proc/{pid}/status"))
         .ok()
         .and_then(|status| {
             let mask = status.lines().find_map(|l| l.strip_prefix("SigCgt:"))?;
             u64::from_str_radix(mask.trim(), 16).ok()
         })
-        .is_some_and(|mask| mask & (1 << (libc::SIGTERM - 1)) != 0)
+        .is_some_and(|mask| mask & (1 << (signal - 1)) != 0)
+}
+
+/// `exohal ARGS` must fail, saying `expected` on stderr, within 60 s (an
+/// endless input once grew to gigabytes before the kernel killed it).
+fn refused(args: &[&str], expected: &str) {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_exohal"))
+        .args(args)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let started = std::time::Instant::now();
+    while child.try_wait().unwrap().is_none() {
+        if started.elapsed() > std::time::Duration::from_secs(60) {
+            let _ = child.kill();
+            panic!("exohal {args:?} did not end within 60 s");
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    let out = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "exohal {args:?}: {stderr}");
+    assert!(stderr.contains(expected), "exohal {args:?}: {stderr}");
+}
+
+#[test]
+fn an_output_never_destroys_an_input_or_a_recording() {
+    let recording = temp("clobber.mcap");
+    let _ = std::fs::remove_file(&recording);
+    let r = recording.to_str().unwrap();
+    // The same file for the recording and the JSON: refused before the run.
+    refused(
+        &["run", "--duration", "1", "--record", r, "--json", r],
+        "--json",
+    );
+    assert!(!recording.exists(), "nothing was created");
+    common::succeeded(&exohal(&["run", "--duration", "1", "--record", r]));
+    let before = std::fs::read(&recording).unwrap();
+    // eval's JSON onto its input, by the same and by another path.
+    refused(
+        &["eval", r, "--json", r],
+        "which this command reads or writes",
+    );
+    let link = temp("clobber-link.mcap");
+    let _ = std::fs::remove_file(&link);
+    std::os::unix::fs::symlink(&recording, &link).unwrap();
+    refused(
+        &["eval", r, "--json", link.to_str().unwrap()],
+        "which this command reads or writes",
+    );
+    // Any existing recording, input or not.
+    let other = temp("clobber-other.json");
+    let _ = std::fs::remove_file(&other);
+    refused(
+        &["run", "--duration", "1", "--json", r],
+        "is a recording (MCAP)",
+    );
+    assert_eq!(
+        std::fs::read(&recording).unwrap(),
+        before,
+        "the recording is intact"
+    );
+    // phase's output onto its input.
+    let csv = temp("clobber.csv");
+    std::fs::write(&csv, "t_s,hip_deg\n0,1\n0.01,2\n").unwrap();
+    let c = csv.to_str().unwrap();
+    refused(
+        &["phase", "--input", c, "--output", c],
+        "which this command reads or writes",
+    );
+    assert_eq!(
+        std::fs::read_to_string(&csv).unwrap(),
+        "t_s,hip_deg\n0,1\n0.01,2\n"
+    );
+    // Otherwise --json replaces its file as before.
+    std::fs::write(&other, "old").unwrap();
+    common::succeeded(&exohal(&["eval", r, "--json", other.to_str().unwrap()]));
+    assert!(common::read_json(&other).is_object());
+}
+
+#[test]
+fn endless_and_impossible_inputs_are_refused_naming_them() {
+    refused(&["run", "--profile", "/dev/zero"], "not a profile");
+    refused(
+        &["phase", "--input", "/dev/zero"],
+        "line 1 is longer than 65536 bytes",
+    );
+    refused(
+        &["ak60", "decode", "/dev/zero"],
+        "line 1 is longer than 65536 bytes",
+    );
+    for (bad, said) in [("nan", "NaN"), ("1e308", "1e308"), ("-1", "-1.0")] {
+        refused(
+            &["run", &format!("--duration={bad}")],
+            &format!("--duration {said}: expected seconds"),
+        );
+    }
+    refused(&["run", "--set", "run=5"], "run is a table of settings");
+    refused(
+        &[
+            "run",
+            "--set",
+            "run.rate_hz=100\nsafety.imu_timeout_ms=10000",
+        ],
+        "the value has a line break",
+    );
 }

@@ -106,12 +106,14 @@ fn wait(child: &mut Child, limit: Duration) -> std::process::ExitStatus {
 }
 
 /// Runs `node SCRIPT URL ARGS...` in tests/live against a live run, then
-/// waits for the run: the script's output, the run's status and stderr.
+/// waits for the run (ending it with SIGTERM once the script is done, where
+/// `end`): the script's output, the run's status and stderr.
 fn drive(
     script: &str,
     args: &[&str],
     run: (Child, String, std::thread::JoinHandle<String>),
     limit: Duration,
+    end: bool,
 ) -> (std::process::Output, std::process::ExitStatus, String) {
     let (mut child, url, stderr) = run;
     let client = Command::new("node")
@@ -121,6 +123,13 @@ fn drive(
         .current_dir(live_dir())
         .output()
         .expect("run node");
+    if end {
+        // /stop latches and the run goes on: it ends as an operator ends
+        // it, with a signal.
+        let _ = Command::new("kill")
+            .args(["-TERM", &child.id().to_string()])
+            .status();
+    }
     let status = wait(&mut child, limit);
     let stderr = stderr.join().unwrap();
     assert!(
@@ -151,9 +160,10 @@ fn a_real_time_run_is_watched_and_steered_by_foxglove_s_client() {
         json.to_str().unwrap(),
     ]);
     assert!(run.1.starts_with("ws://127.0.0.1:"), "{}", run.1);
-    let (client, status, stderr) = drive("node.mjs", &["100"], run, Duration::from_secs(60));
-    // /stop ends the run as Ctrl-C does: zero assistance, summary written.
-    assert!(!status.success(), "a stopped run says it was interrupted");
+    let (client, status, stderr) = drive("node.mjs", &["100"], run, Duration::from_secs(60), true);
+    // The SIGTERM after the client ends the run as Ctrl-C does: zero
+    // assistance, summary written.
+    assert!(!status.success(), "an ended run says it was interrupted");
     assert!(stderr.contains("interrupted"), "{stderr}");
 
     // Every channel of the recording, advertised as the recording declares
@@ -193,14 +203,7 @@ fn a_real_time_run_is_watched_and_steered_by_foxglove_s_client() {
         .iter()
         .filter(|e| e["device"] == "operator")
         .collect();
-    for kind in [
-        "parameter-set",
-        "parameter-refused",
-        "mark",
-        "arm",
-        "stop",
-        "arm-refused",
-    ] {
+    for kind in ["parameter-set", "parameter-refused", "mark", "arm", "stop"] {
         let event = operator.iter().find(|e| e["kind"] == kind);
         let event = event.unwrap_or_else(|| panic!("no operator event {kind}: {operator:?}"));
         // Named by its id and the address it connected from.
@@ -213,6 +216,21 @@ fn a_real_time_run_is_watched_and_steered_by_foxglove_s_client() {
         let from: std::net::SocketAddr = from.parse().unwrap_or_else(|e| panic!("{e}: {event}"));
         assert!(from.ip().is_loopback() && from.port() != 0, "{event}");
     }
+    // /stop latched zero assistance and the run went on; /arm re-armed it.
+    let at = |kind: &str| {
+        summary["safety_events"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|e| e["kind"] == kind)
+            .and_then(|e| e["t_s"].as_f64())
+    };
+    let (stopped, rearmed) = (at("stop").unwrap(), at("re-armed"));
+    assert!(
+        rearmed.is_some_and(|r| r > stopped),
+        "re-armed after the stop at {stopped} s: {:?}",
+        summary["safety_events"]
+    );
     assert_eq!(
         operator
             .iter()
@@ -284,15 +302,39 @@ fn the_same_client_runs_in_a_page_in_headless_chromium() {
     }
     let _one = common::one_run_at_a_time();
     let json = temp("live", "browser.json");
+    // The page's own origin is allowed; the same page served as
+    // http://localhost:PORT (another origin) is not, and its frame cannot
+    // connect.
+    let page_port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+        .to_string();
+    let allowed = format!("live.allowed_origins=[\"http://127.0.0.1:{page_port}\"]");
     let run = start_live_run(&[
         "--profile",
         "sim",
         "--duration",
         "90",
+        "--set",
+        &allowed,
         "--json",
         json.to_str().unwrap(),
     ]);
-    let (_, status, stderr) = drive("browser.mjs", &[], run, Duration::from_secs(90));
+    let (client, status, stderr) = drive(
+        "browser.mjs",
+        &[&page_port],
+        run,
+        Duration::from_secs(90),
+        true,
+    );
+    let seen: serde_json::Value = serde_json::from_slice(&client.stdout).unwrap();
+    assert_eq!(
+        seen["probe"]["opened"], false,
+        "a page of another origin connected: {}",
+        seen["probe"]
+    );
     assert!(
         !status.success() && stderr.contains("interrupted"),
         "{stderr}"
@@ -310,6 +352,15 @@ fn the_same_client_runs_in_a_page_in_headless_chromium() {
         .filter(|e| e["device"] == "operator" && e["kind"] == "stop")
         .count();
     assert_eq!(stops, 1, "the page's /stop is the run's operator event");
+    let live = &summary["live"];
+    assert!(live["refused"].as_u64() >= Some(1), "{live}");
+    let refusals = live["refusals"].to_string();
+    assert!(
+        refusals.contains(&format!(
+            "origin \\\"http://localhost:{page_port}\\\" may not connect"
+        )),
+        "{refusals}"
+    );
 }
 
 #[test]
@@ -327,7 +378,7 @@ fn garbage_floods_and_a_client_gone_mid_call_change_nothing_in_the_run() {
         "--json",
         json.to_str().unwrap(),
     ]);
-    let (_, status, stderr) = drive("abuse.mjs", &[], run, Duration::from_secs(60));
+    let (_, status, stderr) = drive("abuse.mjs", &[], run, Duration::from_secs(60), false);
     // The run went on to its end, assisting, steered by nobody.
     assert!(status.success(), "{stderr}");
     let summary = read_json(&json);

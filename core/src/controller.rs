@@ -316,7 +316,7 @@ impl Controller {
                 let newer = self.legs[i]
                     .last_sample
                     .is_none_or(|s| sample.t_ns > s.t_ns);
-                if newer && self.safety.check_imu(leg, &sample) {
+                if newer && self.safety.check_imu(leg, &sample, t) {
                     step_start[i] = self.legs[i].take_sample(&sample, &self.config, self.vision_ok);
                 }
             }

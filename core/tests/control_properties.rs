@@ -256,7 +256,7 @@ proptest! {
     /// and no command ever exceeds the PID limit.
     #[test]
     fn a_fault_releases_the_motors_within_the_ramp(
-        fault_kind in 0..5usize,
+        fault_kind in 0..6usize,
         fault_leg in 0..2usize,
         fault_at_s in 6.0..12.0f64,
         ramp_ms in 0.0..500.0f64,
@@ -287,7 +287,10 @@ proptest! {
                     1 => motor[fault_leg].as_mut().unwrap().fault = MotorFault::OverCurrent,
                     2 => motor[fault_leg].as_mut().unwrap().temperature_c = 120.0,
                     3 => motor[fault_leg].as_mut().unwrap().velocity_rad_s = f64::INFINITY,
-                    _ => controller.report_external_fault(),
+                    4 => controller.report_external_fault(),
+                    // A corrupt time stamp: the oscillator's loop over it
+                    // once never ended (issue 35).
+                    _ => imu[fault_leg].as_mut().unwrap().t_ns = u64::MAX,
                 }
             }
             let classes = [classification(rig.t_ns, 1, 0.9)];

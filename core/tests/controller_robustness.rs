@@ -17,8 +17,12 @@ fn any_f64() -> impl Strategy<Value = f64> {
 }
 
 fn imu() -> impl Strategy<Value = Option<ImuSample>> {
-    prop::option::of((any::<u64>(), any_f64(), any_f64(), any::<u8>()).prop_map(
-        |(t_ns, a, v, c)| ImuSample {
+    let time = prop_oneof![
+        8 => any::<u64>(),
+        1 => prop_oneof![Just(u64::MAX), Just(u64::MAX - 1), Just(0u64)],
+    ];
+    prop::option::of(
+        (time, any_f64(), any_f64(), any::<u8>()).prop_map(|(t_ns, a, v, c)| ImuSample {
             t_ns,
             hip_flexion_rad: a,
             hip_velocity_rad_s: v,
@@ -28,8 +32,8 @@ fn imu() -> impl Strategy<Value = Option<ImuSample>> {
                 accel: c,
                 mag: c,
             },
-        },
-    ))
+        }),
+    )
 }
 
 fn motor() -> impl Strategy<Value = Option<MotorState>> {

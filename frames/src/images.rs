@@ -129,17 +129,99 @@ fn is_image(path: &Path) -> bool {
         .is_some_and(|e| matches!(e.to_ascii_lowercase().as_str(), "jpg" | "jpeg" | "png"))
 }
 
-fn walk(dir: &Path, out: &mut Vec<PathBuf>) -> Result<(), ImageError> {
-    let entries = std::fs::read_dir(dir).map_err(io(dir))?;
-    for entry in entries {
-        let path = entry.map_err(io(dir))?.path();
-        if path.is_dir() {
-            walk(&path, out)?;
-        } else if is_image(&path) {
-            out.push(path);
+/// The images under a folder, following links to folders and files, each
+/// file once and each folder once: a link back up the tree (`ln -s . loop`)
+/// ends there instead of listing every image again or recursing forever.
+/// The real tree is walked first, so that where a link and a real path
+/// reach one image, the real path (and the label of its folder) is kept.
+#[derive(Default)]
+struct Walk {
+    /// Images taken, by identity.
+    files: std::collections::HashSet<(u64, u64)>,
+    /// The folders of the real tree (no link followed).
+    real_dirs: std::collections::HashSet<(u64, u64)>,
+    /// Folders reached through a link.
+    linked_dirs: std::collections::HashSet<(u64, u64)>,
+    out: Vec<PathBuf>,
+}
+
+impl Walk {
+    /// `dir`'s entries, sorted, so that which of two paths to one file is
+    /// kept does not depend on the order the file system lists them in.
+    fn entries(dir: &Path) -> Result<Vec<PathBuf>, ImageError> {
+        let mut entries = Vec::new();
+        for entry in std::fs::read_dir(dir).map_err(io(dir))? {
+            entries.push(entry.map_err(io(dir))?.path());
         }
+        entries.sort();
+        Ok(entries)
     }
-    Ok(())
+
+    /// The real tree under `dir`: no link followed.
+    fn real(&mut self, dir: &Path) -> Result<(), ImageError> {
+        for path in Self::entries(dir)? {
+            let Ok(metadata) = std::fs::symlink_metadata(&path) else {
+                continue;
+            };
+            if metadata.is_dir() {
+                self.real_dirs.insert(identity(&metadata));
+                self.real(&path)?;
+            } else if metadata.is_file()
+                && is_image(&path)
+                && self.files.insert(identity(&metadata))
+            {
+                self.out.push(path);
+            }
+        }
+        Ok(())
+    }
+
+    /// What links under `dir` reach and the real walk did not; `linked`:
+    /// whether `dir` itself was reached through one.
+    fn links(&mut self, dir: &Path, linked: bool) -> Result<(), ImageError> {
+        for path in Self::entries(dir)? {
+            let Ok(own) = std::fs::symlink_metadata(&path) else {
+                continue;
+            };
+            // A dangling link is no image; it is left out.
+            let Ok(metadata) = std::fs::metadata(&path) else {
+                continue;
+            };
+            let id = identity(&metadata);
+            let via_link = linked || own.is_symlink();
+            if metadata.is_dir() {
+                let enter = if via_link {
+                    !self.real_dirs.contains(&id) && self.linked_dirs.insert(id)
+                } else {
+                    true
+                };
+                if enter {
+                    self.links(&path, via_link)?;
+                }
+            } else if via_link && is_image(&path) && self.files.insert(id) {
+                self.out.push(path);
+            }
+        }
+        Ok(())
+    }
+}
+
+/// A file's identity whatever path reaches it: device and inode.
+fn identity(metadata: &std::fs::Metadata) -> (u64, u64) {
+    use std::os::unix::fs::MetadataExt;
+    (metadata.dev(), metadata.ino())
+}
+
+/// The images under `root`, each once (see [`Walk`]), sorted.
+fn walk(root: &Path) -> Result<Vec<PathBuf>, ImageError> {
+    let mut walk = Walk::default();
+    let metadata = std::fs::metadata(root).map_err(io(root))?;
+    walk.real_dirs.insert(identity(&metadata));
+    walk.real(root)?;
+    walk.links(root, false)?;
+    let mut paths = walk.out;
+    paths.sort();
+    Ok(paths)
 }
 
 impl ImageSet {
@@ -154,10 +236,7 @@ impl ImageSet {
         let items = match index {
             Some(csv_path) => Self::indexed(root, csv_path)?,
             None => {
-                let mut paths = Vec::new();
-                walk(root, &mut paths)?;
-                paths.sort();
-                paths
+                walk(root)?
                     .into_iter()
                     .map(|path| {
                         let truth = path
@@ -240,7 +319,7 @@ impl ImageSet {
 /// Decodes an image file to (width, height, RGB8); the error names the
 /// file and what is wrong.
 pub fn load(path: &Path) -> Result<mjpeg::Rgb, ImageError> {
-    let bytes = std::fs::read(path).map_err(io(path))?;
+    let bytes = read_capped(path)?;
     let is_png = bytes.starts_with(b"\x89PNG\r\n\x1a\n");
     let decoded = if is_png {
         decode_png(&bytes)
@@ -253,6 +332,29 @@ pub fn load(path: &Path) -> Result<mjpeg::Rgb, ImageError> {
     })
 }
 
+/// The largest image file read, bytes: a 24 MP photo is a few MB.
+pub const MAX_IMAGE_FILE_BYTES: u64 = 64 << 20;
+
+/// `path`'s bytes, refused past [`MAX_IMAGE_FILE_BYTES`] (a device file or
+/// a fifo named as an image is read no further than that either).
+fn read_capped(path: &Path) -> Result<Vec<u8>, ImageError> {
+    use std::io::Read;
+    let file = std::fs::File::open(path).map_err(io(path))?;
+    let mut bytes = Vec::new();
+    file.take(MAX_IMAGE_FILE_BYTES + 1)
+        .read_to_end(&mut bytes)
+        .map_err(io(path))?;
+    if bytes.len() as u64 > MAX_IMAGE_FILE_BYTES {
+        return Err(ImageError::Io {
+            path: path.to_path_buf(),
+            source: std::io::Error::other(format!(
+                "larger than {MAX_IMAGE_FILE_BYTES} bytes: not an image a camera makes"
+            )),
+        });
+    }
+    Ok(bytes)
+}
+
 /// A PNG of any colour type and depth, as RGB8.
 pub fn decode_png(bytes: &[u8]) -> Result<mjpeg::Rgb, FrameError> {
     let png = |why: String| FrameError::Png(why);
@@ -261,6 +363,10 @@ pub fn decode_png(bytes: &[u8]) -> Result<mjpeg::Rgb, FrameError> {
     let mut reader = decoder
         .read_info()
         .map_err(|e| png(format!("not a PNG: {e}")))?;
+    // The size from the header first: a bomb (a 69-byte PNG can claim
+    // 100000 x 100000) is refused before its pixels are allocated.
+    let header = reader.info();
+    mjpeg::check_image_size(u64::from(header.width), u64::from(header.height))?;
     let mut buffer = vec![
         0;
         reader

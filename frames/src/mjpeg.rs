@@ -41,6 +41,22 @@ pub enum FrameError {
         /// The resizer's reason.
         why: String,
     },
+    /// An image whose header claims more pixels than any decoder here
+    /// accepts ([`MAX_IMAGE_PIXELS`], [`MAX_IMAGE_SIDE`]): refused before
+    /// anything of its size is allocated.
+    #[error(
+        "{width}x{height} image: larger than {max_side} pixels a side or {max_pixels} pixels in all"
+    )]
+    TooLarge {
+        /// The width its header claims.
+        width: u64,
+        /// The height its header claims.
+        height: u64,
+        /// [`MAX_IMAGE_SIDE`].
+        max_side: u32,
+        /// [`MAX_IMAGE_PIXELS`].
+        max_pixels: u64,
+    },
     /// A raw frame of the wrong size for its format.
     #[error("{format} frame of {len} bytes, expected {expected} for {width}x{height}")]
     Size {
@@ -178,6 +194,32 @@ pub fn with_huffman_tables(jpeg: &[u8]) -> Result<Cow<'_, [u8]>, FrameError> {
     Ok(Cow::Owned(out))
 }
 
+/// The longest side of an image that decodes, pixels: a C920 frame is at
+/// most 1920, a phone photo about 4000-6000.
+pub const MAX_IMAGE_SIDE: u32 = 8192;
+
+/// The most pixels an image may have: 24 MP (a 6000 x 4000 photo), 72 MB
+/// as RGB8. A header claiming more (a decompression bomb: 69 bytes of PNG
+/// can claim 10^10) is refused before its pixels are allocated.
+pub const MAX_IMAGE_PIXELS: u64 = 24_000_000;
+
+/// Refuses `width` x `height` beyond [`MAX_IMAGE_SIDE`] or
+/// [`MAX_IMAGE_PIXELS`].
+pub fn check_image_size(width: u64, height: u64) -> Result<(), FrameError> {
+    if width > u64::from(MAX_IMAGE_SIDE)
+        || height > u64::from(MAX_IMAGE_SIDE)
+        || width * height > MAX_IMAGE_PIXELS
+    {
+        return Err(FrameError::TooLarge {
+            width,
+            height,
+            max_side: MAX_IMAGE_SIDE,
+            max_pixels: MAX_IMAGE_PIXELS,
+        });
+    }
+    Ok(())
+}
+
 /// A decoded frame: width, height and packed RGB8.
 pub type Rgb = (u32, u32, Vec<u8>);
 
@@ -196,8 +238,21 @@ pub fn decode_rgb(jpeg: &[u8]) -> Result<Rgb, FrameError> {
     }
     let options = DecoderOptions::default()
         .jpeg_set_out_colorspace(ColorSpace::RGB)
-        .set_strict_mode(true);
+        .set_strict_mode(true)
+        // JPEG's own limit: the size check below is the one that refuses,
+        // with its message.
+        .set_max_width(usize::from(u16::MAX))
+        .set_max_height(usize::from(u16::MAX));
     let mut decoder = JpegDecoder::new_with_options(ZCursor::new(&data[..]), options);
+    // The size from the header first: a bomb is refused before its pixels
+    // are allocated.
+    decoder.decode_headers().map_err(|e| FrameError::Decode {
+        len: jpeg.len(),
+        why: format!("{e:?}"),
+    })?;
+    if let Some(info) = decoder.info() {
+        check_image_size(u64::from(info.width), u64::from(info.height))?;
+    }
     let pixels = decoder.decode().map_err(|e| FrameError::Decode {
         len: jpeg.len(),
         why: format!("{e:?}"),

@@ -27,6 +27,7 @@ pub const NOTES_PER_TICK: usize = 4;
 #[derive(Clone, Debug, Default)]
 pub struct Operator {
     stop: Arc<AtomicBool>,
+    latch: Arc<AtomicBool>,
     rearm: Arc<AtomicBool>,
     shared: Arc<Shared>,
 }
@@ -75,6 +76,16 @@ impl Operator {
     /// the run marked interrupted.
     pub fn stop(&self) {
         self.stop.store(true, Ordering::Relaxed);
+    }
+
+    /// Latches zero assistance as a fault does, and the run goes on
+    /// (recording, live view): the runner reports an external fault at its
+    /// next tick, the motors ramp to zero and are released, and
+    /// [`Operator::rearm`] re-arms unless a fault is present (the live
+    /// view's `/stop`, the terminal's `stop`). Ending the run stays with its
+    /// duration and [`Operator::stop`].
+    pub fn latch(&self) {
+        self.latch.store(true, Ordering::Relaxed);
     }
 
     /// Whether [`Operator::stop`] was asked for.
@@ -197,15 +208,39 @@ impl Operator {
         lock(&self.shared.taps).clone()
     }
 
-    /// Handles one line an operator typed: `arm` re-arms, `stop` stops.
+    /// Handles one line an operator typed: `arm` re-arms, `stop` latches
+    /// zero assistance ([`Operator::latch`]), `end` ends the run as Ctrl-C
+    /// does.
     /// Returns whether the line was a command.
     pub fn command(&self, line: &str) -> bool {
         match line.trim() {
             "arm" => self.rearm(),
-            "stop" => self.stop(),
+            "stop" => self.latch(),
+            "end" => self.stop(),
             _ => return false,
         }
         true
+    }
+}
+
+/// Before a tick (both runners): an operator's stop. [`Operator::stop`]
+/// ends the run (`interrupted`, once); [`Operator::latch`] only latches. Both
+/// report an external fault, which the tick's events record, so that a
+/// re-run reports it at the same tick.
+pub(crate) fn take_stops(
+    operator: &Operator,
+    controller: &mut exohal_core::Controller,
+    interrupted: &mut bool,
+    events: &mut crate::record::TickEvents,
+) {
+    let ending = operator.stop_requested() && !*interrupted;
+    let latched = operator.latch.swap(false, Ordering::Relaxed);
+    if ending {
+        *interrupted = true;
+    }
+    if ending || latched {
+        controller.report_external_fault();
+        events.external_fault = true;
     }
 }
 
@@ -268,7 +303,11 @@ mod tests {
         assert!(runner.take_rearm());
         assert!(!runner.take_rearm(), "a request is taken once");
         assert!(!runner.stop_requested());
+        // `stop` latches and the run goes on; `end` ends it.
         assert!(operator.command("stop"));
+        assert!(!runner.stop_requested());
+        assert!(runner.latch.swap(false, Ordering::Relaxed));
+        assert!(operator.command("end"));
         assert!(runner.stop_requested());
     }
 

@@ -140,6 +140,25 @@ pub struct LiveSection {
     /// client; one whose control messages (time, parameter updates, service
     /// answers) fill as many is disconnected.
     pub client_backlog: usize,
+    /// Origins of web pages that may connect, beside Foxglove's own
+    /// (`https://app.foxglove.dev`, and `file://`, which pages loaded from
+    /// files send, as Foxglove's desktop app does); `["*"]` allows any. A
+    /// client that sends no `Origin` (a native client) is always served; a
+    /// page of any other origin is refused before its handshake completes,
+    /// since a browser lets every page open a WebSocket to 127.0.0.1.
+    pub allowed_origins: Vec<String>,
+    /// Host names, beside the bound address and `localhost`, that a
+    /// client's `Host` header may name (a name that resolves to this
+    /// machine, such as `exo-pc.local`); any other name is refused (DNS
+    /// rebinding).
+    pub allowed_hosts: Vec<String>,
+    /// Connections open at once, handshakes included; more are closed at
+    /// once.
+    pub max_clients: usize,
+    /// The largest message (and frame) a client may send, bytes; a client
+    /// that sends a larger one is disconnected. What the protocol's client
+    /// messages need (subscriptions, parameters, service calls) is a few kB.
+    pub max_message_bytes: usize,
 }
 
 impl Default for LiveSection {
@@ -151,6 +170,10 @@ impl Default for LiveSection {
             remote_control: false,
             queue_len: 4096,
             client_backlog: 1024,
+            allowed_origins: Vec::new(),
+            allowed_hosts: Vec::new(),
+            max_clients: 8,
+            max_message_bytes: 64 * 1024,
         }
     }
 }
@@ -383,6 +406,49 @@ pub fn available(dir: Option<&Path>) -> Vec<(String, String)> {
     out
 }
 
+/// The largest profile read, bytes: the shipped ones are a few kB, and
+/// `--profile /dev/zero` must end in an error, not in the kernel's OOM
+/// killer.
+pub const MAX_PROFILE_BYTES: u64 = 1 << 20;
+
+/// The text of the profile file at `path` (named `origin` in errors):
+/// at most [`MAX_PROFILE_BYTES`], UTF-8, an error naming the line and
+/// column of the first byte that is not.
+fn read_profile_text(path: &Path, origin: &str) -> Result<String, ProfileError> {
+    use std::io::Read;
+    let err = |line: Option<usize>, message: String| ProfileError {
+        origin: origin.to_string(),
+        line,
+        key: None,
+        mismatch: None,
+        message,
+    };
+    let file = std::fs::File::open(path)
+        .map_err(|e| err(None, format!("cannot read the profile: {e}")))?;
+    let mut bytes = Vec::new();
+    file.take(MAX_PROFILE_BYTES + 1)
+        .read_to_end(&mut bytes)
+        .map_err(|e| err(None, format!("cannot read the profile: {e}")))?;
+    if bytes.len() as u64 > MAX_PROFILE_BYTES {
+        return Err(err(
+            None,
+            format!("larger than {MAX_PROFILE_BYTES} bytes: not a profile"),
+        ));
+    }
+    String::from_utf8(bytes).map_err(|e| {
+        let valid = &e.as_bytes()[..e.utf8_error().valid_up_to()];
+        let line = valid.iter().filter(|&&b| b == b'\n').count() + 1;
+        let column = valid.len() - valid.iter().rposition(|&b| b == b'\n').map_or(0, |p| p + 1) + 1;
+        err(
+            Some(line),
+            format!(
+                "column {column}: byte 0x{:02X} is not UTF-8 text (a profile is TOML, UTF-8)",
+                e.as_bytes()[valid.len()]
+            ),
+        )
+    })
+}
+
 /// Finds the text of profile `spec`: a path to a file, a name in `dir`, or a
 /// shipped name. Returns (origin, text).
 pub fn find(spec: &str, dir: Option<&Path>) -> Result<(String, String), ProfileError> {
@@ -395,17 +461,16 @@ pub fn find(spec: &str, dir: Option<&Path>) -> Result<(String, String), ProfileE
     };
     let as_path = Path::new(spec);
     if spec.ends_with(".toml") || spec.contains('/') {
-        let text = std::fs::read_to_string(as_path)
-            .map_err(|e| err(format!("cannot read the profile: {e}")))?;
+        let text = read_profile_text(as_path, spec)?;
         return Ok((spec.to_string(), text));
     }
     if let Some(path) = dir
         .map(|d| d.join(format!("{spec}.toml")))
         .filter(|p| p.is_file())
     {
-        let text = std::fs::read_to_string(&path)
-            .map_err(|e| err(format!("cannot read {}: {e}", path.display())))?;
-        return Ok((path.display().to_string(), text));
+        let origin = path.display().to_string();
+        let text = read_profile_text(&path, &origin)?;
+        return Ok((origin, text));
     }
     match SHIPPED.iter().find(|(n, _)| *n == spec) {
         Some((name, text)) => Ok((format!("builtin:{name}"), text.to_string())),
@@ -509,6 +574,20 @@ pub enum OverrideError {
     /// (`run.mode.x` where `run.mode` is a string).
     #[error("{0} is a value, not a table")]
     NotATable(String),
+    /// A value given for a whole table (`--set run=5`).
+    #[error(
+        "--set {spec:?}: {key} is a table of settings, not a value; set one of its keys, such as {key}.NAME=VALUE"
+    )]
+    IsATable {
+        /// The override as given.
+        spec: String,
+        /// The table's dotted key.
+        key: String,
+    },
+    /// A value with a line break: TOML would read what follows it as more
+    /// keys, which an override must not set unseen.
+    #[error("--set {0:?}: the value has a line break; give one value on one line")]
+    LineBreak(String),
 }
 
 /// Applies `key=value` overrides (dotted keys; values parsed as TOML, a
@@ -516,7 +595,13 @@ pub enum OverrideError {
 pub fn apply_overrides(table: &mut toml::Table, overrides: &[String]) -> Result<(), OverrideError> {
     for spec in overrides {
         let (path, value) = parse_override(spec)?;
-        set_path(table, &path, value)?;
+        set_path(table, &path, value).map_err(|e| match e {
+            OverrideError::IsATable { key, .. } => OverrideError::IsATable {
+                spec: spec.clone(),
+                key,
+            },
+            e => e,
+        })?;
     }
     Ok(())
 }
@@ -532,6 +617,9 @@ fn parse_override(spec: &str) -> Result<(Vec<String>, toml::Value), OverrideErro
         return Err(OverrideError::Key(spec.to_string()));
     }
     let value = value.trim();
+    if value.contains(['\n', '\r']) {
+        return Err(OverrideError::LineBreak(spec.to_string()));
+    }
     let parsed = format!("v = {value}")
         .parse::<toml::Table>()
         .ok()
@@ -561,6 +649,12 @@ fn set_path(
         at = entry
             .as_table_mut()
             .ok_or_else(|| OverrideError::NotATable(path[..=i].join(".")))?;
+    }
+    if at.get(last).is_some_and(toml::Value::is_table) && !value.is_table() {
+        return Err(OverrideError::IsATable {
+            spec: String::new(),
+            key: path.join("."),
+        });
     }
     at.insert(last.clone(), value);
     Ok(())
@@ -710,6 +804,13 @@ impl ProfileDocument {
                     live.client_backlog as f64,
                     16.0,
                     1_000_000.0,
+                ),
+                ("live.max_clients", live.max_clients as f64, 1.0, 256.0),
+                (
+                    "live.max_message_bytes",
+                    live.max_message_bytes as f64,
+                    1024.0,
+                    16.0 * 1024.0 * 1024.0,
                 ),
             ]);
         }
@@ -986,5 +1087,42 @@ mod tests {
             apply_overrides(&mut table, &["run.mode.x=1".into()]),
             Err(OverrideError::NotATable("run.mode".into()))
         );
+        // A value for a whole table is refused, naming the table; a table
+        // for it is taken.
+        let e = apply_overrides(&mut table, &["run=5".into()]).unwrap_err();
+        assert_eq!(
+            e,
+            OverrideError::IsATable {
+                spec: "run=5".into(),
+                key: "run".into()
+            }
+        );
+        assert!(e.to_string().contains("run is a table of settings"), "{e}");
+        apply_overrides(&mut table, &["run={ mode = \"exo-off\" }".into()]).unwrap();
+        // A line break would have set what follows it unseen.
+        assert_eq!(
+            parse_override("run.rate_hz=100\nsafety.imu_timeout_ms=10000"),
+            Err(OverrideError::LineBreak(
+                "run.rate_hz=100\nsafety.imu_timeout_ms=10000".into()
+            ))
+        );
+    }
+
+    #[test]
+    fn a_profile_that_is_no_text_is_refused_naming_the_line_or_the_size() {
+        let dir = std::env::temp_dir().join(format!("exohal-profile-bytes-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let latin1 = dir.join("latin1.toml");
+        std::fs::write(&latin1, b"[run]\nmode = \"vision-on\"\n# caf\xe9\n").unwrap();
+        let e = find(latin1.to_str().unwrap(), None).unwrap_err();
+        assert_eq!(e.line, Some(3), "{e}");
+        assert!(
+            e.to_string().contains("column 6: byte 0xE9 is not UTF-8"),
+            "{e}"
+        );
+        // /dev/zero (endless) and a file past the cap end in an error.
+        let e = find("/dev/zero", None).unwrap_err();
+        assert!(e.to_string().contains("not a profile"), "{e}");
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }

@@ -379,11 +379,7 @@ pub fn run_real_time(
         }
         lateness.record(now_ns().saturating_sub(deadline));
         let mut events = TickEvents::default();
-        if operator.stop_requested() && !run.interrupted {
-            run.interrupted = true;
-            controller.report_external_fault();
-            events.external_fault = true;
-        }
+        crate::operator::take_stops(operator, controller, &mut run.interrupted, &mut events);
         crate::operator::apply_assist(operator, controller, &mut events);
         if let Some(w) = world.as_mut() {
             w.advance_to(t_ns);

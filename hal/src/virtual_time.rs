@@ -156,11 +156,7 @@ pub fn run_virtual(
             break;
         }
         let mut events = TickEvents::default();
-        if operator.stop_requested() && !run.interrupted {
-            run.interrupted = true;
-            controller.report_external_fault();
-            events.external_fault = true;
-        }
+        crate::operator::take_stops(operator, controller, &mut run.interrupted, &mut events);
         crate::operator::apply_assist(operator, controller, &mut events);
         world.advance_to(t_ns);
 

@@ -35,8 +35,14 @@
 //! The protocol has no authentication. The server binds where it is told
 //! (loopback by default); on an address that is not loopback it is
 //! read-only (no parameters, no services) unless `[live] remote_control =
-//! true`. Client publishing is never offered.
+//! true`. Client publishing is never offered. A connection is refused
+//! before its handshake completes where its `Origin` or `Host` is not
+//! allowed ([`admission`]: a page of another site, DNS rebinding), and
+//! where `[live] max_clients` connections are open; a client's message is
+//! at most `[live] max_message_bytes`, and a handshake must complete in
+//! 10 s.
 
+pub mod admission;
 pub mod controls;
 #[cfg(any(test, feature = "fuzzing"))]
 pub mod fuzz;
@@ -135,7 +141,14 @@ struct ClientBook {
     connected: AtomicU64,
     addresses: Mutex<BTreeMap<u32, SocketAddr>>,
     behind: Mutex<BTreeMap<u32, ClientBehind>>,
+    /// Connections refused before their handshake completed.
+    refused: AtomicU64,
+    /// The latest refusals, newest last.
+    refusals: Mutex<std::collections::VecDeque<String>>,
 }
+
+/// How many refusals the summary lists.
+const REFUSALS_KEPT: usize = 8;
 
 impl ClientBook {
     /// How operator events name a client: `client 3 from 127.0.0.1:51234`.
@@ -175,6 +188,15 @@ impl ServerListener for Listener {
 
     fn on_client_overflowed(&self, client: Client) {
         self.0.behind(&client, |b| b.disconnected = true);
+    }
+
+    fn on_connection_refused(&self, addr: SocketAddr, reason: &str) {
+        self.0.refused.fetch_add(1, Ordering::Relaxed);
+        let mut refusals = lock(&self.0.refusals);
+        if refusals.len() == REFUSALS_KEPT {
+            refusals.pop_front();
+        }
+        refusals.push_back(format!("{addr}: {reason}"));
     }
 }
 
@@ -294,11 +316,14 @@ fn services(operator: &Operator, clients: &Arc<ClientBook>) -> Vec<Service> {
                 let client = clients.who(request.client_id());
                 requests::empty("/stop", request.encoding(), request.payload())
                     .map_err(|e| refused_request(&operator, e, &client))?;
+                // Latched as a fault is: the run, its recording and this
+                // view go on, and /arm re-arms. Only a run that is ending
+                // refuses (it releases the motors anyway).
                 let (kind, response) = if operator.stop_requested() {
-                    ("stop-refused", Response::refused("already stopping"))
+                    ("stop-refused", Response::refused("the run is ending; the motors are being released"))
                 } else {
-                    operator.stop();
-                    ("stop", Response::accepted("ramping to zero assistance; latched, the run ends once the motors are released"))
+                    operator.latch();
+                    ("stop", Response::accepted("ramping to zero assistance, latched until /arm; the run and its recording go on"))
                 };
                 operator.note(note(kind, response.reason.clone(), client));
                 Ok::<_, requests::BadRequest>(response.to_json())
@@ -372,6 +397,14 @@ impl LiveServer {
             .capabilities(capabilities)
             .supported_encodings(["json"])
             .message_backlog_size(settings.client_backlog)
+            .max_clients(settings.max_clients)
+            .max_message_size(settings.max_message_bytes)
+            .handshake_filter({
+                let admission = admission::Admission::new(settings, address);
+                Arc::new(move |request: &foxglove::websocket::HandshakeRequest<'_>| {
+                    admission.check(request.origin, request.host)
+                })
+            })
             .listener(Arc::new(Listener(clients.clone())));
         if control {
             server = server
@@ -462,6 +495,8 @@ impl LiveServer {
             queue_dropped,
             behind,
             control: self.control,
+            refused: self.clients.refused.load(Ordering::Relaxed),
+            refusals: lock(&self.clients.refusals).iter().cloned().collect(),
         }
     }
 }

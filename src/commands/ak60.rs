@@ -4,6 +4,7 @@
 use super::{parse_driver_id, parse_leg, profiles_dir};
 use anyhow::{Context, Result};
 use clap::Subcommand;
+use exohal::input::{LineCapped, MAX_LINE_BYTES};
 use std::fs::File;
 use std::io::{self, BufReader, BufWriter, Write};
 use std::path::PathBuf;
@@ -126,15 +127,17 @@ pub fn ak60(command: &Ak60Command) -> Result<()> {
             options.mode = mode.unwrap_or(options.mode);
             options.position_side = position_side.unwrap_or(options.position_side);
             options.temperature = temperature.unwrap_or(options.temperature);
-            let input: Box<dyn io::BufRead> = if file.as_os_str() == "-" {
+            let input: Box<dyn io::Read> = if file.as_os_str() == "-" {
                 Box::new(io::stdin().lock())
             } else {
-                Box::new(BufReader::new(
+                Box::new(
                     File::open(file).with_context(|| format!("cannot open {}", file.display()))?,
-                ))
+                )
             };
+            let input = BufReader::new(LineCapped::new(input, MAX_LINE_BYTES));
             let mut out = BufWriter::new(io::stdout().lock());
-            let counts = exohal::ak60_cli::decode(input, &mut out, &mut io::stderr(), &options)?;
+            let counts = exohal::ak60_cli::decode(input, &mut out, &mut io::stderr(), &options)
+                .with_context(|| format!("{}", file.display()))?;
             out.flush()?;
             eprintln!(
                 "{}: {} frames decoded, {} lines or frames not understood (listed above)",

@@ -94,10 +94,7 @@ pub fn emulate_ak60(args: &EmulateAk60Args) -> Result<()> {
         );
     }
     let stop = Arc::new(AtomicBool::new(false));
-    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-        signal_hook::flag::register(signal, stop.clone())
-            .context("cannot install the signal handler")?;
-    }
+    super::stop_on_signals(stop.clone())?;
     let (master, keep) = exohal_hal::serial::pty_pair().context("cannot open a pseudo-terminal")?;
     let path = master.slave_path().to_string();
     println!("{path}");
@@ -136,10 +133,7 @@ pub fn emulate(command: &EmulateCommand) -> Result<()> {
     )
     .map_err(|m| anyhow::anyhow!("--up-axis, --forward-axis: {m}"))?;
     let stop = Arc::new(AtomicBool::new(false));
-    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-        signal_hook::flag::register(signal, stop.clone())
-            .context("cannot install the signal handler")?;
-    }
+    super::stop_on_signals(stop.clone())?;
     let options = exohal::bno055_cli::EmulateOptions {
         faults: args.faults.clone(),
         seed: args.seed,

@@ -36,6 +36,11 @@ pub struct EvalArgs {
 }
 
 pub fn eval(args: &EvalArgs) -> Result<()> {
+    if let Some(json) = &args.json {
+        let mut read: Vec<&std::path::Path> = args.files.iter().map(|p| p.as_path()).collect();
+        read.extend(args.metabolic.as_deref());
+        super::check_output("--json", json, &read)?;
+    }
     let inputs = exohal_analysis::study::inputs(&args.files);
     let metabolic = match (&args.metabolic, args.mass, &args.rest) {
         (Some(csv), Some(mass_kg), Some(rest)) => {

@@ -2,6 +2,7 @@
 
 use anyhow::{Context, Result};
 use clap::Args;
+use exohal::input::{LineCapped, MAX_LINE_BYTES};
 use exohal::phase_csv::{PhaseOptions, run_phase};
 use exohal_core::gait::{OscillatorConfig, PhaseConfig, PsiMode};
 use std::fs::File;
@@ -70,8 +71,13 @@ impl PhaseArgs {
 
 pub fn phase(args: &PhaseArgs) -> Result<()> {
     let options = args.options()?;
+    if let Some(output) = &args.output {
+        super::check_output("--output", output, &[&args.input])?;
+    }
     let input =
         File::open(&args.input).with_context(|| format!("cannot open {}", args.input.display()))?;
+    // A line longer than any row ends the read (`--input /dev/zero`).
+    let input = LineCapped::new(input, MAX_LINE_BYTES);
     let stderr = io::stderr().lock();
     let summary = match &args.output {
         Some(path) => {

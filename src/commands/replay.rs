@@ -1,7 +1,7 @@
 //! `exohal replay`: a recording re-run, checked bit for bit or
 //! re-classified counterfactually.
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use clap::Args;
 use indicatif::ProgressBar;
 use std::path::PathBuf;
@@ -32,10 +32,7 @@ pub fn replay(args: &ReplayArgs) -> Result<()> {
     let registry = exohal::builtin::registry();
     if let (Some(classifier), Some(out)) = (&args.classifier, &args.out) {
         let operator = exohal_hal::Operator::new();
-        for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-            signal_hook::flag::register(signal, operator.stop_flag())
-                .context("cannot install the signal handler")?;
-        }
+        super::stop_on_signals(operator.stop_flag())?;
         let bar = ProgressBar::new(1000);
         bar.set_message(format!(
             "re-running {} with {classifier}",

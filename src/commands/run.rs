@@ -4,7 +4,7 @@ use super::{profiles_dir, warn_about};
 use anyhow::{Context, Result};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
-use std::io;
+use std::io::{self, Write};
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -21,9 +21,10 @@ pub struct RunArgs {
     #[arg(long)]
     duration: Option<f64>,
     /// Paces the run in real time (the real-time runner: absolute deadlines,
-    /// a vision thread, jitter statistics). After a safety fault, type `arm`
-    /// and Enter to re-arm once the fault has cleared; `stop` and Enter ends
-    /// the run as Ctrl-C does.
+    /// a vision thread, jitter statistics). Type `stop` and Enter to latch
+    /// zero assistance as a fault does (the run goes on recorded), `arm` and
+    /// Enter to re-arm once no fault is present, `end` and Enter to end the
+    /// run as Ctrl-C does.
     #[arg(long)]
     realtime: bool,
     /// Also writes the summary as JSON to this file.
@@ -50,7 +51,16 @@ pub fn run(args: &RunArgs) -> Result<()> {
     let registry = exohal::builtin::registry();
     let mut set = args.set.clone();
     if let Some(d) = args.duration {
+        // Checked here, so that a bad value is blamed on --duration, not on
+        // a --set the user never typed (the range is run.duration_s's).
+        if !(0.001..=86_400.0).contains(&d) {
+            anyhow::bail!("--duration {d:?}: expected seconds in [0.001, 86400]");
+        }
         set.push(format!("run.duration_s={d}"));
+    }
+    if let Some(json) = &args.json {
+        let record: Vec<&std::path::Path> = args.record.iter().map(|p| p.as_path()).collect();
+        super::check_output("--json", json, &record)?;
     }
     if let Some(path) = &args.record {
         let path = path
@@ -68,15 +78,12 @@ pub fn run(args: &RunArgs) -> Result<()> {
     let mut profile = registry.load_profile(&args.profile, &set, profiles_dir().as_deref())?;
     warn_about(&profile);
     registry.add_faults(&mut profile, &args.faults)?;
-    // Ctrl-C and SIGTERM end the run cleanly: the runner ramps the motors to
-    // zero and releases them, and the summary is still written.
-    // The operator's hand on the run: Ctrl-C and SIGTERM stop it, and in
-    // real time `arm` on stdin re-arms after a fault (docs/design.md §6).
+    // Ctrl-C, SIGTERM, SIGHUP and SIGQUIT end the run cleanly: the runner
+    // ramps the motors to zero and releases them, and the summary is still
+    // written. In real time `arm` on stdin re-arms after a fault
+    // (docs/design.md §6).
     let operator = exohal_hal::Operator::new();
-    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-        signal_hook::flag::register(signal, operator.stop_flag())
-            .context("cannot install the signal handler")?;
-    }
+    super::stop_on_signals(operator.stop_flag())?;
     // Real hardware (or its wire-level emulators) runs in real time only.
     let hardware = exohal_hal::session::hardware_section(&profile, &registry);
     if let (Some(section), false) = (&hardware, args.realtime) {
@@ -158,12 +165,14 @@ pub fn run(args: &RunArgs) -> Result<()> {
     bar.finish_and_clear();
     let mut summary = summary?;
     summary.live = live.map(exohal_live::LiveServer::finish);
-    print!("{}", summary.render());
+    // The JSON before the terminal: after SIGHUP the terminal may be gone,
+    // and what cannot be printed is no reason to lose the summary.
     if let Some(path) = &args.json {
         let json = serde_json::to_string_pretty(&summary)?;
         std::fs::write(path, json + "\n")
             .with_context(|| format!("cannot write {}", path.display()))?;
     }
+    let _ = write!(io::stdout().lock(), "{}", summary.render());
     if let Some(e) = &summary.recording_error {
         anyhow::bail!("the recording failed: {e}");
     }

@@ -1,9 +1,12 @@
-// The browser test's driver: `node browser.mjs ws://127.0.0.1:PORT` serves
-// page.html (and the client's modules) from http://127.0.0.1 (Chromium
-// blocks about:blank from reaching local addresses), opens it in Debian's
-// headless Chromium, and waits for the page to post what the client saw
-// (exercise.mjs). Prints it as JSON; exits 1, saying why, when the page
-// failed or saw too little.
+// The browser test's driver: `node browser.mjs ws://127.0.0.1:PORT
+// [PAGE_PORT]` serves page.html (and the client's modules) from
+// http://127.0.0.1:PAGE_PORT (Chromium blocks about:blank from reaching
+// local addresses), opens it in Debian's headless Chromium, and waits for
+// the page to post what the client saw (exercise.mjs). The page also frames
+// probe.html from http://localhost:PAGE_PORT, another origin, which tries
+// to open the same socket and posts whether it could. Prints both as JSON;
+// exits 1, saying why, when the page failed or saw too little, or the
+// probe connected.
 import http from "node:http";
 import { readFile } from "node:fs/promises";
 import { spawn } from "node:child_process";
@@ -17,10 +20,20 @@ const wsUrl = process.argv[2];
 const chromium = process.env.EXOHAL_CHROMIUM ?? "chromium";
 const types = { ".html": "text/html", ".js": "text/javascript", ".mjs": "text/javascript" };
 
+const pagePort = Number(process.argv[3] ?? 0);
 let resolveResult;
 const result = new Promise((resolve) => (resolveResult = resolve));
+let resolveProbe;
+const probe = new Promise((resolve) => (resolveProbe = resolve));
 const server = http.createServer(async (req, res) => {
   const url = new URL(req.url, "http://127.0.0.1");
+  if (req.method === "POST" && url.pathname === "/probe-result") {
+    let body = "";
+    for await (const chunk of req) body += chunk;
+    res.end("ok");
+    resolveProbe(JSON.parse(body));
+    return;
+  }
   if (req.method === "POST" && url.pathname === "/result") {
     let body = "";
     for await (const chunk of req) body += chunk;
@@ -44,8 +57,10 @@ const server = http.createServer(async (req, res) => {
   }
   res.writeHead(404).end();
 });
-await new Promise((resolve) => server.listen(0, "127.0.0.1", resolve));
-const page = `http://127.0.0.1:${server.address().port}/page.html?ws=${encodeURIComponent(wsUrl)}`;
+await new Promise((resolve) => server.listen(pagePort, "127.0.0.1", resolve));
+const port = server.address().port;
+const probeUrl = `http://localhost:${port}/probe.html?ws=${encodeURIComponent(wsUrl)}`;
+const page = `http://127.0.0.1:${port}/page.html?ws=${encodeURIComponent(wsUrl)}&probe=${encodeURIComponent(probeUrl)}`;
 const profile = mkdtempSync(path.join(tmpdir(), "exohal-chromium-"));
 const browser = spawn(
   chromium,
@@ -69,6 +84,11 @@ browser.stderr.on("data", (d) => (browserLog += d));
 const timeout = setTimeout(() => resolveResult({ ok: false, error: `no result within 60 s\n${browserLog.slice(-2000)}` }), 60000);
 const outcome = await result;
 clearTimeout(timeout);
+const probed = await Promise.race([
+  probe,
+  new Promise((resolve) => setTimeout(() => resolve({ opened: null, why: "the probe frame posted nothing" }), 15000)),
+]);
+outcome.probe = probed;
 const exited = new Promise((resolve) => browser.on("exit", resolve));
 try {
   process.kill(-browser.pid, "SIGTERM");
@@ -97,6 +117,7 @@ if (outcome.ok) {
   if (within?.readBack?.[0]?.value !== 1.5) failures.push(`IS read back ${JSON.stringify(within)}`);
   if (report.calls["/stop"]?.[0]?.accepted !== true) failures.push(`/stop ${JSON.stringify(report.calls["/stop"])}`);
 }
+if (probed.opened !== false) failures.push(`a page of another origin: ${JSON.stringify(probed)}`);
 console.log(JSON.stringify(outcome));
 if (failures.length > 0) {
   console.error(`FAILED:\n- ${failures.join("\n- ")}`);

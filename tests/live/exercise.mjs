@@ -178,8 +178,12 @@ export async function exercise(options) {
   await call("/arm", {});
   // Give the run a step or two with the new gain before stopping it.
   await sleep(2500);
+  // /stop latches zero assistance and the run goes on; once the stop's
+  // tick has passed no fault is present, and /arm re-arms.
   await call("/stop", {});
+  await sleep(1000);
   await call("/arm", {});
+  await sleep(1000);
   client.close();
   return report;
 }

@@ -85,7 +85,7 @@ check(errors.some((m) => m.includes("no such parameter")), `no unknown-name erro
 const [arm1, arm2] = report.calls["/arm"] ?? [];
 check(arm1?.accepted === true, `/arm while active: ${JSON.stringify(arm1)}`);
 check(report.calls["/stop"]?.[0]?.accepted === true, `/stop: ${JSON.stringify(report.calls["/stop"])}`);
-check(arm2?.accepted === false && arm2.reason.length > 0, `/arm after /stop: ${JSON.stringify(arm2)}`);
+check(arm2?.accepted === true, `/arm after /stop re-arms: ${JSON.stringify(arm2)}`);
 check(report.calls["/mark"]?.[0]?.accepted === true, `/mark: ${JSON.stringify(report.calls["/mark"])}`);
 check(report.services.sort().join(",") === "/arm,/mark,/stop", `services ${report.services}`);
 

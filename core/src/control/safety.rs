@@ -284,6 +284,11 @@ impl fmt::Display for Fault {
 )]
 pub struct FaultSet(pub u32);
 
+/// How far after the tick time an IMU sample may be stamped, ns: 1 s, far
+/// beyond any loop's lateness, so only a corrupt time stamp (a sample from
+/// the future, or one stamped near `u64::MAX`) is refused for it.
+pub const MAX_SAMPLE_LEAD_NS: TimeNs = 1_000_000_000;
+
 const EXTERNAL_BIT: u32 = 16;
 
 impl FaultSet {
@@ -459,12 +464,17 @@ impl SafetySupervisor {
         self.active
     }
 
-    /// Checks one IMU sample of `leg`; returns whether it may be used.
-    pub fn check_imu(&mut self, leg: Leg, sample: &ImuSample) -> bool {
+    /// Checks one IMU sample of `leg`, taken at the tick time `now_ns`;
+    /// returns whether it may be used. A sample stamped more than
+    /// [`MAX_SAMPLE_LEAD_NS`] after the tick is invalid: no clock a driver
+    /// reads runs that far ahead of the loop's, so its time stamp is
+    /// corrupt (docs/design.md §5).
+    pub fn check_imu(&mut self, leg: Leg, sample: &ImuSample, now_ns: TimeNs) -> bool {
         let angle = sample.hip_flexion_rad;
         if !angle.is_finite()
             || !sample.hip_velocity_rad_s.is_finite()
             || angle.abs() > self.config.max_hip_angle_rad
+            || sample.t_ns > now_ns.saturating_add(MAX_SAMPLE_LEAD_NS)
         {
             self.pending.insert(Fault {
                 kind: FaultKind::ImuInvalid,
@@ -749,7 +759,7 @@ mod tests {
 
     fn feed(s: &mut SafetySupervisor, t: u64) {
         for leg in Leg::BOTH {
-            s.check_imu(leg, &imu(t, 0.1));
+            s.check_imu(leg, &imu(t, 0.1), t);
             s.check_motor(leg, &motor(t));
         }
     }
@@ -772,7 +782,7 @@ mod tests {
             t += 10_000_000;
             s.check_motor(Leg::Left, &motor(t));
             s.check_motor(Leg::Right, &motor(t));
-            s.check_imu(Leg::Right, &imu(t, 0.1));
+            s.check_imu(Leg::Right, &imu(t, 0.1), t);
             let out = s.evaluate(t);
             if out.state == SafetyState::Ramping && trip.is_none() {
                 trip = out.trip_ns;
@@ -835,10 +845,10 @@ mod tests {
         // Never calibrated in this run (FULL only came from the helper's
         // other leg): a right-leg sensor still calibrating is no fault.
         let mut fresh = SafetySupervisor::new(SafetyConfig::default()).unwrap();
-        assert!(fresh.check_imu(Leg::Right, &sample));
+        assert!(fresh.check_imu(Leg::Right, &sample, sample.t_ns));
         // The left sensor was fully calibrated (feed) and falls to zero.
-        assert!(!s.check_imu(Leg::Left, &sample));
-        s.check_imu(Leg::Right, &imu(10_000_000, 0.1));
+        assert!(!s.check_imu(Leg::Left, &sample, sample.t_ns));
+        s.check_imu(Leg::Right, &imu(10_000_000, 0.1), 10_000_000);
         let out = s.evaluate(10_000_000);
         assert_eq!(out.state, SafetyState::Ramping);
         assert!(out.new.contains(Fault {
@@ -864,7 +874,7 @@ mod tests {
             for k in 1..=60u64 {
                 let t = k * 10_000_000;
                 for leg in Leg::BOTH {
-                    s.check_imu(leg, &imu(t, 0.1));
+                    s.check_imu(leg, &imu(t, 0.1), t);
                     let mut m = motor(t);
                     let speed = if instant { 5.0 } else { slow };
                     m.velocity_rad_s = speed + if k > 20 { offset } else { 0.0 };

@@ -436,7 +436,15 @@ impl AdaptiveOscillator {
         } else {
             0.0
         };
-        while t_ns >= self.omega_history_due_ns {
+        // At most `OMEGA_HISTORY_LEN + 2` entries per sample: the first jumps
+        // the due time to within the history of `t_ns`, the rest step it past
+        // `t_ns`. The bound also ends the loop where the due time saturates
+        // (a sample stamped near `u64::MAX`), which `t_ns >= due` alone never
+        // would.
+        for _ in 0..OMEGA_HISTORY_LEN + 2 {
+            if t_ns < self.omega_history_due_ns {
+                break;
+            }
             self.omega_history[self.omega_history_next] = self.state.omega;
             self.omega_history_next = (self.omega_history_next + 1) % OMEGA_HISTORY_LEN;
             self.omega_history_due_ns = self
@@ -744,6 +752,25 @@ mod tests {
             Err(SampleRejected::NotAfterPrevious)
         );
         assert_eq!(*osc.state(), before);
+    }
+
+    #[test]
+    fn a_sample_stamped_at_the_end_of_time_returns() {
+        // The omega history's due time saturates at u64::MAX: the loop that
+        // fills the history once spun forever on it.
+        let (done, finished) = std::sync::mpsc::channel();
+        std::thread::spawn(move || {
+            let mut osc = AdaptiveOscillator::new(OscillatorConfig::default()).unwrap();
+            run_sine(&mut osc, 1.0, 2.0, 100.0);
+            let first = osc.update(u64::MAX, 0.1).is_ok();
+            let second = osc.update(u64::MAX, 0.1);
+            let _ = done.send((first, second));
+        });
+        let (first, second) = finished
+            .recv_timeout(std::time::Duration::from_secs(30))
+            .expect("update at t = u64::MAX never returned");
+        assert!(first);
+        assert_eq!(second, Err(SampleRejected::NotAfterPrevious));
     }
 
     #[test]

@@ -34,6 +34,13 @@ pub struct LiveSummary {
     pub behind: Vec<ClientBehind>,
     /// Whether clients could set parameters and call services.
     pub control: bool,
+    /// Connections refused before their handshake completed: an origin
+    /// or host not allowed (`[live] allowed_origins`, `allowed_hosts`), or
+    /// more than `[live] max_clients` open.
+    pub refused: u64,
+    /// The latest refusals (at most 8), each with the address it came from
+    /// and why.
+    pub refusals: Vec<String>,
 }
 
 /// A live client that fell behind the run.
