@@ -643,3 +643,107 @@ fn endless_and_impossible_inputs_are_refused_naming_them() {
         "the value has a line break",
     );
 }
+
+#[test]
+fn loosened_safety_bounds_are_said_summarised_and_recorded() {
+    let json = temp("loosened.json");
+    let recording = temp("loosened.mcap");
+    let _ = std::fs::remove_file(&recording);
+    let out = exohal(&[
+        "run",
+        "--duration",
+        "2",
+        "--set",
+        "safety.imu_timeout_ms=10000",
+        "--set",
+        "safety.release_bound_ms=5000",
+        "--set",
+        "safety.max_temperature_c=60",
+        "--json",
+        json.to_str().unwrap(),
+        "--record",
+        recording.to_str().unwrap(),
+    ]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    let said =
+        "safety.imu_timeout_ms 10000 (default 50), safety.release_bound_ms 5000 (default 500)";
+    assert!(
+        stderr.contains(&format!(
+            "safety bounds loosened beyond their defaults (recorded with the run): {said}"
+        )),
+        "{stderr}"
+    );
+    // A tightened bound (60 °C) is no news.
+    assert!(!stderr.contains("max_temperature_c"), "{stderr}");
+    let summary = common::read_json(&json);
+    let keys: Vec<&str> = summary["loosened_bounds"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|b| b["key"].as_str().unwrap())
+        .collect();
+    assert_eq!(keys, ["safety.imu_timeout_ms", "safety.release_bound_ms"]);
+    assert_eq!(summary["loosened_bounds"][0]["default"], 50.0);
+    let read = exohal_hal::recording::Recording::read(&recording).unwrap();
+    let profile = &read.metadata[exohal_hal::record::PROFILE_METADATA];
+    assert_eq!(profile["safety_loosened"], said);
+    // Defaults are said nowhere.
+    let plain = temp("plain.json");
+    let out = exohal(&["run", "--duration", "1", "--json", plain.to_str().unwrap()]);
+    assert!(!String::from_utf8_lossy(&out.stderr).contains("loosened"));
+    assert!(common::read_json(&plain).get("loosened_bounds").is_none());
+}
+
+#[test]
+fn vision_dead_from_the_start_is_reported_as_lost() {
+    let json = temp("camera-dead.json");
+    let out = exohal(&[
+        "run",
+        "--duration",
+        "4",
+        "--fault",
+        "camera:stall@0",
+        "--json",
+        json.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let summary = common::read_json(&json);
+    let lost: Vec<&serde_json::Value> = summary["safety_events"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|e| e["kind"] == "vision-lost")
+        .collect();
+    assert_eq!(lost.len(), 1, "{}", summary["safety_events"]);
+    assert!(
+        lost[0]["action"]
+            .as_str()
+            .unwrap()
+            .contains("vision never started"),
+        "{}",
+        lost[0]
+    );
+    // One classifier timeout (1 s) after the start.
+    assert!(
+        (lost[0]["t_s"].as_f64().unwrap() - 1.0).abs() < 0.02,
+        "{}",
+        lost[0]
+    );
+    // A classifier that fails at once: vision lost, the message says so and
+    // names no recording that was not made.
+    let out = exohal(&["run", "--duration", "2", "--fault", "classifier:panic@0"]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr
+            .contains("vision was lost, assistance went on at Vision Off gains; the run went on)"),
+        "{stderr}"
+    );
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("vision never started"), "{stdout}");
+}

@@ -109,6 +109,20 @@ pub enum ReadError {
         /// What is wrong, and where.
         message: String,
     },
+    /// Damage inside the file (a chunk whose CRC does not match, a record
+    /// that does not parse with more of the file after it): not a file cut
+    /// short, which reads to its last whole chunk with a note.
+    #[error("{path}: damaged after {messages} messages (byte {at} of the file): {what}")]
+    Damaged {
+        /// The file.
+        path: String,
+        /// Messages read before the damage.
+        messages: u64,
+        /// How far the reader had read, bytes.
+        at: u64,
+        /// What is damaged.
+        what: String,
+    },
     /// A message whose payload is not what its topic carries.
     #[error("{path}: {topic} message at log time {log_ns} ns: {source}")]
     Message {
@@ -192,6 +206,8 @@ pub struct RecordingReader<R> {
     messages: u64,
     truncated: Option<String>,
     done: bool,
+    /// Whether a read found the end of the file.
+    at_end: bool,
 }
 
 impl RecordingReader<std::io::BufReader<std::fs::File>> {
@@ -255,8 +271,12 @@ impl<R: Read> RecordingReader<R> {
             .map_or(usize::MAX, |l| usize::try_from(l).unwrap_or(usize::MAX))
             .saturating_mul(64)
             .clamp(1 << 20, 1 << 30);
+        // Each chunk's CRC checked before any of its messages is yielded: a
+        // flipped byte is damage, never a changed camera frame.
         let mut reader = mcap::sans_io::LinearReader::new_with_options(
-            mcap::sans_io::LinearReaderOptions::default().with_record_length_limit(limit),
+            mcap::sans_io::LinearReaderOptions::default()
+                .with_record_length_limit(limit)
+                .with_prevalidate_chunk_crcs(true),
         );
         reader.insert(magic.len()).copy_from_slice(&magic);
         reader.notify_read(magic.len());
@@ -273,6 +293,7 @@ impl<R: Read> RecordingReader<R> {
             messages: 0,
             truncated: None,
             done: false,
+            at_end: false,
         };
         this.pending = this.read_message()?;
         Ok(this)
@@ -338,6 +359,17 @@ impl<R: Read> RecordingReader<R> {
         })
     }
 
+    /// The error for damage met now.
+    fn damaged(&mut self, e: &dyn std::fmt::Display) -> ReadError {
+        self.done = true;
+        ReadError::Damaged {
+            path: self.origin.clone(),
+            messages: self.messages,
+            at: self.bytes_read,
+            what: e.to_string(),
+        }
+    }
+
     fn read_message(&mut self) -> Result<Option<Message>, ReadError> {
         let format = |origin: &str, message: String| ReadError::Format {
             path: origin.to_string(),
@@ -380,22 +412,22 @@ impl<R: Read> RecordingReader<R> {
                     };
                     self.reader.notify_read(n);
                     self.bytes_read += n as u64;
+                    self.at_end |= n == 0;
                     continue;
                 }
                 Some(Ok(mcap::sans_io::LinearReadEvent::Record { opcode, data })) => (opcode, data),
-                Some(Err(e)) => {
+                // Where the file ended first, it was cut short (a killed
+                // writer): a note. Otherwise the file is damaged: an error.
+                Some(Err(e)) if self.at_end => {
                     self.truncated = Some(stopped(self.messages, &e));
                     self.done = true;
                     break;
                 }
+                Some(Err(e)) => return Err(self.damaged(&e)),
             };
             let record = match mcap::parse_record(opcode, data) {
                 Ok(record) => record,
-                Err(e) => {
-                    self.truncated = Some(stopped(self.messages, &e));
-                    self.done = true;
-                    break;
-                }
+                Err(e) => return Err(self.damaged(&e)),
             };
             match record {
                 mcap::records::Record::Channel(c) => {

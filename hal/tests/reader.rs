@@ -122,3 +122,43 @@ fn what_is_not_a_recording_is_named() {
         .to_string();
     assert!(error.contains("none.mcap: No such file"), "{error}");
 }
+
+/// A byte flipped inside a chunk, or a chunk header that lies about its
+/// size, is damage: an error naming it, never messages silently changed
+/// or dropped, and never mistaken for a file cut short.
+#[test]
+fn damage_inside_the_file_is_an_error_not_a_short_file() {
+    let path = recording("damaged.mcap");
+    let bytes = std::fs::read(&path).unwrap();
+    // The chunks: opcode 0x06, then the record's length (u64 LE), then
+    // message start and end times, uncompressed size, uncompressed CRC,
+    // compression (a string) and the compressed records.
+    let chunks: Vec<usize> = (8..bytes.len() - 9)
+        .filter(|&i| {
+            bytes[i] == 0x06 && {
+                let len = u64::from_le_bytes(bytes[i + 1..i + 9].try_into().unwrap());
+                (100..bytes.len() as u64).contains(&len) && i + 9 + len as usize <= bytes.len()
+            }
+        })
+        .collect();
+    assert!(chunks.len() >= 6, "chunks at {chunks:?}");
+    let middle = chunks[chunks.len() / 2];
+    let length = u64::from_le_bytes(bytes[middle + 1..middle + 9].try_into().unwrap()) as usize;
+    // One byte of a middle chunk's compressed data, flipped.
+    let mut flipped = bytes.clone();
+    flipped[middle + 9 + length - 10] ^= 0x40;
+    // The same chunk's uncompressed size set to 0.
+    let mut zero = bytes.clone();
+    zero[middle + 9 + 16..middle + 9 + 24].copy_from_slice(&0u64.to_le_bytes());
+    for (name, damaged) in [("flipped", flipped), ("size-zero", zero)] {
+        let file = temp(&format!("{name}.mcap"));
+        std::fs::write(&file, &damaged).unwrap();
+        let e = Recording::read(&file).expect_err(name);
+        let message = e.to_string();
+        assert!(
+            matches!(e, exohal_hal::recording::ReadError::Damaged { .. }),
+            "{name}: {message}"
+        );
+        assert!(message.contains("damaged after"), "{name}: {message}");
+    }
+}

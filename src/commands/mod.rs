@@ -117,4 +117,11 @@ pub fn warn_about(profile: &exohal_hal::Profile) {
     for warning in &profile.warnings {
         eprintln!("warning: {warning}");
     }
+    let loosened = profile.controller.safety.loosened();
+    if !loosened.is_empty() {
+        eprintln!(
+            "warning: safety bounds loosened beyond their defaults (recorded with the run): {}",
+            exohal_hal::session::describe_loosened(&loosened)
+        );
+    }
 }

@@ -191,8 +191,23 @@ pub fn run(args: &RunArgs) -> Result<()> {
             .iter()
             .map(|f| format!("{} at {:.2} s: {}", f.device, f.t_s, f.error))
             .collect();
+        // What the failure did: an IMU or a motor stops the assistance, a
+        // camera or a classifier only the vision.
+        let vision_only = summary
+            .device_failures
+            .iter()
+            .all(|f| f.device == "camera" || f.device == "classifier");
+        let consequence = if vision_only {
+            "vision was lost, assistance went on at Vision Off gains"
+        } else {
+            "assistance was stopped"
+        };
+        let recorded = match &summary.recording {
+            Some(r) => format!(", recorded to {}", r.path),
+            None => String::new(),
+        };
         anyhow::bail!(
-            "a device failed during the run (assistance was stopped, the run went on recorded): {}",
+            "a device failed during the run ({consequence}; the run went on{recorded}): {}",
             failed.join("; ")
         );
     }

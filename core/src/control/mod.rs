@@ -6,5 +6,6 @@ pub mod safety;
 
 pub use pid::{Pid, PidConfig, PidTerms};
 pub use safety::{
-    Fault, FaultKind, FaultSet, SafetyConfig, SafetyState, SafetySupervisor, SafetyTelemetry,
+    Fault, FaultKind, FaultSet, LoosenedBound, SafetyConfig, SafetyState, SafetySupervisor,
+    SafetyTelemetry,
 };

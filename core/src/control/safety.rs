@@ -90,7 +90,119 @@ impl Default for SafetyConfig {
     }
 }
 
+/// A safety bound set looser than its default: a profile may tighten the
+/// bounds freely, and loosening one is said at startup, in the summary and
+/// in the recording ([`SafetyConfig::loosened`]).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct LoosenedBound {
+    /// The profile key (`safety.imu_timeout_ms`).
+    pub key: &'static str,
+    /// Its default.
+    pub default: f64,
+    /// The value in force.
+    pub value: f64,
+}
+
 impl SafetyConfig {
+    /// The bounds set looser than [`SafetyConfig::default`]'s: a longer
+    /// timeout, ramp or release bound, a larger plausible angle, jump,
+    /// speed, position or temperature, automatic re-arming, a slower (or no)
+    /// speed-loop model, a larger or longer residual allowed.
+    pub fn loosened(&self) -> Vec<LoosenedBound> {
+        let d = Self::default();
+        // (key, default, value, whether the value is looser).
+        let bounds = [
+            (
+                "safety.imu_timeout_ms",
+                d.imu_timeout_ms,
+                self.imu_timeout_ms,
+                self.imu_timeout_ms > d.imu_timeout_ms,
+            ),
+            (
+                "safety.motor_timeout_ms",
+                d.motor_timeout_ms,
+                self.motor_timeout_ms,
+                self.motor_timeout_ms > d.motor_timeout_ms,
+            ),
+            (
+                "safety.ramp_time_ms",
+                d.ramp_time_ms,
+                self.ramp_time_ms,
+                self.ramp_time_ms > d.ramp_time_ms,
+            ),
+            (
+                "safety.release_bound_ms",
+                d.release_bound_ms,
+                self.release_bound_ms,
+                self.release_bound_ms > d.release_bound_ms,
+            ),
+            (
+                "safety.max_hip_angle_rad",
+                d.max_hip_angle_rad,
+                self.max_hip_angle_rad,
+                self.max_hip_angle_rad > d.max_hip_angle_rad,
+            ),
+            (
+                "safety.max_hip_jump_rad",
+                d.max_hip_jump_rad,
+                self.max_hip_jump_rad,
+                self.max_hip_jump_rad > d.max_hip_jump_rad,
+            ),
+            (
+                "safety.max_motor_velocity_rad_s",
+                d.max_motor_velocity_rad_s,
+                self.max_motor_velocity_rad_s,
+                self.max_motor_velocity_rad_s > d.max_motor_velocity_rad_s,
+            ),
+            (
+                "safety.max_motor_position_rad",
+                d.max_motor_position_rad,
+                self.max_motor_position_rad,
+                self.max_motor_position_rad > d.max_motor_position_rad,
+            ),
+            (
+                "safety.max_temperature_c",
+                d.max_temperature_c,
+                self.max_temperature_c,
+                self.max_temperature_c > d.max_temperature_c,
+            ),
+            (
+                "safety.auto_rearm_ms",
+                d.auto_rearm_ms,
+                self.auto_rearm_ms,
+                self.auto_rearm_ms != d.auto_rearm_ms,
+            ),
+            (
+                "safety.motor_time_constant_ms",
+                d.motor_time_constant_ms,
+                self.motor_time_constant_ms,
+                self.motor_time_constant_ms == 0.0
+                    || self.motor_time_constant_ms > d.motor_time_constant_ms,
+            ),
+            (
+                "safety.max_velocity_residual_rad_s",
+                d.max_velocity_residual_rad_s,
+                self.max_velocity_residual_rad_s,
+                self.max_velocity_residual_rad_s > d.max_velocity_residual_rad_s,
+            ),
+            (
+                "safety.velocity_residual_ms",
+                d.velocity_residual_ms,
+                self.velocity_residual_ms,
+                self.velocity_residual_ms > d.velocity_residual_ms,
+            ),
+        ];
+        bounds
+            .into_iter()
+            .filter(|b| b.3)
+            .map(|(key, default, value, _)| LoosenedBound {
+                key,
+                default,
+                value,
+            })
+            .collect()
+    }
+
     /// Checks every field; keys are reported under `prefix` (e.g. `safety`).
     pub fn validate(&self, prefix: &str) -> Result<(), ConfigError> {
         let key = |k: &str| format!("{prefix}.{k}");
@@ -762,6 +874,29 @@ mod tests {
             s.check_imu(leg, &imu(t, 0.1), t);
             s.check_motor(leg, &motor(t));
         }
+    }
+
+    #[test]
+    fn loosened_bounds_are_named_and_tightened_ones_are_not() {
+        assert_eq!(SafetyConfig::default().loosened(), vec![]);
+        let config = SafetyConfig {
+            imu_timeout_ms: 10_000.0,
+            release_bound_ms: 5_000.0,
+            max_temperature_c: 60.0,
+            motor_time_constant_ms: 0.0,
+            ..SafetyConfig::default()
+        };
+        let keys: Vec<_> = config.loosened().iter().map(|b| b.key).collect();
+        assert_eq!(
+            keys,
+            [
+                "safety.imu_timeout_ms",
+                "safety.release_bound_ms",
+                "safety.motor_time_constant_ms"
+            ]
+        );
+        assert_eq!(config.loosened()[0].default, 50.0);
+        assert_eq!(config.loosened()[0].value, 10_000.0);
     }
 
     #[test]

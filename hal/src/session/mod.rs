@@ -10,7 +10,7 @@ mod report;
 pub use crate::world::{RunWorld, WorldHandle, WorldPlugin};
 pub use report::{
     ClientBehind, DeviceFailureSummary, GainTime, InjectedFaultSummary, LiveSummary,
-    RecordingSummary, RunReport, SafetyEventSummary, Wall,
+    RecordingSummary, RunReport, SafetyEventSummary, Wall, describe_loosened,
 };
 
 use crate::operator::Operator;
@@ -22,7 +22,8 @@ use crate::{
 use exohal_core::{Controller, Leg};
 use report::{
     REARMED, REARMED_ACTION, RunCounts, SafetyEvent, VISION_LOST, VISION_LOST_ACTION,
-    VISION_RESTORED, VISION_RESTORED_ACTION, cpu_time_s, note, summarise,
+    VISION_NEVER_STARTED_ACTION, VISION_RESTORED, VISION_RESTORED_ACTION, cpu_time_s, note,
+    summarise,
 };
 use std::collections::BTreeMap;
 use std::time::{Instant, SystemTime};
@@ -236,6 +237,8 @@ pub fn run_session(
     let mut awaiting_zero: Option<usize> = None;
     let mut released_since: Option<u64> = None;
     let mut vision_ok: Option<bool> = None;
+    let mut first_tick_ns: Option<u64> = None;
+    let never_started_ns = (profile.controller.safety.classifier_timeout_ms * 1e6) as u64;
     let mut recording_stopped = false;
     let mut tracking = [(0.0f64, 0u64); 2];
     let mut last_tick_ns = 0u64;
@@ -312,9 +315,17 @@ pub fn run_session(
         } else {
             released_since = None;
         }
-        // Vision is lost once it had been there, and restored after that.
+        // Vision is lost once it had been there, and restored after that;
+        // vision that is not there a classifier timeout after the first
+        // tick never started, and is lost too.
+        let first_ns = *first_tick_ns.get_or_insert(out.t_ns);
         match (vision_ok, out.safety.vision_ok) {
             (None, true) => vision_ok = Some(true),
+            (None, false) if out.t_ns.saturating_sub(first_ns) >= never_started_ns => {
+                vision_ok = Some(false);
+                sinks.event(out.t_ns, "vision", VISION_LOST, VISION_NEVER_STARTED_ACTION);
+                note(&mut events, SafetyEvent::VisionNeverStarted(out.t_ns));
+            }
             (Some(was), now) if was != now => {
                 vision_ok = Some(now);
                 let (kind, action, event) = if now {
@@ -519,6 +530,14 @@ fn open_recording(
             env!("CARGO_PKG_VERSION").to_string(),
         ),
     ]);
+    let mut metadata = metadata;
+    let loosened = profile.controller.safety.loosened();
+    if !loosened.is_empty() {
+        metadata.insert(
+            "safety_loosened".to_string(),
+            report::describe_loosened(&loosened),
+        );
+    }
     let mode = match pacing {
         Pacing::Virtual => RecordMode::BackPressure,
         Pacing::RealTime(_) => RecordMode::DropWhenFull,

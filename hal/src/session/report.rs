@@ -105,6 +105,10 @@ pub(super) enum SafetyEvent {
     },
     /// Classifications stopped arriving: Vision Off gains from now on.
     VisionLost(u64),
+    /// No classification arrived within the classifier timeout of the
+    /// run's start: vision never started (a camera or classifier dead from
+    /// the start); Vision Off gains.
+    VisionNeverStarted(u64),
     /// Classifications arrive again.
     VisionRestored(u64),
     /// The recording failed (a full disk); the run goes on.
@@ -113,6 +117,8 @@ pub(super) enum SafetyEvent {
 
 pub(super) const VISION_LOST: &str = "vision-lost";
 pub(super) const VISION_LOST_ACTION: &str = "degraded to Vision Off gains; assistance goes on";
+pub(super) const VISION_NEVER_STARTED_ACTION: &str =
+    "no classification since the start: vision never started; Vision Off gains, assistance goes on";
 pub(super) const VISION_RESTORED: &str = "vision-restored";
 pub(super) const VISION_RESTORED_ACTION: &str = "Vision On gains again from the next step";
 pub(super) const REARMED: &str = "re-armed";
@@ -161,6 +167,13 @@ impl SafetyEvent {
                 "vision",
                 VISION_LOST,
                 VISION_LOST_ACTION,
+                "unchanged",
+            )),
+            SafetyEvent::VisionNeverStarted(t_ns) => out.push(other(
+                t_ns,
+                "vision",
+                VISION_LOST,
+                VISION_NEVER_STARTED_ACTION,
                 "unchanged",
             )),
             SafetyEvent::VisionRestored(t_ns) => out.push(other(
@@ -340,6 +353,10 @@ pub struct RunReport {
     pub tracking_rms_rad: BTreeMap<&'static str, f64>,
     /// Counts of the run.
     pub counts: BTreeMap<&'static str, u64>,
+    /// Safety bounds the profile set looser than their defaults (key,
+    /// default, value): said at startup and recorded.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub loosened_bounds: Vec<exohal_core::control::LoosenedBound>,
     /// Safety events, in order.
     pub safety_events: Vec<SafetyEventSummary>,
     /// The faults injected (`--fault`, `[[faults]]`), each with the time
@@ -410,6 +427,7 @@ pub(super) fn summarise(
         seed: profile.run.seed,
         interrupted: run.interrupted,
         duration_s,
+        loosened_bounds: profile.controller.safety.loosened(),
         decisions: StepReport::from_score(score),
         time_in_gain_s: Leg::BOTH
             .iter()
@@ -485,6 +503,16 @@ pub(super) fn summarise(
     }
 }
 
+/// `safety.imu_timeout_ms 10000 (default 50), ...`: the startup line, the
+/// summary and the recording's metadata say it alike.
+pub fn describe_loosened(bounds: &[exohal_core::control::LoosenedBound]) -> String {
+    bounds
+        .iter()
+        .map(|b| format!("{} {} (default {})", b.key, b.value, b.default))
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
 impl RunReport {
     /// The human-readable summary.
     pub fn render(&self) -> String {
@@ -502,6 +530,13 @@ impl RunReport {
             self.decisions.steps["right"],
             self.counts["fallback_steps"]
         );
+        if !self.loosened_bounds.is_empty() {
+            let _ = writeln!(
+                s,
+                "safety bounds loosened beyond their defaults: {}",
+                describe_loosened(&self.loosened_bounds)
+            );
+        }
         self.decisions.render_into(&mut s);
         let _ = writeln!(s, "time in each gain (s):");
         for (leg, g) in &self.time_in_gain_s {
