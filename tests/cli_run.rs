@@ -747,3 +747,151 @@ fn vision_dead_from_the_start_is_reported_as_lost() {
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(stdout.contains("vision never started"), "{stdout}");
 }
+
+/// Standing still in the middle of a walk: the reference no longer swings
+/// (φ runs on at the frozen ω), assistance ramps to zero within 2 s and
+/// the motors are released; walking resumes it. Said on /tick (`standing`).
+#[test]
+fn standing_still_releases_the_assistance_and_walking_resumes_it() {
+    let sim =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/profiles/sim.toml")).unwrap();
+    let with_stop = sim.replace(
+        "path = \"paper\"",
+        "path = \"paper\"\nstops = [{ at_m = 5.0, duration_s = 6.0 }]",
+    );
+    assert_ne!(with_stop, sim);
+    let profile = temp("stop.toml");
+    std::fs::write(&profile, with_stop).unwrap();
+    let recording = temp("stop.mcap");
+    let _ = std::fs::remove_file(&recording);
+    common::succeeded(&exohal(&[
+        "run",
+        "--profile",
+        profile.to_str().unwrap(),
+        "--duration",
+        "20",
+        "--record",
+        recording.to_str().unwrap(),
+    ]));
+    let read = exohal_hal::recording::Recording::read_with(
+        &recording,
+        exohal_hal::recording::Pixels::Skip,
+    )
+    .unwrap();
+    let mut ticks = Vec::new();
+    let mut released = std::collections::BTreeMap::new();
+    for m in &read.messages {
+        match &m.recorded {
+            exohal_hal::recording::Recorded::Tick(t) => ticks.push(*t),
+            exohal_hal::recording::Recorded::Command(_, c) => {
+                *released.entry(c.t_ns).or_insert(true) &= c.command.is_release();
+            }
+            _ => {}
+        }
+    }
+    // The stop: from the first tick the walker's distance stands still at
+    // about 5 m until it grows again.
+    let still = |w: &[exohal_hal::record::TickMessage]| w[1].distance_m == w[0].distance_m;
+    let stopped = ticks
+        .windows(2)
+        .position(|w| w[0].distance_m >= Some(4.5) && still(w))
+        .unwrap();
+    let stopped_at = ticks[stopped].t_ns;
+    let moving_at = ticks[stopped..]
+        .windows(2)
+        .find(|w| !still(w))
+        .map(|w| w[1].t_ns)
+        .unwrap();
+    let s = 1_000_000_000u64;
+    assert!(
+        (5 * s..7 * s).contains(&(moving_at - stopped_at)),
+        "{stopped_at} {moving_at}"
+    );
+    for t in &ticks {
+        let standing_for = t.t_ns.saturating_sub(stopped_at);
+        if t.t_ns >= stopped_at + 2 * s && t.t_ns < moving_at {
+            assert!(
+                t.safety.standing,
+                "standing for {standing_for} ns: {:?}",
+                t.safety
+            );
+            assert_eq!(t.safety.scale, 0.0, "at {} ns", t.t_ns);
+            assert!(released[&t.t_ns], "motors released at {} ns", t.t_ns);
+        }
+        // Walking again: full assistance within 2 s, as before the stop.
+        if t.t_ns >= moving_at + 2 * s || (t.t_ns > 2 * s && t.t_ns < stopped_at) {
+            assert!(!t.safety.standing, "walking at {} ns", t.t_ns);
+            assert_eq!(t.safety.scale, 1.0, "at {} ns", t.t_ns);
+        }
+    }
+    // Replays bit for bit.
+    let check = common::succeeded(&exohal(&["replay", recording.to_str().unwrap(), "--check"]));
+    assert!(check.contains("reproduced bit for bit"), "{check}");
+}
+
+/// A recording whose header cannot be written (here: no file may grow,
+/// `ulimit -f 0`) leaves no empty file to block the retry; one whose folder
+/// is removed while the run writes it is an error, not "recorded to".
+#[test]
+fn a_recording_that_cannot_be_kept_says_so_and_leaves_nothing_behind() {
+    let dir = temp("gone");
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let recording = dir.join("run.mcap");
+    let exe = env!("CARGO_BIN_EXE_exohal");
+    let out = Command::new("bash")
+        .arg("-c")
+        .arg(format!(
+            "trap '' XFSZ; ulimit -f 0; exec {exe} run --duration 1 --record {}",
+            recording.display()
+        ))
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert!(stderr.contains("run.mcap"), "{stderr}");
+    assert!(
+        !recording.exists(),
+        "an empty recording was left behind: {stderr}"
+    );
+    // The retry is not blocked.
+    common::succeeded(&exohal(&[
+        "run",
+        "--duration",
+        "1",
+        "--record",
+        recording.to_str().unwrap(),
+    ]));
+    assert!(recording.exists());
+
+    // The folder removed mid-run.
+    let doomed = dir.join("doomed");
+    std::fs::create_dir_all(&doomed).unwrap();
+    let target = doomed.join("run.mcap");
+    let child = Command::new(exe)
+        .args([
+            "run",
+            "--realtime",
+            "--duration",
+            "4",
+            "--record",
+            target.to_str().unwrap(),
+        ])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let started = std::time::Instant::now();
+    while !target.exists() {
+        assert!(started.elapsed() < std::time::Duration::from_secs(30));
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    std::thread::sleep(std::time::Duration::from_millis(500));
+    std::fs::remove_dir_all(&doomed).unwrap();
+    let out = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(out.status.code(), Some(1), "{stdout}\n{stderr}");
+    assert!(stderr.contains("removed during the run"), "{stderr}");
+    assert!(!stdout.contains("recorded to"), "{stdout}");
+}

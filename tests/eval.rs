@@ -121,6 +121,7 @@ fn known_recording_with(name: &str, distance: bool, profile: Option<&str>) -> Pa
                 latched: FaultSet::default(),
                 trip_ns: None,
                 vision_ok: true,
+                standing: false,
             },
             rejected_classifications: 0,
         };

@@ -25,6 +25,8 @@ fn every_fuzz_target_is_replayed_by_the_crate_of_its_parser() {
         ("exohal_bno055::fuzz", "plugins/bno055/src/fuzz.rs"),
         ("exohal_c920::fuzz", "plugins/c920/src/fuzz.rs"),
         ("exohal_live::fuzz", "live/src/fuzz.rs"),
+        ("exohal_core::fuzz", "core/src/fuzz.rs"),
+        ("exohal_frames::fuzz", "frames/src/fuzz.rs"),
     ];
     for target in targets {
         let wrapper =

@@ -399,13 +399,25 @@ fn garbage_floods_and_a_client_gone_mid_call_change_nothing_in_the_run() {
         !events.iter().any(|e| e["kind"] == "parameter-set"),
         "nothing was set: {events:?}"
     );
+    // 4000 refusals in about a second: the first 10 a second recorded,
+    // the rest counted.
+    let refused = events
+        .iter()
+        .filter(|e| e["kind"] == "parameter-refused")
+        .count();
+    assert!((10..100).contains(&refused), "{refused} refusals recorded");
     assert!(
         events
             .iter()
-            .filter(|e| e["kind"] == "parameter-refused")
-            .count()
-            > 10,
-        "the refusals are recorded"
+            .any(|e| e["action"].as_str().is_some_and(|a| a.contains(
+                "20 parameters in one request: the first 16 are taken, the other 4 ignored"
+            ))),
+        "{events:?}"
+    );
+    let not_recorded = summary["live"]["refusals_not_recorded"].as_u64().unwrap();
+    assert!(
+        not_recorded + refused as u64 >= 3900,
+        "{not_recorded} not recorded, {refused} recorded"
     );
 }
 

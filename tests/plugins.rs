@@ -255,6 +255,14 @@ fn inspect_says_why_a_file_is_not_a_plugin() {
     std::fs::create_dir_all(&dir).unwrap();
     let v2 = c_plugin("inspect", "c_v2", &["-DABI_VERSION=2"]);
     let short = c_plugin("inspect", "c_short", &["-DSTRUCT_SIZE=64"]);
+    let wild = c_plugin("inspect", "c_wild", &["-DWILD_NAME"]);
+    // The C plugin cut to half its length, as an interrupted copy leaves it.
+    let whole = c_plugin("inspect", "c_whole", &[]);
+    let bytes = std::fs::read(&whole).unwrap();
+    let truncated = common::temp("plugins-inspect", "libc_truncated.so");
+    std::fs::write(&truncated, &bytes[..bytes.len() / 2]).unwrap();
+    let data_symbol = common::temp("plugins-inspect", "libc_data_symbol.so");
+    cc("data_symbol.c", &data_symbol, &["-shared", "-fPIC"]);
     let cases: Vec<(String, &str)> = vec![
         ("README.md".into(), "not a loadable shared library"),
         ("/no/such/libplugin.so".into(), "no such file"),
@@ -270,6 +278,17 @@ fn inspect_says_why_a_file_is_not_a_plugin() {
         (
             short.display().to_string(),
             "descriptor is 64 bytes, but ABI version 1 has",
+        ),
+        // Each of these once killed the host (SIGBUS, SIGSEGV) without a
+        // word.
+        (truncated.display().to_string(), "truncated: a segment's"),
+        (
+            data_symbol.display().to_string(),
+            "`exohal_plugin_descriptor` is exported as Data, not as a function",
+        ),
+        (
+            wild.display().to_string(),
+            "plugin name points at 0x10, 10 bytes that are not the library's readable memory",
         ),
     ];
     for (file, expected) in cases {

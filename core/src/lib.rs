@@ -28,6 +28,8 @@ pub mod config;
 pub mod control;
 pub mod controller;
 pub mod device;
+#[cfg(any(test, feature = "fuzzing"))]
+pub mod fuzz;
 pub mod gait;
 pub mod types;
 

@@ -8,6 +8,8 @@
 //! (`exohal-c920`) and the classifier (`exohal-candle`) both use it; it
 //! opens no device.
 
+#[cfg(any(test, feature = "fuzzing"))]
+pub mod fuzz;
 pub mod images;
 pub mod mjpeg;
 pub mod resize;

@@ -64,6 +64,7 @@ fn safety() -> SafetyTelemetry {
         latched: FaultSet::default(),
         trip_ns: None,
         vision_ok: true,
+        standing: false,
     }
 }
 

@@ -392,6 +392,12 @@ pub enum RecordError {
         /// What the writer said.
         message: String,
     },
+    /// The file was removed (or its folder) while the run wrote it: what
+    /// was written is gone.
+    #[error(
+        "{0}: removed during the run (the file or its folder is gone): nothing of the recording is left"
+    )]
+    Removed(PathBuf),
 }
 
 /// What a finished recording holds.
@@ -765,6 +771,8 @@ pub struct Recorder {
     thread: JoinHandle<Result<RecordStats, RecordError>>,
     path: PathBuf,
     disk_full_at_ns: Arc<AtomicU64>,
+    /// The created file's device and inode.
+    identity: Option<(u64, u64)>,
 }
 
 impl Recorder {
@@ -794,10 +802,22 @@ impl Recorder {
             file,
             full: full.clone(),
         };
-        let mut writer = ChannelWriter::new(file, path)?;
-        for (name, entries) in metadata {
-            writer.metadata(name, entries)?;
-        }
+        let identity = file_identity(path);
+        // A recording whose header cannot be written leaves no empty file
+        // behind to block the retry.
+        let opened = ChannelWriter::new(file, path).and_then(|mut writer| {
+            for (name, entries) in metadata {
+                writer.metadata(name, entries)?;
+            }
+            Ok(writer)
+        });
+        let writer = match opened {
+            Ok(writer) => writer,
+            Err(e) => {
+                let _ = std::fs::remove_file(path);
+                return Err(e);
+            }
+        };
         let (sender, receiver) = sync_channel(queue_len.max(1));
         let sink = RecordSink::new(sender, mode, 0);
         let disk_full_at_ns = Arc::new(AtomicU64::new(u64::MAX));
@@ -813,6 +833,7 @@ impl Recorder {
             thread,
             path: path.to_path_buf(),
             disk_full_at_ns,
+            identity,
         })
     }
 
@@ -848,8 +869,19 @@ impl Recorder {
             }
         };
         stats.dropped = dropped.load(Ordering::Relaxed);
+        // The file written is still the file at the path: else it (or its
+        // folder) was removed while the run went on.
+        if self.identity.is_some() && file_identity(&self.path) != self.identity {
+            return Err(RecordError::Removed(self.path));
+        }
         Ok(stats)
     }
+}
+
+/// A file's device and inode, if it exists.
+fn file_identity(path: &Path) -> Option<(u64, u64)> {
+    use std::os::unix::fs::MetadataExt;
+    std::fs::metadata(path).ok().map(|m| (m.dev(), m.ino()))
 }
 
 /// The writer thread's state.

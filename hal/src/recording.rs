@@ -190,6 +190,33 @@ impl Recording {
     }
 }
 
+/// A recorded profile's `[safety]` as the run that made it had it: a key
+/// added since (a new check) that the recording lacks is set to
+/// [`exohal_core::control::safety::LEGACY_SAFETY_DEFAULTS`]'s value, off, so
+/// that a recording made before the check replays bit for bit and
+/// evaluates the same. A profile written since has every key (the resolved
+/// profile is recorded whole) and is left as it is.
+pub fn with_legacy_defaults(toml: &mut String) {
+    let Ok(mut table) = toml.parse::<toml::Table>() else {
+        return;
+    };
+    let Some(safety) = table.get_mut("safety").and_then(toml::Value::as_table_mut) else {
+        return;
+    };
+    let mut changed = false;
+    for (key, value) in exohal_core::control::safety::LEGACY_SAFETY_DEFAULTS {
+        if !safety.contains_key(key) {
+            safety.insert(key.to_string(), toml::Value::Float(value));
+            changed = true;
+        }
+    }
+    if changed {
+        if let Ok(text) = toml::to_string(&table) {
+            *toml = text;
+        }
+    }
+}
+
 /// A recording read forward, one message at a time (see the module doc).
 pub struct RecordingReader<R> {
     source: R,
@@ -433,7 +460,12 @@ impl<R: Read> RecordingReader<R> {
                 mcap::records::Record::Channel(c) => {
                     self.topics.insert(c.id, c.topic);
                 }
-                mcap::records::Record::Metadata(m) => {
+                mcap::records::Record::Metadata(mut m) => {
+                    if m.name == PROFILE_METADATA {
+                        if let Some(toml) = m.metadata.get_mut("toml") {
+                            with_legacy_defaults(toml);
+                        }
+                    }
                     self.metadata.insert(m.name, m.metadata);
                 }
                 mcap::records::Record::Message { header, data } => {

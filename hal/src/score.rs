@@ -223,6 +223,7 @@ mod tests {
                 latched: FaultSet::default(),
                 trip_ns: None,
                 vision_ok: true,
+                standing: false,
             },
             rejected_classifications: 0,
         }

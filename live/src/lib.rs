@@ -145,6 +145,11 @@ struct ClientBook {
     refused: AtomicU64,
     /// The latest refusals, newest last.
     refusals: Mutex<std::collections::VecDeque<String>>,
+    /// Per client: the start of its current second of parameter refusals,
+    /// how many it recorded in it, and how many it did not.
+    refusal_limits: Mutex<BTreeMap<u32, (std::time::Instant, u32, u64)>>,
+    /// Parameter refusals past [`REFUSALS_PER_SECOND`], all clients.
+    refusals_not_recorded: AtomicU64,
 }
 
 /// How many refusals the summary lists.
@@ -208,6 +213,56 @@ struct ParameterControl {
     server: SharedHandle,
 }
 
+/// The most parameters one `setParameters` request sets; the rest are
+/// refused, and the client is told.
+pub const MAX_PARAMETERS_PER_REQUEST: usize = 16;
+
+/// The most `parameter-refused` events one client records a second; the
+/// rest are counted, and said once the second is over.
+pub const REFUSALS_PER_SECOND: u32 = 10;
+
+impl ParameterControl {
+    /// Records a refusal for `client` as an operator event, at most
+    /// [`REFUSALS_PER_SECOND`] a second per client: a client that floods
+    /// refusals fills no one's `/safety` with them. The refusals past the
+    /// limit are counted and said in one event when the next one comes
+    /// after its second.
+    fn refused(&self, client: &AnyClient, why: String) {
+        let id = u32::from(client.id());
+        let now = std::time::Instant::now();
+        // (start of this second, recorded in it, not recorded in it).
+        let not_recorded_before = {
+            let mut limits = lock(&self.clients.refusal_limits);
+            let (since, recorded, dropped) = limits.entry(id).or_insert((now, 0, 0));
+            let mut before = 0;
+            if now.duration_since(*since) >= std::time::Duration::from_secs(1) {
+                before = *dropped;
+                (*since, *recorded, *dropped) = (now, 0, 0);
+            }
+            if *recorded >= REFUSALS_PER_SECOND {
+                *dropped += 1;
+                self.clients
+                    .refusals_not_recorded
+                    .fetch_add(1, Ordering::Relaxed);
+                return;
+            }
+            *recorded += 1;
+            before
+        };
+        let who = self.clients.who(client.id());
+        if not_recorded_before > 0 {
+            self.operator.note(note(
+                "parameter-refused",
+                format!(
+                    "{not_recorded_before} more refusals in the second before were not recorded (more than {REFUSALS_PER_SECOND} a second)"
+                ),
+                who.clone(),
+            ));
+        }
+        self.operator.note(note("parameter-refused", why, who));
+    }
+}
+
 impl ParameterHandler for ParameterControl {
     fn get(
         &self,
@@ -229,7 +284,16 @@ impl ParameterHandler for ParameterControl {
     ) {
         let mut controls = lock(&self.controls);
         let mut changed = false;
-        for p in parameters.iter().take(16) {
+        if parameters.len() > MAX_PARAMETERS_PER_REQUEST {
+            let why = format!(
+                "{} parameters in one request: the first {MAX_PARAMETERS_PER_REQUEST} are taken, the other {} ignored",
+                parameters.len(),
+                parameters.len() - MAX_PARAMETERS_PER_REQUEST
+            );
+            client.send_error(why.clone());
+            self.refused(&client, why);
+        }
+        for p in parameters.iter().take(MAX_PARAMETERS_PER_REQUEST) {
             match controls.set(&p.name, p.value.as_ref()) {
                 Ok(settings) => {
                     self.operator.set_assist(settings);
@@ -243,11 +307,7 @@ impl ParameterHandler for ParameterControl {
                 }
                 Err(why) => {
                     client.send_error(why.to_string());
-                    self.operator.note(note(
-                        "parameter-refused",
-                        why.to_string(),
-                        self.clients.who(client.id()),
-                    ));
+                    self.refused(&client, why.to_string());
                 }
             }
         }
@@ -497,6 +557,7 @@ impl LiveServer {
             control: self.control,
             refused: self.clients.refused.load(Ordering::Relaxed),
             refusals: lock(&self.clients.refusals).iter().cloned().collect(),
+            refusals_not_recorded: self.clients.refusals_not_recorded.load(Ordering::Relaxed),
         }
     }
 }

@@ -39,6 +39,9 @@ for (let i = 0; i < 2000; i++) {
 // The flood's refusals fill the operator's queue (the run records a few a
 // tick); let it drain so that the garbage calls below are recorded too.
 await sleep(1500);
+// Twenty parameters in one request: the first 16 are taken, the rest
+// refused, and the client is told.
+client.setParameters(Array.from({ length: 20 }, () => ({ name: "assist.gains.IS", value: 100 })));
 for (const [i, name] of ["/arm", "/stop", "/mark", "/mark"].entries()) {
   client.sendServiceCallRequest({
     serviceId: byName.get(name).id,

@@ -3,6 +3,7 @@
 
 pub mod pid;
 pub mod safety;
+pub mod standing;
 
 pub use pid::{Pid, PidConfig, PidTerms};
 pub use safety::{

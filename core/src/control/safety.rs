@@ -23,6 +23,7 @@
 //!   It starts [`SafetyState::Disarmed`]: the operator arms it.
 
 use crate::config::{ConfigError, check_range};
+use crate::control::standing::StandingDetector;
 use crate::types::{ImuSample, Leg, MotorState, TimeNs};
 use serde::{Deserialize, Serialize};
 use std::fmt;
@@ -67,7 +68,28 @@ pub struct SafetyConfig {
     pub max_velocity_residual_rad_s: f64,
     /// How long the residual must stay above its limit, ms.
     pub velocity_residual_ms: f64,
+    /// An IMU whose hip angle has not changed at all (bit for bit) for this
+    /// long is frozen ([`FaultKind::ImuFrozen`]): a live sensor on a person
+    /// always moves by its resolution. 0 turns the check off (what a
+    /// recording made before it replays with).
+    pub imu_frozen_ms: f64,
+    /// A leg whose hip angle spans less than this over
+    /// `standing_window_ms` is standing, and the assistance ramps to zero
+    /// until both legs walk again ([`crate::control::standing`]), rad. 0
+    /// turns it off (what a recording made before it replays with).
+    pub standing_range_rad: f64,
+    /// The window the span is taken over, ms.
+    pub standing_window_ms: f64,
+    /// Time the assistance takes to ramp to zero when standing, and back
+    /// when walking resumes, ms.
+    pub standing_ramp_ms: f64,
 }
+
+/// What a key absent from an older recording's `[safety]` replays with:
+/// the checks added since, off, so that such a recording replays bit for
+/// bit and evaluates the same.
+pub const LEGACY_SAFETY_DEFAULTS: [(&str, f64); 2] =
+    [("imu_frozen_ms", 0.0), ("standing_range_rad", 0.0)];
 
 impl Default for SafetyConfig {
     fn default() -> Self {
@@ -86,6 +108,10 @@ impl Default for SafetyConfig {
             motor_time_constant_ms: 100.0,
             max_velocity_residual_rad_s: 4.0,
             velocity_residual_ms: 100.0,
+            imu_frozen_ms: 1000.0,
+            standing_range_rad: 10f64.to_radians(),
+            standing_window_ms: 1000.0,
+            standing_ramp_ms: 500.0,
         }
     }
 }
@@ -191,6 +217,30 @@ impl SafetyConfig {
                 self.velocity_residual_ms,
                 self.velocity_residual_ms > d.velocity_residual_ms,
             ),
+            (
+                "safety.imu_frozen_ms",
+                d.imu_frozen_ms,
+                self.imu_frozen_ms,
+                self.imu_frozen_ms == 0.0 || self.imu_frozen_ms > d.imu_frozen_ms,
+            ),
+            (
+                "safety.standing_range_rad",
+                d.standing_range_rad,
+                self.standing_range_rad,
+                self.standing_range_rad == 0.0,
+            ),
+            (
+                "safety.standing_window_ms",
+                d.standing_window_ms,
+                self.standing_window_ms,
+                self.standing_window_ms > d.standing_window_ms,
+            ),
+            (
+                "safety.standing_ramp_ms",
+                d.standing_ramp_ms,
+                self.standing_ramp_ms,
+                self.standing_ramp_ms > d.standing_ramp_ms,
+            ),
         ];
         bounds
             .into_iter()
@@ -271,6 +321,25 @@ impl SafetyConfig {
             self.velocity_residual_ms,
             0.0,
             10_000.0,
+        )?;
+        check_range(&key("imu_frozen_ms"), self.imu_frozen_ms, 0.0, 60_000.0)?;
+        check_range(
+            &key("standing_range_rad"),
+            self.standing_range_rad,
+            0.0,
+            1.0,
+        )?;
+        check_range(
+            &key("standing_window_ms"),
+            self.standing_window_ms,
+            100.0,
+            10_000.0,
+        )?;
+        check_range(
+            &key("standing_ramp_ms"),
+            self.standing_ramp_ms,
+            0.0,
+            5_000.0,
         )
     }
 }
@@ -311,6 +380,9 @@ pub enum FaultKind {
     /// Reported by the runner: the motor's driver failed (bus-off, send
     /// refused).
     MotorDeviceError = 12,
+    /// The hip angle has not changed at all for `imu_frozen_ms`: a sensor
+    /// (or its driver) that repeats its last value with fresh time stamps.
+    ImuFrozen = 13,
 }
 
 impl FaultKind {
@@ -332,8 +404,8 @@ impl FaultKind {
             FaultKind::MotorDiverge,
             FaultKind::ImuDeviceError,
             FaultKind::MotorDeviceError,
-            // Padding: the second row has four kinds.
-            FaultKind::ImuCalibrationLost,
+            FaultKind::ImuFrozen,
+            // Padding: the second row has five kinds.
             FaultKind::ImuCalibrationLost,
             FaultKind::ImuCalibrationLost,
             FaultKind::ImuCalibrationLost,
@@ -349,6 +421,7 @@ impl FaultKind {
                 | FaultKind::ImuJump
                 | FaultKind::ImuCalibrationLost
                 | FaultKind::ImuDeviceError
+                | FaultKind::ImuFrozen
         )
     }
 
@@ -368,6 +441,7 @@ impl FaultKind {
             FaultKind::MotorDiverge => "motor-diverge",
             FaultKind::ImuDeviceError => "imu-device-error",
             FaultKind::MotorDeviceError => "motor-device-error",
+            FaultKind::ImuFrozen => "imu-frozen",
         }
     }
 }
@@ -508,6 +582,10 @@ pub struct SafetyTelemetry {
     pub trip_ns: Option<TimeNs>,
     /// Whether classifications are arriving within `classifier_timeout_ms`.
     pub vision_ok: bool,
+    /// Whether the wearer stands still (`scale` then ramps to zero, and
+    /// back once walking resumes); absent when false.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub standing: bool,
 }
 
 /// The supervisor, see the module doc.
@@ -534,6 +612,9 @@ pub struct SafetySupervisor {
     /// speed), while a velocity is commanded.
     motor_model: [Option<(TimeNs, f64, f64)>; 2],
     residual_since_ns: [Option<TimeNs>; 2],
+    /// Per leg: since when the hip angle has been exactly the same.
+    imu_same_since_ns: [Option<TimeNs>; 2],
+    standing: StandingDetector,
 }
 
 fn ms_to_ns(ms: f64) -> u64 {
@@ -563,6 +644,12 @@ impl SafetySupervisor {
             motor_last_velocity: [None; 2],
             motor_model: [None; 2],
             residual_since_ns: [None; 2],
+            imu_same_since_ns: [None; 2],
+            standing: StandingDetector::new(
+                config.standing_range_rad,
+                config.standing_window_ms,
+                config.standing_ramp_ms,
+            ),
         })
     }
 
@@ -595,6 +682,23 @@ impl SafetySupervisor {
             return false;
         }
         let previous = self.imu_last_angle[leg.index()].replace(angle);
+        // Frozen: the very same angle, sample after sample, for
+        // `imu_frozen_ms`.
+        let same_since = &mut self.imu_same_since_ns[leg.index()];
+        if previous.is_none_or(|p| p.to_bits() != angle.to_bits()) {
+            *same_since = Some(sample.t_ns);
+        }
+        if self.config.imu_frozen_ms > 0.0
+            && same_since.is_some_and(|since| {
+                sample.t_ns.saturating_sub(since) >= ms_to_ns(self.config.imu_frozen_ms)
+            })
+        {
+            self.pending.insert(Fault {
+                kind: FaultKind::ImuFrozen,
+                leg: Some(leg),
+            });
+            return false;
+        }
         if previous.is_some_and(|p| (angle - p).abs() > self.config.max_hip_jump_rad) {
             self.pending.insert(Fault {
                 kind: FaultKind::ImuJump,
@@ -618,6 +722,7 @@ impl SafetySupervisor {
             });
             return false;
         }
+        self.standing.sample(leg, sample.t_ns, angle);
         true
     }
 
@@ -832,14 +937,17 @@ impl SafetySupervisor {
         let vision_ok = self
             .vision_last_ns
             .is_some_and(|v| t_ns.saturating_sub(v) <= ms_to_ns(self.config.classifier_timeout_ms));
+        // Standing still scales the assistance too, without a fault.
+        let standing_scale = self.standing.scale(t_ns);
         SafetyTelemetry {
             state: self.state,
-            scale: self.scale,
+            scale: self.scale * standing_scale,
             active,
             new,
             latched: self.latched,
             trip_ns: self.trip.map(|(t, _)| t),
             vision_ok,
+            standing: self.standing.standing(),
         }
     }
 }
@@ -849,10 +957,13 @@ mod tests {
     use super::*;
     use crate::types::{CalibrationStatus, MotorFault};
 
+    /// A sample of a walking hip about `angle` (±0.2 rad at 1 Hz): a hip
+    /// that stands still releases the assistance, and an angle that never
+    /// changes is frozen.
     fn imu(t_ns: u64, angle: f64) -> ImuSample {
         ImuSample {
             t_ns,
-            hip_flexion_rad: angle,
+            hip_flexion_rad: angle + 0.2 * (std::f64::consts::TAU * t_ns as f64 * 1e-9).sin(),
             hip_velocity_rad_s: 0.0,
             calibration: CalibrationStatus::FULL,
         }
@@ -873,6 +984,56 @@ mod tests {
         for leg in Leg::BOTH {
             s.check_imu(leg, &imu(t, 0.1), t);
             s.check_motor(leg, &motor(t));
+        }
+    }
+
+    #[test]
+    fn a_frozen_angle_trips_after_the_frozen_time_and_a_moving_one_never() {
+        let mut s = armed();
+        // 10 ms samples of exactly the same angle on the left; moving on
+        // the right.
+        let mut tripped_at = None;
+        for k in 1..200u64 {
+            let t = 10_000_000 + k * 10_000_000;
+            let frozen = ImuSample {
+                hip_flexion_rad: 0.25,
+                ..imu(t, 0.0)
+            };
+            s.check_imu(Leg::Left, &frozen, t);
+            s.check_imu(Leg::Right, &imu(t, 0.1), t);
+            for leg in Leg::BOTH {
+                s.check_motor(leg, &motor(t));
+            }
+            let out = s.evaluate(t);
+            if out.new.contains(Fault {
+                kind: FaultKind::ImuFrozen,
+                leg: Some(Leg::Left),
+            }) {
+                tripped_at.get_or_insert(t);
+            }
+            assert!(!out.active.contains(Fault {
+                kind: FaultKind::ImuFrozen,
+                leg: Some(Leg::Right),
+            }));
+        }
+        // The same angle since the first sample at 20 ms: frozen at 1 s
+        // after it.
+        assert_eq!(tripped_at, Some(1_020_000_000));
+        assert_eq!(FaultKind::ImuFrozen.name(), "imu-frozen");
+        assert!(FaultKind::ImuFrozen.is_imu());
+        // Off (0): never.
+        let mut off = SafetySupervisor::new(SafetyConfig {
+            imu_frozen_ms: 0.0,
+            ..SafetyConfig::default()
+        })
+        .unwrap();
+        for k in 0..300u64 {
+            let t = k * 10_000_000;
+            let frozen = ImuSample {
+                hip_flexion_rad: 0.25,
+                ..imu(t, 0.0)
+            };
+            assert!(off.check_imu(Leg::Left, &frozen, t));
         }
     }
 

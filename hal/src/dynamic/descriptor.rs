@@ -102,7 +102,14 @@ unsafe fn text(what: &str, s: StrRef, max: usize) -> Result<String, DescriptorEr
             s.len
         )));
     }
-    // SAFETY: forwarded; the length is bounded above.
+    if !s.ptr.is_null() && !super::memory::readable(s.ptr as usize, s.len) {
+        return Err(DescriptorError(format!(
+            "{what} points at {:p}, {} bytes that are not the library's readable memory (a wild pointer)",
+            s.ptr, s.len
+        )));
+    }
+    // SAFETY: forwarded; the length is bounded above, and the bytes are
+    // mapped readable.
     let bytes = unsafe { s.bytes() }.ok_or_else(|| {
         DescriptorError(format!("{what} is a null pointer with length {}", s.len))
     })?;
@@ -142,6 +149,11 @@ pub unsafe fn read_descriptor(ptr: *const PluginDescriptor) -> Result<Manifest, 
                 .into(),
         ));
     }
+    if !super::memory::readable(ptr as usize, 8) {
+        return Err(DescriptorError(format!(
+            "the entry point returned {ptr:p}, which is not readable memory (a wild pointer)"
+        )));
+    }
     // SAFETY: the first two fields are u32s at offsets 0 and 4 of every
     // version; read unaligned so that no alignment is assumed either.
     let (version, size) = unsafe {
@@ -162,6 +174,11 @@ pub unsafe fn read_descriptor(ptr: *const PluginDescriptor) -> Result<Manifest, 
         return Err(DescriptorError(format!(
             "descriptor is {size} bytes, but ABI version {version} has {} bytes: the library was built for another platform or a broken ABI",
             abi::DESCRIPTOR_SIZE
+        )));
+    }
+    if !super::memory::readable(ptr as usize, size as usize) {
+        return Err(DescriptorError(format!(
+            "the descriptor at {ptr:p} runs past readable memory"
         )));
     }
     // SAFETY: version and size match, so the whole struct is there.
@@ -215,6 +232,14 @@ pub unsafe fn read_descriptor(ptr: *const PluginDescriptor) -> Result<Manifest, 
         return Err(DescriptorError(format!(
             "declares {} parameters at a null pointer",
             d.param_count
+        )));
+    } else if !super::memory::readable(
+        d.params as usize,
+        d.param_count * std::mem::size_of::<abi::ParamSpec>(),
+    ) {
+        return Err(DescriptorError(format!(
+            "declares {} parameters at {:p}, which is not readable memory (a wild pointer)",
+            d.param_count, d.params
         )));
     } else {
         unsafe { std::slice::from_raw_parts(d.params, d.param_count) }

@@ -19,8 +19,10 @@
 
 mod descriptor;
 mod device;
+mod elf;
 #[cfg(any(test, feature = "fuzzing"))]
 pub mod fuzz;
+mod memory;
 
 pub use descriptor::{
     DeclaredParam, DescriptorError, MAX_FLOATS, MAX_NAME_LEN, MAX_PARAMS, MAX_TEXT_LEN, Manifest,
@@ -121,6 +123,9 @@ pub fn load(path: &Path) -> Result<DynamicPlugin, LoadError> {
     }
     // A path without a `/` would send dlopen to the system's library path.
     let path = &std::fs::canonicalize(path).map_err(|e| err(format!("cannot open: {e}")))?;
+    // The file before dlopen maps it: a truncated library would raise
+    // SIGBUS, an entry point exported as data SIGSEGV.
+    elf::check_library(path, abi::ENTRY_POINT).map_err(err)?;
     // SAFETY: loading a library runs its initialisers; the user named it
     // as a plugin to run (see the doc comment).
     let library = unsafe { libloading::Library::new(path) }

@@ -236,6 +236,7 @@ pub fn run_session(
     let mut previous_state = None;
     let mut awaiting_zero: Option<usize> = None;
     let mut released_since: Option<u64> = None;
+    let mut zero_spans: Vec<(u64, u64)> = Vec::with_capacity(1024);
     let mut vision_ok: Option<bool> = None;
     let mut first_tick_ns: Option<u64> = None;
     let never_started_ns = (profile.controller.safety.classifier_timeout_ms * 1e6) as u64;
@@ -305,6 +306,19 @@ pub fn run_session(
         previous_state = Some(out.safety.state);
         // Zero assistance: every motor released, or sent nothing.
         let zero = view.sent.iter().all(|s| s.is_none_or(|c| c.is_release()));
+        // Each stretch of zero assistance, for the injected faults' time to
+        // zero (a re-arm after one ends it; room made before the run).
+        match (zero, released_since.is_some()) {
+            (true, false) if zero_spans.len() < zero_spans.capacity() => {
+                zero_spans.push((out.t_ns, u64::MAX));
+            }
+            (false, true) => {
+                if let Some(span) = zero_spans.last_mut() {
+                    span.1 = out.t_ns;
+                }
+            }
+            _ => {}
+        }
         if zero {
             released_since.get_or_insert(out.t_ns);
             if let Some(SafetyEvent::Faults { zero_ns, .. }) =
@@ -476,9 +490,14 @@ pub fn run_session(
             InjectedFaultSummary {
                 fault: f.to_string(),
                 at_s: f.at_s,
-                time_to_zero_s: released_since
+                // The first stretch of zero assistance that lasted to the
+                // onset or began after it: 0 if assistance was zero at the
+                // onset already. A re-arm later does not undo it.
+                time_to_zero_s: zero_spans
+                    .iter()
+                    .find(|&&(_, end)| end > f.at_ns())
                     .filter(|_| stops && f.at_ns() <= counts.duration_ns)
-                    .map(|r| r.saturating_sub(f.at_ns()) as f64 * 1e-9),
+                    .map(|&(start, _)| start.saturating_sub(f.at_ns()) as f64 * 1e-9),
                 assistance_continued: !stops,
             }
         })

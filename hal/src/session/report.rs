@@ -41,6 +41,9 @@ pub struct LiveSummary {
     /// The latest refusals (at most 8), each with the address it came from
     /// and why.
     pub refusals: Vec<String>,
+    /// Refused parameter values not recorded as operator events: a client
+    /// records at most 10 a second (`/safety` would fill with a flood).
+    pub refusals_not_recorded: u64,
 }
 
 /// A live client that fell behind the run.

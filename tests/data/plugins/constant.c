@@ -84,10 +84,17 @@ static const exohal_param_spec params[] = {{
     1.0,
 }};
 
+#ifdef WILD_NAME
+/* A name pointer into nothing: the host must refuse it, not read it. */
+#define NAME { (const uint8_t *)0x10, 10 }
+#else
+#define NAME STR("c-constant")
+#endif
+
 static const exohal_descriptor descriptor = {
     ABI_VERSION,
     STRUCT_SIZE,
-    STR("c-constant"),
+    NAME,
     STR("1.0.0"),
     STR("level ground, always, from C"),
     EXOHAL_KIND_CLASSIFIER,
