@@ -895,3 +895,54 @@ fn a_recording_that_cannot_be_kept_says_so_and_leaves_nothing_behind() {
     assert!(stderr.contains("removed during the run"), "{stderr}");
     assert!(!stdout.contains("recorded to"), "{stdout}");
 }
+
+/// A fault's time to zero is kept once assistance reached zero, even when
+/// the operator re-arms afterwards (it once said "NEVER reached zero").
+#[test]
+fn an_injected_faults_time_to_zero_survives_a_re_arm() {
+    use std::io::Write;
+    let json = temp("rearm-injected.json");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_exohal"))
+        .args([
+            "run",
+            "--profile",
+            "emulated",
+            "--duration",
+            "5",
+            "--fault",
+            "imu.left:jump@1.5",
+            "--json",
+            json.to_str().unwrap(),
+        ])
+        .stdin(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(std::time::Duration::from_millis(3500));
+    child.stdin.as_mut().unwrap().write_all(b"arm\n").unwrap();
+    let out = child.wait_with_output().unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let summary = common::read_json(&json);
+    assert!(
+        summary["safety_events"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|e| e["kind"] == "re-armed"),
+        "{}",
+        summary["safety_events"]
+    );
+    let zero = summary["injected_faults"][0]["time_to_zero_s"].as_f64();
+    assert!(
+        zero.is_some_and(|z| z < 0.5),
+        "{}",
+        summary["injected_faults"]
+    );
+    assert!(!stdout.contains("NEVER"), "{stdout}");
+}
