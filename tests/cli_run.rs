@@ -946,3 +946,114 @@ fn an_injected_faults_time_to_zero_survives_a_re_arm() {
     );
     assert!(!stdout.contains("NEVER"), "{stdout}");
 }
+
+/// An image that does not decode is said once (the summary, the JSON and
+/// the recording's /log name it) and the others play on.
+#[test]
+fn an_image_that_does_not_decode_is_named_once_and_counted() {
+    let dir = temp("bad-images");
+    let _ = std::fs::remove_dir_all(&dir);
+    let samples = concat!(env!("CARGO_MANIFEST_DIR"), "/data/terrain-samples");
+    for entry in std::fs::read_dir(samples).unwrap() {
+        let class = entry.unwrap().path();
+        if !class.is_dir() {
+            continue;
+        }
+        let to = dir.join(class.file_name().unwrap());
+        std::fs::create_dir_all(&to).unwrap();
+        for image in std::fs::read_dir(&class).unwrap().take(3) {
+            let image = image.unwrap().path();
+            std::fs::copy(&image, to.join(image.file_name().unwrap())).unwrap();
+        }
+    }
+    std::fs::write(dir.join("LG/broken.jpg"), b"\xFF\xD8\xFF\xE0 not an image").unwrap();
+    let json = temp("bad-images.json");
+    let recording = temp("bad-images.mcap");
+    let _ = std::fs::remove_file(&recording);
+    let out = exohal(&[
+        "run",
+        "--profile",
+        "images",
+        "--duration",
+        "3",
+        "--set",
+        &format!(
+            "camera.dir={}",
+            toml::Value::String(dir.display().to_string())
+        ),
+        "--json",
+        json.to_str().unwrap(),
+        "--record",
+        recording.to_str().unwrap(),
+    ]);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert_eq!(stdout.matches("broken.jpg").count(), 1, "{stdout}");
+    let summary = common::read_json(&json);
+    let errors = summary["camera_errors"].as_array().unwrap();
+    assert_eq!(errors.len(), 1, "{errors:?}");
+    assert!(
+        errors[0].as_str().unwrap().contains("broken.jpg"),
+        "{errors:?}"
+    );
+    assert!(summary["counts"]["unreadable_frames"].as_u64() >= Some(1));
+    assert!(
+        summary["counts"]["frames"].as_u64() > Some(30),
+        "the rest played"
+    );
+    let read = exohal_hal::recording::Recording::read_with(
+        &recording,
+        exohal_hal::recording::Pixels::Skip,
+    )
+    .unwrap();
+    let logged = read
+        .messages
+        .iter()
+        .filter(|m| matches!(&m.recorded, exohal_hal::recording::Recorded::Log(_, t) if t.contains("broken.jpg")))
+        .count();
+    assert_eq!(logged, 1);
+}
+
+/// A recording damaged in the middle is an error of every reader (replay
+/// --check, eval), exit 1, naming the damage; one cut short by a kill
+/// reads to its last chunk and says so, exit 0: the status tells them
+/// apart.
+#[test]
+fn damage_and_a_short_file_are_told_apart() {
+    let recording = temp("whole-for-damage.mcap");
+    let _ = std::fs::remove_file(&recording);
+    common::succeeded(&exohal(&[
+        "run",
+        "--duration",
+        "6",
+        "--record",
+        recording.to_str().unwrap(),
+    ]));
+    let bytes = std::fs::read(&recording).unwrap();
+    let damaged = temp("damaged.mcap");
+    let mut flipped = bytes.clone();
+    flipped[bytes.len() / 2] ^= 0x55;
+    std::fs::write(&damaged, &flipped).unwrap();
+    for args in [vec!["replay", "--check"], vec!["eval"]] {
+        let mut args = args.clone();
+        args.insert(1, damaged.to_str().unwrap());
+        let out = exohal(&args);
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(1), "{args:?}: {stderr}");
+        assert!(stderr.contains("damaged after"), "{args:?}: {stderr}");
+    }
+    let short = temp("short.mcap");
+    std::fs::write(&short, &bytes[..bytes.len() / 2]).unwrap();
+    let out = exohal(&["replay", short.to_str().unwrap(), "--check"]);
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(out.status.success(), "{text}");
+    assert!(text.contains("reproduced bit for bit"), "{text}");
+}

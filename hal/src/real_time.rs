@@ -92,10 +92,18 @@ pub struct RealTimeRun {
     /// Frames rejected before classification because their buffer was not
     /// what their header said.
     pub defective_frames: u64,
+    /// What the camera could not make into a frame, each distinct reason
+    /// once (see [`crate::VirtualRun::camera_errors`]).
+    pub camera_errors: Vec<String>,
+    /// Camera reads that failed and were retried.
+    pub unreadable_frames: u64,
     /// Devices that failed for good during the run (the run went on without
     /// them; see [`crate::run_virtual`]).
     pub failures: DeviceFailures,
 }
+
+/// The most distinct camera errors a run keeps and says.
+pub const CAMERA_ERRORS_KEPT: usize = 64;
 
 use crate::clock::monotonic_ns as now_ns;
 
@@ -281,6 +289,7 @@ pub fn run_real_time(
     let dropped = Arc::new(AtomicU64::new(0));
     let classified = Arc::new(AtomicU64::new(0));
     let defective = Arc::new(AtomicU64::new(0));
+    let camera_errors: Arc<Mutex<(Vec<String>, u64)>> = Arc::default();
     let vision = {
         let (vision_stop, camera_lost, classifier_lost, dropped, classified, defective) = (
             vision_stop.clone(),
@@ -290,6 +299,7 @@ pub fn run_real_time(
             classified.clone(),
             defective.clone(),
         );
+        let camera_errors = camera_errors.clone();
         let clock = clock.clone();
         std::thread::Builder::new()
             .name("exohal-vision".into())
@@ -327,7 +337,25 @@ pub fn run_real_time(
                             Err(_) => {}
                         },
                         Ok(None) => std::thread::sleep(Duration::from_millis(1)),
-                        Err(e) if e.retryable() => std::thread::sleep(Duration::from_millis(1)),
+                        Err(e) if e.retryable() => {
+                            // Said once per distinct reason (an image file
+                            // that does not decode), on the vision thread.
+                            if let Ok(mut said) = camera_errors.lock() {
+                                said.1 += 1;
+                                if e.kind == exohal_core::ErrorKind::BadFrame
+                                    && said.0.len() < CAMERA_ERRORS_KEPT
+                                    && !said.0.contains(&e.message)
+                                {
+                                    frames.log(
+                                        clock.now_ns(),
+                                        crate::record::LogLevel::Warning,
+                                        format!("camera: {}", e.message),
+                                    );
+                                    said.0.push(e.message);
+                                }
+                            }
+                            std::thread::sleep(Duration::from_millis(1))
+                        }
                         Err(e) => {
                             lose(&camera_lost, e);
                             break;
@@ -464,6 +492,9 @@ pub fn run_real_time(
     run.classified = classified.load(Ordering::Relaxed);
     run.classifications_dropped = dropped.load(Ordering::Relaxed);
     run.defective_frames = defective.load(Ordering::Relaxed);
+    if let Ok(mut said) = camera_errors.lock() {
+        (run.camera_errors, run.unreadable_frames) = (std::mem::take(&mut said.0), said.1);
+    }
     run.failures.camera = camera_lost.lock().ok().and_then(|mut l| l.take());
     run.failures.classifier = classifier_lost.lock().ok().and_then(|mut l| l.take());
     Ok(run)

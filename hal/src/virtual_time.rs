@@ -80,6 +80,12 @@ pub struct VirtualRun {
     /// Frames rejected before classification because their buffer was not
     /// what their header said.
     pub defective_frames: u64,
+    /// What the camera could not make into a frame (an image file that
+    /// does not decode), each distinct reason once, at most
+    /// [`crate::real_time::CAMERA_ERRORS_KEPT`].
+    pub camera_errors: Vec<String>,
+    /// Camera reads that failed and were retried.
+    pub unreadable_frames: u64,
     /// Devices that failed for good during the run.
     pub failures: DeviceFailures,
 }
@@ -175,7 +181,20 @@ pub fn run_virtual(
                 }
             }
             Ok(None) => {}
-            Err(e) if e.retryable() => {}
+            Err(e) if e.retryable() => {
+                run.unreadable_frames += 1;
+                if e.kind == exohal_core::ErrorKind::BadFrame
+                    && run.camera_errors.len() < crate::real_time::CAMERA_ERRORS_KEPT
+                    && !run.camera_errors.contains(&e.message)
+                {
+                    frames.log(
+                        t_ns,
+                        crate::record::LogLevel::Warning,
+                        format!("camera: {}", e.message),
+                    );
+                    run.camera_errors.push(e.message);
+                }
+            }
             Err(e) => run.failures.camera = Some((t_ns, e)),
         }
         if t_ns >= classifier_free_ns && run.failures.classifier.is_none() {

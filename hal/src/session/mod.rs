@@ -402,6 +402,8 @@ pub fn run_session(
                     frames_dropped: run.frames_dropped,
                     classifier_errors: run.classifier_errors,
                     defective_frames: run.defective_frames,
+                    unreadable_frames: run.unreadable_frames,
+                    camera_errors: run.camera_errors.clone(),
                     interrupted: run.interrupted,
                     failures: run.failures.list(),
                 };
@@ -433,6 +435,8 @@ pub fn run_session(
                     frames_dropped: run.classifications_dropped,
                     classifier_errors: 0,
                     defective_frames: run.defective_frames,
+                    unreadable_frames: run.unreadable_frames,
+                    camera_errors: run.camera_errors.clone(),
                     interrupted: run.interrupted,
                     failures: run.failures.list(),
                 };

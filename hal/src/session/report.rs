@@ -360,6 +360,10 @@ pub struct RunReport {
     /// default, value): said at startup and recorded.
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub loosened_bounds: Vec<exohal_core::control::LoosenedBound>,
+    /// What the camera could not make into a frame, each reason once (an
+    /// image file that does not decode, named, and skipped).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub camera_errors: Vec<String>,
     /// Safety events, in order.
     pub safety_events: Vec<SafetyEventSummary>,
     /// The faults injected (`--fault`, `[[faults]]`), each with the time
@@ -404,6 +408,8 @@ pub(super) struct RunCounts {
     pub(super) frames_dropped: u64,
     pub(super) classifier_errors: u64,
     pub(super) defective_frames: u64,
+    pub(super) unreadable_frames: u64,
+    pub(super) camera_errors: Vec<String>,
     pub(super) interrupted: bool,
     pub(super) failures: Vec<(u64, &'static str, String)>,
 }
@@ -431,6 +437,7 @@ pub(super) fn summarise(
         interrupted: run.interrupted,
         duration_s,
         loosened_bounds: profile.controller.safety.loosened(),
+        camera_errors: run.camera_errors.clone(),
         decisions: StepReport::from_score(score),
         time_in_gain_s: Leg::BOTH
             .iter()
@@ -455,6 +462,7 @@ pub(super) fn summarise(
             ("frames_dropped", run.frames_dropped),
             ("classifier_errors", run.classifier_errors),
             ("defective_frames", run.defective_frames),
+            ("unreadable_frames", run.unreadable_frames),
             ("rejected_classifications", rejected),
             ("fallback_steps", score.fallback_steps.iter().sum::<u64>()),
         ]),
@@ -575,6 +583,9 @@ impl RunReport {
             c["rejected_classifications"],
             c["ticks"]
         );
+        for e in &self.camera_errors {
+            let _ = writeln!(s, "camera: {e}");
+        }
         let _ = writeln!(s, "safety events: {}", self.safety_events.len());
         for e in &self.safety_events {
             let zero = e

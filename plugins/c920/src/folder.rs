@@ -30,6 +30,8 @@ pub struct FolderConfig {
 struct Slot {
     latest: Option<Frame>,
     error: Option<DeviceError>,
+    /// Files that did not decode, each said once by `read`.
+    unsaid: std::collections::VecDeque<String>,
     bad: Vec<String>,
     played: u64,
 }
@@ -86,6 +88,8 @@ impl Camera for FolderCamera {
                 let mut next = std::time::Instant::now();
                 let mut i = 0usize;
                 let mut skipped_in_a_row = 0usize;
+                // Items that did not decode: skipped in later rounds.
+                let mut undecodable = vec![false; set.items.len()];
                 while !flag.load(Ordering::Relaxed) {
                     if i == set.items.len() {
                         if !config.repeat {
@@ -95,6 +99,13 @@ impl Camera for FolderCamera {
                     }
                     let item = &set.items[i];
                     i += 1;
+                    if undecodable[i - 1] {
+                        skipped_in_a_row += 1;
+                        if skipped_in_a_row >= set.items.len() {
+                            return;
+                        }
+                        continue;
+                    }
                     match load_fitted(&item.path, &mut fitter, config.width, config.height) {
                         Ok(data) => {
                             skipped_in_a_row = 0;
@@ -115,15 +126,19 @@ impl Camera for FolderCamera {
                             });
                         }
                         Err(why) => {
-                            let why = why.to_string();
+                            let why = format!("{why}; skipped");
+                            undecodable[i - 1] = true;
                             skipped_in_a_row += 1;
                             let mut s = lock(&slot);
                             if !s.bad.contains(&why) {
+                                s.unsaid.push_back(why.clone());
                                 s.bad.push(why);
                             }
                             if skipped_in_a_row >= set.items.len() {
+                                // No image of the folder decodes: the camera
+                                // has failed for good.
                                 s.error = Some(DeviceError::new(
-                                    ErrorKind::BadFrame,
+                                    ErrorKind::Other,
                                     format!(
                                         "{}: no image decodes: {}",
                                         set.root.display(),
@@ -145,6 +160,10 @@ impl Camera for FolderCamera {
         let Ok(mut s) = self.slot.try_lock() else {
             return Ok(None);
         };
+        // A file that did not decode, once: the run says it and goes on.
+        if let Some(why) = s.unsaid.pop_front() {
+            return Err(DeviceError::new(ErrorKind::BadFrame, why));
+        }
         if let Some(e) = s.error.take() {
             return Err(e);
         }

@@ -233,13 +233,28 @@ fn the_camera_plays_at_its_rate_with_labels_and_skips_bad_files() {
     camera.start().unwrap();
     let started = Instant::now();
     let mut frames = Vec::new();
+    let mut said = Vec::new();
     while started.elapsed() < Duration::from_millis(1000) {
-        if let Some(f) = camera.read().unwrap() {
-            assert_eq!((f.width, f.height, f.data.len()), (16, 16, 16 * 16 * 3));
-            frames.push(f);
+        match camera.read() {
+            Ok(Some(f)) => {
+                assert_eq!((f.width, f.height, f.data.len()), (16, 16, 16 * 16 * 3));
+                frames.push(f);
+            }
+            Ok(None) => {}
+            // A file that does not decode is said once, and the camera
+            // goes on.
+            Err(e) => {
+                assert!(e.retryable(), "{e}");
+                said.push(e.message);
+            }
         }
         std::thread::sleep(Duration::from_millis(5));
     }
+    assert_eq!(said.len(), 1, "said once, in every round skipped: {said:?}");
+    assert!(
+        said[0].contains("truncated.jpg") && said[0].ends_with("skipped"),
+        "{said:?}"
+    );
     camera.stop().unwrap();
     assert!(
         (14..=22).contains(&frames.len()),
@@ -285,6 +300,8 @@ fn a_folder_where_nothing_decodes_is_an_error_of_read() {
     let until = Instant::now() + Duration::from_secs(2);
     let e = loop {
         match camera.read() {
+            // The file itself, said first; then the camera fails for good.
+            Err(e) if e.retryable() => assert!(e.message.contains("a.jpg"), "{e}"),
             Err(e) => break e,
             Ok(_) => assert!(Instant::now() < until, "no error"),
         }
