@@ -59,6 +59,10 @@ impl DeviceFailures {
     }
 }
 
+/// The most distinct camera errors (an image file that does not decode)
+/// a run keeps and says, in either runner.
+pub const CAMERA_ERRORS_KEPT: usize = 64;
+
 /// Bits of [`crate::TickEvents::device_errors`]: which IMU or motor driver
 /// failed before a tick (a recording keeps them, so a re-run tells the
 /// controller the same).

@@ -93,7 +93,7 @@ pub struct RealTimeRun {
     /// what their header said.
     pub defective_frames: u64,
     /// What the camera could not make into a frame, each distinct reason
-    /// once (see [`crate::VirtualRun::camera_errors`]).
+    /// once, at most [`crate::devices::CAMERA_ERRORS_KEPT`].
     pub camera_errors: Vec<String>,
     /// Camera reads that failed and were retried.
     pub unreadable_frames: u64,
@@ -101,9 +101,6 @@ pub struct RealTimeRun {
     /// them; see [`crate::run_virtual`]).
     pub failures: DeviceFailures,
 }
-
-/// The most distinct camera errors a run keeps and says.
-pub const CAMERA_ERRORS_KEPT: usize = 64;
 
 use crate::clock::monotonic_ns as now_ns;
 
@@ -343,7 +340,7 @@ pub fn run_real_time(
                             if let Ok(mut said) = camera_errors.lock() {
                                 said.1 += 1;
                                 if e.kind == exohal_core::ErrorKind::BadFrame
-                                    && said.0.len() < CAMERA_ERRORS_KEPT
+                                    && said.0.len() < crate::devices::CAMERA_ERRORS_KEPT
                                     && !said.0.contains(&e.message)
                                 {
                                     frames.log(

@@ -82,7 +82,7 @@ pub struct VirtualRun {
     pub defective_frames: u64,
     /// What the camera could not make into a frame (an image file that
     /// does not decode), each distinct reason once, at most
-    /// [`crate::real_time::CAMERA_ERRORS_KEPT`].
+    /// [`crate::devices::CAMERA_ERRORS_KEPT`].
     pub camera_errors: Vec<String>,
     /// Camera reads that failed and were retried.
     pub unreadable_frames: u64,
@@ -184,7 +184,7 @@ pub fn run_virtual(
             Err(e) if e.retryable() => {
                 run.unreadable_frames += 1;
                 if e.kind == exohal_core::ErrorKind::BadFrame
-                    && run.camera_errors.len() < crate::real_time::CAMERA_ERRORS_KEPT
+                    && run.camera_errors.len() < crate::devices::CAMERA_ERRORS_KEPT
                     && !run.camera_errors.contains(&e.message)
                 {
                     frames.log(

@@ -542,7 +542,7 @@ fn open_recording(
     path: &std::path::Path,
     pacing: &Pacing,
 ) -> Result<Recorder, crate::record::RecordError> {
-    let metadata = BTreeMap::from([
+    let mut metadata = BTreeMap::from([
         (
             "toml".to_string(),
             toml::to_string(&profile.resolved).unwrap_or_default(),
@@ -553,7 +553,6 @@ fn open_recording(
             env!("CARGO_PKG_VERSION").to_string(),
         ),
     ]);
-    let mut metadata = metadata;
     let loosened = profile.controller.safety.loosened();
     if !loosened.is_empty() {
         metadata.insert(
