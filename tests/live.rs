@@ -378,10 +378,26 @@ fn garbage_floods_and_a_client_gone_mid_call_change_nothing_in_the_run() {
         "--json",
         json.to_str().unwrap(),
     ]);
-    let (_, status, stderr) = drive("abuse.mjs", &[], run, Duration::from_secs(60), false);
+    let (client, status, stderr) = drive("abuse.mjs", &[], run, Duration::from_secs(60), false);
     // The run went on to its end, assisting, steered by nobody.
     assert!(status.success(), "{stderr}");
     let summary = read_json(&json);
+    // The flooding client stayed connected (answering each refusal would
+    // have filled its queue and cut it off), told of at most 10 refusals a
+    // second, and once of the rest.
+    let report: serde_json::Value = serde_json::from_slice(&client.stdout).unwrap();
+    assert_eq!(report["closed_by_server"], false, "{report}");
+    let told = report["told"].as_u64().unwrap();
+    assert!((10..100).contains(&told), "told of {told} refusals");
+    assert!(
+        summary["live"]["behind"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .all(|b| b["disconnected"] == false),
+        "{}",
+        summary["live"]
+    );
     assert_eq!(summary["interrupted"], false);
     assert!(
         summary["duration_s"].as_f64() > Some(11.9),

@@ -217,48 +217,52 @@ struct ParameterControl {
 /// refused, and the client is told.
 pub const MAX_PARAMETERS_PER_REQUEST: usize = 16;
 
-/// The most `parameter-refused` events one client records a second; the
-/// rest are counted, and said once the second is over.
+/// The most parameter refusals one client is told of, and records as
+/// `parameter-refused` events, a second; the rest are counted, and said
+/// (to the client and in the record) once the second is over.
 pub const REFUSALS_PER_SECOND: u32 = 10;
 
 impl ParameterControl {
-    /// Records a refusal for `client` as an operator event, at most
-    /// [`REFUSALS_PER_SECOND`] a second per client: a client that floods
-    /// refusals fills no one's `/safety` with them. The refusals past the
-    /// limit are counted and said in one event when the next one comes
-    /// after its second.
+    /// Tells `client` of a refusal and records it as an operator event, at
+    /// most [`REFUSALS_PER_SECOND`] a second per client: a client that
+    /// floods refusals fills no one's `/safety` with them, and is not
+    /// answered with a status message for each. Answering each would fill
+    /// its control-plane queue, which disconnects it, so that whether its
+    /// later requests are heard would hang on how fast it reads. The
+    /// refusals past the limit are counted and said in one message and one
+    /// event when the next one comes after its second.
     fn refused(&self, client: &AnyClient, why: String) {
         let id = u32::from(client.id());
         let now = std::time::Instant::now();
-        // (start of this second, recorded in it, not recorded in it).
-        let not_recorded_before = {
+        // (start of this second, told in it, not told in it).
+        let not_told_before = {
             let mut limits = lock(&self.clients.refusal_limits);
-            let (since, recorded, dropped) = limits.entry(id).or_insert((now, 0, 0));
+            let (since, told, dropped) = limits.entry(id).or_insert((now, 0, 0));
             let mut before = 0;
             if now.duration_since(*since) >= std::time::Duration::from_secs(1) {
                 before = *dropped;
-                (*since, *recorded, *dropped) = (now, 0, 0);
+                (*since, *told, *dropped) = (now, 0, 0);
             }
-            if *recorded >= REFUSALS_PER_SECOND {
+            if *told >= REFUSALS_PER_SECOND {
                 *dropped += 1;
                 self.clients
                     .refusals_not_recorded
                     .fetch_add(1, Ordering::Relaxed);
                 return;
             }
-            *recorded += 1;
+            *told += 1;
             before
         };
         let who = self.clients.who(client.id());
-        if not_recorded_before > 0 {
-            self.operator.note(note(
-                "parameter-refused",
-                format!(
-                    "{not_recorded_before} more refusals in the second before were not recorded (more than {REFUSALS_PER_SECOND} a second)"
-                ),
-                who.clone(),
-            ));
+        if not_told_before > 0 {
+            let summary = format!(
+                "{not_told_before} more refusals in the second before were not told or recorded (more than {REFUSALS_PER_SECOND} a second)"
+            );
+            client.send_error(summary.clone());
+            self.operator
+                .note(note("parameter-refused", summary, who.clone()));
         }
+        client.send_error(why.clone());
         self.operator.note(note("parameter-refused", why, who));
     }
 }
@@ -290,7 +294,6 @@ impl ParameterHandler for ParameterControl {
                 parameters.len(),
                 parameters.len() - MAX_PARAMETERS_PER_REQUEST
             );
-            client.send_error(why.clone());
             self.refused(&client, why);
         }
         for p in parameters.iter().take(MAX_PARAMETERS_PER_REQUEST) {
@@ -306,7 +309,6 @@ impl ParameterHandler for ParameterControl {
                     changed = true;
                 }
                 Err(why) => {
-                    client.send_error(why.to_string());
                     self.refused(&client, why.to_string());
                 }
             }

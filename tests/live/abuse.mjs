@@ -11,7 +11,7 @@ const { FoxgloveClient } = wsProtocol;
 const url = process.argv[2];
 const protocols = ["foxglove.sdk.v1", "foxglove.websocket.v1"];
 const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
-const report = { garbage: 0, flood: 0, services: 0 };
+const report = { garbage: 0, flood: 0, services: 0, told: 0, closed_by_server: false };
 
 // Raw garbage on a socket of its own.
 const raw = new WebSocket(url, protocols);
@@ -30,6 +30,11 @@ raw.close();
 // A flood of refused values and bad service calls, then a call cut off.
 const client = new FoxgloveClient({ ws: new WebSocket(url, protocols) });
 const services = new Promise((resolve) => client.on("advertiseServices", resolve));
+// Refusals past 10 a second are not answered one by one (answering each
+// would fill this client's queue and get it disconnected).
+client.on("status", () => (report.told += 1));
+let closing = false;
+client.on("close", () => (report.closed_by_server = !closing));
 await new Promise((resolve) => client.on("open", resolve));
 const byName = new Map((await services).map((s) => [s.name, s]));
 for (let i = 0; i < 2000; i++) {
@@ -38,7 +43,7 @@ for (let i = 0; i < 2000; i++) {
 }
 // The flood's refusals fill the operator's queue (the run records a few a
 // tick); let it drain so that the garbage calls below are recorded too.
-await sleep(1500);
+await sleep(2000);
 // Twenty parameters in one request: the first 16 are taken, the rest
 // refused, and the client is told.
 client.setParameters(Array.from({ length: 20 }, () => ({ name: "assist.gains.IS", value: 100 })));
@@ -52,6 +57,7 @@ for (const [i, name] of ["/arm", "/stop", "/mark", "/mark"].entries()) {
   report.services += 1;
 }
 client.sendServiceCallRequest({ serviceId: byName.get("/arm").id, callId: 999, encoding: "json", data: new TextEncoder().encode("{}") });
+closing = true;
 client.close();
 
 // A well-behaved client afterwards: the server answers, nothing changed.
@@ -66,6 +72,10 @@ report.after = parameters;
 console.log(JSON.stringify(report));
 const is = parameters?.find((p) => p.name === "assist.gains.IS")?.value;
 const mode = parameters?.find((p) => p.name === "run.mode")?.value;
+if (report.closed_by_server) {
+  console.error("FAILED: the server disconnected the flooding client");
+  process.exit(1);
+}
 if (is !== 1.4 || mode !== "vision-on") {
   console.error(`FAILED: after the abuse IS = ${is}, run.mode = ${mode} (expected 1.4 and vision-on)`);
   process.exit(1);
