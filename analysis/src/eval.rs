@@ -140,6 +140,15 @@ pub struct Evaluation {
     /// as `exohal run` scores them.
     #[serde(flatten)]
     pub decisions: StepReport,
+    /// The rule the recording's steps were decided by, where it was not the
+    /// paper's vote (`assist.decision`; absent: `paper`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub decision: Option<String>,
+    /// The same figures for the paper's vote on the same frames and step
+    /// starts, where another rule was in force (recorded in each step's
+    /// telemetry).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub paper_vote: Option<StepReport>,
     /// Per-class precision of the classifier's per-frame answers.
     pub frame_precision: BTreeMap<&'static str, Option<f64>>,
     /// `[truth][predicted]` frame counts.
@@ -484,6 +493,7 @@ pub fn evaluate(
         return Err(AnalysisError::NoTicks);
     }
     let score = scorer.score();
+    let paper_score = scorer.paper_score();
     series.end_s = last_ns as f64 * 1e-9;
     series.window = window.finish();
     let mut stride_time: [Vec<f64>; 3] = Default::default();
@@ -566,6 +576,10 @@ pub fn evaluate(
         duration_s: last_ns as f64 * 1e-9,
         ticks,
         decisions: StepReport::from_score(&score),
+        decision: paper_score
+            .as_ref()
+            .map(|_| recorded_rule(source.profile_toml())),
+        paper_vote: paper_score.as_ref().map(StepReport::from_score),
         frame_precision: by_class(precision(&frame_confusion)),
         frame_confusion,
         segments: by_class(segments),
@@ -574,6 +588,17 @@ pub fn evaluate(
         truncated: source.truncated().map(str::to_string),
     };
     Ok((evaluation, series, rows))
+}
+
+/// The decision rule the recorded profile names (`assist.decision`).
+fn recorded_rule(profile_toml: Option<&str>) -> String {
+    profile_toml
+        .and_then(|t| t.parse::<toml::Table>().ok())
+        .and_then(|t| {
+            let rule = t.get("assist")?.get("decision")?.as_str()?.to_string();
+            Some(rule)
+        })
+        .unwrap_or_else(|| "an unnamed rule".into())
 }
 
 /// Per class, the length of the recorded profile's `[course]` (or, failing
@@ -762,6 +787,9 @@ impl Evaluation {
             self.decisions.steps["right"]
         );
         self.decisions.render_into(&mut s);
+        if let (Some(paper), Some(rule)) = (&self.paper_vote, &self.decision) {
+            paper.render_as_peer(rule, &mut s);
+        }
         let _ = writeln!(
             s,
             "per-frame precision: IS {}, LG {}, DS {}",

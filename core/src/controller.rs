@@ -8,7 +8,8 @@
 //! state is plain inline data.
 //!
 //! Per leg: IMU sample → oscillator (Eqs. 1-5) → phase and step starts
-//! (Eqs. 6-8) → at a step start the vote decides (Eq. 10) and the gain in
+//! (Eqs. 6-8) → at a step start the decision stage decides (the filter, or
+//! Eq. 10's vote: `assist.decision`) and the gain in
 //! force changes → θr (Eq. 9) at the tick time, the phase carried forward at ω
 //! from the sample time → spline → θref → PID → velocity × safety scale.
 //!
@@ -18,7 +19,9 @@
 //! the gain only ever changes at a step start.
 
 use crate::angle::wrap_two_pi;
-use crate::assist::{AssistGains, CausalSpline, RankedVote, VoteConfig, reference_angle};
+use crate::assist::{
+    AssistGains, CausalSpline, DecisionRule, TerrainDecider, VoteConfig, reference_angle,
+};
 use crate::config::{ConfigError, check_range};
 use crate::control::{
     Pid, PidConfig, PidTerms, SafetyConfig, SafetyState, SafetySupervisor, SafetyTelemetry,
@@ -40,7 +43,9 @@ pub struct ControllerConfig {
     pub oscillator: OscillatorConfig,
     /// Step detection and ψ.
     pub phase: PhaseConfig,
-    /// The ranked vote.
+    /// The rule each step's terrain is decided by (`assist.decision`).
+    pub decision: DecisionRule,
+    /// The ranked vote, and the filter rule's settings.
     pub vote: VoteConfig,
     /// `M_IS`, `M_LG`, `M_DS`.
     pub gains: AssistGains,
@@ -52,9 +57,14 @@ pub struct ControllerConfig {
     pub safety: SafetyConfig,
 }
 
+/// The paper's settings with the default decision rule, the terrain
+/// filter ([`crate::assist::decision`]).
 impl Default for ControllerConfig {
     fn default() -> Self {
-        Self::paper()
+        Self {
+            decision: DecisionRule::default(),
+            ..Self::paper()
+        }
     }
 }
 
@@ -67,10 +77,11 @@ impl ControllerConfig {
         }
     }
 
-    /// The paper's settings (Vision On, 100 Hz reference).
+    /// The paper's settings (Vision On, 100 Hz reference, Eq. 10's vote).
     pub fn paper() -> Self {
         Self {
             mode: Mode::VisionOn,
+            decision: DecisionRule::Paper,
             oscillator: OscillatorConfig::default(),
             phase: PhaseConfig::default(),
             vote: VoteConfig::default(),
@@ -133,10 +144,19 @@ pub struct LegTelemetry {
     pub fallback_step: bool,
     /// Step starts so far.
     pub steps: u64,
-    /// Running vote sums of the current step, in [`Terrain::ALL`] order.
+    /// Running vote sums of the current step (Eq. 10), in [`Terrain::ALL`]
+    /// order, whatever the rule in force.
     pub vote_sums: [f64; Terrain::COUNT],
-    /// The class decided at the latest step start.
+    /// The class decided at the latest step start, by the rule in force.
     pub decided: Terrain,
+    /// Under a rule other than `paper`: what the paper's vote decided at the
+    /// latest step start, on the same classifications (absent under
+    /// `paper`, where it is `decided`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub paper_decided: Option<Terrain>,
+    /// Under the `filter` rule: its belief, in [`Terrain::ALL`] order.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub belief: Option<[f64; Terrain::COUNT]>,
     /// The gain in force, rad.
     pub gain_rad: f64,
     /// The class whose gain is in force (level ground in Vision Off).
@@ -193,7 +213,7 @@ pub struct AssistRejected;
 struct LegController {
     oscillator: AdaptiveOscillator,
     phase: PhaseEstimator,
-    vote: RankedVote,
+    vote: TerrainDecider,
     spline: CausalSpline,
     pid: Pid,
     gain: f64,
@@ -225,7 +245,7 @@ impl Controller {
         let leg = LegController {
             oscillator: AdaptiveOscillator::new(config.oscillator)?,
             phase: PhaseEstimator::new(config.phase)?,
-            vote: RankedVote::new(config.vote)?,
+            vote: TerrainDecider::new(config.decision, config.vote)?,
             spline: CausalSpline::new(1.0 / config.reference_rate_hz),
             pid: Pid::new(config.pid)?,
             gain: config.gains.for_mode(config.mode, config.vote.initial),
@@ -382,6 +402,9 @@ impl Controller {
                 steps: leg.phase.steps(),
                 vote_sums: leg.vote.sums(),
                 decided: leg.vote.decided(),
+                paper_decided: (leg.vote.rule() != DecisionRule::Paper)
+                    .then(|| leg.vote.paper_decided()),
+                belief: (leg.vote.rule() == DecisionRule::Filter).then(|| leg.vote.belief()),
                 gain_rad: leg.gain,
                 gain_class: leg.gain_class,
                 theta_r_rad: theta_r,
@@ -475,6 +498,8 @@ impl Default for LegTelemetry {
             steps: 0,
             vote_sums: [0.0; Terrain::COUNT],
             decided: Terrain::LevelGround,
+            paper_decided: None,
+            belief: None,
             gain_rad: 0.0,
             gain_class: Terrain::LevelGround,
             theta_r_rad: 0.0,

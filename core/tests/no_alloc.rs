@@ -7,6 +7,7 @@
 
 mod support;
 
+use exohal_core::assist::DecisionRule;
 use exohal_core::{Classification, Controller, ControllerConfig, Terrain, TickInput};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
@@ -52,7 +53,18 @@ static GLOBAL: Counting = Counting;
 
 #[test]
 fn tick_does_not_allocate() {
-    let mut controller = Controller::new(ControllerConfig::default()).unwrap();
+    // Under each decision rule (the filter is the default).
+    for rule in DecisionRule::ALL {
+        tick_does_not_allocate_under(rule);
+    }
+}
+
+fn tick_does_not_allocate_under(rule: DecisionRule) {
+    let mut controller = Controller::new(ControllerConfig {
+        decision: rule,
+        ..ControllerConfig::default()
+    })
+    .unwrap();
     let mut rig = Rig::new(100.0, 1.0);
     let classes: Vec<Classification> = (0..3)
         .map(|i| Classification {
@@ -110,9 +122,13 @@ fn tick_does_not_allocate() {
         }
         rig.step(&out.commands);
     }
-    assert_eq!(ALLOCATIONS.load(Ordering::SeqCst), 0, "tick allocated");
+    assert_eq!(
+        ALLOCATIONS.load(Ordering::SeqCst),
+        0,
+        "tick allocated under {rule}"
+    );
     // The window really covered what the doc says.
-    assert!(steps > 40, "only {steps} step starts");
+    assert!(steps > 40, "only {steps} step starts under {rule}");
     assert!(
         releases > 0 && assisted > 0,
         "releases {releases}, assisted {assisted}"

@@ -40,7 +40,7 @@
 
 use crate::params::ParamError;
 use crate::plugin::DeviceKind;
-use exohal_core::assist::{AssistGains, VoteConfig};
+use exohal_core::assist::{AssistGains, DecisionRule, VoteConfig};
 use exohal_core::config::ConfigError;
 use exohal_core::control::{PidConfig, SafetyConfig};
 use exohal_core::gait::{OscillatorConfig, PhaseConfig};
@@ -190,6 +190,11 @@ pub struct ReplaySection {
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct AssistSection {
+    /// The rule each step's terrain is decided by: `filter` (the default)
+    /// or `paper` (Eq. 10's vote); docs/design.md §9. A recording whose
+    /// profile names none was made under `paper`
+    /// ([`crate::recording::with_legacy_defaults`]).
+    pub decision: DecisionRule,
     /// `M_IS`, `M_LG`, `M_DS`, rad.
     pub gains: AssistGains,
     /// Rate θr is sampled into the spline at, Hz.
@@ -199,6 +204,7 @@ pub struct AssistSection {
 impl Default for AssistSection {
     fn default() -> Self {
         Self {
+            decision: DecisionRule::default(),
             gains: AssistGains::default(),
             reference_rate_hz: 100.0,
         }
@@ -746,6 +752,7 @@ impl ProfileDocument {
             overridden,
             controller: ControllerConfig {
                 mode: doc.run.mode,
+                decision: doc.assist.decision,
                 oscillator: doc.oscillator,
                 phase: doc.phase,
                 vote: doc.vote,

@@ -190,23 +190,33 @@ impl Recording {
     }
 }
 
-/// A recorded profile's `[safety]` as the run that made it had it: a key
+/// A recorded profile as the run that made it had it: a `[safety]` key
 /// added since (a new check) that the recording lacks is set to
-/// [`exohal_core::control::safety::LEGACY_SAFETY_DEFAULTS`]'s value, off, so
-/// that a recording made before the check replays bit for bit and
-/// evaluates the same. A profile written since has every key (the resolved
+/// [`exohal_core::control::safety::LEGACY_SAFETY_DEFAULTS`]'s value, off,
+/// and a missing `assist.decision` to `paper` (the only rule before it), so
+/// that a recording made before replays bit for bit and evaluates the
+/// same. A profile written since has every key (the resolved
 /// profile is recorded whole) and is left as it is.
 pub fn with_legacy_defaults(toml: &mut String) {
     let Ok(mut table) = toml.parse::<toml::Table>() else {
         return;
     };
-    let Some(safety) = table.get_mut("safety").and_then(toml::Value::as_table_mut) else {
-        return;
-    };
     let mut changed = false;
-    for (key, value) in exohal_core::control::safety::LEGACY_SAFETY_DEFAULTS {
-        if !safety.contains_key(key) {
-            safety.insert(key.to_string(), toml::Value::Float(value));
+    if let Some(safety) = table.get_mut("safety").and_then(toml::Value::as_table_mut) {
+        for (key, value) in exohal_core::control::safety::LEGACY_SAFETY_DEFAULTS {
+            if !safety.contains_key(key) {
+                safety.insert(key.to_string(), toml::Value::Float(value));
+                changed = true;
+            }
+        }
+    }
+    // Before `assist.decision`, every step was decided by Eq. (10)'s vote.
+    // (exohal records the resolved profile whole, `[assist]` included; a
+    // profile without one was not written by `exohal run` and is left be.)
+    if let Some(assist) = table.get_mut("assist").and_then(toml::Value::as_table_mut) {
+        if !assist.contains_key("decision") {
+            let paper = exohal_core::assist::DecisionRule::Paper.name();
+            assist.insert("decision".into(), toml::Value::String(paper.into()));
             changed = true;
         }
     }

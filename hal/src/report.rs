@@ -77,6 +77,37 @@ impl StepReport {
         Terrain::ALL.map(|t| self.step_precision[t.abbreviation()])
     }
 
+    /// Writes, after the rule in force's figures, the paper's vote's on the
+    /// same frames: precision and transitions, one line each.
+    pub fn render_as_peer(&self, rule: &str, s: &mut String) {
+        let p = self.precision();
+        let _ = writeln!(
+            s,
+            "decided by {rule} (assist.decision); the paper's vote (Eq. 10) on the same frames: IS {}, LG {}, DS {}",
+            percent(p[0]),
+            percent(p[1]),
+            percent(p[2])
+        );
+        let transitions: Vec<String> = self
+            .transition_accuracy
+            .iter()
+            .map(|(kind, t)| {
+                format!(
+                    "{kind} {:.1} % / {:.1} %",
+                    100.0 * t.before,
+                    100.0 * t.after
+                )
+            })
+            .collect();
+        if !transitions.is_empty() {
+            let _ = writeln!(
+                s,
+                "  its transitions (before / after): {}",
+                transitions.join(", ")
+            );
+        }
+    }
+
     /// Writes the precision line, the confusion matrix and the transitions.
     pub fn render_into(&self, s: &mut String) {
         let p = self.precision();

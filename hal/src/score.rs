@@ -26,8 +26,12 @@ pub struct ScoredStep {
     pub leg: Leg,
     /// Time of its step start, ns.
     pub start_ns: u64,
-    /// The class the vote decided for it.
+    /// The class the rule in force decided for it.
     pub decided: Terrain,
+    /// What the paper's vote decided for it, where another rule was in
+    /// force (`assist.decision`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub paper_decided: Option<Terrain>,
     /// The terrain its swing landed on (under the leg when it ended).
     pub truth: Terrain,
 }
@@ -73,6 +77,7 @@ pub struct RunScore {
 struct OpenStep {
     start_ns: u64,
     decided: Terrain,
+    paper_decided: Option<Terrain>,
     /// The truth under the leg at the latest tick that had one.
     landed_on: Option<Terrain>,
 }
@@ -118,6 +123,7 @@ impl StepScorer {
                 self.open[i] = Some(OpenStep {
                     start_ns: out.t_ns,
                     decided: telemetry.decided,
+                    paper_decided: telemetry.paper_decided,
                     landed_on: None,
                 });
             }
@@ -135,6 +141,7 @@ impl StepScorer {
             leg,
             start_ns: step.start_ns,
             decided: step.decided,
+            paper_decided: step.paper_decided,
             truth,
         });
     }
@@ -146,9 +153,32 @@ impl StepScorer {
 
     /// The score so far.
     pub fn score(&self) -> RunScore {
+        self.score_of(&self.steps)
+    }
+
+    /// What the score would have been under the paper's vote, on the same
+    /// steps and frames: None where the paper's vote was the rule in force
+    /// (the score is then [`StepScorer::score`]'s).
+    pub fn paper_score(&self) -> Option<RunScore> {
+        let steps: Vec<ScoredStep> = self
+            .steps
+            .iter()
+            .map(|s| {
+                let paper = s.paper_decided?;
+                Some(ScoredStep {
+                    decided: paper,
+                    paper_decided: None,
+                    ..*s
+                })
+            })
+            .collect::<Option<_>>()?;
+        (!steps.is_empty()).then(|| self.score_of(&steps))
+    }
+
+    fn score_of(&self, scored: &[ScoredStep]) -> RunScore {
         let mut confusion = [[0u64; 3]; 3];
         let mut steps = [0u64; 2];
-        for s in &self.steps {
+        for s in scored {
             confusion[s.truth.index()][s.decided.index()] += 1;
             steps[s.leg.index()] += 1;
         }
@@ -162,8 +192,7 @@ impl StepScorer {
             .filter_map(|(from, to)| {
                 let (mut count, mut before, mut after) = (0u64, 0u64, 0u64);
                 for leg in Leg::BOTH {
-                    let of_leg: Vec<&ScoredStep> =
-                        self.steps.iter().filter(|s| s.leg == leg).collect();
+                    let of_leg: Vec<&ScoredStep> = scored.iter().filter(|s| s.leg == leg).collect();
                     for pair in of_leg.windows(2) {
                         if pair[0].truth == from && pair[1].truth == to {
                             count += 1;
@@ -190,7 +219,7 @@ impl StepScorer {
             transitions,
             assisted_s: self.assisted_ns.map(|row| row.map(seconds)),
             released_s: self.released_ns.map(seconds),
-            scored_steps: self.steps.clone(),
+            scored_steps: scored.to_vec(),
         }
     }
 }

@@ -6,10 +6,12 @@
 //! |---|---|---|
 //! | `assist.gains.IS`, `assist.gains.LG`, `assist.gains.DS` | float, rad | a finite number in `[live] gain_range_rad` (an integer is taken as a number) |
 //! | `run.mode` | string | `exo-off`, `vision-off`, `vision-on` |
+//! | `assist.decision` | string, read-only | the decision rule in force (`filter`, `paper`): shown, set only in the profile |
 //!
 //! An accepted value is in force at once for reading back; the controller
 //! takes it at each leg's next step start.
 
+use exohal_core::assist::DecisionRule;
 use exohal_core::{AssistSettings, Mode, Terrain};
 use foxglove::websocket::{Parameter, ParameterType, ParameterValue};
 
@@ -19,14 +21,22 @@ pub const GAIN_PARAMETERS: [&str; 3] = ["assist.gains.IS", "assist.gains.LG", "a
 /// The mode's parameter.
 pub const MODE_PARAMETER: &str = "run.mode";
 
+/// The decision rule's parameter, read-only.
+pub const DECISION_PARAMETER: &str = "assist.decision";
+
 /// Why a client's value was refused: the parameter keeps its value.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
 pub enum Refusal {
     /// No parameter of that name.
     #[error(
-        "{0:?}: no such parameter (assist.gains.IS, assist.gains.LG, assist.gains.DS, run.mode)"
+        "{0:?}: no such parameter (assist.gains.IS, assist.gains.LG, assist.gains.DS, run.mode; assist.decision is read-only)"
     )]
     Unknown(String),
+    /// A parameter shown but not set during a run.
+    #[error(
+        "{0} is read-only during a run: set it in the profile or with exohal run --set {0}=..."
+    )]
+    ReadOnly(&'static str),
     /// A gain that is not a finite number in the range.
     #[error("{name} = {value}: expected a number of rad in [{low}, {high}]")]
     OutOfRange {
@@ -57,6 +67,7 @@ pub enum Refusal {
 pub struct Controls {
     settings: AssistSettings,
     range: [f64; 2],
+    decision: DecisionRule,
 }
 
 fn json(value: Option<&ParameterValue>) -> String {
@@ -69,7 +80,16 @@ fn json(value: Option<&ParameterValue>) -> String {
 impl Controls {
     /// The run's settings, and the gains' range (`[live] gain_range_rad`).
     pub fn new(settings: AssistSettings, range: [f64; 2]) -> Self {
-        Self { settings, range }
+        Self {
+            settings,
+            range,
+            decision: DecisionRule::default(),
+        }
+    }
+
+    /// The same, showing `decision` as the rule in force.
+    pub fn with_decision(self, decision: DecisionRule) -> Self {
+        Self { decision, ..self }
     }
 
     /// The settings in force for reading back (and, from each leg's next
@@ -131,6 +151,9 @@ impl Controls {
             self.settings.mode = mode;
             return Ok(self.settings);
         }
+        if name == DECISION_PARAMETER {
+            return Err(Refusal::ReadOnly(DECISION_PARAMETER));
+        }
         Err(Refusal::Unknown(name.chars().take(100).collect()))
     }
 
@@ -149,6 +172,11 @@ impl Controls {
             name: MODE_PARAMETER.into(),
             r#type: None,
             value: Some(ParameterValue::String(self.settings.mode.name().into())),
+        });
+        out.push(Parameter {
+            name: DECISION_PARAMETER.into(),
+            r#type: None,
+            value: Some(ParameterValue::String(self.decision.name().into())),
         });
         out
     }
@@ -230,6 +258,11 @@ mod tests {
             ),
             ("run.mode", Some(ParameterValue::Integer(1)), "\"exo-off\""),
             (
+                "assist.decision",
+                Some(ParameterValue::String("paper".into())),
+                "read-only during a run",
+            ),
+            (
                 "assist.gains.XX",
                 Some(ParameterValue::Float64(1.0)),
                 "no such parameter",
@@ -253,6 +286,10 @@ mod tests {
                 .unwrap();
             assert_eq!(s.mode, mode);
         }
-        assert_eq!(c.parameters().len(), 4);
+        assert_eq!(c.parameters().len(), 5);
+        let shown = c
+            .with_decision(DecisionRule::Paper)
+            .named(&["assist.decision".into()]);
+        assert_eq!(shown[0].value, Some(ParameterValue::String("paper".into())));
     }
 }

@@ -25,7 +25,8 @@
 //! # The operator's controls
 //!
 //! Parameters named by their profile keys ([`controls`]): `assist.gains.IS`,
-//! `assist.gains.LG`, `assist.gains.DS` (rad) and `run.mode`. Services
+//! `assist.gains.LG`, `assist.gains.DS` (rad) and `run.mode`, which clients
+//! set, and `assist.decision`, which they read only. Services
 //! ([`requests`]): `/arm`, `/stop`, `/mark`. Each accepted or refused change
 //! and each call is an operator note the run records at its next tick
 //! (`/safety`, device `operator`, naming the client).
@@ -50,6 +51,7 @@ pub mod requests;
 
 use controls::Controls;
 use exohal_core::AssistSettings;
+use exohal_core::assist::DecisionRule;
 use exohal_hal::operator::{OperatorNote, RearmOutcome};
 use exohal_hal::record::{
     Channel, Encoder, MessageReceiver, QueueClosed, RecordSink, message_queue,
@@ -419,13 +421,15 @@ fn services(operator: &Operator, clients: &Arc<ClientBook>) -> Vec<Service> {
 
 impl LiveServer {
     /// Starts serving on `address` with `settings` (`[live]`), the run's
-    /// first mode and gains `initial`, and the run's `operator`, whose tap it
-    /// adds: start it before the run.
+    /// first mode and gains `initial`, the decision rule in force (shown as
+    /// the read-only `assist.decision`), and the run's `operator`, whose tap
+    /// it adds: start it before the run.
     pub fn start(
         settings: &LiveSection,
         address: SocketAddr,
         operator: &Operator,
         initial: AssistSettings,
+        decision: DecisionRule,
     ) -> Result<Self, LiveError> {
         let context = Context::new();
         let mut channels: Vec<Arc<RawChannel>> = Vec::with_capacity(Channel::ALL.len());
@@ -471,7 +475,9 @@ impl LiveServer {
         if control {
             server = server
                 .parameter_handler(Arc::new(ParameterControl {
-                    controls: Mutex::new(Controls::new(initial, settings.gain_range_rad)),
+                    controls: Mutex::new(
+                        Controls::new(initial, settings.gain_range_rad).with_decision(decision),
+                    ),
                     operator: operator.clone(),
                     clients: clients.clone(),
                     server: handle.clone(),
@@ -526,7 +532,7 @@ impl LiveServer {
     /// The line to print when it starts: where, and what clients may do.
     pub fn startup_line(&self) -> String {
         let access = if self.control {
-            "parameters assist.gains.IS, assist.gains.LG, assist.gains.DS, run.mode; services /arm, /stop, /mark".to_string()
+            "parameters assist.gains.IS, assist.gains.LG, assist.gains.DS, run.mode (assist.decision shown); services /arm, /stop, /mark".to_string()
         } else {
             format!(
                 "read-only: {} is not loopback and [live] remote_control is off (the protocol has no authentication)",
@@ -645,6 +651,7 @@ mod tests {
             "127.0.0.1:0".parse().unwrap(),
             &operator,
             initial,
+            DecisionRule::Filter,
         )
         .unwrap();
         assert!(local.control());
@@ -657,8 +664,14 @@ mod tests {
         let summary = local.finish();
         assert_eq!(summary.clients, 0);
         assert!(summary.address.starts_with("ws://127.0.0.1:"));
-        let open =
-            LiveServer::start(&settings, "0.0.0.0:0".parse().unwrap(), &operator, initial).unwrap();
+        let open = LiveServer::start(
+            &settings,
+            "0.0.0.0:0".parse().unwrap(),
+            &operator,
+            initial,
+            DecisionRule::Filter,
+        )
+        .unwrap();
         assert!(!open.control());
         assert!(
             open.startup_line().contains("read-only"),
@@ -670,8 +683,14 @@ mod tests {
             remote_control: true,
             ..LiveSection::default()
         };
-        let remote =
-            LiveServer::start(&trusted, "0.0.0.0:0".parse().unwrap(), &operator, initial).unwrap();
+        let remote = LiveServer::start(
+            &trusted,
+            "0.0.0.0:0".parse().unwrap(),
+            &operator,
+            initial,
+            DecisionRule::Filter,
+        )
+        .unwrap();
         assert!(remote.control());
         remote.finish();
     }

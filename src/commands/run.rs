@@ -123,7 +123,13 @@ pub fn run(args: &RunArgs) -> Result<()> {
                 mode: profile.controller.mode,
                 gains: profile.controller.gains,
             };
-            let server = exohal_live::LiveServer::start(settings, address, &operator, initial)?;
+            let server = exohal_live::LiveServer::start(
+                settings,
+                address,
+                &operator,
+                initial,
+                profile.controller.decision,
+            )?;
             eprintln!("{}", server.startup_line());
             Some(server)
         }

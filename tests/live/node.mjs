@@ -68,6 +68,9 @@ check(cameraHz > 2 && cameraHz < 8, `/camera at ${cameraHz.toFixed(1)} fps, expe
 for (const topic of ["/imu/left", "/imu/right", "/controller/left", "/controller/right", "/motor/left/command", "/classification"]) {
   check((report.counts[topic] ?? 0) > 0, `nothing on ${topic}`);
 }
+// The decision rule in force is shown, read-only.
+const decision = report.initial?.find((p) => p.name === "assist.decision")?.value;
+check(decision === "filter", `assist.decision shown as ${JSON.stringify(decision)}, expected "filter"`);
 const step = (id) => report.steps.find((s) => s.id === id);
 const value = (s, name) => s.readBack.find((p) => p.name === name)?.value;
 check(value(step("within"), "assist.gains.IS") === 1.5, `IS read back ${JSON.stringify(step("within"))}`);

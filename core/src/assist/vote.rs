@@ -30,6 +30,9 @@ pub struct VoteConfig {
     pub staleness_ms: f64,
     /// The class decided before the first step.
     pub initial: Terrain,
+    /// The `filter` decision rule's settings (`assist.decision`,
+    /// [`super::decision`]).
+    pub filter: super::decision::FilterConfig,
 }
 
 impl Default for VoteConfig {
@@ -37,6 +40,7 @@ impl Default for VoteConfig {
         Self {
             staleness_ms: 500.0,
             initial: Terrain::LevelGround,
+            filter: super::decision::FilterConfig::default(),
         }
     }
 }
@@ -49,7 +53,8 @@ impl VoteConfig {
             self.staleness_ms,
             0.0,
             60_000.0,
-        )
+        )?;
+        self.filter.validate(&format!("{prefix}.filter"))
     }
 }
 
@@ -89,7 +94,7 @@ pub struct Decision {
 }
 
 /// Tie-break preference: level ground first, see the module doc.
-const PREFERENCE: [Terrain; 3] = [
+pub(crate) const PREFERENCE: [Terrain; 3] = [
     Terrain::LevelGround,
     Terrain::InclineStairs,
     Terrain::DeclineStairs,

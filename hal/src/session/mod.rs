@@ -509,10 +509,12 @@ pub fn run_session(
     let wall_time_s = clock.elapsed().as_secs_f64();
     let cpu_s = cpu_time_s() - cpu_before;
     let score = scorer.score();
+    let paper_score = scorer.paper_score();
     let tracking_rms = tracking.map(|(sum, n)| if n > 0 { (sum / n as f64).sqrt() } else { 0.0 });
     let mut summary = summarise(
         profile,
         &score,
+        paper_score.as_ref(),
         &counts,
         realtime.as_ref(),
         rejected,

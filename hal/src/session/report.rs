@@ -347,9 +347,16 @@ pub struct RunReport {
     pub interrupted: bool,
     /// Run time, s.
     pub duration_s: f64,
-    /// Steps, per-step precision, confusion, transition accuracy.
+    /// The rule each step's terrain was decided by (`assist.decision`).
+    pub decision: &'static str,
+    /// Steps, per-step precision, confusion, transition accuracy, of the
+    /// rule in force.
     #[serde(flatten)]
     pub decisions: StepReport,
+    /// The same figures for the paper's vote (Eq. 10) on the same frames
+    /// and step starts, where another rule was in force.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub paper_vote: Option<StepReport>,
     /// Time spent under each gain, per leg.
     pub time_in_gain_s: BTreeMap<&'static str, GainTime>,
     /// RMS of θref − motor position while assisted, per leg, rad.
@@ -418,6 +425,7 @@ pub(super) struct RunCounts {
 pub(super) fn summarise(
     profile: &Profile,
     score: &RunScore,
+    paper_score: Option<&RunScore>,
     run: &RunCounts,
     realtime: Option<&RealTimeRun>,
     rejected: u64,
@@ -438,7 +446,9 @@ pub(super) fn summarise(
         duration_s,
         loosened_bounds: profile.controller.safety.loosened(),
         camera_errors: run.camera_errors.clone(),
+        decision: profile.controller.decision.name(),
         decisions: StepReport::from_score(score),
+        paper_vote: paper_score.map(StepReport::from_score),
         time_in_gain_s: Leg::BOTH
             .iter()
             .map(|leg| {
@@ -549,6 +559,9 @@ impl RunReport {
             );
         }
         self.decisions.render_into(&mut s);
+        if let Some(paper) = &self.paper_vote {
+            paper.render_as_peer(self.decision, &mut s);
+        }
         let _ = writeln!(s, "time in each gain (s):");
         for (leg, g) in &self.time_in_gain_s {
             let _ = writeln!(
