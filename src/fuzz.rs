@@ -1,5 +1,6 @@
 //! Bodies of the fuzz targets whose parsers are this crate's: the
-//! `exohal phase` CSV reader, the candump reader of `exohal ak60 decode`,
+//! `exohal phase` CSV reader, the `exohal vote` score and steps readers,
+//! the candump reader of `exohal ak60 decode`,
 //! and two paths that run through hal's parsers into this crate's code: a
 //! profile through the built-in registry (its sections are checked by the
 //! plugins the registry assembles here), and a recording read back,
@@ -76,6 +77,35 @@ pub fn ak60(data: &[u8]) {
     }
 }
 
+/// Target `score_csv`: the score CSV reader of `exohal vote` (either
+/// layout), the steps reader, and the decision stage and scoring behind
+/// them. The input is the score file, then optionally a line `---` and a
+/// steps file.
+pub fn score_csv(data: &[u8]) {
+    use exohal_analysis::vote::{
+        VoteReport, VoteSettings, decide, periodic_steps, read_scores, read_steps,
+    };
+    let split = data.windows(5).position(|w| w == b"\n---\n");
+    let (scores, steps) = match split {
+        Some(at) => (&data[..at + 1], Some(&data[at + 5..])),
+        None => (data, None),
+    };
+    let Ok(scores) = read_scores(scores, "fuzz.csv", 15.5) else {
+        return;
+    };
+    let steps = match steps {
+        Some(text) => read_steps(text, "steps.csv", scores.origin_s),
+        None => periodic_steps(&scores.frames, 1.1),
+    };
+    let Ok(steps) = steps else { return };
+    let settings = VoteSettings::default();
+    if let Ok(decisions) = decide(&scores.frames, &steps, &settings, scores.origin_s) {
+        assert_eq!(decisions.len(), steps.len());
+        let report = VoteReport::new(settings.rule(), decisions);
+        let _ = report.render();
+    }
+}
+
 /// A fuzz target's body.
 pub type Body = fn(&[u8]);
 
@@ -85,6 +115,7 @@ pub const TARGETS: &[(&str, Body)] = &[
     ("profile", profile),
     ("recording", recording),
     ("ak60", ak60),
+    ("score_csv", score_csv),
 ];
 
 #[cfg(test)]

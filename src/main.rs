@@ -9,7 +9,7 @@ use std::process::ExitCode;
 mod commands;
 use commands::{
     ak60, bno055, camera, classify, dataset, emulate, eval, phase, plugins, profiles, replay, run,
-    train,
+    train, vote,
 };
 
 /// exohal: the controller of a vision-assisted hip exosuit.
@@ -31,6 +31,15 @@ enum Command {
     /// Rows with a NaN angle, or a time not after the previous row, are
     /// reported on stderr and skipped.
     Phase(phase::PhaseArgs),
+    /// Runs the decision stage (the controller's own, `assist.decision`)
+    /// offline on a classifier's per-frame outputs, and scores it.
+    ///
+    /// Input: CSV with header `t_s,IS,LG,DS[,truth]`, or Zhang et al.
+    /// 2019's `frame,p_LG,p_US,p_DS,p_UR,p_DR,label` unchanged. Step starts
+    /// every `--step-period` s (the right leg half a period after the left)
+    /// or from `--steps`. With truth: per-class precision (Eq. 11), steady
+    /// and transition accuracy, confusion, beside the paper's vote's.
+    Vote(vote::VoteArgs),
     /// Runs the controller on a hardware profile and prints a summary.
     ///
     /// Simulated profiles run in virtual time, as fast as the CPU allows;
@@ -103,6 +112,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match &cli.command {
         Command::Phase(args) => phase::phase(args),
+        Command::Vote(args) => vote::vote(args),
         Command::Run(args) => run::run(args),
         Command::Replay(args) => replay::replay(args),
         Command::Eval(args) => eval::eval(args),

@@ -19,5 +19,6 @@ pub mod replay;
 pub mod sparc;
 pub mod study;
 pub mod table;
+pub mod vote;
 
 pub use error::AnalysisError;

@@ -14,6 +14,7 @@ pub mod profiles;
 pub mod replay;
 pub mod run;
 pub mod train;
+pub mod vote;
 
 use std::path::{Path, PathBuf};
 
