@@ -1,8 +1,10 @@
 //! Criterion benchmarks of the control law: one two-leg controller tick
-//! (steady, and at a step start where a vote is decided) and one oscillator
-//! update alone. Run: `cargo bench -p exohal-core --bench controller`.
+//! (steady, and at a step start where a vote is decided, under the default
+//! decision rule), the decision stage taking one classification under each
+//! rule, and one oscillator update alone. Run: `cargo bench -p exohal-core --bench controller`.
 
 use criterion::{BatchSize, Criterion, criterion_group, criterion_main};
+use exohal_core::assist::{DecisionRule, TerrainDecider, VoteConfig};
 use exohal_core::gait::{AdaptiveOscillator, OscillatorConfig};
 use exohal_core::{
     CalibrationStatus, Classification, Controller, ControllerConfig, ImuSample, MotorFault,
@@ -45,7 +47,16 @@ fn input(t_ns: u64, classifications: &[Classification]) -> TickInput<'_> {
 
 /// A controller walked for 20 s, armed and locked, and the time of its next tick.
 fn walked() -> (Controller, u64) {
-    let mut c = Controller::new(ControllerConfig::default()).unwrap();
+    walked_under(DecisionRule::default())
+}
+
+/// [`walked`] under `rule`.
+fn walked_under(rule: DecisionRule) -> (Controller, u64) {
+    let mut c = Controller::new(ControllerConfig {
+        decision: rule,
+        ..ControllerConfig::default()
+    })
+    .unwrap();
     let mut t = 0;
     for k in 0..2000 {
         let cl = [Classification {
@@ -78,6 +89,19 @@ fn benches(crit: &mut Criterion) {
             black_box(steady.tick(black_box(&input(t, &cl))));
         })
     });
+
+    // The same under the paper's vote (both rules run under either; the
+    // telemetry differs).
+    let (mut steady_paper, mut t) = walked_under(DecisionRule::Paper);
+    crit.bench_function(
+        "controller tick, two legs, steady gait (paper's vote)",
+        |b| {
+            b.iter(|| {
+                t += PERIOD_NS;
+                black_box(steady_paper.tick(black_box(&input(t, &cl))));
+            })
+        },
+    );
 
     // Find the tick at which a leg starts a step (its vote is decided there).
     let (mut c, mut t) = walked();
@@ -126,6 +150,24 @@ fn benches(crit: &mut Criterion) {
             )
         },
     );
+
+    // The decision stage alone: one classification taken (a 30 fps frame),
+    // under each rule; both rules run under either (the paper's vote is
+    // kept beside the filter).
+    for rule in DecisionRule::ALL {
+        let mut decider = TerrainDecider::new(rule, VoteConfig::default()).unwrap();
+        let mut t = 0u64;
+        crit.bench_function(
+            &format!("decision stage, one classification ({rule})"),
+            |b| {
+                b.iter(|| {
+                    t += 33_333_333;
+                    let c = Classification { t_ns: t, ..cl[0] };
+                    black_box(decider.push(black_box(&c), t)).ok();
+                })
+            },
+        );
+    }
 
     let mut osc = AdaptiveOscillator::new(OscillatorConfig::default()).unwrap();
     let mut t = 0;
