@@ -25,6 +25,7 @@ The peers are written here, independently of exohal:
   * `last frame`: the class of the latest frame.
 
     bench/vote_real.py [--exohal target/release/exohal] [--data DIR] [--json]
+                       [--set KEY=VALUE]...   (for the filter's runs)
 
 Standard library only.
 """
@@ -197,6 +198,7 @@ def main():
     parser.add_argument("--exohal", default=None, help="the exohal binary (default: target/release/exohal, else target/debug/exohal)")
     parser.add_argument("--data", default=str(ROOT / "tests/data/terrain-scores-zhang2019"))
     parser.add_argument("--json", action="store_true", help="print the figures as JSON")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="passed to exohal vote for the filter's runs (e.g. vote.filter.lead_ms=450)")
     args = parser.parse_args()
     exohal = args.exohal
     if exohal is None:
@@ -221,8 +223,9 @@ def main():
             decided = {}
             for rule in rules:
                 out = Path(tmp) / f"{rule}.json"
+                extra = [a for kv in args.set for a in ("--set", kv)] if rule == "filter" else []
                 subprocess.run(
-                    [exohal, "vote", "--input", str(path), "--set", f"assist.decision={rule}", "--json", str(out)],
+                    [exohal, "vote", "--input", str(path), "--set", f"assist.decision={rule}", *extra, "--json", str(out)],
                     check=True,
                     stdout=subprocess.DEVNULL,
                 )

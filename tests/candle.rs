@@ -340,10 +340,11 @@ fn dataset_synth_writes_a_folder_per_class_reproducibly() {
 #[test]
 fn sim_candle_decides_steps_from_the_rendered_frames() {
     // The whole protocol with the shipped model reading every rendered
-    // frame, the paper's vote held to the paper's per-step precisions
-    // (IS 85.6 %, LG 97.6 %, DS 91.1 %). Through the paper's vote the
-    // shipped model measures IS 95.5 %, LG 99.5 %, DS 95.3 % on this seed;
-    // a network that did not learn gets about 20 % (the fixture above).
+    // frame, held to the paper's per-step precisions (IS 85.6 %, LG 97.6 %,
+    // DS 91.1 %). The shipped model measures IS 96.5 %, LG 98.7 %, DS 95.3 %
+    // on this seed through the default filter, IS 95.5 %, LG 99.5 %,
+    // DS 95.3 % through the paper's vote; a network that did not learn gets
+    // about 20 % (the fixture above).
     let json = common::temp("candle", "sim-candle.json");
     let out = exohal(&[
         "run",
@@ -358,26 +359,17 @@ fn sim_candle_decides_steps_from_the_rendered_frames() {
     assert_eq!(counts["classifier_errors"], 0, "{counts}");
     assert_eq!(counts["frames_dropped"], 0, "{counts}");
     assert!(counts["classified"].as_u64().unwrap() > 9000, "{counts}");
-    // The paper's pipeline (Eq. 10's vote, reported beside the default
-    // filter on the same frames) is held to the paper's figures.
+    // The rule in force (the default filter) and the paper's pipeline
+    // (Eq. 10's vote, reported beside it on the same frames) are both held
+    // to the paper's figures.
     assert_eq!(doc["decision"], "filter");
-    let precision = &doc["paper_vote"]["step_precision"];
-    for (class, paper) in [("IS", 0.856), ("LG", 0.976), ("DS", 0.911)] {
-        let p = precision[class].as_f64().unwrap();
-        assert!(
-            p >= paper,
-            "{class}: per-step precision {p}, the paper's {paper}\n{text}"
-        );
-    }
-    // The filter, which follows the newest frames, switches a step early
-    // where the simulated camera sees the next terrain (docs/design.md §9:
-    // IS 89.0 %, LG 97.3 %, DS 89.7 % on this seed), far above a network
-    // that did not learn.
-    for class in ["IS", "LG", "DS"] {
-        let p = doc["step_precision"][class].as_f64().unwrap();
-        assert!(
-            p >= 0.85,
-            "{class}: the filter's per-step precision {p}\n{text}"
-        );
+    for figures in [&doc["step_precision"], &doc["paper_vote"]["step_precision"]] {
+        for (class, paper) in [("IS", 0.856), ("LG", 0.976), ("DS", 0.911)] {
+            let p = figures[class].as_f64().unwrap();
+            assert!(
+                p >= paper,
+                "{class}: per-step precision {p}, the paper's {paper}\n{text}"
+            );
+        }
     }
 }

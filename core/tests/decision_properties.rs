@@ -4,7 +4,7 @@
 //! enough wins, bad and stale classifications change nothing. (No
 //! allocation in the tick: `no_alloc.rs`, under each rule.)
 
-use exohal_core::assist::{DecisionRule, TerrainDecider, VoteConfig, VoteRejection};
+use exohal_core::assist::{DecisionRule, FilterConfig, TerrainDecider, VoteConfig, VoteRejection};
 use exohal_core::{Classification, Terrain};
 use proptest::prelude::*;
 
@@ -61,21 +61,29 @@ fn classification(t_ns: u64, p: [f32; 3]) -> Classification {
 
 const STALENESS_MS: f64 = 100.0;
 
-fn decider(rule: DecisionRule) -> TerrainDecider {
+fn decider(rule: DecisionRule, lead_ms: f64) -> TerrainDecider {
     TerrainDecider::new(
         rule,
         VoteConfig {
             staleness_ms: STALENESS_MS,
+            filter: FilterConfig {
+                lead_ms,
+                ..FilterConfig::default()
+            },
             ..VoteConfig::default()
         },
     )
     .unwrap()
 }
 
+fn lead() -> impl Strategy<Value = f64> {
+    prop_oneof![Just(0.0), Just(450.0)]
+}
+
 /// Runs `ops`, checking that nothing but a step start changes the class in
 /// force and that rejected frames change nothing; returns the decisions.
-fn run(rule: DecisionRule, ops: &[Op]) -> Vec<Terrain> {
-    let mut d = decider(rule);
+fn run(rule: DecisionRule, lead_ms: f64, ops: &[Op]) -> Vec<Terrain> {
+    let mut d = decider(rule, lead_ms);
     let mut t_ns = 1_000_000_000u64;
     let mut decisions = Vec::new();
     for op in ops {
@@ -126,26 +134,28 @@ proptest! {
     #[test]
     fn one_causal_deterministic_decision_per_step_start(
         rule in rule(),
+        lead_ms in lead(),
         ops in prop::collection::vec(op(), 0..300),
         cut in 0usize..300,
     ) {
-        let decisions = run(rule, &ops);
+        let decisions = run(rule, lead_ms, &ops);
         let steps = ops.iter().filter(|o| matches!(o, Op::Step)).count();
         prop_assert_eq!(decisions.len(), steps);
-        prop_assert_eq!(&run(rule, &ops), &decisions);
+        prop_assert_eq!(&run(rule, lead_ms, &ops), &decisions);
         let cut = cut.min(ops.len());
-        let prefix = run(rule, &ops[..cut]);
+        let prefix = run(rule, lead_ms, &ops[..cut]);
         prop_assert_eq!(&decisions[..prefix.len()], &prefix[..]);
     }
 
     /// A steady stream of one class (its probability at least 0.6, each
     /// frame 10-70 ms after the last) held for at least 2.5 s decides that
-    /// class, from any history. (Long enough in time, not in frames: the
+    /// class, from any history, with or without a lead. (Long enough in time, not in frames: the
     /// filter weighs a frame by its distance from the one before, so the
     /// evidence a second carries does not grow with the frame rate.)
     #[test]
     fn a_new_class_held_long_enough_wins(
         rule in rule(),
+        lead_ms in lead(),
         history in prop::collection::vec(op(), 0..200),
         class in 0usize..3,
         frames in prop::collection::vec((10..70u64, 0.6f32..=1.0, 0.0f32..=1.0), 300..400),
@@ -165,7 +175,7 @@ proptest! {
             }
         }
         ops.push(Op::Step);
-        let decisions = run(rule, &ops);
+        let decisions = run(rule, lead_ms, &ops);
         let held = &decisions[decisions.len() - 2..];
         prop_assert!(
             held.iter().all(|&t| t == Terrain::ALL[class]),

@@ -53,18 +53,24 @@ static GLOBAL: Counting = Counting;
 
 #[test]
 fn tick_does_not_allocate() {
-    // Under each decision rule (the filter is the default).
-    for rule in DecisionRule::ALL {
-        tick_does_not_allocate_under(rule);
+    // Under each decision rule (the filter is the default), and the filter
+    // with a lead (its history of beliefs).
+    for (rule, lead_ms) in [
+        (DecisionRule::Filter, 0.0),
+        (DecisionRule::Filter, 450.0),
+        (DecisionRule::Paper, 0.0),
+    ] {
+        tick_does_not_allocate_under(rule, lead_ms);
     }
 }
 
-fn tick_does_not_allocate_under(rule: DecisionRule) {
-    let mut controller = Controller::new(ControllerConfig {
+fn tick_does_not_allocate_under(rule: DecisionRule, lead_ms: f64) {
+    let mut config = ControllerConfig {
         decision: rule,
         ..ControllerConfig::default()
-    })
-    .unwrap();
+    };
+    config.vote.filter.lead_ms = lead_ms;
+    let mut controller = Controller::new(config).unwrap();
     let mut rig = Rig::new(100.0, 1.0);
     let classes: Vec<Classification> = (0..3)
         .map(|i| Classification {

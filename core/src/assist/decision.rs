@@ -18,7 +18,10 @@
 //!
 //!   with `Δt` the time since the previous classification's frame and `p`
 //!   the frame's probabilities. The step's decision is the class of largest
-//!   belief (ties as Eq. 10's). Measured on real per-frame outputs of a CNN
+//!   belief (ties as Eq. 10's), the belief as it stood `filter.lead_ms`
+//!   before the newest frame (0 by default: the newest frame shows where
+//!   the step lands; a camera that looks further ahead needs a lead, as the
+//!   simulated one does, docs/design.md §9). Measured on real per-frame outputs of a CNN
 //!   terrain classifier (Zhang et al. 2019, docs/design.md §9): the paper's
 //!   vote is right on 99.5 % of steady decisions and 50 % of those at a
 //!   change of terrain, since it averages over frames that still show the
@@ -99,7 +102,19 @@ pub struct FilterConfig {
     /// `T_e`: how far apart two frames must be to count as independent
     /// evidence, ms (the data's frame period).
     pub evidence_period_ms: f64,
+    /// How long before the newest frame the belief a step is decided on
+    /// stood, ms: for a camera that looks further ahead than the step being
+    /// decided lands (0: the newest frame shows where it lands). At most
+    /// [`MAX_LEAD_MS`]; the belief of the oldest frame kept where the
+    /// frames do not reach back so far.
+    pub lead_ms: f64,
 }
+
+/// The longest [`FilterConfig::lead_ms`], ms.
+pub const MAX_LEAD_MS: f64 = 2000.0;
+
+/// Beliefs kept for [`FilterConfig::lead_ms`]: 2 s at 64 frames/s.
+const HISTORY: usize = 128;
 
 impl Default for FilterConfig {
     fn default() -> Self {
@@ -107,6 +122,7 @@ impl Default for FilterConfig {
             switch_per_s: 0.313,
             likelihood_floor: 0.02,
             evidence_period_ms: 64.5,
+            lead_ms: 0.0,
         }
     }
 }
@@ -132,7 +148,8 @@ impl FilterConfig {
             self.evidence_period_ms,
             0.1,
             10_000.0,
-        )
+        )?;
+        check_range(&format!("{prefix}.lead_ms"), self.lead_ms, 0.0, MAX_LEAD_MS)
     }
 }
 
@@ -144,6 +161,11 @@ pub struct TerrainFilter {
     belief: [f64; Terrain::COUNT],
     decided: Terrain,
     last_frame_ns: Option<TimeNs>,
+    /// The belief after each of the latest frames, by frame time: a ring,
+    /// `history_len` of it filled, the newest at `history_next - 1`.
+    history: [(TimeNs, [f64; Terrain::COUNT]); HISTORY],
+    history_len: usize,
+    history_next: usize,
 }
 
 impl TerrainFilter {
@@ -155,6 +177,9 @@ impl TerrainFilter {
             belief: [1.0 / Terrain::COUNT as f64; Terrain::COUNT],
             decided: initial,
             last_frame_ns: None,
+            history: [(0, [0.0; Terrain::COUNT]); HISTORY],
+            history_len: 0,
+            history_next: 0,
         })
     }
 
@@ -192,13 +217,38 @@ impl TerrainFilter {
         } else {
             self.belief = [1.0 / Terrain::COUNT as f64; Terrain::COUNT];
         }
+        if self.config.lead_ms > 0.0 {
+            let at = self.last_frame_ns.unwrap_or(classification.t_ns);
+            self.history[self.history_next] = (at, self.belief);
+            self.history_next = (self.history_next + 1) % HISTORY;
+            self.history_len = (self.history_len + 1).min(HISTORY);
+        }
+    }
+
+    /// The belief a step is decided on: the newest, or with a lead the one
+    /// that stood `lead_ms` before the newest frame.
+    fn deciding_belief(&self) -> [f64; Terrain::COUNT] {
+        let Some(newest) = self.last_frame_ns.filter(|_| self.history_len > 0) else {
+            return self.belief;
+        };
+        let at = newest.saturating_sub((self.config.lead_ms * 1e6) as u64);
+        // Newest to oldest: the first frame at or before `at`.
+        let mut chosen = self.belief;
+        for back in 1..=self.history_len {
+            let (t, belief) = self.history[(self.history_next + HISTORY - back) % HISTORY];
+            chosen = belief;
+            if t <= at {
+                break;
+            }
+        }
+        chosen
     }
 
     /// Decides at a step start: the class of largest belief (a tie keeps
     /// the previous decision where it is among the tied, else LG, IS, DS in
     /// that order). The belief carries on.
     pub fn decide(&mut self) -> Terrain {
-        self.decided = argmax_keeping(self.belief, self.decided);
+        self.decided = argmax_keeping(self.deciding_belief(), self.decided);
         self.decided
     }
 
@@ -378,6 +428,46 @@ mod tests {
             assert_eq!(decision.terrain, expected, "{rule}");
             assert_eq!(decision.paper.terrain, Terrain::LevelGround);
         }
+    }
+
+    #[test]
+    fn with_a_lead_the_newest_frames_wait() {
+        // Level ground, then 0.33 s of stairs: without a lead the filter has
+        // switched (above); with a lead of 0.4 s it decides on the belief
+        // from before the stairs, and once they are older than the lead it
+        // switches.
+        let config = VoteConfig {
+            filter: FilterConfig {
+                lead_ms: 400.0,
+                ..FilterConfig::default()
+            },
+            ..VoteConfig::default()
+        };
+        let mut d = TerrainDecider::new(DecisionRule::Filter, config).unwrap();
+        for i in 0..10 {
+            d.push(&frame(i * 66, LG), i * 66).unwrap();
+        }
+        for i in 10..15 {
+            d.push(&frame(i * 66, IS), i * 66).unwrap();
+        }
+        assert_eq!(d.decide().terrain, Terrain::LevelGround);
+        for i in 15..22 {
+            d.push(&frame(i * 66, IS), i * 66).unwrap();
+        }
+        assert_eq!(d.decide().terrain, Terrain::InclineStairs);
+        // Beyond what the history holds, the oldest belief kept is used.
+        let config = VoteConfig {
+            filter: FilterConfig {
+                lead_ms: MAX_LEAD_MS,
+                ..FilterConfig::default()
+            },
+            ..VoteConfig::default()
+        };
+        let mut d = TerrainDecider::new(DecisionRule::Filter, config).unwrap();
+        for i in 0..1000 {
+            d.push(&frame(i * 5, IS), i * 5).unwrap();
+        }
+        assert_eq!(d.decide().terrain, Terrain::InclineStairs);
     }
 
     #[test]
