@@ -41,8 +41,10 @@ pub struct LiveSummary {
     /// The latest refusals (at most 8), each with the address it came from
     /// and why.
     pub refusals: Vec<String>,
-    /// Refused parameter values not recorded as operator events: a client
-    /// records at most 10 a second (`/safety` would fill with a flood).
+    /// Refused parameter values neither answered one by one nor recorded
+    /// as operator events: a client is told of, and records, at most 10 a
+    /// second (a flood would fill `/safety`, and answering each would fill
+    /// the client's queue and cut it off); the rest are said once a second.
     pub refusals_not_recorded: u64,
 }
 
