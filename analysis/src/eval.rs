@@ -251,10 +251,7 @@ pub struct StepRow {
 }
 
 fn precision(confusion: &[[u64; 3]; 3]) -> [Option<f64>; 3] {
-    std::array::from_fn(|k| {
-        let decided: u64 = (0..3).map(|t| confusion[t][k]).sum();
-        (decided > 0).then(|| confusion[k][k] as f64 / decided as f64)
-    })
+    exohal_hal::report::precision_of(confusion)
 }
 
 fn mean(values: &[f64]) -> Option<f64> {

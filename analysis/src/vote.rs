@@ -617,14 +617,7 @@ pub fn score(
         return None;
     }
     let share = |right: u64, of: u64| (of > 0).then(|| right as f64 / of as f64);
-    let precision = Terrain::ALL
-        .iter()
-        .map(|t| {
-            let d = t.index();
-            let predicted: u64 = (0..3).map(|truth| confusion[truth][d]).sum();
-            (t.abbreviation(), share(confusion[d][d], predicted))
-        })
-        .collect();
+    let precision = exohal_hal::report::by_class(exohal_hal::report::precision_of(&confusion));
     Some(VoteScore {
         scored: total,
         precision,
@@ -709,17 +702,7 @@ fn render_score(s: &mut String, name: &str, score: &VoteScore) {
         percent(score.precision["LG"]),
         percent(score.precision["DS"]),
     );
-    let _ = writeln!(s, "  confusion (rows truth, columns decided; IS LG DS):");
-    for (t, row) in Terrain::ALL.iter().zip(score.confusion) {
-        let _ = writeln!(
-            s,
-            "    {} {:>6} {:>6} {:>6}",
-            t.abbreviation(),
-            row[0],
-            row[1],
-            row[2]
-        );
-    }
+    exohal_hal::report::render_confusion(s, &score.confusion, "    ");
 }
 
 #[cfg(test)]

@@ -146,17 +146,8 @@ impl RankedVote {
     /// doc), then the sums reset.
     pub fn decide(&mut self) -> Decision {
         let sums = self.sums;
-        let best = sums.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-        let tied = |t: Terrain| sums[t.index()] == best;
         let previous = self.decided;
-        let terrain = if tied(previous) {
-            previous
-        } else {
-            PREFERENCE
-                .into_iter()
-                .find(|&t| tied(t))
-                .unwrap_or(previous)
-        };
+        let terrain = super::decision::argmax_keeping(sums, previous);
         self.decided = terrain;
         self.sums = [0.0; Terrain::COUNT];
         self.counters.decisions += 1;
