@@ -227,6 +227,7 @@ pub fn classify(registry: &Registry, o: &ClassifyOptions<'_>) -> Result<Value, S
                 format: PixelFormat::Rgb8,
                 data,
                 truth: item.truth,
+                truth_changes: None,
             },
             Err(why) => {
                 errors.push(json!({"path": path, "error": why.to_string()}));

@@ -65,6 +65,7 @@ fn known_recording_with(name: &str, distance: bool, profile: Option<&str>) -> Pa
                 format: PixelFormat::Rgb8,
                 data: vec![128; 8 * 8 * 3],
                 truth: Some(truth),
+                truth_changes: None,
             });
             let level_frames = frame_index;
             let terrain = if truth == Terrain::LevelGround && level_frames % 5 == 4 {

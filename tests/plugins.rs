@@ -507,6 +507,7 @@ fn a_device_keeps_its_library_loaded() {
         format: PixelFormat::Rgb8,
         data: striped,
         truth: None,
+        truth_changes: None,
     };
     let c = classifier.classify(&frame).unwrap();
     assert_ne!(

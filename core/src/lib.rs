@@ -40,5 +40,6 @@ pub use controller::{
 pub use device::{Camera, Classifier, ClassifierEngine, DeviceError, ErrorKind, Imu, Motor};
 pub use types::{
     CalibrationStatus, Classification, Frame, FrameDefect, ImuSample, Leg, Mode, MotorCommand,
-    MotorFault, MotorState, PixelFormat, SentCommand, Terrain, TimeNs, UnknownName,
+    MotorFault, MotorState, PixelFormat, SentCommand, Terrain, TimeNs, TruthChange, TruthChanges,
+    UnknownName,
 };

@@ -435,6 +435,37 @@ pub struct Frame {
     /// The true terrain ahead, when the source knows it (simulation, labelled
     /// image folders, recordings with ground truth).
     pub truth: Option<Terrain>,
+    /// When `truth` last changed and when it next will, where the source
+    /// knows its path (the simulated camera only): what a simulated
+    /// classifier reads to err as a real network does around a change of
+    /// terrain. A real camera's frames never carry it.
+    pub truth_changes: Option<TruthChanges>,
+}
+
+/// The changes of a frame's true terrain nearest it in time
+/// ([`Frame::truth_changes`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TruthChanges {
+    /// The last change at or before the frame, if any.
+    pub previous: Option<TruthChange>,
+    /// The next change after the frame, as the walker's present pace
+    /// predicts it; `None` when none lies ahead or the walker stands.
+    pub next: Option<TruthChange>,
+}
+
+/// One change of the true terrain in view.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TruthChange {
+    /// Its place among the path's changes, from 0: the same change keeps
+    /// its index from the first frame that foresees it to the last that
+    /// remembers it.
+    pub index: u32,
+    /// When it happens (or happened).
+    pub t_ns: TimeNs,
+    /// The terrain before it.
+    pub from: Terrain,
+    /// The terrain after it.
+    pub to: Terrain,
 }
 
 /// Why a frame cannot be what it says it is.
@@ -503,6 +534,7 @@ mod tests {
             format: PixelFormat::Rgb8,
             data: vec![0; bytes],
             truth: None,
+            truth_changes: None,
         };
         assert_eq!(rgb(24).check(), Ok(()));
         assert_eq!(rgb(12).check(), Err(FrameDefect::WrongLength(24, 12)));

@@ -100,6 +100,7 @@ fn feed(mode: RecordMode, seconds: u64, paced: bool) -> (exohal_hal::RecordStats
                 format: PixelFormat::Jpeg,
                 data,
                 truth: Some(Terrain::LevelGround),
+                truth_changes: None,
             });
             classifications.push(Classification {
                 t_ns,

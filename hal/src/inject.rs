@@ -520,6 +520,7 @@ mod tests {
                 format: exohal_core::PixelFormat::Rgb8,
                 data: vec![0; 12],
                 truth: None,
+                truth_changes: None,
             }))
         }
         fn stop(&mut self) -> Result<(), DeviceError> {

@@ -57,6 +57,7 @@ impl Camera for Cam {
                 format: PixelFormat::Rgb8,
                 data: vec![1, 2, 3, 4, 5, 6],
                 truth: Some(Terrain::DeclineStairs),
+                truth_changes: None,
             })),
             3 => Err(DeviceError::new(ErrorKind::Timeout, "no frame in 100 ms")),
             _ => panic!("camera exploded"),
@@ -382,6 +383,7 @@ fn a_device_outlives_its_plugin() {
         format: PixelFormat::Jpeg,
         data: vec![9; 4],
         truth: None,
+        truth_changes: None,
     };
     assert_eq!(
         classifier.classify(&frame).unwrap().terrain,

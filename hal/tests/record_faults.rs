@@ -87,6 +87,7 @@ fn a_defective_frame_is_noted_and_the_rest_recorded() {
         format: PixelFormat::Rgb8,
         data: vec![128; bytes],
         truth: None,
+        truth_changes: None,
     };
     sink.frame(&frame(0, 24));
     sink.frame(&frame(33_000_000, 12)); // cut short

@@ -517,6 +517,7 @@ unsafe extern "C" fn classifier_classify(
                 },
                 data,
                 truth: Terrain::from_index(usize::from(view.truth)),
+                truth_changes: None,
             };
             let c = d.inner.classify(&frame)?;
             *out = abi::ClassificationOut {

@@ -392,6 +392,7 @@ impl Camera for DynamicDevice<abi::CameraTable> {
             format,
             data,
             truth: Terrain::from_index(usize::from(out.truth)),
+            truth_changes: None,
         }))
     }
 }

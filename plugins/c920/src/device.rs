@@ -378,6 +378,7 @@ fn capture(
                     format: PixelFormat::Rgb8,
                     data: std::mem::take(&mut out),
                     truth: None,
+                    truth_changes: None,
                 });
             }
             Err(why) => {

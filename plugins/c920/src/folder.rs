@@ -123,6 +123,7 @@ impl Camera for FolderCamera {
                                 format: PixelFormat::Rgb8,
                                 data,
                                 truth: item.truth,
+                                truth_changes: None,
                             });
                         }
                         Err(why) => {

@@ -71,6 +71,7 @@ fn warm_frames_allocate_nothing(isa: exohal_candle::Isa) {
             .map(|i| ((i * 7 + k * 13) % 251) as u8)
             .collect(),
         truth: None,
+        truth_changes: None,
     };
     let frames: Vec<Frame> = (0..50).map(frame).collect();
     for f in &frames[..5] {

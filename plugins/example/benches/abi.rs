@@ -36,6 +36,7 @@ fn frame() -> Frame {
         format: PixelFormat::Rgb8,
         data,
         truth: None,
+        truth_changes: None,
     }
 }
 

@@ -114,6 +114,7 @@ impl Tape {
                     format: PixelFormat::Jpeg,
                     data: jpeg,
                     truth: self.truth.remove(&t_ns),
+                    truth_changes: None,
                 }),
                 Recorded::Tick(t) => {
                     self.pending.t_ns = t.t_ns;

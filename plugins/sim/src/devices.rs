@@ -11,7 +11,7 @@ use crate::render::{CameraGeometry, Scene};
 use crate::walker::{Walker, WalkerConfig, WalkerSample};
 use exohal_core::{
     CalibrationStatus, Camera, DeviceError, ErrorKind, Frame, Imu, ImuSample, Leg, Motor,
-    MotorCommand, MotorFault, MotorState, PixelFormat, Terrain,
+    MotorCommand, MotorFault, MotorState, PixelFormat, Terrain, TruthChange, TruthChanges,
 };
 use rand::SeedableRng;
 use rand::rngs::StdRng;
@@ -47,6 +47,34 @@ impl SimWorld {
             self.t_ns = t_ns;
             self.sample = self.walker.advance_to(t_ns as f64 * 1e-9);
         }
+    }
+
+    /// When the walker will have walked to `distance_m`, looking at most
+    /// `horizon_s` ahead: the walker's own future (a copy of it walked on
+    /// in 10 ms steps, its stops and pace changes included), `None` if it
+    /// does not get there in time.
+    pub fn time_at_distance(&self, distance_m: f64, horizon_s: f64) -> Option<u64> {
+        const STEP_NS: u64 = 10_000_000;
+        let mut walker = self.walker.clone();
+        let (mut t_ns, mut d) = (self.t_ns, self.sample.distance_m);
+        if d >= distance_m {
+            return Some(t_ns);
+        }
+        let end_ns = self.t_ns.saturating_add((horizon_s * 1e9) as u64);
+        while t_ns < end_ns {
+            let next_ns = t_ns + STEP_NS;
+            let sample = walker.advance_to(next_ns as f64 * 1e-9);
+            if sample.distance_m >= distance_m {
+                // Between the two steps, in proportion.
+                let share = (distance_m - d) / (sample.distance_m - d);
+                return Some(t_ns + (share * STEP_NS as f64) as u64);
+            }
+            if sample.finished {
+                return None;
+            }
+            (t_ns, d) = (next_ns, sample.distance_m);
+        }
+        None
     }
 
     /// The world's time.
@@ -158,6 +186,80 @@ pub struct SimCamera {
     next_ns: u64,
     renderer: Option<Renderer>,
     frames: u64,
+    changes: ChangeTracker,
+}
+
+/// What the camera knows of the changes of its truth: the last one and
+/// the next one.
+#[derive(Debug, Default)]
+struct ChangeTracker {
+    truth: Option<Terrain>,
+    /// Changes seen so far: the index of the next one.
+    seen: u32,
+    previous: Option<TruthChange>,
+    next: Option<TruthChange>,
+    /// When to look ahead again after finding nothing within
+    /// [`FORESIGHT_S`].
+    look_again_ns: u64,
+}
+
+/// How far ahead the camera foresees a change, s.
+const FORESIGHT_S: f64 = 20.0;
+/// How long a look ahead that found nothing holds, s.
+const LOOK_AGAIN_S: f64 = 1.0;
+
+impl ChangeTracker {
+    /// The changes around a frame at `t_ns` whose truth is `truth`, in
+    /// `world` seen from `view_m` ahead.
+    fn update(
+        &mut self,
+        t_ns: u64,
+        truth: Terrain,
+        world: &SimWorld,
+        view_m: (f64, f64),
+    ) -> TruthChanges {
+        if let Some(before) = self.truth.filter(|&before| before != truth) {
+            // It happened between the last frame and this one: when the
+            // last frame foresaw it, if it foresaw this one.
+            let foreseen = self
+                .next
+                .filter(|n| n.to == truth && n.t_ns <= t_ns)
+                .map_or(t_ns, |n| n.t_ns);
+            self.previous = Some(TruthChange {
+                index: self.seen,
+                t_ns: foreseen,
+                from: before,
+                to: truth,
+            });
+            self.seen += 1;
+            self.next = None;
+        }
+        self.truth = Some(truth);
+        // The walker's future is fixed: a change foreseen stays foreseen.
+        let stale = self.next.is_some_and(|n| n.index != self.seen);
+        if stale || (self.next.is_none() && t_ns >= self.look_again_ns) {
+            let distance_m = world.sample().distance_m;
+            self.next = world
+                .path()
+                .next_salient_change(distance_m, view_m)
+                .and_then(|(at_m, from, to)| {
+                    let at_ns = world.time_at_distance(at_m, FORESIGHT_S)?;
+                    Some(TruthChange {
+                        index: self.seen,
+                        t_ns: at_ns.max(t_ns),
+                        from,
+                        to,
+                    })
+                });
+            if self.next.is_none() {
+                self.look_again_ns = t_ns.saturating_add((LOOK_AGAIN_S * 1e9) as u64);
+            }
+        }
+        TruthChanges {
+            previous: self.previous,
+            next: self.next,
+        }
+    }
 }
 
 /// What the camera renders with: the scene, the lens and the frame size.
@@ -200,6 +302,7 @@ impl SimCamera {
             next_ns: 0,
             renderer: None,
             frames: 0,
+            changes: ChangeTracker::default(),
         })
     }
 
@@ -229,8 +332,9 @@ impl Camera for SimCamera {
         }
         // Frames are due on a fixed grid; a late read gets the newest one.
         self.next_ns = (t_ns / self.period_ns + 1) * self.period_ns;
-        let truth = Some(Self::terrain_in_view(&w, self.view_m));
+        let truth = Self::terrain_in_view(&w, self.view_m);
         let at_m = w.sample().distance_m;
+        let truth_changes = self.changes.update(t_ns, truth, &w, self.view_m);
         drop(w);
         self.frames += 1;
         let (width, height, data) = match &self.renderer {
@@ -254,7 +358,8 @@ impl Camera for SimCamera {
             height,
             format: PixelFormat::Rgb8,
             data,
-            truth,
+            truth: Some(truth),
+            truth_changes: Some(truth_changes),
         }))
     }
 

@@ -209,6 +209,38 @@ impl Path {
         Terrain::LevelGround
     }
 
+    /// The next change of what a camera viewing `view_m` (near, far) ahead
+    /// of a walker at `distance_m` reports ([`Path::salient_terrain`]): the
+    /// walker's distance at it, the terrain before and the terrain after.
+    /// `None` when nothing changes before the path ends.
+    ///
+    /// The report can only change where the near or the far edge of the
+    /// view crosses a segment boundary, so those distances are the
+    /// candidates, tried in order.
+    pub fn next_salient_change(
+        &self,
+        distance_m: f64,
+        view_m: (f64, f64),
+    ) -> Option<(f64, Terrain, Terrain)> {
+        /// How far past a candidate the new report is read, m.
+        const PAST_M: f64 = 1e-6;
+        let seen = |d: f64| self.salient_terrain(d + view_m.0, d + view_m.1);
+        let now = seen(distance_m);
+        let mut candidates: Vec<f64> = self
+            .starts_m
+            .iter()
+            .skip(1)
+            .chain(std::iter::once(&self.length_m()))
+            .flat_map(|&b| [b - view_m.0, b - view_m.1])
+            .filter(|&c| c > distance_m && c <= self.length_m())
+            .collect();
+        candidates.sort_by(f64::total_cmp);
+        candidates.into_iter().find_map(|c| {
+            let after = seen(c + PAST_M);
+            (after != now).then_some((c, now, after))
+        })
+    }
+
     /// Distance at which segment `index` starts, m.
     pub fn segment_start_m(&self, index: usize) -> f64 {
         self.starts_m
@@ -273,5 +305,36 @@ mod tests {
         assert_eq!(e.index, 1);
         assert!(Path::new(vec![]).is_err());
         assert!(Path::new(vec![Segment::Level { length_m: f64::NAN }]).is_err());
+    }
+
+    #[test]
+    fn the_next_salient_change_is_where_the_view_first_reports_another_terrain() {
+        let p = Path::paper_protocol();
+        let view = (0.55, 1.4);
+        let seen = |d: f64| p.salient_terrain(d + view.0, d + view.1);
+        let mut changes = 0;
+        let mut d = 0.0;
+        while d < p.length_m() {
+            match p.next_salient_change(d, view) {
+                Some((at, from, to)) => {
+                    assert!(at > d);
+                    assert_eq!(from, seen(d));
+                    assert_ne!(from, to);
+                    // Walked in 1 cm steps, nothing changes before it.
+                    let mut x = d;
+                    while x + 0.01 < at {
+                        x += 0.01;
+                        assert_eq!(seen(x), from, "at {x} m, before the change at {at} m");
+                    }
+                    assert_eq!(seen(at + 1e-3), to, "just past {at} m");
+                    changes += 1;
+                    d = at + 1e-3;
+                }
+                None => break,
+            }
+        }
+        // Each of the 16 flights comes into view and leaves it: a 1.5 m
+        // landing is longer than the 0.85 m the view spans.
+        assert_eq!(changes, 32);
     }
 }

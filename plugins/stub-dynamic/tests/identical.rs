@@ -37,6 +37,7 @@ fn frames() -> Vec<Frame> {
             format: PixelFormat::Rgb8,
             data: Vec::new(),
             truth: Terrain::from_index((k / 250 % 3) as usize),
+            truth_changes: None,
         })
         .collect()
 }

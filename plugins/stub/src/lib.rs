@@ -238,6 +238,7 @@ mod tests {
             format: PixelFormat::Rgb8,
             data: Vec::new(),
             truth,
+            truth_changes: None,
         }
     }
 
