@@ -3,7 +3,10 @@
 //! The stub classifier of `exohal-stub` ([`ConfusionClassifier`]) as a
 //! plugin library, `libexohal_stub_dynamic.so`: the same classifier, the
 //! same parameters, the same answers for the same seed and frames as the
-//! built-in `stub`, loaded through the C ABI instead of linked in.
+//! built-in `stub` with `model = "independent"`, loaded through the C ABI
+//! instead of linked in. (The C ABI's frames carry no
+//! [`exohal_core::Frame::truth_changes`], which the correlated model
+//! reads, so the library has only the independent model.)
 //!
 //! ```toml
 //! [classifier]
@@ -11,7 +14,7 @@
 //! ```
 
 use exohal_plugin::{Classifier, Context, DeviceError, ErrorKind, Kind, ParamDecl, Params, Plugin};
-use exohal_stub::{ConfusionClassifier, ConfusionConfig};
+use exohal_stub::{ConfusionClassifier, ConfusionConfig, StubModel};
 
 /// `stub`, from a library.
 pub struct StubDynamicPlugin;
@@ -78,6 +81,10 @@ impl Plugin for StubDynamicPlugin {
             confidence_wrong: params.float("confidence_wrong")?,
             confidence_spread: params.float("confidence_spread")?,
             seed: u64::try_from(seed).unwrap_or(ctx.seed),
+            // The C ABI's frames carry no `truth_changes`, which the
+            // correlated model reads: the library is the independent one.
+            model: StubModel::Independent,
+            correlated: Default::default(),
         };
         let classifier = ConfusionClassifier::new(config).map_err(|e| {
             DeviceError::new(

@@ -98,7 +98,10 @@ fn a_whole_simulated_run_is_the_same_either_way() {
         v
     };
     let path = format!("classifier.plugin.path={}", library().display());
-    let builtin = run(&sets(&[]));
+    // The library is the independent model (its frames carry no
+    // `truth_changes`); the sim profile's own classifier section, which the
+    // library swapped in clears, names the correlated one.
+    let builtin = run(&sets(&["classifier.model=independent"]));
     let dynamic = run(&sets(&[&path]));
     assert!(builtin.decisions.steps["left"] > 50);
     assert_eq!(builtin, dynamic);

@@ -4,23 +4,51 @@
 //! simulation and in tests:
 //!
 //! * [`ConfusionClassifier`] reads the true terrain a frame carries
-//!   ([`Frame::truth`]) and answers through a per-frame confusion matrix with
-//!   a confidence spread, from a seed: a stand-in for a real network whose
-//!   per-frame error rates are known.
+//!   ([`Frame::truth`]) and errs as a model says, from a seed: `model =
+//!   "correlated"` ([`correlated`], what the shipped profiles use) errs in
+//!   runs in time and around changes of terrain as a real network does,
+//!   with parameters fitted from real outputs; `model = "independent"` (the
+//!   default, so that profiles and recordings from before the correlated
+//!   model read as they did) draws each frame from a confusion matrix.
 //! * [`ConstantClassifier`] always answers the same class.
 //!
 //! Neither reads pixels.
 
+pub mod correlated;
+
+pub use correlated::{CorrelatedConfig, CorrelatedErrors, MeanSd};
 use exohal_core::{Classification, Classifier, DeviceError, ErrorKind, Frame, Terrain};
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 use rand_distr::{Distribution, Normal};
 use serde::{Deserialize, Serialize};
 
-/// Settings of the confusion-matrix classifier.
+/// How the stub errs.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum StubModel {
+    /// Each frame drawn alone from `matrix` (the stub before the correlated
+    /// model; what a profile that names no model gets).
+    #[default]
+    Independent,
+    /// Runs in time and changes of terrain ([`correlated`]), from the
+    /// `[classifier.correlated]` table.
+    Correlated,
+}
+
+impl StubModel {
+    /// The names a profile gives.
+    pub const NAMES: [&'static str; 2] = ["independent", "correlated"];
+}
+
+/// Settings of the stub classifier.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ConfusionConfig {
+    /// Which error model answers.
+    pub model: StubModel,
+    /// The correlated model's parameters (read when `model = "correlated"`).
+    pub correlated: CorrelatedConfig,
     /// `matrix[truth][predicted]`: the probability of answering `predicted`
     /// for a frame of true class `truth`, rows in IS, LG, DS order. Each row
     /// sums to 1.
@@ -36,23 +64,17 @@ pub struct ConfusionConfig {
 }
 
 impl Default for ConfusionConfig {
-    /// A mostly diagonal per-frame matrix, level ground confused with stairs
-    /// more than stairs with each other. Per frame a network is wrong far more
-    /// often than per step, because the vote sums about 30 frames a step, and
-    /// the errors that survive the vote are the steps next to a transition,
-    /// where the camera already sees the next terrain.
-    ///
-    /// Voted over the steps of the `sim` profile (the paper's path, a camera
-    /// that labels the ground 0.55-1.4 m ahead, where stairs in view win,
-    /// each step scored by the terrain its swing lands on), it gives
-    /// per-step precisions of IS 97.6/98.8/100.0 %, LG 99.5/99.7/99.7 % and
-    /// DS 97.7/96.4/96.6 % for seeds 1, 2 and 3, above the paper's 85.6,
-    /// 97.6 and 91.1 %: the per-frame errors are outvoted (they are
-    /// independent frame to frame; a network's are not), and the step errors
-    /// that remain are at the transitions, as in the paper. A classifier that
-    /// is never wrong on a frame scores IS 96.6 %, LG 100 %, DS 95.5 % on
-    /// seed 1: what is left is the vote's look-ahead, one step at some
-    /// changes of terrain.
+    /// The independent model (what a profile that names no model gets): a
+    /// mostly diagonal per-frame matrix, level ground confused with stairs
+    /// more than stairs with each other, each frame drawn alone. Its errors
+    /// are independent frame to frame, so a vote of about 30 frames outvotes
+    /// nearly all of them and the steps it gets wrong are those next to a
+    /// transition only: on the `sim` path it scores per-step precisions
+    /// well above the paper's (IS/LG/DS about 97.6/99.5/97.7 % on seed 1
+    /// against 85.6/97.6/91.1 %). The correlated model
+    /// (`CorrelatedConfig::default`, docs/classifier-errors.md) is what the
+    /// shipped profiles name, because a network's errors come in runs and
+    /// gather at changes of terrain, and those survive a vote.
     fn default() -> Self {
         Self {
             matrix: [[0.80, 0.17, 0.03], [0.06, 0.90, 0.04], [0.03, 0.12, 0.85]],
@@ -60,6 +82,8 @@ impl Default for ConfusionConfig {
             confidence_wrong: 0.6,
             confidence_spread: 0.1,
             seed: 0,
+            model: StubModel::Independent,
+            correlated: CorrelatedConfig::default(),
         }
     }
 }
@@ -103,12 +127,13 @@ impl ConfusionConfig {
     }
 }
 
-/// The confusion-matrix classifier, see the crate doc.
+/// The stub classifier, see the crate doc.
 #[derive(Clone, Debug)]
 pub struct ConfusionClassifier {
     config: ConfusionConfig,
     rng: StdRng,
     spread: Normal<f64>,
+    correlated: Option<CorrelatedErrors>,
 }
 
 impl ConfusionClassifier {
@@ -121,14 +146,39 @@ impl ConfusionClassifier {
                 format!("classifier.confidence_spread: {e}"),
             )
         })?;
+        let correlated = match config.model {
+            StubModel::Independent => None,
+            StubModel::Correlated => Some(CorrelatedErrors::new(
+                config.correlated.clone(),
+                config.seed,
+            )?),
+        };
         Ok(Self {
             rng: StdRng::seed_from_u64(config.seed),
             config,
             spread,
+            correlated,
         })
     }
 
-    /// The answer for a frame of true class `truth` at `t_ns`.
+    /// The correlated model's state, when it answers.
+    pub fn correlated(&self) -> Option<&CorrelatedErrors> {
+        self.correlated.as_ref()
+    }
+
+    /// The answer for `frame`, whose true class is `truth`.
+    fn answer_frame(&mut self, frame: &Frame, truth: Terrain) -> Classification {
+        match &mut self.correlated {
+            Some(model) => {
+                let a = model.answer(frame.t_ns, truth, frame.truth_changes.as_ref());
+                model.classification(frame.t_ns, truth, a)
+            }
+            None => self.answer(frame.t_ns, truth),
+        }
+    }
+
+    /// The independent model's answer for a frame of true class `truth` at
+    /// `t_ns`.
     pub fn answer(&mut self, t_ns: u64, truth: Terrain) -> Classification {
         let row = self.config.matrix[truth.index()];
         let draw: f64 = self.rng.random();
@@ -173,7 +223,7 @@ impl Classifier for ConfusionClassifier {
                 format!("stub classifier: the frame at {} ns carries no true terrain (only simulated and labelled frames do)", frame.t_ns),
             )
         })?;
-        Ok(self.answer(frame.t_ns, truth))
+        Ok(self.answer_frame(frame, truth))
     }
 }
 
@@ -322,7 +372,7 @@ mod tests {
 /// The `stub` plugin (the confusion-matrix classifier) and the `constant`
 /// plugin, for profiles.
 pub mod plugin {
-    use super::{ConfusionClassifier, ConfusionConfig, ConstantClassifier};
+    use super::{ConfusionClassifier, ConfusionConfig, ConstantClassifier, StubModel};
     use exohal_core::{Classifier, DeviceError};
     use exohal_hal::registry::{
         BuildContext, DeviceKind, ParamError, ParamSchema, Plugin, PluginInfo, config_error,
@@ -353,15 +403,24 @@ pub mod plugin {
                 .range("confidence_correct", 1.0 / 3.0, 1.0)
                 .range("confidence_wrong", 1.0 / 3.0, 1.0)
                 .range("confidence_spread", 0.0, 0.5)
+                .choices("model", &StubModel::NAMES)
+                .doc(
+                    "model",
+                    "how the stub errs: independent (each frame from matrix) or correlated (runs in time, changes of terrain; [classifier.correlated])",
+                )
         }
 
         fn reads_pixels(&self) -> bool {
             false
         }
 
-        /// Each row of the matrix sums to 1.
+        /// Each row of the matrix sums to 1; the correlated model's
+        /// parameters are checked whichever model answers.
         fn validate(&self, _kind: DeviceKind, params: &toml::Table) -> Result<(), ParamError> {
             let config: ConfusionConfig = parse_params(params)?;
+            config.correlated.validate().map_err(|e| {
+                ParamError::new(format!("correlated.{}", e.key), e.expected, e.found)
+            })?;
             for (i, row) in config.matrix.iter().enumerate() {
                 let sum: f64 = row.iter().sum();
                 if (sum - 1.0).abs() > 1e-6 {
