@@ -239,3 +239,96 @@ fn a_run_and_its_evaluation_report_the_paper_vote_beside_the_rule_in_force() {
     // paper's vote is what the paper's run decided.
     assert_eq!(run_paper["confusion"], run["paper_vote"]["confusion"]);
 }
+
+/// `exohal vote --errors --fit-stub` on the development data prints its
+/// figures and, as a profile section, the stub's defaults (they came from
+/// it); a profile with that section runs, and its recording's errors are
+/// measured by the same command.
+#[test]
+fn the_stub_fit_prints_its_defaults_and_a_profile_runs_with_them() {
+    let folder = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/terrain-scores-zhang2019");
+    let mut inputs: Vec<String> = std::fs::read_dir(&folder)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "csv"))
+        .map(|p| p.display().to_string())
+        .collect();
+    inputs.sort();
+    let mut args = vec!["vote", "--errors", "--fit-stub"];
+    for input in &inputs {
+        args.extend(["--input", input.as_str()]);
+    }
+    let text = succeeded(&exohal(&args));
+    assert!(
+        text.starts_with("23117 frames, 120 changes of terrain\n"),
+        "{text}"
+    );
+    assert!(
+        text.contains(
+            "frames wrong more than 2 s from a change of terrain                      4.4 %"
+        ),
+        "{text}"
+    );
+    assert!(text.contains("0.093 / 0.128 s"), "{text}");
+    let section = &text[text.find("[classifier]").expect("a profile section")..];
+    let parsed: toml::Table = section.parse().expect("the section is TOML");
+    let classifier = parsed["classifier"].as_table().unwrap();
+    assert_eq!(classifier["model"].as_str(), Some("correlated"));
+    let defaults = toml::Value::try_from(exohal_stub::CorrelatedConfig::default()).unwrap();
+    assert_eq!(
+        classifier["correlated"], defaults,
+        "the defaults are the fit"
+    );
+
+    // The sim profile with the printed section in place of its own.
+    let sim =
+        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("profiles/sim.toml"))
+            .unwrap();
+    let start = sim.find("[classifier]").unwrap();
+    let end = start + sim[start..].find("\n[imu.left]").unwrap();
+    let profile = temp("vote", "fitted.toml");
+    std::fs::write(
+        &profile,
+        format!("{}{section}{}", &sim[..start], &sim[end..]),
+    )
+    .unwrap();
+    let recording = temp("vote", "fitted.mcap");
+    let _ = std::fs::remove_file(&recording);
+    succeeded(&exohal(&[
+        "run",
+        "--profile",
+        profile.to_str().unwrap(),
+        "--duration",
+        "60",
+        "--record",
+        recording.to_str().unwrap(),
+    ]));
+    let measured = succeeded(&exohal(&[
+        "vote",
+        "--errors",
+        "--input",
+        recording.to_str().unwrap(),
+    ]));
+    // 60 s at 30 frames/s, the first flight's changes among them.
+    let first: Vec<&str> = measured.lines().next().unwrap().split(' ').collect();
+    let (frames, changes): (usize, usize) = (first[0].parse().unwrap(), first[2].parse().unwrap());
+    assert!(
+        (1700..=1810).contains(&frames) && changes >= 2,
+        "{measured}"
+    );
+    assert!(
+        measured.contains("mean confidence when right / when wrong"),
+        "{measured}"
+    );
+
+    // Outputs without a truth cannot be measured, and say so.
+    let bare = temp("vote", "no-truth.csv");
+    std::fs::write(&bare, "t_s,IS,LG,DS\n0.0,0.1,0.8,0.1\n0.1,0.1,0.8,0.1\n").unwrap();
+    let out = exohal(&["vote", "--errors", "--input", bare.to_str().unwrap()]);
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("no-truth.csv: no frame has a truth"),
+        "{stderr}"
+    );
+}

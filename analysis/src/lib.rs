@@ -13,6 +13,7 @@
 //! [`error::AnalysisError`] says why something could not be analysed.
 
 pub mod error;
+pub mod error_model;
 pub mod eval;
 pub mod plots;
 pub mod replay;

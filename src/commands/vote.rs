@@ -4,6 +4,7 @@
 use anyhow::{Context, Result};
 use clap::Args;
 use exohal::input::{LineCapped, MAX_LINE_BYTES};
+use exohal_analysis::error_model::{ErrorTable, Sequence, fit, profile_section, read_recording};
 use exohal_analysis::vote::{
     DEFAULT_STEP_PERIOD_S, VoteReport, VoteSettings, ZHANG2019_FRAME_RATE_HZ, decide,
     periodic_steps, read_scores, read_steps,
@@ -14,9 +15,24 @@ use std::path::PathBuf;
 #[derive(Args)]
 pub struct VoteArgs {
     /// The per-frame outputs: CSV with `t_s,IS,LG,DS[,truth]`, or Zhang et
-    /// al. 2019's `frame,p_LG,p_US,p_DS,p_UR,p_DR,label` unchanged.
-    #[arg(long, value_name = "FILE.csv")]
-    input: PathBuf,
+    /// al. 2019's `frame,p_LG,p_US,p_DS,p_UR,p_DR,label` unchanged. With
+    /// --errors or --fit-stub: repeatable, each a sequence, and an exohal
+    /// recording (.mcap: /classification against /camera/truth) too.
+    #[arg(long, value_name = "FILE.csv", required = true)]
+    input: Vec<PathBuf>,
+    /// Prints how the classifier errs in time (error runs, changes of
+    /// terrain, confidences), pooled over the inputs, which need a truth.
+    #[arg(long, conflicts_with_all = ["steps", "set", "json"])]
+    errors: bool,
+    /// Fits the stub classifier's correlated model to the inputs (which
+    /// need a truth) and prints its profile section.
+    #[arg(long, conflicts_with_all = ["steps", "set", "json"])]
+    fit_stub: bool,
+    /// With --errors or --fit-stub: keeps every Nth frame of each input,
+    /// to compare outputs at one frame rate (a run's length in time
+    /// depends on how often frames sample it).
+    #[arg(long, value_name = "N", default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=1000))]
+    every_nth: u32,
     /// Step starts every S seconds: the left leg's at t0 + k·S, the right
     /// leg's half a period later.
     #[arg(long, value_name = "S", default_value_t = DEFAULT_STEP_PERIOD_S, conflicts_with = "steps")]
@@ -44,15 +60,55 @@ fn open(path: &PathBuf) -> Result<LineCapped<File>> {
     Ok(LineCapped::new(file, MAX_LINE_BYTES))
 }
 
+/// The inputs as sequences of outcomes against their truth.
+fn sequences(args: &VoteArgs) -> Result<Vec<Sequence>> {
+    let mut sequences = Vec::new();
+    for path in &args.input {
+        let name = path.display().to_string();
+        let sequence = if path.extension().is_some_and(|e| e == "mcap") {
+            read_recording(path)?
+        } else {
+            let scores = read_scores(open(path)?, &name, args.frame_rate)?;
+            Sequence::from_scores(&name, &scores.frames)
+        };
+        let sequence = sequence.every_nth(args.every_nth as usize);
+        if sequence.frames.is_empty() {
+            anyhow::bail!(
+                "{name}: no frame has a truth (a `truth` column, a `label`, or /camera/truth)"
+            );
+        }
+        sequences.push(sequence);
+    }
+    Ok(sequences)
+}
+
 pub fn vote(args: &VoteArgs) -> Result<()> {
+    if args.errors || args.fit_stub {
+        let sequences = sequences(args)?;
+        if args.errors {
+            print!("{}", ErrorTable::measure(&sequences).render());
+        }
+        if let Some(fitted) = fit(&sequences) {
+            if args.fit_stub {
+                print!("{}", profile_section(&fitted));
+            }
+        }
+        return Ok(());
+    }
+    let [input] = args.input.as_slice() else {
+        anyhow::bail!(
+            "--input: one file decides ({} given); several are for --errors and --fit-stub",
+            args.input.len()
+        );
+    };
     let settings = VoteSettings::with_overrides(&args.set)?;
     if let Some(json) = &args.json {
-        let mut inputs = vec![args.input.as_path()];
+        let mut inputs = vec![input.as_path()];
         inputs.extend(args.steps.as_deref());
         super::check_output("--json", json, &inputs)?;
     }
-    let name = args.input.display().to_string();
-    let scores = read_scores(open(&args.input)?, &name, args.frame_rate)?;
+    let name = input.display().to_string();
+    let scores = read_scores(open(input)?, &name, args.frame_rate)?;
     let steps = match &args.steps {
         Some(path) => read_steps(open(path)?, &path.display().to_string(), scores.origin_s)?,
         None => periodic_steps(&scores.frames, args.step_period)?,
