@@ -441,6 +441,8 @@ fn step_precision_is_consistent_with_the_stubs_matrix() {
                 "--set",
                 "camera.view_far_m=0.0",
                 "--set",
+                "classifier.model=independent",
+                "--set",
                 &format!("classifier.matrix={matrix}"),
             ],
             name,

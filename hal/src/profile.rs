@@ -598,9 +598,15 @@ pub enum OverrideError {
 
 /// Applies `key=value` overrides (dotted keys; values parsed as TOML, a
 /// bare word being a string) to `table`, as `--set` does to a profile.
+///
+/// A `--set SECTION.plugin=NAME` (or `SECTION.plugin.path=LIBRARY`) that
+/// names another plugin than the section's starts the section afresh: its
+/// other keys were the old plugin's parameters, which the new one does not
+/// take (`--set classifier.plugin=candle` on the `sim` profile, whose stub
+/// has a `model`). Those overrides go first, so `--set` keys given for the
+/// new plugin stay whatever their order.
 pub fn apply_overrides(table: &mut toml::Table, overrides: &[String]) -> Result<(), OverrideError> {
-    for spec in overrides {
-        let (path, value) = parse_override(spec)?;
+    for (spec, path, value) in in_order(table, overrides)? {
         set_path(table, &path, value).map_err(|e| match e {
             OverrideError::IsATable { key, .. } => OverrideError::IsATable {
                 spec: spec.clone(),
@@ -610,6 +616,63 @@ pub fn apply_overrides(table: &mut toml::Table, overrides: &[String]) -> Result<
         })?;
     }
     Ok(())
+}
+
+/// One override: the spec as given, its dotted key, its value.
+type Override<'a> = (&'a String, Vec<String>, toml::Value);
+
+/// Parses `overrides` and puts the ones that set a section's `plugin` first,
+/// clearing the section where they name another plugin than it has (see
+/// [`apply_overrides`]); the rest follow in the order given.
+fn in_order<'a>(
+    table: &mut toml::Table,
+    overrides: &'a [String],
+) -> Result<Vec<Override<'a>>, OverrideError> {
+    let parsed: Vec<Override<'a>> = overrides
+        .iter()
+        .map(|spec| parse_override(spec).map(|(path, value)| (spec, path, value)))
+        .collect::<Result<_, _>>()?;
+    let (plugins, rest): (Vec<_>, Vec<_>) = parsed
+        .into_iter()
+        .partition(|(_, path, value)| value.is_str() && plugin_section(path).is_some());
+    for (_, path, value) in &plugins {
+        let Some(section) = plugin_section(path) else {
+            continue;
+        };
+        let mut at = Some(&mut *table);
+        for part in section {
+            at = at
+                .and_then(|t| t.get_mut(part))
+                .and_then(toml::Value::as_table_mut);
+        }
+        let Some(device) = at else { continue };
+        let Some(old) = device.get("plugin") else {
+            continue;
+        };
+        let same = if path.len() == section.len() + 1 {
+            old == value
+        } else {
+            old.get("path") == Some(value)
+        };
+        if !same {
+            device.clear();
+        }
+    }
+    Ok(plugins.into_iter().chain(rest).collect())
+}
+
+/// The section whose plugin a dotted key names: `SECTION.plugin` or
+/// `SECTION.plugin.path`.
+fn plugin_section(path: &[String]) -> Option<&[String]> {
+    match path {
+        [section @ .., plugin] if !section.is_empty() && plugin == "plugin" => Some(section),
+        [section @ .., plugin, library]
+            if !section.is_empty() && plugin == "plugin" && library == "path" =>
+        {
+            Some(section)
+        }
+        _ => None,
+    }
 }
 
 /// Splits `key=value` and parses the value as TOML (a bare word is a string).
@@ -726,9 +789,9 @@ impl ProfileDocument {
         let mut table: toml::Table = text.parse().map_err(located)?;
         toml::from_str::<Document>(text).map_err(located)?;
         let mut overridden: Vec<(String, String)> = Vec::new();
-        for spec in overrides {
-            let (path, value) =
-                parse_override(spec).map_err(|e| error(None, None, e.to_string()))?;
+        let ordered =
+            in_order(&mut table, overrides).map_err(|e| error(None, None, e.to_string()))?;
+        for (spec, path, value) in ordered {
             set_path(&mut table, &path, value)
                 .map_err(|m| error(None, Some(path.join(".")), format!("--set {spec}: {m}")))?;
             overridden.push((path.join("."), spec.clone()));
@@ -1112,6 +1175,81 @@ mod tests {
             Err(OverrideError::LineBreak(
                 "run.rate_hz=100\nsafety.imu_timeout_ms=10000".into()
             ))
+        );
+    }
+
+    #[test]
+    fn a_profile_read_with_another_plugin_set_has_none_of_the_old_plugins_keys() {
+        let text = SHIPPED[0].1;
+        assert!(text.contains("model = \"correlated\""));
+        let sets = [
+            "classifier.plugin=candle".to_string(),
+            "classifier.weights=w.pth".into(),
+        ];
+        let doc = ProfileDocument::parse("sim", text, &sets, None).unwrap();
+        let (_, _, classifier) = doc
+            .device_sections()
+            .into_iter()
+            .find(|(name, ..)| *name == "classifier")
+            .unwrap();
+        assert_eq!(
+            classifier.get("plugin").and_then(|v| v.as_str()),
+            Some("candle")
+        );
+        assert_eq!(
+            classifier.get("weights").and_then(|v| v.as_str()),
+            Some("w.pth")
+        );
+        assert!(classifier.get("model").is_none(), "{classifier:?}");
+        assert_eq!(
+            doc.set_by("classifier.plugin"),
+            Some("classifier.plugin=candle")
+        );
+    }
+
+    #[test]
+    fn setting_another_plugin_starts_its_section_afresh_whatever_the_order() {
+        let profile = "[classifier]\nplugin = \"stub\"\nmodel = \"correlated\"\n\
+                       [camera]\nplugin = \"sim\"\nfps = 30";
+        let mut table: toml::Table = profile.parse().unwrap();
+        // The new plugin's own key given before the plugin stays set; the
+        // stub's `model` goes.
+        apply_overrides(
+            &mut table,
+            &[
+                "classifier.weights=w.safetensors".into(),
+                "classifier.plugin=candle".into(),
+            ],
+        )
+        .unwrap();
+        let classifier = table["classifier"].as_table().unwrap();
+        assert_eq!(
+            classifier.get("plugin").and_then(|v| v.as_str()),
+            Some("candle")
+        );
+        assert_eq!(
+            classifier.get("weights").and_then(|v| v.as_str()),
+            Some("w.safetensors")
+        );
+        assert!(classifier.get("model").is_none(), "{classifier:?}");
+        // Naming the plugin a section already has keeps its keys.
+        apply_overrides(&mut table, &["camera.plugin=sim".into()]).unwrap();
+        assert_eq!(
+            table["camera"].get("fps").and_then(|v| v.as_integer()),
+            Some(30)
+        );
+        // A library swapped in is another plugin too.
+        apply_overrides(&mut table, &["camera.plugin.path=libcam.so".into()]).unwrap();
+        assert!(
+            table["camera"].get("fps").is_none(),
+            "{:?}",
+            table["camera"]
+        );
+        assert_eq!(
+            table["camera"]["plugin"]
+                .get("path")
+                .and_then(|v| v.as_str()),
+            Some("libcam.so")
         );
     }
 
