@@ -1047,13 +1047,13 @@ impl ChannelWriter {
                     publish_time: m.publish_ns,
                 };
                 mcap.write_to_known_channel(&header, m.data)
-                    .map_err(|e| with_causes(&e))?;
+                    .map_err(|e| EncodeError::Sink(with_causes(&e)))?;
                 stats.messages += 1;
                 Ok(())
             })
-            .map_err(|message| RecordError::Mcap {
+            .map_err(|e| RecordError::Mcap {
                 path: path.clone(),
-                message,
+                message: e.to_string(),
             })?;
         stats.frames += encoded.frames;
         stats.defective_frames += encoded.defective_frames;
@@ -1081,6 +1081,42 @@ pub struct Encoded<'a> {
     pub publish_ns: u64,
     /// The JSON.
     pub data: &'a [u8],
+}
+
+/// Why a queued message could not be encoded, or what the receiver of its
+/// encoded messages said.
+#[derive(Debug, thiserror::Error)]
+pub enum EncodeError {
+    /// A channel's value did not serialize.
+    #[error("{topic}: {source}")]
+    Json {
+        /// The channel's topic.
+        topic: &'static str,
+        /// What serde_json said.
+        source: serde_json::Error,
+    },
+    /// A raw frame larger than JPEG's 65,535 pixels a side.
+    #[error("frame at {t_ns} ns is {width}x{height}, too large for JPEG")]
+    TooLargeForJpeg {
+        /// The frame's time, ns.
+        t_ns: u64,
+        /// Its width, pixels.
+        width: u32,
+        /// Its height, pixels.
+        height: u32,
+    },
+    /// The JPEG encoder refused a raw frame.
+    #[error("JPEG-encoding the frame at {t_ns} ns: {source}")]
+    Jpeg {
+        /// The frame's time, ns.
+        t_ns: u64,
+        /// What the encoder said.
+        source: jpeg_encoder::EncodingError,
+    },
+    /// The receiver of the encoded messages (the MCAP writer, a live
+    /// server) failed, with the causes it gave.
+    #[error("{0}")]
+    Sink(String),
 }
 
 /// What encoding one queued message did besides its messages.
@@ -1112,8 +1148,8 @@ impl Encoder {
     pub fn encode(
         &mut self,
         message: &Message,
-        out: &mut dyn FnMut(Encoded<'_>) -> Result<(), String>,
-    ) -> Result<EncodeStats, String> {
+        out: &mut dyn FnMut(Encoded<'_>) -> Result<(), EncodeError>,
+    ) -> Result<EncodeStats, EncodeError> {
         let mut stats = EncodeStats::default();
         match &message.0 {
             Entry::Frame(frame) => self.frame(frame, &mut stats, out)?,
@@ -1196,11 +1232,13 @@ impl Encoder {
         log_ns: u64,
         publish_ns: u64,
         value: &T,
-        out: &mut dyn FnMut(Encoded<'_>) -> Result<(), String>,
-    ) -> Result<(), String> {
+        out: &mut dyn FnMut(Encoded<'_>) -> Result<(), EncodeError>,
+    ) -> Result<(), EncodeError> {
         self.json.clear();
-        serde_json::to_writer(&mut self.json, value)
-            .map_err(|e| format!("{}: {e}", channel.topic()))?;
+        serde_json::to_writer(&mut self.json, value).map_err(|source| EncodeError::Json {
+            topic: channel.topic(),
+            source,
+        })?;
         out(Encoded {
             channel,
             log_ns,
@@ -1214,8 +1252,8 @@ impl Encoder {
         t_ns: u64,
         level: LogLevel,
         message: &str,
-        out: &mut dyn FnMut(Encoded<'_>) -> Result<(), String>,
-    ) -> Result<(), String> {
+        out: &mut dyn FnMut(Encoded<'_>) -> Result<(), EncodeError>,
+    ) -> Result<(), EncodeError> {
         let value = serde_json::json!({
             "timestamp": foxglove_time(t_ns),
             "level": level as u8,
@@ -1232,8 +1270,8 @@ impl Encoder {
         &mut self,
         frame: &Frame,
         stats: &mut EncodeStats,
-        out: &mut dyn FnMut(Encoded<'_>) -> Result<(), String>,
-    ) -> Result<(), String> {
+        out: &mut dyn FnMut(Encoded<'_>) -> Result<(), EncodeError>,
+    ) -> Result<(), EncodeError> {
         if let Err(defect) = frame.check() {
             // A broken frame is no reason to stop recording everything else:
             // it is noted where it would have been.
@@ -1248,14 +1286,18 @@ impl Encoder {
                 self.jpeg.clear();
                 let (Ok(w), Ok(h)) = (u16::try_from(frame.width), u16::try_from(frame.height))
                 else {
-                    return Err(format!(
-                        "frame at {} ns is {}x{}, too large for JPEG",
-                        frame.t_ns, frame.width, frame.height
-                    ));
+                    return Err(EncodeError::TooLargeForJpeg {
+                        t_ns: frame.t_ns,
+                        width: frame.width,
+                        height: frame.height,
+                    });
                 };
                 jpeg_encoder::Encoder::new(&mut self.jpeg, JPEG_QUALITY)
                     .encode(&frame.data, w, h, jpeg_encoder::ColorType::Rgb)
-                    .map_err(|e| format!("JPEG-encoding the frame at {} ns: {e}", frame.t_ns))?;
+                    .map_err(|source| EncodeError::Jpeg {
+                        t_ns: frame.t_ns,
+                        source,
+                    })?;
                 stats.jpeg_encode_s += started.elapsed().as_secs_f64();
                 &self.jpeg
             }
@@ -1281,8 +1323,8 @@ impl Encoder {
     fn tick(
         &mut self,
         tick: &TickEntry,
-        out: &mut dyn FnMut(Encoded<'_>) -> Result<(), String>,
-    ) -> Result<(), String> {
+        out: &mut dyn FnMut(Encoded<'_>) -> Result<(), EncodeError>,
+    ) -> Result<(), EncodeError> {
         let t = tick.message.t_ns;
         for leg in 0..2 {
             if let Some(sample) = tick.imu[leg] {

@@ -22,6 +22,20 @@ use std::net::{IpAddr, SocketAddr};
 /// desktop app is such a page).
 pub const FOXGLOVE_ORIGINS: [&str; 2] = ["https://app.foxglove.dev", "file://"];
 
+/// Why a handshake was refused, as the client (HTTP 403) and the run's
+/// summary are told.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum HandshakeRefusal {
+    /// `Host` names neither this server's address nor an allowed host.
+    #[error(
+        "Host {0:?} is not this server's address or localhost (add it to [live] allowed_hosts)"
+    )]
+    Host(String),
+    /// A page from an origin that is not allowed.
+    #[error("a page of origin {0:?} may not connect (add it to [live] allowed_origins)")]
+    Origin(String),
+}
+
 /// What a connection's handshake is checked against.
 #[derive(Clone, Debug)]
 pub struct Admission {
@@ -54,20 +68,16 @@ impl Admission {
     }
 
     /// Whether a handshake with these headers may complete: `Err` says why
-    /// not, as the client (HTTP 403) and the run's summary are told.
-    pub fn check(&self, origin: Option<&str>, host: Option<&str>) -> Result<(), String> {
+    /// not.
+    pub fn check(&self, origin: Option<&str>, host: Option<&str>) -> Result<(), HandshakeRefusal> {
         if let Some(host) = host.filter(|h| !self.host_allowed(h)) {
-            return Err(format!(
-                "Host {host:?} is not this server's address or localhost (add it to [live] allowed_hosts)"
-            ));
+            return Err(HandshakeRefusal::Host(host.into()));
         }
         match origin {
             None => Ok(()),
             Some(_) if self.any_origin => Ok(()),
             Some(origin) if self.origins.contains(&normal(origin)) => Ok(()),
-            Some(origin) => Err(format!(
-                "a page of origin {origin:?} may not connect (add it to [live] allowed_origins)"
-            )),
+            Some(origin) => Err(HandshakeRefusal::Origin(origin.into())),
         }
     }
 
@@ -125,8 +135,13 @@ mod tests {
         let e = a
             .check(Some("https://evil.example.com"), Some("127.0.0.1:8765"))
             .unwrap_err();
+        assert_eq!(
+            e,
+            HandshakeRefusal::Origin("https://evil.example.com".into())
+        );
         assert!(
-            e.contains("\"https://evil.example.com\" may not connect"),
+            e.to_string()
+                .contains("\"https://evil.example.com\" may not connect"),
             "{e}"
         );
         // A look-alike is no match, nor is the literal "null" of a
@@ -168,7 +183,11 @@ mod tests {
             "localhost.evil.com",
         ] {
             let e = a.check(None, Some(bad)).unwrap_err();
-            assert!(e.contains("is not this server's address"), "{bad}: {e}");
+            assert_eq!(e, HandshakeRefusal::Host(bad.into()));
+            assert!(
+                e.to_string().contains("is not this server's address"),
+                "{bad}: {e}"
+            );
         }
         // Bound to every address: any address of this machine is fine, a
         // name still is not.

@@ -468,7 +468,10 @@ impl LiveServer {
             .handshake_filter({
                 let admission = admission::Admission::new(settings, address);
                 Arc::new(move |request: &foxglove::websocket::HandshakeRequest<'_>| {
-                    admission.check(request.origin, request.host)
+                    // The SDK's filter answers a message: the refusal's text.
+                    admission
+                        .check(request.origin, request.host)
+                        .map_err(|refusal| refusal.to_string())
                 })
             })
             .listener(Arc::new(Listener(clients.clone())));

@@ -13,6 +13,82 @@ use std::path::Path;
 /// The largest library read for the check, bytes.
 pub const MAX_LIBRARY_BYTES: u64 = 1 << 30;
 
+/// What is wrong with a plugin library's file, found before `dlopen`.
+#[derive(Debug, thiserror::Error)]
+pub enum LibraryDefect {
+    /// Its metadata could not be read.
+    #[error("cannot open: {0}")]
+    Open(std::io::Error),
+    /// Larger than any plugin library.
+    #[error("{0} bytes: larger than any plugin library ({MAX_LIBRARY_BYTES} bytes at most)")]
+    TooLarge(u64),
+    /// Its bytes could not be read.
+    #[error("cannot read: {0}")]
+    Read(std::io::Error),
+    /// Its program headers run past its end.
+    #[error("truncated: its program headers run past the file's end ({length} bytes): {source}")]
+    HeadersTruncated {
+        /// The file's length, bytes.
+        length: u64,
+        /// What `object` said.
+        source: object::Error,
+    },
+    /// A loadable segment runs past its end.
+    #[error(
+        "truncated: a segment's {size} bytes at offset {offset} run past the file's end ({length} bytes)"
+    )]
+    SegmentTruncated {
+        /// The segment's size in the file, bytes.
+        size: u64,
+        /// Its offset in the file, bytes.
+        offset: u64,
+        /// The file's length, bytes.
+        length: u64,
+    },
+    /// Not an object file `object` reads.
+    #[error(
+        "not a loadable shared library: not ELF ({source}), {length} bytes starting {start:02x?}"
+    )]
+    NotElf {
+        /// What `object` said.
+        source: object::Error,
+        /// The file's length, bytes.
+        length: usize,
+        /// Its first bytes (at most 4).
+        start: Vec<u8>,
+    },
+    /// An object file of another format.
+    #[error("a {0:?} file, not an ELF shared library")]
+    OtherFormat(BinaryFormat),
+    /// An ELF file that is not a shared library.
+    #[error("an ELF {0:?} file, not a shared library (build the plugin as a cdylib)")]
+    NotShared(ObjectKind),
+    /// Built for another machine.
+    #[error("built for {built:?}, but this machine is {host:?}")]
+    OtherArchitecture {
+        /// The library's architecture.
+        built: Architecture,
+        /// This machine's.
+        host: Architecture,
+    },
+    /// The entry point is not exported.
+    #[error(
+        "exports no `{0}`: not an exohal plugin (plugins export it with exohal_plugin::export_plugin!)"
+    )]
+    NoEntryPoint(String),
+    /// The entry point is imported, not defined.
+    #[error("`{0}` is imported, not defined, by the library")]
+    EntryPointImported(String),
+    /// The entry point is exported as data, not code.
+    #[error("`{entry}` is exported as {kind:?}, not as a function: calling it would run data")]
+    EntryPointNotCode {
+        /// The entry point's name.
+        entry: String,
+        /// What it is exported as.
+        kind: SymbolKind,
+    },
+}
+
 /// The host's architecture, as `object` names it.
 fn host_architecture() -> Option<Architecture> {
     match std::env::consts::ARCH {
@@ -28,7 +104,7 @@ fn host_architecture() -> Option<Architecture> {
 /// The program headers first, from the ELF header alone: what the loader
 /// maps must lie within the file (a copy cut short keeps its headers and
 /// loses the rest, section headers included).
-fn check_segments(data: &[u8]) -> Result<(), String> {
+fn check_segments(data: &[u8]) -> Result<(), LibraryDefect> {
     use object::read::elf::{FileHeader, ProgramHeader};
     let length = data.len() as u64;
     let Ok(header) = object::elf::FileHeader64::<object::Endianness>::parse(data) else {
@@ -38,18 +114,20 @@ fn check_segments(data: &[u8]) -> Result<(), String> {
     let Ok(endian) = header.endian() else {
         return Ok(());
     };
-    let headers = header.program_headers(endian, data).map_err(|e| {
-        format!("truncated: its program headers run past the file's end ({length} bytes): {e}")
-    })?;
+    let headers = header
+        .program_headers(endian, data)
+        .map_err(|source| LibraryDefect::HeadersTruncated { length, source })?;
     for segment in headers {
         if segment.p_type(endian) != object::elf::PT_LOAD {
             continue;
         }
         let (offset, size) = (segment.p_offset(endian), segment.p_filesz(endian));
         if offset.checked_add(size).is_none_or(|end| end > length) {
-            return Err(format!(
-                "truncated: a segment's {size} bytes at offset {offset} run past the file's end ({length} bytes)"
-            ));
+            return Err(LibraryDefect::SegmentTruncated {
+                size,
+                offset,
+                length,
+            });
         }
     }
     Ok(())
@@ -57,70 +135,54 @@ fn check_segments(data: &[u8]) -> Result<(), String> {
 
 /// Checks the library at `path` exporting `entry`; `Err` says what is
 /// wrong with the file, for the load error.
-pub fn check_library(path: &Path, entry: &str) -> Result<(), String> {
-    let length = std::fs::metadata(path)
-        .map_err(|e| format!("cannot open: {e}"))?
-        .len();
+pub fn check_library(path: &Path, entry: &str) -> Result<(), LibraryDefect> {
+    let length = std::fs::metadata(path).map_err(LibraryDefect::Open)?.len();
     if length > MAX_LIBRARY_BYTES {
-        return Err(format!(
-            "{length} bytes: larger than any plugin library ({MAX_LIBRARY_BYTES} bytes at most)"
-        ));
+        return Err(LibraryDefect::TooLarge(length));
     }
-    let data = std::fs::read(path).map_err(|e| format!("cannot read: {e}"))?;
+    let data = std::fs::read(path).map_err(LibraryDefect::Read)?;
     check_segments(&data)?;
-    let file = object::File::parse(&*data).map_err(|e| {
-        format!(
-            "not a loadable shared library: not ELF ({e}), {} bytes starting {:02x?}",
-            data.len(),
-            &data[..data.len().min(4)]
-        )
+    let file = object::File::parse(&*data).map_err(|source| LibraryDefect::NotElf {
+        source,
+        length: data.len(),
+        start: data[..data.len().min(4)].to_vec(),
     })?;
     if file.format() != BinaryFormat::Elf {
-        return Err(format!(
-            "a {:?} file, not an ELF shared library",
-            file.format()
-        ));
+        return Err(LibraryDefect::OtherFormat(file.format()));
     }
     if file.kind() != ObjectKind::Dynamic {
-        return Err(format!(
-            "an ELF {:?} file, not a shared library (build the plugin as a cdylib)",
-            file.kind()
-        ));
+        return Err(LibraryDefect::NotShared(file.kind()));
     }
-    if let Some(host) = host_architecture() {
-        if file.architecture() != host {
-            return Err(format!(
-                "built for {:?}, but this machine is {host:?}",
-                file.architecture()
-            ));
-        }
+    if let Some(host) = host_architecture()
+        && file.architecture() != host
+    {
+        return Err(LibraryDefect::OtherArchitecture {
+            built: file.architecture(),
+            host,
+        });
     }
     for segment in file.segments() {
         let (offset, size) = segment.file_range();
         if offset.checked_add(size).is_none_or(|end| end > length) {
-            return Err(format!(
-                "truncated: a segment's {size} bytes at offset {offset} run past the file's end ({length} bytes)"
-            ));
+            return Err(LibraryDefect::SegmentTruncated {
+                size,
+                offset,
+                length,
+            });
         }
     }
     let symbol = file
         .dynamic_symbols()
         .find(|s| s.name() == Ok(entry))
-        .ok_or_else(|| {
-            format!(
-                "exports no `{entry}`: not an exohal plugin (plugins export it with exohal_plugin::export_plugin!)"
-            )
-        })?;
+        .ok_or_else(|| LibraryDefect::NoEntryPoint(entry.into()))?;
     if symbol.is_undefined() {
-        return Err(format!(
-            "`{entry}` is imported, not defined, by the library"
-        ));
+        return Err(LibraryDefect::EntryPointImported(entry.into()));
     }
     if symbol.kind() != SymbolKind::Text {
-        return Err(format!(
-            "`{entry}` is exported as {:?}, not as a function: calling it would run data",
-            symbol.kind()
-        ));
+        return Err(LibraryDefect::EntryPointNotCode {
+            entry: entry.into(),
+            kind: symbol.kind(),
+        });
     }
     Ok(())
 }

@@ -125,7 +125,7 @@ pub fn load(path: &Path) -> Result<DynamicPlugin, LoadError> {
     let path = &std::fs::canonicalize(path).map_err(|e| err(format!("cannot open: {e}")))?;
     // The file before dlopen maps it: a truncated library would raise
     // SIGBUS, an entry point exported as data SIGSEGV.
-    elf::check_library(path, abi::ENTRY_POINT).map_err(err)?;
+    elf::check_library(path, abi::ENTRY_POINT).map_err(|defect| err(defect.to_string()))?;
     // SAFETY: loading a library runs its initialisers; the user named it
     // as a plugin to run (see the doc comment).
     let library = unsafe { libloading::Library::new(path) }
