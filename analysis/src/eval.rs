@@ -313,13 +313,13 @@ impl WindowBuilder {
             None => {
                 // The change between this tick and the one before is at the
                 // one before (as the window is centred on it).
-                if let (Some(Some(before)), Some(now)) = (self.previous_truth, truth) {
-                    if before != now {
-                        let centre = self.recent.back().map_or(tick.t_s, |t| t.t_s);
-                        let start = (centre - 10.0).max(0.0);
-                        self.start_s = Some(start);
-                        self.recent.retain(|t| t.t_s >= start);
-                    }
+                if let (Some(Some(before)), Some(now)) = (self.previous_truth, truth)
+                    && before != now
+                {
+                    let centre = self.recent.back().map_or(tick.t_s, |t| t.t_s);
+                    let start = (centre - 10.0).max(0.0);
+                    self.start_s = Some(start);
+                    self.recent.retain(|t| t.t_s >= start);
                 }
                 if self.start_s.is_none() {
                     while self.recent.front().is_some_and(|t| t.t_s < tick.t_s - 10.5) {
@@ -385,7 +385,7 @@ pub fn evaluate(
     let mut read_count = 0u64;
     while let Some(message) = source.next_message()? {
         read_count += 1;
-        if read_count % 100_000 == 0 {
+        if read_count.is_multiple_of(100_000) {
             progress(source.progress());
         }
         match &message.recorded {
@@ -527,10 +527,11 @@ pub fn evaluate(
         let mut per_class: [Vec<f64>; 3] = [Vec::new(), Vec::new(), Vec::new()];
         for s in &m.samples {
             let i = class_intervals.partition_point(|iv| iv.1 <= s.0);
-            if let Some(&(a, b, k)) = class_intervals.get(i) {
-                if s.0 >= a && s.0 < b {
-                    per_class[k].push(power(s.1, s.2) - rest);
-                }
+            if let Some(&(a, b, k)) = class_intervals.get(i)
+                && s.0 >= a
+                && s.0 < b
+            {
+                per_class[k].push(power(s.1, s.2) - rest);
             }
         }
         for k in 0..3 {

@@ -202,10 +202,10 @@ pub fn check_source(
         // What went on the wire is the recording's on both sides, its mode
         // as read: a recording older than the device-neutral mode names
         // says `servo-current` where the re-run says `current`.
-        if let (Recorded::Command(..), Some(mode)) = (&message.recorded, rerun.get("mode")) {
-            if let Some(slot) = recorded.get_mut("mode") {
-                *slot = mode.clone();
-            }
+        if let (Recorded::Command(..), Some(mode)) = (&message.recorded, rerun.get("mode"))
+            && let Some(slot) = recorded.get_mut("mode")
+        {
+            *slot = mode.clone();
         }
         report.compared += 1;
         if let Some((field, a, b)) = first_difference(&recorded, &rerun, String::new()) {
@@ -348,10 +348,10 @@ fn step_gains(path: &Path) -> Result<Vec<(usize, u64, Terrain)>, AnalysisError> 
     let mut reader = RecordingReader::open(path, Pixels::Skip)?;
     let mut steps = Vec::new();
     while let Some(m) = reader.next_message()? {
-        if let Recorded::Leg(leg, l) = &m.recorded {
-            if l.telemetry.step_start {
-                steps.push((*leg, l.t_ns, l.telemetry.gain_class));
-            }
+        if let Recorded::Leg(leg, l) = &m.recorded
+            && l.telemetry.step_start
+        {
+            steps.push((*leg, l.t_ns, l.telemetry.gain_class));
         }
     }
     Ok(steps)

@@ -340,10 +340,10 @@ impl Controller {
                     step_start[i] = self.legs[i].take_sample(&sample, &self.config, self.vision_ok);
                 }
             }
-            if let Some(state) = input.motor[i] {
-                if self.safety.check_motor(leg, &state) {
-                    self.legs[i].motor = Some(state);
-                }
+            if let Some(state) = input.motor[i]
+                && self.safety.check_motor(leg, &state)
+            {
+                self.legs[i].motor = Some(state);
             }
         }
 

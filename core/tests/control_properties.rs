@@ -74,8 +74,8 @@ proptest! {
             }
             for leg in 0..2 {
                 let l = &out.legs[leg];
-                if let Some(g) = previous_gain[leg] {
-                    if g != l.gain_rad {
+                if let Some(g) = previous_gain[leg]
+                    && g != l.gain_rad {
                         changes += 1;
                         prop_assert!(l.step_start, "gain changed from {g} to {} outside a step start", l.gain_rad);
                         let before = reference_angle(g, l.phase_rad);
@@ -86,7 +86,6 @@ proptest! {
                             prop_assert!(exohal_core::angle::wrap_pi(l.phase_rad).abs() < 0.2, "phase at step start {}", l.phase_rad);
                         }
                     }
-                }
                 previous_gain[leg] = Some(l.gain_rad);
             }
             rig.step(&out.commands);

@@ -59,12 +59,12 @@ fn score(spec: &GaitSpec, psi: PsiMode) -> Score {
             (Some(a), Some(b)) if a < PI && b >= PI
         );
         if mid_swing {
-            if let Some((start, true, steps)) = cycle {
-                if start > 5.0 {
-                    cycles += 1;
-                    if steps != 1 {
-                        cycles_without_one_step.push((start, steps));
-                    }
+            if let Some((start, true, steps)) = cycle
+                && start > 5.0
+            {
+                cycles += 1;
+                if steps != 1 {
+                    cycles_without_one_step.push((start, steps));
                 }
             }
             cycle = Some((s.t_s, true, 0));

@@ -8,7 +8,7 @@ use crate::mjpeg::FrameError;
 /// (resized to fit). `width` must be even.
 pub fn to_rgb(yuyv: &[u8], width: u32, height: u32, rgb: &mut Vec<u8>) -> Result<(), FrameError> {
     let expected = width as usize * height as usize * 2;
-    if width % 2 != 0 || yuyv.len() < expected {
+    if !width.is_multiple_of(2) || yuyv.len() < expected {
         return Err(FrameError::Size {
             format: "YUYV",
             len: yuyv.len(),

@@ -252,10 +252,10 @@ pub(crate) fn apply_assist(
     controller: &mut exohal_core::Controller,
     events: &mut crate::record::TickEvents,
 ) {
-    if let Some(settings) = operator.take_assist() {
-        if controller.set_assist(settings).is_ok() {
-            events.assist = Some(settings);
-        }
+    if let Some(settings) = operator.take_assist()
+        && controller.set_assist(settings).is_ok()
+    {
+        events.assist = Some(settings);
     }
 }
 

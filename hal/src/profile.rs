@@ -853,14 +853,14 @@ impl ProfileDocument {
             ("run.fifo_priority", f64::from(run.fifo_priority), 0.0, 99.0),
         ];
         if let Some(live) = &parsed.doc.live {
-            if let Some(address) = &live.address {
-                if address.parse::<std::net::SocketAddr>().is_err() {
-                    return Err(parsed.expected_error(
-                        "live.address",
-                        "an IP address and a port, such as 127.0.0.1:8765",
-                        &format!("{address:?}"),
-                    ));
-                }
+            if let Some(address) = &live.address
+                && address.parse::<std::net::SocketAddr>().is_err()
+            {
+                return Err(parsed.expected_error(
+                    "live.address",
+                    "an IP address and a port, such as 127.0.0.1:8765",
+                    &format!("{address:?}"),
+                ));
             }
             let [low, high] = live.gain_range_rad;
             let max_gain = exohal_core::assist::MAX_GAIN_RAD;

@@ -468,17 +468,17 @@ pub fn run_real_time(
     // acknowledge its release) is kept for the summary.
     // A device that already failed says so again at stop: that is no news.
     for i in 0..2 {
-        if let Err(e) = motor[i].stop() {
-            if run.failures.motor[i].is_none() {
-                run.stop_errors.push(format!("{}: stop: {e}", MOTOR[i]));
-            }
+        if let Err(e) = motor[i].stop()
+            && run.failures.motor[i].is_none()
+        {
+            run.stop_errors.push(format!("{}: stop: {e}", MOTOR[i]));
         }
     }
     for i in 0..2 {
-        if let Err(e) = imu[i].stop() {
-            if run.failures.imu[i].is_none() {
-                run.stop_errors.push(format!("{}: stop: {e}", IMU[i]));
-            }
+        if let Err(e) = imu[i].stop()
+            && run.failures.imu[i].is_none()
+        {
+            run.stop_errors.push(format!("{}: stop: {e}", IMU[i]));
         }
     }
     vision_stop.store(true, Ordering::Relaxed);

@@ -213,17 +213,15 @@ pub fn with_legacy_defaults(toml: &mut String) {
     // Before `assist.decision`, every step was decided by Eq. (10)'s vote.
     // (exohal records the resolved profile whole, `[assist]` included; a
     // profile without one was not written by `exohal run` and is left be.)
-    if let Some(assist) = table.get_mut("assist").and_then(toml::Value::as_table_mut) {
-        if !assist.contains_key("decision") {
-            let paper = exohal_core::assist::DecisionRule::Paper.name();
-            assist.insert("decision".into(), toml::Value::String(paper.into()));
-            changed = true;
-        }
+    if let Some(assist) = table.get_mut("assist").and_then(toml::Value::as_table_mut)
+        && !assist.contains_key("decision")
+    {
+        let paper = exohal_core::assist::DecisionRule::Paper.name();
+        assist.insert("decision".into(), toml::Value::String(paper.into()));
+        changed = true;
     }
-    if changed {
-        if let Ok(text) = toml::to_string(&table) {
-            *toml = text;
-        }
+    if changed && let Ok(text) = toml::to_string(&table) {
+        *toml = text;
     }
 }
 
@@ -471,10 +469,10 @@ impl<R: Read> RecordingReader<R> {
                     self.topics.insert(c.id, c.topic);
                 }
                 mcap::records::Record::Metadata(mut m) => {
-                    if m.name == PROFILE_METADATA {
-                        if let Some(toml) = m.metadata.get_mut("toml") {
-                            with_legacy_defaults(toml);
-                        }
+                    if m.name == PROFILE_METADATA
+                        && let Some(toml) = m.metadata.get_mut("toml")
+                    {
+                        with_legacy_defaults(toml);
                     }
                     self.metadata.insert(m.name, m.metadata);
                 }
@@ -632,14 +630,14 @@ pub fn summary_of(path: &Path) -> Option<Summary> {
         let length =
             usize::try_from(u64::from_le_bytes(section[at + 1..at + 9].try_into().ok()?)).ok()?;
         let body = section.get(at + 9..at + 9 + length)?;
-        if opcode == mcap::records::op::STATISTICS {
-            if let Ok(mcap::records::Record::Statistics(s)) = mcap::parse_record(opcode, body) {
-                return Some(Summary {
-                    messages: s.message_count,
-                    start_ns: s.message_start_time,
-                    end_ns: s.message_end_time,
-                });
-            }
+        if opcode == mcap::records::op::STATISTICS
+            && let Ok(mcap::records::Record::Statistics(s)) = mcap::parse_record(opcode, body)
+        {
+            return Some(Summary {
+                messages: s.message_count,
+                start_ns: s.message_start_time,
+                end_ns: s.message_end_time,
+            });
         }
         at += 9 + length;
     }

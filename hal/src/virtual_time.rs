@@ -197,18 +197,19 @@ pub fn run_virtual(
             }
             Err(e) => run.failures.camera = Some((t_ns, e)),
         }
-        if t_ns >= classifier_free_ns && run.failures.classifier.is_none() {
-            if let Some(frame) = waiting.take() {
-                match classify_guarded(devices.classifier.as_mut(), &frame) {
-                    Ok(c) => {
-                        run.classified += 1;
-                        in_flight.push_back((t_ns + latency_ns, c));
-                    }
-                    Err((e, true)) => run.failures.classifier = Some((t_ns, e)),
-                    Err(_) => run.classifier_errors += 1,
+        if t_ns >= classifier_free_ns
+            && run.failures.classifier.is_none()
+            && let Some(frame) = waiting.take()
+        {
+            match classify_guarded(devices.classifier.as_mut(), &frame) {
+                Ok(c) => {
+                    run.classified += 1;
+                    in_flight.push_back((t_ns + latency_ns, c));
                 }
-                classifier_free_ns = t_ns + latency_ns;
+                Err((e, true)) => run.failures.classifier = Some((t_ns, e)),
+                Err(_) => run.classifier_errors += 1,
             }
+            classifier_free_ns = t_ns + latency_ns;
         }
         delivered.clear();
         while in_flight.front().is_some_and(|(at, _)| *at <= t_ns) {

@@ -88,10 +88,10 @@ pub fn vote(args: &VoteArgs) -> Result<()> {
         if args.errors {
             print!("{}", ErrorTable::measure(&sequences).render());
         }
-        if let Some(fitted) = fit(&sequences) {
-            if args.fit_stub {
-                print!("{}", profile_section(&fitted));
-            }
+        if let Some(fitted) = fit(&sequences)
+            && args.fit_stub
+        {
+            print!("{}", profile_section(&fitted));
         }
         return Ok(());
     }

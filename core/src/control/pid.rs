@@ -207,12 +207,12 @@ impl Pid {
             _ => 0.0,
         };
         let mut rate = self.rate;
-        if let Some((_, y_prev)) = self.previous {
-            if dt > 0.0 {
-                let raw = (position - y_prev) / dt;
-                let alpha = dt / (c.derivative_filter_s + dt);
-                rate += alpha * (raw - rate);
-            }
+        if let Some((_, y_prev)) = self.previous
+            && dt > 0.0
+        {
+            let raw = (position - y_prev) / dt;
+            let alpha = dt / (c.derivative_filter_s + dt);
+            rate += alpha * (raw - rate);
         }
         let error = reference - position;
         let p = c.kp * error;

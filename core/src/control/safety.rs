@@ -1087,11 +1087,11 @@ mod tests {
                     leg: Some(Leg::Left)
                 }));
             }
-            if let Some(tr) = trip {
-                if t >= tr + 200_000_000 {
-                    assert_eq!(out.scale, 0.0);
-                    assert_eq!(out.state, SafetyState::Released);
-                }
+            if let Some(tr) = trip
+                && t >= tr + 200_000_000
+            {
+                assert_eq!(out.scale, 0.0);
+                assert_eq!(out.state, SafetyState::Released);
             }
         }
         assert!(trip.is_some());

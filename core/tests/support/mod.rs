@@ -99,13 +99,13 @@ pub fn generate(spec: &GaitSpec) -> Vec<Sample> {
     let mut stop_iter = stops.iter().peekable();
     let mut standing: Vec<(f64, f64)> = Vec::new();
     while t < spec.duration_s + 5.0 {
-        if let Some(&&(start, len)) = stop_iter.peek() {
-            if t >= start {
-                standing.push((t, t + len));
-                t += len;
-                stop_iter.next();
-                continue;
-            }
+        if let Some(&&(start, len)) = stop_iter.peek()
+            && t >= start
+        {
+            standing.push((t, t + len));
+            t += len;
+            stop_iter.next();
+            continue;
         }
         let period = (1.0 + spec.cycle_scatter * gaussian(&mut rng)) / spec.frequency_hz;
         let amplitude = spec.amplitude_rad * (1.0 + spec.cycle_scatter * gaussian(&mut rng));

@@ -234,18 +234,18 @@ impl Ak60Emulator {
         let id = self.config.driver_id;
         match self.config.firmware {
             Firmware::Servo => {
-                if let Ok((to, command)) = servo::decode_command(frame) {
-                    if to == id {
-                        self.servo_command(command);
-                    }
+                if let Ok((to, command)) = servo::decode_command(frame)
+                    && to == id
+                {
+                    self.servo_command(command);
                 }
                 Vec::new()
             }
             Firmware::MitV3 => {
-                if let Ok((to, command)) = mit::decode_v3(frame, &self.ranges) {
-                    if to == id {
-                        self.set_drive(Drive::Mit(command));
-                    }
+                if let Ok((to, command)) = mit::decode_v3(frame, &self.ranges)
+                    && to == id
+                {
+                    self.set_drive(Drive::Mit(command));
                 }
                 Vec::new()
             }

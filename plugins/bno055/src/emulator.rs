@@ -492,13 +492,13 @@ impl Emulator {
         if self.reset_until_ns.is_some_and(|t| now_ns >= t) {
             self.reset_until_ns = None;
         }
-        if let Some((mode, at)) = self.switching {
-            if now_ns >= at {
-                self.switching = None;
-                self.mode = mode;
-                self.fusion_since_ns = mode.is_fusion().then_some(at);
-                self.refreshed_tick = None;
-            }
+        if let Some((mode, at)) = self.switching
+            && now_ns >= at
+        {
+            self.switching = None;
+            self.mode = mode;
+            self.fusion_since_ns = mode.is_fusion().then_some(at);
+            self.refreshed_tick = None;
         }
         self.pages[0][page0::OPR_MODE as usize] =
             self.switching.map_or(self.mode, |(m, _)| m) as u8;

@@ -485,10 +485,11 @@ fn a_chip_that_is_not_a_bno055_is_refused() {
     let fake = std::thread::spawn(move || {
         let mut buf = [0u8; 64];
         while !s.load(Ordering::Relaxed) {
-            if let Ok(n) = master.read(&mut buf, Duration::from_millis(5)) {
-                if n >= 4 && buf[1] == 0x01 {
-                    let _ = master.write_all(&[0xBB, 0x01, 0x55]);
-                }
+            if let Ok(n) = master.read(&mut buf, Duration::from_millis(5))
+                && n >= 4
+                && buf[1] == 0x01
+            {
+                let _ = master.write_all(&[0xBB, 0x01, 0x55]);
             }
         }
         drop(keep);

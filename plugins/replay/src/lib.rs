@@ -126,10 +126,10 @@ impl Tape {
                 _ => {}
             }
         }
-        if self.eof {
-            if let Some(why) = self.reader.truncated() {
-                self.error.get_or_insert_with(|| why.to_string());
-            }
+        if self.eof
+            && let Some(why) = self.reader.truncated()
+        {
+            self.error.get_or_insert_with(|| why.to_string());
         }
     }
 }

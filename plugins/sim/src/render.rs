@@ -317,7 +317,7 @@ impl Scene {
         let scale = 4.0 + 10.0 * unit(segment_seed ^ 5);
         let (a, b) = if riser { (y, z) } else { (x, y) };
         let grain = noise(segment_seed ^ 6, a * scale, b * scale);
-        let tiles = if (segment_seed >> 8) % 2 == 0 {
+        let tiles = if (segment_seed >> 8).is_multiple_of(2) {
             // Tiles with grout lines.
             let gx = (a * 3.0).fract().abs();
             let gy = (b * 3.0).fract().abs();

@@ -302,14 +302,14 @@ impl Walker {
             self.t_s += dt;
             return;
         }
-        if let Some(stop) = self.config.stops.get(self.stops_done).copied() {
-            if self.distance_m >= stop.at_m {
-                self.stops_done += 1;
-                self.frozen_deg = [self.hip_deg(Leg::Left), self.hip_deg(Leg::Right)];
-                self.standing = Some((self.t_s, self.t_s + stop.duration_s.max(0.0)));
-                self.t_s += dt;
-                return;
-            }
+        if let Some(stop) = self.config.stops.get(self.stops_done).copied()
+            && self.distance_m >= stop.at_m
+        {
+            self.stops_done += 1;
+            self.frozen_deg = [self.hip_deg(Leg::Left), self.hip_deg(Leg::Right)];
+            self.standing = Some((self.t_s, self.t_s + stop.duration_s.max(0.0)));
+            self.t_s += dt;
+            return;
         }
         let terrain = self.strides[0][1].terrain;
         let rate = self.stride_hz(terrain) / self.period_factor;

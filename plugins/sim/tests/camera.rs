@@ -26,11 +26,11 @@ fn frames_come_at_the_frame_rate_with_the_truth_and_pixels_when_rendering() {
             assert_eq!((f.width, f.height, f.data.len()), (0, 0, 0));
             stairs_seen |= f.truth == Some(Terrain::InclineStairs);
         }
-        if k % 100 == 0 {
-            if let Some(f) = rendering.read().unwrap() {
-                assert_eq!((f.width, f.height, f.data.len()), (64, 48, 64 * 48 * 3));
-                assert!(f.truth.is_some());
-            }
+        if k % 100 == 0
+            && let Some(f) = rendering.read().unwrap()
+        {
+            assert_eq!((f.width, f.height, f.data.len()), (64, 48, 64 * 48 * 3));
+            assert!(f.truth.is_some());
         }
     }
     // 30 s at 30 fps, sampled every 10 ms: one frame per 33.3 ms grid slot.
