@@ -5,7 +5,7 @@
 //! over slcan on a pseudo-terminal, and the emulated profile driving two
 //! emulated drives through the real driver, faults included.
 
-mod common;
+use crate::common;
 
 use common::{
     emulated_rejects, exohal, exosuit_section, python, python_has, read_json, succeeded, temp,

@@ -5,7 +5,7 @@
 //! from the file's folder, with older profiles' working-directory paths
 //! still working, with a warning.
 
-mod common;
+use crate::common;
 use common::{exohal_in, read_json, succeeded};
 use std::path::{Path, PathBuf};
 

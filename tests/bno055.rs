@@ -3,7 +3,7 @@
 //! CircuitPython driver, and the `emulated` profile running the whole
 //! controller on the real driver.
 
-mod common;
+use crate::common;
 
 use common::{
     emulated_rejects, exohal, exosuit_section, python, python_has, read_json, succeeded, temp,

@@ -1,7 +1,7 @@
 //! `exohal classify`, `exohal camera list|probe` and the image-folder
 //! camera in a profile, through the CLI.
 
-mod common;
+use crate::common;
 
 use common::{exohal, exosuit_section, read_json, succeeded, temp};
 use std::path::{Path, PathBuf};

@@ -4,7 +4,7 @@
 //! the plumbing; plugins/candle/tests/golden.rs checks the numbers against
 //! PyTorch).
 
-mod common;
+use crate::common;
 use common::{exohal, succeeded};
 
 const WEIGHTS: &str = "plugins/candle/tests/data/resnet/model.pth";
@@ -116,7 +116,7 @@ fn bad_weights_and_metadata_are_named() {
 
 #[test]
 fn the_shipped_model_names_each_sample_on_both_engines() {
-    // The shipped model on the sample pictures (README's example): the fast
+    // The shipped model on the sample pictures (docs/classifier.md's example): the fast
     // engine (the default) and candle's stock path, named as a profile
     // names the keys, agree, and both name each picture's folder (frames
     // tools/terrain_samples.py picked a second away from any change of

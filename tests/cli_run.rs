@@ -3,7 +3,7 @@
 use std::path::PathBuf;
 use std::process::Command;
 
-mod common;
+use crate::common;
 use common::exohal;
 
 fn temp(name: &str) -> PathBuf {

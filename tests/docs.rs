@@ -107,3 +107,150 @@ fn the_equation_table_names_files_and_tests_that_exist() {
         }
     }
 }
+
+/// The workspace's `rust-version` is README's "Rust X.Y", every crate
+/// inherits it, and it is the highest any dependency declares: not lower
+/// (a promise the build breaks) nor higher (a dependency held back for
+/// nothing). Our own code is held to it by clippy's `incompatible_msrv`.
+#[test]
+fn one_rust_version_in_the_workspace_readme_and_dependencies() {
+    let manifest = |path: &Path| -> String { std::fs::read_to_string(path).unwrap() };
+    let workspace = manifest(&Path::new(ROOT).join("Cargo.toml"));
+    let version = workspace
+        .lines()
+        .find_map(|l| l.strip_prefix("rust-version = "))
+        .map(|v| v.trim().trim_matches('"').to_string())
+        .expect("[workspace.package] rust-version");
+    let readme = manifest(&Path::new(ROOT).join("README.md"));
+    assert!(
+        readme.contains(&format!("needs Rust {version} or later")),
+        "README.md does not say Rust {version}"
+    );
+    let members = workspace
+        .lines()
+        .find_map(|l| l.strip_prefix("members = "))
+        .expect("[workspace] members");
+    let members: Vec<&str> = members
+        .trim_matches(['[', ']'])
+        .split(',')
+        .map(|m| m.trim().trim_matches('"'))
+        .collect();
+    assert!(members.len() > 10, "{members:?}");
+    for member in &members {
+        let text = manifest(&Path::new(ROOT).join(member).join("Cargo.toml"));
+        assert!(
+            text.contains("rust-version.workspace = true"),
+            "{member}/Cargo.toml does not inherit the workspace's rust-version"
+        );
+    }
+    let out = std::process::Command::new(env!("CARGO"))
+        .args(["metadata", "--format-version", "1", "--offline"])
+        .current_dir(ROOT)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let metadata: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let ours: Vec<&str> = metadata["workspace_members"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter_map(|m| m.as_str())
+        .collect();
+    let parse = |v: &str| -> Vec<u32> { v.split('.').map(|p| p.parse().unwrap_or(0)).collect() };
+    let highest = metadata["packages"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|p| !ours.contains(&p["id"].as_str().unwrap_or_default()))
+        .filter_map(|p| Some((parse(p["rust_version"].as_str()?), p["name"].as_str()?)))
+        .max()
+        .unwrap();
+    let mut ours_version = parse(&version);
+    ours_version.resize(highest.0.len().max(ours_version.len()), 0);
+    let mut theirs = highest.0.clone();
+    theirs.resize(ours_version.len(), 0);
+    assert_eq!(
+        ours_version, theirs,
+        "the workspace says Rust {version}; the highest a dependency needs is {:?} ({})",
+        highest.0, highest.1
+    );
+}
+
+/// GitHub's anchor for a heading: lower case, punctuation dropped, spaces
+/// as hyphens.
+fn anchor(heading: &str) -> String {
+    heading
+        .trim()
+        .to_lowercase()
+        .chars()
+        .filter(|c| c.is_alphanumeric() || matches!(c, ' ' | '-' | '_'))
+        .map(|c| if c == ' ' { '-' } else { c })
+        .collect()
+}
+
+/// README is the front page (at most 300 lines), and every relative link in
+/// it and in the pages under `docs/` names a file that exists and, with a
+/// `#fragment`, a heading of that file.
+#[test]
+fn readme_is_a_front_page_and_every_link_of_the_docs_resolves() {
+    let root = Path::new(ROOT);
+    let readme = std::fs::read_to_string(root.join("README.md")).unwrap();
+    let lines = readme.lines().count();
+    assert!(
+        lines <= 300,
+        "README.md is {lines} lines: move a part to docs/"
+    );
+    let mut pages = vec![root.join("README.md"), root.join("ARCHITECTURE.md")];
+    for entry in std::fs::read_dir(root.join("docs")).unwrap().flatten() {
+        if entry.path().extension().is_some_and(|e| e == "md") {
+            pages.push(entry.path());
+        }
+    }
+    let headings = |path: &Path| -> Vec<String> {
+        let text = std::fs::read_to_string(path).unwrap_or_default();
+        let mut fenced = false;
+        let mut out = Vec::new();
+        for line in text.lines() {
+            if line.starts_with("```") {
+                fenced = !fenced;
+            } else if !fenced && line.starts_with('#') {
+                out.push(anchor(line.trim_start_matches('#')));
+            }
+        }
+        out
+    };
+    let mut broken = Vec::new();
+    let mut checked = 0;
+    for page in &pages {
+        let text = std::fs::read_to_string(page).unwrap();
+        for (at, _) in text.match_indices("](") {
+            let rest = &text[at + 2..];
+            let Some(end) = rest.find(')') else { continue };
+            let target = &rest[..end];
+            if target.contains("://") || target.starts_with("mailto:") || target.contains(' ') {
+                continue;
+            }
+            let (file, fragment) = target.split_once('#').unwrap_or((target, ""));
+            let file = if file.is_empty() {
+                page.clone()
+            } else {
+                page.parent().unwrap().join(file)
+            };
+            checked += 1;
+            if !file.exists() {
+                broken.push(format!("{}: {target}: no such file", page.display()));
+            } else if !fragment.is_empty()
+                && file.extension().is_some_and(|e| e == "md")
+                && !headings(&file).iter().any(|h| h == fragment)
+            {
+                broken.push(format!("{}: {target}: no such heading", page.display()));
+            }
+        }
+    }
+    assert!(checked > 40, "only {checked} links found");
+    assert!(broken.is_empty(), "{}", broken.join("\n"));
+}

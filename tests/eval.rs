@@ -10,7 +10,7 @@ use exohal_hal::record::{RecordMode, Recorder, TickEvents, TickView};
 use std::f64::consts::TAU;
 use std::path::PathBuf;
 
-mod common;
+use crate::common;
 use common::exohal;
 
 fn temp(name: &str) -> PathBuf {

@@ -18,7 +18,7 @@
 //! SIGTERM release the motors and close the file; after SIGKILL the file
 //! reads up to its last chunk.
 
-mod common;
+use crate::common;
 
 use serde_json::Value;
 use std::collections::BTreeMap;

@@ -115,7 +115,7 @@ impl Plugin for TiltedPlugin {
 use exohal_hal::{Operator, Pacing, run_session};
 use std::path::{Path, PathBuf};
 
-mod common;
+use crate::common;
 
 const ROOT: &str = env!("CARGO_MANIFEST_DIR");
 

@@ -10,7 +10,7 @@
 //! the test says SKIPPED; CI installs it and sets EXOHAL_REQUIRE_PYTHON=1,
 //! which makes that a failure.
 
-mod common;
+use crate::common;
 use common::python;
 use std::process::Command;
 

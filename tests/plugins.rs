@@ -9,7 +9,7 @@ use std::mem::{offset_of, size_of};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
-mod common;
+use crate::common;
 use common::exohal;
 
 /// The library `name` that cargo built for this test run.

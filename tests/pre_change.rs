@@ -9,7 +9,7 @@
 use serde_json::Value;
 use std::path::Path;
 
-mod common;
+use crate::common;
 use common::{exohal, read_json, succeeded};
 
 const FIXTURE: &str = "tests/data/pre-change/short-walk.mcap";

@@ -3,7 +3,7 @@
 //! they use (pyarrow and DuckDB's Python package), and recordings read in
 //! one forward pass (a killed run's file has no summary).
 
-mod common;
+use crate::common;
 use common::{exohal, python, read_json, succeeded};
 use std::path::{Path, PathBuf};
 

@@ -5,7 +5,7 @@
 //! and pictures keep it quick; the shipped model's quality is checked on
 //! the whole simulated protocol (the sim-candle test).
 
-mod common;
+use crate::common;
 use common::{exohal, read_json, succeeded};
 use std::path::{Path, PathBuf};
 

@@ -7,7 +7,7 @@
 
 use std::path::Path;
 
-mod common;
+use crate::common;
 use common::{exohal, python, python_has, read_json, succeeded, temp};
 
 fn data(name: &str) -> String {

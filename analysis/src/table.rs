@@ -1,7 +1,7 @@
 //! `exohal eval --table DIR`: tidy Parquet tables of a study, one row per
 //! scored step (`steps.parquet`) and one per recording (`runs.parquet`),
 //! for pandas, Polars, DuckDB or Spark. Column names and units are in
-//! README ("Tables for a lab's analysis"); classes are the strings `IS`,
+//! docs/recording.md ("Tables for a lab's analysis"); classes are the strings `IS`,
 //! `LG`, `DS`; `file` is the path as the command line gave it (a file
 //! found in a folder: the folder joined with its path inside).
 
