@@ -1,4 +1,5 @@
-//! The command line on simulated and recorded data: `exohal run`, `phase`, `vote`, `eval`, `replay`, `train`, the shipped classifier, the docs.
+//! The command line on simulated and recorded data: `exohal run`, `phase`,
+//! `vote`, `eval`, `replay`, `train`, the shipped classifier, the docs.
 //!
 //! The root integration tests are a few binaries of many modules (one
 //! link each); a new test file joins one of them as a module.

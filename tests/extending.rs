@@ -1,4 +1,5 @@
-//! Extending exohal: plugin libraries through the C ABI, a new built-in device, the run session as a library.
+//! Extending exohal: plugin libraries through the C ABI, a new built-in
+//! device, the run session as a library.
 //!
 //! The root integration tests are a few binaries of many modules (one
 //! link each); a new test file joins one of them as a module.
