@@ -267,6 +267,9 @@ fn inspect_says_why_a_file_is_not_a_plugin() {
         ("README.md".into(), "not a loadable shared library"),
         ("/no/such/libplugin.so".into(), "no such file"),
         (dir.display().to_string(), "is a directory"),
+        // A device never ends: it once filled memory until the host was
+        // killed.
+        ("/dev/zero".into(), "not a regular file"),
         (
             system_library().display().to_string(),
             "exports no `exohal_plugin_descriptor`: not an exohal plugin",

@@ -8,6 +8,7 @@
 
 use object::read::{Object, ObjectSegment, ObjectSymbol};
 use object::{Architecture, BinaryFormat, ObjectKind, SymbolKind};
+use std::io::Read;
 use std::path::Path;
 
 /// The largest library read for the check, bytes.
@@ -19,6 +20,9 @@ pub enum LibraryDefect {
     /// Its metadata could not be read.
     #[error("cannot open: {0}")]
     Open(std::io::Error),
+    /// A device, a FIFO or another file that is not a regular one.
+    #[error("not a regular file (a device, a FIFO or a socket), so no library")]
+    NotAFile,
     /// Larger than any plugin library.
     #[error("{0} bytes: larger than any plugin library ({MAX_LIBRARY_BYTES} bytes at most)")]
     TooLarge(u64),
@@ -136,11 +140,21 @@ fn check_segments(data: &[u8]) -> Result<(), LibraryDefect> {
 /// Checks the library at `path` exporting `entry`; `Err` says what is
 /// wrong with the file, for the load error.
 pub fn check_library(path: &Path, entry: &str) -> Result<(), LibraryDefect> {
-    let length = std::fs::metadata(path).map_err(LibraryDefect::Open)?.len();
+    let metadata = std::fs::metadata(path).map_err(LibraryDefect::Open)?;
+    // Not opened unless a regular file: a FIFO would block the open, and a
+    // device (/dev/zero) reports no length and never ends.
+    if !metadata.is_file() {
+        return Err(LibraryDefect::NotAFile);
+    }
+    let length = metadata.len();
     if length > MAX_LIBRARY_BYTES {
         return Err(LibraryDefect::TooLarge(length));
     }
-    let data = std::fs::read(path).map_err(LibraryDefect::Read)?;
+    // At most the length checked, should the file grow meanwhile.
+    let mut data = Vec::new();
+    std::fs::File::open(path)
+        .and_then(|file| file.take(length).read_to_end(&mut data))
+        .map_err(LibraryDefect::Read)?;
     check_segments(&data)?;
     let file = object::File::parse(&*data).map_err(|source| LibraryDefect::NotElf {
         source,
