@@ -258,7 +258,13 @@ fn the_stub_fit_prints_its_defaults_and_a_profile_runs_with_them() {
     for input in &inputs {
         args.extend(["--input", input.as_str()]);
     }
-    let text = succeeded(&exohal(&args));
+    let out = exohal(&args);
+    let text = succeeded(&out);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !stderr.contains("warning"),
+        "every parameter fitted: {stderr}"
+    );
     assert!(
         text.starts_with("23117 frames, 120 changes of terrain\n"),
         "{text}"
@@ -330,5 +336,41 @@ fn the_stub_fit_prints_its_defaults_and_a_profile_runs_with_them() {
     assert!(
         stderr.contains("no-truth.csv: no frame has a truth"),
         "{stderr}"
+    );
+}
+
+/// A fit on data too thin for some parameters says which it could not fit,
+/// and those keep the defaults: here one steady sequence, always right.
+#[test]
+fn a_fit_on_too_little_says_what_it_could_not_fit() {
+    let always_right = temp("vote", "always-right.csv");
+    let rows: String = (0..200)
+        .map(|k| format!("{:.3},0.02,0.96,0.02,LG\n", f64::from(k) / 30.0))
+        .collect();
+    std::fs::write(&always_right, format!("t_s,IS,LG,DS,truth\n{rows}")).unwrap();
+    let out = exohal(&[
+        "vote",
+        "--fit-stub",
+        "--input",
+        always_right.to_str().unwrap(),
+    ]);
+    let text = succeeded(&out);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("200 frames and 0 changes of terrain say nothing of switch_delay_mean_s")
+            && stderr.contains("confidence_wrong"),
+        "{stderr}"
+    );
+    let section = &text[text.find("[classifier]").expect("a profile section")..];
+    let parsed: toml::Table = section.parse().expect("the section is TOML");
+    let fitted = &parsed["classifier"]["correlated"];
+    let defaults = exohal_stub::CorrelatedConfig::default();
+    assert_eq!(
+        fitted["switch_delay_mean_s"].as_float(),
+        Some(defaults.switch_delay_mean_s)
+    );
+    assert_eq!(
+        fitted["confidence_wrong"]["mean"].as_float(),
+        Some(defaults.confidence_wrong.mean)
     );
 }

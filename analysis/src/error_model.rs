@@ -383,11 +383,43 @@ impl ErrorTable {
     }
 }
 
+impl ErrorTable {
+    /// The parameters these data say nothing of, so that [`fit`] leaves
+    /// them at the defaults (or at no rate): those of the changes of
+    /// terrain without a change, those of wrong answers without a wrong
+    /// frame, a right answer's confidence without a right one.
+    pub fn unfitted(&self) -> Vec<&'static str> {
+        let mut out = Vec::new();
+        if self.changes == 0 {
+            out.extend([
+                "switch_delay_mean_s",
+                "switch_delay_sd_s",
+                "slow_switch_*",
+                "early_*",
+                "late_*",
+            ]);
+        }
+        if self.wrong == 0.0 {
+            out.extend([
+                "wrong_class",
+                "run_mean_s",
+                "confidence_wrong",
+                "truth_share_when_wrong",
+            ]);
+        }
+        if self.frames > 0 && self.wrong == 1.0 {
+            out.push("confidence_right");
+        }
+        out
+    }
+}
+
 /// Rounds to 3 significant digits (what the fit prints and the defaults
 /// hold).
 fn round3(v: f64) -> f64 {
     if v == 0.0 || !v.is_finite() {
-        return v;
+        // A negative zero prints as `-0.0`: zero is zero.
+        return v + 0.0;
     }
     let digits = 2 - v.abs().log10().floor() as i32;
     let scale = 10f64.powi(digits);
@@ -854,14 +886,17 @@ pub fn direct(sequences: &[Sequence]) -> Option<CorrelatedConfig> {
     let (early_onset_per_s, early_fade_s) = fade(&early, defaults.early_fade_s);
     let (late_onset_per_s, late_fade_s) = fade(&late, defaults.late_fade_s);
     // 4. Confidences and what a wrong answer leaves the truth.
-    let moments = |right: bool| {
+    let moments = |right: bool, default: MeanSd| {
         let values: Vec<f64> = sequences
             .iter()
             .flat_map(|s| &s.frames)
             .filter(|f| f.wrong() != right)
             .map(|f| f.confidence)
             .collect();
-        let n = values.len().max(1) as f64;
+        if values.is_empty() {
+            return default;
+        }
+        let n = values.len() as f64;
         let mean = values.iter().sum::<f64>() / n;
         let sd = (values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n).sqrt();
         MeanSd { mean, sd }
@@ -890,8 +925,8 @@ pub fn direct(sequences: &[Sequence]) -> Option<CorrelatedConfig> {
         early_fade_s,
         late_onset_per_s,
         late_fade_s,
-        confidence_right: moments(true),
-        confidence_wrong: moments(false),
+        confidence_right: moments(true, defaults.confidence_right),
+        confidence_wrong: moments(false, defaults.confidence_wrong),
         truth_share_when_wrong,
         level_log_sd,
     })

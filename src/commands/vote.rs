@@ -85,12 +85,23 @@ fn sequences(args: &VoteArgs) -> Result<Vec<Sequence>> {
 pub fn vote(args: &VoteArgs) -> Result<()> {
     if args.errors || args.fit_stub {
         let sequences = sequences(args)?;
+        let table = ErrorTable::measure(&sequences);
         if args.errors {
-            print!("{}", ErrorTable::measure(&sequences).render());
+            print!("{}", table.render());
         }
         if let Some(fitted) = fit(&sequences)
             && args.fit_stub
         {
+            let unfitted = table.unfitted();
+            if !unfitted.is_empty() {
+                eprintln!(
+                    "exohal: warning: {} frames and {} changes of terrain say nothing of {}: \
+                     those are not fitted (defaults, or no rate)",
+                    table.frames,
+                    table.changes,
+                    unfitted.join(", ")
+                );
+            }
             print!("{}", profile_section(&fitted));
         }
         return Ok(());
