@@ -167,7 +167,8 @@ impl CorrelatedConfig {
                 Err(bad(
                     key.into(),
                     &format!("a number in [{lo}, {hi}]"),
-                    v.to_string(),
+                    // Debug: 1e308 as such, not its 309 digits.
+                    format!("{v:?}"),
                 ))
             }
         };
@@ -246,7 +247,7 @@ impl CorrelatedConfig {
                         "a number in (0, {largest:.4}) (a beta distribution on [1/3, 1] of mean {})",
                         c.mean
                     ),
-                    c.sd.to_string(),
+                    format!("{:?}", c.sd),
                 ));
             }
         }
