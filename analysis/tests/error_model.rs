@@ -5,7 +5,7 @@
 
 use exohal_analysis::error_model::{ErrorTable, Outcome, Sequence, fit, replay_model};
 use exohal_analysis::vote::{ZHANG2019_FRAME_RATE_HZ, read_scores};
-use exohal_core::{Terrain, TruthChange, TruthChanges};
+use exohal_core::Terrain;
 use exohal_stub::correlated::show_chance;
 use exohal_stub::{CorrelatedConfig, CorrelatedErrors};
 use std::path::Path;
@@ -65,18 +65,7 @@ fn simulate(
     let frames = (0..(seconds * fps) as u64)
         .map(|k| {
             let t_ns = (k as f64 * frame_ns) as u64;
-            let segment = t_ns / period_ns;
-            let truth = order[segment as usize % 4];
-            let change = |s: u64| TruthChange {
-                index: s as u32 - 1,
-                t_ns: s * period_ns,
-                from: order[(s as usize - 1) % 4],
-                to: order[s as usize % 4],
-            };
-            let changes = TruthChanges {
-                previous: (segment > 0).then(|| change(segment)),
-                next: Some(change(segment + 1)),
-            };
+            let (truth, changes) = exohal_testkit::cyclic_truth(&order, period_ns, t_ns);
             let answer = model.answer(t_ns, truth, Some(&changes));
             let c = model.classification(t_ns, truth, answer);
             Outcome {

@@ -6,8 +6,34 @@
 //! shipped library. Its unit tests hand them to [`replay_fuzz_corpus`],
 //! which runs every committed corpus and crash file of `fuzz/` through them
 //! on stable Rust, without libFuzzer.
+//!
+//! [`cyclic_truth`] is the truth of a course that cycles through terrains,
+//! with the changes a simulated camera annotates, for the stub
+//! classifier's and its fit's tests.
 
+use exohal_core::{Terrain, TruthChange, TruthChanges};
 use std::path::{Path, PathBuf};
+
+/// The truth at `t_ns` of a course that walks `order` over and over, each
+/// terrain for `period_ns`, with the last and the next change as the
+/// simulated camera annotates them: change `s` (from 1) comes at
+/// `s * period_ns`, from `order[s - 1]` to `order[s]` (cyclically), and has
+/// index `s - 1`.
+pub fn cyclic_truth(order: &[Terrain], period_ns: u64, t_ns: u64) -> (Terrain, TruthChanges) {
+    let n = order.len();
+    let segment = t_ns / period_ns;
+    let change = |s: u64| TruthChange {
+        index: (s - 1) as u32,
+        t_ns: s * period_ns,
+        from: order[(s as usize - 1) % n],
+        to: order[s as usize % n],
+    };
+    let changes = TruthChanges {
+        previous: (segment > 0).then(|| change(segment)),
+        next: Some(change(segment + 1)),
+    };
+    (order[segment as usize % n], changes)
+}
 
 /// The body of one fuzz target: it must return for any input (an error is
 /// fine, a panic is a bug).

@@ -548,7 +548,6 @@ impl CorrelatedErrors {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use exohal_core::TruthChange;
 
     const FRAME_NS: u64 = 33_333_333;
 
@@ -571,18 +570,7 @@ mod tests {
         (0..frames)
             .map(|k| {
                 let t_ns = k * FRAME_NS;
-                let segment = t_ns / period_ns;
-                let truth = order[segment as usize % 4];
-                let change = |s: u64| TruthChange {
-                    index: s as u32 - 1,
-                    t_ns: s * period_ns,
-                    from: order[(s as usize - 1) % 4],
-                    to: order[s as usize % 4],
-                };
-                let changes = TruthChanges {
-                    previous: (segment > 0).then(|| change(segment)),
-                    next: Some(change(segment + 1)),
-                };
+                let (truth, changes) = exohal_testkit::cyclic_truth(&order, period_ns, t_ns);
                 (truth, model.answer(t_ns, truth, Some(&changes)))
             })
             .collect()

@@ -2,7 +2,7 @@
 //! every chance stays in [0, 1] and every answer is a classification a
 //! network could give; a bad parameter is refused by its key.
 
-use exohal_core::{Terrain, TruthChange, TruthChanges};
+use exohal_core::Terrain;
 use exohal_stub::correlated::{
     CorrelatedConfig, CorrelatedErrors, MAX_DURATION_S, MAX_ONSET_PER_S, MeanSd, show_chance,
 };
@@ -91,18 +91,7 @@ proptest! {
         let period_ns = (period_s * 1e9) as u64;
         for k in 0..600u64 {
             let t_ns = k * frame_ms * 1_000_000;
-            let segment = t_ns / period_ns;
-            let truth = order[segment as usize % 3];
-            let change = |s: u64| TruthChange {
-                index: s as u32,
-                t_ns: s * period_ns,
-                from: order[(s as usize + 2) % 3],
-                to: order[s as usize % 3],
-            };
-            let changes = TruthChanges {
-                previous: (segment > 0).then(|| change(segment)),
-                next: Some(change(segment + 1)),
-            };
+            let (truth, changes) = exohal_testkit::cyclic_truth(&order, period_ns, t_ns);
             let a = model.answer(t_ns, truth, Some(&changes));
             let c = model.classification(t_ns, truth, a);
             let confidence = f64::from(c.confidence);
