@@ -89,8 +89,8 @@ pub fn vote(args: &VoteArgs) -> Result<()> {
         if args.errors {
             print!("{}", table.render());
         }
-        if let Some(fitted) = fit(&sequences)
-            && args.fit_stub
+        if args.fit_stub
+            && let Some(fitted) = fit(&sequences)
         {
             let unfitted = table.unfitted();
             if !unfitted.is_empty() {
