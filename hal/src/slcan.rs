@@ -390,6 +390,10 @@ mod tests {
     fn opens_sends_and_receives_through_an_adapter_on_a_pseudo_terminal() {
         let (mut master, keep) = pty_pair().unwrap();
         let path = master.slave_path().to_string();
+        // The adapter keeps its side open until the client is done: a
+        // master closed while the client's write drains makes `tcdrain`
+        // fail with EIO, which CI once hit.
+        let (client_done, wait_for_client) = std::sync::mpsc::channel::<()>();
         let adapter = std::thread::spawn(move || {
             let mut seen = Vec::new();
             let mut line = Vec::new();
@@ -416,6 +420,7 @@ mod tests {
                     seen.push(text);
                 }
             }
+            let _ = wait_for_client.recv_timeout(Duration::from_secs(3));
             drop(keep);
             seen
         });
@@ -425,6 +430,7 @@ mod tests {
         assert_eq!(got.id(), 0x2903);
         bus.send(&CanFrame::new(0x001, false, &[0xFF; 8]).unwrap())
             .unwrap();
+        client_done.send(()).unwrap();
         let seen = adapter.join().unwrap();
         assert_eq!(seen, ["C", "S8", "O", "t0018FFFFFFFFFFFFFFFF"]);
     }
