@@ -1,15 +1,9 @@
-//! exohal: the command-line tool's library half. The binary in `main.rs` is
-//! a thin clap front over these modules, so tests and fuzz targets call the
-//! same code the CLI runs.
+//! exohal: the command-line tool's library half, what the binary, the
+//! tests and the fuzz targets share: the built-in plugins ([`builtin`]) and
+//! the fuzz bodies that need them. Everything else a command does lives in
+//! the crate of its subject; `src/commands/` is each command's arguments
+//! and what it prints.
 
-pub mod ak60_cli;
-pub mod bno055_cli;
 pub mod builtin;
-pub mod camera_cli;
-pub mod dataset;
 #[cfg(any(test, feature = "fuzzing"))]
 pub mod fuzz;
-pub mod input;
-pub mod phase_csv;
-pub mod plugins_cli;
-pub mod train_cli;

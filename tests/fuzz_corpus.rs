@@ -21,6 +21,7 @@ fn every_fuzz_target_is_replayed_by_the_crate_of_its_parser() {
     let modules = [
         ("exohal::fuzz", "src/fuzz.rs"),
         ("exohal_hal::dynamic::fuzz", "hal/src/dynamic/fuzz.rs"),
+        ("exohal_analysis::fuzz", "analysis/src/fuzz.rs"),
         ("exohal_ak60::fuzz", "plugins/ak60/src/fuzz.rs"),
         ("exohal_bno055::fuzz", "plugins/bno055/src/fuzz.rs"),
         ("exohal_c920::fuzz", "plugins/c920/src/fuzz.rs"),

@@ -27,6 +27,7 @@
 
 use crate::error::AnalysisError;
 use crate::sparc::sparc;
+use exohal_core::confusion::precision;
 use exohal_core::{LegTelemetry, MotorCommand, Terrain, TickOutput};
 use exohal_hal::StepScorer;
 use exohal_hal::record::TickMessage;
@@ -248,10 +249,6 @@ pub struct StepRow {
     pub peak_swing_velocity_rad_s: Option<f64>,
     /// SPARC of |hip angular velocity| over the stride.
     pub sparc: Option<f64>,
-}
-
-fn precision(confusion: &[[u64; 3]; 3]) -> [Option<f64>; 3] {
-    exohal_hal::report::precision_of(confusion)
 }
 
 fn mean(values: &[f64]) -> Option<f64> {

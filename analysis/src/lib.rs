@@ -1,7 +1,10 @@
 //! # exohal-analysis
 //!
 //! What a recording says once the run is over, as the paper measures it:
-//! [`eval`] (per-step precision with the confusion matrix, transition
+//! [`classify`] (a classifier plugin over a folder of pictures, `exohal
+//! classify`), [`phase`] (the gait-phase estimator over a recorded hip angle, `exohal
+//! phase`), [`vote`] (the decision stage over a classifier's per-frame
+//! outputs, `exohal vote`), [`eval`] (per-step precision with the confusion matrix, transition
 //! accuracy, per-frame precision, per segment the steps, cadence, peak
 //! swing velocity and [`sparc`], and with gas-analyser data the net
 //! metabolic power and cost of transport), [`study`] (many recordings, each
@@ -12,9 +15,13 @@
 //! Everything reads a recording forward once, whatever its length;
 //! [`error::AnalysisError`] says why something could not be analysed.
 
+pub mod classify;
 pub mod error;
 pub mod error_model;
 pub mod eval;
+#[cfg(any(test, feature = "fuzzing"))]
+pub mod fuzz;
+pub mod phase;
 pub mod plots;
 pub mod replay;
 pub mod sparc;

@@ -4,7 +4,7 @@
 
 use crate::error::AnalysisError;
 use crate::eval::{Evaluation, Series, StepRow, evaluate};
-use exohal_core::Terrain;
+use exohal_core::confusion::precision;
 use exohal_hal::recording::{Pixels, RecordingReader};
 use exohal_hal::report::{Transition, by_class, percent};
 use serde::Serialize;
@@ -229,12 +229,6 @@ pub fn pool(evaluations: &[&Evaluation]) -> Pooled {
             entry.2 += t.after * t.count as f64;
         }
     }
-    let precision = |m: &[[u64; 3]; 3]| -> [Option<f64>; 3] {
-        std::array::from_fn(|k| {
-            let decided: u64 = (0..3).map(|t| m[t][k]).sum();
-            (decided > 0).then(|| m[k][k] as f64 / decided as f64)
-        })
-    };
     Pooled {
         files: evaluations.len(),
         duration_s,
@@ -318,18 +312,7 @@ pub fn render(
         percent(p["LG"]),
         percent(p["DS"])
     );
-    let _ = writeln!(s, "confusion (rows truth, columns decided; IS LG DS):");
-    for t in Terrain::ALL {
-        let row = pooled.confusion[t.index()];
-        let _ = writeln!(
-            s,
-            "  {}  {:>6} {:>6} {:>6}",
-            t.abbreviation(),
-            row[0],
-            row[1],
-            row[2]
-        );
-    }
+    exohal_core::confusion::render(&mut s, &pooled.confusion, "decided", "  ");
     if !pooled.transition_accuracy.is_empty() {
         let _ = writeln!(s, "transitions (accuracy on the step before / after):");
         for (kind, t) in &pooled.transition_accuracy {

@@ -617,7 +617,7 @@ pub fn score(
         return None;
     }
     let share = |right: u64, of: u64| (of > 0).then(|| right as f64 / of as f64);
-    let precision = exohal_hal::report::by_class(exohal_hal::report::precision_of(&confusion));
+    let precision = exohal_hal::report::by_class(exohal_core::confusion::precision(&confusion));
     Some(VoteScore {
         scored: total,
         precision,
@@ -702,7 +702,7 @@ fn render_score(s: &mut String, name: &str, score: &VoteScore) {
         percent(score.precision["LG"]),
         percent(score.precision["DS"]),
     );
-    exohal_hal::report::render_confusion(s, &score.confusion, "    ");
+    exohal_core::confusion::render(s, &score.confusion, "decided", "    ");
 }
 
 #[cfg(test)]

@@ -25,6 +25,7 @@
 pub mod angle;
 pub mod assist;
 pub mod config;
+pub mod confusion;
 pub mod control;
 pub mod controller;
 pub mod device;

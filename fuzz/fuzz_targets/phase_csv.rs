@@ -1,4 +1,4 @@
 #![no_main]
 use libfuzzer_sys::fuzz_target;
 
-fuzz_target!(|data: &[u8]| exohal::fuzz::phase_csv(data));
+fuzz_target!(|data: &[u8]| exohal_analysis::fuzz::phase_csv(data));

@@ -18,6 +18,7 @@ pub mod clock;
 pub mod devices;
 pub mod dynamic;
 pub mod inject;
+pub mod input;
 pub mod operator;
 pub mod params;
 pub mod plugin;

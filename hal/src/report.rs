@@ -34,28 +34,6 @@ pub struct StepReport {
     pub transition_accuracy: BTreeMap<String, Transition>,
 }
 
-pub use crate::score::precision_of;
-
-/// Writes `confusion[truth][decided]`: its heading two spaces less indented
-/// than `indent`, then a row per true class starting with `indent`.
-pub fn render_confusion(s: &mut String, confusion: &[[u64; 3]; 3], indent: &str) {
-    let heading = &indent[indent.len().min(2)..];
-    let _ = writeln!(
-        s,
-        "{heading}confusion (rows truth, columns decided; IS LG DS):"
-    );
-    for (t, row) in Terrain::ALL.iter().zip(confusion) {
-        let _ = writeln!(
-            s,
-            "{indent}{} {:>6} {:>6} {:>6}",
-            t.abbreviation(),
-            row[0],
-            row[1],
-            row[2]
-        );
-    }
-}
-
 /// A share as a percentage, `-` when there is none.
 pub fn percent(p: Option<f64>) -> String {
     p.map_or("-".to_string(), |p| format!("{:.1} %", 100.0 * p))
@@ -140,7 +118,7 @@ impl StepReport {
             percent(p[1]),
             percent(p[2])
         );
-        render_confusion(s, &self.confusion, "  ");
+        exohal_core::confusion::render(s, &self.confusion, "decided", "  ");
         let _ = writeln!(s, "transitions (accuracy on the step before / after):");
         for (kind, t) in &self.transition_accuracy {
             let _ = writeln!(

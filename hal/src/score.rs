@@ -82,15 +82,6 @@ struct OpenStep {
     landed_on: Option<Terrain>,
 }
 
-/// Per-class precision, Eq. (11): `TP / (TP + FP)` from
-/// `confusion[truth][decided]`; None for a class never decided.
-pub fn precision_of(confusion: &[[u64; 3]; 3]) -> [Option<f64>; 3] {
-    std::array::from_fn(|d| {
-        let decided: u64 = (0..3).map(|t| confusion[t][d]).sum();
-        (decided > 0).then(|| confusion[d][d] as f64 / decided as f64)
-    })
-}
-
 /// Accumulates the score tick by tick.
 #[derive(Clone, Debug, Default)]
 pub struct StepScorer {
@@ -191,7 +182,7 @@ impl StepScorer {
             confusion[s.truth.index()][s.decided.index()] += 1;
             steps[s.leg.index()] += 1;
         }
-        let precision = precision_of(&confusion);
+        let precision = exohal_core::confusion::precision(&confusion);
         use Terrain::{DeclineStairs as DS, InclineStairs as IS, LevelGround as LG};
         let transitions = [(LG, IS), (IS, LG), (LG, DS), (DS, LG)]
             .into_iter()

@@ -4,7 +4,9 @@
 use super::{parse_driver_id, parse_leg, profiles_dir};
 use anyhow::{Context, Result};
 use clap::Subcommand;
-use exohal::input::{LineCapped, MAX_LINE_BYTES};
+use exohal_ak60::firmware::{ControlMode, MitFraming};
+use exohal_ak60::{candump, probe};
+use exohal_hal::input::{LineCapped, MAX_LINE_BYTES};
 use std::fs::File;
 use std::io::{self, BufReader, BufWriter, Write};
 use std::path::PathBuf;
@@ -28,8 +30,8 @@ pub enum Ak60Command {
         motor: exohal_core::Leg,
         /// How standard (11-bit) frames are read: servo (they are not the
         /// motor's; the default) or mit (legacy MIT).
-        #[arg(long, value_parser = parse_ak60_mode)]
-        mode: Option<exohal::ak60_cli::Mode>,
+        #[arg(long, value_parser = ControlMode::parse)]
+        mode: Option<ControlMode>,
         /// Which shaft the servo feedback's position is of (firmware
         /// differs): output (the default) or rotor.
         #[arg(long, value_parser = exohal_ak60::plugin::parse_position_side)]
@@ -48,11 +50,11 @@ pub enum Ak60Command {
     /// special=enter|exit|zero (legacy firmware).
     Encode {
         /// servo or mit.
-        #[arg(long, value_parser = parse_ak60_mode)]
-        mode: exohal::ak60_cli::Mode,
+        #[arg(long, value_parser = ControlMode::parse)]
+        mode: ControlMode,
         /// MIT framing: legacy (V1.x, V2) or v3.
-        #[arg(long, default_value = "legacy", value_parser = parse_mit_firmware)]
-        firmware: exohal::ak60_cli::MitFirmware,
+        #[arg(long, default_value = "legacy", value_parser = MitFraming::parse)]
+        firmware: MitFraming,
         /// The driver id, 0-255 (decimal, or hex as 0x68).
         #[arg(long, value_parser = parse_driver_id)]
         id: u8,
@@ -71,11 +73,11 @@ pub enum Ak60Command {
         #[arg(long, value_parser = parse_driver_id)]
         id: u8,
         /// servo or mit.
-        #[arg(long, default_value = "servo", value_parser = parse_ak60_mode)]
-        mode: exohal::ak60_cli::Mode,
+        #[arg(long, default_value = "servo", value_parser = ControlMode::parse)]
+        mode: ControlMode,
         /// MIT framing: legacy (V1.x, V2) or v3.
-        #[arg(long, default_value = "legacy", value_parser = parse_mit_firmware)]
-        firmware: exohal::ak60_cli::MitFirmware,
+        #[arg(long, default_value = "legacy", value_parser = MitFraming::parse)]
+        firmware: MitFraming,
         /// Which shaft the servo feedback's position is of: output or rotor.
         #[arg(long, default_value = "output", value_parser = exohal_ak60::plugin::parse_position_side)]
         position_side: exohal_ak60::servo::PositionSide,
@@ -91,22 +93,6 @@ pub enum Ak60Command {
     },
 }
 
-pub fn parse_ak60_mode(s: &str) -> Result<exohal::ak60_cli::Mode, String> {
-    match s {
-        "servo" => Ok(exohal::ak60_cli::Mode::Servo),
-        "mit" => Ok(exohal::ak60_cli::Mode::Mit),
-        other => Err(format!("{other:?}: expected servo or mit")),
-    }
-}
-
-pub fn parse_mit_firmware(s: &str) -> Result<exohal::ak60_cli::MitFirmware, String> {
-    match s {
-        "legacy" => Ok(exohal::ak60_cli::MitFirmware::Legacy),
-        "v3" => Ok(exohal::ak60_cli::MitFirmware::V3),
-        other => Err(format!("{other:?}: expected legacy or v3")),
-    }
-}
-
 pub fn ak60(command: &Ak60Command) -> Result<()> {
     match command {
         Ak60Command::Decode {
@@ -119,10 +105,10 @@ pub fn ak60(command: &Ak60Command) -> Result<()> {
         } => {
             let mut options = match profile {
                 Some(spec) => {
-                    exohal::ak60_cli::options_from_profile(spec, *motor, profiles_dir().as_deref())
+                    candump::options_from_profile(spec, *motor, profiles_dir().as_deref())
                         .map_err(anyhow::Error::msg)?
                 }
-                None => exohal::ak60_cli::DecodeOptions::default(),
+                None => candump::DecodeOptions::default(),
             };
             options.mode = mode.unwrap_or(options.mode);
             options.position_side = position_side.unwrap_or(options.position_side);
@@ -136,7 +122,7 @@ pub fn ak60(command: &Ak60Command) -> Result<()> {
             };
             let input = BufReader::new(LineCapped::new(input, MAX_LINE_BYTES));
             let mut out = BufWriter::new(io::stdout().lock());
-            let counts = exohal::ak60_cli::decode(input, &mut out, &mut io::stderr(), &options)
+            let counts = candump::decode(input, &mut out, &mut io::stderr(), &options)
                 .with_context(|| format!("{}", file.display()))?;
             out.flush()?;
             eprintln!(
@@ -153,8 +139,8 @@ pub fn ak60(command: &Ak60Command) -> Result<()> {
             id,
             fields,
         } => {
-            let frame = exohal::ak60_cli::encode(*mode, *firmware, *id, fields)
-                .map_err(anyhow::Error::msg)?;
+            let frame =
+                candump::encode(*mode, *firmware, *id, fields).map_err(anyhow::Error::msg)?;
             println!("{}", exohal_hal::can::format_candump(&frame));
             Ok(())
         }
@@ -168,7 +154,7 @@ pub fn ak60(command: &Ak60Command) -> Result<()> {
             bitrate,
             json,
         } => {
-            let report = exohal::ak60_cli::probe(&exohal::ak60_cli::ProbeOptions {
+            let report = probe::probe(&probe::ProbeOptions {
                 bus: bus.clone(),
                 id: *id,
                 mode: *mode,

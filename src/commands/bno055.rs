@@ -43,7 +43,7 @@ pub fn bno055(command: &Bno055Command) -> Result<()> {
         fusion,
         save_calibration,
     } = command;
-    let report = exohal::bno055_cli::probe(
+    let report = exohal_bno055::probe::probe(
         port,
         *fusion,
         (*samples).max(1),
@@ -52,7 +52,7 @@ pub fn bno055(command: &Bno055Command) -> Result<()> {
     if *json {
         println!("{}", serde_json::to_string_pretty(&report)?);
     } else {
-        print!("{}", exohal::bno055_cli::describe(&report));
+        print!("{}", exohal_bno055::probe::describe(&report));
     }
     if !report.self_test.passed {
         anyhow::bail!("self-test failed: {}", report.self_test.failed.join(", "));

@@ -40,7 +40,7 @@ pub enum CameraCommand {
 pub fn camera(command: &CameraCommand) -> Result<()> {
     match command {
         CameraCommand::List { json } => {
-            println!("{}", exohal::camera_cli::list(*json));
+            println!("{}", exohal_c920::probe::list(*json));
             Ok(())
         }
         CameraCommand::Probe {
@@ -52,9 +52,9 @@ pub fn camera(command: &CameraCommand) -> Result<()> {
             seconds,
             json,
         } => {
-            let request = exohal::camera_cli::request(format, *width, *height, *fps)
+            let request = exohal_c920::probe::request(format, *width, *height, *fps)
                 .map_err(anyhow::Error::msg)?;
-            let report = exohal::camera_cli::probe(device, request, *seconds)
+            let report = exohal_c920::probe::probe(device, request, *seconds)
                 .map_err(|e| anyhow::anyhow!("{e}"))?;
             if *json {
                 println!("{}", serde_json::to_string(&report)?);

@@ -29,9 +29,9 @@ pub struct ClassifyArgs {
 
 pub fn classify(args: &ClassifyArgs) -> Result<()> {
     let registry = exohal::builtin::registry();
-    let doc = exohal::camera_cli::classify(
+    let doc = exohal_analysis::classify::classify(
         &registry,
-        &exohal::camera_cli::ClassifyOptions {
+        &exohal_analysis::classify::ClassifyOptions {
             plugin: &args.classifier,
             sets: &args.sets,
             images: &args.images,
@@ -51,7 +51,7 @@ pub fn classify(args: &ClassifyArgs) -> Result<()> {
     if args.json {
         println!("{}", serde_json::to_string(&doc)?);
     } else {
-        println!("{}", exohal::camera_cli::classify_text(&doc));
+        println!("{}", exohal_analysis::classify::classify_text(&doc));
     }
     Ok(())
 }

@@ -44,7 +44,7 @@ pub fn dataset(command: &DatasetCommand) -> Result<()> {
     };
     let bar = indicatif::ProgressBar::new(per_class * 3);
     let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
-    exohal::dataset::synth(out, *per_class, &config, threads, &|| bar.inc(1))
+    exohal_sim::synth::write_dataset(out, *per_class, &config, threads, &|| bar.inc(1))
         .map_err(anyhow::Error::msg)?;
     bar.finish_and_clear();
     println!(

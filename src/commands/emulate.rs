@@ -75,13 +75,9 @@ pub struct EmulateBno055Args {
 }
 
 pub fn emulate_ak60(args: &EmulateAk60Args) -> Result<()> {
-    use exohal_ak60::emulator::{Ak60Emulator, EmulatorConfig, Firmware};
-    let firmware = match args.mode.as_str() {
-        "servo" => Firmware::Servo,
-        "mit" => Firmware::MitLegacy,
-        "mit-v3" => Firmware::MitV3,
-        other => anyhow::bail!("--mode {other:?}: expected servo, mit or mit-v3"),
-    };
+    use exohal_ak60::emulator::{Ak60Emulator, EmulatorConfig};
+    use exohal_ak60::firmware::Firmware;
+    let firmware = Firmware::parse(&args.mode).map_err(|e| anyhow::anyhow!("--mode {e}"))?;
     use exohal_ak60::faults::DriveFaults;
     let faults = DriveFaults::parse(&args.faults)?;
     for warning in DriveFaults::old_spellings(&args.faults) {
@@ -117,6 +113,7 @@ pub fn emulate_ak60(args: &EmulateAk60Args) -> Result<()> {
 }
 
 pub fn emulate(command: &EmulateCommand) -> Result<()> {
+    use exohal_bno055::emulator::{BodyHip, Emulator, EmulatorConfig, Faults, serve};
     let args = match command {
         EmulateCommand::Bno055(args) => args,
         EmulateCommand::Ak60(args) => return emulate_ak60(args),
@@ -132,13 +129,36 @@ pub fn emulate(command: &EmulateCommand) -> Result<()> {
         args.tilt_deg.to_radians(),
     )
     .map_err(|m| anyhow::anyhow!("--up-axis, --forward-axis: {m}"))?;
+    let faults = Faults::parse(&args.faults).map_err(|e| anyhow::anyhow!("{e}"))?;
     let stop = Arc::new(AtomicBool::new(false));
     super::stop_on_signals(stop.clone())?;
-    let options = exohal::bno055_cli::EmulateOptions {
-        faults: args.faults.clone(),
-        seed: args.seed,
-        leg: args.leg,
-        mounting,
+    let (master, keep) = exohal_hal::serial::pty_pair()
+        .map_err(|e| anyhow::anyhow!("cannot open a pseudo-terminal: {e}"))?;
+    let path = master.slave_path().to_string();
+    println!("{path}");
+    io::stdout().flush()?;
+    let described = if faults == Faults::default() {
+        "no faults".to_string()
+    } else {
+        format!("faults {}", args.faults.join(", "))
     };
-    exohal::bno055_cli::emulate(&options, &mut io::stdout(), stop).map_err(anyhow::Error::msg)
+    eprintln!(
+        "BNO055 emulator (UART, 115200 8N1) on {path}: the {} hip of the simulated walker on the paper's protocol, seed {}, {described}. Ctrl-C stops.",
+        args.leg, args.seed
+    );
+    let hip = BodyHip {
+        body: Arc::new(exohal_sim::WallClockBody::paper(args.seed)),
+        leg: args.leg,
+    };
+    let emulator = Emulator::new(
+        EmulatorConfig {
+            mounting,
+            heading_rad: 0.5,
+            seed: args.seed,
+            faults,
+            fault_clock: None,
+        },
+        Box::new(hip),
+    );
+    serve(master, keep, emulator, stop).map_err(|e| anyhow::anyhow!("{path}: {e}"))
 }

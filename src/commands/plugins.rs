@@ -25,9 +25,9 @@ pub fn plugins(command: &PluginsCommand) -> Result<()> {
     if let PluginsCommand::Inspect { file, json } = command {
         let plugin = exohal_hal::dynamic::load(file)?;
         let text = if *json {
-            serde_json::to_string_pretty(&exohal::plugins_cli::manifest_json(&plugin))?
+            serde_json::to_string_pretty(&exohal_hal::dynamic::manifest_json(&plugin))?
         } else {
-            exohal::plugins_cli::manifest_text(&plugin)
+            exohal_hal::dynamic::manifest_text(&plugin)
         };
         println!("{text}");
         return Ok(());

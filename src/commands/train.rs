@@ -3,7 +3,10 @@
 
 use anyhow::{Context, Result};
 use clap::Args;
-use std::path::PathBuf;
+use exohal_candle::train::{EpochRecord, Observer, TrainConfig, TrainReport};
+use exohal_hal::report::percent;
+use indicatif::{ProgressBar, ProgressStyle};
+use std::path::{Path, PathBuf};
 
 #[derive(Args)]
 pub struct TrainArgs {
@@ -123,7 +126,7 @@ pub fn train(args: &TrainArgs) -> Result<()> {
         .checkpoint
         .clone()
         .unwrap_or_else(|| exohal_candle::train::default_checkpoint_dir(&args.out));
-    let report = exohal::train_cli::train(
+    let report = train_and_print(
         &args.data,
         args.index.as_deref(),
         &args.out,
@@ -137,4 +140,118 @@ pub fn train(args: &TrainArgs) -> Result<()> {
         std::fs::write(path, text + "\n").with_context(|| path.display().to_string())?;
     }
     Ok(())
+}
+
+/// Progress on stderr (bars only on a terminal), figures on stdout.
+struct Terminal {
+    bar: Option<ProgressBar>,
+}
+
+impl Observer for Terminal {
+    fn epoch_started(&mut self, epoch: usize, epochs: usize, batches: usize) {
+        let bar = ProgressBar::new(batches as u64);
+        bar.set_style(
+            ProgressStyle::with_template(
+                "epoch {prefix} [{bar:30}] {pos}/{len} batches {msg} ({elapsed}, {eta} left)",
+            )
+            .unwrap_or_else(|_| ProgressStyle::default_bar())
+            .progress_chars("=> "),
+        );
+        bar.set_prefix(format!("{epoch}/{epochs}"));
+        self.bar = Some(bar);
+    }
+
+    fn batch_done(&mut self, loss: f64) {
+        if let Some(bar) = &self.bar {
+            bar.set_message(format!("loss {loss:.3}"));
+            bar.inc(1);
+        }
+    }
+
+    fn epoch_done(&mut self, r: &EpochRecord) {
+        if let Some(bar) = self.bar.take() {
+            bar.finish_and_clear();
+        }
+        let validation = match (r.validation_accuracy, r.validation_loss) {
+            (Some(a), Some(l)) => format!("validation loss {l:.3} accuracy {:.1} %", 100.0 * a),
+            _ => "no validation set".into(),
+        };
+        println!(
+            "epoch {:>3}  lr {:.0e}  train loss {:.3} accuracy {:.1} %  {validation}  {:.1} s",
+            r.epoch,
+            r.lr,
+            r.train_loss,
+            100.0 * r.train_accuracy,
+            r.seconds
+        );
+    }
+
+    fn note(&mut self, text: &str) {
+        println!("{text}");
+    }
+}
+
+/// Trains on the CPU with `config` and prints the report.
+fn train_and_print(
+    data: &Path,
+    index: Option<&Path>,
+    out: &Path,
+    checkpoint: &Path,
+    resume: bool,
+    config: &TrainConfig,
+) -> Result<TrainReport, String> {
+    println!(
+        "ResNet-18 width {}, {}x{} input, batch {}, Adam lr {} x{} every {} epochs, {} epochs, seed {}",
+        config.width,
+        config.input_size,
+        config.input_size,
+        config.batch,
+        config.adam.lr,
+        config.lr_gamma,
+        config.lr_step_epochs,
+        config.epochs,
+        config.seed
+    );
+    let mut terminal = Terminal { bar: None };
+    let device = exohal_candle::train::Device::Cpu;
+    let report = exohal_candle::train::train(
+        data,
+        index,
+        out,
+        checkpoint,
+        resume,
+        config,
+        &device,
+        &mut terminal,
+    )
+    .map_err(|e| e.to_string())?;
+    print!("{}", render(&report));
+    Ok(report)
+}
+
+/// The end of the report as text.
+fn render(report: &TrainReport) -> String {
+    let mut text = format!(
+        "kept epoch {} -> {} (metadata {})\n",
+        report.kept_epoch,
+        report.model.display(),
+        report.metadata.display()
+    );
+    if report.test_images == 0 {
+        text.push_str("no test set (--split gave it no images)\n");
+        return text;
+    }
+    text.push_str(&format!(
+        "test set, {} images, through the classifier plugin's path: accuracy {}\n",
+        report.test_images,
+        percent(report.test_accuracy)
+    ));
+    exohal_core::confusion::render(&mut text, &report.test_confusion, "decided", "  ");
+    text.push_str(&format!(
+        "precision: IS {}, LG {}, DS {}\n",
+        percent(report.test_precision["IS"]),
+        percent(report.test_precision["LG"]),
+        percent(report.test_precision["DS"])
+    ));
+    text
 }

@@ -17,6 +17,7 @@
 //! `device` (a device made by a library, behind the core traits) and this
 //! one (loading, and the plugin the registry holds).
 
+mod describe;
 mod descriptor;
 mod device;
 mod elf;
@@ -24,6 +25,7 @@ mod elf;
 pub mod fuzz;
 mod memory;
 
+pub use describe::{manifest_json, manifest_text};
 pub use descriptor::{
     DeclaredParam, DescriptorError, MAX_FLOATS, MAX_NAME_LEN, MAX_PARAMS, MAX_TEXT_LEN, Manifest,
     check_params, read_descriptor,

@@ -10,8 +10,9 @@
 //!     cargo bench -p exohal-ak60 --bench slcan
 
 use exohal_ak60::driver::{DriverConfig, classify, command_frame};
-use exohal_ak60::emulator::{Ak60Emulator, EmulatorConfig, Firmware};
+use exohal_ak60::emulator::{Ak60Emulator, EmulatorConfig};
 use exohal_ak60::faults::DriveFaults;
+use exohal_ak60::firmware::Firmware;
 use exohal_ak60::mit::{MitRanges, Special, encode_special};
 use exohal_ak60::slcan_server::serve;
 use exohal_core::MotorCommand;

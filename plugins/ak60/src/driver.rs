@@ -19,7 +19,7 @@
 //!   every [`MotorState`] for the supervisor, and while the drive reports an
 //!   error the driver sends releases whatever it is asked.
 
-use crate::emulator::Firmware;
+use crate::firmware::Firmware;
 use crate::mit::{self, MitCommand, MitRanges, Special, TemperatureByte};
 use crate::servo::{self, MotorErrorCode, PositionSide, ServoCommand};
 use exohal_core::{

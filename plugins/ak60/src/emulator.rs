@@ -10,31 +10,10 @@
 //! answers each command, on identifier 0 or with 6 bytes if asked to (the
 //! quirks of old firmware).
 
+use crate::firmware::Firmware;
 use crate::mit::{self, MitCommand, MitRanges, MitReply, Special, TemperatureByte};
 use crate::servo::{self, MotorErrorCode, PositionSide, ServoCommand, ServoFeedback};
 use exohal_hal::can::CanFrame;
-
-/// Which firmware the emulated drive runs.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Firmware {
-    /// Servo mode (the default).
-    Servo,
-    /// MIT mode, V1.x/V2 framing.
-    MitLegacy,
-    /// MIT mode, V3 framing.
-    MitV3,
-}
-
-impl Firmware {
-    /// The MIT ranges this firmware ships with: the AKA V3 manual's for V3,
-    /// the driver manual V1.0.18's otherwise.
-    pub fn default_ranges(self) -> MitRanges {
-        match self {
-            Firmware::MitV3 => MitRanges::AKA_V3,
-            Firmware::Servo | Firmware::MitLegacy => MitRanges::DRIVER_MANUAL_V1_0_18,
-        }
-    }
-}
 
 /// The emulated drive.
 #[derive(Clone, Copy, Debug, PartialEq)]

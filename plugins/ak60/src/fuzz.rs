@@ -1,5 +1,7 @@
-//! The body of the fuzz target `ak60_frame`: one raw CAN frame through the
-//! driver's feedback decoder and the emulated drive's command parser.
+//! The bodies of the fuzz targets `ak60_frame` (one raw CAN frame through
+//! the driver's feedback decoder and the emulated drive's command parser)
+//! and `ak60` (a candump log through the decoders of `exohal ak60
+//! decode`).
 //!
 //! Each body must return normally for any input: an error is fine, a
 //! panic is a bug. `fuzz/fuzz_targets/NAME.rs` is a one-line wrapper of
@@ -14,7 +16,8 @@
 /// kind), byte 5 the driver id, the rest (up to 8 bytes) the data.
 pub fn ak60_frame(data: &[u8]) {
     use crate::driver::{DriverConfig, Received, classify};
-    use crate::emulator::{Ak60Emulator, EmulatorConfig, Firmware};
+    use crate::emulator::{Ak60Emulator, EmulatorConfig};
+    use crate::firmware::Firmware;
     use crate::servo::PositionSide;
     use exohal_hal::can::{CanFrame, MAX_EXTENDED_ID, MAX_STANDARD_ID};
     if data.len() < 6 {
@@ -65,11 +68,42 @@ pub fn ak60_frame(data: &[u8]) {
     }
 }
 
+/// Target `ak60`: the candump line reader and the AK60-6 frame decoders
+/// (servo feedback and commands, MIT legacy and V3, in both modes and both
+/// position sides) behind `exohal ak60 decode`. Every line of the input is
+/// one candump line.
+pub fn ak60(data: &[u8]) {
+    use crate::candump::{DecodeOptions, decode};
+    use crate::firmware::ControlMode;
+    use crate::servo::PositionSide;
+    for (mode, position_side) in [
+        (ControlMode::Servo, PositionSide::Output),
+        (ControlMode::Mit, PositionSide::Rotor),
+    ] {
+        let options = DecodeOptions {
+            mode,
+            position_side,
+            ..DecodeOptions::default()
+        };
+        let (mut out, mut err) = (Vec::new(), Vec::new());
+        let counts = decode(data, &mut out, &mut err, &options).unwrap_or_default();
+        // One JSON line per frame decoded, one stderr line per one not.
+        assert_eq!(
+            out.iter().filter(|&&b| b == b'\n').count() as u64,
+            counts.decoded
+        );
+        assert_eq!(
+            err.iter().filter(|&&b| b == b'\n').count() as u64,
+            counts.not_understood
+        );
+    }
+}
+
 /// A fuzz target's body.
 pub type Body = fn(&[u8]);
 
 /// The bodies here, by target name.
-pub const TARGETS: &[(&str, Body)] = &[("ak60_frame", ak60_frame)];
+pub const TARGETS: &[(&str, Body)] = &[("ak60_frame", ak60_frame), ("ak60", ak60)];
 
 #[cfg(test)]
 mod tests {

@@ -6,14 +6,17 @@
 //! emulated drive without I/O ([`emulator`]). The driver and the emulator's
 //! slcan server build on these.
 
+pub mod candump;
 pub mod driver;
 pub mod emulated_bus;
 pub mod emulator;
 pub mod faults;
+pub mod firmware;
 #[cfg(any(test, feature = "fuzzing"))]
 pub mod fuzz;
 pub mod mit;
 pub mod plugin;
+pub mod probe;
 pub mod servo;
 pub mod slcan_server;
 pub mod units;

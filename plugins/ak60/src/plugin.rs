@@ -4,8 +4,10 @@
 
 use crate::driver::{Ak60Motor, DriverConfig, Opener};
 use crate::emulated_bus::{EmulatedDrive, WithEmulatedDrive};
-use crate::emulator::{Ak60Emulator, EmulatorConfig, Firmware};
+use crate::emulator::{Ak60Emulator, EmulatorConfig};
 use crate::faults::{DriveFault, DriveFaults};
+use crate::firmware::Firmware;
+use crate::firmware::{ControlMode, MitFraming};
 use crate::mit::{MitRanges, TemperatureByte};
 use crate::servo::PositionSide;
 use exohal_core::{DeviceError, ErrorKind, Leg, Motor};
@@ -24,26 +26,6 @@ use std::time::Duration;
 pub const EMULATE: &str = "emulate";
 /// The prefix of an slcan adapter's port in `bus`.
 pub const SLCAN_PREFIX: &str = "slcan:";
-
-/// Servo or MIT mode.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum ControlMode {
-    /// Servo mode: speed commands, the periodic `0x29xx` feedback.
-    Servo,
-    /// MIT mode: velocity with damping, replies or `0x29xx` feedback.
-    Mit,
-}
-
-/// Which MIT framing the firmware speaks.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum MitFraming {
-    /// V1.x/V2: 11-bit frames, enter and exit frames, a reply per command.
-    Legacy,
-    /// V3: 29-bit frames `0x8xx`, the periodic feedback.
-    V3,
-}
 
 /// MIT ranges: a preset (`"driver-manual-v1.0.18"`, `"aka-v3"`) or a
 /// table.
@@ -357,11 +339,7 @@ impl Ak60Params {
         if !(1..=254).contains(&id) {
             return Err(ParamError::new("id", "an integer in [1, 254]", id));
         }
-        let firmware = match (self.mode, self.mit_framing) {
-            (ControlMode::Servo, _) => Firmware::Servo,
-            (ControlMode::Mit, MitFraming::Legacy) => Firmware::MitLegacy,
-            (ControlMode::Mit, MitFraming::V3) => Firmware::MitV3,
-        };
+        let firmware = Firmware::new(self.mode, self.mit_framing);
         let ranges = match &self.mit_ranges {
             None => firmware.default_ranges(),
             Some(RangesParam::Preset(p)) => match p.as_str() {

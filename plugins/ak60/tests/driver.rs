@@ -4,8 +4,9 @@
 
 use exohal_ak60::driver::{Ak60Motor, DriverConfig, Opener, Received, classify, command_frame};
 use exohal_ak60::emulated_bus::{EmulatedDrive, WithEmulatedDrive};
-use exohal_ak60::emulator::{Ak60Emulator, EmulatorConfig, Firmware};
+use exohal_ak60::emulator::{Ak60Emulator, EmulatorConfig};
 use exohal_ak60::faults::DriveFaults;
+use exohal_ak60::firmware::Firmware;
 use exohal_ak60::mit::{self, MitRanges, Special};
 use exohal_ak60::servo::{self, PositionSide, ServoCommand};
 use exohal_core::{ErrorKind, Motor, MotorCommand, MotorFault, MotorState};

@@ -14,6 +14,7 @@ pub mod emulator;
 pub mod fuzz;
 pub mod mounting;
 pub mod plugin;
+pub mod probe;
 pub mod protocol;
 pub mod registers;
 pub mod remap;

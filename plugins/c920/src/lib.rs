@@ -10,3 +10,4 @@ pub mod folder;
 #[cfg(any(test, feature = "fuzzing"))]
 pub mod fuzz;
 pub mod plugin;
+pub mod probe;

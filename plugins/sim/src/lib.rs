@@ -16,5 +16,5 @@ pub mod walker;
 
 pub use devices::{Renderer, SharedWorld, SimCamera, SimImu, SimMotor, SimMotorConfig, SimWorld};
 pub use path::{Path, Segment};
-pub use plugin::{SimBody, SimPlugin, SimRunWorld, SimWorldPlugin, WorldConfig};
+pub use plugin::{SimBody, SimPlugin, SimRunWorld, SimWorldPlugin, WallClockBody, WorldConfig};
 pub use walker::{PaceChange, Stop, Walker, WalkerConfig, WalkerSample};

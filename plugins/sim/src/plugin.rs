@@ -280,6 +280,38 @@ impl exohal_hal::BodyMotion for SimBody {
     }
 }
 
+/// The walker's body moving in wall-clock time, for an emulator served
+/// to outside clients (`exohal emulate bno055`): each look advances the
+/// world to the time since the body was made.
+pub struct WallClockBody {
+    world: SharedWorld,
+    started: std::time::Instant,
+}
+
+impl WallClockBody {
+    /// A walker with the default gait on the paper's protocol, seeded,
+    /// starting now.
+    pub fn paper(seed: u64) -> Self {
+        Self {
+            world: SimWorld::new(Path::paper_protocol(), WalkerConfig::default(), seed),
+            started: std::time::Instant::now(),
+        }
+    }
+}
+
+impl exohal_hal::BodyMotion for WallClockBody {
+    fn hip(&self, leg: Leg) -> (f64, f64) {
+        self.world.lock().map_or((0.0, 0.0), |mut w| {
+            w.advance_to(self.started.elapsed().as_nanos() as u64);
+            let s = w.sample();
+            (
+                s.hip_deg[leg.index()].to_radians(),
+                s.hip_velocity_deg_s[leg.index()].to_radians(),
+            )
+        })
+    }
+}
+
 /// The world as the virtual-time runner drives it.
 pub struct SimRunWorld(pub SharedWorld);
 

@@ -28,6 +28,7 @@ pub use net::{TrainNet, max_pool_3x3_s2};
 use crate::model::{IMAGENET_MEAN, IMAGENET_STD, MetaKeys, ModelMeta, TerrainModel};
 use candle_core::{D, DType, Tensor};
 use exohal_core::Terrain;
+use exohal_core::confusion::{accuracy, precision};
 use exohal_frames::images::{self, ImageSet};
 use rand::rngs::StdRng;
 use rand::seq::SliceRandom;
@@ -372,20 +373,6 @@ fn evaluate(
         }
     }
     Ok((confusion, loss_sum / examples.len().max(1) as f64))
-}
-
-fn accuracy(confusion: &[[u64; 3]; 3]) -> Option<f64> {
-    let total: u64 = confusion.iter().flatten().sum();
-    let right: u64 = (0..3).map(|i| confusion[i][i]).sum();
-    (total > 0).then(|| right as f64 / total as f64)
-}
-
-/// Per-class precision, TP / (TP + FP), of a confusion `[truth][decided]`.
-pub fn precision(confusion: &[[u64; 3]; 3]) -> [Option<f64>; 3] {
-    std::array::from_fn(|d| {
-        let decided: u64 = (0..3).map(|t| confusion[t][d]).sum();
-        (decided > 0).then(|| confusion[d][d] as f64 / decided as f64)
-    })
 }
 
 /// Where `out`'s checkpoints go by default: `MODEL.checkpoint/`.

@@ -1,28 +1,21 @@
-//! `exohal ak60 decode` and `exohal ak60 encode`: the AK60-6's CAN frames
-//! from and to candump's notation, in output-side SI units.
+//! The AK60-6's CAN frames from and to candump's notation, in output-side
+//! SI units: a log decoded into one JSON object per frame, a command
+//! encoded from `FIELD=VALUE` pairs (`exohal ak60 decode` and `encode`).
 
-use exohal_ak60::mit::{self, MitCommand, MitRanges, Special, TemperatureByte};
-use exohal_ak60::servo::{self, PositionSide, ServoCommand};
+use crate::firmware::{ControlMode, Firmware, MitFraming};
+use crate::mit::{self, MitCommand, MitRanges, Special, TemperatureByte};
+use crate::servo::{self, PositionSide, ServoCommand};
 use exohal_hal::can::{CanFrame, format_candump, parse_candump_line};
 use serde_json::{Value, json};
 use std::io::{BufRead, Write};
 
-/// Which framing standard (11-bit) frames are read in.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Mode {
-    /// Servo mode: every AK60 frame is extended; standard frames are not
-    /// the motor's.
-    Servo,
-    /// MIT mode: standard frames are legacy MIT (special frames, commands,
-    /// replies); extended ones are V3 MIT commands and servo feedback.
-    Mit,
-}
-
 /// How frames are read.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct DecodeOptions {
-    /// The framing of standard frames.
-    pub mode: Mode,
+    /// How standard (11-bit) frames are read: not the motor's in servo
+    /// mode; legacy MIT (special frames, commands, replies) in MIT mode.
+    /// Extended ones are servo frames and V3 MIT commands in either.
+    pub mode: ControlMode,
     /// Which shaft the servo feedback's position is of.
     pub position_side: PositionSide,
     /// Legacy MIT ranges.
@@ -36,7 +29,7 @@ pub struct DecodeOptions {
 impl Default for DecodeOptions {
     fn default() -> Self {
         Self {
-            mode: Mode::Servo,
+            mode: ControlMode::Servo,
             position_side: PositionSide::Output,
             legacy_ranges: MitRanges::DRIVER_MANUAL_V1_0_18,
             v3_ranges: MitRanges::AKA_V3,
@@ -96,7 +89,7 @@ pub fn decode_frame(frame: &CanFrame, o: &DecodeOptions) -> Result<Value, String
                 .map_err(|e| e.to_string()),
         };
     }
-    if o.mode == Mode::Servo {
+    if o.mode == ControlMode::Servo {
         return Err(format!(
             "{}: a standard frame, not a servo-mode frame (use --mode mit for legacy MIT)",
             format_candump(frame)
@@ -198,8 +191,7 @@ pub fn options_from_profile(
     leg: exohal_core::Leg,
     dir: Option<&std::path::Path>,
 ) -> Result<DecodeOptions, String> {
-    use exohal_ak60::emulator::Firmware;
-    use exohal_ak60::plugin::Ak60Params;
+    use crate::plugin::Ak60Params;
     let (origin, text) = exohal_hal::profile::find(spec, dir).map_err(|e| e.to_string())?;
     let table: toml::Table = toml::from_str(&text).map_err(|e| format!("{origin}: {e}"))?;
     let key = format!("motor.{}", leg.name());
@@ -221,10 +213,11 @@ pub fn options_from_profile(
         Ak60Params::read(&key, &section).map_err(|e| format!("{origin}: [{key}] {e}"))?;
     let d = checked.driver;
     let mut o = DecodeOptions {
+        // V3 MIT frames are extended: its standard frames are servo's.
         mode: if d.firmware == Firmware::MitLegacy {
-            Mode::Mit
+            ControlMode::Mit
         } else {
-            Mode::Servo
+            ControlMode::Servo
         },
         position_side: d.position_side,
         temperature: d.temperature,
@@ -238,19 +231,10 @@ pub fn options_from_profile(
     Ok(o)
 }
 
-/// MIT framing for `encode`.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum MitFirmware {
-    /// V1.x/V2: 11-bit identifiers, special frames.
-    Legacy,
-    /// V3: 29-bit `0x8xx`.
-    V3,
-}
-
 /// The frame `fields` (`name=value`) describe, for driver `id`.
 pub fn encode(
-    mode: Mode,
-    firmware: MitFirmware,
+    mode: ControlMode,
+    firmware: MitFraming,
     id: u8,
     fields: &[String],
 ) -> Result<CanFrame, String> {
@@ -272,7 +256,7 @@ pub fn encode(
             .map_err(|_| format!("{k}={v}: not a number"))
     };
     let frame = match mode {
-        Mode::Servo => {
+        ControlMode::Servo => {
             let command = if let Some(v) = take("origin") {
                 ServoCommand::SetOrigin {
                     permanent: match v.as_str() {
@@ -318,9 +302,9 @@ pub fn encode(
             };
             servo::encode_command(id, &command).map_err(|e| e.to_string())?
         }
-        Mode::Mit => {
+        ControlMode::Mit => {
             if let Some(s) = take("special") {
-                if firmware == MitFirmware::V3 {
+                if firmware == MitFraming::V3 {
                     return Err("V3 firmware has no special frames".into());
                 }
                 let special = match s.as_str() {
@@ -340,10 +324,10 @@ pub fn encode(
                     torque_nm: field("torque_nm")?,
                 };
                 match firmware {
-                    MitFirmware::Legacy => {
+                    MitFraming::Legacy => {
                         mit::encode_legacy(id, &c, &MitRanges::DRIVER_MANUAL_V1_0_18)
                     }
-                    MitFirmware::V3 => mit::encode_v3(id, &c, &MitRanges::AKA_V3),
+                    MitFraming::V3 => mit::encode_v3(id, &c, &MitRanges::AKA_V3),
                 }
                 .map_err(|e| e.to_string())?
             }
@@ -353,132 +337,4 @@ pub fn encode(
         return Err(format!("{k}: not a field of this command"));
     }
     Ok(frame)
-}
-
-/// What `exohal ak60 probe` asks.
-#[derive(Clone, Debug)]
-pub struct ProbeOptions {
-    /// The bus: `can0`, `slcan:/dev/ttyACM0`.
-    pub bus: String,
-    /// The driver id.
-    pub id: u8,
-    /// Servo or MIT.
-    pub mode: Mode,
-    /// The MIT framing.
-    pub firmware: MitFirmware,
-    /// Which shaft the feedback's position is of.
-    pub position_side: PositionSide,
-    /// How long to listen after the drive answered.
-    pub listen: std::time::Duration,
-    /// slcan: the CAN bitrate.
-    pub bitrate: u32,
-}
-
-/// What a probe found.
-#[derive(Clone, Debug, PartialEq, serde::Serialize)]
-pub struct ProbeReport {
-    /// The bus as opened.
-    pub bus: String,
-    /// The driver id.
-    pub driver_id: u8,
-    /// `servo`, `mit-legacy` or `mit-v3`.
-    pub firmware: &'static str,
-    /// Feedback frames per second while listening.
-    pub feedback_hz: f64,
-    /// Feedback frames while listening.
-    pub feedback_frames: u64,
-    /// The drive's own position (no zero applied), rad.
-    pub position_rad: f64,
-    /// Velocity, rad/s.
-    pub velocity_rad_s: f64,
-    /// Current, A.
-    pub current_a: f64,
-    /// Temperature, °C.
-    pub temperature_c: f64,
-    /// The drive's error, as the core names it (`no_fault`, ...).
-    pub fault: exohal_core::MotorFault,
-}
-
-/// Talks to a drive: waits for its feedback (legacy MIT: enters MIT mode,
-/// which answers), leaves it released, listens for `listen`, and lets it go
-/// as the driver's stop does (0 A, or exit MIT mode). It commands no motion.
-pub fn probe(o: &ProbeOptions) -> Result<ProbeReport, exohal_core::DeviceError> {
-    use exohal_ak60::driver::{Ak60Motor, DriverConfig, Opener};
-    use exohal_ak60::emulator::Firmware;
-    use exohal_ak60::plugin::BusSpec;
-    use exohal_core::{DeviceError, ErrorKind, Motor, MotorCommand};
-    let spec = BusSpec::parse(&o.bus).map_err(|m| DeviceError::new(ErrorKind::Config, m))?;
-    if spec == BusSpec::Emulated {
-        return Err(DeviceError::new(
-            ErrorKind::Config,
-            "probe talks to a real bus; `exohal emulate ak60` serves an emulated drive on an slcan pseudo-terminal",
-        ));
-    }
-    let firmware = match (o.mode, o.firmware) {
-        (Mode::Servo, _) => Firmware::Servo,
-        (Mode::Mit, MitFirmware::Legacy) => Firmware::MitLegacy,
-        (Mode::Mit, MitFirmware::V3) => Firmware::MitV3,
-    };
-    let config = DriverConfig {
-        firmware,
-        position_side: o.position_side,
-        ranges: firmware.default_ranges(),
-        zero_at_start: false,
-        // A probe reads each feedback and never trips on a slow uploader.
-        feedback_timeout: std::time::Duration::from_secs(2),
-        ..DriverConfig::servo("probe", o.id)
-    };
-    let bitrate = o.bitrate;
-    let opener: Opener = Box::new(move || spec.open(bitrate, 115_200));
-    let mut motor = Ak60Motor::new(config, opener, exohal_hal::RunClock::new());
-    motor.start()?;
-    let started = std::time::Instant::now();
-    let counted_before = motor.frame_counts().feedback;
-    let mut last = None;
-    let result = (|| {
-        while started.elapsed() < o.listen {
-            // Legacy firmware answers commands only: a release each tick.
-            if firmware == Firmware::MitLegacy {
-                motor.write(MotorCommand::Release)?;
-            }
-            if let Some(state) = motor.read()? {
-                last = Some(state);
-            }
-            // Legacy firmware replies to each release: 100 Hz, as in a run.
-            let tick_ms = if firmware == Firmware::MitLegacy {
-                10
-            } else {
-                2
-            };
-            std::thread::sleep(std::time::Duration::from_millis(tick_ms));
-        }
-        Ok::<(), DeviceError>(())
-    })();
-    let seconds = started.elapsed().as_secs_f64();
-    let frames = motor.frame_counts().feedback - counted_before;
-    let stopped = motor.stop();
-    result?;
-    stopped?;
-    let state = last.ok_or_else(|| {
-        DeviceError::new(
-            ErrorKind::Timeout,
-            format!("ak60 id {}: answered at start, then fell silent", o.id),
-        )
-    })?;
-    Ok(ProbeReport {
-        bus: o.bus.clone(),
-        driver_id: o.id,
-        firmware: match firmware {
-            Firmware::Servo => "servo",
-            Firmware::MitLegacy => "mit-legacy",
-            Firmware::MitV3 => "mit-v3",
-        },
-        feedback_hz: frames as f64 / seconds,
-        feedback_frames: frames,
-        position_rad: state.position_rad,
-        velocity_rad_s: state.velocity_rad_s,
-        current_a: state.current_a,
-        temperature_c: state.temperature_c,
-        fault: state.fault,
-    })
 }

@@ -1,100 +1,14 @@
-//! `exohal emulate bno055` and `exohal bno055 probe`: a BNO055 emulator on a
-//! pseudo-terminal for any client, and the bring-up check for real sensors.
+//! `exohal bno055 probe`: the bring-up check of a real sensor on a serial
+//! port (chip ids, firmware, self-test, calibration, a few samples), and
+//! its report as text.
 
-use exohal_bno055::client::{Bno055Link, LinkPolicy};
-use exohal_bno055::emulator::{Emulator, EmulatorConfig, Faults, Motion, serve};
-use exohal_bno055::mounting::Mounting;
-use exohal_bno055::mounting::default_mounting;
-use exohal_bno055::sensor::{Bno055, ChipInfo, FusionMode, SensorConfig};
-use exohal_core::{DeviceError, Leg};
-use exohal_hal::serial::{SerialLink, pty_pair};
-use exohal_sim::{Path, SharedWorld, SimWorld, WalkerConfig};
+use crate::client::{Bno055Link, LinkPolicy};
+use crate::mounting::default_mounting;
+use crate::sensor::{Bno055, ChipInfo, FusionMode, SensorConfig};
+use exohal_core::DeviceError;
+use exohal_hal::serial::SerialLink;
 use serde::Serialize;
-use std::io::Write;
-use std::sync::Arc;
-use std::sync::atomic::AtomicBool;
 use std::time::Duration;
-
-/// The walker of the paper's protocol, in wall-clock time: the emulator's
-/// clock moves the world.
-pub struct WalkerHip {
-    world: SharedWorld,
-    leg: Leg,
-}
-
-impl WalkerHip {
-    /// The `leg` of a walker on the paper's protocol, seeded.
-    pub fn paper(leg: Leg, seed: u64) -> Self {
-        Self {
-            world: SimWorld::new(Path::paper_protocol(), WalkerConfig::default(), seed),
-            leg,
-        }
-    }
-}
-
-impl Motion for WalkerHip {
-    fn hip(&mut self, t_s: f64) -> (f64, f64) {
-        match self.world.lock() {
-            Ok(mut w) => {
-                w.advance_to((t_s * 1e9) as u64);
-                let s = w.sample();
-                (
-                    s.hip_deg[self.leg.index()].to_radians(),
-                    s.hip_velocity_deg_s[self.leg.index()].to_radians(),
-                )
-            }
-            Err(_) => (0.0, 0.0),
-        }
-    }
-}
-
-/// What `exohal emulate bno055` serves.
-#[derive(Clone, Debug)]
-pub struct EmulateOptions {
-    /// Faults, as `Faults::add` takes them.
-    pub faults: Vec<String>,
-    /// Seed of the walk, the faults and the calibration offsets.
-    pub seed: u64,
-    /// Which hip of the walker the sensor sits on.
-    pub leg: Leg,
-    /// How the chip sits on the thigh.
-    pub mounting: Mounting,
-}
-
-/// Serves the emulator on a new pseudo-terminal; writes its path as the
-/// first line of `out`, then serves until `stop`.
-pub fn emulate(
-    options: &EmulateOptions,
-    out: &mut dyn Write,
-    stop: Arc<AtomicBool>,
-) -> Result<(), String> {
-    let faults = Faults::parse(&options.faults).map_err(|e| e.to_string())?;
-    let (master, keep) = pty_pair().map_err(|e| format!("cannot open a pseudo-terminal: {e}"))?;
-    let path = master.slave_path().to_string();
-    writeln!(out, "{path}")
-        .and_then(|()| out.flush())
-        .map_err(|e| e.to_string())?;
-    let described = if faults == Faults::default() {
-        "no faults".to_string()
-    } else {
-        format!("faults {}", options.faults.join(", "))
-    };
-    eprintln!(
-        "BNO055 emulator (UART, 115200 8N1) on {path}: the {} hip of the simulated walker on the paper's protocol, seed {}, {described}. Ctrl-C stops.",
-        options.leg, options.seed
-    );
-    let emulator = Emulator::new(
-        EmulatorConfig {
-            mounting: options.mounting,
-            heading_rad: 0.5,
-            seed: options.seed,
-            faults,
-            fault_clock: None,
-        },
-        Box::new(WalkerHip::paper(options.leg, options.seed)),
-    );
-    serve(master, keep, emulator, stop).map_err(|e| format!("{path}: {e}"))
-}
 
 /// What `exohal bno055 probe` found.
 #[derive(Clone, Debug, Serialize)]

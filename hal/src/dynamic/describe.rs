@@ -1,10 +1,12 @@
-//! `exohal plugins inspect`: what a plugin library provides, as text or JSON.
+//! What a plugin library provides, as text or JSON (`exohal plugins
+//! inspect`): its manifest, read and checked by the loader.
 
-use exohal_hal::dynamic::DynamicPlugin;
+use super::DynamicPlugin;
+use crate::plugin::DeviceKind;
 use exohal_plugin::abi::ABI_VERSION;
 use serde_json::{Value, json};
 
-fn kinds(k: &[exohal_hal::DeviceKind]) -> Vec<&'static str> {
+fn kinds(k: &[DeviceKind]) -> Vec<&'static str> {
     k.iter().map(|k| k.name()).collect()
 }
 
@@ -24,7 +26,7 @@ pub fn manifest_text(plugin: &DynamicPlugin) -> String {
         kinds(&m.kinds).join(", "),
     );
     let mut flags = Vec::new();
-    if m.reads_pixels && m.kinds.contains(&exohal_hal::DeviceKind::Classifier) {
+    if m.reads_pixels && m.kinds.contains(&DeviceKind::Classifier) {
         flags.push("its classifier reads pixels");
     }
     if m.hardware {
