@@ -114,12 +114,10 @@ impl FaultTarget {
     /// The profile path.
     pub fn path(self) -> &'static str {
         match self {
-            FaultTarget::Camera => "camera",
-            FaultTarget::Classifier => "classifier",
-            FaultTarget::Imu(Leg::Left) => "imu.left",
-            FaultTarget::Imu(Leg::Right) => "imu.right",
-            FaultTarget::Motor(Leg::Left) => "motor.left",
-            FaultTarget::Motor(Leg::Right) => "motor.right",
+            FaultTarget::Camera => DeviceKind::Camera.section(None),
+            FaultTarget::Classifier => DeviceKind::Classifier.section(None),
+            FaultTarget::Imu(leg) => DeviceKind::Imu.section(Some(leg)),
+            FaultTarget::Motor(leg) => DeviceKind::Motor.section(Some(leg)),
             FaultTarget::Recorder => "recorder",
         }
     }
@@ -296,31 +294,6 @@ impl FromStr for FaultSpec {
 impl fmt::Display for FaultSpec {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         write!(f, "{}:{}@{}", self.target.path(), self.kind, self.at_s)
-    }
-}
-
-/// The device a fault of the supervisor concerns: `imu.left`,
-/// `motor.right`, or `process` for an external one (a signal).
-pub fn fault_device(fault: exohal_core::control::Fault) -> &'static str {
-    use exohal_core::control::FaultKind;
-    match (fault.kind, fault.leg) {
-        (FaultKind::External, _) | (_, None) => "process",
-        (k, Some(leg)) if k.is_imu() => FaultTarget::Imu(leg).path(),
-        (_, Some(leg)) => FaultTarget::Motor(leg).path(),
-    }
-}
-
-/// What the supervisor does about a new fault, given its state before:
-/// trip (it was assisting), carry on ramping, or nothing (assistance was
-/// already zero).
-pub fn fault_action(before: Option<exohal_core::control::SafetyState>) -> &'static str {
-    use exohal_core::control::SafetyState;
-    match before {
-        Some(SafetyState::Active) => {
-            "ramped both motors to zero assistance and released them; latched until re-armed"
-        }
-        Some(SafetyState::Ramping) => "already ramping to zero assistance",
-        _ => "none needed: assistance was already zero",
     }
 }
 

@@ -43,6 +43,20 @@ impl DeviceKind {
             DeviceKind::Motor => "motor",
         }
     }
+
+    /// The profile section of the device of this kind on `leg` (`camera`,
+    /// `imu.left`, `motor.right`): how events, faults and failures name a
+    /// device. A kind with a device per leg and no leg is named by kind.
+    pub fn section(self, leg: Option<exohal_core::Leg>) -> &'static str {
+        use exohal_core::Leg;
+        match (self, leg) {
+            (DeviceKind::Imu, Some(Leg::Left)) => "imu.left",
+            (DeviceKind::Imu, Some(Leg::Right)) => "imu.right",
+            (DeviceKind::Motor, Some(Leg::Left)) => "motor.left",
+            (DeviceKind::Motor, Some(Leg::Right)) => "motor.right",
+            (kind, _) => kind.name(),
+        }
+    }
 }
 
 impl fmt::Display for DeviceKind {

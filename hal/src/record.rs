@@ -51,8 +51,12 @@
 //! second. An existing file is never overwritten: [`Recorder::create`] fails
 //! and names it.
 
+mod safety_event;
+
+pub use safety_event::{OperatorNote, SafetyEvent, SafetyEventLine};
+
 use base64::Engine;
-use exohal_core::control::{FaultSet, SafetyState, SafetyTelemetry};
+use exohal_core::control::SafetyTelemetry;
 use exohal_core::{
     Classification, Frame, ImuSample, LegTelemetry, MotorCommand, MotorState, PixelFormat,
     SentCommand, Terrain, TickInput, TickOutput,
@@ -323,22 +327,6 @@ pub struct SafetyEventMessage {
     pub client: Option<String>,
 }
 
-/// Something an operator did, for `/safety` (device `operator`) and the
-/// summary's safety events, at the tick the run took it
-/// (`crate::operator::Operator::note`).
-#[derive(Clone, Debug, PartialEq)]
-pub struct OperatorNote {
-    /// What (`parameter-set`, `parameter-refused`, `arm`, `arm-refused`,
-    /// `stop`, `stop-refused`, `mark`, `bad-request`).
-    pub kind: &'static str,
-    /// What was asked, and what came of it.
-    pub action: String,
-    /// Who asked (`client 3 from 127.0.0.1:51234`), when a live client did.
-    pub client: Option<String>,
-    /// The `/log` line, when it is not made of the rest (a mark's label).
-    pub log: Option<String>,
-}
-
 /// `/camera/truth`.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct FrameTruth {
@@ -439,10 +427,8 @@ impl Entry {
         match self {
             Entry::Frame(frame) => frame.t_ns,
             Entry::Tick(tick) => tick.message.t_ns,
-            Entry::Log { t_ns, .. }
-            | Entry::Safety { t_ns, .. }
-            | Entry::Event { t_ns, .. }
-            | Entry::Operator { t_ns, .. } => *t_ns,
+            Entry::Log { t_ns, .. } => *t_ns,
+            Entry::Safety(event) => event.t_ns(),
         }
     }
 }
@@ -457,22 +443,7 @@ enum Entry {
         level: LogLevel,
         message: String,
     },
-    Safety {
-        t_ns: u64,
-        faults: FaultSet,
-        state: SafetyState,
-        before: Option<SafetyState>,
-    },
-    Event {
-        t_ns: u64,
-        device: &'static str,
-        kind: &'static str,
-        action: &'static str,
-    },
-    Operator {
-        t_ns: u64,
-        note: Arc<OperatorNote>,
-    },
+    Safety(SafetyEvent),
 }
 
 /// The sending side of a recording: cheap to clone, one per thread that
@@ -523,27 +494,9 @@ impl Sinks {
         self.each().for_each(|s| s.tick(view));
     }
 
-    /// [`RecordSink::safety`] to each.
-    pub fn safety(
-        &self,
-        t_ns: u64,
-        faults: FaultSet,
-        state: SafetyState,
-        before: Option<SafetyState>,
-    ) {
-        self.each()
-            .for_each(|s| s.safety(t_ns, faults, state, before));
-    }
-
-    /// [`RecordSink::event`] to each.
-    pub fn event(&self, t_ns: u64, device: &'static str, kind: &'static str, action: &'static str) {
-        self.each()
-            .for_each(|s| s.event(t_ns, device, kind, action));
-    }
-
-    /// [`RecordSink::operator`] to each.
-    pub fn operator(&self, t_ns: u64, note: &Arc<OperatorNote>) {
-        self.each().for_each(|s| s.operator(t_ns, note.clone()));
+    /// [`RecordSink::safety_event`] to each.
+    pub fn safety_event(&self, event: &SafetyEvent) {
+        self.each().for_each(|s| s.safety_event(event.clone()));
     }
 
     /// [`RecordSink::log`] to each (a copy of the line for each).
@@ -682,40 +635,12 @@ impl RecordSink {
         }));
     }
 
-    /// Records new faults: a `/safety` message per fault and a warning
-    /// line; `before` is the supervisor's state before them. The text is
-    /// made by the recorder thread, so this never allocates.
-    pub fn safety(
-        &self,
-        t_ns: u64,
-        faults: FaultSet,
-        state: SafetyState,
-        before: Option<SafetyState>,
-    ) {
-        self.send(Entry::Safety {
-            t_ns,
-            faults,
-            state,
-            before,
-        });
-    }
-
-    /// Records another safety event (vision lost, a re-arm) on `/safety`
-    /// and as a warning line; never allocates.
-    pub fn event(&self, t_ns: u64, device: &'static str, kind: &'static str, action: &'static str) {
-        self.send(Entry::Event {
-            t_ns,
-            device,
-            kind,
-            action,
-        });
-    }
-
-    /// Records an operator's event (a parameter set or refused, a service
-    /// called) on `/safety`, naming its client, and its `/log` line. Never
-    /// allocates (the note is shared).
-    pub fn operator(&self, t_ns: u64, note: Arc<OperatorNote>) {
-        self.send(Entry::Operator { t_ns, note });
+    /// Records a safety event: its `/log` line and a `/safety` message per
+    /// line of its description ([`SafetyEvent::describe`]). The text is
+    /// made by the recorder thread, so this never allocates (an operator's
+    /// note is shared).
+    pub fn safety_event(&self, event: SafetyEvent) {
+        self.send(Entry::Safety(event));
     }
 
     /// Records a log line.
@@ -1154,68 +1079,25 @@ impl Encoder {
         match &message.0 {
             Entry::Frame(frame) => self.frame(frame, &mut stats, out)?,
             Entry::Tick(tick) => self.tick(tick, out)?,
-            Entry::Safety {
-                t_ns,
-                faults,
-                state,
-                before,
-            } => {
-                let t_ns = *t_ns;
-                let state = format!("{state:?}").to_lowercase();
-                let message = format!("safety: {faults} ({state})");
-                self.log_line(t_ns, LogLevel::Warning, &message, out)?;
-                for fault in faults.iter() {
-                    let event = SafetyEventMessage {
-                        t_ns,
-                        device: crate::inject::fault_device(fault).into(),
-                        kind: fault.kind.name().into(),
-                        action: crate::inject::fault_action(*before).into(),
-                        state: state.clone(),
-                        client: None,
-                    };
-                    self.value(Channel::Safety, t_ns, t_ns, &event, out)?;
-                }
-            }
-            Entry::Event {
-                t_ns,
-                device,
-                kind,
-                action,
-            } => {
-                let message = format!("safety: {device}: {kind}: {action}");
-                self.log_line(*t_ns, LogLevel::Warning, &message, out)?;
-                let event = SafetyEventMessage {
-                    t_ns: *t_ns,
-                    device: (*device).into(),
-                    kind: (*kind).into(),
-                    action: (*action).into(),
-                    state: if *kind == "re-armed" {
-                        "active"
-                    } else {
-                        "unchanged"
+            Entry::Safety(event) => {
+                let t_ns = event.t_ns();
+                let (level, line) = event.log_line();
+                self.log_line(t_ns, level, &line, out)?;
+                let mut written = Ok(());
+                event.describe(&mut |_, line| {
+                    if written.is_ok() {
+                        let message = SafetyEventMessage {
+                            t_ns,
+                            device: line.device.into(),
+                            kind: line.kind.into(),
+                            action: line.action.into(),
+                            state: line.state.into_owned(),
+                            client: line.client.map(str::to_string),
+                        };
+                        written = self.value(Channel::Safety, t_ns, t_ns, &message, out);
                     }
-                    .into(),
-                    client: None,
-                };
-                self.value(Channel::Safety, *t_ns, *t_ns, &event, out)?;
-            }
-            Entry::Operator { t_ns, note } => {
-                let (kind, action) = (note.kind, &note.action);
-                let line = match (&note.log, &note.client) {
-                    (Some(line), _) => line.clone(),
-                    (None, Some(client)) => format!("operator ({client}): {kind}: {action}"),
-                    (None, None) => format!("operator: {kind}: {action}"),
-                };
-                self.log_line(*t_ns, LogLevel::Info, &line, out)?;
-                let event = SafetyEventMessage {
-                    t_ns: *t_ns,
-                    device: "operator".into(),
-                    kind: kind.into(),
-                    action: action.clone(),
-                    state: "unchanged".into(),
-                    client: note.client.clone(),
-                };
-                self.value(Channel::Safety, *t_ns, *t_ns, &event, out)?;
+                });
+                written?;
             }
             Entry::Log {
                 t_ns,

@@ -14,17 +14,14 @@ pub use report::{
 };
 
 use crate::operator::Operator;
+use crate::record::SafetyEvent;
 use crate::record::{LogLevel, Sinks};
 use crate::{
     BuildContext, Devices, Profile, RealTimeConfig, RecordMode, Recorder, Registry, StepScorer,
     TickView, VirtualConfig, run_real_time, run_virtual,
 };
 use exohal_core::{Controller, Leg};
-use report::{
-    REARMED, REARMED_ACTION, RunCounts, SafetyEvent, VISION_LOST, VISION_LOST_ACTION,
-    VISION_NEVER_STARTED_ACTION, VISION_RESTORED, VISION_RESTORED_ACTION, cpu_time_s, note,
-    summarise,
-};
+use report::{NotedEvent, RunCounts, cpu_time_s, note, summarise};
 use std::collections::BTreeMap;
 use std::time::{Instant, SystemTime};
 
@@ -227,7 +224,7 @@ pub fn run_session(
     // Safety events as they happen, kept compact: the callback runs inside
     // the control loop, where nothing allocates (room for 4096 events is
     // made before the run; the strings are made after it).
-    let mut events: Vec<SafetyEvent> = Vec::with_capacity(4096);
+    let mut events: Vec<NotedEvent> = Vec::with_capacity(4096);
     let mut rejected = 0u64;
     let started = SystemTime::now();
     let clock = Instant::now();
@@ -256,14 +253,12 @@ pub fn run_session(
         sinks.tick(view);
         // What the operator did since the last tick, recorded at this one.
         operator.drain_notes(&mut |n| {
-            sinks.operator(out.t_ns, &n);
-            note(
-                &mut events,
-                SafetyEvent::Operator {
-                    t_ns: out.t_ns,
-                    note: n,
-                },
-            );
+            let event = SafetyEvent::Operator {
+                t_ns: out.t_ns,
+                note: n,
+            };
+            sinks.safety_event(&event);
+            note(&mut events, event);
         });
         scorer.observe(out, truth);
         if out.t_ns % 1_000_000_000 < 10_000_000 {
@@ -284,21 +279,19 @@ pub fn run_session(
         use exohal_core::control::SafetyState;
         if previous_state == Some(SafetyState::Released) && out.safety.state == SafetyState::Active
         {
-            sinks.event(out.t_ns, "operator", REARMED, REARMED_ACTION);
-            note(&mut events, SafetyEvent::Rearmed(out.t_ns));
+            let event = SafetyEvent::Rearmed(out.t_ns);
+            sinks.safety_event(&event);
+            note(&mut events, event);
         }
         if !out.safety.new.is_empty() {
-            sinks.safety(out.t_ns, out.safety.new, out.safety.state, previous_state);
-            let at = note(
-                &mut events,
-                SafetyEvent::Faults {
-                    t_ns: out.t_ns,
-                    faults: out.safety.new,
-                    state: out.safety.state,
-                    before: previous_state,
-                    zero_ns: None,
-                },
-            );
+            let event = SafetyEvent::Faults {
+                t_ns: out.t_ns,
+                faults: out.safety.new,
+                state: out.safety.state,
+                before: previous_state,
+            };
+            sinks.safety_event(&event);
+            let at = note(&mut events, event);
             if previous_state == Some(SafetyState::Active) {
                 awaiting_zero = at;
             }
@@ -321,10 +314,8 @@ pub fn run_session(
         }
         if zero {
             released_since.get_or_insert(out.t_ns);
-            if let Some(SafetyEvent::Faults { zero_ns, .. }) =
-                awaiting_zero.take().and_then(|i| events.get_mut(i))
-            {
-                *zero_ns = Some(out.t_ns);
+            if let Some(noted) = awaiting_zero.take().and_then(|i| events.get_mut(i)) {
+                noted.zero_ns = Some(out.t_ns);
             }
         } else {
             released_since = None;
@@ -337,25 +328,18 @@ pub fn run_session(
             (None, true) => vision_ok = Some(true),
             (None, false) if out.t_ns.saturating_sub(first_ns) >= never_started_ns => {
                 vision_ok = Some(false);
-                sinks.event(out.t_ns, "vision", VISION_LOST, VISION_NEVER_STARTED_ACTION);
-                note(&mut events, SafetyEvent::VisionNeverStarted(out.t_ns));
+                let event = SafetyEvent::VisionNeverStarted(out.t_ns);
+                sinks.safety_event(&event);
+                note(&mut events, event);
             }
             (Some(was), now) if was != now => {
                 vision_ok = Some(now);
-                let (kind, action, event) = if now {
-                    (
-                        VISION_RESTORED,
-                        VISION_RESTORED_ACTION,
-                        SafetyEvent::VisionRestored(out.t_ns),
-                    )
+                let event = if now {
+                    SafetyEvent::VisionRestored(out.t_ns)
                 } else {
-                    (
-                        VISION_LOST,
-                        VISION_LOST_ACTION,
-                        SafetyEvent::VisionLost(out.t_ns),
-                    )
+                    SafetyEvent::VisionLost(out.t_ns)
                 };
-                sinks.event(out.t_ns, "vision", kind, action);
+                sinks.safety_event(&event);
                 note(&mut events, event);
             }
             _ => {}
@@ -521,7 +505,7 @@ pub fn run_session(
         tracking_rms,
         {
             let mut out = Vec::with_capacity(events.len());
-            for e in events {
+            for e in &events {
                 e.summaries(&mut out);
             }
             out

@@ -1,10 +1,9 @@
 //! The report of a run ([`RunReport`]) and the safety events as the
 //! control loop notes them, without allocating, and as the report gives them.
 
-use crate::inject::fault_device;
 use crate::profile::Profile;
 use crate::real_time::RealTimeRun;
-use crate::record::{RecordError, RecordStats};
+use crate::record::{RecordError, RecordStats, SafetyEvent};
 use crate::report::StepReport;
 use crate::score::RunScore;
 use exohal_core::Leg;
@@ -88,143 +87,55 @@ pub struct SafetyEventSummary {
     pub client: Option<String>,
 }
 
-/// A safety event as the control loop notes it (no allocation).
+/// A safety event as the run keeps it: the event, and for new faults that
+/// tripped the supervisor, when assistance reached zero afterwards.
 #[derive(Clone, Debug)]
-pub(super) enum SafetyEvent {
-    /// The operator did something (set a parameter, called a service),
-    /// taken at this tick.
-    Operator {
-        t_ns: u64,
-        note: std::sync::Arc<crate::operator::OperatorNote>,
-    },
-    /// The operator re-armed the controller at this tick.
-    Rearmed(u64),
-    /// These faults appeared at this tick, leaving the supervisor in this
-    /// state; the state before; when assistance reached zero afterwards.
-    Faults {
-        t_ns: u64,
-        faults: exohal_core::control::FaultSet,
-        state: exohal_core::control::SafetyState,
-        before: Option<exohal_core::control::SafetyState>,
-        zero_ns: Option<u64>,
-    },
-    /// Classifications stopped arriving: Vision Off gains from now on.
-    VisionLost(u64),
-    /// No classification arrived within the classifier timeout of the
-    /// run's start: vision never started (a camera or classifier dead from
-    /// the start); Vision Off gains.
-    VisionNeverStarted(u64),
-    /// Classifications arrive again.
-    VisionRestored(u64),
-    /// The recording failed (a full disk); the run goes on.
-    RecordingStopped(u64),
+pub(super) struct NotedEvent {
+    pub(super) event: SafetyEvent,
+    pub(super) zero_ns: Option<u64>,
 }
-
-pub(super) const VISION_LOST: &str = "vision-lost";
-pub(super) const VISION_LOST_ACTION: &str = "degraded to Vision Off gains; assistance goes on";
-pub(super) const VISION_NEVER_STARTED_ACTION: &str =
-    "no classification since the start: vision never started; Vision Off gains, assistance goes on";
-pub(super) const VISION_RESTORED: &str = "vision-restored";
-pub(super) const VISION_RESTORED_ACTION: &str = "Vision On gains again from the next step";
-pub(super) const REARMED: &str = "re-armed";
-pub(super) const REARMED_ACTION: &str = "assistance resumes";
 
 /// Notes `event` if there is room left (the list's room is made before the
 /// run: the control loop never allocates); returns where it went.
-pub(super) fn note(events: &mut Vec<SafetyEvent>, event: SafetyEvent) -> Option<usize> {
+pub(super) fn note(events: &mut Vec<NotedEvent>, event: SafetyEvent) -> Option<usize> {
     (events.len() < events.capacity()).then(|| {
-        events.push(event);
+        events.push(NotedEvent {
+            event,
+            zero_ns: None,
+        });
         events.len() - 1
     })
 }
 
-impl SafetyEvent {
-    pub(super) fn summaries(self, out: &mut Vec<SafetyEventSummary>) {
+impl NotedEvent {
+    /// The summary's lines of it: its description
+    /// ([`SafetyEvent::describe`]), and for new faults the time to zero
+    /// assistance, once per event, on its first fault.
+    pub(super) fn summaries(&self, out: &mut Vec<SafetyEventSummary>) {
         use exohal_core::control::SafetyState;
-        let state_name = |s: SafetyState| format!("{s:?}").to_lowercase();
-        let other =
-            |t_ns: u64, device: &str, kind: &str, action: &str, state: &str| SafetyEventSummary {
-                t_s: t_ns as f64 * 1e-9,
-                device: device.into(),
-                kind: kind.into(),
-                faults: kind.into(),
-                action: action.into(),
-                state: state.into(),
-                time_to_zero_s: None,
-                client: None,
-            };
-        match self {
-            SafetyEvent::Operator { t_ns, note } => out.push(SafetyEventSummary {
-                t_s: t_ns as f64 * 1e-9,
-                device: "operator".into(),
-                kind: note.kind.into(),
-                faults: note.kind.into(),
-                action: note.action.clone(),
-                state: "unchanged".into(),
-                time_to_zero_s: None,
-                client: note.client.clone(),
-            }),
-            SafetyEvent::Rearmed(t_ns) => {
-                out.push(other(t_ns, "operator", REARMED, REARMED_ACTION, "active"))
-            }
-            SafetyEvent::VisionLost(t_ns) => out.push(other(
-                t_ns,
-                "vision",
-                VISION_LOST,
-                VISION_LOST_ACTION,
-                "unchanged",
-            )),
-            SafetyEvent::VisionNeverStarted(t_ns) => out.push(other(
-                t_ns,
-                "vision",
-                VISION_LOST,
-                VISION_NEVER_STARTED_ACTION,
-                "unchanged",
-            )),
-            SafetyEvent::VisionRestored(t_ns) => out.push(other(
-                t_ns,
-                "vision",
-                VISION_RESTORED,
-                VISION_RESTORED_ACTION,
-                "unchanged",
-            )),
-            SafetyEvent::RecordingStopped(t_ns) => out.push(other(
-                t_ns,
-                "recorder",
-                "recording-stopped",
-                "recording stopped (the file is readable up to its last complete chunk); assistance goes on",
-                "unchanged",
-            )),
-            SafetyEvent::Faults {
-                t_ns,
-                faults,
-                state,
-                before,
-                zero_ns,
-            } => {
-                for (i, fault) in faults.iter().enumerate() {
-                    let action = crate::inject::fault_action(before);
-                    out.push(SafetyEventSummary {
-                        t_s: t_ns as f64 * 1e-9,
-                        device: fault_device(fault).into(),
-                        kind: fault.kind.name().into(),
-                        faults: fault.to_string(),
-                        action: action.into(),
-                        state: state_name(state),
-                        // Once per event: on its first fault.
-                        time_to_zero_s: match before {
-                            _ if i > 0 => None,
-                            Some(SafetyState::Active) => {
-                                zero_ns.map(|z| z.saturating_sub(t_ns) as f64 * 1e-9)
-                            }
-                            Some(SafetyState::Ramping) => None,
-                            _ => Some(0.0),
-                        },
-                        client: None,
-                    });
+        let t_ns = self.event.t_ns();
+        let time_to_zero_s = match &self.event {
+            SafetyEvent::Faults { before, .. } => match before {
+                Some(SafetyState::Active) => {
+                    self.zero_ns.map(|z| z.saturating_sub(t_ns) as f64 * 1e-9)
                 }
-            }
-        }
+                Some(SafetyState::Ramping) => None,
+                _ => Some(0.0),
+            },
+            _ => None,
+        };
+        self.event.describe(&mut |i, line| {
+            out.push(SafetyEventSummary {
+                t_s: t_ns as f64 * 1e-9,
+                device: line.device.into(),
+                kind: line.kind.into(),
+                faults: line.fault.into_owned(),
+                action: line.action.into(),
+                state: line.state.into_owned(),
+                time_to_zero_s: time_to_zero_s.filter(|_| i == 0),
+                client: line.client.map(str::to_string),
+            })
+        });
     }
 }
 
