@@ -3,9 +3,26 @@
 
 use exohal_hal::Registry;
 
-/// Every built-in plugin, and the makers of worlds (a simulated walk, a
-/// recording played back), with plugin libraries looked for on
-/// [`plugin_search_path`].
+/// The profiles that ship with exohal, embedded: (name, TOML text), the
+/// files of `profiles/`. `exohal run --profile NAME` finds them from any
+/// directory.
+pub const SHIPPED_PROFILES: &[(&str, &str)] = &[
+    ("sim", include_str!("../profiles/sim.toml")),
+    (
+        "sim-vision-off",
+        include_str!("../profiles/sim-vision-off.toml"),
+    ),
+    ("sim-exo-off", include_str!("../profiles/sim-exo-off.toml")),
+    ("sim-candle", include_str!("../profiles/sim-candle.toml")),
+    ("replay", include_str!("../profiles/replay.toml")),
+    ("emulated", include_str!("../profiles/emulated.toml")),
+    ("exosuit", include_str!("../profiles/exosuit.toml")),
+    ("images", include_str!("../profiles/images.toml")),
+];
+
+/// Every built-in plugin, the makers of worlds (a simulated walk, a
+/// recording played back) and the shipped profiles, with plugin libraries
+/// looked for on [`plugin_search_path`].
 pub fn registry() -> Registry {
     let mut r = Registry::new();
     r.register(Box::new(exohal_sim::SimPlugin));
@@ -19,6 +36,9 @@ pub fn registry() -> Registry {
     r.register(Box::new(exohal_candle::plugin::CandlePlugin));
     r.register_world(Box::new(exohal_sim::SimWorldPlugin));
     r.register_world(Box::new(exohal_replay::ReplayWorldPlugin));
+    for (name, text) in SHIPPED_PROFILES {
+        r.register_profile(name, text);
+    }
     r.set_search_path(plugin_search_path());
     r
 }

@@ -28,7 +28,7 @@ pub fn profile(data: &[u8]) {
 /// `exohal eval`. Truncated and corrupted files are errors, never panics;
 /// whatever reads is then evaluated and re-run.
 pub fn recording(data: &[u8]) {
-    let Ok(recording) = exohal_hal::recording::Recording::parse(data) else {
+    let Ok(recording) = exohal_hal::record::reader::Recording::parse(data) else {
         return;
     };
     let _ = exohal_analysis::eval::evaluate(&mut recording.cursor(), None, &mut |_| {});

@@ -109,7 +109,16 @@ enum Command {
 use std::io::Write;
 
 fn main() -> ExitCode {
-    let cli = Cli::parse();
+    // `--fault`'s help lists what each plugin can inject, so it is made
+    // from the registry, not written here.
+    let fault_help = exohal::builtin::registry().fault_help();
+    let command = <Cli as clap::CommandFactory>::command().mut_subcommand("run", |run| {
+        run.mut_arg("faults", |arg| arg.long_help(fault_help))
+    });
+    let cli = match <Cli as clap::FromArgMatches>::from_arg_matches(&command.get_matches()) {
+        Ok(cli) => cli,
+        Err(e) => e.exit(),
+    };
     let result = match &cli.command {
         Command::Phase(args) => phase::phase(args),
         Command::Vote(args) => vote::vote(args),

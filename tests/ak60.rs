@@ -325,7 +325,7 @@ fn python_cans_slcan_interface_drives_the_emulated_motor() {
     let received = succeeded(&out);
     let feedback: Vec<_> = received
         .lines()
-        .map(|l| exohal_hal::can::parse_frame(l).unwrap())
+        .map(|l| exohal_hal::transport::can::parse_frame(l).unwrap())
         .map(|f| {
             exohal_ak60::servo::decode_feedback(&f, exohal_ak60::servo::PositionSide::Output)
                 .unwrap()

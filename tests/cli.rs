@@ -13,6 +13,7 @@ mod cli_run;
 mod docs;
 mod eval;
 mod fuzz_corpus;
+mod modules;
 mod phase_real;
 mod pre_change;
 mod record;

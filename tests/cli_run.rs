@@ -687,7 +687,7 @@ fn loosened_safety_bounds_are_said_summarised_and_recorded() {
         .collect();
     assert_eq!(keys, ["safety.imu_timeout_ms", "safety.release_bound_ms"]);
     assert_eq!(summary["loosened_bounds"][0]["default"], 50.0);
-    let read = exohal_hal::recording::Recording::read(&recording).unwrap();
+    let read = exohal_hal::record::reader::Recording::read(&recording).unwrap();
     let profile = &read.metadata[exohal_hal::record::PROFILE_METADATA];
     assert_eq!(profile["safety_loosened"], said);
     // Defaults are said nowhere.
@@ -775,17 +775,17 @@ fn standing_still_releases_the_assistance_and_walking_resumes_it() {
         "--record",
         recording.to_str().unwrap(),
     ]));
-    let read = exohal_hal::recording::Recording::read_with(
+    let read = exohal_hal::record::reader::Recording::read_with(
         &recording,
-        exohal_hal::recording::Pixels::Skip,
+        exohal_hal::record::reader::Pixels::Skip,
     )
     .unwrap();
     let mut ticks = Vec::new();
     let mut released = std::collections::BTreeMap::new();
     for m in &read.messages {
         match &m.recorded {
-            exohal_hal::recording::Recorded::Tick(t) => ticks.push(*t),
-            exohal_hal::recording::Recorded::Command(_, c) => {
+            exohal_hal::record::reader::Recorded::Tick(t) => ticks.push(*t),
+            exohal_hal::record::reader::Recorded::Command(_, c) => {
                 *released.entry(c.t_ns).or_insert(true) &= c.command.is_release();
             }
             _ => {}
@@ -1007,15 +1007,15 @@ fn an_image_that_does_not_decode_is_named_once_and_counted() {
         summary["counts"]["frames"].as_u64() > Some(30),
         "the rest played"
     );
-    let read = exohal_hal::recording::Recording::read_with(
+    let read = exohal_hal::record::reader::Recording::read_with(
         &recording,
-        exohal_hal::recording::Pixels::Skip,
+        exohal_hal::record::reader::Pixels::Skip,
     )
     .unwrap();
     let logged = read
         .messages
         .iter()
-        .filter(|m| matches!(&m.recorded, exohal_hal::recording::Recorded::Log(_, t) if t.contains("broken.jpg")))
+        .filter(|m| matches!(&m.recorded, exohal_hal::record::reader::Recorded::Log(_, t) if t.contains("broken.jpg")))
         .count();
     assert_eq!(logged, 1);
 }

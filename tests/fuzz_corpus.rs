@@ -20,7 +20,10 @@ fn every_fuzz_target_is_replayed_by_the_crate_of_its_parser() {
     // Where each crate's fuzz module lives, by the name wrappers use.
     let modules = [
         ("exohal::fuzz", "src/fuzz.rs"),
-        ("exohal_hal::dynamic::fuzz", "hal/src/dynamic/fuzz.rs"),
+        (
+            "exohal_hal::plugin::dynamic::fuzz",
+            "hal/src/plugin/dynamic/fuzz.rs",
+        ),
         ("exohal_analysis::fuzz", "analysis/src/fuzz.rs"),
         ("exohal_ak60::fuzz", "plugins/ak60/src/fuzz.rs"),
         ("exohal_bno055::fuzz", "plugins/bno055/src/fuzz.rs"),

@@ -257,20 +257,20 @@ fn a_real_time_run_is_watched_and_steered_by_foxglove_s_client() {
 
     // A change is made between ticks and applied at each leg's next step
     // start, never mid-step.
-    let read = exohal_hal::recording::Recording::read(&recording).unwrap();
+    let read = exohal_hal::record::reader::Recording::read(&recording).unwrap();
     let mut changes = Vec::new();
     let mut gain = [None::<f64>; 2];
     let mut steered_at = None;
     let mut applied = false;
     for m in &read.messages {
         match &m.recorded {
-            exohal_hal::recording::Recorded::Tick(t) => {
+            exohal_hal::record::reader::Recorded::Tick(t) => {
                 if let Some(settings) = t.events.assist {
                     changes.push(settings);
                     steered_at.get_or_insert(t.t_ns);
                 }
             }
-            exohal_hal::recording::Recorded::Leg(leg, l) => {
+            exohal_hal::record::reader::Recorded::Leg(leg, l) => {
                 let g = l.telemetry.gain_rad;
                 if let Some(before) = gain[*leg] {
                     assert!(
@@ -575,7 +575,7 @@ fn the_foxglove_layout_names_what_a_recording_has() {
         "--record",
         recording.to_str().unwrap(),
     ]));
-    let read = exohal_hal::recording::Recording::read(&recording).unwrap();
+    let read = exohal_hal::record::reader::Recording::read(&recording).unwrap();
     let first = |topic: &str| -> Option<serde_json::Value> {
         read.messages
             .iter()

@@ -4,7 +4,9 @@
 //! bit for bit, and refused with a clear error when its parameter is bad.
 
 use exohal_core::{CalibrationStatus, DeviceError, ErrorKind, Imu, ImuSample, Leg};
-use exohal_hal::registry::{ParamSchema, config_error, default_params, parse_params};
+use exohal_hal::plugin::fault::onset;
+use exohal_hal::plugin::{FaultOffer, InjectableFault};
+use exohal_hal::profile::registry::{ParamSchema, config_error, default_params, parse_params};
 use exohal_hal::{BodyMotion, BuildContext, DeviceKind, Plugin, PluginInfo};
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
@@ -40,6 +42,10 @@ pub struct TiltedImu {
     leg: Leg,
     tilt_rad: f64,
     last_ns: Option<u64>,
+    /// From this time on (run time, ns) it reads what it read then: the
+    /// injected fault `stuck`.
+    stuck_from_ns: Option<u64>,
+    stuck_at: Option<(f64, f64)>,
 }
 
 impl Imu for TiltedImu {
@@ -58,7 +64,11 @@ impl Imu for TiltedImu {
             return Ok(None);
         }
         self.last_ns = Some(t_ns);
-        let (angle, velocity) = self.body.hip(self.leg);
+        let mut reading = self.body.hip(self.leg);
+        if self.stuck_from_ns.is_some_and(|from| t_ns >= from) {
+            reading = *self.stuck_at.get_or_insert(reading);
+        }
+        let (angle, velocity) = reading;
         Ok(Some(ImuSample {
             t_ns,
             hip_flexion_rad: angle + self.tilt_rad,
@@ -106,9 +116,33 @@ impl Plugin for TiltedPlugin {
             leg: ctx.leg.unwrap_or(Leg::Left),
             tilt_rad: p.tilt_deg.to_radians(),
             last_ns: None,
+            stuck_from_ns: onset(&ctx.faults, "stuck"),
+            stuck_at: None,
         }))
     }
+
+    fn fault_offer(&self, kind: DeviceKind) -> Option<FaultOffer> {
+        (kind == DeviceKind::Imu).then_some(FaultOffer {
+            devices: "tilted IMU",
+            when: "any parameters",
+            faults: TILTED_FAULTS,
+        })
+    }
+
+    fn injectable_faults(
+        &self,
+        _kind: DeviceKind,
+        _params: &toml::Table,
+    ) -> &'static [InjectableFault] {
+        TILTED_FAULTS
+    }
 }
+
+/// What `exohal run --fault imu.left:stuck@T_S` does to it.
+const TILTED_FAULTS: &[InjectableFault] = &[InjectableFault {
+    name: "stuck",
+    does: "the reading freezes where it was, as a sensor whose fusion hung",
+}];
 
 // What the page's steps 5 and 6 do, without a crate of its own.
 
@@ -162,8 +196,8 @@ fn the_page_quotes_this_code_verbatim() {
         quoted += 1;
     }
     assert_eq!(
-        quoted, 4,
-        "the parameters, the device, the plugin and the imports"
+        quoted, 5,
+        "the parameters, the device, the plugin, its fault and the imports"
     );
 }
 
@@ -231,4 +265,57 @@ fn a_bad_tilt_is_refused_naming_the_file_section_and_range() {
             && e.contains("expected a number in [-30, 30], found 50"),
         "{e}"
     );
+}
+
+#[test]
+fn the_new_imu_s_fault_needs_nothing_outside_its_plugin() {
+    // Its fault is its crate's code only: the registry is the built-in one
+    // plus the one line of step 5, and hal offers the fault in `--fault`'s
+    // help, checks a profile's [[faults]] against it and hands it to the
+    // factory.
+    let registry = registry();
+    let help = registry.fault_help();
+    assert!(
+        help.contains(
+            "imu.left / imu.right (tilted IMU: plugin tilted with any parameters): stuck"
+        ),
+        "{help}"
+    );
+    let file = profile_file("tilted-stuck.toml", "5.0");
+    let mut profile = registry
+        .load_profile(
+            file.to_str().unwrap(),
+            &["run.duration_s=12".to_string()],
+            None,
+        )
+        .unwrap();
+    let stuck: exohal_hal::FaultSpec = "imu.left:stuck@5".parse().unwrap();
+    registry.add_faults(&mut profile, &[stuck]).unwrap();
+    let melt: exohal_hal::FaultSpec = "imu.left:melt@5".parse().unwrap();
+    let e = registry
+        .add_faults(&mut profile.clone(), &[melt])
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("imu.left has no fault \"melt\"; plugin \"tilted\" injects stuck here"),
+        "{e}"
+    );
+    let report = run_session(
+        &profile,
+        &registry,
+        Pacing::Virtual,
+        &Operator::new(),
+        &mut |_| {},
+    )
+    .unwrap();
+    // The stuck reading stops assistance: an IMU fault of the supervisor
+    // on that leg (no new sample, or a frozen one), after the onset and
+    // within the limits of either.
+    let first = report
+        .safety_events
+        .first()
+        .unwrap_or_else(|| panic!("no safety event: {:?}", report.safety_events));
+    assert_eq!(first.device, "imu.left", "{first:?}");
+    assert!(first.kind.starts_with("imu-"), "{first:?}");
+    assert!((5.0..6.5).contains(&first.t_s), "{first:?}");
 }

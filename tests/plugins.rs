@@ -14,7 +14,7 @@ use common::exohal;
 
 /// The library `name` that cargo built for this test run.
 fn built_library(name: &str) -> PathBuf {
-    exohal_hal::dynamic::built_beside_this_executable(name)
+    exohal_hal::plugin::dynamic::built_beside_this_executable(name)
         .unwrap_or_else(|| panic!("lib{name}.so was not built for this test"))
 }
 

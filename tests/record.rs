@@ -2,7 +2,7 @@
 //! refusal to overwrite, a SIGKILLed recorder, the deterministic re-run, and
 //! Python's `mcap` reader on our files.
 
-use exohal_hal::recording::{Recorded, Recording};
+use exohal_hal::record::reader::{Recorded, Recording};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::{Duration, Instant};

@@ -231,11 +231,11 @@ fn a_killed_runs_recording_is_replayed_and_evaluated_in_one_pass() {
     let dir = folder("killed");
     let whole = dir.join("whole.mcap");
     record(&whole, "sim", "20", &[]);
-    assert!(exohal_hal::recording::summary_of(&whole).is_some_and(|s| s.messages > 10_000));
+    assert!(exohal_hal::record::reader::summary_of(&whole).is_some_and(|s| s.messages > 10_000));
     let bytes = std::fs::read(&whole).unwrap();
     let cut = dir.join("cut.mcap");
     std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
-    assert_eq!(exohal_hal::recording::summary_of(&cut), None);
+    assert_eq!(exohal_hal::record::reader::summary_of(&cut), None);
 
     let json = dir.join("cut.json");
     let text = succeeded(&exohal(&[

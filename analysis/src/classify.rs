@@ -10,6 +10,48 @@ use exohal_hal::{BuildContext, DeviceKind, Registry, RunClock, SharedResources};
 use serde_json::{Value, json};
 use std::path::Path;
 
+/// Why a folder could not be classified.
+#[derive(Debug, thiserror::Error)]
+pub enum ClassifyError {
+    /// The classifier plugin is not built in and no library loads.
+    #[error("--classifier {plugin:?}: {source}")]
+    Plugin {
+        /// As named.
+        plugin: String,
+        /// Why it did not load.
+        source: exohal_hal::plugin::dynamic::LoadError,
+    },
+    /// The plugin provides no classifier.
+    #[error(
+        "--classifier {plugin:?}: plugin {name:?} provides no classifier; classifiers: {classifiers}"
+    )]
+    NotAClassifier {
+        /// As named.
+        plugin: String,
+        /// The plugin's own name.
+        name: String,
+        /// The classifiers there are, comma-separated.
+        classifiers: String,
+    },
+    /// A `--set` that does not read.
+    #[error(transparent)]
+    Override(#[from] exohal_hal::profile::OverrideError),
+    /// A parameter the classifier refuses.
+    #[error("--set for {plugin}: {source}")]
+    Param {
+        /// The plugin.
+        plugin: String,
+        /// What it refused.
+        source: exohal_hal::ParamError,
+    },
+    /// The folder or its index does not read.
+    #[error(transparent)]
+    Images(#[from] exohal_frames::images::ImageError),
+    /// The classifier did not build or start.
+    #[error(transparent)]
+    Device(#[from] exohal_core::DeviceError),
+}
+
 /// What `exohal classify` is asked.
 pub struct ClassifyOptions<'a> {
     /// The classifier plugin.
@@ -30,17 +72,19 @@ pub struct ClassifyOptions<'a> {
 /// (`images`, `errors`, `timing` (images classified, seconds from the
 /// first decode to the last answer, ms per image), and, when labelled,
 /// `confusion` and `precision`).
-pub fn classify(registry: &Registry, o: &ClassifyOptions<'_>) -> Result<Value, String> {
+pub fn classify(registry: &Registry, o: &ClassifyOptions<'_>) -> Result<Value, ClassifyError> {
     let plugin = registry
         .resolve(o.plugin)
-        .map_err(|e| format!("--classifier {:?}: {e}", o.plugin))?;
+        .map_err(|source| ClassifyError::Plugin {
+            plugin: o.plugin.to_string(),
+            source,
+        })?;
     if !plugin.info().kinds.contains(&DeviceKind::Classifier) {
-        return Err(format!(
-            "--classifier {:?}: plugin {:?} provides no classifier; classifiers: {}",
-            o.plugin,
-            plugin.info().name,
-            registry.names_for(DeviceKind::Classifier).join(", ")
-        ));
+        return Err(ClassifyError::NotAClassifier {
+            plugin: o.plugin.to_string(),
+            name: plugin.info().name.to_string(),
+            classifiers: registry.names_for(DeviceKind::Classifier).join(", "),
+        });
     }
     let mut params = toml::Table::new();
     // The keys are the classifier's own; `classifier.KEY`, as a profile's
@@ -50,11 +94,14 @@ pub fn classify(registry: &Registry, o: &ClassifyOptions<'_>) -> Result<Value, S
         .iter()
         .map(|s| s.strip_prefix("classifier.").unwrap_or(s).to_string())
         .collect();
-    exohal_hal::profile::apply_overrides(&mut params, &sets).map_err(|e| e.to_string())?;
+    exohal_hal::profile::apply_overrides(&mut params, &sets)?;
     plugin
         .validate(DeviceKind::Classifier, &params)
-        .map_err(|m| format!("--set for {}: {m}", o.plugin))?;
-    let set = ImageSet::open(o.images, o.index).map_err(|e| e.to_string())?;
+        .map_err(|source| ClassifyError::Param {
+            plugin: o.plugin.to_string(),
+            source,
+        })?;
+    let set = ImageSet::open(o.images, o.index)?;
     let ctx = BuildContext {
         section: "classifier".into(),
         leg: None,
@@ -66,10 +113,8 @@ pub fn classify(registry: &Registry, o: &ClassifyOptions<'_>) -> Result<Value, S
         shared: SharedResources::default(),
         faults: Vec::new(),
     };
-    let mut classifier = plugin
-        .classifier(&params, &ctx)
-        .map_err(|e| e.to_string())?;
-    classifier.start().map_err(|e| e.to_string())?;
+    let mut classifier = plugin.classifier(&params, &ctx)?;
+    classifier.start()?;
     let engine = classifier.engine();
     let mut fitter = Fitter::new();
     let mut images = Vec::new();
@@ -201,7 +246,7 @@ pub fn classify_text(doc: &Value) -> String {
         let mut matrix = String::new();
         confusion::render(&mut matrix, &counts, "predicted", "  ");
         out.extend(matrix.lines().map(str::to_string));
-        let p = |t: &str| exohal_hal::report::percent(doc["precision"][t].as_f64());
+        let p = |t: &str| exohal_hal::run::report::percent(doc["precision"][t].as_f64());
         out.push(format!(
             "precision: IS {}, LG {}, DS {}",
             p("IS"),

@@ -1,7 +1,7 @@
 //! Why a recording, a study or its outputs could not be analysed: each
 //! names the file (and the line or the key).
 
-use exohal_hal::recording::ReadError;
+use exohal_hal::record::reader::ReadError;
 use std::path::PathBuf;
 
 /// Why an evaluation, a study, a table or a counterfactual failed.

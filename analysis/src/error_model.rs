@@ -10,7 +10,7 @@
 
 use crate::vote::{ScoreFrame, VoteError};
 use exohal_core::{Terrain, TruthChange, TruthChanges};
-use exohal_hal::recording::{Pixels, Recorded, RecordingReader};
+use exohal_hal::record::reader::{Pixels, Recorded, RecordingReader};
 use exohal_stub::{CorrelatedConfig, CorrelatedErrors, MeanSd};
 use serde::Serialize;
 use std::collections::BTreeMap;
@@ -158,7 +158,7 @@ impl Sequence {
 /// `/classification` with the `/camera/truth` of its frame.
 pub fn read_recording(path: &Path) -> Result<Sequence, VoteError> {
     let name = path.display().to_string();
-    let settings = |e: exohal_hal::recording::ReadError| VoteError::Settings(e.to_string());
+    let settings = |e: exohal_hal::record::reader::ReadError| VoteError::Settings(e.to_string());
     let mut reader = RecordingReader::open(path, Pixels::Skip).map_err(settings)?;
     let mut truth = BTreeMap::new();
     let mut frames = Vec::new();

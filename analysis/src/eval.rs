@@ -31,8 +31,8 @@ use exohal_core::confusion::precision;
 use exohal_core::{LegTelemetry, MotorCommand, Terrain, TickOutput};
 use exohal_hal::StepScorer;
 use exohal_hal::record::TickMessage;
-use exohal_hal::recording::{MessageSource, Recorded};
-use exohal_hal::report::{StepReport, by_class, percent};
+use exohal_hal::record::reader::{MessageSource, Recorded};
+use exohal_hal::run::report::{StepReport, by_class, percent};
 use serde::Serialize;
 use std::collections::BTreeMap;
 

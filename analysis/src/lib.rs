@@ -11,7 +11,7 @@
 //! on its own core, pooled), [`table`] (tidy Parquet tables of steps and
 //! runs), [`plots`], and [`replay`] (a recording re-run and checked bit for
 //! bit, or re-classified counterfactually). The per-step score itself is
-//! hal's (`exohal_hal::score`, `exohal_hal::report`): a run reports it live.
+//! hal's (`exohal_hal::run::score`, `exohal_hal::run::report`): a run reports it live.
 //! Everything reads a recording forward once, whatever its length;
 //! [`error::AnalysisError`] says why something could not be analysed.
 

@@ -327,7 +327,7 @@ mod tests {
 
     #[test]
     fn an_endless_line_is_an_error_naming_it() {
-        use exohal_hal::input::LineCapped;
+        use exohal_hal::transport::input::LineCapped;
         use std::io::Read;
         let input = LineCapped::new(b"t_s,hip_deg\n0,1\n".chain(std::io::repeat(b'1')), 4096);
         let mut out = Vec::new();

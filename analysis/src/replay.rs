@@ -12,8 +12,8 @@ use crate::error::AnalysisError;
 use exohal_core::{
     Classification, Controller, ImuSample, MotorState, Terrain, TickInput, TickOutput,
 };
+use exohal_hal::record::reader::{MessageSource, Pixels, Recorded, Recording, RecordingReader};
 use exohal_hal::record::{CommandMessage, LegMessage, TickMessage};
-use exohal_hal::recording::{MessageSource, Pixels, Recorded, Recording, RecordingReader};
 use exohal_hal::{Profile, Registry};
 use serde::Serialize;
 use serde_json::Value;
@@ -68,7 +68,7 @@ pub struct CheckReport {
 pub enum CheckError {
     /// The file cannot be read.
     #[error(transparent)]
-    Read(#[from] exohal_hal::recording::ReadError),
+    Read(#[from] exohal_hal::record::reader::ReadError),
     /// The recording cannot be re-run.
     #[error("{path}: {message}")]
     Recording {
@@ -147,11 +147,11 @@ pub fn check_source(
                     let _ = controller.set_assist(settings);
                 }
                 for leg in exohal_core::Leg::BOTH {
-                    let bits = exohal_hal::devices::device_error_bit::IMU[leg.index()];
+                    let bits = exohal_hal::run::devices::device_error_bit::IMU[leg.index()];
                     if tick.events.device_errors & bits != 0 {
                         controller.report_device_error(leg, true);
                     }
-                    let bits = exohal_hal::devices::device_error_bit::MOTOR[leg.index()];
+                    let bits = exohal_hal::run::devices::device_error_bit::MOTOR[leg.index()];
                     if tick.events.device_errors & bits != 0 {
                         controller.report_device_error(leg, false);
                     }
@@ -483,7 +483,7 @@ impl Counterfactual {
     /// The human-readable report.
     pub fn render(&self) -> String {
         use std::fmt::Write;
-        let pct = exohal_hal::report::percent;
+        let pct = exohal_hal::run::report::percent;
         let mut s = String::new();
         let _ = writeln!(
             s,

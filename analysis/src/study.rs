@@ -5,8 +5,8 @@
 use crate::error::AnalysisError;
 use crate::eval::{Evaluation, Series, StepRow, evaluate};
 use exohal_core::confusion::precision;
-use exohal_hal::recording::{Pixels, RecordingReader};
-use exohal_hal::report::{Transition, by_class, percent};
+use exohal_hal::record::reader::{Pixels, RecordingReader};
+use exohal_hal::run::report::{Transition, by_class, percent};
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};

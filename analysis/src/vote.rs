@@ -617,7 +617,8 @@ pub fn score(
         return None;
     }
     let share = |right: u64, of: u64| (of > 0).then(|| right as f64 / of as f64);
-    let precision = exohal_hal::report::by_class(exohal_core::confusion::precision(&confusion));
+    let precision =
+        exohal_hal::run::report::by_class(exohal_core::confusion::precision(&confusion));
     Some(VoteScore {
         scored: total,
         precision,
@@ -689,7 +690,7 @@ impl VoteReport {
 }
 
 fn render_score(s: &mut String, name: &str, score: &VoteScore) {
-    use exohal_hal::report::percent;
+    use exohal_hal::run::report::percent;
     use std::fmt::Write;
     let _ = writeln!(
         s,

@@ -1,4 +1,4 @@
 #![no_main]
 use libfuzzer_sys::fuzz_target;
 
-fuzz_target!(|data: &[u8]| exohal_hal::dynamic::fuzz::plugin_descriptor(data));
+fuzz_target!(|data: &[u8]| exohal_hal::plugin::dynamic::fuzz::plugin_descriptor(data));

@@ -8,7 +8,7 @@ use exohal_core::{
     CalibrationStatus, Camera, Classification, Classifier, DeviceError, ErrorKind, Frame, Imu,
     ImuSample, Leg, Motor, MotorCommand, MotorFault, MotorState, PixelFormat, Terrain,
 };
-use exohal_hal::dynamic::{DynamicPlugin, from_static_descriptor};
+use exohal_hal::plugin::dynamic::{DynamicPlugin, from_static_descriptor};
 use exohal_hal::{BodyMotion, BuildContext, DeviceKind, Plugin as _, RunClock, SharedResources};
 use exohal_plugin::{Context, Exported, Kind, ParamDecl, Params, Plugin};
 use std::sync::Arc;

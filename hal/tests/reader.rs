@@ -3,8 +3,8 @@
 //! and every cut of a file read up to its last complete chunk, never a
 //! panic.
 
+use exohal_hal::record::reader::{Pixels, Recording, RecordingReader, summary_of};
 use exohal_hal::record::{LogLevel, PROFILE_METADATA, RecordMode, Recorder};
-use exohal_hal::recording::{Pixels, Recording, RecordingReader, summary_of};
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 
@@ -156,7 +156,7 @@ fn damage_inside_the_file_is_an_error_not_a_short_file() {
         let e = Recording::read(&file).expect_err(name);
         let message = e.to_string();
         assert!(
-            matches!(e, exohal_hal::recording::ReadError::Damaged { .. }),
+            matches!(e, exohal_hal::record::reader::ReadError::Damaged { .. }),
             "{name}: {message}"
         );
         assert!(message.contains("damaged after"), "{name}: {message}");

@@ -4,8 +4,8 @@
 //! and everything else goes on being recorded.
 
 use exohal_core::{Frame, PixelFormat};
+use exohal_hal::record::reader::{Recorded, Recording};
 use exohal_hal::record::{LogLevel, RecordMode, Recorder};
-use exohal_hal::recording::{Recorded, Recording};
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 

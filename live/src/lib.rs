@@ -18,7 +18,7 @@
 //!
 //! A client that falls behind loses the oldest messages of its outbox in
 //! the server (`[live] client_backlog`), counted per client
-//! ([`exohal_hal::session::ClientBehind`]); one that stops reading is
+//! ([`exohal_hal::run::session::ClientBehind`]); one that stops reading is
 //! disconnected once its control messages fill as many, and the server's
 //! stop gives it 1 s, so that nothing a client does holds the run up.
 //!
@@ -52,11 +52,11 @@ pub mod requests;
 use controls::Controls;
 use exohal_core::AssistSettings;
 use exohal_core::assist::DecisionRule;
-use exohal_hal::operator::{OperatorNote, RearmOutcome};
 use exohal_hal::record::{
     Channel, Encoder, MessageReceiver, QueueClosed, RecordSink, message_queue,
 };
-use exohal_hal::session::{ClientBehind, LiveSummary};
+use exohal_hal::run::operator::{OperatorNote, RearmOutcome};
+use exohal_hal::run::session::{ClientBehind, LiveSummary};
 use exohal_hal::{LiveSection, Operator};
 use foxglove::websocket::service::{Request, Service, ServiceSchema};
 use foxglove::websocket::{

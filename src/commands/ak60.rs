@@ -6,7 +6,7 @@ use anyhow::{Context, Result};
 use clap::Subcommand;
 use exohal_ak60::firmware::{ControlMode, MitFraming};
 use exohal_ak60::{candump, probe};
-use exohal_hal::input::{LineCapped, MAX_LINE_BYTES};
+use exohal_hal::transport::input::{LineCapped, MAX_LINE_BYTES};
 use std::fs::File;
 use std::io::{self, BufReader, BufWriter, Write};
 use std::path::PathBuf;
@@ -105,7 +105,10 @@ pub fn ak60(command: &Ak60Command) -> Result<()> {
         } => {
             let mut options = match profile {
                 Some(spec) => {
-                    candump::options_from_profile(spec, *motor, profiles_dir().as_deref())
+                    let (origin, text) = exohal::builtin::registry()
+                        .find_profile(spec, profiles_dir().as_deref())
+                        .map_err(|e| anyhow::anyhow!("{e}"))?;
+                    candump::options_from_profile(&origin, &text, *motor)
                         .map_err(anyhow::Error::msg)?
                 }
                 None => candump::DecodeOptions::default(),
@@ -141,7 +144,7 @@ pub fn ak60(command: &Ak60Command) -> Result<()> {
         } => {
             let frame =
                 candump::encode(*mode, *firmware, *id, fields).map_err(anyhow::Error::msg)?;
-            println!("{}", exohal_hal::can::format_candump(&frame));
+            println!("{}", exohal_hal::transport::can::format_candump(&frame));
             Ok(())
         }
         Ak60Command::Probe {

@@ -53,7 +53,7 @@ pub fn camera(command: &CameraCommand) -> Result<()> {
             json,
         } => {
             let request = exohal_c920::probe::request(format, *width, *height, *fps)
-                .map_err(anyhow::Error::msg)?;
+                .map_err(|e| anyhow::anyhow!("--format {e}"))?;
             let report = exohal_c920::probe::probe(device, request, *seconds)
                 .map_err(|e| anyhow::anyhow!("{e}"))?;
             if *json {

@@ -91,7 +91,8 @@ pub fn emulate_ak60(args: &EmulateAk60Args) -> Result<()> {
     }
     let stop = Arc::new(AtomicBool::new(false));
     super::stop_on_signals(stop.clone())?;
-    let (master, keep) = exohal_hal::serial::pty_pair().context("cannot open a pseudo-terminal")?;
+    let (master, keep) =
+        exohal_hal::transport::serial::pty_pair().context("cannot open a pseudo-terminal")?;
     let path = master.slave_path().to_string();
     println!("{path}");
     io::stdout().flush()?;
@@ -132,7 +133,7 @@ pub fn emulate(command: &EmulateCommand) -> Result<()> {
     let faults = Faults::parse(&args.faults).map_err(|e| anyhow::anyhow!("{e}"))?;
     let stop = Arc::new(AtomicBool::new(false));
     super::stop_on_signals(stop.clone())?;
-    let (master, keep) = exohal_hal::serial::pty_pair()
+    let (master, keep) = exohal_hal::transport::serial::pty_pair()
         .map_err(|e| anyhow::anyhow!("cannot open a pseudo-terminal: {e}"))?;
     let path = master.slave_path().to_string();
     println!("{path}");

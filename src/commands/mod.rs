@@ -122,7 +122,7 @@ pub fn warn_about(profile: &exohal_hal::Profile) {
     if !loosened.is_empty() {
         eprintln!(
             "warning: safety bounds loosened beyond their defaults (recorded with the run): {}",
-            exohal_hal::session::describe_loosened(&loosened)
+            exohal_hal::run::session::describe_loosened(&loosened)
         );
     }
 }

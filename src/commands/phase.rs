@@ -4,7 +4,7 @@ use anyhow::{Context, Result};
 use clap::Args;
 use exohal_analysis::phase::{PhaseOptions, run_phase};
 use exohal_core::gait::{OscillatorConfig, PhaseConfig, PsiMode};
-use exohal_hal::input::{LineCapped, MAX_LINE_BYTES};
+use exohal_hal::transport::input::{LineCapped, MAX_LINE_BYTES};
 use std::fs::File;
 use std::io::{self, BufReader, BufWriter, Write};
 use std::path::PathBuf;

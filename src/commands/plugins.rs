@@ -23,11 +23,11 @@ pub enum PluginsCommand {
 
 pub fn plugins(command: &PluginsCommand) -> Result<()> {
     if let PluginsCommand::Inspect { file, json } = command {
-        let plugin = exohal_hal::dynamic::load(file)?;
+        let plugin = exohal_hal::plugin::dynamic::load(file)?;
         let text = if *json {
-            serde_json::to_string_pretty(&exohal_hal::dynamic::manifest_json(&plugin))?
+            serde_json::to_string_pretty(&exohal_hal::plugin::dynamic::manifest_json(&plugin))?
         } else {
-            exohal_hal::dynamic::manifest_text(&plugin)
+            exohal_hal::plugin::dynamic::manifest_text(&plugin)
         };
         println!("{text}");
         return Ok(());
@@ -69,21 +69,30 @@ pub fn plugins(command: &PluginsCommand) -> Result<()> {
         }
     }
     println!("faults (exohal run --fault DEVICE:KIND@T_S, or a profile's [[faults]]):");
-    let mut listed: Vec<&[(&str, &str)]> = Vec::new();
-    for target in exohal_hal::inject::FaultTarget::ALL {
-        let kinds = target.kinds();
-        if listed.iter().any(|k| std::ptr::eq(*k, kinds)) {
-            continue;
-        }
-        listed.push(kinds);
-        let devices: Vec<&str> = exohal_hal::inject::FaultTarget::ALL
+    use exohal_hal::plugin::fault::FaultTarget;
+    // The IMUs' and motors' faults are their plugins' emulators'; the
+    // camera's, the classifier's and the recorder's are hal's own.
+    for (kind, plugin, offer) in registry.fault_offers() {
+        let devices: Vec<&str> = FaultTarget::ALL
             .iter()
-            .filter(|t| std::ptr::eq(t.kinds(), kinds))
+            .filter(|t| t.device_kind() == Some(kind))
             .map(|t| t.path())
             .collect();
         println!("  {}:", devices.join(", "));
-        for (kind, what) in kinds {
-            println!("    {kind}: {what}");
+        println!(
+            "    ({}: plugin {plugin} with {})",
+            offer.devices, offer.when
+        );
+        for fault in offer.faults {
+            println!("    {}: {}", fault.name, fault.does);
+        }
+    }
+    for target in FaultTarget::ALL {
+        if let Some(own) = target.kinds() {
+            println!("  {}:", target.path());
+            for fault in own {
+                println!("    {}: {}", fault.name, fault.does);
+            }
         }
     }
     let dirs: Vec<String> = registry

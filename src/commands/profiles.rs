@@ -23,7 +23,7 @@ pub fn profiles(command: &ProfilesCommand) -> Result<()> {
     let dir = profiles_dir();
     match command {
         ProfilesCommand::List => {
-            for (name, origin) in exohal_hal::profile::available(dir.as_deref()) {
+            for (name, origin) in registry.available_profiles(dir.as_deref()) {
                 let description = registry
                     .load_profile(&origin_spec(&name, &origin), &[], dir.as_deref())
                     .map(|p| p.description.unwrap_or_default())

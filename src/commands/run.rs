@@ -36,7 +36,8 @@ pub struct RunArgs {
     record: Option<PathBuf>,
     /// Injects a fault at T_S seconds of run time, e.g.
     /// imu.left:disconnect@5 (repeatable; see --help for every kind).
-    #[arg(long = "fault", value_name = "DEVICE:KIND@T_S", long_help = exohal_hal::inject::FAULT_HELP)]
+    // The long help, every device's kinds, is the registry's (`main`).
+    #[arg(long = "fault", value_name = "DEVICE:KIND@T_S")]
     faults: Vec<exohal_hal::FaultSpec>,
     /// Serves the run live to Foxglove on ADDR:PORT (default
     /// 127.0.0.1:8765; same as --set live.address=ADDR:PORT), in real time:
@@ -85,7 +86,7 @@ pub fn run(args: &RunArgs) -> Result<()> {
     let operator = exohal_hal::Operator::new();
     super::stop_on_signals(operator.stop_flag())?;
     // Real hardware (or its wire-level emulators) runs in real time only.
-    let hardware = exohal_hal::session::hardware_section(&profile, &registry);
+    let hardware = exohal_hal::run::session::hardware_section(&profile, &registry);
     if let (Some(section), false) = (&hardware, args.realtime) {
         eprintln!("{section} drives real hardware: running in real time");
     }

@@ -4,7 +4,7 @@
 use anyhow::{Context, Result};
 use clap::Args;
 use exohal_candle::train::{EpochRecord, Observer, TrainConfig, TrainReport};
-use exohal_hal::report::percent;
+use exohal_hal::run::report::percent;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
 

@@ -8,7 +8,7 @@ use exohal_analysis::vote::{
     DEFAULT_STEP_PERIOD_S, VoteReport, VoteSettings, ZHANG2019_FRAME_RATE_HZ, decide,
     periodic_steps, read_scores, read_steps,
 };
-use exohal_hal::input::{LineCapped, MAX_LINE_BYTES};
+use exohal_hal::transport::input::{LineCapped, MAX_LINE_BYTES};
 use std::fs::File;
 use std::path::PathBuf;
 

@@ -3,6 +3,7 @@
 //! reference motion (Eq. 9) and its causal spline smoothing.
 
 pub mod decision;
+mod filter_config;
 pub mod reference;
 pub mod spline;
 pub mod vote;

@@ -32,7 +32,7 @@ pub struct VoteConfig {
     pub initial: Terrain,
     /// The `filter` decision rule's settings (`assist.decision`,
     /// [`super::decision`]).
-    pub filter: super::decision::FilterConfig,
+    pub filter: super::filter_config::FilterConfig,
 }
 
 impl Default for VoteConfig {
@@ -40,7 +40,7 @@ impl Default for VoteConfig {
         Self {
             staleness_ms: 500.0,
             initial: Terrain::LevelGround,
-            filter: super::decision::FilterConfig::default(),
+            filter: super::filter_config::FilterConfig::default(),
         }
     }
 }
@@ -147,7 +147,7 @@ impl RankedVote {
     pub fn decide(&mut self) -> Decision {
         let sums = self.sums;
         let previous = self.decided;
-        let terrain = super::decision::argmax_keeping(sums, previous);
+        let terrain = argmax_keeping(sums, previous);
         self.decided = terrain;
         self.sums = [0.0; Terrain::COUNT];
         self.counters.decisions += 1;
@@ -171,6 +171,20 @@ impl RankedVote {
     /// The counters.
     pub fn counters(&self) -> VoteCounters {
         self.counters
+    }
+}
+
+/// The largest of `scores`, ties as Eq. (10)'s vote breaks them.
+pub(crate) fn argmax_keeping(scores: [f64; Terrain::COUNT], previous: Terrain) -> Terrain {
+    let best = scores.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    let tied = |t: Terrain| scores[t.index()] == best;
+    if tied(previous) {
+        previous
+    } else {
+        PREFERENCE
+            .into_iter()
+            .find(|&t| tied(t))
+            .unwrap_or(previous)
     }
 }
 

@@ -12,7 +12,7 @@ use std::sync::Arc;
 
 /// Something an operator did, for `/safety` (device `operator`) and the
 /// summary's safety events, at the tick the run took it
-/// (`crate::operator::Operator::note`).
+/// (`crate::run::operator::Operator::note`).
 #[derive(Clone, Debug, PartialEq)]
 pub struct OperatorNote {
     /// What (`parameter-set`, `parameter-refused`, `arm`, `arm-refused`,

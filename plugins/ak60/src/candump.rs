@@ -2,12 +2,108 @@
 //! SI units: a log decoded into one JSON object per frame, a command
 //! encoded from `FIELD=VALUE` pairs (`exohal ak60 decode` and `encode`).
 
+use crate::CodecError;
 use crate::firmware::{ControlMode, Firmware, MitFraming};
 use crate::mit::{self, MitCommand, MitRanges, Special, TemperatureByte};
 use crate::servo::{self, PositionSide, ServoCommand};
-use exohal_hal::can::{CanFrame, format_candump, parse_candump_line};
+use exohal_hal::ParamError;
+use exohal_hal::transport::can::{CanFrame, format_candump, parse_candump_line};
 use serde_json::{Value, json};
 use std::io::{BufRead, Write};
+
+/// Why a frame is not an AK60 frame as `decode_frame` reads it.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum NotUnderstood {
+    /// The framing refused it (a wrong length, an unknown command code).
+    #[error(transparent)]
+    Codec(#[from] CodecError),
+    /// A standard (11-bit) frame read in servo mode, where every AK60
+    /// frame is extended.
+    #[error("{frame}: a standard frame, not a servo-mode frame (use --mode mit for legacy MIT)")]
+    StandardInServoMode {
+        /// The frame, as candump writes it.
+        frame: String,
+    },
+}
+
+/// Why a profile gives no decode options.
+#[derive(Debug, thiserror::Error)]
+pub enum ProfileOptionsError {
+    /// The profile is not TOML.
+    #[error("{origin}: {source}")]
+    Toml {
+        /// Where the profile was read from.
+        origin: String,
+        /// What the TOML parser said.
+        source: toml::de::Error,
+    },
+    /// It has no such motor section.
+    #[error("{origin}: no [{key}] section")]
+    NoSection {
+        /// Where the profile was read from.
+        origin: String,
+        /// `motor.left` or `motor.right`.
+        key: String,
+    },
+    /// The section names another plugin.
+    #[error("{origin}: [{key}] plugin is {plugin:?}, not \"ak60\"")]
+    NotAk60 {
+        /// Where the profile was read from.
+        origin: String,
+        /// The section.
+        key: String,
+        /// The plugin it names, if any.
+        plugin: Option<String>,
+    },
+    /// A parameter of the section the ak60 plugin refuses.
+    #[error("{origin}: [{key}] {source}")]
+    Param {
+        /// Where the profile was read from.
+        origin: String,
+        /// The section.
+        key: String,
+        /// What the plugin said.
+        source: ParamError,
+    },
+}
+
+/// Why `FIELD=VALUE` pairs describe no command.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum EncodeError {
+    /// A field without `=`.
+    #[error("{0:?}: expected FIELD=VALUE")]
+    NotFieldValue(String),
+    /// A field given twice.
+    #[error("{0} given twice")]
+    Twice(String),
+    /// A value that is not a number.
+    #[error("{field}={value}: not a number")]
+    NotANumber {
+        /// The field.
+        field: String,
+        /// Its value.
+        value: String,
+    },
+    /// A value that is none of the field's words.
+    #[error("{field}={value}: expected {expected}")]
+    NotAChoice {
+        /// The field.
+        field: &'static str,
+        /// Its value.
+        value: String,
+        /// The words it takes.
+        expected: &'static str,
+    },
+    /// Fields that name no command of the mode, or only half of one.
+    #[error("{0}")]
+    NoCommand(&'static str),
+    /// A field the command has no use for.
+    #[error("{0}: not a field of this command")]
+    NotAField(String),
+    /// The framing refused a value.
+    #[error(transparent)]
+    Codec(#[from] CodecError),
+}
 
 /// How frames are read.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -63,7 +159,7 @@ fn mit_command_json(kind: &str, id: u8, c: &MitCommand) -> Value {
 }
 
 /// The decoded fields of one frame, or why it is not an AK60 frame.
-pub fn decode_frame(frame: &CanFrame, o: &DecodeOptions) -> Result<Value, String> {
+pub fn decode_frame(frame: &CanFrame, o: &DecodeOptions) -> Result<Value, NotUnderstood> {
     if frame.is_extended() {
         let code = frame.id() >> 8;
         return match code {
@@ -76,24 +172,23 @@ pub fn decode_frame(frame: &CanFrame, o: &DecodeOptions) -> Result<Value, String
                         "error": f.error.byte(), "error_name": f.error.name(),
                     })
                 })
-                .map_err(|e| e.to_string()),
+                .map_err(NotUnderstood::from),
             8 => mit::decode_v3(frame, &o.v3_ranges)
                 .map(|(id, c)| mit_command_json("mit_v3_command", id, &c))
-                .map_err(|e| e.to_string()),
+                .map_err(NotUnderstood::from),
             _ => servo::decode_command(frame)
                 .map(|(id, c)| {
                     let mut v = servo_command_json(&c);
                     v["driver_id"] = json!(id);
                     v
                 })
-                .map_err(|e| e.to_string()),
+                .map_err(NotUnderstood::from),
         };
     }
     if o.mode == ControlMode::Servo {
-        return Err(format!(
-            "{}: a standard frame, not a servo-mode frame (use --mode mit for legacy MIT)",
-            format_candump(frame)
-        ));
+        return Err(NotUnderstood::StandardInServoMode {
+            frame: format_candump(frame),
+        });
     }
     if let Some(special) = Special::of(frame.data()) {
         let name = match special {
@@ -115,11 +210,11 @@ pub fn decode_frame(frame: &CanFrame, o: &DecodeOptions) -> Result<Value, String
                     "error": r.error.map(|e| e.byte()),
                 })
             })
-            .map_err(|e| e.to_string());
+            .map_err(NotUnderstood::from);
     }
     mit::decode_legacy(frame, &o.legacy_ranges)
         .map(|(id, c)| mit_command_json("mit_command", id, &c))
-        .map_err(|e| e.to_string())
+        .map_err(NotUnderstood::from)
 }
 
 /// What `decode` went through.
@@ -184,33 +279,45 @@ pub fn decode(
 
 /// The decode options a profile's motor section implies: the framing its
 /// mode says, the firmware's position side, temperature byte and MIT
-/// ranges. Reads only `[motor.LEG]` (the rest of the profile need not load
-/// in this build), which must name the ak60 plugin.
+/// ranges. Reads only `[motor.LEG]` of the profile `text` (the rest of it
+/// need not load in this build), which must name the ak60 plugin; errors
+/// name `origin`.
 pub fn options_from_profile(
-    spec: &str,
+    origin: &str,
+    text: &str,
     leg: exohal_core::Leg,
-    dir: Option<&std::path::Path>,
-) -> Result<DecodeOptions, String> {
+) -> Result<DecodeOptions, ProfileOptionsError> {
     use crate::plugin::Ak60Params;
-    let (origin, text) = exohal_hal::profile::find(spec, dir).map_err(|e| e.to_string())?;
-    let table: toml::Table = toml::from_str(&text).map_err(|e| format!("{origin}: {e}"))?;
+    let table: toml::Table = toml::from_str(text).map_err(|source| ProfileOptionsError::Toml {
+        origin: origin.to_string(),
+        source,
+    })?;
     let key = format!("motor.{}", leg.name());
     let mut section = table
         .get("motor")
         .and_then(|m| m.get(leg.name()))
         .and_then(|s| s.as_table())
         .cloned()
-        .ok_or_else(|| format!("{origin}: no [{key}] section"))?;
+        .ok_or_else(|| ProfileOptionsError::NoSection {
+            origin: origin.to_string(),
+            key: key.clone(),
+        })?;
     match section.remove("plugin").as_ref().and_then(|p| p.as_str()) {
         Some("ak60") => {}
         other => {
-            return Err(format!(
-                "{origin}: [{key}] plugin is {other:?}, not \"ak60\""
-            ));
+            return Err(ProfileOptionsError::NotAk60 {
+                origin: origin.to_string(),
+                key,
+                plugin: other.map(str::to_string),
+            });
         }
     }
     let (_, checked) =
-        Ak60Params::read(&key, &section).map_err(|e| format!("{origin}: [{key}] {e}"))?;
+        Ak60Params::read(&key, &section).map_err(|source| ProfileOptionsError::Param {
+            origin: origin.to_string(),
+            key: key.clone(),
+            source,
+        })?;
     let d = checked.driver;
     let mut o = DecodeOptions {
         // V3 MIT frames are extended: its standard frames are servo's.
@@ -237,23 +344,25 @@ pub fn encode(
     firmware: MitFraming,
     id: u8,
     fields: &[String],
-) -> Result<CanFrame, String> {
+) -> Result<CanFrame, EncodeError> {
     let mut map = std::collections::BTreeMap::new();
     for f in fields {
         let (k, v) = f
             .split_once('=')
-            .ok_or_else(|| format!("{f:?}: expected FIELD=VALUE"))?;
+            .ok_or_else(|| EncodeError::NotFieldValue(f.clone()))?;
         if map
             .insert(k.trim().to_string(), v.trim().to_string())
             .is_some()
         {
-            return Err(format!("{k} given twice"));
+            return Err(EncodeError::Twice(k.to_string()));
         }
     }
     let mut take = |k: &str| map.remove(k);
     let number = |k: &str, v: String| {
-        v.parse::<f64>()
-            .map_err(|_| format!("{k}={v}: not a number"))
+        v.parse::<f64>().map_err(|_| EncodeError::NotANumber {
+            field: k.to_string(),
+            value: v.clone(),
+        })
     };
     let frame = match mode {
         ControlMode::Servo => {
@@ -262,7 +371,13 @@ pub fn encode(
                     permanent: match v.as_str() {
                         "permanent" => true,
                         "temporary" => false,
-                        _ => return Err(format!("origin={v}: expected temporary or permanent")),
+                        _ => {
+                            return Err(EncodeError::NotAChoice {
+                                field: "origin",
+                                value: v,
+                                expected: "temporary or permanent",
+                            });
+                        }
                     },
                 }
             } else if let Some(v) = take("duty") {
@@ -287,10 +402,9 @@ pub fn encode(
                         rad_s2: number("acceleration_rad_s2", a)?,
                     },
                     _ => {
-                        return Err(
-                            "position with speed takes both velocity_rad_s and acceleration_rad_s2"
-                                .into(),
-                        );
+                        return Err(EncodeError::NoCommand(
+                            "position with speed takes both velocity_rad_s and acceleration_rad_s2",
+                        ));
                     }
                 }
             } else if let Some(v) = take("velocity_rad_s") {
@@ -298,20 +412,28 @@ pub fn encode(
                     rad_s: number("velocity_rad_s", v)?,
                 }
             } else {
-                return Err("servo mode takes one of duty, current_a, brake_current_a, velocity_rad_s, position_rad (with velocity_rad_s and acceleration_rad_s2 for position+speed), origin".into());
+                return Err(EncodeError::NoCommand(
+                    "servo mode takes one of duty, current_a, brake_current_a, velocity_rad_s, position_rad (with velocity_rad_s and acceleration_rad_s2 for position+speed), origin",
+                ));
             };
-            servo::encode_command(id, &command).map_err(|e| e.to_string())?
+            servo::encode_command(id, &command)?
         }
         ControlMode::Mit => {
             if let Some(s) = take("special") {
                 if firmware == MitFraming::V3 {
-                    return Err("V3 firmware has no special frames".into());
+                    return Err(EncodeError::NoCommand("V3 firmware has no special frames"));
                 }
                 let special = match s.as_str() {
                     "enter" => Special::Enter,
                     "exit" => Special::Exit,
                     "zero" | "set_zero" => Special::SetZero,
-                    _ => return Err(format!("special={s}: expected enter, exit or zero")),
+                    _ => {
+                        return Err(EncodeError::NotAChoice {
+                            field: "special",
+                            value: s,
+                            expected: "enter, exit or zero",
+                        });
+                    }
                 };
                 mit::encode_special(id, special)
             } else {
@@ -328,13 +450,12 @@ pub fn encode(
                         mit::encode_legacy(id, &c, &MitRanges::DRIVER_MANUAL_V1_0_18)
                     }
                     MitFraming::V3 => mit::encode_v3(id, &c, &MitRanges::AKA_V3),
-                }
-                .map_err(|e| e.to_string())?
+                }?
             }
         }
     };
     if let Some(k) = map.keys().next() {
-        return Err(format!("{k}: not a field of this command"));
+        return Err(EncodeError::NotAField(k.clone()));
     }
     Ok(frame)
 }

@@ -26,9 +26,9 @@ use exohal_core::{
     DeviceError, ErrorKind, Motor, MotorCommand, MotorFault, MotorState, SentCommand,
 };
 use exohal_hal::RunClock;
-use exohal_hal::can::CanFrame;
-use exohal_hal::can_bus::CanTransport;
-use exohal_hal::clock::monotonic_ns;
+use exohal_hal::transport::can::CanFrame;
+use exohal_hal::transport::can_bus::CanTransport;
+use exohal_hal::transport::clock::monotonic_ns;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::thread::JoinHandle;
@@ -452,8 +452,8 @@ impl Ak60Motor {
             std::thread::Builder::new()
                 .name(format!("exohal-ak60-{}", config.driver_id))
                 .spawn(move || {
-                    exohal_hal::real_time::raise_this_thread(
-                        exohal_hal::real_time::DRIVER_THREAD_PRIORITY,
+                    exohal_hal::run::real_time::raise_this_thread(
+                        exohal_hal::run::real_time::DRIVER_THREAD_PRIORITY,
                     );
                     receive(rx.as_mut(), &slot, &stop, &clock, &config)
                 })

@@ -8,8 +8,8 @@ use crate::emulator::Ak60Emulator;
 use crate::faults::{DriveFaults, FaultTimeline};
 use exohal_core::DeviceError;
 use exohal_hal::RunClock;
-use exohal_hal::can::CanFrame;
-use exohal_hal::can_bus::{CanTransport, InProcessBus};
+use exohal_hal::transport::can::CanFrame;
+use exohal_hal::transport::can_bus::{CanTransport, InProcessBus};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::thread::JoinHandle;
@@ -40,8 +40,8 @@ impl EmulatedDrive {
             std::thread::Builder::new()
                 .name("exohal-ak60-emulator".into())
                 .spawn(move || {
-                    exohal_hal::real_time::raise_this_thread(
-                        exohal_hal::real_time::EMULATOR_THREAD_PRIORITY,
+                    exohal_hal::run::real_time::raise_this_thread(
+                        exohal_hal::run::real_time::EMULATOR_THREAD_PRIORITY,
                     );
                     let started = Instant::now();
                     let mut timeline = FaultTimeline::new(faults, seed);

@@ -13,7 +13,7 @@
 use crate::firmware::Firmware;
 use crate::mit::{self, MitCommand, MitRanges, MitReply, Special, TemperatureByte};
 use crate::servo::{self, MotorErrorCode, PositionSide, ServoCommand, ServoFeedback};
-use exohal_hal::can::CanFrame;
+use exohal_hal::transport::can::CanFrame;
 
 /// The emulated drive.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -4,6 +4,7 @@
 
 use crate::emulator::Ak60Emulator;
 use crate::servo::MotorErrorCode;
+use exohal_hal::plugin::InjectableFault;
 
 /// Faults of an emulated drive; times are seconds since it started.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -74,6 +75,38 @@ impl DriveFault {
         DriveFault::BusOff,
         DriveFault::Diverge,
     ];
+
+    /// What it does, for `exohal run --fault`'s help.
+    pub const fn does(self) -> &'static str {
+        match self {
+            DriveFault::Drop => "each frame is lost with this probability",
+            DriveFault::Silent => "the drive stops sending feedback",
+            DriveFault::OverTemperature => {
+                "the drive reports error 1, motor over-temperature, and lets go"
+            }
+            DriveFault::OverCurrent => "the drive reports error 2, over-current, and lets go",
+            DriveFault::BusOff => "the CAN controller goes bus-off",
+            DriveFault::Hot => {
+                "the winding reads 90 °C, above the profile's limit, with no error code"
+            }
+            DriveFault::Diverge => "the drive's speed runs 8 rad/s off what it is commanded",
+        }
+    }
+
+    /// The faults a run can inject into an emulated drive, as the plugin
+    /// contract lists them: [`DriveFault::TIMED`], named and described.
+    pub const INJECTABLE: [InjectableFault; 6] = {
+        let mut out = [InjectableFault { name: "", does: "" }; 6];
+        let mut i = 0;
+        while i < out.len() {
+            out[i] = InjectableFault {
+                name: DriveFault::TIMED[i].name(),
+                does: DriveFault::TIMED[i].does(),
+            };
+            i += 1;
+        }
+        out
+    };
 
     /// Its one spelling.
     pub const fn name(self) -> &'static str {

@@ -19,7 +19,7 @@ pub fn ak60_frame(data: &[u8]) {
     use crate::emulator::{Ak60Emulator, EmulatorConfig};
     use crate::firmware::Firmware;
     use crate::servo::PositionSide;
-    use exohal_hal::can::{CanFrame, MAX_EXTENDED_ID, MAX_STANDARD_ID};
+    use exohal_hal::transport::can::{CanFrame, MAX_EXTENDED_ID, MAX_STANDARD_ID};
     if data.len() < 6 {
         return;
     }

@@ -48,9 +48,12 @@ pub enum CodecError {
 }
 
 impl CodecError {
-    pub(crate) fn frame(frame: &exohal_hal::can::CanFrame, why: impl Into<String>) -> Self {
+    pub(crate) fn frame(
+        frame: &exohal_hal::transport::can::CanFrame,
+        why: impl Into<String>,
+    ) -> Self {
         CodecError::Frame {
-            frame: exohal_hal::can::format_candump(frame),
+            frame: exohal_hal::transport::can::format_candump(frame),
             why: why.into(),
         }
     }

@@ -19,7 +19,7 @@
 
 use crate::servo::MotorErrorCode;
 use crate::{CodecError, check};
-use exohal_hal::can::CanFrame;
+use exohal_hal::transport::can::CanFrame;
 
 /// The MIT ranges of one firmware: position, velocity and torque are
 /// symmetric (±max), the gains run from 0.
@@ -349,7 +349,7 @@ pub fn encode_legacy_reply(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use exohal_hal::can::format_candump;
+    use exohal_hal::transport::can::format_candump;
     use proptest::prelude::*;
 
     #[test]

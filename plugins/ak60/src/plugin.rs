@@ -11,14 +11,14 @@ use crate::firmware::{ControlMode, MitFraming};
 use crate::mit::{MitRanges, TemperatureByte};
 use crate::servo::PositionSide;
 use exohal_core::{DeviceError, ErrorKind, Leg, Motor};
-use exohal_hal::can_bus::{CanTransport, InProcessBus};
-use exohal_hal::registry::{
-    BuildContext, DeviceKind, ParamError, ParamSchema, ParamType, Plugin, PluginInfo,
-    default_params, parse_params,
+use exohal_hal::profile::registry::{
+    BuildContext, DeviceKind, FaultOffer, InjectableFault, ParamError, ParamSchema, ParamType,
+    Plugin, PluginInfo, default_params, parse_params,
 };
-use exohal_hal::serial::SerialLink;
-use exohal_hal::slcan::SlcanLink;
-use exohal_hal::socketcan::SocketCan;
+use exohal_hal::transport::can_bus::{CanTransport, InProcessBus};
+use exohal_hal::transport::serial::SerialLink;
+use exohal_hal::transport::slcan::SlcanLink;
+use exohal_hal::transport::socketcan::SocketCan;
 use serde::{Deserialize, Serialize};
 use std::time::Duration;
 
@@ -401,7 +401,7 @@ impl Ak60Params {
                 self.mit_kd,
             ));
         }
-        if exohal_hal::slcan::bitrate_command(self.bitrate).is_none() {
+        if exohal_hal::transport::slcan::bitrate_command(self.bitrate).is_none() {
             return Err(ParamError::new(
                 "bitrate",
                 "one of slcan's 10k, 20k, 50k, 100k, 125k, 250k, 500k, 800k and 1M bit/s (the AK60-6 runs at 1000000)",
@@ -485,22 +485,25 @@ impl Plugin for Ak60Plugin {
         true
     }
 
-    fn injectable_faults(&self, kind: DeviceKind, params: &toml::Table) -> &'static [&'static str] {
+    fn fault_offer(&self, kind: DeviceKind) -> Option<FaultOffer> {
+        (kind == DeviceKind::Motor).then_some(FaultOffer {
+            devices: "emulated AK60-6",
+            when: "bus = \"emulate\"",
+            faults: &DriveFault::INJECTABLE,
+        })
+    }
+
+    fn injectable_faults(
+        &self,
+        kind: DeviceKind,
+        params: &toml::Table,
+    ) -> &'static [InjectableFault] {
         let emulated = params
             .get("bus")
             .and_then(|b| b.as_str())
-            .is_some_and(|b| b.trim() == "emulate");
+            .is_some_and(|b| b.trim() == EMULATE);
         if kind == DeviceKind::Motor && emulated {
-            const NAMES: [&str; 6] = {
-                let mut names = [""; 6];
-                let mut i = 0;
-                while i < names.len() {
-                    names[i] = DriveFault::TIMED[i].name();
-                    i += 1;
-                }
-                names
-            };
-            &NAMES
+            &DriveFault::INJECTABLE
         } else {
             &[]
         }
@@ -532,7 +535,7 @@ impl Plugin for Ak60Plugin {
         ctx: &BuildContext,
     ) -> Result<Box<dyn Motor + Send>, DeviceError> {
         let (p, checked) = Ak60Params::read(&ctx.section, params)
-            .map_err(|e| exohal_hal::registry::config_error(&ctx.section, e))?;
+            .map_err(|e| exohal_hal::profile::registry::config_error(&ctx.section, e))?;
         let config_error =
             |m: String| DeviceError::new(ErrorKind::Config, format!("[{}] {m}", ctx.section));
         let (bitrate, baud) = (p.bitrate, p.serial_baud);
@@ -548,11 +551,11 @@ impl Plugin for Ak60Plugin {
                 let (drive, mut faults) = checked.emulator;
                 for i in &ctx.faults {
                     let Some(slot) =
-                        DriveFault::from_name(i.kind).and_then(|fault| faults.onset_mut(fault))
+                        DriveFault::from_name(&i.kind).and_then(|fault| faults.onset_mut(fault))
                     else {
                         continue;
                     };
-                    *slot = exohal_hal::inject::earliest_s(*slot, i);
+                    *slot = exohal_hal::plugin::fault::earliest_s(*slot, i);
                 }
                 let leg = ctx.leg.unwrap_or(Leg::Left);
                 let clock = ctx.clock.clone();
@@ -598,12 +601,24 @@ mod tests {
     #[test]
     fn an_emulated_drive_takes_every_motor_fault_the_host_lists_by_its_one_name() {
         let emulated: toml::Table = toml::from_str("bus = \"emulate\"").unwrap();
-        let ours = Ak60Plugin.injectable_faults(DeviceKind::Motor, &emulated);
-        let host: Vec<&str> = exohal_hal::inject::MOTOR_FAULTS
+        let ours: Vec<&str> = Ak60Plugin
+            .injectable_faults(DeviceKind::Motor, &emulated)
             .iter()
-            .map(|f| f.0)
+            .map(|f| f.name)
             .collect();
-        assert_eq!(ours, host.as_slice());
+        let timed: Vec<&str> = DriveFault::TIMED.iter().map(|f| f.name()).collect();
+        assert_eq!(ours, timed);
+        // The help offers what an emulated drive takes, each read back by
+        // the drive's fault parser under the same name.
+        let offer = Ak60Plugin.fault_offer(DeviceKind::Motor).unwrap();
+        assert_eq!(
+            offer.faults,
+            Ak60Plugin.injectable_faults(DeviceKind::Motor, &emulated)
+        );
+        for f in offer.faults {
+            assert!(DriveFault::from_name(f.name).is_some(), "{}", f.name);
+            assert!(!f.does.is_empty());
+        }
         let real: toml::Table = toml::from_str("bus = \"can0\"").unwrap();
         assert!(
             Ak60Plugin
@@ -685,8 +700,8 @@ mod tests {
             assert_eq!(e.key, key, "{text:?}: {e}");
         }
         let table: toml::Table = toml::from_str("bus = \"can0\"\nid = 1\nspeed = 3").unwrap();
-        let e =
-            exohal_hal::registry::check_params(&Ak60Plugin, DeviceKind::Motor, &table).unwrap_err();
+        let e = exohal_hal::profile::registry::check_params(&Ak60Plugin, DeviceKind::Motor, &table)
+            .unwrap_err();
         assert_eq!(
             (e.key.as_str(), e.found.as_str()),
             ("speed", "an unknown key")

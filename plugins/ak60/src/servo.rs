@@ -6,7 +6,7 @@
 
 use crate::units::{erpm_to_output_rad_s, output_rad_s_to_erpm};
 use crate::{CodecError, check};
-use exohal_hal::can::CanFrame;
+use exohal_hal::transport::can::CanFrame;
 
 /// The servo-mode command codes (the identifier's high byte).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -401,7 +401,7 @@ pub fn encode_feedback(feedback: &ServoFeedback, side: PositionSide) -> CanFrame
 #[cfg(test)]
 mod tests {
     use super::*;
-    use exohal_hal::can::format_candump;
+    use exohal_hal::transport::can::format_candump;
     use proptest::prelude::*;
 
     /// The V3 manual's worked examples (driver id 0x68).

@@ -10,9 +10,9 @@
 
 use crate::emulator::Ak60Emulator;
 use crate::faults::{DriveFaults, FaultTimeline};
-use exohal_hal::can::CanFrame;
-use exohal_hal::serial::{PtyKeepAlive, PtyMaster};
-use exohal_hal::slcan::{SlcanLine, encode_frame, parse_line};
+use exohal_hal::transport::can::CanFrame;
+use exohal_hal::transport::serial::{PtyKeepAlive, PtyMaster};
+use exohal_hal::transport::slcan::{SlcanLine, encode_frame, parse_line};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
@@ -134,9 +134,9 @@ mod tests {
     use super::*;
     use crate::emulator::EmulatorConfig;
     use crate::servo::{PositionSide, ServoCommand, decode_feedback, encode_command};
-    use exohal_hal::can_bus::CanTransport;
-    use exohal_hal::serial::{SerialLink, pty_pair};
-    use exohal_hal::slcan::SlcanLink;
+    use exohal_hal::transport::can_bus::CanTransport;
+    use exohal_hal::transport::serial::{SerialLink, pty_pair};
+    use exohal_hal::transport::slcan::SlcanLink;
 
     #[test]
     fn our_slcan_transport_drives_the_served_motor() {

@@ -11,8 +11,8 @@ use exohal_ak60::mit::{self, MitRanges, Special};
 use exohal_ak60::servo::{self, PositionSide, ServoCommand};
 use exohal_core::{ErrorKind, Motor, MotorCommand, MotorFault, MotorState};
 use exohal_hal::RunClock;
-use exohal_hal::can::CanFrame;
-use exohal_hal::can_bus::{BusEndpoint, CanTransport, InProcessBus};
+use exohal_hal::transport::can::CanFrame;
+use exohal_hal::transport::can_bus::{BusEndpoint, CanTransport, InProcessBus};
 use std::time::{Duration, Instant};
 
 /// A bus with one emulated drive, a driver for it, and a listener.

@@ -12,7 +12,7 @@ use exohal_bno055::client::{Bno055Link, LinkPolicy};
 use exohal_bno055::emulator::{Emulator, EmulatorConfig, Swing, serve};
 use exohal_bno055::protocol::{Expect, parse_reply};
 use exohal_bno055::sensor::{Bno055, SAMPLE_BLOCK_LEN, SensorConfig, decode_sample};
-use exohal_hal::serial::{SerialLink, pty_pair};
+use exohal_hal::transport::serial::{SerialLink, pty_pair};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};

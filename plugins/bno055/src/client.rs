@@ -11,7 +11,7 @@
 use crate::protocol::{Expect, Parsed, Reply, WriteRequest, parse_reply, read_request};
 use crate::registers::{MAX_TRANSFER, Status};
 use exohal_core::{DeviceError, ErrorKind};
-use exohal_hal::serial::ByteLink;
+use exohal_hal::transport::serial::ByteLink;
 use std::time::{Duration, Instant};
 
 /// How a link retries and waits.

@@ -16,8 +16,8 @@ use crate::client::{Bno055Link, LinkPolicy, LinkStats};
 use crate::emulator::{BodyHip, Emulator, EmulatorConfig, serve};
 use crate::sensor::{Bno055, CalibrationProfile, Reading, SensorConfig};
 use exohal_core::{CalibrationStatus, DeviceError, ErrorKind, Imu, ImuSample};
-use exohal_hal::clock::{RunClock, monotonic_ns};
-use exohal_hal::serial::{SerialLink, pty_pair};
+use exohal_hal::transport::clock::{RunClock, monotonic_ns};
+use exohal_hal::transport::serial::{SerialLink, pty_pair};
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex, TryLockError};
@@ -131,8 +131,8 @@ impl Bno055Imu {
             std::thread::Builder::new()
                 .name("bno055-emulator".into())
                 .spawn(move || {
-                    exohal_hal::real_time::raise_this_thread(
-                        exohal_hal::real_time::EMULATOR_THREAD_PRIORITY,
+                    exohal_hal::run::real_time::raise_this_thread(
+                        exohal_hal::run::real_time::EMULATOR_THREAD_PRIORITY,
                     );
                     serve(master, keep, emulator, stop)
                 })
@@ -191,8 +191,8 @@ impl Imu for Bno055Imu {
         let thread = std::thread::Builder::new()
             .name(format!("bno055 {}", self.config.section))
             .spawn(move || {
-                exohal_hal::real_time::raise_this_thread(
-                    exohal_hal::real_time::DRIVER_THREAD_PRIORITY,
+                exohal_hal::run::real_time::raise_this_thread(
+                    exohal_hal::run::real_time::DRIVER_THREAD_PRIORITY,
                 );
                 reader.run()
             })

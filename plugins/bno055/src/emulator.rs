@@ -33,7 +33,7 @@ use crate::registers::{
 use crate::remap::remap_matrix;
 use exohal_core::Leg;
 use exohal_hal::BodyMotion;
-use exohal_hal::serial::{PtyKeepAlive, PtyMaster};
+use exohal_hal::transport::serial::{PtyKeepAlive, PtyMaster};
 use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
@@ -1110,7 +1110,7 @@ mod tests {
         // Before the run starts nothing is due, however long the emulator
         // has been up.
         assert!(!e.fault_due(Some(0.0), 10_000_000_000));
-        clock.set_origin(exohal_hal::clock::monotonic_ns() - 1_500_000_000);
+        clock.set_origin(exohal_hal::transport::clock::monotonic_ns() - 1_500_000_000);
         assert!(e.fault_due(Some(1.0), 0));
         assert!(!e.fault_due(Some(2.0), 0));
         // Without a run clock, the emulator's own time counts.

@@ -8,30 +8,47 @@ use crate::mounting::{Mounting, SignedAxis};
 use crate::remap::{IDENTITY_REMAP, remap_registers, remap_rotation};
 use crate::sensor::{AngleUnit, FusionMode, OrientationOutput, SensorConfig};
 use exohal_core::{DeviceError, ErrorKind, Imu, Leg};
-use exohal_hal::registry::{
-    BuildContext, DeviceKind, ParamError, ParamSchema, ParamType, Plugin, PluginInfo, check_params,
-    config_error, default_params, parse_params,
+use exohal_hal::profile::registry::{
+    BuildContext, DeviceKind, FaultOffer, InjectableFault, ParamError, ParamSchema, ParamType,
+    Plugin, PluginInfo, check_params, config_error, default_params, parse_params,
 };
 use nalgebra::Rotation3;
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
 use std::time::Duration;
 
-/// The `exohal run --fault` kinds the emulator injects
-/// ([`exohal_hal::inject::IMU_FAULTS`]).
-const INJECTABLE: &[&str] = &[
-    "disconnect",
-    "garbage",
-    "overrun",
-    "silent",
-    "jump",
-    "calibration-lost",
+/// The `exohal run --fault` kinds the emulator injects, each at its onset.
+const INJECTABLE: &[InjectableFault] = &[
+    InjectableFault {
+        name: "disconnect",
+        does: "the serial line is hung up (a cable pulled)",
+    },
+    InjectableFault {
+        name: "garbage",
+        does: "every reply comes with random bytes before it (a noisy line)",
+    },
+    InjectableFault {
+        name: "overrun",
+        does: "every request is answered BUS_OVER_RUN, beyond the retry budget",
+    },
+    InjectableFault {
+        name: "silent",
+        does: "the sensor stops answering; the line stays up",
+    },
+    InjectableFault {
+        name: "jump",
+        does: "the hip angle jumps by 1.2 rad (finite, impossible between samples)",
+    },
+    InjectableFault {
+        name: "calibration-lost",
+        does: "the fusion loses its calibration (CALIB_STAT falls to 0)",
+    },
 ];
 
 /// `faults` with the run's injected ones added, each at its run time.
 fn with_injections(mut faults: Faults, injections: &[exohal_hal::Injection]) -> Faults {
     for i in injections {
-        let slot = match i.kind {
+        let slot = match i.kind.as_str() {
             "disconnect" => &mut faults.disconnect_after_s,
             "garbage" => &mut faults.noise_after_s,
             "overrun" => &mut faults.overrun_after_s,
@@ -40,7 +57,7 @@ fn with_injections(mut faults: Faults, injections: &[exohal_hal::Injection]) -> 
             "calibration-lost" => &mut faults.calibration_lost_after_s,
             _ => continue,
         };
-        *slot = exohal_hal::inject::earliest_s(*slot, i);
+        *slot = exohal_hal::plugin::fault::earliest_s(*slot, i);
     }
     faults
 }
@@ -280,7 +297,19 @@ impl Plugin for Bno055Plugin {
         true
     }
 
-    fn injectable_faults(&self, kind: DeviceKind, params: &toml::Table) -> &'static [&'static str] {
+    fn fault_offer(&self, kind: DeviceKind) -> Option<FaultOffer> {
+        (kind == DeviceKind::Imu).then_some(FaultOffer {
+            devices: "emulated BNO055",
+            when: "port = \"emulate\"",
+            faults: INJECTABLE,
+        })
+    }
+
+    fn injectable_faults(
+        &self,
+        kind: DeviceKind,
+        params: &toml::Table,
+    ) -> &'static [InjectableFault] {
         let emulated = params
             .get("port")
             .and_then(|p| p.as_str())

@@ -6,7 +6,7 @@ use crate::client::{Bno055Link, LinkPolicy};
 use crate::mounting::default_mounting;
 use crate::sensor::{Bno055, ChipInfo, FusionMode, SensorConfig};
 use exohal_core::DeviceError;
-use exohal_hal::serial::SerialLink;
+use exohal_hal::transport::serial::SerialLink;
 use serde::Serialize;
 use std::time::Duration;
 

@@ -13,8 +13,8 @@ use exohal_bno055::sensor::{
 };
 use exohal_core::{ErrorKind, Imu, Leg};
 use exohal_hal::BodyMotion;
-use exohal_hal::clock::RunClock;
-use exohal_hal::serial::{SerialLink, pty_pair};
+use exohal_hal::transport::clock::RunClock;
+use exohal_hal::transport::serial::{SerialLink, pty_pair};
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -232,7 +232,7 @@ fn the_driver_streams_on_its_own_thread_and_stamps_run_time() {
     let clock = RunClock::new();
     let mut imu = driver(Some(served.path.clone()), None, clock.clone());
     imu.start().expect("start");
-    clock.set_origin(exohal_hal::clock::monotonic_ns());
+    clock.set_origin(exohal_hal::transport::clock::monotonic_ns());
     let (samples, error) = collect(&mut imu, Duration::from_secs(1));
     assert!(error.is_none(), "{error:?}");
     assert!(

@@ -12,7 +12,7 @@ use exohal_frames::mjpeg::{self, FrameError};
 use exohal_frames::resize::Fitter;
 use exohal_frames::yuyv;
 use exohal_hal::RunClock;
-use exohal_hal::clock::monotonic_ns;
+use exohal_hal::transport::clock::monotonic_ns;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::thread::JoinHandle;

@@ -6,7 +6,7 @@ use crate::device::{CONTROLS, V4l2Camera, V4l2Config, control};
 use crate::folder::{FolderCamera, FolderConfig};
 use exohal_core::{Camera, DeviceError};
 use exohal_frames::images::ImageSet;
-use exohal_hal::registry::{
+use exohal_hal::profile::registry::{
     BuildContext, DeviceKind, ParamError, ParamSchema, ParamType, Plugin, PluginInfo, check_params,
     default_params, parse_params,
 };
@@ -220,7 +220,7 @@ impl ImagesParams {
 }
 
 fn config_error(ctx: &BuildContext) -> impl Fn(ParamError) -> DeviceError + '_ {
-    move |e| exohal_hal::registry::config_error(&ctx.section, e)
+    move |e| exohal_hal::profile::registry::config_error(&ctx.section, e)
 }
 
 /// The `c920` plugin.

@@ -136,10 +136,14 @@ pub fn probe(device: &str, request: Request, seconds: f64) -> Result<ProbeReport
     })
 }
 
-/// A request from the CLI's format name.
-pub fn request(format: &str, width: u32, height: u32, fps: f64) -> Result<Request, String> {
-    let fourcc = FourCc::from_name(format)
-        .ok_or_else(|| format!("--format {format:?}: expected mjpg or yuyv"))?;
+/// A format name that is none of the formats a request can ask for.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("{0:?}: expected mjpg or yuyv")]
+pub struct UnknownFormat(pub String);
+
+/// A request from a format's name (`mjpg`, `yuyv`).
+pub fn request(format: &str, width: u32, height: u32, fps: f64) -> Result<Request, UnknownFormat> {
+    let fourcc = FourCc::from_name(format).ok_or_else(|| UnknownFormat(format.to_string()))?;
     Ok(Request {
         fourcc,
         width,

@@ -7,8 +7,8 @@
 //!
 //!     cargo run --release -p exohal-candle --example winograd_vs_direct
 
+use exohal_candle::fast::winograd::{WinogradConv, WinogradTile};
 use exohal_candle::fast::{PackedConv, activation};
-use exohal_candle::winograd::{WinogradConv, WinogradTile};
 use exohal_candle::workers::Workers;
 use std::time::Instant;
 

@@ -2,7 +2,7 @@
 //! not pack a network: each names the file, the tensor or the key.
 
 use exohal_frames::mjpeg::FrameError;
-use exohal_hal::params::ParamError;
+use exohal_hal::plugin::params::ParamError;
 use std::path::PathBuf;
 
 /// Why a terrain model did not load or classify.

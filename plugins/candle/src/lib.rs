@@ -19,7 +19,6 @@ pub mod resnet;
 pub mod simd;
 pub mod train;
 pub mod weights;
-pub mod winograd;
 pub mod workers;
 
 pub use error::{ModelError, PackError};

@@ -19,7 +19,7 @@ use crate::model::{Engine, EngineChoice, IsaChoice, MetaKeys, ModelMeta, Terrain
 use crate::weights::WeightsSource;
 use candle_core::Device;
 use exohal_core::{Classification, Classifier, ClassifierEngine, DeviceError, ErrorKind, Frame};
-use exohal_hal::registry::{
+use exohal_hal::profile::registry::{
     BuildContext, DeviceKind, ParamError, ParamSchema, ParamType, Plugin, PluginInfo,
     default_params, parse_params,
 };
@@ -254,7 +254,7 @@ impl Plugin for CandlePlugin {
         ctx: &BuildContext,
     ) -> Result<Box<dyn Classifier + Send>, DeviceError> {
         let p: CandleParams = parse_params(params)
-            .map_err(|e| exohal_hal::registry::config_error(&ctx.section, e))?;
+            .map_err(|e| exohal_hal::profile::registry::config_error(&ctx.section, e))?;
         Ok(Box::new(CandleClassifier::new(p, &ctx.section)))
     }
 }

@@ -96,7 +96,7 @@ fn warm_frames_allocate_nothing(isa: exohal_candle::Isa) {
     // network's layers do not take (it runs on the full-width stages 3
     // and 4): warm, it allocates nothing either.
     use exohal_candle::fast::activation;
-    use exohal_candle::winograd::WinogradConv;
+    use exohal_candle::fast::winograd::WinogradConv;
     use exohal_candle::workers::Workers;
     let workers = Workers::per_core();
     let (c, side) = (128usize, 14usize);

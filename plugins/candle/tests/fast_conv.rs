@@ -378,7 +378,7 @@ fn fused_pool_case(
 
 #[test]
 fn winograd_is_candles_convolution() {
-    use exohal_candle::winograd::{WinogradConv, WinogradTile};
+    use exohal_candle::fast::winograd::{WinogradConv, WinogradTile};
     let workers = Workers::per_core();
     let dev = Device::Cpu;
     for (inputs, outputs, height, width, residual, seed) in [

@@ -17,7 +17,7 @@ use std::path::PathBuf;
 use std::sync::Arc;
 
 fn library() -> PathBuf {
-    exohal_hal::dynamic::built_beside_this_executable("exohal_example")
+    exohal_hal::plugin::dynamic::built_beside_this_executable("exohal_example")
         .expect("libexohal_example.so is built with this bench")
 }
 

@@ -27,7 +27,7 @@ use exohal_core::{
     Camera, Classification, Classifier, DeviceError, ErrorKind, Frame, Imu, ImuSample, Leg, Motor,
     MotorCommand, MotorState, PixelFormat, Terrain,
 };
-use exohal_hal::recording::{Pixels, Recorded, RecordingReader};
+use exohal_hal::record::reader::{Pixels, Recorded, RecordingReader};
 use exohal_hal::{BuildContext, DeviceKind, Plugin, PluginInfo, WorldError};
 use std::collections::{BTreeMap, VecDeque};
 use std::path::Path;
@@ -194,7 +194,7 @@ impl ReplayWorld {
                 tape,
                 cursor: Cursor::default(),
             })),
-            last_tick_ns: exohal_hal::recording::summary_of(path).map(|s| s.end_ns),
+            last_tick_ns: exohal_hal::record::reader::summary_of(path).map(|s| s.end_ns),
         })
     }
 

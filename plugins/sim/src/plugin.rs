@@ -8,7 +8,7 @@ use crate::path::{Path, Segment};
 use crate::render::{CameraGeometry, Scene};
 use crate::walker::{PaceChange, Stop, WalkerConfig};
 use exohal_core::{Camera, DeviceError, ErrorKind, Imu, Leg, Motor, Terrain};
-use exohal_hal::registry::{
+use exohal_hal::profile::registry::{
     BuildContext, DeviceKind, ParamError, ParamSchema, ParamType, Plugin, PluginInfo, config_error,
     default_params, parse_params,
 };

@@ -192,6 +192,30 @@ fn box_blur(rgb: &mut [u8], size: usize, radius: usize) {
     pass(&tmp, rgb, false);
 }
 
+/// Why a dataset was not written.
+#[derive(Debug, thiserror::Error)]
+pub enum DatasetError {
+    /// The folder holds something already.
+    #[error("{}: not empty; name a new folder (nothing is overwritten)", .0.display())]
+    NotEmpty(std::path::PathBuf),
+    /// A folder or file could not be made or read.
+    #[error("{}: {source}", .path.display())]
+    Io {
+        /// The folder or file.
+        path: std::path::PathBuf,
+        /// What the OS said.
+        source: std::io::Error,
+    },
+    /// A picture did not encode.
+    #[error("{}: {source}", .path.display())]
+    Png {
+        /// The file.
+        path: std::path::PathBuf,
+        /// What the encoder said.
+        source: png::EncodingError,
+    },
+}
+
 /// `exohal dataset synth`: writes `per_class` pictures of each class into
 /// `out`, a folder per class (`IS/`, `LG/`, `DS/`) of PNG files, the
 /// layout `exohal classify` and `exohal train` read, on `threads`
@@ -203,28 +227,24 @@ pub fn write_dataset(
     config: &SynthConfig,
     threads: usize,
     progress: &(dyn Fn() + Sync),
-) -> Result<(), String> {
-    if out.is_dir()
-        && std::fs::read_dir(out)
-            .map_err(|e| format!("{}: {e}", out.display()))?
-            .next()
-            .is_some()
-    {
-        return Err(format!(
-            "{}: not empty; name a new folder (nothing is overwritten)",
-            out.display()
-        ));
+) -> Result<(), DatasetError> {
+    let io = |path: &std::path::Path| {
+        let path = path.to_path_buf();
+        move |source| DatasetError::Io { path, source }
+    };
+    if out.is_dir() && std::fs::read_dir(out).map_err(io(out))?.next().is_some() {
+        return Err(DatasetError::NotEmpty(out.to_path_buf()));
     }
     for t in Terrain::ALL {
-        std::fs::create_dir_all(out.join(t.abbreviation()))
-            .map_err(|e| format!("{}: {e}", out.join(t.abbreviation()).display()))?;
+        let folder = out.join(t.abbreviation());
+        std::fs::create_dir_all(&folder).map_err(io(&folder))?;
     }
     let jobs: Vec<(Terrain, u64)> = Terrain::ALL
         .iter()
         .flat_map(|t| (0..per_class).map(move |i| (*t, i)))
         .collect();
     let threads = threads.max(1);
-    let failure = std::sync::Mutex::new(None::<String>);
+    let failure = std::sync::Mutex::new(None::<DatasetError>);
     std::thread::scope(|s| {
         for worker in 0..threads {
             let (jobs, failure) = (&jobs, &failure);
@@ -249,15 +269,21 @@ pub fn write_dataset(
     }
 }
 
-fn write_png(path: &std::path::Path, size: u32, rgb: &[u8]) -> Result<(), String> {
-    let err = |e: &dyn std::fmt::Display| format!("{}: {e}", path.display());
-    let file = std::fs::File::create(path).map_err(|e| err(&e))?;
+fn write_png(path: &std::path::Path, size: u32, rgb: &[u8]) -> Result<(), DatasetError> {
+    let png = |source| DatasetError::Png {
+        path: path.to_path_buf(),
+        source,
+    };
+    let file = std::fs::File::create(path).map_err(|source| DatasetError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
     let mut encoder = png::Encoder::new(std::io::BufWriter::new(file), size, size);
     encoder.set_color(png::ColorType::Rgb);
     encoder.set_depth(png::BitDepth::Eight);
-    let mut writer = encoder.write_header().map_err(|e| err(&e))?;
-    writer.write_image_data(rgb).map_err(|e| err(&e))?;
-    writer.finish().map_err(|e| err(&e))
+    let mut writer = encoder.write_header().map_err(png)?;
+    writer.write_image_data(rgb).map_err(png)?;
+    writer.finish().map_err(png)
 }
 
 #[cfg(test)]

@@ -10,7 +10,7 @@ use std::path::PathBuf;
 
 /// The library cargo built for this test (this crate's cdylib).
 fn library() -> PathBuf {
-    exohal_hal::dynamic::built_beside_this_executable("exohal_stub_dynamic")
+    exohal_hal::plugin::dynamic::built_beside_this_executable("exohal_stub_dynamic")
         .expect("libexohal_stub_dynamic.so is built with this test")
 }
 

@@ -374,7 +374,7 @@ mod tests {
 pub mod plugin {
     use super::{ConfusionClassifier, ConfusionConfig, ConstantClassifier, StubModel};
     use exohal_core::{Classifier, DeviceError};
-    use exohal_hal::registry::{
+    use exohal_hal::profile::registry::{
         BuildContext, DeviceKind, ParamError, ParamSchema, Plugin, PluginInfo, config_error,
         default_params, parse_params,
     };

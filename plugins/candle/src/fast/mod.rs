@@ -27,7 +27,7 @@
 //!   rows do not fill whole tiles, runs across rows of the padded grid
 //!   (the border columns computed and not stored); for maps narrower than
 //!   half a tile (7x7), whole rows stacked into a tile.
-//! * **Winograd F(4x4, 3x3)** ([`crate::winograd`]) for the 3x3/1 layers on
+//! * **Winograd F(4x4, 3x3)** ([`winograd`]) for the 3x3/1 layers on
 //!   maps of 11x11 and up: 4 times fewer multiply-adds, the products on
 //!   the same kernel (F(2x2, 3x3), 2.25 times fewer, ran 1.1-1.5 times
 //!   slower on every map where either pays).
@@ -66,6 +66,7 @@
 pub mod buffers;
 pub mod conv;
 pub(crate) mod kernels;
+pub mod winograd;
 
 pub(crate) use buffers::SharedMut;
 pub use buffers::{Activation, PoolBands};
@@ -74,9 +75,9 @@ pub use conv::{PackedConv, max_pool};
 use crate::error::PackError;
 use crate::resnet::ResNet18;
 use crate::simd::Isa;
-use crate::winograd::{WinogradConv, WinogradTile};
 use crate::workers::Workers;
 use candle_core::{Device, Tensor};
+use winograd::{WinogradConv, WinogradTile};
 
 /// torchvision's names of the eight blocks.
 const BLOCK_NAMES: [&str; 8] = [

@@ -5,14 +5,15 @@
 //! registers the built-in ones at start-up ([`Registry::register`]). A
 //! profile's device section names a plugin (`plugin = "sim"`) and carries its
 //! parameters, which the host checks against the plugin's declared schema
-//! ([`Plugin::schema`], [`crate::params`]) and the plugin's own checks
+//! ([`Plugin::schema`], [`crate::plugin::params`]) and the plugin's own checks
 //! ([`Plugin::validate`]) before any device opens; the registry resolves a
-//! parsed profile's sections ([`crate::resolve`]).
+//! parsed profile's sections ([`crate::profile::resolve`]).
 
-use crate::dynamic::{self, DynamicPlugin, LoadError};
+use crate::plugin::dynamic::{self, DynamicPlugin, LoadError};
 pub use crate::plugin::{
-    BodyMotion, BuildContext, DeviceKind, ParamError, ParamSchema, ParamSpec, ParamType, Plugin,
-    PluginInfo, SharedResources, check_params, config_error, default_params, parse_params,
+    BodyMotion, BuildContext, DeviceKind, FaultOffer, InjectableFault, ParamError, ParamSchema,
+    ParamSpec, ParamType, Plugin, PluginInfo, SharedResources, check_params, config_error,
+    default_params, parse_params,
 };
 use crate::profile::DeviceSection;
 use std::path::{Path, PathBuf};
@@ -24,8 +25,9 @@ use std::sync::{Arc, Mutex};
 #[derive(Default)]
 pub struct Registry {
     plugins: Vec<Arc<dyn Plugin>>,
-    worlds: Vec<Arc<dyn crate::world::WorldPlugin>>,
+    worlds: Vec<Arc<dyn crate::profile::world::WorldPlugin>>,
     search_path: Vec<PathBuf>,
+    shipped: Vec<(&'static str, &'static str)>,
     libraries: Mutex<Vec<(PathBuf, Arc<DynamicPlugin>)>>,
     no_libraries: bool,
 }
@@ -45,12 +47,60 @@ impl Registry {
 
     /// Adds a maker of worlds (a simulated walk, a recording played back):
     /// what a run whose profile it serves runs in.
-    pub fn register_world(&mut self, world: Box<dyn crate::world::WorldPlugin>) {
+    pub fn register_world(&mut self, world: Box<dyn crate::profile::world::WorldPlugin>) {
         self.worlds.push(Arc::from(world));
     }
 
+    /// Adds a profile the application embeds (`exohal run --profile
+    /// NAME` finds it when no file is named so); a later one with the same
+    /// name replaces the earlier.
+    pub fn register_profile(&mut self, name: &'static str, text: &'static str) {
+        self.shipped.retain(|(n, _)| *n != name);
+        self.shipped.push((name, text));
+    }
+
+    /// The embedded profiles, in the order they were registered.
+    pub fn shipped_profiles(&self) -> &[(&'static str, &'static str)] {
+        &self.shipped
+    }
+
+    /// Finds the text of profile `spec` (a path, a name in `dir`, or an
+    /// embedded name): (origin, text).
+    pub fn find_profile(
+        &self,
+        spec: &str,
+        dir: Option<&Path>,
+    ) -> Result<(String, String), crate::ProfileError> {
+        crate::profile::find(spec, dir, &self.shipped)
+    }
+
+    /// The names of the embedded profiles and of the `*.toml` files in
+    /// `dir`, with where each is read from.
+    pub fn available_profiles(&self, dir: Option<&Path>) -> Vec<(String, String)> {
+        crate::profile::available(dir, &self.shipped)
+    }
+
+    /// Every built-in plugin's fault offer, for the device kinds whose
+    /// faults are the plugins' (IMUs and motors): (kind, plugin, offer).
+    pub fn fault_offers(&self) -> Vec<(DeviceKind, &'static str, crate::plugin::FaultOffer)> {
+        let mut out = Vec::new();
+        for kind in [DeviceKind::Imu, DeviceKind::Motor] {
+            for plugin in &self.plugins {
+                if let Some(offer) = plugin.fault_offer(kind) {
+                    out.push((kind, plugin.info().name, offer));
+                }
+            }
+        }
+        out
+    }
+
+    /// `exohal run --fault`'s help: hal's own faults and every plugin's.
+    pub fn fault_help(&self) -> String {
+        crate::plugin::fault::fault_help(&self.fault_offers())
+    }
+
     /// The makers of worlds, in the order they were registered.
-    pub fn worlds(&self) -> &[Arc<dyn crate::world::WorldPlugin>] {
+    pub fn worlds(&self) -> &[Arc<dyn crate::profile::world::WorldPlugin>] {
         &self.worlds
     }
 

@@ -1,7 +1,7 @@
 //! The per-step decisions scored as the paper scores them, in the one shape
 //! `exohal run`, `exohal eval` and the counterfactual replay all report.
 
-use crate::score::RunScore;
+use crate::run::score::RunScore;
 use exohal_core::Terrain;
 use serde::Serialize;
 use std::collections::BTreeMap;

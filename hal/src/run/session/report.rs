@@ -2,10 +2,10 @@
 //! control loop notes them, without allocating, and as the report gives them.
 
 use crate::profile::Profile;
-use crate::real_time::RealTimeRun;
 use crate::record::{RecordError, RecordStats, SafetyEvent};
-use crate::report::StepReport;
-use crate::score::RunScore;
+use crate::run::real_time::RealTimeRun;
+use crate::run::report::StepReport;
+use crate::run::score::RunScore;
 use exohal_core::Leg;
 use serde::Serialize;
 use std::collections::BTreeMap;

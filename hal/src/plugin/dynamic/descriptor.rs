@@ -2,8 +2,8 @@
 //! ([`read_descriptor`]), and profile parameters checked against the
 //! schema it declares ([`check_params`]).
 
-use crate::params::{ParamError, ParamSchema, ParamSpec, ParamType};
 use crate::plugin::DeviceKind;
+use crate::plugin::params::{ParamError, ParamSchema, ParamSpec, ParamType};
 use exohal_plugin::abi::{self, PluginDescriptor, StrRef};
 
 /// Most parameters a plugin may declare.
@@ -369,7 +369,7 @@ pub(super) fn flat_numbers(value: &toml::Value) -> Option<Vec<f64>> {
 
 impl DeclaredParam {
     /// The parameter as the host's contract declares it
-    /// ([`crate::params`]): a `floats` parameter takes an array of numbers
+    /// ([`crate::plugin::params`]): a `floats` parameter takes an array of numbers
     /// or of rows of numbers.
     pub fn spec(&self) -> ParamSpec {
         let ty = match &self.default {

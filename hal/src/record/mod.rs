@@ -51,6 +51,7 @@
 //! second. An existing file is never overwritten: [`Recorder::create`] fails
 //! and names it.
 
+pub mod reader;
 mod safety_event;
 
 pub use safety_event::{OperatorNote, SafetyEvent, SafetyEventLine};
@@ -231,7 +232,7 @@ pub struct TickEvents {
     pub arm: bool,
     /// Drivers that failed before the tick and were reported to the
     /// controller (`Controller::report_device_error`), as
-    /// [`crate::devices::device_error_bit`]s.
+    /// [`crate::run::devices::device_error_bit`]s.
     #[serde(default, skip_serializing_if = "is_zero")]
     pub device_errors: u8,
     /// A change of mode and gains the operator made, handed to the

@@ -3,8 +3,8 @@
 //! the library, kept loaded as long as the device lives.
 
 use super::Library;
-use crate::clock::RunClock;
 use crate::plugin::BodyMotion;
+use crate::transport::clock::RunClock;
 use exohal_core::{
     CalibrationStatus, Camera, Classification, Classifier, DeviceError, ErrorKind, Frame, Imu,
     ImuSample, Leg, Motor, MotorCommand, MotorFault, MotorState, PixelFormat, Terrain,

@@ -12,28 +12,13 @@
 //! during the run, so the same inputs and settings give the same outputs,
 //! bit for bit.
 
-use crate::devices::{DeviceFailures, Devices, read_legs, write_legs};
-use crate::operator::Operator;
+use crate::profile::world::World;
 use crate::record::{Sinks, TickEvents, TickView};
-use exohal_core::{Classification, Controller, DeviceError, Leg, Terrain, TickInput};
+use crate::run::devices::{DeviceFailures, Devices, read_legs, write_legs};
+use crate::run::operator::Operator;
+use crate::run::runner::{IMU_NAMES, MOTOR_NAMES, RunError, classify_guarded};
+use exohal_core::{Classification, Controller, DeviceError, Leg, TickInput};
 use std::collections::VecDeque;
-
-/// What the runner needs of the world besides the devices: to move it in
-/// time, to know when it is over, and the truth for scoring.
-pub trait World {
-    /// Moves the world to `t_ns`.
-    fn advance_to(&mut self, t_ns: u64);
-    /// Whether the world has nothing more to give (the walk is over, the
-    /// recording ended).
-    fn finished(&self) -> bool;
-    /// The true terrain under `leg` now, if the world knows it.
-    fn truth(&self, leg: Leg) -> Option<Terrain>;
-    /// How far the wearer has walked along the path, m, if the world knows
-    /// it (for the cost of transport).
-    fn distance_m(&self) -> Option<f64> {
-        None
-    }
-}
 
 /// Settings of a virtual-time run.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -82,29 +67,13 @@ pub struct VirtualRun {
     pub defective_frames: u64,
     /// What the camera could not make into a frame (an image file that
     /// does not decode), each distinct reason once, at most
-    /// [`crate::devices::CAMERA_ERRORS_KEPT`].
+    /// [`crate::run::devices::CAMERA_ERRORS_KEPT`].
     pub camera_errors: Vec<String>,
     /// Camera reads that failed and were retried.
     pub unreadable_frames: u64,
     /// Devices that failed for good during the run.
     pub failures: DeviceFailures,
 }
-
-/// Why a run stopped early.
-#[derive(Debug, thiserror::Error)]
-pub enum RunError {
-    /// A device failed in a way no retry can help; the motors were stopped.
-    #[error("{device}: {error}")]
-    Device {
-        /// Which device (`imu.left`, `motor.right`, `camera`, ...).
-        device: &'static str,
-        /// What it said.
-        error: DeviceError,
-    },
-}
-
-const IMU_NAMES: [&str; 2] = ["imu.left", "imu.right"];
-const MOTOR_NAMES: [&str; 2] = ["motor.left", "motor.right"];
 
 /// Runs `controller` with `devices` in `world` until the world is finished
 /// or the duration is reached, arming it after the first tick. `on_tick`
@@ -162,8 +131,8 @@ pub fn run_virtual(
             break;
         }
         let mut events = TickEvents::default();
-        crate::operator::take_stops(operator, controller, &mut run.interrupted, &mut events);
-        crate::operator::apply_assist(operator, controller, &mut events);
+        crate::run::operator::take_stops(operator, controller, &mut run.interrupted, &mut events);
+        crate::run::operator::apply_assist(operator, controller, &mut events);
         world.advance_to(t_ns);
 
         let camera_read = match run.failures.camera {
@@ -184,7 +153,7 @@ pub fn run_virtual(
             Err(e) if e.retryable() => {
                 run.unreadable_frames += 1;
                 if e.kind == exohal_core::ErrorKind::BadFrame
-                    && run.camera_errors.len() < crate::devices::CAMERA_ERRORS_KEPT
+                    && run.camera_errors.len() < crate::run::devices::CAMERA_ERRORS_KEPT
                     && !run.camera_errors.contains(&e.message)
                 {
                     frames.log(
@@ -241,7 +210,7 @@ pub fn run_virtual(
             controller,
             &mut next_events,
         );
-        crate::operator::arm_after_tick(
+        crate::run::operator::arm_after_tick(
             operator,
             controller,
             &mut armed,
@@ -267,37 +236,4 @@ pub fn run_virtual(
         let _ = m.stop();
     }
     Ok(run)
-}
-
-/// Classifies `frame`, catching a panic: `Err((error, true))` when the
-/// classifier is lost for good (it panicked, or failed in a way no retry
-/// helps), `Err((error, false))` for one frame it could not classify.
-pub(crate) fn classify_guarded(
-    classifier: &mut (dyn exohal_core::Classifier + Send),
-    frame: &exohal_core::Frame,
-) -> Result<Classification, (DeviceError, bool)> {
-    match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| classifier.classify(frame))) {
-        Ok(Ok(c)) => Ok(c),
-        Ok(Err(e)) => {
-            let lost = matches!(
-                e.kind,
-                exohal_core::ErrorKind::Disconnected | exohal_core::ErrorKind::Config
-            );
-            Err((e, lost))
-        }
-        Err(panic) => {
-            let what = panic
-                .downcast_ref::<String>()
-                .map(String::as_str)
-                .or_else(|| panic.downcast_ref::<&str>().copied())
-                .unwrap_or("no message");
-            Err((
-                DeviceError::new(
-                    exohal_core::ErrorKind::Other,
-                    format!("the classifier panicked: {what}"),
-                ),
-                true,
-            ))
-        }
-    }
 }

@@ -32,7 +32,7 @@ pub fn plugin_descriptor(data: &[u8]) {
         let header: Box<[u32; 2]> = Box::new([version, size]);
         // SAFETY: 8 readable bytes; the header check must stop there.
         let read = unsafe {
-            crate::dynamic::read_descriptor(header.as_ptr() as *const abi::PluginDescriptor)
+            crate::plugin::dynamic::read_descriptor(header.as_ptr() as *const abi::PluginDescriptor)
         };
         assert!(read.is_err(), "a foreign header was accepted");
         return;
@@ -100,7 +100,7 @@ pub fn plugin_descriptor(data: &[u8]) {
         .collect();
     // A count beyond the host's limit must be refused before it is read.
     let param_count = if input.u8() == 0xee {
-        crate::dynamic::MAX_PARAMS + 1
+        crate::plugin::dynamic::MAX_PARAMS + 1
     } else {
         specs.len()
     };
@@ -144,7 +144,7 @@ pub fn plugin_descriptor(data: &[u8]) {
     // `specs`, `floats` and the static tables, within their lengths, except
     // the lies the host must refuse before reading (null strings with a
     // length, a parameter count beyond its limit).
-    let Ok(manifest) = (unsafe { crate::dynamic::read_descriptor(&*descriptor) }) else {
+    let Ok(manifest) = (unsafe { crate::plugin::dynamic::read_descriptor(&*descriptor) }) else {
         return;
     };
     assert!(!manifest.kinds.is_empty() && !manifest.name.is_empty());
@@ -159,7 +159,7 @@ pub fn plugin_descriptor(data: &[u8]) {
         return;
     };
     for kind in &manifest.kinds {
-        if let Ok(values) = crate::dynamic::check_params(&manifest, *kind, &section) {
+        if let Ok(values) = crate::plugin::dynamic::check_params(&manifest, *kind, &section) {
             let declared = manifest
                 .params
                 .iter()

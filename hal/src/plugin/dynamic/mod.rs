@@ -32,7 +32,7 @@ pub use descriptor::{
 };
 pub use device::ERROR_CAPACITY;
 
-use crate::params::{ParamError, ParamSchema};
+use crate::plugin::params::{ParamError, ParamSchema};
 use crate::plugin::{BuildContext, DeviceKind, Plugin, PluginInfo};
 use descriptor::flat_numbers;
 use device::{

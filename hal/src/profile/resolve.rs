@@ -3,19 +3,19 @@
 //! [`Profile`] by resolving each device section to its plugin (built in,
 //! found on the search path, or a library by path), taking the relative
 //! paths it names from the profile's folder, and checking its parameters
-//! against the plugin's schema ([`crate::params`]) and then the plugin's
+//! against the plugin's schema ([`crate::plugin::params`]) and then the plugin's
 //! own checks ([`Plugin::validate`]). Faults to inject are checked against
 //! what each device's plugin can inject, and the tables a world plugin
-//! reads by that plugin ([`crate::world::WorldPlugin::check`]). Every error is a
+//! reads by that plugin ([`crate::profile::world::WorldPlugin::check`]). Every error is a
 //! [`ProfileError`] with file, line, key, and, for a parameter, what was
 //! expected and what was found.
 
-use crate::inject::FaultSpec;
+use crate::plugin::fault::FaultSpec;
 use crate::plugin::{DeviceKind, Plugin};
+use crate::profile::registry::Registry;
 use crate::profile::{
     DeviceSection, PathChoice, Profile, ProfileDocument, ProfileError, choose_path,
 };
-use crate::registry::Registry;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
@@ -29,7 +29,12 @@ impl Registry {
         overrides: &[String],
         dir: Option<&Path>,
     ) -> Result<Profile, ProfileError> {
-        self.resolve_profile(ProfileDocument::read(spec, overrides, dir)?)
+        self.resolve_profile(ProfileDocument::read(
+            spec,
+            overrides,
+            dir,
+            self.shipped_profiles(),
+        )?)
     }
 
     /// Parses profile `text` from `origin` and resolves it; relative paths
@@ -97,7 +102,7 @@ impl Registry {
         let key = format!("{name}.plugin");
         let builtins = self.names_for(kind).join(", ");
         let load_error =
-            |key: &str, e: crate::dynamic::LoadError| document.error(key, &e.to_string());
+            |key: &str, e: crate::plugin::dynamic::LoadError| document.error(key, &e.to_string());
         let (plugin, library): (Arc<dyn Plugin>, Option<PathBuf>) = match raw.get("plugin") {
             Some(toml::Value::String(p)) => match self.get(p) {
                 Some(builtin) => (builtin, None),
@@ -282,19 +287,39 @@ impl Registry {
             if matches!(section.kind, DeviceKind::Camera | DeviceKind::Classifier) {
                 continue;
             }
-            let supported = self
+            let supported: Vec<&str> = self
                 .for_section(section)
                 .map(|p| p.injectable_faults(section.kind, &section.params))
-                .unwrap_or(&[]);
-            if !supported.contains(&fault.kind) {
+                .unwrap_or(&[])
+                .iter()
+                .map(|f| f.name)
+                .collect();
+            if !supported.contains(&fault.kind.as_str()) {
                 let offer = if supported.is_empty() {
-                    format!(
-                        "plugin {:?} injects no faults here; IMU and motor faults go into the wire-level emulators (plugin bno055 with port = \"emulate\", plugin ak60 with bus = \"emulate\", as in profile emulated)",
-                        section.plugin
-                    )
+                    let elsewhere: Vec<String> = self
+                        .fault_offers()
+                        .into_iter()
+                        .filter(|(kind, ..)| *kind == section.kind)
+                        .map(|(_, plugin, offer)| format!("plugin {plugin} with {}", offer.when))
+                        .collect();
+                    let go = if elsewhere.is_empty() {
+                        "no plugin here injects them".to_string()
+                    } else {
+                        let what = match section.kind {
+                            DeviceKind::Imu => "IMU",
+                            kind => kind.name(),
+                        };
+                        format!(
+                            "{what} faults go into the wire-level emulators ({})",
+                            elsewhere.join(", ")
+                        )
+                    };
+                    format!("plugin {:?} injects no faults here; {go}", section.plugin)
                 } else {
                     format!(
-                        "plugin {:?} injects {} here",
+                        "{} has no fault {:?}; plugin {:?} injects {} here",
+                        fault.target.path(),
+                        fault.kind,
                         section.plugin,
                         supported.join(", ")
                     )
@@ -306,7 +331,7 @@ impl Registry {
                     mismatch: (!supported.is_empty()).then(|| {
                         Box::new(crate::profile::Mismatch {
                             expected: format!("one of {}", supported.join(", ")),
-                            found: fault.kind.to_string(),
+                            found: fault.kind.clone(),
                         })
                     }),
                     message: format!("cannot inject {fault}: {offer}"),

@@ -1,18 +1,19 @@
-//! Injected faults (docs/design.md §6): what `exohal run --fault DEVICE:KIND@T_S`
-//! and a profile's `[[faults]]` put into a run, at `T_S` seconds of run time
-//! (the run's first tick and first recorded message are at 0).
+//! Faults to inject (docs/design.md §6): what `exohal run --fault
+//! DEVICE:KIND@T_S` and a profile's `[[faults]]` say, at `T_S` seconds of
+//! run time (the run's first tick and first recorded message are at 0):
+//! the devices they name, their kinds, and how a spec is read and checked.
 //!
 //! Where a real driver is involved the fault goes into its wire-level
 //! emulator, so that the driver meets it on the wire: the BNO055 emulator
 //! for IMU faults, the AK60-6 emulator for motor faults (the plugins say
 //! which kinds they take, [`crate::Plugin::injectable_faults`]). Camera and
 //! classifier faults wrap whatever device the profile names
-//! ([`FaultyCamera`], [`FaultyClassifier`]); the recorder's `disk-full` is an
-//! injected write error ([`crate::Recorder::inject_disk_full`]).
+//! (`crate::run::inject`); the recorder's `disk-full` is an injected write
+//! error ([`crate::Recorder::inject_disk_full`]).
 
-use crate::plugin::DeviceKind;
 pub use crate::plugin::Injection;
-use exohal_core::{Camera, Classification, Classifier, DeviceError, Frame, Leg};
+use crate::plugin::{DeviceKind, FaultOffer, InjectableFault};
+use exohal_core::Leg;
 use serde::{Deserialize, Serialize};
 use std::fmt;
 use std::str::FromStr;
@@ -32,72 +33,70 @@ pub enum FaultTarget {
     Recorder,
 }
 
-/// The fault kinds of each device: name and what it does.
-pub const IMU_FAULTS: &[(&str, &str)] = &[
-    ("disconnect", "the serial line is hung up (a cable pulled)"),
-    (
-        "garbage",
-        "every reply comes with random bytes before it (a noisy line)",
-    ),
-    (
-        "overrun",
-        "every request is answered BUS_OVER_RUN, beyond the retry budget",
-    ),
-    ("silent", "the sensor stops answering; the line stays up"),
-    (
-        "jump",
-        "the hip angle jumps by 1.2 rad (finite, impossible between samples)",
-    ),
-    (
-        "calibration-lost",
-        "the fusion loses its calibration (CALIB_STAT falls to 0)",
-    ),
-];
-/// See [`IMU_FAULTS`].
-pub const MOTOR_FAULTS: &[(&str, &str)] = &[
-    ("silent", "the drive stops sending feedback"),
-    (
-        "over-temperature",
-        "the drive reports error 1, motor over-temperature, and lets go",
-    ),
-    (
-        "over-current",
-        "the drive reports error 2, over-current, and lets go",
-    ),
-    (
-        "hot",
-        "the winding reads 90 °C, above the profile's limit, with no error code",
-    ),
-    ("bus-off", "the CAN controller goes bus-off"),
-    (
-        "diverge",
-        "the drive's speed runs 8 rad/s off what it is commanded",
-    ),
-];
-/// See [`IMU_FAULTS`].
-pub const CAMERA_FAULTS: &[(&str, &str)] = &[
-    ("stall", "frames stop"),
-    (
+/// A fault of hal's own: its name and what it does.
+const fn own(name: &'static str, does: &'static str) -> InjectableFault {
+    InjectableFault { name, does }
+}
+
+/// The camera's faults, which hal's wrapper of any camera injects.
+pub const CAMERA_FAULTS: &[InjectableFault] = &[
+    own("stall", "frames stop"),
+    own(
         "corrupt",
         "every frame comes cut to half its length (a short transfer)",
     ),
 ];
-/// See [`IMU_FAULTS`].
-pub const CLASSIFIER_FAULTS: &[(&str, &str)] = &[
-    ("panic", "the classifier panics on every frame"),
-    (
+/// The classifier's faults, which hal's wrapper of any classifier injects.
+pub const CLASSIFIER_FAULTS: &[InjectableFault] = &[
+    own("panic", "the classifier panics on every frame"),
+    own(
         "slow",
         "each answer takes 1.5 times the vote's staleness limit (real time only)",
     ),
 ];
-/// See [`IMU_FAULTS`].
-pub const RECORDER_FAULTS: &[(&str, &str)] = &[(
+/// The recorder's fault.
+pub const RECORDER_FAULTS: &[InjectableFault] = &[own(
     "disk-full",
     "every write fails with ENOSPC, as on a full disk",
 )];
 
-/// The `--fault` help: every device and kind.
-pub const FAULT_HELP: &str = "Injects a fault at T_S seconds of run time: DEVICE:KIND@T_S (repeatable; a profile's [[faults]] list does the same). Kinds: imu.left / imu.right (emulated BNO055): disconnect, garbage, overrun, silent, jump, calibration-lost; motor.left / motor.right (emulated AK60-6): silent, over-temperature, over-current, hot, bus-off, diverge; camera: stall, corrupt; classifier: panic, slow; recorder: disk-full. Example: --fault imu.left:disconnect@5";
+/// The `--fault` help: hal's own devices and kinds, and those of every
+/// plugin's `offers` (IMUs' and motors', from their emulators).
+pub fn fault_help(offers: &[(DeviceKind, &'static str, FaultOffer)]) -> String {
+    let names = |faults: &[InjectableFault]| -> String {
+        faults.iter().map(|f| f.name).collect::<Vec<_>>().join(", ")
+    };
+    let mut kinds: Vec<String> = offers
+        .iter()
+        .map(|(kind, plugin, offer)| {
+            let devices = FaultTarget::ALL
+                .iter()
+                .filter(|t| t.device_kind() == Some(*kind))
+                .map(|t| t.path())
+                .collect::<Vec<_>>()
+                .join(" / ");
+            format!(
+                "{devices} ({}: plugin {plugin} with {}): {}",
+                offer.devices,
+                offer.when,
+                names(offer.faults)
+            )
+        })
+        .collect();
+    for target in [
+        FaultTarget::Camera,
+        FaultTarget::Classifier,
+        FaultTarget::Recorder,
+    ] {
+        if let Some(own) = target.kinds() {
+            kinds.push(format!("{}: {}", target.path(), names(own)));
+        }
+    }
+    format!(
+        "Injects a fault at T_S seconds of run time: DEVICE:KIND@T_S (repeatable; a profile's [[faults]] list does the same). Kinds: {}. Example: --fault imu.left:disconnect@5",
+        kinds.join("; ")
+    )
+}
 
 impl FaultTarget {
     /// Every target, in the order help lists them.
@@ -122,14 +121,16 @@ impl FaultTarget {
         }
     }
 
-    /// The kinds this device takes.
-    pub fn kinds(self) -> &'static [(&'static str, &'static str)] {
+    /// The kinds this device takes, where hal injects them (a camera, a
+    /// classifier, the recorder); `None` for an IMU or a motor, whose
+    /// faults are its plugin's ([`crate::Plugin::injectable_faults`]),
+    /// checked when the profile is resolved.
+    pub fn kinds(self) -> Option<&'static [InjectableFault]> {
         match self {
-            FaultTarget::Camera => CAMERA_FAULTS,
-            FaultTarget::Classifier => CLASSIFIER_FAULTS,
-            FaultTarget::Imu(_) => IMU_FAULTS,
-            FaultTarget::Motor(_) => MOTOR_FAULTS,
-            FaultTarget::Recorder => RECORDER_FAULTS,
+            FaultTarget::Camera => Some(CAMERA_FAULTS),
+            FaultTarget::Classifier => Some(CLASSIFIER_FAULTS),
+            FaultTarget::Recorder => Some(RECORDER_FAULTS),
+            FaultTarget::Imu(_) | FaultTarget::Motor(_) => None,
         }
     }
 
@@ -163,8 +164,9 @@ pub enum FaultError {
     /// No device of that name takes faults.
     #[error("unknown device {0:?}; expected one of {all}", all = target_list())]
     UnknownDevice(String),
-    /// The device takes no fault of that kind.
-    #[error("{} has no fault {kind:?}; expected one of {}", .target.path(), kind_list(*.target))]
+    /// The device takes no fault of that kind (or, for an IMU or a motor,
+    /// the name is no fault's name).
+    #[error("{} has no fault {kind:?}; expected {}", .target.path(), kind_list(*.target))]
     UnknownKind {
         /// The device.
         target: FaultTarget,
@@ -180,7 +182,7 @@ pub enum FaultError {
         /// The device.
         target: FaultTarget,
         /// The kind.
-        kind: &'static str,
+        kind: String,
         /// The time given, s.
         at_s: f64,
     },
@@ -200,8 +202,13 @@ fn target_list() -> String {
 }
 
 fn kind_list(target: FaultTarget) -> String {
-    let kinds: Vec<&str> = target.kinds().iter().map(|(k, _)| *k).collect();
-    kinds.join(", ")
+    match target.kinds() {
+        Some(kinds) => {
+            let names: Vec<&str> = kinds.iter().map(|f| f.name).collect();
+            format!("one of {}", names.join(", "))
+        }
+        None => "a fault's name: lowercase letters, digits and '-'".into(),
+    }
 }
 
 /// One injected fault.
@@ -209,8 +216,10 @@ fn kind_list(target: FaultTarget) -> String {
 pub struct FaultSpec {
     /// Where.
     pub target: FaultTarget,
-    /// What, one of the target's [`FaultTarget::kinds`].
-    pub kind: &'static str,
+    /// What: one of the target's [`FaultTarget::kinds`], or for an IMU or
+    /// a motor a name its plugin's [`crate::Plugin::injectable_faults`]
+    /// must list.
+    pub kind: String,
     /// When, s of run time.
     pub at_s: f64,
 }
@@ -228,15 +237,23 @@ impl FaultSpec {
     /// A fault from its parts, checked.
     pub fn new(device: &str, kind: &str, at_s: f64) -> Result<Self, FaultError> {
         let target: FaultTarget = device.parse()?;
-        let kind = target
-            .kinds()
-            .iter()
-            .find(|(k, _)| *k == kind.trim())
-            .map(|(k, _)| *k)
-            .ok_or_else(|| FaultError::UnknownKind {
+        let kind = kind.trim();
+        let known = match target.kinds() {
+            Some(own) => own.iter().any(|f| f.name == kind),
+            None => {
+                !kind.is_empty()
+                    && kind
+                        .bytes()
+                        .all(|b| b.is_ascii_lowercase() || b.is_ascii_digit() || b == b'-')
+            }
+        };
+        if !known {
+            return Err(FaultError::UnknownKind {
                 target,
                 kind: kind.to_string(),
-            })?;
+            });
+        }
+        let kind = kind.to_string();
         if !(at_s.is_finite() && (0.0..=86_400.0).contains(&at_s)) {
             return Err(FaultError::Onset { target, kind, at_s });
         }
@@ -260,7 +277,7 @@ impl Serialize for FaultSpec {
     fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
         RawFault {
             device: self.target.path().into(),
-            kind: self.kind.into(),
+            kind: self.kind.clone(),
             at_s: self.at_s,
         }
         .serialize(s)
@@ -314,104 +331,6 @@ pub fn onset(faults: &[Injection], kind: &str) -> Option<u64> {
         .min()
 }
 
-/// A camera with `stall` and `corrupt` faults: from its onset, by each
-/// frame's acquisition time (run time), frames stop, or come cut to half
-/// their length.
-pub struct FaultyCamera {
-    inner: Box<dyn Camera + Send>,
-    stall_ns: Option<u64>,
-    corrupt_ns: Option<u64>,
-}
-
-impl FaultyCamera {
-    /// Wraps `inner`; `faults` are the camera's.
-    pub fn new(inner: Box<dyn Camera + Send>, faults: &[Injection]) -> Self {
-        Self {
-            inner,
-            stall_ns: onset(faults, "stall"),
-            corrupt_ns: onset(faults, "corrupt"),
-        }
-    }
-}
-
-impl Camera for FaultyCamera {
-    fn start(&mut self) -> Result<(), DeviceError> {
-        self.inner.start()
-    }
-
-    fn read(&mut self) -> Result<Option<Frame>, DeviceError> {
-        let Some(mut frame) = self.inner.read()? else {
-            return Ok(None);
-        };
-        if self.stall_ns.is_some_and(|at| frame.t_ns >= at) {
-            return Ok(None);
-        }
-        if self.corrupt_ns.is_some_and(|at| frame.t_ns >= at) {
-            let half = frame.data.len() / 2;
-            frame.data.truncate(half);
-        }
-        Ok(Some(frame))
-    }
-
-    fn stop(&mut self) -> Result<(), DeviceError> {
-        self.inner.stop()
-    }
-}
-
-/// A classifier with `panic` and `slow` faults, from its onset by each
-/// frame's acquisition time.
-pub struct FaultyClassifier {
-    inner: Box<dyn Classifier + Send>,
-    panic_ns: Option<u64>,
-    slow_ns: Option<u64>,
-    slow_by: std::time::Duration,
-}
-
-impl FaultyClassifier {
-    /// Wraps `inner`; `faults` are the classifier's; a slow answer takes
-    /// `slow_by` (1.5 times the vote's staleness limit).
-    pub fn new(
-        inner: Box<dyn Classifier + Send>,
-        faults: &[Injection],
-        slow_by: std::time::Duration,
-    ) -> Self {
-        Self {
-            inner,
-            panic_ns: onset(faults, "panic"),
-            slow_ns: onset(faults, "slow"),
-            slow_by,
-        }
-    }
-}
-
-impl Classifier for FaultyClassifier {
-    fn start(&mut self) -> Result<(), DeviceError> {
-        self.inner.start()
-    }
-
-    fn classify(&mut self, frame: &Frame) -> Result<Classification, DeviceError> {
-        if self.panic_ns.is_some_and(|at| frame.t_ns >= at) {
-            panic!(
-                "injected fault classifier:panic on the frame at {} ns",
-                frame.t_ns
-            );
-        }
-        let answer = self.inner.classify(frame);
-        if self.slow_ns.is_some_and(|at| frame.t_ns >= at) {
-            std::thread::sleep(self.slow_by);
-        }
-        answer
-    }
-
-    fn stop(&mut self) -> Result<(), DeviceError> {
-        self.inner.stop()
-    }
-
-    fn engine(&self) -> Option<exohal_core::ClassifierEngine> {
-        self.inner.engine()
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -420,7 +339,7 @@ mod tests {
     fn specs_parse_and_bad_ones_name_the_part() {
         let f: FaultSpec = "imu.left:disconnect@5".parse().unwrap();
         assert_eq!(f.target, FaultTarget::Imu(Leg::Left));
-        assert_eq!((f.kind, f.at_ns()), ("disconnect", 5_000_000_000));
+        assert_eq!((f.kind.as_str(), f.at_ns()), ("disconnect", 5_000_000_000));
         assert_eq!(f.to_string(), "imu.left:disconnect@5");
         let f: FaultSpec = "recorder:disk-full@2.5s".parse().unwrap();
         assert_eq!(f.at_ns(), 2_500_000_000);
@@ -428,7 +347,11 @@ mod tests {
             ("imu.left", "no ':'"),
             ("imu.left:disconnect", "no '@'"),
             ("imu.middle:disconnect@1", "unknown device \"imu.middle\""),
-            ("motor.right:explode@1", "no fault \"explode\""),
+            ("motor.right:Explode!@1", "no fault \"Explode!\""),
+            (
+                "camera:explode@1",
+                "no fault \"explode\"; expected one of stall, corrupt",
+            ),
             ("camera:stall@soon", "\"soon\" is not a number"),
             ("camera:stall@-1", "expected seconds of run time"),
         ] {
@@ -438,27 +361,47 @@ mod tests {
                 "{bad}: {e}"
             );
         }
+        // An IMU's or a motor's kinds are its plugin's, checked when the
+        // profile resolves; here only the name's shape.
+        assert!(FaultSpec::new("motor.right", "explode", 1.0).is_ok());
         assert_eq!(
-            FaultSpec::new("motor.right", "explode", 1.0),
+            FaultSpec::new("camera", "explode", 1.0),
             Err(FaultError::UnknownKind {
-                target: FaultTarget::Motor(Leg::Right),
+                target: FaultTarget::Camera,
                 kind: "explode".into()
             })
         );
         assert!(matches!(
             FaultSpec::new("camera", "stall", f64::NAN),
-            Err(FaultError::Onset { kind: "stall", .. })
+            Err(FaultError::Onset { ref kind, .. }) if kind == "stall"
         ));
     }
 
     #[test]
     fn the_help_lists_every_kind_of_every_device() {
-        for target in FaultTarget::ALL {
-            assert!(FAULT_HELP.contains(target.path()), "{}", target.path());
-            for (kind, _) in target.kinds() {
-                assert!(FAULT_HELP.contains(kind), "{kind}");
+        const MELTS: &[InjectableFault] = &[own("melt", "it melts")];
+        let offer = FaultOffer {
+            devices: "emulated thing",
+            when: "port = \"emulate\"",
+            faults: MELTS,
+        };
+        let help = fault_help(&[(DeviceKind::Imu, "thing", offer)]);
+        let listed = FaultTarget::ALL
+            .into_iter()
+            .filter(|t| t.kinds().is_some() || t.device_kind() == Some(DeviceKind::Imu));
+        for target in listed {
+            assert!(help.contains(target.path()), "{}: {help}", target.path());
+            for kind in target.kinds().into_iter().flatten() {
+                assert!(help.contains(kind.name), "{}: {help}", kind.name);
             }
         }
+        assert!(
+            help.contains(
+                "imu.left / imu.right (emulated thing: plugin thing with port = \"emulate\"): melt"
+            ),
+            "{help}"
+        );
+        assert!(!help.contains("motor.left /"), "{help}");
     }
 
     #[test]
@@ -477,49 +420,5 @@ mod tests {
                 .unwrap()
                 .to_string();
         assert!(e.contains("camera has no fault \"panic\""), "{e}");
-    }
-
-    struct Frames(u64);
-    impl Camera for Frames {
-        fn start(&mut self) -> Result<(), DeviceError> {
-            Ok(())
-        }
-        fn read(&mut self) -> Result<Option<Frame>, DeviceError> {
-            self.0 += 1;
-            Ok(Some(Frame {
-                t_ns: self.0 * 100_000_000,
-                width: 2,
-                height: 2,
-                format: exohal_core::PixelFormat::Rgb8,
-                data: vec![0; 12],
-                truth: None,
-                truth_changes: None,
-            }))
-        }
-        fn stop(&mut self) -> Result<(), DeviceError> {
-            Ok(())
-        }
-    }
-
-    #[test]
-    fn camera_faults_start_at_their_onset_by_frame_time() {
-        let corrupt = [Injection {
-            kind: "corrupt",
-            at_ns: 300_000_000,
-        }];
-        let mut camera = FaultyCamera::new(Box::new(Frames(0)), &corrupt);
-        let lengths: Vec<usize> = (0..4)
-            .map(|_| camera.read().unwrap().unwrap().data.len())
-            .collect();
-        assert_eq!(lengths, [12, 12, 6, 6]);
-        assert!(camera.read().unwrap().unwrap().check().is_err());
-        let stall = [Injection {
-            kind: "stall",
-            at_ns: 200_000_000,
-        }];
-        let mut camera = FaultyCamera::new(Box::new(Frames(0)), &stall);
-        assert!(camera.read().unwrap().is_some());
-        assert!(camera.read().unwrap().is_none());
-        assert!(camera.read().unwrap().is_none());
     }
 }

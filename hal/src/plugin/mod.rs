@@ -1,11 +1,16 @@
-//! What a plugin is: the device kinds, the [`Plugin`] trait (named
+//! The plugin contract: the device kinds, the [`Plugin`] trait (named
 //! factories per kind, their parameters' defaults and checks, the faults
-//! they can inject), and what a factory is given ([`BuildContext`]). A leaf
-//! of hal: the registry, the library loader, fault injection and the
-//! session build on it; it builds on nothing of theirs.
+//! they can inject), and what a factory is given ([`BuildContext`]); the
+//! parameter schemas ([`params`]), the faults a run may inject ([`fault`])
+//! and plugin libraries loaded through the C ABI ([`dynamic`]). Above the
+//! transports only: profiles, recording and running build on it.
 
-use crate::clock::RunClock;
-pub use crate::params::{ParamError, ParamSchema, ParamSpec, ParamType};
+pub mod dynamic;
+pub mod fault;
+pub mod params;
+
+pub use crate::plugin::params::{ParamError, ParamSchema, ParamSpec, ParamType};
+use crate::transport::clock::RunClock;
 use exohal_core::{Camera, Classifier, DeviceError, ErrorKind, Imu, Leg, Motor};
 use std::any::Any;
 use std::collections::HashMap;
@@ -35,7 +40,7 @@ impl DeviceKind {
     ];
 
     /// Lowercase name, as in profiles.
-    pub fn name(self) -> &'static str {
+    pub const fn name(self) -> &'static str {
         match self {
             DeviceKind::Camera => "camera",
             DeviceKind::Classifier => "classifier",
@@ -47,7 +52,7 @@ impl DeviceKind {
     /// The profile section of the device of this kind on `leg` (`camera`,
     /// `imu.left`, `motor.right`): how events, faults and failures name a
     /// device. A kind with a device per leg and no leg is named by kind.
-    pub fn section(self, leg: Option<exohal_core::Leg>) -> &'static str {
+    pub const fn section(self, leg: Option<exohal_core::Leg>) -> &'static str {
         use exohal_core::Leg;
         match (self, leg) {
             (DeviceKind::Imu, Some(Leg::Left)) => "imu.left",
@@ -141,6 +146,27 @@ pub trait BodyMotion: Send + Sync {
     }
 }
 
+/// A fault a plugin can inject into its device: the name `--fault
+/// DEVICE:NAME@T_S` and `[[faults]]` give it, and what it does.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct InjectableFault {
+    /// Its name (`disconnect`, `over-temperature`).
+    pub name: &'static str,
+    /// What it does, for help.
+    pub does: &'static str,
+}
+
+/// The faults a plugin can inject into devices of one kind, and when.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct FaultOffer {
+    /// The devices that take them (`emulated BNO055`).
+    pub devices: &'static str,
+    /// The parameters that make such a device (`port = "emulate"`).
+    pub when: &'static str,
+    /// The faults.
+    pub faults: &'static [InjectableFault],
+}
+
 /// A backend: factories for the device kinds it provides. Each factory
 /// receives the section's parameters without the `plugin` key.
 pub trait Plugin: Send + Sync {
@@ -190,11 +216,23 @@ pub trait Plugin: Send + Sync {
         true
     }
 
-    /// The fault kinds ([`crate::inject`]) this plugin injects into a
-    /// device of `kind` built from `params`, for `exohal run --fault`: a
-    /// wire-level emulator names those it can produce on the wire. Camera and
-    /// classifier faults need nothing from the plugin.
-    fn injectable_faults(&self, kind: DeviceKind, params: &toml::Table) -> &'static [&'static str] {
+    /// The faults this plugin can inject into devices of `kind`, and for
+    /// which of its parameters: what `exohal run --fault`'s help and errors
+    /// list. A wire-level emulator offers those it can produce on the
+    /// wire; camera and classifier faults need nothing from the plugin.
+    fn fault_offer(&self, kind: DeviceKind) -> Option<FaultOffer> {
+        let _ = kind;
+        None
+    }
+
+    /// The faults ([`crate::plugin::fault`]) this plugin injects into a
+    /// device of `kind` built from `params` (an emulated one: its offer; a
+    /// real one: none).
+    fn injectable_faults(
+        &self,
+        kind: DeviceKind,
+        params: &toml::Table,
+    ) -> &'static [InjectableFault] {
         let _ = (kind, params);
         &[]
     }
@@ -283,11 +321,11 @@ pub fn default_params<T: serde::Serialize>(value: &T) -> toml::Table {
 }
 
 /// A fault as a device's plugin receives it ([`crate::BuildContext::faults`]).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Debug, PartialEq, Eq)]
 pub struct Injection {
     /// One of the names the plugin listed in
     /// [`Plugin::injectable_faults`].
-    pub kind: &'static str,
+    pub kind: String,
     /// Onset, ns of run time.
     pub at_ns: u64,
 }

@@ -22,11 +22,12 @@
 //!   pinning are tried, and the outcome of each is reported in plain words
 //!   when the OS refuses.
 
-use crate::clock::RunClock;
-use crate::devices::{DeviceFailures, Devices, read_legs, write_legs};
-use crate::operator::Operator;
+use crate::profile::world::World;
 use crate::record::{Sinks, TickEvents, TickView};
-use crate::virtual_time::{RunError, World, classify_guarded};
+use crate::run::devices::{DeviceFailures, Devices, read_legs, write_legs};
+use crate::run::operator::Operator;
+use crate::run::runner::{RunError, classify_guarded};
+use crate::transport::clock::RunClock;
 use exohal_core::{Classification, Controller, DeviceError, Leg, TickInput};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc::{TrySendError, sync_channel};
@@ -93,7 +94,7 @@ pub struct RealTimeRun {
     /// what their header said.
     pub defective_frames: u64,
     /// What the camera could not make into a frame, each distinct reason
-    /// once, at most [`crate::devices::CAMERA_ERRORS_KEPT`].
+    /// once, at most [`crate::run::devices::CAMERA_ERRORS_KEPT`].
     pub camera_errors: Vec<String>,
     /// Camera reads that failed and were retried.
     pub unreadable_frames: u64,
@@ -102,7 +103,7 @@ pub struct RealTimeRun {
     pub failures: DeviceFailures,
 }
 
-use crate::clock::monotonic_ns as now_ns;
+use crate::transport::clock::monotonic_ns as now_ns;
 
 fn sleep_until_ns(deadline_ns: u64) {
     let ts = libc::timespec {
@@ -340,7 +341,7 @@ pub fn run_real_time(
                             if let Ok(mut said) = camera_errors.lock() {
                                 said.1 += 1;
                                 if e.kind == exohal_core::ErrorKind::BadFrame
-                                    && said.0.len() < crate::devices::CAMERA_ERRORS_KEPT
+                                    && said.0.len() < crate::run::devices::CAMERA_ERRORS_KEPT
                                     && !said.0.contains(&e.message)
                                 {
                                     frames.log(
@@ -404,8 +405,8 @@ pub fn run_real_time(
         }
         lateness.record(now_ns().saturating_sub(deadline));
         let mut events = TickEvents::default();
-        crate::operator::take_stops(operator, controller, &mut run.interrupted, &mut events);
-        crate::operator::apply_assist(operator, controller, &mut events);
+        crate::run::operator::take_stops(operator, controller, &mut run.interrupted, &mut events);
+        crate::run::operator::apply_assist(operator, controller, &mut events);
         if let Some(w) = world.as_mut() {
             w.advance_to(t_ns);
         }
@@ -436,7 +437,7 @@ pub fn run_real_time(
             controller,
             &mut next_events,
         );
-        crate::operator::arm_after_tick(
+        crate::run::operator::arm_after_tick(
             operator,
             controller,
             &mut armed,

@@ -9,8 +9,8 @@
 //! Clones share the socket, so a frame sent on one is not received by the
 //! other (socketcan does not echo a socket's own frames to it).
 
-use crate::can::CanFrame;
-use crate::can_bus::CanTransport;
+use crate::transport::can::CanFrame;
+use crate::transport::can_bus::CanTransport;
 use exohal_core::{DeviceError, ErrorKind};
 use socketcan::{EmbeddedFrame, ExtendedId, Socket, SocketOptions, StandardId};
 use std::io;

@@ -38,8 +38,12 @@
 //! given by `--set`, and those in the shipped profiles and in a recording's
 //! profile, are taken from the working directory.
 
-use crate::params::ParamError;
+pub mod registry;
+pub mod resolve;
+pub mod world;
+
 use crate::plugin::DeviceKind;
+use crate::plugin::params::ParamError;
 use exohal_core::assist::{AssistGains, DecisionRule, VoteConfig};
 use exohal_core::config::ConfigError;
 use exohal_core::control::{PidConfig, SafetyConfig};
@@ -49,23 +53,11 @@ use serde::{Deserialize, Serialize};
 use std::fmt;
 use std::path::{Path, PathBuf};
 
-/// The profiles that ship with exohal, embedded: (name, TOML text).
-pub const SHIPPED: &[(&str, &str)] = &[
-    ("sim", include_str!("../../profiles/sim.toml")),
-    (
-        "sim-vision-off",
-        include_str!("../../profiles/sim-vision-off.toml"),
-    ),
-    (
-        "sim-exo-off",
-        include_str!("../../profiles/sim-exo-off.toml"),
-    ),
-    ("sim-candle", include_str!("../../profiles/sim-candle.toml")),
-    ("replay", include_str!("../../profiles/replay.toml")),
-    ("emulated", include_str!("../../profiles/emulated.toml")),
-    ("exosuit", include_str!("../../profiles/exosuit.toml")),
-    ("images", include_str!("../../profiles/images.toml")),
-];
+/// Profiles an application embeds, by name: (name, TOML text). They are
+/// the application's (exohal's are `exohal::builtin::SHIPPED_PROFILES`),
+/// registered with [`registry::Registry::register_profile`]; hal ships
+/// none.
+pub type Shipped<'a> = &'a [(&'static str, &'static str)];
 
 /// How a run is paced and seeded.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -193,7 +185,7 @@ pub struct AssistSection {
     /// The rule each step's terrain is decided by: `filter` (the default)
     /// or `paper` (Eq. 10's vote); docs/design.md §9. A recording whose
     /// profile names none was made under `paper`
-    /// ([`crate::recording::with_legacy_defaults`]).
+    /// ([`crate::record::reader::with_legacy_defaults`]).
     pub decision: DecisionRule,
     /// `M_IS`, `M_LG`, `M_DS`, rad.
     pub gains: AssistGains,
@@ -250,7 +242,7 @@ struct Document {
     #[serde(default)]
     safety: SafetyConfig,
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
-    faults: Vec<crate::inject::FaultSpec>,
+    faults: Vec<crate::plugin::fault::FaultSpec>,
 }
 
 /// One device: the plugin that drives it and its parameters (every key of
@@ -302,7 +294,7 @@ pub struct Profile {
     /// The controller.
     pub controller: ControllerConfig,
     /// Faults to inject (`[[faults]]`, and `exohal run --fault`).
-    pub faults: Vec<crate::inject::FaultSpec>,
+    pub faults: Vec<crate::plugin::fault::FaultSpec>,
     /// The whole profile after overrides, with every default filled in
     /// (and every relative path as the devices open it).
     pub resolved: toml::Table,
@@ -386,9 +378,9 @@ impl fmt::Display for ProfileError {
 
 impl std::error::Error for ProfileError {}
 
-/// The names of the shipped profiles and of the `*.toml` files in `dir`.
-pub fn available(dir: Option<&Path>) -> Vec<(String, String)> {
-    let mut out: Vec<(String, String)> = SHIPPED
+/// The names of the `shipped` profiles and of the `*.toml` files in `dir`.
+pub fn available(dir: Option<&Path>, shipped: Shipped<'_>) -> Vec<(String, String)> {
+    let mut out: Vec<(String, String)> = shipped
         .iter()
         .map(|(n, _)| (n.to_string(), format!("builtin:{n}")))
         .collect();
@@ -456,8 +448,12 @@ fn read_profile_text(path: &Path, origin: &str) -> Result<String, ProfileError> 
 }
 
 /// Finds the text of profile `spec`: a path to a file, a name in `dir`, or a
-/// shipped name. Returns (origin, text).
-pub fn find(spec: &str, dir: Option<&Path>) -> Result<(String, String), ProfileError> {
+/// `shipped` name. Returns (origin, text).
+pub fn find(
+    spec: &str,
+    dir: Option<&Path>,
+    shipped: Shipped<'_>,
+) -> Result<(String, String), ProfileError> {
     let err = |message: String| ProfileError {
         origin: spec.to_string(),
         line: None,
@@ -478,10 +474,13 @@ pub fn find(spec: &str, dir: Option<&Path>) -> Result<(String, String), ProfileE
         let text = read_profile_text(&path, &origin)?;
         return Ok((origin, text));
     }
-    match SHIPPED.iter().find(|(n, _)| *n == spec) {
+    match shipped.iter().find(|(n, _)| *n == spec) {
         Some((name, text)) => Ok((format!("builtin:{name}"), text.to_string())),
         None => {
-            let names: Vec<String> = available(dir).into_iter().map(|(n, _)| n).collect();
+            let names: Vec<String> = available(dir, shipped)
+                .into_iter()
+                .map(|(n, _)| n)
+                .collect();
             Err(err(format!(
                 "no such profile; known profiles: {}",
                 names.join(", ")
@@ -733,7 +732,7 @@ fn set_path(
 /// and the controller settings, with its device sections as written. It
 /// loads nothing and knows no plugin: the registry resolves its device
 /// sections into a [`Profile`] (`Registry::resolve_profile`, in
-/// `crate::resolve`).
+/// `crate::profile::resolve`).
 #[derive(Clone, Debug)]
 pub struct ProfileDocument {
     origin: String,
@@ -752,8 +751,9 @@ impl ProfileDocument {
         spec: &str,
         overrides: &[String],
         dir: Option<&Path>,
+        shipped: Shipped<'_>,
     ) -> Result<Self, ProfileError> {
-        let (origin, text) = find(spec, dir)?;
+        let (origin, text) = find(spec, dir, shipped)?;
         let folder = (!origin.starts_with("builtin:"))
             .then(|| Path::new(&origin).parent())
             .flatten()
@@ -1043,8 +1043,8 @@ impl ProfileDocument {
 
 impl Profile {
     /// The device section a fault target names (none for the recorder).
-    pub fn section_of(&self, target: crate::inject::FaultTarget) -> Option<&DeviceSection> {
-        use crate::inject::FaultTarget;
+    pub fn section_of(&self, target: crate::plugin::fault::FaultTarget) -> Option<&DeviceSection> {
+        use crate::plugin::fault::FaultTarget;
         match target {
             FaultTarget::Camera => Some(&self.camera),
             FaultTarget::Classifier => Some(&self.classifier),
@@ -1055,12 +1055,12 @@ impl Profile {
     }
 
     /// The faults of `section`, as its plugin receives them.
-    pub fn injections_for(&self, section: &str) -> Vec<crate::inject::Injection> {
+    pub fn injections_for(&self, section: &str) -> Vec<crate::plugin::fault::Injection> {
         self.faults
             .iter()
             .filter(|f| f.target.path() == section)
-            .map(|f| crate::inject::Injection {
-                kind: f.kind,
+            .map(|f| crate::plugin::fault::Injection {
+                kind: f.kind.clone(),
                 at_ns: f.at_ns(),
             })
             .collect()
@@ -1180,8 +1180,7 @@ mod tests {
 
     #[test]
     fn a_profile_read_with_another_plugin_set_has_none_of_the_old_plugins_keys() {
-        let text = SHIPPED[0].1;
-        assert!(text.contains("model = \"correlated\""));
+        let text = "[run]\nmode = \"vision-on\"\n\n[camera]\nplugin = \"sim\"\n\n[classifier]\nplugin = \"stub\"\nmodel = \"correlated\"\n\n[imu.left]\nplugin = \"sim\"\n\n[imu.right]\nplugin = \"sim\"\n\n[motor.left]\nplugin = \"sim\"\n\n[motor.right]\nplugin = \"sim\"\n";
         let sets = [
             "classifier.plugin=candle".to_string(),
             "classifier.weights=w.pth".into(),
@@ -1259,14 +1258,14 @@ mod tests {
         std::fs::create_dir_all(&dir).unwrap();
         let latin1 = dir.join("latin1.toml");
         std::fs::write(&latin1, b"[run]\nmode = \"vision-on\"\n# caf\xe9\n").unwrap();
-        let e = find(latin1.to_str().unwrap(), None).unwrap_err();
+        let e = find(latin1.to_str().unwrap(), None, &[]).unwrap_err();
         assert_eq!(e.line, Some(3), "{e}");
         assert!(
             e.to_string().contains("column 6: byte 0xE9 is not UTF-8"),
             "{e}"
         );
         // /dev/zero (endless) and a file past the cap end in an error.
-        let e = find("/dev/zero", None).unwrap_err();
+        let e = find("/dev/zero", None, &[]).unwrap_err();
         assert!(e.to_string().contains("not a profile"), "{e}");
         let _ = std::fs::remove_dir_all(&dir);
     }

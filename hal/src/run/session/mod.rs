@@ -7,15 +7,15 @@
 
 mod report;
 
-pub use crate::world::{RunWorld, WorldHandle, WorldPlugin};
+pub use crate::profile::world::{RunWorld, WorldHandle, WorldPlugin};
 pub use report::{
     ClientBehind, DeviceFailureSummary, GainTime, InjectedFaultSummary, LiveSummary,
     RecordingSummary, RunReport, SafetyEventSummary, Wall, describe_loosened,
 };
 
-use crate::operator::Operator;
 use crate::record::SafetyEvent;
 use crate::record::{LogLevel, Sinks};
+use crate::run::operator::Operator;
 use crate::{
     BuildContext, Devices, Profile, RealTimeConfig, RecordMode, Recorder, Registry, StepScorer,
     TickView, VirtualConfig, run_real_time, run_virtual,
@@ -54,7 +54,7 @@ pub enum RunFailure {
     },
     /// A device failed during the run.
     #[error(transparent)]
-    Device(#[from] crate::virtual_time::RunError),
+    Device(#[from] crate::run::runner::RunError),
 }
 
 /// How to pace a run.
@@ -137,7 +137,7 @@ pub fn run_session(
         None => None,
     };
     for fault in &profile.faults {
-        match (fault.target, fault.kind, &recorder, &pacing) {
+        match (fault.target, fault.kind.as_str(), &recorder, &pacing) {
             (crate::FaultTarget::Recorder, _, None, _) => {
                 return Err(setup(format!(
                     "cannot inject {fault}: the run is not recorded (add --record PATH)"
@@ -197,7 +197,10 @@ pub fn run_session(
         .map_err(e)?;
     let camera_faults = profile.injections_for("camera");
     if !camera_faults.is_empty() {
-        camera = Box::new(crate::inject::FaultyCamera::new(camera, &camera_faults));
+        camera = Box::new(crate::run::inject::FaultyCamera::new(
+            camera,
+            &camera_faults,
+        ));
     }
     let mut classifier = plugin(k)?
         .classifier(&k.params, &ctx(&k.section, None))
@@ -206,7 +209,7 @@ pub fn run_session(
     if !classifier_faults.is_empty() {
         let slow_by =
             std::time::Duration::from_secs_f64(1.5e-3 * profile.controller.vote.staleness_ms);
-        classifier = Box::new(crate::inject::FaultyClassifier::new(
+        classifier = Box::new(crate::run::inject::FaultyClassifier::new(
             classifier,
             &classifier_faults,
             slow_by,
@@ -369,7 +372,7 @@ pub fn run_session(
                     &sinks,
                     &mut on_tick,
                 ),
-                None => Err(crate::virtual_time::RunError::Device {
+                None => Err(crate::run::runner::RunError::Device {
                     device: "world",
                     error: exohal_core::DeviceError::new(
                         exohal_core::ErrorKind::Config,

@@ -10,7 +10,7 @@
 //! reaches every other endpoint, not its sender; a receive queue that
 //! overflows drops the newest frame (counted), as a full socket buffer does.
 
-use crate::can::CanFrame;
+use crate::transport::can::CanFrame;
 use exohal_core::{DeviceError, ErrorKind};
 use std::collections::VecDeque;
 use std::sync::{Arc, Condvar, Mutex, MutexGuard};

@@ -10,9 +10,9 @@
 //! * `tIIILDD…` is a standard frame (3 hex digits of identifier, the length,
 //!   the data), `TIIIIIIIILDD…` an extended one (8 hex digits).
 
-use crate::can::CanFrame;
-use crate::can_bus::CanTransport;
-use crate::serial::ByteLink;
+use crate::transport::can::CanFrame;
+use crate::transport::can_bus::CanTransport;
+use crate::transport::serial::ByteLink;
 use exohal_core::{DeviceError, ErrorKind};
 use std::time::{Duration, Instant};
 
@@ -338,7 +338,7 @@ impl CanTransport for SlcanLink {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::serial::{SerialLink, pty_pair};
+    use crate::transport::serial::{SerialLink, pty_pair};
 
     #[test]
     fn frames_are_the_lawicel_lines() {

@@ -4,13 +4,30 @@
 //! [`WorldPlugin`] beside their device plugins, and the session asks each
 //! whether the profile is for it.
 
-use crate::params::ParamError;
 use crate::plugin::BodyMotion;
+use crate::plugin::params::ParamError;
 use crate::profile::Profile;
-use crate::virtual_time::World;
+use exohal_core::{Leg, Terrain};
 use std::any::Any;
 use std::path::PathBuf;
 use std::sync::Arc;
+
+/// What the runner needs of the world besides the devices: to move it in
+/// time, to know when it is over, and the truth for scoring.
+pub trait World {
+    /// Moves the world to `t_ns`.
+    fn advance_to(&mut self, t_ns: u64);
+    /// Whether the world has nothing more to give (the walk is over, the
+    /// recording ended).
+    fn finished(&self) -> bool;
+    /// The true terrain under `leg` now, if the world knows it.
+    fn truth(&self, leg: Leg) -> Option<Terrain>;
+    /// How far the wearer has walked along the path, m, if the world knows
+    /// it (for the cost of transport).
+    fn distance_m(&self) -> Option<f64> {
+        None
+    }
+}
 
 /// Why a world did not open.
 #[derive(Debug, thiserror::Error)]
@@ -24,7 +41,7 @@ pub enum WorldError {
     Param(#[from] ParamError),
     /// A recording to play back that cannot be read.
     #[error(transparent)]
-    Recording(#[from] crate::recording::ReadError),
+    Recording(#[from] crate::record::reader::ReadError),
     /// A file that reads but holds no run to play back.
     #[error("{}: {why}", .path.display())]
     NoRun {
