@@ -143,3 +143,36 @@ fn a_bad_parameter_is_one_typed_error_with_its_line() {
     // Parsing alone loads and checks no plugin: the document is fine.
     assert!(exohal_hal::ProfileDocument::parse("bad.toml", &bad, &[], None).is_ok());
 }
+
+#[test]
+fn the_real_time_rule_is_hal_s_one() {
+    use exohal_hal::run::session::RealTimeBecause;
+    let registry = registry();
+    let sim = registry.load_profile("sim", &[], None).unwrap();
+    assert_eq!(
+        Pacing::for_profile(&sim, &registry, false),
+        (Pacing::Virtual, None)
+    );
+    let (asked, because) = Pacing::for_profile(&sim, &registry, true);
+    assert!(
+        matches!(asked, Pacing::RealTime(c) if c.rate_hz == sim.run.rate_hz),
+        "{asked:?}"
+    );
+    assert_eq!(because, None);
+    let emulated = registry.load_profile("emulated", &[], None).unwrap();
+    let (pacing, because) = Pacing::for_profile(&emulated, &registry, false);
+    assert!(matches!(pacing, Pacing::RealTime(_)), "{pacing:?}");
+    assert!(
+        matches!(&because, Some(RealTimeBecause::Hardware(s)) if s.contains("bno055") || s.contains("ak60")),
+        "{because:?}"
+    );
+    let live = registry
+        .load_profile("sim", &["live.address=127.0.0.1:0".to_string()], None)
+        .unwrap();
+    let (pacing, because) = Pacing::for_profile(&live, &registry, false);
+    assert!(matches!(pacing, Pacing::RealTime(_)), "{pacing:?}");
+    assert_eq!(
+        because,
+        Some(RealTimeBecause::Live("127.0.0.1:0".to_string()))
+    );
+}

@@ -85,30 +85,20 @@ pub fn run(args: &RunArgs) -> Result<()> {
     // (docs/design.md §6).
     let operator = exohal_hal::Operator::new();
     super::stop_on_signals(operator.stop_flag())?;
-    // Real hardware (or its wire-level emulators) runs in real time only.
-    let hardware = exohal_hal::run::session::hardware_section(&profile, &registry);
-    if let (Some(section), false) = (&hardware, args.realtime) {
-        eprintln!("{section} drives real hardware: running in real time");
+    // Real hardware (or its wire-level emulators) and a live view run in
+    // real time: hal's one rule.
+    use exohal_hal::run::session::RealTimeBecause;
+    let (pacing, because) = exohal_hal::Pacing::for_profile(&profile, &registry, args.realtime);
+    match because {
+        Some(RealTimeBecause::Hardware(section)) => {
+            eprintln!("{section} drives real hardware: running in real time");
+        }
+        Some(RealTimeBecause::Live(address)) => {
+            eprintln!("served live on {address}: running in real time");
+        }
+        None => {}
     }
-    // A live view is for watching a walk as it happens: real time.
-    let live_address = profile.live.as_ref().and_then(|l| l.address.clone());
-    if let (Some(address), None, false) = (&live_address, &hardware, args.realtime) {
-        eprintln!("served live on {address}: running in real time");
-    }
-    let realtime = args.realtime || hardware.is_some() || live_address.is_some();
-    let pacing = if realtime {
-        let r = &profile.run;
-        exohal_hal::Pacing::RealTime(exohal_hal::RealTimeConfig {
-            rate_hz: r.rate_hz,
-            duration_s: r.duration_s,
-            spin_us: r.spin_us,
-            fifo_priority: (r.fifo_priority > 0).then_some(r.fifo_priority),
-            lock_memory: r.lock_memory,
-            cpu: r.cpu,
-        })
-    } else {
-        exohal_hal::Pacing::Virtual
-    };
+    let realtime = matches!(pacing, exohal_hal::Pacing::RealTime(_));
     // The live view starts before the run, so that a client sees it from
     // its first tick.
     let live = match profile

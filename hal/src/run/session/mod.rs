@@ -66,6 +66,51 @@ pub enum Pacing {
     RealTime(RealTimeConfig),
 }
 
+/// Why a run goes in real time though it was not asked to.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum RealTimeBecause {
+    /// This section drives real hardware (or a wire-level emulator of
+    /// it), which only the real-time runner can drive: `[imu.left] bno055`.
+    Hardware(String),
+    /// The run is served live at this address: a live view is for
+    /// watching a walk as it happens.
+    Live(String),
+}
+
+impl Pacing {
+    /// The one rule of how `profile` runs: in real time when `realtime` is
+    /// asked for, when a device is real hardware (or its wire-level
+    /// emulator), or when the run is served live; else in virtual time.
+    /// With real time not asked for, says why it was chosen.
+    pub fn for_profile(
+        profile: &Profile,
+        registry: &Registry,
+        realtime: bool,
+    ) -> (Pacing, Option<RealTimeBecause>) {
+        let because = if realtime {
+            None
+        } else if let Some(section) = hardware_section(profile, registry) {
+            Some(RealTimeBecause::Hardware(section))
+        } else {
+            let live = profile.live.as_ref().and_then(|l| l.address.clone());
+            live.map(RealTimeBecause::Live)
+        };
+        if !realtime && because.is_none() {
+            return (Pacing::Virtual, None);
+        }
+        let r = &profile.run;
+        let config = RealTimeConfig {
+            rate_hz: r.rate_hz,
+            duration_s: r.duration_s,
+            spin_us: r.spin_us,
+            fifo_priority: (r.fifo_priority > 0).then_some(r.fifo_priority),
+            lock_memory: r.lock_memory,
+            cpu: r.cpu,
+        };
+        (Pacing::RealTime(config), because)
+    }
+}
+
 /// The session: builds `profile`'s world, devices, injected faults and
 /// recorder from `registry`, runs them under `pacing`, and reports. The
 /// `operator` stops the run (motors ramped to zero first) or re-arms after
