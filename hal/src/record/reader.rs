@@ -66,7 +66,7 @@ pub enum Recorded {
 
 /// A recorded message with its header.
 #[derive(Clone, Debug, PartialEq)]
-pub struct Message {
+pub struct RecordedMessage {
     /// The topic.
     pub topic: String,
     /// Log time, ns (the tick at which it entered or left the controller).
@@ -82,7 +82,7 @@ pub struct Message {
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Recording {
     /// Messages in file order.
-    pub messages: Vec<Message>,
+    pub messages: Vec<RecordedMessage>,
     /// Metadata records by name.
     pub metadata: BTreeMap<String, BTreeMap<String, String>>,
     /// Why reading stopped before the end of the file, if it did (a killed
@@ -234,7 +234,7 @@ pub struct RecordingReader<R> {
     topics: BTreeMap<u16, String>,
     metadata: BTreeMap<String, BTreeMap<String, String>>,
     /// The first message, read while the metadata before it was.
-    pending: Option<Message>,
+    pending: Option<RecordedMessage>,
     /// Bytes taken from `source`, and its length when known.
     bytes_read: u64,
     bytes_total: Option<u64>,
@@ -374,7 +374,7 @@ impl<R: Read> RecordingReader<R> {
     }
 
     /// The next message, `None` after the last one.
-    pub fn next_message(&mut self) -> Result<Option<Message>, ReadError> {
+    pub fn next_message(&mut self) -> Result<Option<RecordedMessage>, ReadError> {
         if let Some(message) = self.pending.take() {
             return Ok(Some(message));
         }
@@ -405,7 +405,7 @@ impl<R: Read> RecordingReader<R> {
         }
     }
 
-    fn read_message(&mut self) -> Result<Option<Message>, ReadError> {
+    fn read_message(&mut self) -> Result<Option<RecordedMessage>, ReadError> {
         let format = |origin: &str, message: String| ReadError::Format {
             path: origin.to_string(),
             message,
@@ -502,7 +502,7 @@ impl<R: Read> RecordingReader<R> {
                         data.into_owned()
                     };
                     self.messages += 1;
-                    return Ok(Some(Message {
+                    return Ok(Some(RecordedMessage {
                         topic,
                         log_ns,
                         json,
@@ -517,7 +517,7 @@ impl<R: Read> RecordingReader<R> {
 }
 
 impl<R: Read> Iterator for RecordingReader<R> {
-    type Item = Result<Message, ReadError>;
+    type Item = Result<RecordedMessage, ReadError>;
 
     fn next(&mut self) -> Option<Self::Item> {
         self.next_message().transpose()
@@ -529,7 +529,7 @@ impl<R: Read> Iterator for RecordingReader<R> {
 /// ([`Recording::cursor`]). Replay and eval read through it.
 pub trait MessageSource {
     /// The next message, `None` after the last one.
-    fn next_message(&mut self) -> Result<Option<Message>, ReadError>;
+    fn next_message(&mut self) -> Result<Option<RecordedMessage>, ReadError>;
     /// The resolved profile the run was recorded with (TOML), if recorded.
     fn profile_toml(&self) -> Option<&str>;
     /// Why reading stopped before the end of the file, once it has.
@@ -539,7 +539,7 @@ pub trait MessageSource {
 }
 
 impl<R: Read> MessageSource for RecordingReader<R> {
-    fn next_message(&mut self) -> Result<Option<Message>, ReadError> {
+    fn next_message(&mut self) -> Result<Option<RecordedMessage>, ReadError> {
         RecordingReader::next_message(self)
     }
     fn profile_toml(&self) -> Option<&str> {
@@ -571,7 +571,7 @@ impl Recording {
 }
 
 impl MessageSource for RecordingCursor<'_> {
-    fn next_message(&mut self) -> Result<Option<Message>, ReadError> {
+    fn next_message(&mut self) -> Result<Option<RecordedMessage>, ReadError> {
         let message = self.recording.messages.get(self.next).cloned();
         self.next += usize::from(message.is_some());
         Ok(message)
