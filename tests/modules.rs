@@ -340,3 +340,24 @@ fn hal_names_no_device_s_fault() {
         }
     }
 }
+
+#[test]
+fn hal_names_no_world_s_table() {
+    // A world's profile tables are its plugin's, declared through the
+    // contract (`WorldPlugin::tables`): hal's code names none of them, and
+    // its own sections are none of them.
+    let hal = all_code(&Path::new(ROOT).join("hal/src"));
+    let worlds = exohal::builtin::registry();
+    assert!(worlds.worlds().len() >= 2, "the sim and the replay worlds");
+    for world in worlds.worlds() {
+        for table in world.tables() {
+            let quoted = format!("\"{}\"", table.name);
+            assert!(
+                !hal.contains(&quoted),
+                "hal names {}'s table {quoted}",
+                world.name()
+            );
+            assert!(!exohal_hal::profile::SECTIONS.contains(&table.name));
+        }
+    }
+}

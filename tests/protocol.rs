@@ -75,7 +75,7 @@ fn protocol(mode: Mode, seed: u64) -> Outcome {
         &VirtualConfig::default(),
         &operator,
         &exohal_hal::record::Sinks::default(),
-        &mut |view| {
+        &mut |view: &exohal_hal::TickView<'_>| {
             let (out, truth) = (view.output, view.truth);
             scorer.observe(out, truth);
             let stride = world.lock().unwrap().sample().stride_index;

@@ -26,7 +26,7 @@ pub use plugin::params::{ParamError, ParamSchema, ParamSpec, ParamType};
 pub use profile::registry::{
     BodyMotion, BuildContext, DeviceKind, Plugin, PluginInfo, Registry, SharedResources,
 };
-pub use profile::world::{World, WorldError};
+pub use profile::world::{World, WorldError, WorldTable};
 pub use profile::{DeviceSection, LiveSection, Mismatch, Profile, ProfileDocument, ProfileError};
 pub use record::{RecordMode, RecordSink, RecordStats, Recorder, TickEvents, TickView};
 pub use run::devices::Devices;
@@ -34,5 +34,6 @@ pub use run::operator::Operator;
 pub use run::real_time::{RealTimeConfig, RealTimeRun, run_real_time};
 pub use run::score::{RunScore, StepScorer};
 pub use run::session::{Pacing, RunFailure, RunReport, RunWorld, WorldPlugin, run_session};
+pub use run::step::TickObserver;
 pub use run::virtual_time::{VirtualConfig, VirtualRun, run_virtual};
 pub use transport::clock::RunClock;

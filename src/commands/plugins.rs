@@ -1,5 +1,5 @@
-//! `exohal plugins`: the built-in plugins, the fault kinds, and what a
-//! plugin library provides.
+//! `exohal plugins`: the built-in plugins, the world plugins' tables, the
+//! fault kinds, and what a plugin library provides.
 
 use anyhow::Result;
 use clap::Subcommand;
@@ -8,7 +8,8 @@ use std::path::PathBuf;
 #[derive(Subcommand)]
 pub enum PluginsCommand {
     /// Every built-in plugin (name, device kinds, version and parameters),
-    /// and the plugin search path.
+    /// the world plugins' profile tables, the faults, and the plugin search
+    /// path.
     List,
     /// Loads a plugin library and prints what it provides (exit 0), or
     /// says why it is not a usable plugin (exit 1).
@@ -50,22 +51,24 @@ pub fn plugins(command: &PluginsCommand) -> Result<()> {
                 continue;
             }
             println!("  {kind}:");
-            // One line a parameter: its default (or that it is optional),
-            // what it takes, and what it is.
-            for spec in schema.specs() {
-                let default = match &spec.default {
-                    Some(toml::Value::Table(t)) if t.is_empty() => "{}".to_string(),
-                    Some(toml::Value::Table(t)) => format!("{{ {} }}", inline(t)),
-                    Some(v) => v.to_string(),
-                    None => "(optional)".to_string(),
-                };
-                let doc = if spec.doc.is_empty() {
-                    String::new()
-                } else {
-                    format!(": {}", spec.doc)
-                };
-                println!("    {} = {default}  # {}{doc}", spec.key, spec.expected());
-            }
+            print_parameters(&schema);
+        }
+    }
+    println!("worlds (a profile's table, checked as a device section is):");
+    for world in registry.worlds() {
+        for table in world.tables() {
+            let opens = if table.opens_world {
+                "runs in its world"
+            } else {
+                "read, no world of its own"
+            };
+            println!(
+                "  [{}] (plugin {}; {opens}): {}",
+                table.name,
+                world.name(),
+                table.doc
+            );
+            print_parameters(&table.schema);
         }
     }
     println!("faults (exohal run --fault DEVICE:KIND@T_S, or a profile's [[faults]]):");
@@ -125,6 +128,25 @@ pub fn plugins(command: &PluginsCommand) -> Result<()> {
         }
     }
     Ok(())
+}
+
+/// One line a parameter: its default (or that it is optional), what it
+/// takes, and what it is.
+fn print_parameters(schema: &exohal_hal::ParamSchema) {
+    for spec in schema.specs() {
+        let default = match &spec.default {
+            Some(toml::Value::Table(t)) if t.is_empty() => "{}".to_string(),
+            Some(toml::Value::Table(t)) => format!("{{ {} }}", inline(t)),
+            Some(v) => v.to_string(),
+            None => "(optional)".to_string(),
+        };
+        let doc = if spec.doc.is_empty() {
+            String::new()
+        } else {
+            format!(": {}", spec.doc)
+        };
+        println!("    {} = {default}  # {}{doc}", spec.key, spec.expected());
+    }
 }
 
 /// A table's keys on one line, `a = 1, b = "x"`.

@@ -50,6 +50,7 @@ use exohal_core::control::{PidConfig, SafetyConfig};
 use exohal_core::gait::{OscillatorConfig, PhaseConfig};
 use exohal_core::{ControllerConfig, Mode};
 use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
 use std::fmt;
 use std::path::{Path, PathBuf};
 
@@ -170,14 +171,6 @@ impl Default for LiveSection {
     }
 }
 
-/// `[replay]`: the recording a replay profile plays back.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct ReplaySection {
-    /// The MCAP file (`exohal run --record`).
-    pub file: std::path::PathBuf,
-}
-
 /// The mid-level controller's settings.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -210,19 +203,15 @@ struct Legs<T> {
     right: T,
 }
 
+/// A profile as written: hal's own sections, and the world plugins' tables
+/// (every other top-level key, which the registry checks against the
+/// tables its world plugins declare; [`world::WorldTable`]).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
 struct Document {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     description: Option<String>,
     #[serde(default)]
     run: RunSection,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    world: Option<toml::Table>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    replay: Option<ReplaySection>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    course: Option<toml::Table>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     live: Option<LiveSection>,
     camera: toml::Table,
@@ -243,7 +232,29 @@ struct Document {
     safety: SafetyConfig,
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     faults: Vec<crate::plugin::fault::FaultSpec>,
+    /// The world plugins' tables (`[world]`, `[replay]`, `[course]`).
+    #[serde(flatten)]
+    world_tables: BTreeMap<String, toml::Value>,
 }
+
+/// hal's own top-level keys of a profile; every other is a world plugin's
+/// table.
+pub const SECTIONS: [&str; 14] = [
+    "description",
+    "run",
+    "live",
+    "camera",
+    "classifier",
+    "imu",
+    "motor",
+    "assist",
+    "oscillator",
+    "phase",
+    "vote",
+    "pid",
+    "safety",
+    "faults",
+];
 
 /// One device: the plugin that drives it and its parameters (every key of
 /// the section but `plugin`).
@@ -272,15 +283,12 @@ pub struct Profile {
     pub description: Option<String>,
     /// Pacing and seed.
     pub run: RunSection,
-    /// The simulated world, for profiles that have one.
-    pub world: Option<toml::Table>,
-    /// The recording played back, for replay profiles.
-    pub replay: Option<ReplaySection>,
-    /// The course walked, for runs whose world does not know the distance
-    /// (real hardware): `path` or `segments` as in `[world]`. `exohal eval`
-    /// takes each segment class's distance from it for the cost of
-    /// transport.
-    pub course: Option<toml::Table>,
+    /// The world plugins' tables, by name, as written: the sim plugin's
+    /// `[world]` (the simulated walk) and `[course]` (the path a real walk
+    /// took, for `exohal eval`'s cost of transport), the replay plugin's
+    /// `[replay]`. Each has passed its schema
+    /// ([`world::WorldTable::schema`]) and its plugin's checks.
+    pub world_tables: BTreeMap<String, toml::Table>,
     /// The live view, when the profile asks for one.
     pub live: Option<LiveSection>,
     /// The camera.
@@ -826,6 +834,21 @@ impl ProfileDocument {
             },
             doc,
         };
+        // Every key that is not hal's is a world plugin's table (which the
+        // registry checks); a value that is no table is a slip.
+        if let Some((key, value)) = parsed.doc.world_tables.iter().find(|(_, v)| !v.is_table()) {
+            return Err(parsed.expected_error(
+                key,
+                &format!(
+                    "one of the sections {}, or a world plugin's table",
+                    SECTIONS.join(", ")
+                ),
+                &format!(
+                    "an unknown key set to {}",
+                    crate::plugin::params::describe_value(value)
+                ),
+            ));
+        }
         parsed
             .controller
             .validate()
@@ -1025,9 +1048,15 @@ impl ProfileDocument {
             origin: self.origin.clone(),
             description: doc.description,
             run: doc.run,
-            world: doc.world,
-            replay: doc.replay,
-            course: doc.course,
+            world_tables: doc
+                .world_tables
+                .into_iter()
+                .filter_map(|(name, value)| match value {
+                    toml::Value::Table(t) => Some((name, t)),
+                    // Refused when the document was parsed.
+                    _ => None,
+                })
+                .collect(),
             live: doc.live,
             camera,
             classifier,
@@ -1042,6 +1071,12 @@ impl ProfileDocument {
 }
 
 impl Profile {
+    /// The world plugin's table `name` (`world`, `replay`), if the profile
+    /// has it.
+    pub fn world_table(&self, name: &str) -> Option<&toml::Table> {
+        self.world_tables.get(name)
+    }
+
     /// The device section a fault target names (none for the recorder).
     pub fn section_of(&self, target: crate::plugin::fault::FaultTarget) -> Option<&DeviceSection> {
         use crate::plugin::fault::FaultTarget;

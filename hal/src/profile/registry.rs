@@ -99,6 +99,35 @@ impl Registry {
         crate::plugin::fault::fault_help(&self.fault_offers())
     }
 
+    /// The world table `name` (`world`, `replay`) and the plugin that
+    /// declares it: the first registered that does.
+    pub fn world_table(
+        &self,
+        name: &str,
+    ) -> Option<(
+        &Arc<dyn crate::profile::world::WorldPlugin>,
+        crate::profile::world::WorldTable,
+    )> {
+        self.worlds.iter().find_map(|w| {
+            w.tables()
+                .into_iter()
+                .find(|t| t.name == name)
+                .map(|t| (w, t))
+        })
+    }
+
+    /// Every world table's name, as `[world] (sim)`, in registration order.
+    pub fn world_table_names(&self) -> Vec<String> {
+        self.worlds
+            .iter()
+            .flat_map(|w| {
+                w.tables()
+                    .into_iter()
+                    .map(move |t| format!("[{}] ({})", t.name, w.name()))
+            })
+            .collect()
+    }
+
     /// The makers of worlds, in the order they were registered.
     pub fn worlds(&self) -> &[Arc<dyn crate::profile::world::WorldPlugin>] {
         &self.worlds

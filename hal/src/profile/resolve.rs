@@ -5,8 +5,10 @@
 //! paths it names from the profile's folder, and checking its parameters
 //! against the plugin's schema ([`crate::plugin::params`]) and then the plugin's
 //! own checks ([`Plugin::validate`]). Faults to inject are checked against
-//! what each device's plugin can inject, and the tables a world plugin
-//! reads by that plugin ([`crate::profile::world::WorldPlugin::check`]). Every error is a
+//! what each device's plugin can inject; each world table must be one a
+//! world plugin declares ([`crate::profile::world::WorldTable`]), is
+//! checked against its schema, and then by its plugin
+//! ([`crate::profile::world::WorldPlugin::check`]). Every error is a
 //! [`ProfileError`] with file, line, key, and, for a parameter, what was
 //! expected and what was found.
 
@@ -80,14 +82,45 @@ impl Registry {
         };
         let profile = document.to_profile(sections, fill, warnings);
         self.check_faults(&profile)?;
-        // What the world plugins read (`[world]`, `[course]`), checked
-        // before anything opens.
+        self.check_world_tables(&document, &profile)?;
+        Ok(profile)
+    }
+
+    /// Every world table of `profile` is one a world plugin declares and
+    /// passes its schema; then each world plugin checks what it reads
+    /// (`[world]`, `[course]`), all before anything opens.
+    fn check_world_tables(
+        &self,
+        document: &ProfileDocument,
+        profile: &Profile,
+    ) -> Result<(), ProfileError> {
+        for (name, table) in &profile.world_tables {
+            let Some((_, declared)) = self.world_table(name) else {
+                let tables = self.world_table_names();
+                return Err(document.error(
+                    name,
+                    &format!(
+                        "unknown section [{name}]: expected one of hal's sections {}, or a world plugin's table{}",
+                        crate::profile::SECTIONS.join(", "),
+                        if tables.is_empty() {
+                            " (none is registered)".to_string()
+                        } else {
+                            format!(": {}", tables.join(", "))
+                        }
+                    ),
+                ));
+            };
+            declared
+                .schema
+                .check(table)
+                .map_err(|e| document.param_error(name, &e))?;
+        }
         for world in self.worlds() {
             world
-                .check(&profile)
+                .check(profile)
                 .map_err(|e| document.param_error("", &e))?;
         }
-        Ok(profile)
+        Ok(())
     }
 
     /// The plugin device section `name` names, loading its library if it

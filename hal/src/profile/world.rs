@@ -1,11 +1,15 @@
 //! The seam through which a run gets its world: a simulated walk, a
 //! recording played back, or none (real hardware everywhere). The session
-//! names no backend: the plugins that make worlds register a
-//! [`WorldPlugin`] beside their device plugins, and the session asks each
-//! whether the profile is for it.
+//! names no backend, and the profile no world: the plugins that make
+//! worlds register a [`WorldPlugin`] beside their device plugins, each
+//! declaring the profile tables it reads ([`WorldTable`]: `[world]`,
+//! `[replay]`) with their parameters, held to the contract a device
+//! section is ([`crate::plugin::params`]); the loader refuses a table no
+//! world plugin declares, checks each against its schema, and the session
+//! asks each plugin whether the profile is for it.
 
 use crate::plugin::BodyMotion;
-use crate::plugin::params::ParamError;
+use crate::plugin::params::{ParamError, ParamSchema};
 use crate::profile::Profile;
 use exohal_core::{Leg, Terrain};
 use std::any::Any;
@@ -72,17 +76,43 @@ pub struct RunWorld {
     pub stopped_early: Box<dyn Fn() -> Option<String>>,
 }
 
+/// A profile table a world plugin reads: its name, what it is for, and its
+/// parameters, which the loader checks before the plugin sees the table.
+#[derive(Clone, Debug, PartialEq)]
+pub struct WorldTable {
+    /// The table's name in a profile (`world`, `course`, `replay`).
+    pub name: &'static str,
+    /// What it is for, a line (`exohal plugins list`).
+    pub doc: &'static str,
+    /// Its parameters.
+    pub schema: ParamSchema,
+    /// Whether a profile with this table asks for the plugin's world
+    /// (`[world]` does; `[course]`, a real walk's path read by `eval`,
+    /// does not).
+    pub opens_world: bool,
+}
+
 /// A maker of worlds, registered with [`crate::Registry::register_world`].
 pub trait WorldPlugin: Send + Sync {
-    /// The profile's table it reads (`world`, `replay`), for messages.
-    fn table(&self) -> &'static str;
+    /// The plugin's name, for messages (`sim`, `replay`).
+    fn name(&self) -> &'static str;
 
-    /// Whether `profile` asks for this plugin's world.
-    fn serves(&self, profile: &Profile) -> bool;
+    /// The profile tables it reads. A name is meant to be one plugin's;
+    /// where two declare it, the first registered checks it.
+    fn tables(&self) -> Vec<WorldTable>;
 
-    /// Checks what it reads of `profile` before anything opens; an error's
-    /// key is the profile's (`world.segments`, `course.path`), which the
-    /// registry points at in the file.
+    /// Whether `profile` asks for this plugin's world: it has one of the
+    /// tables that open it.
+    fn serves(&self, profile: &Profile) -> bool {
+        self.tables()
+            .iter()
+            .any(|t| t.opens_world && profile.world_table(t.name).is_some())
+    }
+
+    /// The plugin's own checks of what it reads of `profile` (after each
+    /// table passed its schema), before anything opens; an error's key is
+    /// the profile's (`world.segments`, `course.path`), which the registry
+    /// points at in the file.
     fn check(&self, profile: &Profile) -> Result<(), ParamError>;
 
     /// Opens the world of `profile` (which it serves).

@@ -1,5 +1,6 @@
 //! The set of devices one run drives.
 
+use crate::plugin::DeviceKind;
 use exohal_core::{
     Camera, Classifier, Controller, DeviceError, Imu, ImuSample, Leg, Motor, MotorCommand,
     MotorState, SentCommand,
@@ -37,13 +38,14 @@ pub struct DeviceFailures {
 impl DeviceFailures {
     /// Each failure as `(run time, device, message)`, in device order.
     pub fn list(&self) -> Vec<(u64, &'static str, String)> {
+        use crate::run::runner::{IMU_NAMES, MOTOR_NAMES};
         let named = [
-            ("imu.left", &self.imu[0]),
-            ("imu.right", &self.imu[1]),
-            ("motor.left", &self.motor[0]),
-            ("motor.right", &self.motor[1]),
-            ("camera", &self.camera),
-            ("classifier", &self.classifier),
+            (IMU_NAMES[0], &self.imu[0]),
+            (IMU_NAMES[1], &self.imu[1]),
+            (MOTOR_NAMES[0], &self.motor[0]),
+            (MOTOR_NAMES[1], &self.motor[1]),
+            (DeviceKind::Camera.section(None), &self.camera),
+            (DeviceKind::Classifier.section(None), &self.classifier),
         ];
         named
             .into_iter()

@@ -23,12 +23,13 @@
 //!   when the OS refuses.
 
 use crate::profile::world::World;
-use crate::record::{Sinks, TickEvents, TickView};
-use crate::run::devices::{DeviceFailures, Devices, read_legs, write_legs};
+use crate::record::Sinks;
+use crate::run::devices::{DeviceFailures, Devices};
 use crate::run::operator::Operator;
-use crate::run::runner::{RunError, classify_guarded};
+use crate::run::runner::{IMU_NAMES, MOTOR_NAMES, RunError, classify_guarded};
+use crate::run::step::{ControlStep, TickObserver};
 use crate::transport::clock::RunClock;
-use exohal_core::{Classification, Controller, DeviceError, Leg, TickInput};
+use exohal_core::{Classification, Controller, DeviceError};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc::{TrySendError, sync_channel};
 use std::sync::{Arc, Mutex};
@@ -243,8 +244,10 @@ impl LatenessHistogram {
 /// are simulated, is moved to the run time at every tick. See the module doc
 /// for the threads; `operator` is read as in the virtual-time runner: a stop
 /// ends the run, and a re-arm after a fault (docs/design.md §6) is taken at
-/// the next tick, the supervisor refusing while a fault is still present. `clock` is the one the devices were built with: its
-/// origin becomes the first deadline.
+/// the next tick, the supervisor refusing while a fault is still present.
+/// Each tick is made by [`ControlStep`], as in virtual time, and `observer`
+/// sees it. `clock` is the one the devices were built with: its origin
+/// becomes the first deadline.
 // Every argument is a distinct input of the run; a struct would only move
 // the list elsewhere.
 #[allow(clippy::too_many_arguments)]
@@ -256,7 +259,7 @@ pub fn run_real_time(
     operator: &Operator,
     frames: Sinks,
     clock: &RunClock,
-    on_tick: &mut dyn FnMut(&TickView<'_>),
+    observer: &mut dyn TickObserver,
 ) -> Result<RealTimeRun, RunError> {
     let Devices {
         mut camera,
@@ -266,11 +269,9 @@ pub fn run_real_time(
     } = devices;
     let device =
         |device: &'static str| move |error: DeviceError| RunError::Device { device, error };
-    const IMU: [&str; 2] = ["imu.left", "imu.right"];
-    const MOTOR: [&str; 2] = ["motor.left", "motor.right"];
     for i in 0..2 {
-        imu[i].start().map_err(device(IMU[i]))?;
-        motor[i].start().map_err(device(MOTOR[i]))?;
+        imu[i].start().map_err(device(IMU_NAMES[i]))?;
+        motor[i].start().map_err(device(MOTOR_NAMES[i]))?;
     }
     camera.start().map_err(device("camera"))?;
     classifier.start().map_err(device("classifier"))?;
@@ -381,8 +382,7 @@ pub fn run_real_time(
         ..Default::default()
     };
     let mut delivered: Vec<Classification> = Vec::with_capacity(32);
-    let mut armed = false;
-    let mut next_events = 0u8;
+    let mut step = ControlStep::new(controller, operator, observer);
     // Nothing in the loop ends the run with an error: a device that fails
     // is left alone and reported to the controller (see `run_virtual`).
     loop {
@@ -404,63 +404,25 @@ pub fn run_real_time(
             }
         }
         lateness.record(now_ns().saturating_sub(deadline));
-        let mut events = TickEvents::default();
-        crate::run::operator::take_stops(operator, controller, &mut run.interrupted, &mut events);
-        crate::run::operator::apply_assist(operator, controller, &mut events);
-        if let Some(w) = world.as_mut() {
-            w.advance_to(t_ns);
-        }
+        let tick = step.begin(t_ns, world.as_deref_mut());
         delivered.clear();
         while let Ok(c) = receiver.try_recv() {
             delivered.push(c);
         }
-        events.device_errors |= std::mem::take(&mut next_events);
-        let (imu_samples, motor_states) = read_legs(
+        let over = step.finish(
+            tick,
             (&mut imu, &mut motor),
-            t_ns,
             &mut run.failures,
-            controller,
-            &mut events,
+            &delivered,
+            world.as_deref(),
         );
-        let input = TickInput {
-            t_ns,
-            imu: imu_samples,
-            motor: motor_states,
-            classifications: &delivered,
-        };
-        let out = controller.tick(&input);
-        let sent = write_legs(
-            &mut motor,
-            out.commands,
-            t_ns,
-            &mut run.failures,
-            controller,
-            &mut next_events,
-        );
-        crate::run::operator::arm_after_tick(
-            operator,
-            controller,
-            &mut armed,
-            run.interrupted,
-            &mut events,
-        );
-        let truth = world
-            .as_ref()
-            .map_or([None, None], |w| [w.truth(Leg::Left), w.truth(Leg::Right)]);
-        on_tick(&TickView {
-            input: &input,
-            output: &out,
-            truth,
-            distance_m: world.as_ref().and_then(|w| w.distance_m()),
-            events,
-            sent,
-        });
+        run.interrupted = step.interrupted();
         run.ticks += 1;
         run.duration_ns = t_ns;
         if now_ns() > deadline + period_ns {
             run.deadline_misses += 1;
         }
-        if run.interrupted && out.commands.iter().all(|c| c.is_release()) {
+        if over {
             break;
         }
     }
@@ -472,14 +434,15 @@ pub fn run_real_time(
         if let Err(e) = motor[i].stop()
             && run.failures.motor[i].is_none()
         {
-            run.stop_errors.push(format!("{}: stop: {e}", MOTOR[i]));
+            run.stop_errors
+                .push(format!("{}: stop: {e}", MOTOR_NAMES[i]));
         }
     }
     for i in 0..2 {
         if let Err(e) = imu[i].stop()
             && run.failures.imu[i].is_none()
         {
-            run.stop_errors.push(format!("{}: stop: {e}", IMU[i]));
+            run.stop_errors.push(format!("{}: stop: {e}", IMU_NAMES[i]));
         }
     }
     vision_stop.store(true, Ordering::Relaxed);

@@ -13,11 +13,12 @@
 //! bit for bit.
 
 use crate::profile::world::World;
-use crate::record::{Sinks, TickEvents, TickView};
-use crate::run::devices::{DeviceFailures, Devices, read_legs, write_legs};
+use crate::record::Sinks;
+use crate::run::devices::{DeviceFailures, Devices};
 use crate::run::operator::Operator;
 use crate::run::runner::{IMU_NAMES, MOTOR_NAMES, RunError, classify_guarded};
-use exohal_core::{Classification, Controller, DeviceError, Leg, TickInput};
+use crate::run::step::{ControlStep, TickObserver};
+use exohal_core::{Classification, Controller, DeviceError};
 use std::collections::VecDeque;
 
 /// Settings of a virtual-time run.
@@ -76,9 +77,10 @@ pub struct VirtualRun {
 }
 
 /// Runs `controller` with `devices` in `world` until the world is finished
-/// or the duration is reached, arming it after the first tick. `on_tick`
-/// sees every tick (input, output, the truth under each leg, what the runner
-/// told the controller); `frames`, when recording, gets every camera frame.
+/// or the duration is reached, arming it after the first tick, each tick
+/// made by [`ControlStep`]. `observer` sees every tick (input, output, the
+/// truth under each leg, what the runner told the controller); `frames`,
+/// when recording, gets every camera frame.
 ///
 /// `operator` steers the run. A re-arm request after a fault is taken at
 /// the next tick (the supervisor refuses while a fault is still present).
@@ -99,7 +101,7 @@ pub fn run_virtual(
     config: &VirtualConfig,
     operator: &Operator,
     frames: &Sinks,
-    on_tick: &mut dyn FnMut(&TickView<'_>),
+    observer: &mut dyn TickObserver,
 ) -> Result<VirtualRun, RunError> {
     let period_ns = (1e9 / config.rate_hz).round().max(1.0) as u64;
     let latency_ns = (config.classifier_latency_ms * 1e6).round().max(0.0) as u64;
@@ -123,17 +125,13 @@ pub fn run_virtual(
     let mut delivered: Vec<Classification> = Vec::new();
     let mut classifier_free_ns = 0u64;
     let mut waiting = None;
-    let mut armed = false;
-    let mut next_events = 0u8;
+    let mut step = ControlStep::new(controller, operator, observer);
     loop {
         let t_ns = run.ticks * period_ns;
         if t_ns > limit_ns || (config.duration_s.is_none() && world.finished()) {
             break;
         }
-        let mut events = TickEvents::default();
-        crate::run::operator::take_stops(operator, controller, &mut run.interrupted, &mut events);
-        crate::run::operator::apply_assist(operator, controller, &mut events);
-        world.advance_to(t_ns);
+        let tick = step.begin(t_ns, Some(&mut *world));
 
         let camera_read = match run.failures.camera {
             Some(_) => Ok(None),
@@ -187,47 +185,17 @@ pub fn run_virtual(
             }
         }
 
-        events.device_errors |= std::mem::take(&mut next_events);
-        let (imu, motor) = read_legs(
+        let over = step.finish(
+            tick,
             (&mut devices.imu, &mut devices.motor),
-            t_ns,
             &mut run.failures,
-            controller,
-            &mut events,
+            &delivered,
+            Some(&*world),
         );
-        let input = TickInput {
-            t_ns,
-            imu,
-            motor,
-            classifications: &delivered,
-        };
-        let out = controller.tick(&input);
-        let sent = write_legs(
-            &mut devices.motor,
-            out.commands,
-            t_ns,
-            &mut run.failures,
-            controller,
-            &mut next_events,
-        );
-        crate::run::operator::arm_after_tick(
-            operator,
-            controller,
-            &mut armed,
-            run.interrupted,
-            &mut events,
-        );
-        on_tick(&TickView {
-            input: &input,
-            output: &out,
-            truth: [world.truth(Leg::Left), world.truth(Leg::Right)],
-            distance_m: world.distance_m(),
-            events,
-            sent,
-        });
+        run.interrupted = step.interrupted();
         run.ticks += 1;
         run.duration_ns = t_ns;
-        if run.interrupted && out.commands.iter().all(|c| c.is_release()) {
+        if over {
             break;
         }
     }

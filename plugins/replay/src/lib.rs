@@ -466,12 +466,24 @@ impl Plugin for ReplayPlugin {
 pub struct ReplayWorldPlugin;
 
 impl exohal_hal::WorldPlugin for ReplayWorldPlugin {
-    fn table(&self) -> &'static str {
+    fn name(&self) -> &'static str {
         "replay"
     }
 
-    fn serves(&self, profile: &exohal_hal::Profile) -> bool {
-        profile.replay.is_some()
+    fn tables(&self) -> Vec<exohal_hal::WorldTable> {
+        let schema = exohal_hal::ParamSchema::new()
+            .with(exohal_hal::ParamSpec::new(
+                "file",
+                exohal_hal::ParamType::Str,
+                Some("".into()),
+            ))
+            .doc("file", "the recording to play back (exohal run --record)");
+        vec![exohal_hal::WorldTable {
+            name: "replay",
+            doc: "a recording played back: every device reads what it recorded",
+            schema,
+            opens_world: true,
+        }]
     }
 
     fn check(&self, _profile: &exohal_hal::Profile) -> Result<(), exohal_hal::ParamError> {
@@ -481,10 +493,11 @@ impl exohal_hal::WorldPlugin for ReplayWorldPlugin {
 
     fn open(&self, profile: &exohal_hal::Profile) -> Result<exohal_hal::RunWorld, WorldError> {
         let replay = profile
-            .replay
-            .as_ref()
+            .world_table("replay")
             .ok_or(WorldError::NoTable("replay"))?;
-        if replay.file.as_os_str().is_empty() {
+        // A string: its schema said so before the run.
+        let file = replay.get("file").and_then(|f| f.as_str()).unwrap_or("");
+        if file.is_empty() {
             return Err(exohal_hal::ParamError::new(
                 "replay.file",
                 "the recording to play (--set replay.file=run.mcap)",
@@ -492,7 +505,7 @@ impl exohal_hal::WorldPlugin for ReplayWorldPlugin {
             )
             .into());
         }
-        let tape = ReplayWorld::open(&replay.file)?;
+        let tape = ReplayWorld::open(Path::new(file))?;
         let (playing, ended) = (tape.clone(), tape.clone());
         Ok(exohal_hal::RunWorld {
             handle: tape.handle(),

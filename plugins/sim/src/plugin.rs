@@ -16,7 +16,7 @@ use serde::{Deserialize, Serialize};
 use std::sync::{Arc, Mutex};
 
 /// The `[world]` section: the path and how the walker walks it.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct WorldConfig {
     /// `"paper"` for the paper's protocol; absent when `segments` is given.
@@ -37,6 +37,48 @@ pub struct WorldConfig {
 }
 
 impl WorldConfig {
+    /// The parameters of a `[world]` (and a `[course]`): read off the
+    /// defaults, with the keys absent by default and the arrays of tables
+    /// a default cannot type. The segments' and stops' own keys are
+    /// checked by [`WorldConfig::parse`].
+    pub fn schema() -> ParamSchema {
+        let table_list = || ParamType::Array(Box::new(ParamType::Table));
+        ParamSchema::from_defaults(&default_params(&WorldConfig::default()))
+            .optional(
+                "path",
+                ParamType::Str,
+                "\"paper\": the paper's protocol (the default when segments is absent)",
+            )
+            .optional(
+                "segments",
+                table_list(),
+                "the path as segments: { kind = \"level\", length_m }, { kind = \"stairs-up\" or \"stairs-down\", steps, rise_m, tread_m }",
+            )
+            .typed("stops", table_list())
+            .doc("stops", "pauses along the way: { at_m, duration_s }")
+            .typed("pace_changes", table_list())
+            .doc("pace_changes", "changes of pace along the way: { at_m, factor }")
+            .typed("walker.stops", table_list())
+            .doc("walker.stops", "as stops")
+            .typed("walker.pace_changes", table_list())
+            .doc("walker.pace_changes", "as pace_changes")
+            // How a person walks: ranges that keep the walk a walk.
+            .range("walker.level_speed_m_s", 0.1, 3.0)
+            .doc("walker.level_speed_m_s", "walking speed on level ground, m/s")
+            .range("walker.level_stride_hz", 0.2, 2.0)
+            .doc("walker.level_stride_hz", "stride frequency on level ground, Hz (a stride is two steps)")
+            .range("walker.ascent_stride_hz", 0.2, 2.0)
+            .doc("walker.ascent_stride_hz", "stride frequency going up stairs, Hz")
+            .range("walker.descent_stride_hz", 0.2, 2.0)
+            .doc("walker.descent_stride_hz", "stride frequency going down stairs, Hz")
+            .range("walker.period_scatter", 0.0, 0.5)
+            .doc("walker.period_scatter", "relative step-to-step scatter of the stride period (standard deviation)")
+            .range("walker.amplitude_scatter", 0.0, 0.5)
+            .doc("walker.amplitude_scatter", "relative step-to-step scatter of the hip range of motion")
+            .range("walker.standing_deg", -30.0, 60.0)
+            .doc("walker.standing_deg", "hip flexion while standing, degrees")
+    }
+
     /// Parses a `[world]` table and builds its path.
     pub fn parse(table: &toml::Table) -> Result<(WorldConfig, Path), ParamError> {
         let config: WorldConfig = parse_params(table)?;
@@ -351,17 +393,30 @@ impl exohal_hal::World for SimRunWorld {
 pub struct SimWorldPlugin;
 
 impl exohal_hal::WorldPlugin for SimWorldPlugin {
-    fn table(&self) -> &'static str {
-        "world"
+    fn name(&self) -> &'static str {
+        "sim"
     }
 
-    fn serves(&self, profile: &exohal_hal::Profile) -> bool {
-        profile.world.is_some()
+    fn tables(&self) -> Vec<exohal_hal::WorldTable> {
+        vec![
+            exohal_hal::WorldTable {
+                name: "world",
+                doc: "the simulated walk: its path, stops, changes of pace and walker",
+                schema: WorldConfig::schema(),
+                opens_world: true,
+            },
+            exohal_hal::WorldTable {
+                name: "course",
+                doc: "the path a real walk took (path or segments, as in [world]), for exohal eval's cost of transport",
+                schema: WorldConfig::schema(),
+                opens_world: false,
+            },
+        ]
     }
 
     fn check(&self, profile: &exohal_hal::Profile) -> Result<(), ParamError> {
-        for (key, table) in [("world", &profile.world), ("course", &profile.course)] {
-            if let Some(table) = table {
+        for key in ["world", "course"] {
+            if let Some(table) = profile.world_table(key) {
                 WorldConfig::parse(table).map_err(|e| e.under(key))?;
             }
         }
@@ -373,8 +428,7 @@ impl exohal_hal::WorldPlugin for SimWorldPlugin {
         profile: &exohal_hal::Profile,
     ) -> Result<exohal_hal::RunWorld, exohal_hal::WorldError> {
         let table = profile
-            .world
-            .as_ref()
+            .world_table("world")
             .ok_or(exohal_hal::WorldError::NoTable("world"))?;
         let shared = WorldConfig::build(table, profile.run.seed).map_err(|e| e.under("world"))?;
         let sim = SimRunWorld(shared.clone());

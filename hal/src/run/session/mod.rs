@@ -1,10 +1,12 @@
 //! A run session: from a resolved profile, the world, the devices, fault
 //! injection and the recorder built, driven by either runner
-//! ([`Pacing`]), observed tick by tick by one closure both runners call
-//! (scoring, safety and operator events, tracking: so that virtual and real
-//! time report alike), and summarised in one [`RunReport`]. The operator steers it through an
-//! [`Operator`]: re-arm after a fault, stop.
+//! ([`Pacing`]), each tick made by the one step both runners share
+//! ([`crate::run::step`]) and watched by one [`observer`] (scoring, safety
+//! and operator events, tracking: so that virtual and real time report
+//! alike), and summarised in one [`RunReport`]. The operator steers it
+//! through an [`Operator`]: re-arm after a fault, stop.
 
+mod observer;
 mod report;
 
 pub use crate::profile::world::{RunWorld, WorldHandle, WorldPlugin};
@@ -13,16 +15,17 @@ pub use report::{
     RecordingSummary, RunReport, SafetyEventSummary, Wall, describe_loosened,
 };
 
-use crate::record::SafetyEvent;
 use crate::record::{LogLevel, Sinks};
 use crate::run::operator::Operator;
 use crate::{
-    BuildContext, Devices, Profile, RealTimeConfig, RecordMode, Recorder, Registry, StepScorer,
-    TickView, VirtualConfig, run_real_time, run_virtual,
+    BuildContext, Devices, Profile, RealTimeConfig, RealTimeRun, RecordMode, Recorder, Registry,
+    VirtualConfig, run_real_time, run_virtual,
 };
 use exohal_core::{Controller, Leg};
-use report::{NotedEvent, RunCounts, cpu_time_s, note, summarise};
+use observer::{Progress, SessionObserver};
+use report::{RunCounts, cpu_time_s, summarise};
 use std::collections::BTreeMap;
+use std::sync::Arc;
 use std::time::{Instant, SystemTime};
 
 /// The first device section of `profile` whose plugin drives real hardware
@@ -55,6 +58,16 @@ pub enum RunFailure {
     /// A device failed during the run.
     #[error(transparent)]
     Device(#[from] crate::run::runner::RunError),
+}
+
+impl RunFailure {
+    /// `profile` cannot run as it is, for this reason.
+    fn setup(profile: &Profile, message: String) -> Self {
+        RunFailure::Setup {
+            origin: profile.origin.clone(),
+            message,
+        }
+    }
 }
 
 /// How to pace a run.
@@ -123,46 +136,13 @@ pub fn run_session(
     operator: &Operator,
     progress: &mut dyn FnMut(f64),
 ) -> Result<RunReport, RunFailure> {
-    let setup = |message: String| RunFailure::Setup {
-        origin: profile.origin.clone(),
-        message,
-    };
+    let setup = |message: String| RunFailure::setup(profile, message);
     if let (Pacing::Virtual, Some(section)) = (&pacing, hardware_section(profile, registry)) {
         return Err(setup(format!(
             "{section} drives real hardware, which runs in real time only (exohal run switches to real time for such profiles by itself)"
         )));
     }
-    // The world: the one a world plugin makes for this profile (a
-    // simulated walk, a recording played back), or none (real hardware
-    // everywhere).
-    let serving: Vec<_> = registry
-        .worlds()
-        .iter()
-        .filter(|w| w.serves(profile))
-        .collect();
-    let run_world = match serving.as_slice() {
-        [] if matches!(pacing, Pacing::Virtual) => {
-            let tables: Vec<String> = registry
-                .worlds()
-                .iter()
-                .map(|w| format!("[{}]", w.table()))
-                .collect();
-            return Err(setup(format!(
-                "this profile has none of {}, and virtual time needs a world",
-                tables.join(", ")
-            )));
-        }
-        [] => None,
-        [one] => Some(one.open(profile).map_err(|e| setup(e.to_string()))?),
-        several => {
-            let tables: Vec<String> = several.iter().map(|w| format!("[{}]", w.table())).collect();
-            return Err(setup(format!(
-                "a profile has one world, and this one has {}: keep one",
-                tables.join(" and ")
-            )));
-        }
-    };
-    let (mut world, handle, body, done, stopped_early) = match run_world {
+    let (world, handle, body, world_done, stopped_early) = match open_world(profile, registry)? {
         Some(w) => (
             Some(w.world),
             Some(w.handle),
@@ -171,6 +151,16 @@ pub fn run_session(
             Some(w.stopped_early),
         ),
         None => (None, None, None, Box::new(|_t_ns: u64| 0.0) as _, None),
+    };
+    let mut drive = match (pacing, world) {
+        (Pacing::Virtual, Some(world)) => Drive::Virtual(world),
+        (Pacing::Virtual, None) => {
+            return Err(setup(format!(
+                "this profile has none of {}, and virtual time needs a world",
+                opening_tables(registry.worlds()).join(", ")
+            )));
+        }
+        (Pacing::RealTime(rt), world) => Drive::RealTime(rt, world),
     };
     let run_clock = crate::RunClock::for_run();
     // The recording opens first: an existing file stops the run before any
@@ -181,8 +171,176 @@ pub fn run_session(
         }
         None => None,
     };
+    check_faults_can_run(profile, recorder.as_ref(), &pacing)?;
+    // The recorder and the operator's taps (a live server) see every
+    // message.
+    let sinks = Sinks::new(recorder.as_ref().map(Recorder::sink), operator.taps());
+    let context = DeviceContext {
+        profile,
+        world: handle,
+        body,
+        clock: run_clock.clone(),
+        shared: crate::SharedResources::default(),
+        // While recording (or watched), every frame is rendered so that it
+        // can be recorded.
+        pixels_needed: sinks.any()
+            || registry
+                .for_section(&profile.classifier)
+                .is_none_or(|p| p.reads_pixels()),
+    };
+    let mut devices = build_devices(profile, registry, &context)?;
+    let classifier_engine = devices.classifier.engine();
+    let mut controller = Controller::new(profile.controller).map_err(|e| setup(e.to_string()))?;
+    let started = SystemTime::now();
+    let clock = Instant::now();
+    let cpu_before = cpu_time_s();
+    sinks.log(
+        0,
+        LogLevel::Info,
+        format!(
+            "run started: {} ({}), seed {}",
+            profile.origin, profile.run.mode, profile.run.seed
+        ),
+    );
+    let mut observer = SessionObserver::new(
+        &sinks,
+        operator,
+        Progress {
+            duration_ns: profile.run.duration_s.map(|d| d * 1e9),
+            world_done,
+            tell: progress,
+        },
+        (profile.controller.safety.classifier_timeout_ms * 1e6) as u64,
+    );
+    let result = match &mut drive {
+        Drive::Virtual(world) => {
+            let config = VirtualConfig {
+                rate_hz: profile.run.rate_hz,
+                classifier_latency_ms: profile.run.classifier_latency_ms,
+                duration_s: profile.run.duration_s,
+                ..Default::default()
+            };
+            run_virtual(
+                &mut controller,
+                &mut devices,
+                world.as_mut(),
+                &config,
+                operator,
+                &sinks,
+                &mut observer,
+            )
+            .map(|run| (RunCounts::from(&run), None))
+        }
+        Drive::RealTime(rt, world) => {
+            let config = RealTimeConfig {
+                rate_hz: profile.run.rate_hz,
+                duration_s: profile.run.duration_s,
+                ..*rt
+            };
+            run_real_time(
+                &mut controller,
+                devices,
+                world.as_mut().map(|w| w.as_mut() as &mut dyn crate::World),
+                &config,
+                operator,
+                sinks.clone(),
+                &run_clock,
+                &mut observer,
+            )
+            .map(|run| (RunCounts::from(&run), Some(run)))
+        }
+    };
+    let observed = observer.finish();
+    log_run_end(&sinks, &result, observed.last_tick_ns);
+    drop(sinks);
+    // Whatever happened, the recording is closed properly.
+    let recording = match recorder {
+        Some(recorder) => {
+            let path = recorder.path().display().to_string();
+            // A failed recording does not cost the run its summary.
+            Some((path, recorder.finish()))
+        }
+        None => None,
+    };
+    let (counts, realtime) = result?;
+    let injected = injected_faults(profile, &observed.zero_spans, counts.duration_ns);
+    let wall_time_s = clock.elapsed().as_secs_f64();
+    let cpu_s = cpu_time_s() - cpu_before;
+    let mut events = Vec::with_capacity(observed.events.len());
+    for e in &observed.events {
+        e.summaries(&mut events);
+    }
+    let mut summary = summarise(
+        profile,
+        &observed.score,
+        observed.paper_score.as_ref(),
+        &counts,
+        realtime.as_ref(),
+        observed.rejected,
+        observed.tracking_rms_rad,
+        events,
+        injected,
+        recording.as_ref(),
+        started,
+        wall_time_s,
+        cpu_s,
+    );
+    summary.replay_stopped = stopped_early.and_then(|why| why());
+    summary.classifier_engine = classifier_engine;
+    Ok(summary)
+}
+
+/// A run's runner, with its world.
+enum Drive {
+    /// Virtual time, which needs a world.
+    Virtual(Box<dyn crate::World>),
+    /// Real time, in a world or on real hardware everywhere.
+    RealTime(RealTimeConfig, Option<Box<dyn crate::World>>),
+}
+
+/// The tables that ask for one of `worlds`, as `[world]`.
+fn opening_tables<'w>(worlds: impl IntoIterator<Item = &'w Arc<dyn WorldPlugin>>) -> Vec<String> {
+    worlds
+        .into_iter()
+        .flat_map(|w| w.tables())
+        .filter(|t| t.opens_world)
+        .map(|t| format!("[{}]", t.name))
+        .collect()
+}
+
+/// The world a world plugin makes for `profile` (a simulated walk, a
+/// recording played back), or none (real hardware everywhere, which only
+/// real time runs).
+fn open_world(profile: &Profile, registry: &Registry) -> Result<Option<RunWorld>, RunFailure> {
+    let setup = |message: String| RunFailure::setup(profile, message);
+    let serving: Vec<_> = registry
+        .worlds()
+        .iter()
+        .filter(|w| w.serves(profile))
+        .collect();
+    match serving.as_slice() {
+        [] => Ok(None),
+        [one] => one
+            .open(profile)
+            .map(Some)
+            .map_err(|e| setup(e.to_string())),
+        several => Err(setup(format!(
+            "a profile has one world, and this one has {}: keep one",
+            opening_tables(several.iter().copied()).join(" and ")
+        ))),
+    }
+}
+
+/// Refuses the injected faults this run cannot make: a recorder fault
+/// without a recording, a slow classifier in virtual time.
+fn check_faults_can_run(
+    profile: &Profile,
+    recorder: Option<&Recorder>,
+    pacing: &Pacing,
+) -> Result<(), RunFailure> {
+    let setup = |message: String| RunFailure::setup(profile, message);
     for fault in &profile.faults {
-        match (fault.target, fault.kind.as_str(), &recorder, &pacing) {
+        match (fault.target, fault.kind.as_str(), recorder, pacing) {
             (crate::FaultTarget::Recorder, _, None, _) => {
                 return Err(setup(format!(
                     "cannot inject {fault}: the run is not recorded (add --record PATH)"
@@ -197,48 +355,66 @@ pub fn run_session(
             _ => {}
         }
     }
-    // The recorder and the operator's taps (a live server) see every
-    // message.
-    let sinks = Sinks::new(recorder.as_ref().map(Recorder::sink), operator.taps());
-    // While recording (or watched), every frame is rendered so that it can
-    // be recorded.
-    let pixels_needed = sinks.any()
-        || registry
-            .for_section(&profile.classifier)
-            .is_none_or(|p| p.reads_pixels());
-    let shared = crate::SharedResources::default();
-    let ctx = |section: &str, leg: Option<Leg>| BuildContext {
-        section: section.to_string(),
-        leg,
-        seed: profile.run.seed,
-        world: handle.clone(),
-        pixels_needed,
-        clock: run_clock.clone(),
-        body: body.clone(),
-        shared: shared.clone(),
-        faults: profile.injections_for(section),
-    };
+    Ok(())
+}
+
+/// What every device of a run is built with, besides its own section.
+struct DeviceContext<'p> {
+    profile: &'p Profile,
+    world: Option<WorldHandle>,
+    body: Option<Arc<dyn crate::BodyMotion>>,
+    clock: crate::RunClock,
+    shared: crate::SharedResources,
+    pixels_needed: bool,
+}
+
+impl DeviceContext<'_> {
+    fn for_section(&self, section: &str, leg: Option<Leg>) -> BuildContext {
+        BuildContext {
+            section: section.to_string(),
+            leg,
+            seed: self.profile.run.seed,
+            world: self.world.clone(),
+            pixels_needed: self.pixels_needed,
+            clock: self.clock.clone(),
+            body: self.body.clone(),
+            shared: self.shared.clone(),
+            faults: self.profile.injections_for(section),
+        }
+    }
+}
+
+/// Every device of `profile`, each by its section's plugin, the camera and
+/// the classifier wrapped in the faults injected into them.
+fn build_devices(
+    profile: &Profile,
+    registry: &Registry,
+    context: &DeviceContext<'_>,
+) -> Result<Devices, RunFailure> {
     let plugin = |s: &crate::DeviceSection| {
-        registry
-            .for_section(s)
-            .ok_or_else(|| setup(format!("[{}]: no plugin {:?}", s.section, s.plugin)))
+        registry.for_section(s).ok_or_else(|| {
+            RunFailure::setup(
+                profile,
+                format!("[{}]: no plugin {:?}", s.section, s.plugin),
+            )
+        })
     };
-    let e = |e: exohal_core::DeviceError| setup(e.to_string());
-    let (c, k) = (&profile.camera, &profile.classifier);
+    let e = |e: exohal_core::DeviceError| RunFailure::setup(profile, e.to_string());
     let imu = |leg: Leg| {
         let s = &profile.imu[leg.index()];
         plugin(s)?
-            .imu(&s.params, &ctx(&s.section, Some(leg)))
+            .imu(&s.params, &context.for_section(&s.section, Some(leg)))
             .map_err(e)
     };
     let motor = |leg: Leg| {
         let s = &profile.motor[leg.index()];
         plugin(s)?
-            .motor(&s.params, &ctx(&s.section, Some(leg)))
+            .motor(&s.params, &context.for_section(&s.section, Some(leg)))
             .map_err(e)
     };
+    let (c, k) = (&profile.camera, &profile.classifier);
     let mut camera = plugin(c)?
-        .camera(&c.params, &ctx(&c.section, None))
+        .camera(&c.params, &context.for_section(&c.section, None))
         .map_err(e)?;
     let camera_faults = profile.injections_for("camera");
     if !camera_faults.is_empty() {
@@ -248,7 +424,7 @@ pub fn run_session(
         ));
     }
     let mut classifier = plugin(k)?
-        .classifier(&k.params, &ctx(&k.section, None))
+        .classifier(&k.params, &context.for_section(&k.section, None))
         .map_err(e)?;
     let classifier_faults = profile.injections_for("classifier");
     if !classifier_faults.is_empty() {
@@ -260,262 +436,59 @@ pub fn run_session(
             slow_by,
         ));
     }
-    let classifier_engine = classifier.engine();
-    let mut devices = Devices {
+    Ok(Devices {
         camera,
         classifier,
         imu: [imu(Leg::Left)?, imu(Leg::Right)?],
         motor: [motor(Leg::Left)?, motor(Leg::Right)?],
-    };
-    let mut controller = Controller::new(profile.controller).map_err(|e| setup(e.to_string()))?;
-    let mut scorer = StepScorer::new();
-    // Safety events as they happen, kept compact: the callback runs inside
-    // the control loop, where nothing allocates (room for 4096 events is
-    // made before the run; the strings are made after it).
-    let mut events: Vec<NotedEvent> = Vec::with_capacity(4096);
-    let mut rejected = 0u64;
-    let started = SystemTime::now();
-    let clock = Instant::now();
-    let cpu_before = cpu_time_s();
-    let duration_ns = profile.run.duration_s.map(|d| d * 1e9);
-    let mut previous_state = None;
-    let mut awaiting_zero: Option<usize> = None;
-    let mut released_since: Option<u64> = None;
-    let mut zero_spans: Vec<(u64, u64)> = Vec::with_capacity(1024);
-    let mut vision_ok: Option<bool> = None;
-    let mut first_tick_ns: Option<u64> = None;
-    let never_started_ns = (profile.controller.safety.classifier_timeout_ms * 1e6) as u64;
-    let mut recording_stopped = false;
-    let mut tracking = [(0.0f64, 0u64); 2];
-    let mut last_tick_ns = 0u64;
-    sinks.log(
-        0,
-        LogLevel::Info,
-        format!(
-            "run started: {} ({}), seed {}",
-            profile.origin, profile.run.mode, profile.run.seed
-        ),
-    );
-    let mut on_tick = |view: &TickView<'_>| {
-        let (out, truth) = (view.output, view.truth);
-        sinks.tick(view);
-        // What the operator did since the last tick, recorded at this one.
-        operator.drain_notes(&mut |n| {
-            let event = SafetyEvent::Operator {
-                t_ns: out.t_ns,
-                note: n,
-            };
-            sinks.safety_event(&event);
-            note(&mut events, event);
-        });
-        scorer.observe(out, truth);
-        if out.t_ns % 1_000_000_000 < 10_000_000 {
-            let share = match duration_ns {
-                Some(d) => out.t_ns as f64 / d,
-                None => done(out.t_ns),
-            };
-            progress(share.clamp(0.0, 1.0));
-        }
-        rejected += u64::from(out.rejected_classifications);
-        for (i, leg) in out.legs.iter().enumerate() {
-            if !out.commands[i].is_release() {
-                let e = leg.theta_ref_rad - leg.motor_position_rad;
-                tracking[i].0 += e * e;
-                tracking[i].1 += 1;
-            }
-        }
-        use exohal_core::control::SafetyState;
-        if previous_state == Some(SafetyState::Released) && out.safety.state == SafetyState::Active
-        {
-            let event = SafetyEvent::Rearmed(out.t_ns);
-            sinks.safety_event(&event);
-            note(&mut events, event);
-        }
-        if !out.safety.new.is_empty() {
-            let event = SafetyEvent::Faults {
-                t_ns: out.t_ns,
-                faults: out.safety.new,
-                state: out.safety.state,
-                before: previous_state,
-            };
-            sinks.safety_event(&event);
-            let at = note(&mut events, event);
-            if previous_state == Some(SafetyState::Active) {
-                awaiting_zero = at;
-            }
-        }
-        previous_state = Some(out.safety.state);
-        // Zero assistance: every motor released, or sent nothing.
-        let zero = view.sent.iter().all(|s| s.is_none_or(|c| c.is_release()));
-        // Each stretch of zero assistance, for the injected faults' time to
-        // zero (a re-arm after one ends it; room made before the run).
-        match (zero, released_since.is_some()) {
-            (true, false) if zero_spans.len() < zero_spans.capacity() => {
-                zero_spans.push((out.t_ns, u64::MAX));
-            }
-            (false, true) => {
-                if let Some(span) = zero_spans.last_mut() {
-                    span.1 = out.t_ns;
-                }
-            }
-            _ => {}
-        }
-        if zero {
-            released_since.get_or_insert(out.t_ns);
-            if let Some(noted) = awaiting_zero.take().and_then(|i| events.get_mut(i)) {
-                noted.zero_ns = Some(out.t_ns);
-            }
-        } else {
-            released_since = None;
-        }
-        // Vision is lost once it had been there, and restored after that;
-        // vision that is not there a classifier timeout after the first
-        // tick never started, and is lost too.
-        let first_ns = *first_tick_ns.get_or_insert(out.t_ns);
-        match (vision_ok, out.safety.vision_ok) {
-            (None, true) => vision_ok = Some(true),
-            (None, false) if out.t_ns.saturating_sub(first_ns) >= never_started_ns => {
-                vision_ok = Some(false);
-                let event = SafetyEvent::VisionNeverStarted(out.t_ns);
-                sinks.safety_event(&event);
-                note(&mut events, event);
-            }
-            (Some(was), now) if was != now => {
-                vision_ok = Some(now);
-                let event = if now {
-                    SafetyEvent::VisionRestored(out.t_ns)
-                } else {
-                    SafetyEvent::VisionLost(out.t_ns)
-                };
-                sinks.safety_event(&event);
-                note(&mut events, event);
-            }
-            _ => {}
-        }
-        if !recording_stopped && sinks.recording_failed() {
-            recording_stopped = true;
-            note(&mut events, SafetyEvent::RecordingStopped(out.t_ns));
-        }
-        last_tick_ns = out.t_ns;
-    };
-    let result = match pacing {
-        Pacing::Virtual => {
-            let config = VirtualConfig {
-                rate_hz: profile.run.rate_hz,
-                classifier_latency_ms: profile.run.classifier_latency_ms,
-                duration_s: profile.run.duration_s,
-                ..Default::default()
-            };
-            // Checked above: a virtual-time profile has a world.
-            let run = match world.as_deref_mut() {
-                Some(world) => run_virtual(
-                    &mut controller,
-                    &mut devices,
-                    world,
-                    &config,
-                    operator,
-                    &sinks,
-                    &mut on_tick,
-                ),
-                None => Err(crate::run::runner::RunError::Device {
-                    device: "world",
-                    error: exohal_core::DeviceError::new(
-                        exohal_core::ErrorKind::Config,
-                        "virtual time needs a [world] or a [replay]",
-                    ),
-                }),
-            };
-            run.map(|run| {
-                let counts = RunCounts {
-                    ticks: run.ticks,
-                    duration_ns: run.duration_ns,
-                    frames: run.frames,
-                    classified: run.classified,
-                    frames_dropped: run.frames_dropped,
-                    classifier_errors: run.classifier_errors,
-                    defective_frames: run.defective_frames,
-                    unreadable_frames: run.unreadable_frames,
-                    camera_errors: run.camera_errors.clone(),
-                    interrupted: run.interrupted,
-                    failures: run.failures.list(),
-                };
-                (counts, None)
-            })
-        }
-        Pacing::RealTime(rt) => {
-            let config = RealTimeConfig {
-                rate_hz: profile.run.rate_hz,
-                duration_s: profile.run.duration_s,
-                ..rt
-            };
-            let run = run_real_time(
-                &mut controller,
-                devices,
-                world.as_mut().map(|w| w.as_mut() as &mut dyn crate::World),
-                &config,
-                operator,
-                sinks.clone(),
-                &run_clock,
-                &mut on_tick,
-            );
-            run.map(|run| {
-                let counts = RunCounts {
-                    ticks: run.ticks,
-                    duration_ns: run.duration_ns,
-                    frames: run.classified,
-                    classified: run.classified,
-                    frames_dropped: run.classifications_dropped,
-                    classifier_errors: 0,
-                    defective_frames: run.defective_frames,
-                    unreadable_frames: run.unreadable_frames,
-                    camera_errors: run.camera_errors.clone(),
-                    interrupted: run.interrupted,
-                    failures: run.failures.list(),
-                };
-                (counts, Some(run))
-            })
-        }
-    };
-    // The run's last lines, for the recording and the taps.
-    if sinks.any() {
-        // What the OS granted or refused the real-time loop, logged
-        // at the run's start (a refusal is a warning).
-        if let Ok((_, Some(rt))) = &result {
-            for line in &rt.privileges {
-                let level = if line.contains("refused") {
-                    LogLevel::Warning
-                } else {
-                    LogLevel::Info
-                };
-                sinks.log(0, level, line.clone());
-            }
-        }
-        let message = match &result {
-            Ok((c, _)) if c.interrupted => {
-                "run interrupted; motors ramped to zero and released".to_string()
-            }
-            Ok(_) => "run ended".to_string(),
-            Err(e) => format!("run failed: {e}"),
-        };
-        let level = if result.is_ok() {
-            LogLevel::Info
-        } else {
-            LogLevel::Error
-        };
-        sinks.log(last_tick_ns, level, message);
+    })
+}
+
+/// The run's last lines, for the recording and the taps: what the OS
+/// granted or refused the real-time loop (logged at the run's start; a
+/// refusal is a warning), and how the run ended.
+fn log_run_end(
+    sinks: &Sinks,
+    result: &Result<(RunCounts, Option<RealTimeRun>), crate::run::runner::RunError>,
+    last_tick_ns: u64,
+) {
+    if !sinks.any() {
+        return;
     }
-    drop(sinks);
-    // Whatever happened, the recording is closed properly.
-    let recording = match recorder {
-        Some(recorder) => {
-            let path = recorder.path().display().to_string();
-            // A failed recording does not cost the run its summary.
-            Some((path, recorder.finish()))
+    if let Ok((_, Some(rt))) = result {
+        for line in &rt.privileges {
+            let level = if line.contains("refused") {
+                LogLevel::Warning
+            } else {
+                LogLevel::Info
+            };
+            sinks.log(0, level, line.clone());
         }
-        None => None,
+    }
+    let message = match result {
+        Ok((c, _)) if c.interrupted => {
+            "run interrupted; motors ramped to zero and released".to_string()
+        }
+        Ok(_) => "run ended".to_string(),
+        Err(e) => format!("run failed: {e}"),
     };
-    let (counts, realtime) = result?;
-    let injected: Vec<InjectedFaultSummary> = profile
+    let level = if result.is_ok() {
+        LogLevel::Info
+    } else {
+        LogLevel::Error
+    };
+    sinks.log(last_tick_ns, level, message);
+}
+
+/// Each injected fault's summary: for an IMU or a motor fault, how long
+/// assistance took to reach zero from its onset, from the run's stretches
+/// of zero assistance (`zero_spans`).
+fn injected_faults(
+    profile: &Profile,
+    zero_spans: &[(u64, u64)],
+    duration_ns: u64,
+) -> Vec<InjectedFaultSummary> {
+    profile
         .faults
         .iter()
         .map(|f| {
@@ -532,41 +505,12 @@ pub fn run_session(
                 time_to_zero_s: zero_spans
                     .iter()
                     .find(|&&(_, end)| end > f.at_ns())
-                    .filter(|_| stops && f.at_ns() <= counts.duration_ns)
+                    .filter(|_| stops && f.at_ns() <= duration_ns)
                     .map(|&(start, _)| start.saturating_sub(f.at_ns()) as f64 * 1e-9),
                 assistance_continued: !stops,
             }
         })
-        .collect();
-    let wall_time_s = clock.elapsed().as_secs_f64();
-    let cpu_s = cpu_time_s() - cpu_before;
-    let score = scorer.score();
-    let paper_score = scorer.paper_score();
-    let tracking_rms = tracking.map(|(sum, n)| if n > 0 { (sum / n as f64).sqrt() } else { 0.0 });
-    let mut summary = summarise(
-        profile,
-        &score,
-        paper_score.as_ref(),
-        &counts,
-        realtime.as_ref(),
-        rejected,
-        tracking_rms,
-        {
-            let mut out = Vec::with_capacity(events.len());
-            for e in &events {
-                e.summaries(&mut out);
-            }
-            out
-        },
-        injected,
-        recording.as_ref(),
-        started,
-        wall_time_s,
-        cpu_s,
-    );
-    summary.replay_stopped = stopped_early.and_then(|why| why());
-    summary.classifier_engine = classifier_engine;
-    Ok(summary)
+        .collect()
 }
 
 /// Creates the run's recording (refusing an existing file) with the

@@ -334,6 +334,45 @@ pub(super) struct RunCounts {
     pub(super) failures: Vec<(u64, &'static str, String)>,
 }
 
+impl From<&crate::VirtualRun> for RunCounts {
+    fn from(run: &crate::VirtualRun) -> Self {
+        Self {
+            ticks: run.ticks,
+            duration_ns: run.duration_ns,
+            frames: run.frames,
+            classified: run.classified,
+            frames_dropped: run.frames_dropped,
+            classifier_errors: run.classifier_errors,
+            defective_frames: run.defective_frames,
+            unreadable_frames: run.unreadable_frames,
+            camera_errors: run.camera_errors.clone(),
+            interrupted: run.interrupted,
+            failures: run.failures.list(),
+        }
+    }
+}
+
+/// The real-time runner's counts: every frame it reports was classified
+/// (the vision thread reads the newest), and what it drops are
+/// classifications the control loop had not taken.
+impl From<&crate::RealTimeRun> for RunCounts {
+    fn from(run: &crate::RealTimeRun) -> Self {
+        Self {
+            ticks: run.ticks,
+            duration_ns: run.duration_ns,
+            frames: run.classified,
+            classified: run.classified,
+            frames_dropped: run.classifications_dropped,
+            classifier_errors: 0,
+            defective_frames: run.defective_frames,
+            unreadable_frames: run.unreadable_frames,
+            camera_errors: run.camera_errors.clone(),
+            interrupted: run.interrupted,
+            failures: run.failures.list(),
+        }
+    }
+}
+
 #[allow(clippy::too_many_arguments)]
 pub(super) fn summarise(
     profile: &Profile,
