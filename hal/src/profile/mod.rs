@@ -24,6 +24,12 @@
 //! plugin = { path = "../target/release/libmy_imu.so" }   # a plugin library
 //! ```
 //!
+//! hal's own sections are [`SECTIONS`]; every other top-level table is a
+//! world plugin's (`[world]`, `[replay]`), declared with its parameters by
+//! that plugin ([`world::WorldTable`]) and checked against them when the
+//! registry resolves the profile; a table no world plugin declares is an
+//! error.
+//!
 //! A `plugin` is a built-in name, a name found on the registry's plugin
 //! search path (`libexohal_NAME.so`), or `{ path = ... }`, relative to the
 //! profile's folder; the library's declared parameters are checked like a
@@ -1105,6 +1111,38 @@ impl Profile {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn hal_s_sections_are_the_document_s_and_every_other_table_a_world_s() {
+        // Every name of SECTIONS, given, is read by hal (none lands among
+        // the world tables), and the document has no section SECTIONS
+        // lacks: what serializes is SECTIONS and the world tables.
+        let device = "plugin = \"sim\"";
+        let text = format!(
+            "description = \"x\"\nfaults = []\n[run]\n[live]\n[camera]\n{device}\n[classifier]\n{device}\n\
+             [imu.left]\n{device}\n[imu.right]\n{device}\n[motor.left]\n{device}\n[motor.right]\n{device}\n\
+             [assist]\n[oscillator]\n[phase]\n[vote]\n[pid]\n[safety]\n[treadmill]\nlength_m = 3\n"
+        );
+        let doc = ProfileDocument::parse("all.toml", &text, &[], None).unwrap();
+        let worlds: Vec<&String> = doc.doc.world_tables.keys().collect();
+        assert_eq!(worlds, ["treadmill"]);
+        let given: toml::Table = text.parse().unwrap();
+        for name in SECTIONS {
+            assert!(given.contains_key(name), "the text gives {name}");
+        }
+        let written = toml::Table::try_from(&doc.doc).unwrap();
+        for key in written.keys() {
+            assert!(
+                SECTIONS.contains(&key.as_str()) || key == "treadmill",
+                "{key} is a section SECTIONS lacks"
+            );
+        }
+        // A top-level key that is no table is a slip, at its line.
+        let e = ProfileDocument::parse("all.toml", &format!("rate = 3\n{text}"), &[], None)
+            .unwrap_err();
+        assert_eq!(e.key.as_deref(), Some("rate"));
+        assert_eq!(e.line, Some(1));
+    }
 
     #[test]
     fn keys_are_found_under_headers_dotted_and_inline() {
