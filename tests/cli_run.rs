@@ -264,6 +264,26 @@ fn profiles_and_plugins_are_listed_and_shown() {
         "{text}"
     );
     assert!(text.contains("noise_deg = 0.5"), "{text}");
+    // Every world plugin's tables, with their parameters.
+    let worlds = text
+        .split("worlds (")
+        .nth(1)
+        .and_then(|w| w.split("faults (").next())
+        .expect("a worlds section");
+    for (table, key) in [
+        (
+            "[world] (plugin sim; runs in its world)",
+            "walker.level_speed_m_s = 0.95",
+        ),
+        (
+            "[course] (plugin sim; read, no world of its own)",
+            "segments = (optional)",
+        ),
+        ("[replay] (plugin replay; runs in its world)", "file = \"\""),
+    ] {
+        assert!(worlds.contains(table), "{table} in {worlds}");
+        assert!(worlds.contains(key), "{key} in {worlds}");
+    }
     // Every fault kind, under the devices that take it, one spelling each.
     let faults = text.split("faults (").nth(1).expect("a faults section");
     assert!(faults.contains("motor.left, motor.right:"), "{faults}");
