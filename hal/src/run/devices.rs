@@ -65,6 +65,29 @@ impl DeviceFailures {
 /// a run keeps and says, in either runner.
 pub const CAMERA_ERRORS_KEPT: usize = 64;
 
+/// A camera read that failed and will be retried, in either runner: a
+/// frame the camera could not make (an image file that does not decode) is
+/// said once per distinct reason, as a warning at `t_ns`, and kept in
+/// `kept`, up to [`CAMERA_ERRORS_KEPT`] of them.
+pub(crate) fn keep_camera_error(
+    kept: &mut Vec<String>,
+    error: DeviceError,
+    t_ns: u64,
+    sinks: &crate::record::Sinks,
+) {
+    if error.kind == exohal_core::ErrorKind::BadFrame
+        && kept.len() < CAMERA_ERRORS_KEPT
+        && !kept.contains(&error.message)
+    {
+        sinks.log(
+            t_ns,
+            crate::record::LogLevel::Warning,
+            format!("camera: {}", error.message),
+        );
+        kept.push(error.message);
+    }
+}
+
 /// Bits of [`crate::TickEvents::device_errors`]: which IMU or motor driver
 /// failed before a tick (a recording keeps them, so a re-run tells the
 /// controller the same).

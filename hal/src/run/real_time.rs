@@ -24,7 +24,7 @@
 
 use crate::profile::world::World;
 use crate::record::Sinks;
-use crate::run::devices::{DeviceFailures, Devices};
+use crate::run::devices::{DeviceFailures, Devices, keep_camera_error};
 use crate::run::operator::Operator;
 use crate::run::runner::{IMU_NAMES, MOTOR_NAMES, RunError, classify_guarded};
 use crate::run::step::{ControlStep, TickObserver};
@@ -341,17 +341,7 @@ pub fn run_real_time(
                             // that does not decode), on the vision thread.
                             if let Ok(mut said) = camera_errors.lock() {
                                 said.1 += 1;
-                                if e.kind == exohal_core::ErrorKind::BadFrame
-                                    && said.0.len() < crate::run::devices::CAMERA_ERRORS_KEPT
-                                    && !said.0.contains(&e.message)
-                                {
-                                    frames.log(
-                                        clock.now_ns(),
-                                        crate::record::LogLevel::Warning,
-                                        format!("camera: {}", e.message),
-                                    );
-                                    said.0.push(e.message);
-                                }
+                                keep_camera_error(&mut said.0, e, clock.now_ns(), &frames);
                             }
                             std::thread::sleep(Duration::from_millis(1))
                         }

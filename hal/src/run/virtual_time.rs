@@ -14,7 +14,7 @@
 
 use crate::profile::world::World;
 use crate::record::Sinks;
-use crate::run::devices::{DeviceFailures, Devices};
+use crate::run::devices::{DeviceFailures, Devices, keep_camera_error};
 use crate::run::operator::Operator;
 use crate::run::runner::{IMU_NAMES, MOTOR_NAMES, RunError, classify_guarded};
 use crate::run::step::{ControlStep, TickObserver};
@@ -150,17 +150,7 @@ pub fn run_virtual(
             Ok(None) => {}
             Err(e) if e.retryable() => {
                 run.unreadable_frames += 1;
-                if e.kind == exohal_core::ErrorKind::BadFrame
-                    && run.camera_errors.len() < crate::run::devices::CAMERA_ERRORS_KEPT
-                    && !run.camera_errors.contains(&e.message)
-                {
-                    frames.log(
-                        t_ns,
-                        crate::record::LogLevel::Warning,
-                        format!("camera: {}", e.message),
-                    );
-                    run.camera_errors.push(e.message);
-                }
+                keep_camera_error(&mut run.camera_errors, e, t_ns, frames);
             }
             Err(e) => run.failures.camera = Some((t_ns, e)),
         }
