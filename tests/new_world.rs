@@ -8,8 +8,8 @@
 //! the sim plugin's world along level ground that long.
 
 use exohal_hal::{
-    Operator, Pacing, ParamError, ParamSchema, ParamSpec, ParamType, Profile, Registry, RunWorld,
-    WorldError, WorldPlugin, WorldTable, run_session,
+    Operator, Pacing, ParamSchema, ParamSpec, ParamType, Profile, Registry, RunWorld, WorldError,
+    WorldPlugin, WorldTable, run_session,
 };
 
 struct Treadmill;
@@ -33,10 +33,6 @@ impl WorldPlugin for Treadmill {
                 .doc("length_m", "how far the belt turns, m"),
             opens_world: true,
         }]
-    }
-
-    fn check(&self, _profile: &Profile) -> Result<(), ParamError> {
-        Ok(())
     }
 
     fn open(&self, profile: &Profile) -> Result<RunWorld, WorldError> {
@@ -159,5 +155,13 @@ fn a_table_no_world_plugin_declares_is_refused_naming_those_that_are() {
         .parse_profile("x.toml", &format!("seed = 4\n{}", sim_with("")), &[])
         .unwrap_err();
     assert_eq!(e.line, Some(1), "{e}");
-    assert!(e.to_string().contains("seed: expected one of the sections"));
+    let e = e.to_string();
+    assert!(
+        e.contains("seed: expected one of hal's sections description, run,"),
+        "{e}"
+    );
+    assert!(
+        e.contains("found 4 at the top level; run.seed is a setting"),
+        "{e}"
+    );
 }

@@ -262,6 +262,28 @@ pub const SECTIONS: [&str; 14] = [
     "faults",
 ];
 
+/// The hal section that has a setting `key` (`run` for `seed`), for a
+/// key written at the top level by mistake.
+fn section_having(key: &str) -> Option<&'static str> {
+    fn keys<T: Serialize>(value: T) -> toml::Table {
+        toml::Table::try_from(value).unwrap_or_default()
+    }
+    let sections = [
+        ("run", keys(RunSection::default())),
+        ("live", keys(LiveSection::default())),
+        ("assist", keys(AssistSection::default())),
+        ("oscillator", keys(OscillatorConfig::default())),
+        ("phase", keys(PhaseConfig::default())),
+        ("vote", keys(VoteConfig::default())),
+        ("pid", keys(PidConfig::default())),
+        ("safety", keys(SafetyConfig::default())),
+    ];
+    sections
+        .into_iter()
+        .find(|(_, table)| table.contains_key(key))
+        .map(|(name, _)| name)
+}
+
 /// One device: the plugin that drives it and its parameters (every key of
 /// the section but `plugin`).
 #[derive(Clone, Debug, PartialEq)]
@@ -843,17 +865,23 @@ impl ProfileDocument {
         // Every key that is not hal's is a world plugin's table (which the
         // registry checks); a value that is no table is a slip.
         if let Some((key, value)) = parsed.doc.world_tables.iter().find(|(_, v)| !v.is_table()) {
-            return Err(parsed.expected_error(
+            let mut error = parsed.expected_error(
                 key,
                 &format!(
-                    "one of the sections {}, or a world plugin's table",
+                    "one of hal's sections {}, or a world plugin's table",
                     SECTIONS.join(", ")
                 ),
                 &format!(
-                    "an unknown key set to {}",
+                    "{} at the top level",
                     crate::plugin::params::describe_value(value)
                 ),
-            ));
+            );
+            if let Some(section) = section_having(key) {
+                error
+                    .message
+                    .push_str(&format!("; {section}.{key} is a setting"));
+            }
+            return Err(error);
         }
         parsed
             .controller

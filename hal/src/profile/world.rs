@@ -112,8 +112,10 @@ pub trait WorldPlugin: Send + Sync {
     /// The plugin's own checks of what it reads of `profile` (after each
     /// table passed its schema), before anything opens; an error's key is
     /// the profile's (`world.segments`, `course.path`), which the registry
-    /// points at in the file.
-    fn check(&self, profile: &Profile) -> Result<(), ParamError>;
+    /// points at in the file. None by default: the schemas said it all.
+    fn check(&self, _profile: &Profile) -> Result<(), ParamError> {
+        Ok(())
+    }
 
     /// Opens the world of `profile` (which it serves).
     fn open(&self, profile: &Profile) -> Result<RunWorld, WorldError>;

@@ -486,10 +486,8 @@ impl exohal_hal::WorldPlugin for ReplayWorldPlugin {
         }]
     }
 
-    fn check(&self, _profile: &exohal_hal::Profile) -> Result<(), exohal_hal::ParamError> {
-        // The file is opened, and its absence reported, when the run starts.
-        Ok(())
-    }
+    // No check of its own: the file is opened, and its absence reported,
+    // when the run starts.
 
     fn open(&self, profile: &exohal_hal::Profile) -> Result<exohal_hal::RunWorld, WorldError> {
         let replay = profile
