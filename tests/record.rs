@@ -422,6 +422,39 @@ fn the_replay_profile_plays_a_recording_back_to_the_same_decisions() {
 }
 
 #[test]
+fn a_replay_of_what_is_no_file_is_refused_at_once() {
+    // A FIFO with no writer would block the open (and a run takes its
+    // signals as a request to stop, which a blocked open never reads);
+    // a device would be read without end.
+    let fifo = common::temp("record", "no-writer.fifo");
+    let c_path = std::ffi::CString::new(fifo.to_str().unwrap()).unwrap();
+    // SAFETY: a valid NUL-terminated path.
+    assert_eq!(unsafe { libc::mkfifo(c_path.as_ptr(), 0o600) }, 0);
+    for file in [fifo.to_str().unwrap(), "/dev/zero"] {
+        let mut child = Command::new(env!("CARGO_BIN_EXE_exohal"))
+            .args(["run", "--profile", "replay", "--set"])
+            .arg(format!("replay.file={file}"))
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        let started = Instant::now();
+        while child.try_wait().unwrap().is_none() {
+            if started.elapsed() > Duration::from_secs(30) {
+                let _ = child.kill();
+                panic!("replay.file={file} hangs");
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        let out = child.wait_with_output().unwrap();
+        assert!(!out.status.success());
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(stderr.contains("not a regular file"), "{file}: {stderr}");
+    }
+    let _ = std::fs::remove_file(&fifo);
+}
+
+#[test]
 fn a_counterfactual_replay_reports_the_steps_whose_gain_changed() {
     let (path, _) = record("counterfactual-source.mcap", "30", &[]);
     let original = Recording::read(&path).unwrap();

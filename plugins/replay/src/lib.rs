@@ -167,6 +167,18 @@ pub type ReplayHandle = ReplayWorld;
 impl ReplayWorld {
     /// Opens the recording at `path`, reading it up to its first ticks.
     pub fn open(path: &Path) -> Result<Self, WorldError> {
+        // A recording is a file. A FIFO would block the open until a writer
+        // came, in a run whose signals only ask the runner to stop, and a
+        // device would be read without end.
+        if let Ok(meta) = std::fs::metadata(path)
+            && !meta.is_file()
+        {
+            return Err(WorldError::NoRun {
+                path: path.to_path_buf(),
+                why: "not a regular file; a recording to play back is a file (exohal run --record)"
+                    .into(),
+            });
+        }
         let reader = RecordingReader::open(path, Pixels::Decode)?;
         let mut tape = Tape {
             reader,
